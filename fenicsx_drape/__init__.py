@@ -1,0 +1,7 @@
+"""fenicsx-drape: explicit finite element draping of woven composite reinforcements.
+
+A hypoelastic stress-resultant shell (membrane resultants N and bending moments M updated
+incrementally in two fibre frames) in an explicit central-difference loop on Debian's FEniCSx.
+"""
+
+__version__ = "0.1.0"

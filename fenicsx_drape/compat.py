@@ -1,0 +1,180 @@
+"""Every dolfinx-version-specific call of fenicsx-drape, and nothing else.
+
+Debian 12 ships dolfinx 0.5.2, Debian 13 ships dolfinx 0.9.0. The rest of the package calls
+only the functions below (or API that is identical on both versions), so porting to another
+release means editing this one file. The facts used here are recorded, with the pitfalls, in
+shared/FENICSX-NOTES.md; each function says which ones it relies on.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import basix
+import ufl
+import dolfinx
+from dolfinx import fem, io, la, mesh as dmesh
+
+DOLFINX_VERSION: str = dolfinx.__version__
+_MAJOR_MINOR = tuple(int(p) for p in DOLFINX_VERSION.split(".")[:2])
+#: True on dolfinx >= 0.9 (Debian 13), False on 0.5.x (Debian 12).
+NEW_API: bool = _MAJOR_MINOR >= (0, 9)
+if _MAJOR_MINOR < (0, 5) or (0, 5) < _MAJOR_MINOR < (0, 9):
+    raise ImportError(
+        f"fenicsx-drape supports dolfinx 0.5.2 (Debian 12) and 0.9.0 (Debian 13), found {DOLFINX_VERSION}")
+
+
+# --- meshes -----------------------------------------------------------------------------------
+
+def create_ply_mesh(comm, points: np.ndarray, cells: np.ndarray):
+    """Distributed 2D triangle mesh (P1 geometry) from numpy arrays given on rank 0.
+
+    Other ranks pass empty arrays. Ghost mode is ``shared_facet`` so that interior-facet (dS)
+    integrals see both cells of a facet on a process boundary (FENICSX-NOTES pitfall 1).
+    """
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+    cells = np.ascontiguousarray(cells, dtype=np.int64).reshape(-1, 3)
+    if NEW_API:
+        import basix.ufl
+        domain = ufl.Mesh(basix.ufl.element("Lagrange", "triangle", 1, shape=(2,)))
+        partitioner = dmesh.create_cell_partitioner(dmesh.GhostMode.shared_facet)
+        return dmesh.create_mesh(comm, cells, points, domain, partitioner=partitioner)
+    domain = ufl.Mesh(ufl.VectorElement("Lagrange", ufl.Cell("triangle", geometric_dimension=2), 1))
+    return dmesh.create_mesh(comm, cells, points, domain, ghost_mode=dmesh.GhostMode.shared_facet)
+
+
+def num_owned_cells(msh) -> int:
+    return msh.topology.index_map(msh.topology.dim).size_local
+
+
+def geometry_cell_nodes(msh) -> np.ndarray:
+    """(num_cells, 3) indices into ``msh.geometry.x`` of each triangle's vertices."""
+    dm = msh.geometry.dofmap
+    if NEW_API:
+        return np.asarray(dm).reshape(-1, 3)
+    return dm.array.reshape(-1, 3)
+
+
+def exterior_facets(msh) -> np.ndarray:
+    """Local indices of the boundary edges of the ply."""
+    tdim = msh.topology.dim
+    msh.topology.create_connectivity(tdim - 1, tdim)
+    return dmesh.exterior_facet_indices(msh.topology)
+
+
+# --- function spaces ---------------------------------------------------------------------------
+
+def position_space(msh, degree: int):
+    """Lagrange space of degree ``degree`` with 3 components on the 2D reference mesh."""
+    if NEW_API:
+        return fem.functionspace(msh, ("Lagrange", degree, (3,)))
+    return fem.VectorFunctionSpace(msh, ("Lagrange", degree), dim=3)
+
+
+def dg0_space(msh, components: int = 1):
+    """Cell-wise constant space (scalar or ``components``-vector), for output fields."""
+    if NEW_API:
+        if components == 1:
+            return fem.functionspace(msh, ("DG", 0))
+        return fem.functionspace(msh, ("DG", 0, (components,)))
+    if components == 1:
+        return fem.FunctionSpace(msh, ("DG", 0))
+    return fem.VectorFunctionSpace(msh, ("DG", 0), dim=components)
+
+
+def quadrature_space(msh, degree: int, components: int):
+    """Quadrature space with ``components`` values per point (default scheme, given degree).
+
+    Symmetric 2x2 tensors are stored as 3-vectors (s11, s22, s12) and rebuilt with
+    ``ufl.as_matrix``: 0.5.2's ``symmetry=True`` is broken (FENICSX-NOTES pitfall 2).
+    """
+    if NEW_API:
+        import basix.ufl
+        el = basix.ufl.quadrature_element("triangle", value_shape=(components,), scheme="default",
+                                          degree=degree)
+        return fem.functionspace(msh, el)
+    el = ufl.VectorElement("Quadrature", msh.ufl_cell(), degree, dim=components, quad_scheme="default")
+    return fem.FunctionSpace(msh, el)
+
+
+def cell_dofs(V) -> np.ndarray:
+    """(num_cells, dofs_per_cell) block-dof indices of every local cell (owned, then ghost)."""
+    dl = V.dofmap.list
+    if NEW_API:
+        return np.asarray(dl)
+    return dl.array.reshape(V.mesh.topology.index_map(2).size_local
+                            + V.mesh.topology.index_map(2).num_ghosts, -1)
+
+
+def num_owned_dofs(V) -> int:
+    """Number of owned blocks (nodes) of ``V`` on this rank."""
+    return V.dofmap.index_map.size_local
+
+
+# --- reference element data (basix) ------------------------------------------------------------
+
+def quadrature_rule(degree: int):
+    """Points (n, 2) and weights (n,) of basix's default triangle rule of ``degree``.
+
+    The same rule is used by the quadrature spaces above (``scheme="default"``).
+    """
+    pts, wts = basix.make_quadrature(basix.CellType.triangle, degree)
+    return np.asarray(pts, dtype=np.float64), np.asarray(wts, dtype=np.float64)
+
+
+def lagrange_tabulate(degree: int, points: np.ndarray, nderiv: int = 1) -> np.ndarray:
+    """Lagrange basis on the reference triangle: array (1+2*nderiv..., npts, ndofs).
+
+    dolfinx uses the same element, so the local dof order matches ``cell_dofs``. For degree 1
+    and 2 every Lagrange variant has the same nodes (vertices and edge midpoints).
+    """
+    el = basix.create_element(basix.ElementFamily.P, basix.CellType.triangle, degree,
+                              basix.LagrangeVariant.equispaced)
+    tab = el.tabulate(nderiv, np.ascontiguousarray(points, dtype=np.float64))
+    return np.asarray(tab)[..., 0]
+
+
+# --- forms and expressions ---------------------------------------------------------------------
+
+def eval_expression(expr, points: np.ndarray, msh, cells: np.ndarray) -> np.ndarray:
+    """Evaluate a UFL expression at reference ``points`` of ``cells``: (num_cells, npts*size)."""
+    e = fem.Expression(expr, points)
+    if NEW_API:
+        return e.eval(msh, cells)
+    return e.eval(cells)
+
+
+def scatter_reverse_add(u) -> None:
+    """Add ghost contributions of ``u`` (a Function) into the owning process's entries."""
+    if NEW_API:
+        u.x.scatter_reverse(la.InsertMode.add)
+    else:
+        u.x.scatter_reverse(la.ScatterMode.add)
+
+
+def scatter_forward(u) -> None:
+    """Copy owned values of ``u`` (a Function) to the ghost copies on other processes."""
+    u.x.scatter_forward()
+
+
+def petsc_vector(u):
+    """The PETSc vector sharing memory with a Function's local array."""
+    if NEW_API:
+        return u.x.petsc_vec
+    return u.vector
+
+
+def write_xdmf_function(xdmf: io.XDMFFile, u, t: float) -> None:
+    """Write a P1 or DG0 function to an open XDMF file (same call on both versions)."""
+    xdmf.write_function(u, t)
+
+
+def boundary_nodes(V) -> np.ndarray:
+    """Local node (block) indices of ``V`` on the ply's boundary edges."""
+    facets = exterior_facets(V.mesh)
+    return np.asarray(fem.locate_dofs_topological(V, V.mesh.topology.dim - 1, facets),
+                      dtype=np.int64)
+
+
+def interpolate(u_to, u_from) -> None:
+    """u_to ← interpolation of u_from (same mesh, e.g. P2 positions to P1 for output)."""
+    u_to.interpolate(u_from)

@@ -1,0 +1,307 @@
+r"""The objective two-fibre-frame hypoelastic law of woven fabrics (shared/DESIGN.md §3).
+
+Everything here works at one quadrature point on plain floats, compiled by numba, so that the
+cell loops of :mod:`fenicsx_drape.kernels` can inline it (no per-point allocation).
+
+Kinematics at a point (DESIGN §2). With the 3x2 deformation gradient F = ∂x/∂X,
+
+    C = FᵀF,   U = √C = (C + √detC·I) / √(trC + 2√detC),   J = det U,
+
+and the Green–Naghdi (GN) components of the strain increment over [tₙ, tₙ₊₁] at the midpoint
+x_{n+½} = ½(xₙ + xₙ₊₁) are
+
+    dε = U⁻¹_{n+½} (Eₙ₊₁ − Eₙ) U⁻¹_{n+½},   E = ½(C − I).
+
+Fibre directions in GN components: f_α = U a_α⁰ / |U a_α⁰|. Two orthonormal fibre frames:
+g = (g1, g2) with g1 = f1 and g2 = f1 turned +90°, h = (h1, h2) with h2 = f2 and h1 = f2 turned
+−90°. The law (Voigt order 11, 22, 12 with tensor shear components)
+
+    [dN]_g = (C11 [dε]_g11, 0, C12(|γ|) [dε]_g12),
+    [dN]_h = (0, C22 [dε]_h22, C12(|γ|) [dε]_h12),
+
+is accumulated on the frame components (Hughes–Winget), which makes it objective; the GN
+resultant and its work conjugate per reference area are
+
+    N = T1 [N]_g T1ᵀ + T2 [N]_h T2ᵀ,   S = J U⁻¹ N U⁻¹       (T1 = [g1 g2], T2 = [h1 h2]).
+
+The shear angle is γ = π/2 − acos(f1·f2) = asin(f1·f2), from the *current* fibre vectors.
+
+Under pure shear with inextensible yarns [N]_g12 = [N]_h12 = ½∫₀^γ C12 dγ' and the shear torque
+per reference area is T(γ) = cos γ ∫₀^γ C12 (DESIGN §8).
+
+The same update is used for bending moments M from the curvature increment with D11, D22 (and
+D12) in place of C11, C22 and C12.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+# Layout of the per-point state: [N]_g (11, 22, 12) then [N]_h (11, 22, 12).
+STATE_SIZE = 6
+
+#: C12 given as a polynomial in |γ| (rad) or as a piecewise-linear table.
+C12_POLYNOMIAL = 0
+C12_TABLE = 1
+
+
+@dataclass
+class FabricLaw:
+    """Material constants of the fibre-frame law, in the arrays the kernels read.
+
+    ``c12_kind`` selects how C12(|γ|) is given: a polynomial with coefficients ``c12_coeffs``
+    (C12 = Σ cₖ|γ|ᵏ, N/mm) or a table ``c12_table`` of rows (γ [rad], C12 [N/mm]) interpolated
+    linearly and held constant beyond its ends. ``compression_factor`` multiplies C11 (C22)
+    while the warp (weft) yarn is shorter than in the reference (low compression stiffness).
+    """
+
+    C11: float
+    C22: float
+    c12_kind: int = C12_POLYNOMIAL
+    c12_coeffs: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    c12_table: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    compression_factor: float = 1.0
+    D11: float = 0.0
+    D22: float = 0.0
+    D12: float = 0.0
+
+    def c12(self, gamma) -> np.ndarray:
+        """C12(|γ|) evaluated with numpy (for time-step estimates, checks and plots)."""
+        g = np.abs(np.asarray(gamma, dtype=float))
+        if self.c12_kind == C12_POLYNOMIAL:
+            return np.polynomial.polynomial.polyval(g, self.c12_coeffs)
+        return np.interp(g, self.c12_table[:, 0], self.c12_table[:, 1])
+
+    @property
+    def params(self) -> np.ndarray:
+        """Scalar parameters packed for the kernels: C11, C22, compression factor, kind."""
+        return np.array([self.C11, self.C22, self.compression_factor, float(self.c12_kind)])
+
+    @property
+    def c12_data(self) -> np.ndarray:
+        """C12 coefficients (polynomial) or the flattened table (γ₀, C₀, γ₁, C₁, …)."""
+        if self.c12_kind == C12_POLYNOMIAL:
+            return np.ascontiguousarray(self.c12_coeffs, dtype=np.float64)
+        return np.ascontiguousarray(self.c12_table, dtype=np.float64).ravel()
+
+    @property
+    def has_bending(self) -> bool:
+        return self.D11 != 0.0 or self.D22 != 0.0 or self.D12 != 0.0
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def c12_value(gamma_abs, kind, data):
+    """C12(|γ|): Horner evaluation of the polynomial, or linear interpolation in the table."""
+    if kind == C12_POLYNOMIAL:
+        v = 0.0
+        for k in range(data.size - 1, -1, -1):
+            v = v * gamma_abs + data[k]
+        return v
+    n = data.size // 2
+    if gamma_abs <= data[0]:
+        return data[1]
+    for k in range(1, n):
+        g1 = data[2 * k]
+        if gamma_abs <= g1:
+            g0 = data[2 * k - 2]
+            w = (gamma_abs - g0) / (g1 - g0)
+            return (1.0 - w) * data[2 * k - 1] + w * data[2 * k + 1]
+    return data[2 * n - 1]
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def right_stretch(c11, c22, c12):
+    """U = √C for a 2x2 SPD C, its inverse and J = det U (closed form, DESIGN §2).
+
+    Returns (U11, U22, U12, Ui11, Ui22, Ui12, J).
+    """
+    det_c = c11 * c22 - c12 * c12
+    s = math.sqrt(det_c)
+    t = math.sqrt(c11 + c22 + 2.0 * s)
+    u11 = (c11 + s) / t
+    u22 = (c22 + s) / t
+    u12 = c12 / t
+    j = s  # det U = √det C
+    return u11, u22, u12, u22 / j, u11 / j, -u12 / j, j
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _unit(x, y):
+    n = math.sqrt(x * x + y * y)
+    return x / n, y / n
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def fibre_directions(u11, u22, u12, a1x, a1y, a2x, a2y):
+    """GN components of the current unit fibre vectors f_α = U a_α⁰ / |U a_α⁰|, and the
+    fibre stretches λ_α = |U a_α⁰|."""
+    w1x = u11 * a1x + u12 * a1y
+    w1y = u12 * a1x + u22 * a1y
+    w2x = u11 * a2x + u12 * a2y
+    w2y = u12 * a2x + u22 * a2y
+    l1 = math.sqrt(w1x * w1x + w1y * w1y)
+    l2 = math.sqrt(w2x * w2x + w2y * w2y)
+    return w1x / l1, w1y / l1, w2x / l2, w2y / l2, l1, l2
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def shear_angle_from_fibres(f1x, f1y, f2x, f2y):
+    """γ = π/2 − acos(f1·f2) = asin(f1·f2) (rad), positive when the yarns close up."""
+    c = f1x * f2x + f1y * f2y
+    if c > 1.0:
+        c = 1.0
+    elif c < -1.0:
+        c = -1.0
+    return math.asin(c)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _frame_components(t11, t22, t12, ex, ey, fx, fy):
+    """e·T·f for a symmetric 2x2 tensor T."""
+    return ex * (t11 * fx + t12 * fy) + ey * (t12 * fx + t22 * fy)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cm11, cm22, cm12, cnn12,
+                       a1x, a1y, a2x, a2y, state, k, params, c12_data):
+    """Advance the frame components of one point over one step and return S (per ref. area).
+
+    Arguments: C at the previous step (cp), at the new step (cn, cnn12 its 12 component), at
+    the midpoint (cm, from F_{n+½} = ½(Fₙ + Fₙ₊₁)); reference fibre directions a1⁰, a2⁰;
+    ``state[k:k+6]`` = ([N]_g, [N]_h) updated in place; ``params`` = (C11, C22,
+    compression factor, C12 kind); ``c12_data`` as :attr:`FabricLaw.c12_data`.
+
+    Returns (S11, S22, S12, γ at n+1).
+    """
+    C11 = params[0]
+    C22 = params[1]
+    kind = int(params[3])
+    # midpoint stretch, fibre frames and strain increment dε = U⁻¹ dE U⁻¹
+    um11, um22, um12, im11, im22, im12, jm = right_stretch(cm11, cm22, cm12)
+    de11 = 0.5 * (cn11 - cp11)
+    de22 = 0.5 * (cn22 - cp22)
+    de12 = 0.5 * (cnn12 - cp12)
+    # A = U⁻¹ dE (not symmetric), then dε = A U⁻¹
+    a11 = im11 * de11 + im12 * de12
+    a12 = im11 * de12 + im12 * de22
+    a21 = im12 * de11 + im22 * de12
+    a22 = im12 * de12 + im22 * de22
+    d11 = a11 * im11 + a12 * im12
+    d22 = a21 * im12 + a22 * im22
+    d12 = a11 * im12 + a12 * im22
+    f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(um11, um22, um12, a1x, a1y, a2x, a2y)
+    gam = shear_angle_from_fibres(f1x, f1y, f2x, f2y)
+    c12 = c12_value(abs(gam), kind, c12_data)
+    # g frame: g1 = f1, g2 = f1 turned +90°;  h frame: h2 = f2, h1 = f2 turned -90°
+    g2x, g2y = -f1y, f1x
+    h1x, h1y = f2y, -f2x
+    c11_eff = C11 if l1 >= 1.0 else C11 * params[2]
+    c22_eff = C22 if l2 >= 1.0 else C22 * params[2]
+    state[k + 0] += c11_eff * _frame_components(d11, d22, d12, f1x, f1y, f1x, f1y)
+    state[k + 2] += c12 * _frame_components(d11, d22, d12, f1x, f1y, g2x, g2y)
+    state[k + 4] += c22_eff * _frame_components(d11, d22, d12, f2x, f2y, f2x, f2y)
+    state[k + 5] += c12 * _frame_components(d11, d22, d12, h1x, h1y, f2x, f2y)
+    # resultant at n+1 with the frames at n+1
+    un11, un22, un12, in11, in22, in12, jn = right_stretch(cn11, cn22, cnn12)
+    f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(un11, un22, un12, a1x, a1y, a2x, a2y)
+    g2x, g2y = -f1y, f1x
+    h1x, h1y = f2y, -f2x
+    ng11, ng22, ng12 = state[k + 0], state[k + 1], state[k + 2]
+    nh11, nh22, nh12 = state[k + 3], state[k + 4], state[k + 5]
+    n11 = (ng11 * f1x * f1x + ng22 * g2x * g2x + 2.0 * ng12 * f1x * g2x
+           + nh11 * h1x * h1x + nh22 * f2x * f2x + 2.0 * nh12 * h1x * f2x)
+    n22 = (ng11 * f1y * f1y + ng22 * g2y * g2y + 2.0 * ng12 * f1y * g2y
+           + nh11 * h1y * h1y + nh22 * f2y * f2y + 2.0 * nh12 * h1y * f2y)
+    n12 = (ng11 * f1x * f1y + ng22 * g2x * g2y + ng12 * (f1x * g2y + g2x * f1y)
+           + nh11 * h1x * h1y + nh22 * f2x * f2y + nh12 * (h1x * f2y + f2x * h1y))
+    # S = J U⁻¹ N U⁻¹
+    b11 = in11 * n11 + in12 * n12
+    b12 = in11 * n12 + in12 * n22
+    b21 = in12 * n11 + in22 * n12
+    b22 = in12 * n12 + in22 * n22
+    s11 = jn * (b11 * in11 + b12 * in12)
+    s22 = jn * (b21 * in12 + b22 * in22)
+    s12 = jn * (b11 * in12 + b12 * in22)
+    return s11, s22, s12, shear_angle_from_fibres(f1x, f1y, f2x, f2y)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def update_points(F_prev, F_new, a1, a2, state, params, c12_data, S_out, gamma_out):
+    """The law over flat arrays of points (the kernel in isolation, used by unit tests).
+
+    F_prev, F_new: (n, 3, 2) deformation gradients at tₙ and tₙ₊₁; a1, a2: (n, 2) reference
+    fibre directions; state: (n, 6) frame components, updated in place; S_out: (n, 3) second
+    Piola–Kirchhoff resultant (S11, S22, S12) per reference length; gamma_out: (n,) shear
+    angle at tₙ₊₁ (rad).
+    """
+    n = F_prev.shape[0]
+    flat = state.reshape(-1)
+    for p in range(n):
+        cp11 = cp22 = cp12 = cn11 = cn22 = cn12 = cm11 = cm22 = cm12 = 0.0
+        for i in range(3):
+            p1, p2 = F_prev[p, i, 0], F_prev[p, i, 1]
+            q1, q2 = F_new[p, i, 0], F_new[p, i, 1]
+            m1, m2 = 0.5 * (p1 + q1), 0.5 * (p2 + q2)
+            cp11 += p1 * p1
+            cp22 += p2 * p2
+            cp12 += p1 * p2
+            cn11 += q1 * q1
+            cn22 += q2 * q2
+            cn12 += q1 * q2
+            cm11 += m1 * m1
+            cm22 += m2 * m2
+            cm12 += m1 * m2
+        s11, s22, s12, g = fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cm11, cm22, cm12, cn12,
+                                              a1[p, 0], a1[p, 1], a2[p, 0], a2[p, 1],
+                                              flat, STATE_SIZE * p, params, c12_data)
+        S_out[p, 0] = s11
+        S_out[p, 1] = s22
+        S_out[p, 2] = s12
+        gamma_out[p] = g
+
+
+def fibre_frame_resultants(F, a1, a2, state):
+    """GN resultant N (n, 2, 2), fibre stretches (n, 2) and current 3D fibre vectors (n, 2, 3)
+    at the points from F (n, 3, 2) and the frame components (numpy; used at output frames).
+
+    N = T1 [N]_g T1ᵀ + T2 [N]_h T2ᵀ as in the kernel; the 3D fibre vectors are F a_α⁰ / |F a_α⁰|.
+    """
+    F = np.asarray(F)
+    C = np.einsum("pia,pib->pab", F, F)
+    det_c = C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2
+    s = np.sqrt(det_c)
+    t = np.sqrt(C[:, 0, 0] + C[:, 1, 1] + 2 * s)
+    U = (C + s[:, None, None] * np.eye(2)) / t[:, None, None]
+    w1 = np.einsum("pab,pb->pa", U, a1)
+    w2 = np.einsum("pab,pb->pa", U, a2)
+    l1 = np.linalg.norm(w1, axis=1)
+    l2 = np.linalg.norm(w2, axis=1)
+    f1 = w1 / l1[:, None]
+    f2 = w2 / l2[:, None]
+    g2 = np.stack([-f1[:, 1], f1[:, 0]], axis=1)
+    h1 = np.stack([f2[:, 1], -f2[:, 0]], axis=1)
+
+    def outer(a, b):
+        return np.einsum("pa,pb->pab", a, b)
+
+    N = (state[:, 0, None, None] * outer(f1, f1) + state[:, 1, None, None] * outer(g2, g2)
+         + state[:, 2, None, None] * (outer(f1, g2) + outer(g2, f1))
+         + state[:, 3, None, None] * outer(h1, h1) + state[:, 4, None, None] * outer(f2, f2)
+         + state[:, 5, None, None] * (outer(h1, f2) + outer(f2, h1)))
+    x1 = np.einsum("pia,pa->pi", F, a1)
+    x2 = np.einsum("pia,pa->pi", F, a2)
+    fib = np.stack([x1 / np.linalg.norm(x1, axis=1)[:, None],
+                    x2 / np.linalg.norm(x2, axis=1)[:, None]], axis=1)
+    return N, np.stack([l1, l2], axis=1), fib
+
+
+def shear_angle(F, a1, a2) -> np.ndarray:
+    """Shear angle γ (rad) from the current fibre vectors F a_α⁰ (numpy, any number of points)."""
+    x1 = np.einsum("pia,pa->pi", F, a1)
+    x2 = np.einsum("pia,pa->pi", F, a2)
+    c = np.einsum("pi,pi->p", x1, x2) / (np.linalg.norm(x1, axis=1) * np.linalg.norm(x2, axis=1))
+    return np.arcsin(np.clip(c, -1.0, 1.0))

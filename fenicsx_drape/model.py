@@ -1,0 +1,145 @@
+"""From a validated :class:`~fenicsx_drape.scene.Scene` to the objects of the step loop.
+
+Meshes every ply on rank 0 (fibre-aligned lattice by default, DESIGN §5), distributes it,
+selects the clamps' node sets and locates the probes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from mpi4py import MPI
+
+from . import compat
+from .material import C12_POLYNOMIAL, C12_TABLE, FabricLaw, shear_angle
+from .plies import aligned_lattice, fibre_alignment, mesh_quality, unstructured_mesh
+from .scene import MaterialSpec, Scene, SceneError
+from .shell import build_ply
+from .solver import Clamp
+
+
+def fabric_law(m: MaterialSpec) -> FabricLaw:
+    """The kernel's parameters for a scene material."""
+    if m.C12_table is not None:
+        return FabricLaw(C11=m.C11, C22=m.C22, c12_kind=C12_TABLE, c12_table=np.array(m.C12_table),
+                         compression_factor=m.compression_factor, D11=m.D11, D22=m.D22, D12=m.D12)
+    return FabricLaw(C11=m.C11, C22=m.C22, c12_kind=C12_POLYNOMIAL,
+                     c12_coeffs=np.array(m.C12_polynomial), compression_factor=m.compression_factor,
+                     D11=m.D11, D22=m.D22, D12=m.D12)
+
+
+def ply_mesh(spec, log=print):
+    """Reference mesh (points, cells) of one ply, on the calling rank."""
+    if spec.mesh.kind == "aligned":
+        points, cells = aligned_lattice(spec.size, spec.origin, spec.warp_angle, spec.mesh.size)
+    else:
+        points, cells = unstructured_mesh(spec.size, spec.origin, spec.mesh.size)
+        frac = fibre_alignment(points, cells, spec.warp_angle)
+        log(f"warning: ply '{spec.name}' uses an unstructured mesh ({100 * frac:.0f} % of the "
+            f"triangles fibre-aligned): expect membrane shear locking (DESIGN §5)")
+    check_mesh(spec.name, points, cells)
+    return points, cells
+
+
+def check_mesh(name, points, cells) -> None:
+    """Refuse an empty mesh or one with inverted (clockwise) or degenerate triangles."""
+    if len(cells) == 0:
+        raise SceneError(f"ply '{name}': the mesh is empty")
+    q = mesh_quality(points, cells)
+    if q["num_inverted"] or not q["min_area"] > 0.0:
+        raise SceneError(f"ply '{name}': mesh has {q['num_inverted']} inverted or degenerate "
+                         f"triangle(s) (min area {q['min_area']:.3g} mm²)")
+
+
+def build_plies(scene: Scene, comm, log=print):
+    plies = []
+    for spec in scene.plies:
+        mat = scene.materials[spec.material]
+        if comm.rank == 0:
+            points, cells = ply_mesh(spec, log)
+        else:
+            points, cells = np.zeros((0, 2)), np.zeros((0, 3), dtype=np.int64)
+        plies.append(build_ply(spec.name, comm, points, cells, spec.mesh.degree, fabric_law(mat),
+                               mat.areal_density, spec.warp_angle, spec.z,
+                               scene.solver.mass_scaling))
+    return plies
+
+
+def build_clamps(scene: Scene, plies, comm) -> list:
+    index = {p.name: k for k, p in enumerate(plies)}
+    clamps = []
+    for c in scene.clamps:
+        k = index[c.ply]
+        ply = plies[k]
+        X = ply.X.reshape(-1, 3)
+        mask = np.zeros(X.shape[0], dtype=bool)
+        if c.box is not None:
+            b, tol = c.box, 1e-9
+            mask |= ((X[:, 0] >= b["xmin"] - tol) & (X[:, 0] <= b["xmax"] + tol)
+                     & (X[:, 1] >= b["ymin"] - tol) & (X[:, 1] <= b["ymax"] + tol))
+        if c.boundary:
+            mask[compat.boundary_nodes(ply.V)] = True
+        nodes = np.flatnonzero(mask)
+        owned = nodes < ply.n_owned
+        if comm.allreduce(int(owned.sum()), op=MPI.SUM) == 0:
+            raise SceneError(f"{scene.path}: [clamp '{c.name}'] selects no node of ply '{c.ply}' "
+                             f"(box {c.box}, boundary = {c.boundary})")
+        z = scene.plies[k].z
+        A = np.eye(3)
+        if c.affine_matrix is not None:
+            A[:2, :2] = c.affine_matrix
+        clamps.append(Clamp(name=c.name, ply=k, nodes=nodes, owned=owned, X=X[nodes].copy(),
+                            center=np.array([c.center[0], c.center[1], z]), A=A,
+                            displacement=np.array(c.displacement),
+                            rotation_axis=np.array(c.rotation_axis),
+                            rotation_angle=np.deg2rad(c.rotation_angle), ramp=c.ramp,
+                            ramp_time=c.ramp_time or scene.solver.end_time))
+    return clamps
+
+
+class Probe:
+    """Position, displacement and shear angle at a reference point of a ply.
+
+    The owning rank evaluates x(P) = Σ φ_i(ξ) x_i and F(P) = Σ x_i ⊗ ∇φ_i(ξ) in the cell that
+    contains P (ξ its reference coordinates), γ from :func:`material.shear_angle`; the values
+    are then shared with all ranks.
+    """
+
+    def __init__(self, name, ply_index, ply, point, z, comm):
+        self.name, self.k, self.comm = name, ply_index, comm
+        self.X = np.array([point[0], point[1], z])
+        nodes = compat.geometry_cell_nodes(ply.msh)[:ply.cell_dofs.shape[0]]
+        xy = ply.msh.geometry.x[:, :2][nodes]
+        J = np.stack([xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]], axis=-1)
+        xi = np.linalg.solve(J, (np.asarray(point) - xy[:, 0])[..., None])[..., 0] if len(xy) else np.zeros((0, 2))
+        inside = np.flatnonzero((xi[:, 0] >= -1e-10) & (xi[:, 1] >= -1e-10)
+                                & (xi.sum(axis=1) <= 1 + 1e-10))
+        found = comm.rank if inside.size else comm.size
+        self.owner = comm.allreduce(found, op=MPI.MIN)
+        if self.owner == comm.size:
+            raise SceneError(f"probe '{name}': point {list(point)} is not inside ply '{ply.name}'")
+        if comm.rank == self.owner:
+            c = inside[0]
+            tab = compat.lagrange_tabulate(ply.degree, xi[c][None, :], 1)[:, 0, :]   # (3, n_dofs)
+            self.phi = tab[0]
+            self.dNdX = np.stack([tab[1], tab[2]], axis=-1) @ np.linalg.inv(J[c])
+            self.dofs = ply.cell_dofs[c]
+            self.a1, self.a2 = ply.a1, ply.a2
+
+    def __call__(self, solver) -> dict:
+        vals = np.zeros(4)
+        if self.comm.rank == self.owner:
+            x = solver.plies[self.k].ply.x.reshape(-1, 3)[self.dofs]
+            pos = self.phi @ x
+            F = x.T @ self.dNdX
+            vals[:3] = pos
+            vals[3] = np.degrees(shear_angle(F[None], self.a1[None], self.a2[None])[0])
+        vals = self.comm.bcast(vals, root=self.owner)
+        return {"position": vals[:3].tolist(), "displacement": (vals[:3] - self.X).tolist(),
+                "shear_angle_deg": float(vals[3])}
+
+
+def build_probes(scene: Scene, plies, comm) -> dict:
+    index = {p.name: k for k, p in enumerate(plies)}
+    z = {p.name: p.z for p in scene.plies}
+    return {p.name: Probe(p.name, index[p.ply], plies[index[p.ply]], p.point, z[p.ply], comm)
+            for p in scene.probes}

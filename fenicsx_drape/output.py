@@ -1,0 +1,161 @@
+"""Results: XDMF time series per ply (ParaView), results.json, and the staging directory.
+
+Files of a run are written into ``DIR/.partial-<pid>/`` and moved into ``DIR`` only when the
+run has finished, so a failed or interrupted run leaves no half-written result; results.json is
+written last, atomically (temporary file + rename), by rank 0.
+
+XDMF fields (per frame, on the flat reference mesh; in ParaView apply *Warp By Vector* with
+``displacement`` to see the deformed ply):
+
+- ``displacement``, ``position``: P1 vectors (vertex values of P2 positions);
+- ``shear_angle``: DG0, degrees, from the current fibre vectors;
+- ``warp_direction``, ``weft_direction``: DG0 unit 3-vectors F a_α⁰/|F a_α⁰|;
+- ``N``: DG0 (warp tension [N]_g11, weft tension [N]_h22, shear [N]_g12 + [N]_h12), N/mm;
+- ``fibre_strain``: DG0 (λ1 − 1, λ2 − 1, 0).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+from dolfinx import fem, io
+
+from . import compat
+from .kernels import deformation_gradients
+from .material import fibre_frame_resultants
+
+
+def staging_directory(final_dir: Path, comm) -> Path:
+    """Create DIR and DIR/.partial-<id> (same name on every rank)."""
+    tag = comm.bcast(os.getpid() if comm.rank == 0 else None, root=0)
+    stage = Path(final_dir) / f".partial-{tag}"
+    if comm.rank == 0:
+        try:
+            stage.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            err = f"output directory {final_dir} is not writable: {exc}"
+        else:
+            err = None
+    else:
+        err = None
+    err = comm.bcast(err, root=0)
+    if err:
+        raise OSError(err)
+    return stage
+
+
+def commit_staging(stage: Path, final_dir: Path, comm) -> None:
+    """Move every staged file into the output directory, then remove the staging directory."""
+    comm.barrier()
+    if comm.rank == 0:
+        for f in stage.iterdir():
+            os.replace(f, Path(final_dir) / f.name)
+        stage.rmdir()
+    comm.barrier()
+
+
+def discard_staging(stage: Path, comm) -> None:
+    comm.barrier()
+    if comm.rank == 0:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    """Write JSON to ``path`` via a temporary file and ``os.replace`` (never half-written)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w") as fh:
+        json.dump(data, fh, indent=1, default=_json_default)
+        fh.write("\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+class FrameWriter:
+    """XDMF series of one run: one file per ply, written only at frames (collective)."""
+
+    def __init__(self, comm, solver, directory: Path, fields):
+        self.comm = comm
+        self.fields = set(fields)
+        self.files = []
+        for st in solver.plies:
+            p = st.ply
+            f = io.XDMFFile(comm, str(Path(directory) / f"{p.name}.xdmf"), "w")
+            f.write_mesh(p.msh)
+            V1 = compat.position_space(p.msh, 1)
+            D0 = compat.dg0_space(p.msh, 1)
+            D3 = compat.dg0_space(p.msh, 3)
+            fn = {
+                "displacement": fem.Function(V1, name="displacement"),
+                "position": fem.Function(V1, name="position"),
+                "shear_angle": fem.Function(D0, name="shear_angle"),
+                "warp_direction": fem.Function(D3, name="warp_direction"),
+                "weft_direction": fem.Function(D3, name="weft_direction"),
+                "N": fem.Function(D3, name="N"),
+                "fibre_strain": fem.Function(D3, name="fibre_strain"),
+            }
+            ref = fem.Function(p.V)
+            ref.x.array[:] = p.X
+            ref1 = fem.Function(V1)
+            compat.interpolate(ref1, ref)
+            nc = p.cell_dofs.shape[0]
+            self.files.append({"file": f, "fn": fn, "ref1": ref1.x.array.copy(),
+                               "dg0": compat.cell_dofs(D0)[:nc, 0],
+                               "F": np.zeros((p.n_points, 3, 2))})
+
+    def __call__(self, solver, t: float) -> None:
+        for st, out in zip(solver.plies, self.files):
+            p, fn = st.ply, out["fn"]
+            nc, nq = p.wdet.shape
+            pos = fn["position"]
+            compat.interpolate(pos, p.x_fn)
+            fn["displacement"].x.array[:] = pos.x.array - out["ref1"]
+            cells = out["dg0"]
+            fn["shear_angle"].x.array[cells] = np.degrees(st.gamma.reshape(nc, nq).mean(axis=1))
+            deformation_gradients(p.x, p.cell_dofs, p.dNdX, out["F"])
+            npts = nc * nq
+            N, stretch, fib = fibre_frame_resultants(out["F"], np.tile(p.a1, (npts, 1)),
+                                                     np.tile(p.a2, (npts, 1)), st.state)
+            for name, k in (("warp_direction", 0), ("weft_direction", 1)):
+                d = fib[:, k, :].reshape(nc, nq, 3).mean(axis=1)
+                d /= np.linalg.norm(d, axis=1)[:, None]
+                fn[name].x.array.reshape(-1, 3)[cells] = d
+            s = st.state.reshape(nc, nq, -1).mean(axis=1)
+            fn["N"].x.array.reshape(-1, 3)[cells] = np.stack([s[:, 0], s[:, 4], s[:, 2] + s[:, 5]], axis=1)
+            strain = np.zeros((nc, 3))
+            strain[:, :2] = (stretch - 1.0).reshape(nc, nq, 2).mean(axis=1)
+            fn["fibre_strain"].x.array.reshape(-1, 3)[cells] = strain
+            for name in ("shear_angle", "warp_direction", "weft_direction", "N", "fibre_strain"):
+                compat.scatter_forward(fn[name])
+            for name in self._names():
+                compat.write_xdmf_function(out["file"], fn[name], t)
+
+    def _names(self):
+        names = []
+        for f in ("displacement", "position", "shear_angle"):
+            if f in self.fields:
+                names.append(f)
+        if "fibre_directions" in self.fields:
+            names += ["warp_direction", "weft_direction"]
+        for f in ("N", "fibre_strain"):
+            if f in self.fields:
+                names.append(f)
+        return names
+
+    def close(self) -> None:
+        for out in self.files:
+            out["file"].close()
+        self.files = []

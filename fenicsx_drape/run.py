@@ -1,0 +1,77 @@
+"""One scene, one run: build the model, step it, write the results (the Python API).
+
+    from fenicsx_drape.run import run_scene
+    results = run_scene("demos/bias_extension.toml", overrides=["solver.end_time=0.05"])
+
+Returns the results.json dictionary (DESIGN §10) on every rank.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from mpi4py import MPI
+
+from . import compat
+from .model import build_clamps, build_plies, build_probes
+from .output import FrameWriter, commit_staging, discard_staging, staging_directory, write_json_atomic
+from .scene import Scene, load_scene
+from .solver import ExplicitSolver
+
+
+def prepare(scene: Scene, comm=MPI.COMM_WORLD, log=print, n_frames=0) -> ExplicitSolver:
+    """Mesh, distribute and set up the solver for a scene (no output, no stepping)."""
+    plies = build_plies(scene, comm, log)
+    clamps = build_clamps(scene, plies, comm)
+    probes = build_probes(scene, plies, comm)
+    return ExplicitSolver(comm, plies, clamps, scene.gravity, scene.solver, probes=probes,
+                          n_frames=n_frames, log=log)
+
+
+def run_scene(scene, overrides=(), output=None, comm=MPI.COMM_WORLD, log=None) -> dict:
+    """Run a scene (a path or a :class:`Scene`) and write its results; returns results.json."""
+    if log is None:
+        log = print if comm.rank == 0 else (lambda *a, **k: None)
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene, overrides)
+    t_start = time.perf_counter()
+    out_dir = Path(output or scene.output.directory)
+    solver = prepare(scene, comm, log, n_frames=scene.output.frames)
+    stage = staging_directory(out_dir, comm)
+    if comm.rank == 0:
+        stale = out_dir / "results.json"
+        if stale.exists():
+            stale.unlink()     # a failed run must not leave an older result looking current
+    writer = None
+    try:
+        writer = FrameWriter(comm, solver, stage, scene.output.fields) if scene.output.frames else None
+        result = solver.run(writer)
+        if writer is not None:
+            writer.close()
+            writer = None
+    except BaseException:
+        if writer is not None:
+            writer.close()
+        discard_staging(stage, comm)
+        raise
+    commit_staging(stage, out_dir, comm)
+    data = {
+        "scene": scene.name, "scene_file": scene.path, "dolfinx": compat.DOLFINX_VERSION,
+        "ranks": comm.size, "steps": result.steps, "time_step": result.time_step,
+        "time_step_info": result.time_step_info, "end_time": scene.solver.end_time,
+        "wall_time_s": time.perf_counter() - t_start, "solver_wall_time_s": result.wall_time,
+        "probes": result.probes, "reactions": result.reactions, "energies": result.energies,
+        "history": result.history, "performance": result.performance,
+        "plies": {st.ply.name: {"degree": st.ply.degree,
+                                "cells": comm.allreduce(st.ply.cell_dofs.shape[0]),
+                                "nodes": comm.allreduce(st.ply.n_owned)} for st in solver.plies},
+        "outputs": [f"{st.ply.name}.xdmf" for st in solver.plies] if scene.output.frames else [],
+    }
+    if comm.rank == 0:
+        write_json_atomic(out_dir / "results.json", data)
+        e = result.energies
+        log(f"done: {result.steps} steps in {result.wall_time:.1f} s "
+            f"({result.performance['ns_per_element_step']:.0f} ns per element-step); "
+            f"energy balance error {100 * e['balance_error']:.3f} %; results in {out_dir}")
+    return data

@@ -1,0 +1,478 @@
+"""Scene files (TOML, shared/DESIGN.md §10) → validated dataclasses.
+
+One scene file describes one run, in mm, N, s, t. Unknown keys are errors; every error names
+the file, the table and the key. The scene is parsed once here and passed on as data.
+
+``--set a.b=value`` overrides any key by its dotted path before validation. Arrays of tables are
+addressed by index or by their ``name``: ``ply.0.warp_angle=45`` or ``ply.ply0.warp_angle=45``;
+the value is read as a TOML value (``1e-3``, ``[1, 2]``, ``"smooth"``), or as a string.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+class SceneError(ValueError):
+    """A scene that cannot be run: the message names the file and the offending key."""
+
+
+# --- dataclasses -------------------------------------------------------------------------------
+
+@dataclass
+class MaterialSpec:
+    name: str
+    areal_density: float           # t/mm²
+    thickness: float               # mm
+    C11: float                     # N/mm
+    C22: float
+    C12_polynomial: list | None    # N/mm, coefficients in |γ| (rad), lowest power first
+    C12_table: list | None         # [[γ (rad), C12 (N/mm)], ...]
+    D11: float = 0.0               # N·mm
+    D22: float = 0.0
+    D12: float = 0.0
+    compression_factor: float = 1.0
+
+
+@dataclass
+class MeshSpec:
+    kind: str = "aligned"          # "aligned" (fibre-aligned lattice) or "unstructured" (gmsh)
+    size: float = 2.5              # mm
+    degree: int = 1
+
+
+@dataclass
+class PlySpec:
+    name: str
+    material: str
+    size: tuple[float, float]
+    origin: tuple[float, float] = (0.0, 0.0)
+    z: float = 0.0
+    warp_angle: float = 0.0        # degrees from the x axis; weft at +90°
+    mesh: MeshSpec = field(default_factory=MeshSpec)
+
+
+@dataclass
+class ClampSpec:
+    """Prescribed motion of a node set: x(t) = c + Q(s·θ) (I + s(A − I)) (X − c) + s·u.
+
+    ``s(t)`` is the ramp (smooth step, linear, or 1), A the in-plane affine map (identity by
+    default), u the translation reached at the end of the ramp and Q(s·θ) an optional rigid
+    rotation about ``rotation_axis`` through the centre c (ramped with the same s).
+    """
+
+    name: str
+    ply: str
+    box: dict | None = None        # {xmin, xmax, ymin, ymax} in reference coordinates
+    boundary: bool = False         # all boundary nodes of the ply
+    displacement: tuple = (0.0, 0.0, 0.0)
+    affine_matrix: np.ndarray | None = None
+    center: tuple = (0.0, 0.0)
+    rotation_axis: tuple = (0.0, 0.0, 1.0)
+    rotation_angle: float = 0.0    # degrees
+    ramp: str = "smooth"
+    ramp_time: float | None = None
+
+
+@dataclass
+class ProbeSpec:
+    name: str
+    ply: str
+    point: tuple[float, float]
+
+
+@dataclass
+class SolverSpec:
+    end_time: float
+    time_step_safety: float = 0.9
+    time_step: float = 0.0         # 0: automatic
+    mass_scaling: float = 1.0
+    damping: float = 0.0           # 1/s, mass-proportional
+    assembly: str = "fast"         # "fast" (numba cell loops) or "ufl" (dolfinx assembly)
+    history_points: int = 200      # samples of reactions/probes/energies over the run
+    progress_interval: float = 5.0  # seconds of wall time between progress lines (0: off)
+
+
+@dataclass
+class OutputSpec:
+    directory: str = "results"
+    frames: int = 20
+    fields: tuple = ("displacement", "shear_angle", "fibre_directions", "N")
+
+
+@dataclass
+class Scene:
+    name: str
+    path: str
+    materials: dict
+    plies: list
+    clamps: list
+    probes: list
+    gravity: tuple | None
+    solver: SolverSpec
+    output: OutputSpec
+    raw: dict
+
+
+OUTPUT_FIELDS = ("displacement", "position", "shear_angle", "fibre_directions", "N",
+                 "fibre_strain")
+RAMPS = ("smooth", "linear", "none")
+
+
+# --- reading -----------------------------------------------------------------------------------
+
+def load_scene(path, overrides=()) -> Scene:
+    """Read, override (``key=value`` strings) and validate a scene file."""
+    path = Path(path)
+    if not path.is_file():
+        raise SceneError(f"scene file not found: {path}")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{path}: malformed TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"{path}: not a text file: {exc}") from None
+    for item in overrides:
+        apply_override(data, item, path)
+    return validate(data, str(path))
+
+
+def apply_override(data: dict, item: str, path="scene") -> None:
+    """Apply one ``a.b.c=value`` override to the raw TOML data, in place."""
+    if "=" not in item:
+        raise SceneError(f"--set {item!r}: expected key=value")
+    key, text = item.split("=", 1)
+    parts = [p for p in key.strip().split(".") if p]
+    if not parts:
+        raise SceneError(f"--set {item!r}: empty key")
+    try:
+        value = tomllib.loads(f"v = {text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()
+    node = data
+    for depth, p in enumerate(parts[:-1]):
+        if isinstance(node, list):
+            node = _list_item(node, p, ".".join(parts[:depth + 1]), item)
+        else:
+            node = node.setdefault(p, {})
+    last = parts[-1]
+    if isinstance(node, list):
+        raise SceneError(f"--set {item!r}: {key} names a whole table of an array; give a key")
+    if not isinstance(node, dict):
+        raise SceneError(f"--set {item!r}: {'.'.join(parts[:-1])} is not a table")
+    node[last] = value
+
+
+def _list_item(items: list, p: str, where: str, item: str):
+    if p.isdigit() and int(p) < len(items):
+        return items[int(p)]
+    for entry in items:
+        if isinstance(entry, dict) and entry.get("name") == p:
+            return entry
+    raise SceneError(f"--set {item!r}: no entry {p!r} in {where.rsplit('.', 1)[0]}")
+
+
+# --- validation helpers ------------------------------------------------------------------------
+
+class _Table:
+    """Reads keys of one TOML table with type checks; reports unknown keys."""
+
+    def __init__(self, data, where: str, file: str):
+        if not isinstance(data, dict):
+            raise SceneError(f"{file}: [{where}] must be a table, got {type(data).__name__}")
+        self.data, self.where, self.file, self.used = data, where, file, set()
+
+    def err(self, key, msg):
+        return SceneError(f"{self.file}: [{self.where}] {key}: {msg}")
+
+    def get(self, key, kind, default=..., positive=False, nonneg=False):
+        self.used.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise self.err(key, "missing (required)")
+            return default
+        v = self.data[key]
+        if kind is float:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise self.err(key, f"expected a number, got {v!r}")
+            v = float(v)
+            if not math.isfinite(v):
+                raise self.err(key, f"must be finite, got {v}")
+            if positive and v <= 0.0:
+                raise self.err(key, f"must be > 0, got {v}")
+            if nonneg and v < 0.0:
+                raise self.err(key, f"must be >= 0, got {v}")
+        elif kind is int:
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise self.err(key, f"expected an integer, got {v!r}")
+            if positive and v <= 0:
+                raise self.err(key, f"must be > 0, got {v}")
+        elif kind is str:
+            if not isinstance(v, str):
+                raise self.err(key, f"expected a string, got {v!r}")
+        elif kind is bool:
+            if not isinstance(v, bool):
+                raise self.err(key, f"expected true or false, got {v!r}")
+        elif kind is dict:
+            if not isinstance(v, dict):
+                raise self.err(key, f"expected a table, got {v!r}")
+        return v
+
+    def vector(self, key, n, default=...):
+        v = self.get(key, list, default) if key in self.data or default is ... else default
+        self.used.add(key)
+        if v is default and key not in self.data:
+            return default
+        if not isinstance(v, list) or len(v) != n or any(
+                isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c)
+                for c in v):
+            raise self.err(key, f"expected {n} numbers, got {v!r}")
+        return tuple(float(c) for c in v)
+
+    def finish(self):
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise SceneError(f"{self.file}: [{self.where}] unknown key(s): {', '.join(unknown)}")
+
+
+def _choice(table: _Table, key, choices, default):
+    v = table.get(key, str, default)
+    if v not in choices:
+        raise table.err(key, f"must be one of {', '.join(choices)}, got {v!r}")
+    return v
+
+
+# --- validation --------------------------------------------------------------------------------
+
+def validate(data: dict, file: str = "scene") -> Scene:
+    """Check every key of the raw TOML data and build the :class:`Scene`."""
+    top = _Table(data, "top level", file)
+    for key in ("scene", "material", "ply", "clamp", "gravity", "solver", "output", "probe"):
+        top.used.add(key)
+    top.finish()
+
+    sc = _Table(data.get("scene", {}), "scene", file)
+    name = sc.get("name", str, Path(file).stem)
+    sc.get("description", str, "")
+    sc.finish()
+
+    materials = _materials(data.get("material"), file)
+    plies = _plies(data.get("ply"), materials, file)
+    ply_names = {p.name for p in plies}
+    clamps = _clamps(data.get("clamp", []), ply_names, file)
+    probes = _probes(data.get("probe", []), plies, file)
+
+    gravity = None
+    if "gravity" in data:
+        g = _Table(data["gravity"], "gravity", file)
+        gravity = g.vector("acceleration", 3)
+        g.finish()
+
+    solver = _solver(data.get("solver"), file)
+    out = _Table(data.get("output", {}), "output", file)
+    fields = out.get("fields", list, list(OutputSpec.fields))
+    bad = [f for f in fields if f not in OUTPUT_FIELDS]
+    if bad:
+        raise out.err("fields", f"unknown field(s) {bad}; known: {', '.join(OUTPUT_FIELDS)}")
+    output = OutputSpec(directory=out.get("directory", str, f"results/{name}"),
+                        frames=out.get("frames", int, 20),
+                        fields=tuple(fields))
+    if output.frames < 0:
+        raise out.err("frames", f"must be >= 0, got {output.frames}")
+    out.finish()
+    return Scene(name=name, path=file, materials=materials, plies=plies, clamps=clamps,
+                 probes=probes, gravity=gravity, solver=solver, output=output,
+                 raw=copy.deepcopy(data))
+
+
+def _materials(raw, file) -> dict:
+    if not raw:
+        raise SceneError(f"{file}: no [material.NAME] table: every ply needs a material")
+    if not isinstance(raw, dict):
+        raise SceneError(f"{file}: [material] must be tables [material.NAME]")
+    out = {}
+    for mname, mraw in raw.items():
+        t = _Table(mraw, f"material.{mname}", file)
+        rho = t.get("areal_density", float, positive=True)
+        thick = t.get("thickness", float, positive=True)
+        C11 = t.get("C11", float, positive=True)
+        C22 = t.get("C22", float, positive=True)
+        t.used.add("C12")
+        if "C12" not in t.data:
+            raise t.err("C12", "missing (required): a polynomial list or {table = [[γ, C12], …]}")
+        c12 = t.data["C12"]
+        poly = table = None
+        if isinstance(c12, (int, float)) and not isinstance(c12, bool):
+            poly = [float(c12)]
+        elif isinstance(c12, list):
+            if not c12 or any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in c12):
+                raise t.err("C12", f"polynomial coefficients must be numbers, got {c12!r}")
+            poly = [float(c) for c in c12]
+        elif isinstance(c12, dict):
+            ct = _Table(c12, f"material.{mname}.C12", file)
+            rows = ct.get("table", list)
+            ct.finish()
+            try:
+                table = [[float(g), float(v)] for g, v in rows]
+            except (TypeError, ValueError):
+                raise t.err("C12", f"table must be rows [γ (rad), C12 (N/mm)], got {rows!r}") from None
+            if len(table) < 2 or any(b[0] <= a[0] for a, b in zip(table, table[1:])) or table[0][0] < 0:
+                raise t.err("C12", "table needs >= 2 rows with γ >= 0 strictly increasing")
+        else:
+            raise t.err("C12", f"expected a list of polynomial coefficients or a table, got {c12!r}")
+        gam = np.linspace(0.0, np.pi / 3, 601)
+        vals = (np.polynomial.polynomial.polyval(gam, poly) if poly is not None
+                else np.interp(gam, *np.array(table).T))
+        if np.min(vals) <= 0.0:
+            g_bad = np.degrees(gam[np.argmin(vals)])
+            raise t.err("C12", f"shear stiffness must stay > 0 for |γ| in [0, 60°]; it is "
+                                f"{np.min(vals):.4g} N/mm at γ = {g_bad:.1f}°")
+        D11 = t.get("D11", float, 0.0, nonneg=True)
+        D22 = t.get("D22", float, 0.0, nonneg=True)
+        D12 = t.get("D12", float, 0.0, nonneg=True)
+        cf = t.get("compression_factor", float, 1.0, positive=True)
+        if cf > 1.0:
+            raise t.err("compression_factor", f"must be in (0, 1], got {cf}")
+        t.finish()
+        out[mname] = MaterialSpec(mname, rho, thick, C11, C22, poly, table, D11, D22, D12, cf)
+    return out
+
+
+def _plies(raw, materials, file) -> list:
+    if not raw:
+        raise SceneError(f"{file}: no [[ply]]: a scene needs at least one ply")
+    if not isinstance(raw, list):
+        raise SceneError(f"{file}: ply must be an array of tables [[ply]]")
+    plies, names = [], set()
+    for i, praw in enumerate(raw):
+        t = _Table(praw, f"ply {i}", file)
+        name = t.get("name", str, f"ply{i}")
+        t.where = f"ply '{name}'"
+        if name in names:
+            raise t.err("name", f"duplicate ply name {name!r}")
+        names.add(name)
+        mat = t.get("material", str)
+        if mat not in materials:
+            raise t.err("material", f"unknown material {mat!r} (defined: {', '.join(materials)})")
+        size = t.vector("size", 2)
+        if min(size) <= 0:
+            raise t.err("size", f"must be positive, got {list(size)}")
+        origin = t.vector("origin", 2, (0.0, 0.0))
+        z = t.get("z", float, 0.0)
+        warp = t.get("warp_angle", float, 0.0)
+        m = _Table(t.get("mesh", dict, {}), f"ply '{name}'.mesh", file)
+        kind = _choice(m, "kind", ("aligned", "unstructured"), "aligned")
+        msize = m.get("size", float, 2.5, positive=True)
+        degree = m.get("degree", int, 1)
+        if degree not in (1, 2):
+            raise m.err("degree", f"must be 1 or 2, got {degree}")
+        if msize > max(size):
+            raise m.err("size", f"mesh size {msize} mm is larger than the ply {list(size)}")
+        m.finish()
+        t.finish()
+        plies.append(PlySpec(name, mat, size, origin, z, warp, MeshSpec(kind, msize, degree)))
+    return plies
+
+
+def _clamps(raw, ply_names, file) -> list:
+    if not isinstance(raw, list):
+        raise SceneError(f"{file}: clamp must be an array of tables [[clamp]]")
+    out = []
+    for i, craw in enumerate(raw):
+        t = _Table(craw, f"clamp {i}", file)
+        name = t.get("name", str, f"clamp{i}")
+        t.where = f"clamp '{name}'"
+        ply = t.get("ply", str, next(iter(ply_names)) if len(ply_names) == 1 else ...)
+        if ply not in ply_names:
+            raise t.err("ply", f"unknown ply {ply!r} (defined: {', '.join(sorted(ply_names))})")
+        box = None
+        if "box" in t.data:
+            b = _Table(t.get("box", dict), f"clamp '{name}'.box", file)
+            box = {k: b.get(k, float, default) for k, default in
+                   (("xmin", -math.inf), ("xmax", math.inf), ("ymin", -math.inf), ("ymax", math.inf))}
+            b.finish()
+            if box["xmin"] > box["xmax"] or box["ymin"] > box["ymax"]:
+                raise t.err("box", f"empty box {box}")
+        boundary = t.get("boundary", bool, False)
+        if box is None and not boundary:
+            raise t.err("box", "a clamp needs a node set: box = {xmin, xmax, ymin, ymax} or boundary = true")
+        disp = t.vector("displacement", 3, (0.0, 0.0, 0.0))
+        A, center = None, (0.0, 0.0)
+        if "affine" in t.data:
+            a = _Table(t.get("affine", dict), f"clamp '{name}'.affine", file)
+            mat = a.get("matrix", list)
+            try:
+                A = np.array(mat, dtype=float)
+            except (TypeError, ValueError):
+                A = None
+            if A is None or A.shape != (2, 2) or not np.all(np.isfinite(A)):
+                raise a.err("matrix", f"expected [[a11, a12], [a21, a22]], got {mat!r}")
+            if np.linalg.det(A) <= 0:
+                raise a.err("matrix", f"must have a positive determinant (det = {np.linalg.det(A):.4g})")
+            center = a.vector("center", 2, (0.0, 0.0))
+            a.finish()
+        axis, angle = (0.0, 0.0, 1.0), 0.0
+        if "rotation" in t.data:
+            r = _Table(t.get("rotation", dict), f"clamp '{name}'.rotation", file)
+            axis = r.vector("axis", 3)
+            if np.linalg.norm(axis) == 0:
+                raise r.err("axis", "must not be zero")
+            angle = r.get("angle", float)
+            if "center" in r.data:
+                if A is not None and tuple(r.vector("center", 2)) != tuple(center):
+                    raise r.err("center", "must equal affine.center when both are given")
+                center = r.vector("center", 2)
+            r.finish()
+        ramp = _choice(t, "ramp", RAMPS, "smooth")
+        ramp_time = t.get("ramp_time", float, None, positive=True)
+        t.finish()
+        out.append(ClampSpec(name, ply, box, boundary, disp, A, center, axis, angle, ramp, ramp_time))
+    return out
+
+
+def _probes(raw, plies, file) -> list:
+    if not isinstance(raw, list):
+        raise SceneError(f"{file}: probe must be an array of tables [[probe]]")
+    by_name = {p.name: p for p in plies}
+    out = []
+    for i, praw in enumerate(raw):
+        t = _Table(praw, f"probe {i}", file)
+        name = t.get("name", str, f"probe{i}")
+        t.where = f"probe '{name}'"
+        ply = t.get("ply", str, plies[0].name if len(plies) == 1 else ...)
+        if ply not in by_name:
+            raise t.err("ply", f"unknown ply {ply!r}")
+        point = t.vector("point", 2)
+        p = by_name[ply]
+        if not (p.origin[0] - 1e-9 <= point[0] <= p.origin[0] + p.size[0] + 1e-9
+                and p.origin[1] - 1e-9 <= point[1] <= p.origin[1] + p.size[1] + 1e-9):
+            raise t.err("point", f"{list(point)} lies outside ply {ply!r}")
+        t.finish()
+        out.append(ProbeSpec(name, ply, point))
+    return out
+
+
+def _solver(raw, file) -> SolverSpec:
+    if raw is None:
+        raise SceneError(f"{file}: no [solver] table (end_time is required)")
+    t = _Table(raw, "solver", file)
+    s = SolverSpec(
+        end_time=t.get("end_time", float, positive=True),
+        time_step_safety=t.get("time_step_safety", float, 0.9, positive=True),
+        time_step=t.get("time_step", float, 0.0, nonneg=True),
+        mass_scaling=t.get("mass_scaling", float, 1.0, positive=True),
+        damping=t.get("damping", float, 0.0, nonneg=True),
+        assembly=_choice(t, "assembly", ("fast", "ufl"), "fast"),
+        history_points=t.get("history_points", int, 200, positive=True),
+        progress_interval=t.get("progress_interval", float, 5.0, nonneg=True),
+    )
+    if s.time_step_safety > 1.0:
+        raise t.err("time_step_safety", f"must be in (0, 1], got {s.time_step_safety}")
+    t.finish()
+    return s
