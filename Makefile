@@ -1,0 +1,108 @@
+# fenicsx-drape build/test entry points (Debian 12 bookworm: dolfinx 0.5.2; Debian 13 trixie: 0.9.0).
+#
+#   make deps        install the Debian packages below with apt (only the missing ones)
+#   make venv        .venv on Debian's /usr/bin/python3 (--system-site-packages) + editable install
+#   make test        fast test suite               make test-slow   only the tests marked `slow`
+#   make demo        run $(DEMO)                   make bench       run every benchmarks/*.py
+#   make clean
+#
+# Everything Python-related goes through /usr/bin/python3 or .venv/bin/python, never through the
+# first `python3` on PATH (that may be a pyenv/conda interpreter that cannot see Debian's dolfinx).
+
+SHELL := /bin/bash
+.SHELLFLAGS := -eu -o pipefail -c
+.DEFAULT_GOAL := test
+.DELETE_ON_ERROR:
+
+SYSTEM_PYTHON := /usr/bin/python3
+VENV          := .venv
+VPY           := $(VENV)/bin/python
+STAMP         := $(VENV)/.fenicsx-drape-installed
+DEMO          ?= demos/bias_extension.toml
+PYTEST_ARGS   ?=
+
+# Debian packages (all exist in bookworm and trixie). numpy, mpi4py, petsc4py, basix, ffcx, ufl come
+# with python3-dolfinx-real. python3-wheel: setuptools < 70 (bookworm) needs it for editable installs.
+DEB_PKGS := python3-dolfinx-real python3-gmsh python3-numba python3-numpy python3-scipy python3-h5py \
+            python3-pytest python3-matplotlib python3-venv python3-pip python3-setuptools python3-wheel \
+            python3-meshio openmpi-bin
+
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+# --- Open MPI settings for the targets that run code (values from the environment win) ----------
+# root (CI, chroots): mpirun refuses to start without these two (Open MPI 4 and 5).
+# oversubscribe: more ranks than cores; Open MPI 4 reads OMPI_MCA_*, Open MPI 5 (PRRTE) PRTE_MCA_*.
+# btl: shared memory + self only; without it Open MPI 5 in a chroot prints TCP "Unable to find
+#      reachable pairing" warnings. The shared-memory BTL is `vader` in 4.x and `sm` in 5.x
+#      (evaluated when the recipe runs, i.e. after `deps` has installed Open MPI).
+RUN_TARGETS := test test-slow demo bench
+$(RUN_TARGETS): export OMPI_ALLOW_RUN_AS_ROOT ?= 1
+$(RUN_TARGETS): export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM ?= 1
+$(RUN_TARGETS): export OMPI_MCA_rmaps_base_oversubscribe ?= 1
+$(RUN_TARGETS): export PRTE_MCA_rmaps_default_mapping_policy ?= :oversubscribe
+$(RUN_TARGETS): export OMPI_MCA_btl ?= $(shell ompi_info --version 2>/dev/null | grep -q 'Open MPI v[0-4]\.' && echo self,vader || echo self,sm)
+# subprocesses that call `python3`/`python` (e.g. `mpirun -n 2 python3 …`) get the venv too
+$(RUN_TARGETS): export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
+
+.PHONY: deps venv test test-slow demo bench clean print-deps
+
+deps:
+	@command -v dpkg-query >/dev/null || { echo "deps: needs Debian 12/13 (dpkg/apt)" >&2; exit 1; }
+	@missing=""; \
+	for p in $(DEB_PKGS); do \
+	  dpkg-query -W -f='$${Status}' "$$p" 2>/dev/null | grep -q 'install ok installed' || missing="$$missing $$p"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  echo "deps: installing:$$missing"; \
+	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get update -q; \
+	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $$missing; \
+	else \
+	  echo "deps: all $(words $(DEB_PKGS)) Debian packages present"; \
+	fi
+
+# The editable install is redone when pyproject.toml changes, and always when the venv cannot find
+# this checkout's fenicsx_drape (venv missing, python broken or upgraded, checkout moved/copied).
+VENV_OK := $(shell $(VPY) -c 'import sys, importlib.util as u; s = u.find_spec("fenicsx_drape"); \
+             sys.exit(not (s and s.origin and s.origin.startswith("$(CURDIR)/")))' >/dev/null 2>&1 && echo yes)
+ifneq ($(VENV_OK),yes)
+.PHONY: $(STAMP)
+endif
+
+venv: deps $(STAMP)
+
+$(STAMP): pyproject.toml | deps
+	@if ! $(VPY) -c 'import os, sys, sysconfig; sys.exit(sys.prefix == sys.base_prefix or not os.path.isdir(sysconfig.get_path("purelib")))' >/dev/null 2>&1; then \
+	  echo "venv: creating $(VENV) from $(SYSTEM_PYTHON) ($$($(SYSTEM_PYTHON) --version), --system-site-packages)"; \
+	  rm -rf $(VENV); \
+	  $(SYSTEM_PYTHON) -m venv --system-site-packages $(VENV); \
+	fi
+	@echo "venv: pip install --no-deps --no-build-isolation --no-index -e ."
+	@PIP_DISABLE_PIP_VERSION_CHECK=1 $(VPY) -m pip install -q --no-deps --no-build-isolation --no-index -e .
+	@touch $@
+
+# pytest exit code 5 (no tests collected) fails the target like any other non-zero code.
+test: venv
+	$(VPY) -m pytest -q $(PYTEST_ARGS)
+
+test-slow: venv
+	$(VPY) -m pytest -q -m slow $(PYTEST_ARGS)
+
+demo: venv
+	@[ -f "$(DEMO)" ] || { echo "demo: scene $(DEMO) not found" >&2; exit 1; }
+	$(VENV)/bin/fenicsx-drape run $(DEMO)
+
+bench: venv
+	@shopt -s nullglob; files=(benchmarks/*.py); failed=""; \
+	[ $${#files[@]} -gt 0 ] || { echo "bench: no benchmarks/*.py" >&2; exit 1; }; \
+	for f in "$${files[@]}"; do \
+	  echo "=== bench: $$f"; \
+	  $(VPY) "$$f" || failed="$$failed $$f"; \
+	done; \
+	[ -z "$$failed" ] || { echo "bench: FAILED:$$failed" >&2; exit 1; }
+
+print-deps:                       # used by .ci/chroot.sh
+	@echo $(DEB_PKGS)
+
+clean:
+	rm -rf $(VENV) build dist *.egg-info .pytest_cache
+	find . -name __pycache__ -type d -prune -not -path './.git/*' -exec rm -rf {} +
