@@ -55,15 +55,10 @@ def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12
             p00, p01 = F_prev[p, 0, 0], F_prev[p, 0, 1]
             p10, p11 = F_prev[p, 1, 0], F_prev[p, 1, 1]
             p20, p21 = F_prev[p, 2, 0], F_prev[p, 2, 1]
-            m00, m01 = 0.5 * (p00 + f00), 0.5 * (p01 + f01)
-            m10, m11 = 0.5 * (p10 + f10), 0.5 * (p11 + f11)
-            m20, m21 = 0.5 * (p20 + f20), 0.5 * (p21 + f21)
             s11, s22, s12, g = fibre_frame_update(
                 p00 * p00 + p10 * p10 + p20 * p20, p01 * p01 + p11 * p11 + p21 * p21,
                 p00 * p01 + p10 * p11 + p20 * p21,
                 f00 * f00 + f10 * f10 + f20 * f20, f01 * f01 + f11 * f11 + f21 * f21,
-                m00 * m00 + m10 * m10 + m20 * m20, m01 * m01 + m11 * m11 + m21 * m21,
-                m00 * m01 + m10 * m11 + m20 * m21,
                 f00 * f01 + f10 * f11 + f20 * f21,
                 a1x, a1y, a2x, a2y, flat, STATE_SIZE * p, params, c12_data)
             F_prev[p, 0, 0], F_prev[p, 0, 1] = f00, f01

@@ -8,9 +8,14 @@ Kinematics at a point (DESIGN §2). With the 3x2 deformation gradient F = ∂x/�
     C = FᵀF,   U = √C = (C + √detC·I) / √(trC + 2√detC),   J = det U,
 
 and the Green–Naghdi (GN) components of the strain increment over [tₙ, tₙ₊₁] at the midpoint
-x_{n+½} = ½(xₙ + xₙ₊₁) are
+are
 
-    dε = U⁻¹_{n+½} (Eₙ₊₁ − Eₙ) U⁻¹_{n+½},   E = ½(C − I).
+    dε = U⁻¹_{n+½} (Eₙ₊₁ − Eₙ) U⁻¹_{n+½},   E = ½(C − I),   U_{n+½} = √(½(Cₙ + Cₙ₊₁)).
+
+The midpoint metric is the mean of the two metrics rather than the metric of the midpoint
+configuration x_{n+½} = ½(xₙ + xₙ₊₁) of DESIGN §2: both are second-order accurate, but only the
+former is unchanged when each configuration is rotated by a *different* rigid rotation, so the
+update is exactly objective for any rotation increment, not only for small ones.
 
 Fibre directions in GN components: f_α = U a_α⁰ / |U a_α⁰|. Two orthonormal fibre frames:
 g = (g1, g2) with g1 = f1 and g2 = f1 turned +90°, h = (h1, h2) with h2 = f2 and h1 = f2 turned
@@ -166,12 +171,12 @@ def _frame_components(t11, t22, t12, ex, ey, fx, fy):
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cm11, cm22, cm12, cnn12,
+def fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cn12,
                        a1x, a1y, a2x, a2y, state, k, params, c12_data):
     """Advance the frame components of one point over one step and return S (per ref. area).
 
-    Arguments: C at the previous step (cp), at the new step (cn, cnn12 its 12 component), at
-    the midpoint (cm, from F_{n+½} = ½(Fₙ + Fₙ₊₁)); reference fibre directions a1⁰, a2⁰;
+    Arguments: the metric C = FᵀF at the previous step (cp) and at the new step (cn);
+    reference fibre directions a1⁰, a2⁰;
     ``state[k:k+6]`` = ([N]_g, [N]_h) updated in place; ``params`` = (C11, C22,
     compression factor, C12 kind); ``c12_data`` as :attr:`FabricLaw.c12_data`.
 
@@ -181,10 +186,11 @@ def fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cm11, cm22, cm12, cnn12,
     C22 = params[1]
     kind = int(params[3])
     # midpoint stretch, fibre frames and strain increment dε = U⁻¹ dE U⁻¹
-    um11, um22, um12, im11, im22, im12, jm = right_stretch(cm11, cm22, cm12)
+    um11, um22, um12, im11, im22, im12, jm = right_stretch(0.5 * (cp11 + cn11), 0.5 * (cp22 + cn22),
+                                                           0.5 * (cp12 + cn12))
     de11 = 0.5 * (cn11 - cp11)
     de22 = 0.5 * (cn22 - cp22)
-    de12 = 0.5 * (cnn12 - cp12)
+    de12 = 0.5 * (cn12 - cp12)
     # A = U⁻¹ dE (not symmetric), then dε = A U⁻¹
     a11 = im11 * de11 + im12 * de12
     a12 = im11 * de12 + im12 * de22
@@ -206,7 +212,7 @@ def fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cm11, cm22, cm12, cnn12,
     state[k + 4] += c22_eff * _frame_components(d11, d22, d12, f2x, f2y, f2x, f2y)
     state[k + 5] += c12 * _frame_components(d11, d22, d12, h1x, h1y, f2x, f2y)
     # resultant at n+1 with the frames at n+1
-    un11, un22, un12, in11, in22, in12, jn = right_stretch(cn11, cn22, cnn12)
+    un11, un22, un12, in11, in22, in12, jn = right_stretch(cn11, cn22, cn12)
     f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(un11, un22, un12, a1x, a1y, a2x, a2y)
     g2x, g2y = -f1y, f1x
     h1x, h1y = f2y, -f2x
@@ -241,21 +247,17 @@ def update_points(F_prev, F_new, a1, a2, state, params, c12_data, S_out, gamma_o
     n = F_prev.shape[0]
     flat = state.reshape(-1)
     for p in range(n):
-        cp11 = cp22 = cp12 = cn11 = cn22 = cn12 = cm11 = cm22 = cm12 = 0.0
+        cp11 = cp22 = cp12 = cn11 = cn22 = cn12 = 0.0
         for i in range(3):
             p1, p2 = F_prev[p, i, 0], F_prev[p, i, 1]
             q1, q2 = F_new[p, i, 0], F_new[p, i, 1]
-            m1, m2 = 0.5 * (p1 + q1), 0.5 * (p2 + q2)
             cp11 += p1 * p1
             cp22 += p2 * p2
             cp12 += p1 * p2
             cn11 += q1 * q1
             cn22 += q2 * q2
             cn12 += q1 * q2
-            cm11 += m1 * m1
-            cm22 += m2 * m2
-            cm12 += m1 * m2
-        s11, s22, s12, g = fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cm11, cm22, cm12, cn12,
+        s11, s22, s12, g = fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cn12,
                                               a1[p, 0], a1[p, 1], a2[p, 0], a2[p, 1],
                                               flat, STATE_SIZE * p, params, c12_data)
         S_out[p, 0] = s11
