@@ -178,3 +178,17 @@ def boundary_nodes(V) -> np.ndarray:
 def interpolate(u_to, u_from) -> None:
     """u_to ← interpolation of u_from (same mesh, e.g. P2 positions to P1 for output)."""
     u_to.interpolate(u_from)
+
+
+# --- bending (added by the bending work) ---
+
+def dg_space(msh, degree: int, components: int):
+    """Discontinuous Lagrange space of ``degree`` with ``components`` values per node
+    (bending: the 3-component facet moment field usable in dS integrals); scalar if 1."""
+    if NEW_API:
+        if components == 1:
+            return fem.functionspace(msh, ("DG", degree))
+        return fem.functionspace(msh, ("DG", degree, (components,)))
+    if components == 1:
+        return fem.FunctionSpace(msh, ("DG", degree))
+    return fem.VectorFunctionSpace(msh, ("DG", degree), dim=components)

@@ -92,7 +92,8 @@ def build_clamps(scene: Scene, plies, comm) -> list:
                             displacement=np.array(c.displacement),
                             rotation_axis=np.array(c.rotation_axis),
                             rotation_angle=np.deg2rad(c.rotation_angle), ramp=c.ramp,
-                            ramp_time=c.ramp_time or scene.solver.end_time))
+                            ramp_time=c.ramp_time or scene.solver.end_time,
+                            affine_path=c.affine_path))
     return clamps
 
 
@@ -113,10 +114,18 @@ class Probe:
         xi = np.linalg.solve(J, (np.asarray(point) - xy[:, 0])[..., None])[..., 0] if len(xy) else np.zeros((0, 2))
         inside = np.flatnonzero((xi[:, 0] >= -1e-10) & (xi[:, 1] >= -1e-10)
                                 & (xi.sum(axis=1) <= 1 + 1e-10))
-        found = comm.rank if inside.size else comm.size
-        self.owner = comm.allreduce(found, op=MPI.MIN)
-        if self.owner == comm.size:
+        # a point on an edge or vertex lies in several cells (F jumps between them): take the
+        # one with the lexicographically smallest centroid, whatever the partition
+        key = (np.inf, np.inf, comm.rank)
+        if inside.size:
+            cen = xy[inside].mean(axis=1)
+            best = np.lexsort((cen[:, 1], cen[:, 0]))[0]
+            key = (float(cen[best, 0]), float(cen[best, 1]), comm.rank)
+            inside = inside[best:best + 1]
+        key = min(comm.allgather(key))
+        if not np.isfinite(key[0]):
             raise SceneError(f"probe '{name}': point {list(point)} is not inside ply '{ply.name}'")
+        self.owner = key[2]
         if comm.rank == self.owner:
             c = inside[0]
             tab = compat.lagrange_tabulate(ply.degree, xi[c][None, :], 1)[:, 0, :]   # (3, n_dofs)

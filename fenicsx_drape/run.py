@@ -37,12 +37,12 @@ def run_scene(scene, overrides=(), output=None, comm=MPI.COMM_WORLD, log=None) -
         scene = load_scene(scene, overrides)
     t_start = time.perf_counter()
     out_dir = Path(output or scene.output.directory)
-    solver = prepare(scene, comm, log, n_frames=scene.output.frames)
-    stage = staging_directory(out_dir, comm)
     if comm.rank == 0:
         stale = out_dir / "results.json"
         if stale.exists():
-            stale.unlink()     # a failed run must not leave an older result looking current
+            stale.unlink()     # a failed run (even in prepare) must not leave an old result
+    solver = prepare(scene, comm, log, n_frames=scene.output.frames)
+    stage = staging_directory(out_dir, comm)
     writer = None
     try:
         writer = FrameWriter(comm, solver, stage, scene.output.fields) if scene.output.frames else None

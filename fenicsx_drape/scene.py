@@ -74,6 +74,7 @@ class ClampSpec:
     displacement: tuple = (0.0, 0.0, 0.0)
     affine_matrix: np.ndarray | None = None
     center: tuple = (0.0, 0.0)
+    affine_path: str = "linear"    # "linear": (I + s(A − I)); "pinned_frame": columns turn at ramped length
     rotation_axis: tuple = (0.0, 0.0, 1.0)
     rotation_angle: float = 0.0    # degrees
     ramp: str = "smooth"
@@ -123,6 +124,7 @@ class Scene:
 OUTPUT_FIELDS = ("displacement", "position", "shear_angle", "fibre_directions", "N",
                  "fibre_strain")
 RAMPS = ("smooth", "linear", "none")
+AFFINE_PATHS = ("linear", "pinned_frame")
 
 
 # --- reading -----------------------------------------------------------------------------------
@@ -159,8 +161,10 @@ def apply_override(data: dict, item: str, path="scene") -> None:
     for depth, p in enumerate(parts[:-1]):
         if isinstance(node, list):
             node = _list_item(node, p, ".".join(parts[:depth + 1]), item)
-        else:
+        elif isinstance(node, dict):
             node = node.setdefault(p, {})
+        else:
+            raise SceneError(f"--set {item!r}: {'.'.join(parts[:depth])} is not a table")
     last = parts[-1]
     if isinstance(node, list):
         raise SceneError(f"--set {item!r}: {key} names a whole table of an array; give a key")
@@ -388,6 +392,8 @@ def _clamps(raw, ply_names, file) -> list:
         t = _Table(craw, f"clamp {i}", file)
         name = t.get("name", str, f"clamp{i}")
         t.where = f"clamp '{name}'"
+        if any(c.name == name for c in out):
+            raise t.err("name", f"duplicate clamp name {name!r}")
         ply = t.get("ply", str, next(iter(ply_names)) if len(ply_names) == 1 else ...)
         if ply not in ply_names:
             raise t.err("ply", f"unknown ply {ply!r} (defined: {', '.join(sorted(ply_names))})")
@@ -403,7 +409,7 @@ def _clamps(raw, ply_names, file) -> list:
         if box is None and not boundary:
             raise t.err("box", "a clamp needs a node set: box = {xmin, xmax, ymin, ymax} or boundary = true")
         disp = t.vector("displacement", 3, (0.0, 0.0, 0.0))
-        A, center = None, (0.0, 0.0)
+        A, center, path = None, (0.0, 0.0), "linear"
         if "affine" in t.data:
             a = _Table(t.get("affine", dict), f"clamp '{name}'.affine", file)
             mat = a.get("matrix", list)
@@ -416,6 +422,7 @@ def _clamps(raw, ply_names, file) -> list:
             if np.linalg.det(A) <= 0:
                 raise a.err("matrix", f"must have a positive determinant (det = {np.linalg.det(A):.4g})")
             center = a.vector("center", 2, (0.0, 0.0))
+            path = _choice(a, "path", AFFINE_PATHS, "linear")
             a.finish()
         axis, angle = (0.0, 0.0, 1.0), 0.0
         if "rotation" in t.data:
@@ -432,7 +439,8 @@ def _clamps(raw, ply_names, file) -> list:
         ramp = _choice(t, "ramp", RAMPS, "smooth")
         ramp_time = t.get("ramp_time", float, None, positive=True)
         t.finish()
-        out.append(ClampSpec(name, ply, box, boundary, disp, A, center, axis, angle, ramp, ramp_time))
+        out.append(ClampSpec(name, ply, box, boundary, disp, A, center, path, axis, angle, ramp,
+                             ramp_time))
     return out
 
 
@@ -445,6 +453,8 @@ def _probes(raw, plies, file) -> list:
         t = _Table(praw, f"probe {i}", file)
         name = t.get("name", str, f"probe{i}")
         t.where = f"probe '{name}'"
+        if any(p.name == name for p in out):
+            raise t.err("name", f"duplicate probe name {name!r}")
         ply = t.get("ply", str, plies[0].name if len(plies) == 1 else ...)
         if ply not in by_name:
             raise t.err("ply", f"unknown ply {ply!r}")

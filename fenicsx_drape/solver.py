@@ -60,6 +60,27 @@ def rotation_matrix(axis, angle_rad: float) -> np.ndarray:
     return np.eye(3) + math.sin(angle_rad) * K + (1 - math.cos(angle_rad)) * (K @ K)
 
 
+def affine_at(A: np.ndarray, s: float, path: str) -> np.ndarray:
+    """The in-plane map after a fraction s of the ramp (3x3, z untouched).
+
+    'linear': I + s(A − I), i.e. displacements interpolated linearly. 'pinned_frame': each
+    column a_j = A e_j turns from e_j to its final direction at a length ramped linearly from 1
+    to |a_j|, so the sides of a pin-jointed frame (|a_j| = 1) keep their length all the way
+    (picture frame: the yarns are never compressed on the way).
+    """
+    if path == "linear":
+        return np.eye(3) + s * (A - np.eye(3))
+    M = np.eye(3)
+    for j in range(2):
+        phi0 = 0.0 if j == 0 else 0.5 * math.pi
+        phi1 = math.atan2(A[1, j], A[0, j])
+        phi1 += 2 * math.pi * round((phi0 - phi1) / (2 * math.pi))
+        length = 1.0 + s * (math.hypot(A[0, j], A[1, j]) - 1.0)
+        phi = phi0 + s * (phi1 - phi0)
+        M[0, j], M[1, j] = length * math.cos(phi), length * math.sin(phi)
+    return M
+
+
 @dataclass
 class Clamp:
     """A node set of one ply with a prescribed motion (see :class:`scene.ClampSpec`)."""
@@ -76,6 +97,7 @@ class Clamp:
     rotation_angle: float         # rad
     ramp: str
     ramp_time: float
+    affine_path: str = "linear"
     entries: np.ndarray = field(init=False)
 
     def __post_init__(self):
@@ -84,10 +106,14 @@ class Clamp:
     def positions(self, t: float) -> np.ndarray:
         """x̂(t) = c + Q(sθ)(I + s(A − I))(X − c) + s u, shape (n, 3)."""
         s = ramp_value(self.ramp, t, self.ramp_time)
-        M = np.eye(3) + s * (self.A - np.eye(3))
+        M = affine_at(self.A, s, self.affine_path)
         if self.rotation_angle:
             M = rotation_matrix(self.rotation_axis, s * self.rotation_angle) @ M
         return self.center + (self.X - self.center) @ M.T + s * self.displacement
+
+    def translation(self, t: float) -> list:
+        """The translation part s(t)·u of the prescribed motion (force–displacement curves)."""
+        return (ramp_value(self.ramp, t, self.ramp_time) * self.displacement).tolist()
 
 
 # --- energy bookkeeping (fused, no allocation) --------------------------------------------------
@@ -297,6 +323,7 @@ class ExplicitSolver:
             frames = {round(k * n_steps / self.n_frames) for k in range(self.n_frames + 1)}
         every = max(1, n_steps // max(1, self.spec.history_points))
         history = {"time": [], "reactions": {c.name: [] for c in self.clamps},
+                   "clamp_displacement": {c.name: [] for c in self.clamps},
                    "probes": {name: [] for name in self.probes}, "energies": []}
         output_time = 0.0
         self.kernel_time = 0.0
@@ -329,6 +356,8 @@ class ExplicitSolver:
                 history["time"].append(self.time)
                 for name, r in self.reactions().items():
                     history["reactions"][name].append(r)
+                for c in self.clamps:
+                    history["clamp_displacement"][c.name].append(c.translation(self.time))
                 for name, probe in self.probes.items():
                     history["probes"][name].append(probe(self))
                 history["energies"].append(self.energies())

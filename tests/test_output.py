@@ -1,0 +1,265 @@
+"""Results of a run (fenicsx_drape/output.py, run.py, cli.py): results.json, XDMF/HDF5, progress.
+
+One tiny bias-extension run (~430 steps, 2 frames, 0.05 mm pull) is shared by the module; the
+checks read its results.json (every key of DESIGN §10), its XDMF (XML, time steps, fields) and
+the HDF5 arrays behind it (h5py; meshio too if it is installed).
+"""
+
+import contextlib
+import io
+import json
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from fenicsx_drape import cli
+
+REPO = Path(__file__).resolve().parents[1]
+BIAS = REPO / "demos" / "bias_extension.toml"
+END_TIME = 2e-4
+PULL = 0.05                     # mm: small enough for a 2e-4 s ramp to stay well-behaved
+FRAMES = 2
+TINY = ["--set", f"solver.end_time={END_TIME}", "--set", f"clamp.moving.displacement=[{PULL}, 0, 0]"]
+FIELDS = ("displacement", "shear_angle", "warp_direction", "weft_direction", "N")
+
+
+def run_cli(args):
+    """cli.main in-process; returns (exit code, stdout, stderr)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = cli.main([str(a) for a in args])
+    return rc, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def bias_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bias") / "out"
+    rc, stdout, stderr = run_cli(["run", BIAS, "-o", out, *TINY, "--set", f"output.frames={FRAMES}",
+                                  "--set", "solver.progress_interval=1e-9"])
+    assert rc == 0, stderr
+    return {"dir": out, "stdout": stdout, "results": json.loads((out / "results.json").read_text())}
+
+
+# --- results.json ----------------------------------------------------------------------------
+
+def finite(x):
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def vec3(v):
+    return isinstance(v, list) and len(v) == 3 and all(finite(c) for c in v)
+
+
+def test_results_json_keys(bias_run):
+    r = bias_run["results"]
+    for key in ("scene", "dolfinx", "ranks", "steps", "time_step", "wall_time_s", "probes",
+                "reactions", "energies", "history", "performance"):
+        assert key in r, key
+    assert r["scene"] == "bias_extension"
+    assert isinstance(r["dolfinx"], str) and r["dolfinx"][0].isdigit()
+    assert r["ranks"] == MPI.COMM_WORLD.size
+    assert isinstance(r["steps"], int) and r["steps"] > 100
+    assert finite(r["time_step"]) and r["time_step"] > 0
+    assert r["steps"] * r["time_step"] == pytest.approx(END_TIME, rel=1e-9)
+    assert finite(r["wall_time_s"]) and r["wall_time_s"] > 0
+
+    assert set(r["probes"]) == {"centre", "zone_B"}
+    reference = {"centre": [75.0, 25.0, 0.0], "zone_B": [37.5, 25.0, 0.0]}
+    for name, p in r["probes"].items():
+        assert {"shear_angle_deg", "position", "displacement"} <= set(p)
+        assert finite(p["shear_angle_deg"]) and vec3(p["position"]) and vec3(p["displacement"])
+        X = np.subtract(p["position"], p["displacement"])
+        assert X == pytest.approx(reference[name], abs=1e-9)
+
+    assert set(r["reactions"]) == {"fixed", "moving"}
+    assert all(vec3(v) for v in r["reactions"].values())
+
+    e = r["energies"]
+    assert set(e) >= {"external", "internal", "kinetic", "damping", "friction", "balance_error"}
+    assert all(finite(v) for v in e.values())
+    assert e["external"] > 0 and e["kinetic"] >= 0
+    assert abs(e["balance_error"]) < 1e-6
+
+    h = r["history"]
+    assert {"time", "reactions", "probes"} <= set(h)
+    n = len(h["time"])
+    assert n > 10 and h["time"] == sorted(h["time"])
+    assert h["time"][-1] == pytest.approx(END_TIME, rel=1e-9)
+    assert set(h["reactions"]) == {"fixed", "moving"}
+    assert all(len(v) == n and all(vec3(f) for f in v) for v in h["reactions"].values())
+    assert set(h["probes"]) == {"centre", "zone_B"}
+    for v in h["probes"].values():
+        assert len(v) == n and {"shear_angle_deg", "position", "displacement"} <= set(v[-1])
+    assert h["reactions"]["moving"][-1] == r["reactions"]["moving"]
+
+    perf = r["performance"]
+    assert {"ns_per_element_step", "elements", "breakdown_ns"} <= set(perf)
+    assert finite(perf["ns_per_element_step"]) and perf["ns_per_element_step"] > 0
+    assert perf["elements"] == 2352            # 150 x 50 mm at 2.5 mm, ±45° aligned lattice
+    b = perf["breakdown_ns"]
+    # DESIGN §10 names kernel, assembly, contact_search, contact, output; the fused fast path
+    # reports kernel and assembly together as kernel_and_assembly
+    assert {"contact_search", "contact", "output"} <= set(b)
+    assert "kernel" in b or "kernel_and_assembly" in b
+    assert all(finite(v) and v >= 0 for v in b.values())
+
+
+def test_no_leftovers(bias_run):
+    names = sorted(p.name for p in bias_run["dir"].iterdir())
+    assert names == ["results.json", "specimen.h5", "specimen.xdmf"], names
+    assert bias_run["results"]["outputs"] == ["specimen.xdmf"]
+
+
+def test_progress_line(bias_run):
+    lines = [ln for ln in bias_run["stdout"].splitlines() if ln.startswith("step ")]
+    assert lines, bias_run["stdout"]
+    assert all("ETA" in ln and "K/U" in ln for ln in lines), lines
+    assert "time step" in bias_run["stdout"] and "done:" in bias_run["stdout"]
+
+
+def test_quiet_and_no_progress(tmp_path):
+    rc, stdout, stderr = run_cli(["run", BIAS, "-o", tmp_path, *TINY, "--set", "output.frames=0",
+                                  "--set", "solver.progress_interval=0.0"])
+    assert rc == 0, stderr
+    assert "ETA" not in stdout and "done:" in stdout
+    rc, stdout, stderr = run_cli(["run", BIAS, "-o", tmp_path, "-q", *TINY, "--set", "output.frames=0",
+                                  "--set", "solver.progress_interval=1e-9"])
+    assert rc == 0 and stdout == "", stdout
+
+
+# --- XDMF + HDF5 -------------------------------------------------------------------------------
+
+XI = "{http://www.w3.org/2001/XInclude}"
+
+
+def xdmf_series(path: Path):
+    """{field: [(time, h5 file, h5 dataset, dimensions, centre)]} from an XDMF file."""
+    root = ET.parse(path).getroot()
+    assert root.tag == "Xdmf"
+    series = {}
+    for grid in root.iter("Grid"):
+        if grid.get("GridType") != "Collection" or grid.get("CollectionType") != "Temporal":
+            continue
+        for step in grid.findall("Grid"):
+            t = float(step.find("Time").get("Value"))
+            for att in step.findall("Attribute"):
+                item = att.find("DataItem")
+                assert item.get("Format") == "HDF"
+                h5file, dataset = item.text.strip().split(":", 1)
+                dims = tuple(int(d) for d in item.get("Dimensions").split())
+                series.setdefault(att.get("Name"), []).append((t, h5file, dataset, dims,
+                                                              att.get("Center")))
+    return root, series
+
+
+def mesh_sizes(root):
+    topo = next(root.iter("Topology"))
+    geom = next(root.iter("Geometry"))
+    n_cells = int(topo.get("NumberOfElements"))
+    n_vertices = int(geom.find("DataItem").get("Dimensions").split()[0])
+    return n_cells, n_vertices
+
+
+def test_xdmf_time_series(bias_run):
+    d = bias_run["dir"]
+    root, series = xdmf_series(d / "specimen.xdmf")
+    n_cells, n_vertices = mesh_sizes(root)
+    assert n_cells == bias_run["results"]["performance"]["elements"]
+    for name in FIELDS + ("fibre_strain",):   # the demo asks for fibre_strain too
+        assert name in series, (name, list(series))
+        steps = series[name]
+        assert len(steps) == FRAMES + 1, (name, len(steps))
+        times = [s[0] for s in steps]
+        assert times[0] == 0.0 and times == sorted(times)
+        assert times[-1] == pytest.approx(END_TIME, rel=1e-9)
+    assert "position" not in series                    # not in the demo's fields
+    with h5py.File(d / "specimen.h5", "r") as h5:
+        for name, steps in series.items():
+            for t, h5file, dataset, dims, centre in steps:
+                assert (d / h5file).is_file(), h5file
+                assert h5file == "specimen.h5"
+                a = h5[dataset]
+                assert a.shape == dims, (name, a.shape, dims)
+                assert np.all(np.isfinite(a[...])), name
+                if name == "displacement":
+                    assert a.shape == (n_vertices, 3)
+                elif name == "shear_angle":
+                    assert a.shape in ((n_cells, 1), (n_cells,))
+                    assert centre == "Cell"
+                else:      # DG0 3-vectors: cell data, or vertex data where dolfinx interpolates
+                    assert a.ndim == 2 and a.shape[1] == 3 and a.shape[0] in (n_cells, n_vertices)
+        (t0, _, u0, _, _), *_, (t1, _, u1, _, _) = series["displacement"]
+        assert np.abs(h5[u0][...]).max() == 0.0                 # t = 0: the reference state
+        u = h5[u1][...]
+        geometry = next(root.iter("Geometry")).find("DataItem").text.strip().split(":", 1)[1]
+        X = h5[geometry][...]
+        assert X.shape == (n_vertices, 2) or X.shape == (n_vertices, 3)
+        moving, fixed = X[:, 0] >= 149.99 - 1e-9, X[:, 0] <= 0.01
+        assert moving.sum() > 5 and fixed.sum() > 5
+        assert u[moving] == pytest.approx(np.tile([PULL, 0, 0], (moving.sum(), 1)), abs=1e-12)
+        assert np.abs(u[fixed]).max() < 1e-12
+        gamma0 = h5[series["shear_angle"][0][2]][...]
+        assert np.abs(gamma0).max() < 1e-9
+        w = h5[series["warp_direction"][0][2]][...]
+        assert np.linalg.norm(w, axis=1) == pytest.approx(1.0)
+        assert w[0] == pytest.approx([math.sqrt(0.5), math.sqrt(0.5), 0.0])    # warp at 45°
+
+
+def test_meshio_reads_series(bias_run):
+    meshio = pytest.importorskip("meshio")
+    path = bias_run["dir"] / "specimen.xdmf"
+    with meshio.xdmf.TimeSeriesReader(str(path)) as reader:
+        points, cells = reader.read_points_cells()
+        assert points.shape[0] == mesh_sizes(ET.parse(path).getroot())[1]
+        assert sum(len(c.data) for c in cells) == bias_run["results"]["performance"]["elements"]
+        assert reader.num_steps == FRAMES + 1
+        times = []
+        for k in range(reader.num_steps):
+            t, point_data, cell_data = reader.read_data(k)
+            times.append(t)
+            arrays = list(point_data.values()) + [a for v in cell_data.values() for a in v]
+            assert arrays and all(np.all(np.isfinite(a)) for a in arrays)
+        assert times[0] == 0.0 and times[-1] == pytest.approx(END_TIME, rel=1e-9)
+
+
+# --- check, frames = 0 -------------------------------------------------------------------------
+
+def test_check_prints_time_step():
+    rc, stdout, stderr = run_cli(["check", BIAS])
+    assert rc == 0, stderr
+    assert "ok" in stdout and "time step" in stdout, stdout
+    dt = float(stdout.split("time step ")[1].split()[0])
+    assert 1e-8 < dt < 1e-5
+    assert "2352 cells" in stdout
+
+
+def test_frames_zero_writes_only_results(tmp_path):
+    out = tmp_path / "out"
+    rc, stdout, stderr = run_cli(["run", BIAS, "-o", out, *TINY, "--set", "output.frames=0"])
+    assert rc == 0, stderr
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["results.json"], names
+    r = json.loads((out / "results.json").read_text())
+    assert r["outputs"] == [] and r["steps"] > 0
+    assert r["performance"]["breakdown_ns"]["output"] == 0.0
+
+
+def test_rerun_replaces_results(tmp_path):
+    """A second run into the same directory replaces results.json and the XDMF files."""
+    out = tmp_path / "out"
+    for end in (1e-4, 5e-5):
+        rc, _, stderr = run_cli(["run", BIAS, "-o", out, "--set", f"solver.end_time={end}",
+                                 "--set", f"clamp.moving.displacement=[{PULL}, 0, 0]",
+                                 "--set", "output.frames=1", "--set", "output.fields=[\"displacement\"]"])
+        assert rc == 0, stderr
+        r = json.loads((out / "results.json").read_text())
+        assert r["end_time"] == end
+        _, series = xdmf_series(out / "specimen.xdmf")
+        assert list(series) == ["displacement"]
+        assert series["displacement"][-1][0] == pytest.approx(end, rel=1e-9)
+    assert sorted(p.name for p in out.iterdir()) == ["results.json", "specimen.h5", "specimen.xdmf"]

@@ -1,0 +1,58 @@
+"""Picture frame (DESIGN §8): the boundary of a 0/90 ply follows the pinned-frame map, the
+interior must shear uniformly to the frame angle γ (every point within 0.2°), and the same must
+hold when the frame map is composed with a large rigid 3D rotation.
+
+The frame map and the rotation come from tests/references.py, not from the package.
+"""
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from references import picture_frame_affine, rotation_3d
+from fenicsx_drape.run import prepare
+from fenicsx_drape.scene import load_scene
+
+GAMMA = np.radians(35.0)
+L = 30.0
+
+
+def frame_scene(degree, rotation=None):
+    A = picture_frame_affine(GAMMA)
+    sets = [f"ply.0.size=[{L}, {L}]", "ply.0.mesh.size=2.5" if degree == 1 else "ply.0.mesh.size=5.0",
+            f"ply.0.mesh.degree={degree}",
+            f"clamp.frame.affine.matrix=[[{A[0, 0]!r}, {A[0, 1]!r}], [{A[1, 0]!r}, {A[1, 1]!r}]]",
+            f"clamp.frame.affine.center=[{L / 2}, {L / 2}]",
+            "clamp.frame.ramp_time=0.007", "solver.end_time=0.012", "solver.damping=1500.0",
+            # tension stiffness lowered 10x to take 3x fewer steps: the answer is kinematic
+            "material.G1151.C11=1000.0", "material.G1151.C22=1000.0",
+            "solver.progress_interval=0.0", f"probe.centre.point=[{L / 2}, {L / 2}]",
+            f"probe.quarter.point=[{L / 4}, {3 * L / 4}]"]
+    if rotation is not None:
+        sets += [f"clamp.frame.rotation.axis={list(rotation[0])}",
+                 f"clamp.frame.rotation.angle={rotation[1]}"]
+    return load_scene("demos/picture_frame.toml", sets)
+
+
+@pytest.mark.parametrize("degree,rotation", [(1, None), (2, None), (1, ((1.0, 2.0, 3.0), 70.0))])
+def test_uniform_shear_equals_frame_angle(degree, rotation):
+    scene = frame_scene(degree, rotation)
+    solver = prepare(scene, log=lambda *a, **k: None)
+    solver.run()
+    st = solver.plies[0]
+    comm = MPI.COMM_WORLD
+    worst = comm.allreduce(np.abs(np.degrees(np.abs(st.gamma) - GAMMA)).max(), op=MPI.MAX)
+    print(f"worst shear deviation {worst:.4f} deg")
+    assert worst < 0.2, f"max |γ − γ_frame| = {worst:.3f}°"
+    # the interior follows the homogeneous map x = c + Q A (X − c)
+    Q = np.eye(3) if rotation is None else rotation_3d(rotation[0], np.radians(rotation[1]))
+    A3 = np.eye(3)
+    A3[:2, :2] = picture_frame_affine(GAMMA)
+    c = np.array([L / 2, L / 2, 0.0])
+    X = st.ply.X.reshape(-1, 3)[:st.ply.n_owned]
+    x = st.ply.x.reshape(-1, 3)[:st.ply.n_owned]
+    exact = c + (X - c) @ (Q @ A3).T
+    dev = comm.allreduce(np.abs(x - exact).max(), op=MPI.MAX)
+    assert dev < 2e-3 * L
+    # yarns stay inextensible: the frame keeps their lengths, so should the interior
+    assert comm.allreduce(np.abs(st.state[:, [0, 4]]).max(), op=MPI.MAX) < 1e-3 * 1000.0
