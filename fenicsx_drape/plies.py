@@ -699,3 +699,45 @@ def unstructured_mesh(size, origin=(0.0, 0.0), h=2.5):
     a = triangle_areas(points, cells)
     cells[a < 0] = cells[a < 0][:, [0, 2, 1]]
     return points, cells.astype(np.int64)
+
+
+def read_mesh_file(path):
+    """Triangles of a flat ply mesh from a file (gmsh .msh, .vtk, .xdmf, … read by meshio).
+
+    The mesh must lie in a plane z = const (its x, y are the reference coordinates). A mesh
+    whose triangles are all clockwise (normal −z) is reordered; a mesh with both orientations
+    or with degenerate triangles is refused. Returns (points (N, 2), cells (M, 3) int64).
+    """
+    from pathlib import Path
+
+    import meshio
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"mesh file not found: {path}")
+    try:
+        m = meshio.read(path)
+    except Exception as exc:  # meshio raises many types for unreadable files
+        raise ValueError(f"mesh file {path} could not be read: {exc}") from None
+    tri = [c.data for c in m.cells if c.type == "triangle"]
+    if not tri:
+        raise ValueError(f"mesh file {path} has no triangles")
+    cells = np.concatenate(tri).astype(np.int64)
+    xyz = np.asarray(m.points, dtype=float)
+    if xyz.shape[1] == 3:
+        extent = float(np.ptp(xyz[:, :2], axis=0).max())
+        if np.ptp(xyz[:, 2]) > 1e-9 * max(extent, 1.0):
+            raise ValueError(f"mesh file {path} is not flat (z varies by {np.ptp(xyz[:, 2]):.3g} mm): "
+                             "a ply mesh is the flat reference of the ply")
+    used = np.unique(cells)
+    renumber = np.full(xyz.shape[0], -1, dtype=np.int64)
+    renumber[used] = np.arange(used.size)
+    points = np.ascontiguousarray(xyz[used, :2])
+    cells = renumber[cells]
+    area = triangle_areas(points, cells)
+    if np.all(area < 0):
+        cells = cells[:, [0, 2, 1]]
+    elif np.any(area <= 0):
+        raise ValueError(f"mesh file {path}: {int(np.sum(area < 0))} inverted and "
+                         f"{int(np.sum(area == 0))} degenerate triangle(s) among {len(cells)}")
+    return points, np.ascontiguousarray(cells)

@@ -1,0 +1,74 @@
+"""Conservation laws of the explicit loop: energy balance, free fall under gravity, reactions.
+
+W_ext = W_int + K + W_damping must hold to round-off for the discrete bookkeeping of
+solver.py (forces at tₙ times the displacement over [t_{n−½}, t_{n+½}], K at half steps);
+a free ply falls as z = −½ g t² (central differences: exactly ½ g tₙ (tₙ + Δt)); and the
+clamps' reactions balance the weight of a hanging ply once it is at rest.
+"""
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from fenicsx_drape.run import prepare
+from fenicsx_drape.scene import validate
+
+G = 9810.0
+
+
+def scene(clamps, damping=0.0, end_time=2e-3, mass_scaling=1.0, degree=1):
+    data = {
+        "scene": {"name": "energy"},
+        "material": {"m": {"areal_density": 6.3e-10, "thickness": 1.3, "C11": 100.0, "C22": 100.0,
+                           "C12": [0.088, -0.83, 2.92, -4.01, 2.03]}},
+        "ply": [{"name": "p", "material": "m", "size": [40.0, 20.0], "warp_angle": 30.0,
+                 "mesh": {"kind": "aligned", "size": 4.0, "degree": degree}}],
+        "clamp": clamps,
+        "gravity": {"acceleration": [0.0, 0.0, -G]},
+        "solver": {"end_time": end_time, "damping": damping, "mass_scaling": mass_scaling,
+                   "progress_interval": 0.0},
+        "output": {"frames": 0},
+    }
+    return validate(data, "energy.toml")
+
+
+@pytest.mark.parametrize("damping,degree", [(0.0, 1), (300.0, 1), (300.0, 2)])
+def test_energy_balance_to_round_off(damping, degree):
+    """A ply clamped on one edge, its other edge pulled and twisted, sagging under gravity."""
+    clamps = [{"name": "fixed", "box": {"xmax": 0.01}},
+              {"name": "moving", "box": {"xmin": 39.99}, "displacement": [0.5, 0.0, -3.0],
+               "rotation": {"axis": [1.0, 0.0, 0.0], "angle": 20.0}, "affine": {
+                   "matrix": [[1.0, 0.0], [0.0, 1.0]], "center": [40.0, 10.0]}}]
+    solver = prepare(scene(clamps, damping, degree=degree), log=lambda *a, **k: None)
+    r = solver.run()
+    e = r.energies
+    assert e["external"] > 0 and e["internal"] > 0 and e["kinetic"] > 0
+    if damping:
+        assert e["damping"] > 0
+    assert abs(e["balance_error"]) < 1e-9, e
+
+
+def test_free_fall():
+    solver = prepare(scene([], end_time=5e-3), log=lambda *a, **k: None)
+    r = solver.run()
+    st = solver.plies[0]
+    z = st.ply.x.reshape(-1, 3)[:st.ply.n_owned, 2]
+    t, dt = solver.time, solver.dt
+    exact = -0.5 * G * t * (t + dt)          # central differences from rest: ½ g tₙ(tₙ + Δt)
+    assert np.allclose(z, exact, rtol=1e-9, atol=0)
+    assert abs(exact + 0.5 * G * t * t) < 2 * dt / t * abs(exact)
+    # the ply does not deform: no internal energy, external work = kinetic energy
+    e = r.energies
+    assert abs(e["internal"]) < 1e-9 * e["external"]
+    assert e["kinetic"] == pytest.approx(e["external"], rel=1e-9)
+
+
+def test_hanging_ply_reaction_balances_its_weight():
+    """Clamped along both long edges, damped to rest: the reactions carry the weight m g."""
+    clamps = [{"name": "bottom", "box": {"ymax": 0.01}}, {"name": "top", "box": {"ymin": 19.99}}]
+    solver = prepare(scene(clamps, damping=800.0, end_time=0.03), log=lambda *a, **k: None)
+    r = solver.run()
+    weight = 6.3e-10 * 40.0 * 20.0 * G
+    fz = r.reactions["bottom"][2] + r.reactions["top"][2]
+    assert fz == pytest.approx(weight, rel=1e-3)
+    assert r.energies["kinetic"] < 1e-6 * r.energies["internal"]
