@@ -21,7 +21,7 @@ def frame_scene(degree, rotation=None):
     A = picture_frame_affine(GAMMA)
     sets = [f"ply.0.size=[{L}, {L}]", "ply.0.mesh.size=2.5" if degree == 1 else "ply.0.mesh.size=5.0",
             f"ply.0.mesh.degree={degree}",
-            f"clamp.frame.affine.matrix=[[{A[0, 0]!r}, {A[0, 1]!r}], [{A[1, 0]!r}, {A[1, 1]!r}]]",
+            f"clamp.frame.affine.matrix={A.tolist()}",
             f"clamp.frame.affine.center=[{L / 2}, {L / 2}]",
             "clamp.frame.ramp_time=0.007", "solver.end_time=0.012", "solver.damping=1500.0",
             # tension stiffness lowered 10x to take 3x fewer steps: the answer is kinematic

@@ -77,7 +77,10 @@ def test_picture_frame_affine(gamma_deg):
     half = math.radians(45.0 - gamma_deg / 2)
     assert math.acos(a1 @ diag) == pytest.approx(half, abs=1e-12)
     assert math.acos(a2 @ diag) == pytest.approx(half, abs=1e-12)
-    assert np.cross(diag, a1) < 1e-15 and np.cross(diag, a2) > -1e-15  # a1 below, a2 above
+    def cross2(u, v):  # z-component of u × v (2D np.cross is deprecated in NumPy 2)
+        return u[0] * v[1] - u[1] * v[0]
+
+    assert cross2(diag, a1) < 1e-15 and cross2(diag, a2) > -1e-15  # a1 below, a2 above
     assert np.linalg.det(A) == pytest.approx(math.cos(g))
 
 
