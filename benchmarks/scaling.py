@@ -1,0 +1,73 @@
+"""Strong scaling of the explicit loop on 1 and 2 MPI ranks.
+
+Runs the bias-extension scene (P1 and P2, fine aligned meshes) for a fixed number of steps with
+``mpirun -n 1`` and ``-n 2`` through the command line and reads the solver wall time from
+results.json. Parallel efficiency = t₁ / (2 t₂). Writes benchmarks/results/scaling.json and .png.
+The machine (2 cores) is stated in the JSON; other jobs on it disturb the numbers.
+"""
+
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "benchmarks" / "results"
+
+
+def run(n, degree, size, steps_time):
+    exe = shutil.which("mpirun")
+    env = dict(os.environ)
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [exe, "-n", str(n), sys.executable, "-m", "fenicsx_drape.cli", "run",
+               str(ROOT / "demos" / "bias_extension.toml"), "--output", tmp, "--quiet",
+               "--set", f"ply.0.mesh.size={size}", "--set", f"ply.0.mesh.degree={degree}",
+               "--set", f"solver.end_time={steps_time}", "--set", "output.frames=0",
+               "--set", "clamp.moving.displacement=[0.5, 0.0, 0.0]"]
+        subprocess.run(cmd, env=env, check=True, capture_output=True, cwd=ROOT)
+        with open(Path(tmp) / "results.json") as fh:
+            r = json.load(fh)
+    return {"ranks": n, "degree": degree, "mesh_size_mm": size, "steps": r["steps"],
+            "cells": sum(p["cells"] for p in r["plies"].values()),
+            "solver_wall_time_s": r["solver_wall_time_s"]}
+
+
+def main():
+    rows = []
+    for degree, size, t_end in ((1, 1.0, 2e-3), (2, 2.0, 1e-3)):
+        t = {n: run(n, degree, size, t_end) for n in (1, 2)}
+        eff = t[1]["solver_wall_time_s"] / (2 * t[2]["solver_wall_time_s"])
+        for n in (1, 2):
+            t[n]["efficiency"] = eff if n == 2 else 1.0
+            rows.append(t[n])
+        print(f"P{degree} {t[1]['cells']} cells: 1 rank {t[1]['solver_wall_time_s']:.2f} s, "
+              f"2 ranks {t[2]['solver_wall_time_s']:.2f} s, efficiency {100 * eff:.0f} %", flush=True)
+    info = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "scaling.json").write_text(json.dumps({"machine": info, "rows": rows}, indent=1))
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for degree in (1, 2):
+        sel = [r for r in rows if r["degree"] == degree]
+        ax.plot([r["ranks"] for r in sel], [sel[0]["solver_wall_time_s"] / r["solver_wall_time_s"]
+                                            for r in sel], "o-", label=f"P{degree}, {sel[0]['cells']} cells")
+    ax.plot([1, 2], [1, 2], "k--", lw=0.8, label="ideal")
+    ax.set_xlabel("MPI ranks")
+    ax.set_ylabel("speed-up")
+    ax.set_xticks([1, 2])
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(OUT / "scaling.png", dpi=110)
+
+
+if __name__ == "__main__":
+    main()
