@@ -20,7 +20,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .material import STATE_SIZE, fibre_frame_update
+from .material import STATE_SIZE, STATE_SIZE_BENDING, fibre_frame_update, shell_frame_update
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -112,3 +112,133 @@ def central_difference_update(x, v, f_int, f_ext, inv_mass, dt, damping, n_owned
     for i in range(n_owned3):
         v[i] = (a * v[i] + dt * inv_mass[i] * (f_ext[i] - f_int[i])) * b
         x[i] += dt * v[i]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, state, params,
+                 c12_data, dparams, S, M, gamma, f):
+    """Membrane + bending point update and the membrane internal force (bending plies).
+
+    As :func:`membrane_forces` (the membrane force is the same sum), plus at each point the
+    convected curvature of the straight P2 cell (DESIGN §4b)
+
+        x,αβ = Σ_i x_i φ_i,αβ  (constant per cell),  n = x,1 × x,2 / |x,1 × x,2|,
+        κ_αβ = n · x,αβ          (κ⁰ = 0: flat reference ply),
+
+    the moment update of :func:`material.shell_frame_update` and M_ref written to ``M``
+    (M11, M22, M12 per reference area) for the UFL bending form (cell + facet terms, assembled
+    by the caller). d2NdX2: (n_cells, n_dofs, 3) second derivatives (11, 22, 12) of the basis;
+    kappa_prev: (n_points, 3) curvature at the previous step, overwritten with the new one;
+    state: (n_points, 12). Owned cells only.
+    """
+    n_cells, n_q, n_dofs = dNdX.shape[0], dNdX.shape[1], dNdX.shape[2]
+    flat = state.reshape(-1)
+    a1x, a1y, a2x, a2y = a1[0], a1[1], a2[0], a2[1]
+    for c in range(n_cells):
+        # second derivatives of x, constant on the straight cell: H[k, (11, 22, 12)]
+        h00 = h01 = h02 = h10 = h11 = h12 = h20 = h21 = h22 = 0.0
+        for i in range(n_dofs):
+            d = 3 * cell_dofs[c, i]
+            b0 = d2NdX2[c, i, 0]
+            b1 = d2NdX2[c, i, 1]
+            b2 = d2NdX2[c, i, 2]
+            h00 += x[d] * b0
+            h01 += x[d] * b1
+            h02 += x[d] * b2
+            h10 += x[d + 1] * b0
+            h11 += x[d + 1] * b1
+            h12 += x[d + 1] * b2
+            h20 += x[d + 2] * b0
+            h21 += x[d + 2] * b1
+            h22 += x[d + 2] * b2
+        for q in range(n_q):
+            p = c * n_q + q
+            f00 = f01 = f10 = f11 = f20 = f21 = 0.0
+            for i in range(n_dofs):
+                d = 3 * cell_dofs[c, i]
+                gx = dNdX[c, q, i, 0]
+                gy = dNdX[c, q, i, 1]
+                f00 += x[d] * gx
+                f01 += x[d] * gy
+                f10 += x[d + 1] * gx
+                f11 += x[d + 1] * gy
+                f20 += x[d + 2] * gx
+                f21 += x[d + 2] * gy
+            # unit normal n = x,1 × x,2 / |x,1 × x,2| and κ = n · x,αβ
+            nx = f10 * f21 - f20 * f11
+            ny = f20 * f01 - f00 * f21
+            nz = f00 * f11 - f10 * f01
+            nn = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
+            nx *= nn
+            ny *= nn
+            nz *= nn
+            k11 = nx * h00 + ny * h10 + nz * h20
+            k22 = nx * h01 + ny * h11 + nz * h21
+            k12 = nx * h02 + ny * h12 + nz * h22
+            p00, p01 = F_prev[p, 0, 0], F_prev[p, 0, 1]
+            p10, p11 = F_prev[p, 1, 0], F_prev[p, 1, 1]
+            p20, p21 = F_prev[p, 2, 0], F_prev[p, 2, 1]
+            s11, s22, s12, m11, m22, m12, g = shell_frame_update(
+                p00 * p00 + p10 * p10 + p20 * p20, p01 * p01 + p11 * p11 + p21 * p21,
+                p00 * p01 + p10 * p11 + p20 * p21,
+                f00 * f00 + f10 * f10 + f20 * f20, f01 * f01 + f11 * f11 + f21 * f21,
+                f00 * f01 + f10 * f11 + f20 * f21,
+                kappa_prev[p, 0], kappa_prev[p, 1], kappa_prev[p, 2], k11, k22, k12,
+                a1x, a1y, a2x, a2y, flat, STATE_SIZE_BENDING * p, params, c12_data, dparams)
+            F_prev[p, 0, 0], F_prev[p, 0, 1] = f00, f01
+            F_prev[p, 1, 0], F_prev[p, 1, 1] = f10, f11
+            F_prev[p, 2, 0], F_prev[p, 2, 1] = f20, f21
+            kappa_prev[p, 0], kappa_prev[p, 1], kappa_prev[p, 2] = k11, k22, k12
+            S[p, 0], S[p, 1], S[p, 2] = s11, s22, s12
+            M[p, 0], M[p, 1], M[p, 2] = m11, m22, m12
+            gamma[p] = g
+            w = wdet[c, q]
+            q00 = w * (f00 * s11 + f01 * s12)
+            q01 = w * (f00 * s12 + f01 * s22)
+            q10 = w * (f10 * s11 + f11 * s12)
+            q11 = w * (f10 * s12 + f11 * s22)
+            q20 = w * (f20 * s11 + f21 * s12)
+            q21 = w * (f20 * s12 + f21 * s22)
+            for i in range(n_dofs):
+                d = 3 * cell_dofs[c, i]
+                gx = dNdX[c, q, i, 0]
+                gy = dNdX[c, q, i, 1]
+                f[d] += q00 * gx + q01 * gy
+                f[d + 1] += q10 * gx + q11 * gy
+                f[d + 2] += q20 * gx + q21 * gy
+
+
+@numba.njit(cache=True, error_model="numpy")
+def cell_curvatures(x, cell_dofs, dNdX, d2NdX2, kappa):
+    """κ = n·x,αβ at every point of the given cells (same arithmetic as :func:`shell_forces`):
+    kappa (n_cells n_q, 3) = (κ11, κ22, κ12)."""
+    n_cells, n_q, n_dofs = dNdX.shape[0], dNdX.shape[1], dNdX.shape[2]
+    for c in range(n_cells):
+        h = np.zeros((3, 3))
+        for i in range(n_dofs):
+            d = 3 * cell_dofs[c, i]
+            for k in range(3):
+                for j in range(3):
+                    h[k, j] += x[d + k] * d2NdX2[c, i, j]
+        for q in range(n_q):
+            F = np.zeros((3, 2))
+            for i in range(n_dofs):
+                d = 3 * cell_dofs[c, i]
+                for k in range(3):
+                    F[k, 0] += x[d + k] * dNdX[c, q, i, 0]
+                    F[k, 1] += x[d + k] * dNdX[c, q, i, 1]
+            nx = F[1, 0] * F[2, 1] - F[2, 0] * F[1, 1]
+            ny = F[2, 0] * F[0, 1] - F[0, 0] * F[2, 1]
+            nz = F[0, 0] * F[1, 1] - F[1, 0] * F[0, 1]
+            nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+            for j in range(3):
+                kappa[c * n_q + q, j] = (nx * h[0, j] + ny * h[1, j] + nz * h[2, j]) / nn
+
+
+@numba.njit(cache=True, error_model="numpy")
+def work_increment(f, v_old, v_new, dt, n3):
+    """Σ f·½Δt(v_old + v_new) over the owned entries (the bending share of W_int)."""
+    w = 0.0
+    for i in range(n3):
+        w += f[i] * 0.5 * dt * (v_old[i] + v_new[i])
+    return w

@@ -35,7 +35,8 @@ Under pure shear with inextensible yarns [N]_g12 = [N]_h12 = ½∫₀^γ C12 dγ
 per reference area is T(γ) = cos γ ∫₀^γ C12 (DESIGN §8).
 
 The same update is used for bending moments M from the curvature increment with D11, D22 (and
-D12) in place of C11, C22 and C12.
+D12) in place of C11, C22 and C12 (:func:`shell_frame_update`, one pass for N and M; the
+membrane-only :func:`fibre_frame_update` is untouched and used when D11 = D22 = D12 = 0).
 """
 
 from __future__ import annotations
@@ -97,8 +98,13 @@ class FabricLaw:
     def has_bending(self) -> bool:
         return self.D11 != 0.0 or self.D22 != 0.0 or self.D12 != 0.0
 
+    @property
+    def bending_params(self) -> np.ndarray:
+        """Bending stiffnesses packed for the kernels: D11, D22, D12 (N·mm)."""
+        return np.array([self.D11, self.D22, self.D12], dtype=np.float64)
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+
+@numba.njit(cache=True, error_model="numpy")
 def c12_value(gamma_abs, kind, data):
     """C12(|γ|): Horner evaluation of the polynomial, or linear interpolation in the table."""
     if kind == C12_POLYNOMIAL:
@@ -118,7 +124,7 @@ def c12_value(gamma_abs, kind, data):
     return data[2 * n - 1]
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def right_stretch(c11, c22, c12):
     """U = √C for a 2x2 SPD C, its inverse and J = det U (closed form, DESIGN §2).
 
@@ -134,13 +140,13 @@ def right_stretch(c11, c22, c12):
     return u11, u22, u12, u22 / j, u11 / j, -u12 / j, j
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def _unit(x, y):
     n = math.sqrt(x * x + y * y)
     return x / n, y / n
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def fibre_directions(u11, u22, u12, a1x, a1y, a2x, a2y):
     """GN components of the current unit fibre vectors f_α = U a_α⁰ / |U a_α⁰|, and the
     fibre stretches λ_α = |U a_α⁰|."""
@@ -153,7 +159,7 @@ def fibre_directions(u11, u22, u12, a1x, a1y, a2x, a2y):
     return w1x / l1, w1y / l1, w2x / l2, w2y / l2, l1, l2
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def shear_angle_from_fibres(f1x, f1y, f2x, f2y):
     """γ = π/2 − acos(f1·f2) = asin(f1·f2) (rad), positive when the yarns close up."""
     c = f1x * f2x + f1y * f2y
@@ -164,13 +170,13 @@ def shear_angle_from_fibres(f1x, f1y, f2x, f2y):
     return math.asin(c)
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def _frame_components(t11, t22, t12, ex, ey, fx, fy):
     """e·T·f for a symmetric 2x2 tensor T."""
     return ex * (t11 * fx + t12 * fy) + ey * (t12 * fx + t22 * fy)
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cn12,
                        a1x, a1y, a2x, a2y, state, k, params, c12_data):
     """Advance the frame components of one point over one step and return S (per ref. area).
@@ -307,3 +313,100 @@ def shear_angle(F, a1, a2) -> np.ndarray:
     x2 = np.einsum("pia,pa->pi", F, a2)
     c = np.einsum("pi,pi->p", x1, x2) / (np.linalg.norm(x1, axis=1) * np.linalg.norm(x2, axis=1))
     return np.arcsin(np.clip(c, -1.0, 1.0))
+
+
+# --- bending: moments from the curvature increment (DESIGN §3, §4b) -----------------------------
+
+#: Per-point state of a ply with bending: [N]_g, [N]_h, [M]_g, [M]_h (11, 22, 12 each).
+STATE_SIZE_BENDING = 12
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _gn_increment(im11, im22, im12, d11, d22, d12):
+    """U⁻¹ d U⁻¹ for symmetric 2x2 U⁻¹ and d (GN components of an increment)."""
+    a11 = im11 * d11 + im12 * d12
+    a12 = im11 * d12 + im12 * d22
+    a21 = im12 * d11 + im22 * d12
+    a22 = im12 * d12 + im22 * d22
+    return (a11 * im11 + a12 * im12, a21 * im12 + a22 * im22, a11 * im12 + a12 * im22)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _resultant_ref(state, k, f1x, f1y, f2x, f2y, in11, in22, in12, jn):
+    """J U⁻¹ (T1 [·]_g T1ᵀ + T2 [·]_h T2ᵀ) U⁻¹ from state[k:k+6] and the frames at n+1."""
+    g2x, g2y = -f1y, f1x
+    h1x, h1y = f2y, -f2x
+    ng11, ng22, ng12 = state[k + 0], state[k + 1], state[k + 2]
+    nh11, nh22, nh12 = state[k + 3], state[k + 4], state[k + 5]
+    n11 = (ng11 * f1x * f1x + ng22 * g2x * g2x + 2.0 * ng12 * f1x * g2x
+           + nh11 * h1x * h1x + nh22 * f2x * f2x + 2.0 * nh12 * h1x * f2x)
+    n22 = (ng11 * f1y * f1y + ng22 * g2y * g2y + 2.0 * ng12 * f1y * g2y
+           + nh11 * h1y * h1y + nh22 * f2y * f2y + 2.0 * nh12 * h1y * f2y)
+    n12 = (ng11 * f1x * f1y + ng22 * g2x * g2y + ng12 * (f1x * g2y + g2x * f1y)
+           + nh11 * h1x * h1y + nh22 * f2x * f2y + nh12 * (h1x * f2y + f2x * h1y))
+    b11 = in11 * n11 + in12 * n12
+    b12 = in11 * n12 + in12 * n22
+    b21 = in12 * n11 + in22 * n12
+    b22 = in12 * n12 + in22 * n22
+    return (jn * (b11 * in11 + b12 * in12), jn * (b21 * in12 + b22 * in22),
+            jn * (b11 * in12 + b12 * in22))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def shell_frame_update(cp11, cp22, cp12, cn11, cn22, cn12, kp11, kp22, kp12, kn11, kn22, kn12,
+                       a1x, a1y, a2x, a2y, state, k, params, c12_data, dparams):
+    """Membrane *and* bending update of one point in one pass (DESIGN §3 with M).
+
+    As :func:`fibre_frame_update` (same arithmetic for N, so the membrane part agrees with it
+    to the last bit), plus the curvature increment in GN components at the same midpoint
+    metric, dχ = U⁻¹_{n+½} (κₙ₊₁ − κₙ) U⁻¹_{n+½} with U²_{n+½} = ½(Cₙ + Cₙ₊₁), and
+
+        [dM]_g = (D11 [dχ]_g11, 0, D12 [dχ]_g12),  [dM]_h = (0, D22 [dχ]_h22, D12 [dχ]_h12),
+
+    accumulated in ``state[k+6:k+12]`` (Hughes–Winget on the frame components), then
+    M_ref = J U⁻¹ M_e U⁻¹ at n+1. κ = n·x,αβ is invariant under rigid motions and the frames
+    are GN components, so the update is exactly objective. ``dparams`` = (D11, D22, D12).
+
+    Returns (S11, S22, S12, M11, M22, M12, γ at n+1), S and M per reference area.
+    """
+    C11 = params[0]
+    C22 = params[1]
+    kind = int(params[3])
+    um11, um22, um12, im11, im22, im12, jm = right_stretch(0.5 * (cp11 + cn11), 0.5 * (cp22 + cn22),
+                                                           0.5 * (cp12 + cn12))
+    de11 = 0.5 * (cn11 - cp11)
+    de22 = 0.5 * (cn22 - cp22)
+    de12 = 0.5 * (cn12 - cp12)
+    a11 = im11 * de11 + im12 * de12
+    a12 = im11 * de12 + im12 * de22
+    a21 = im12 * de11 + im22 * de12
+    a22 = im12 * de12 + im22 * de22
+    d11 = a11 * im11 + a12 * im12
+    d22 = a21 * im12 + a22 * im22
+    d12 = a11 * im12 + a12 * im22
+    f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(um11, um22, um12, a1x, a1y, a2x, a2y)
+    gam = shear_angle_from_fibres(f1x, f1y, f2x, f2y)
+    c12 = c12_value(abs(gam), kind, c12_data)
+    g2x, g2y = -f1y, f1x
+    h1x, h1y = f2y, -f2x
+    c11_eff = C11 if l1 >= 1.0 else C11 * params[2]
+    c22_eff = C22 if l2 >= 1.0 else C22 * params[2]
+    state[k + 0] += c11_eff * _frame_components(d11, d22, d12, f1x, f1y, f1x, f1y)
+    state[k + 2] += c12 * _frame_components(d11, d22, d12, f1x, f1y, g2x, g2y)
+    state[k + 4] += c22_eff * _frame_components(d11, d22, d12, f2x, f2y, f2x, f2y)
+    state[k + 5] += c12 * _frame_components(d11, d22, d12, h1x, h1y, f2x, f2y)
+    # curvature increment in GN components, same midpoint frames
+    x11, x22, x12 = _gn_increment(im11, im22, im12, kn11 - kp11, kn22 - kp22, kn12 - kp12)
+    D11 = dparams[0]
+    D22 = dparams[1]
+    D12 = dparams[2]
+    state[k + 6] += D11 * _frame_components(x11, x22, x12, f1x, f1y, f1x, f1y)
+    state[k + 8] += D12 * _frame_components(x11, x22, x12, f1x, f1y, g2x, g2y)
+    state[k + 10] += D22 * _frame_components(x11, x22, x12, f2x, f2y, f2x, f2y)
+    state[k + 11] += D12 * _frame_components(x11, x22, x12, h1x, h1y, f2x, f2y)
+    # resultants at n+1 with the frames at n+1
+    un11, un22, un12, in11, in22, in12, jn = right_stretch(cn11, cn22, cn12)
+    f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(un11, un22, un12, a1x, a1y, a2x, a2y)
+    s11, s22, s12 = _resultant_ref(state, k, f1x, f1y, f2x, f2y, in11, in22, in12, jn)
+    m11, m22, m12 = _resultant_ref(state, k + 6, f1x, f1y, f2x, f2y, in11, in22, in12, jn)
+    return s11, s22, s12, m11, m22, m12, shear_angle_from_fibres(f1x, f1y, f2x, f2y)

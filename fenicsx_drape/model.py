@@ -7,22 +7,26 @@ selects the clamps' node sets and locates the probes.
 from __future__ import annotations
 
 import numpy as np
+from dolfinx import mesh as dmesh
 from mpi4py import MPI
 
 from . import compat
 from .material import C12_POLYNOMIAL, C12_TABLE, FabricLaw, shear_angle
-from .plies import aligned_lattice, fibre_alignment, mesh_quality, unstructured_mesh
+from .plies import (aligned_lattice, fibre_alignment, mesh_quality, read_mesh_file,
+                    unstructured_mesh)
 from .scene import MaterialSpec, Scene, SceneError
 from .shell import build_ply
-from .solver import Clamp
+from .solver import Clamp, EdgeMoment
 
 
-def fabric_law(m: MaterialSpec) -> FabricLaw:
-    """The kernel's parameters for a scene material."""
+def fabric_law(m: MaterialSpec, tension_scaling: float = 1.0) -> FabricLaw:
+    """The kernel's parameters for a scene material (C11, C22 times ``tension_scaling``,
+    solver.tension_stiffness_scaling)."""
+    C11, C22 = m.C11 * tension_scaling, m.C22 * tension_scaling
     if m.C12_table is not None:
-        return FabricLaw(C11=m.C11, C22=m.C22, c12_kind=C12_TABLE, c12_table=np.array(m.C12_table),
+        return FabricLaw(C11=C11, C22=C22, c12_kind=C12_TABLE, c12_table=np.array(m.C12_table),
                          compression_factor=m.compression_factor, D11=m.D11, D22=m.D22, D12=m.D12)
-    return FabricLaw(C11=m.C11, C22=m.C22, c12_kind=C12_POLYNOMIAL,
+    return FabricLaw(C11=C11, C22=C22, c12_kind=C12_POLYNOMIAL,
                      c12_coeffs=np.array(m.C12_polynomial), compression_factor=m.compression_factor,
                      D11=m.D11, D22=m.D22, D12=m.D12)
 
@@ -31,6 +35,15 @@ def ply_mesh(spec, log=print):
     """Reference mesh (points, cells) of one ply, on the calling rank."""
     if spec.mesh.kind == "aligned":
         points, cells = aligned_lattice(spec.size, spec.origin, spec.warp_angle, spec.mesh.size)
+    elif spec.mesh.kind == "file":
+        try:
+            points, cells = read_mesh_file(spec.mesh.path)
+        except ValueError as exc:
+            raise SceneError(f"ply '{spec.name}': {exc}") from None
+        frac = fibre_alignment(points, cells, spec.warp_angle)
+        if frac < 0.99:
+            log(f"warning: ply '{spec.name}': mesh file {spec.mesh.path} is {100 * frac:.0f} % "
+                f"fibre-aligned: expect membrane shear locking (DESIGN §5)")
     else:
         points, cells = unstructured_mesh(spec.size, spec.origin, spec.mesh.size)
         frac = fibre_alignment(points, cells, spec.warp_angle)
@@ -58,10 +71,45 @@ def build_plies(scene: Scene, comm, log=print):
             points, cells = ply_mesh(spec, log)
         else:
             points, cells = np.zeros((0, 2)), np.zeros((0, 3), dtype=np.int64)
-        plies.append(build_ply(spec.name, comm, points, cells, spec.mesh.degree, fabric_law(mat),
+        law = fabric_law(mat, scene.solver.tension_stiffness_scaling)
+        plies.append(build_ply(spec.name, comm, points, cells, spec.mesh.degree, law,
                                mat.areal_density, spec.warp_angle, spec.z,
                                scene.solver.mass_scaling))
     return plies
+
+
+def _box_marker(box, tol=1e-9):
+    def marker(x):
+        return ((x[0] >= box["xmin"] - tol) & (x[0] <= box["xmax"] + tol)
+                & (x[1] >= box["ymin"] - tol) & (x[1] <= box["ymax"] + tol))
+    return marker
+
+
+def boundary_facets_in(ply, box=None, boundary=False) -> np.ndarray:
+    """Local boundary facets (edges) of the ply whose vertices all lie in ``box`` (then, the
+    edge being straight and the box convex, all its P2 nodes too), or every boundary facet if
+    ``boundary``."""
+    msh = ply.msh
+    if boundary:
+        return np.asarray(compat.exterior_facets(msh), dtype=np.int32)
+    tdim = msh.topology.dim
+    msh.topology.create_connectivity(tdim - 1, tdim)
+    return np.asarray(dmesh.locate_entities_boundary(msh, tdim - 1, _box_marker(box)),
+                      dtype=np.int32)
+
+
+def build_edge_moments(scene: Scene, plies, comm) -> list:
+    index = {p.name: k for k, p in enumerate(plies)}
+    out = []
+    for e in scene.edge_moments:
+        k = index[e.ply]
+        facets = boundary_facets_in(plies[k], e.box)
+        if comm.allreduce(int(facets.size), op=MPI.SUM) == 0:
+            raise SceneError(f"{scene.path}: [edge_moment '{e.name}'] selects no boundary edge of "
+                             f"ply '{e.ply}' (box {e.box})")
+        out.append(EdgeMoment(name=e.name, ply=k, facets=facets, moment=e.moment, ramp=e.ramp,
+                              ramp_time=e.ramp_time or scene.solver.end_time))
+    return out
 
 
 def build_clamps(scene: Scene, plies, comm) -> list:
@@ -93,7 +141,10 @@ def build_clamps(scene: Scene, plies, comm) -> list:
                             rotation_axis=np.array(c.rotation_axis),
                             rotation_angle=np.deg2rad(c.rotation_angle), ramp=c.ramp,
                             ramp_time=c.ramp_time or scene.solver.end_time,
-                            affine_path=c.affine_path))
+                            affine_path=c.affine_path,
+                            facets=(boundary_facets_in(ply, c.box, c.boundary)
+                                    if ply.has_bending else None),
+                            slope=c.slope == "clamped"))
     return clamps
 
 

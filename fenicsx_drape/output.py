@@ -11,7 +11,10 @@ XDMF fields (per frame, on the flat reference mesh; in ParaView apply *Warp By V
 - ``shear_angle``: DG0, degrees, from the current fibre vectors;
 - ``warp_direction``, ``weft_direction``: DG0 unit 3-vectors F a_α⁰/|F a_α⁰|;
 - ``N``: DG0 (warp tension [N]_g11, weft tension [N]_h22, shear [N]_g12 + [N]_h12), N/mm;
-- ``fibre_strain``: DG0 (λ1 − 1, λ2 − 1, 0).
+- ``fibre_strain``: DG0 (λ1 − 1, λ2 − 1, 0);
+- ``curvature``: DG0 (κ11, κ22, κ12) = n·x,αβ in reference axes, 1/mm (bending plies; zero
+  otherwise);
+- ``M``: DG0 (M11, M22, M12) per reference length, reference axes, N·mm/mm (bending plies).
 """
 
 from __future__ import annotations
@@ -106,6 +109,8 @@ class FrameWriter:
                 "weft_direction": fem.Function(D3, name="weft_direction"),
                 "N": fem.Function(D3, name="N"),
                 "fibre_strain": fem.Function(D3, name="fibre_strain"),
+                "curvature": fem.Function(D3, name="curvature"),
+                "M": fem.Function(D3, name="M"),
             }
             ref = fem.Function(p.V)
             ref.x.array[:] = p.X
@@ -138,7 +143,11 @@ class FrameWriter:
             strain = np.zeros((nc, 3))
             strain[:, :2] = (stretch - 1.0).reshape(nc, nq, 2).mean(axis=1)
             fn["fibre_strain"].x.array.reshape(-1, 3)[cells] = strain
-            for name in ("shear_angle", "warp_direction", "weft_direction", "N", "fibre_strain"):
+            if st.bending:
+                fn["curvature"].x.array.reshape(-1, 3)[cells] = st.kappa.reshape(nc, nq, 3).mean(axis=1)
+                fn["M"].x.array.reshape(-1, 3)[cells] = st.M.reshape(nc, nq, 3).mean(axis=1)
+            for name in ("shear_angle", "warp_direction", "weft_direction", "N", "fibre_strain",
+                         "curvature", "M"):
                 compat.scatter_forward(fn[name])
             for name in self._names():
                 compat.write_xdmf_function(out["file"], fn[name], t)
@@ -150,7 +159,7 @@ class FrameWriter:
                 names.append(f)
         if "fibre_directions" in self.fields:
             names += ["warp_direction", "weft_direction"]
-        for f in ("N", "fibre_strain"):
+        for f in ("N", "fibre_strain", "curvature", "M"):
             if f in self.fields:
                 names.append(f)
         return names

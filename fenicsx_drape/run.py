@@ -14,7 +14,7 @@ from pathlib import Path
 from mpi4py import MPI
 
 from . import compat
-from .model import build_clamps, build_plies, build_probes
+from .model import build_clamps, build_edge_moments, build_plies, build_probes
 from .output import FrameWriter, commit_staging, discard_staging, staging_directory, write_json_atomic
 from .scene import Scene, load_scene
 from .solver import ExplicitSolver
@@ -25,8 +25,9 @@ def prepare(scene: Scene, comm=MPI.COMM_WORLD, log=print, n_frames=0) -> Explici
     plies = build_plies(scene, comm, log)
     clamps = build_clamps(scene, plies, comm)
     probes = build_probes(scene, plies, comm)
+    moments = build_edge_moments(scene, plies, comm)
     return ExplicitSolver(comm, plies, clamps, scene.gravity, scene.solver, probes=probes,
-                          n_frames=n_frames, log=log)
+                          n_frames=n_frames, log=log, edge_moments=moments)
 
 
 def run_scene(scene, overrides=(), output=None, comm=MPI.COMM_WORLD, log=None) -> dict:

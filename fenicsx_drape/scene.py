@@ -42,9 +42,10 @@ class MaterialSpec:
 
 @dataclass
 class MeshSpec:
-    kind: str = "aligned"          # "aligned" (fibre-aligned lattice) or "unstructured" (gmsh)
+    kind: str = "aligned"          # "aligned" (fibre-aligned lattice), "unstructured" (gmsh), "file"
     size: float = 2.5              # mm
     degree: int = 1
+    path: str | None = None        # kind = "file": a flat triangle mesh (gmsh .msh, … via meshio)
 
 
 @dataclass
@@ -79,6 +80,22 @@ class ClampSpec:
     rotation_angle: float = 0.0    # degrees
     ramp: str = "smooth"
     ramp_time: float | None = None
+    slope: str = "clamped"         # bending plies: "clamped" (edge tangent prescribed) or "free"
+
+
+@dataclass
+class EdgeMomentSpec:
+    """A moment per unit reference length on the ply's boundary edges inside ``box`` (all of
+    an edge's nodes in the box), N·mm/mm, ramped like a clamp: m(t) = s(t)·moment. A follower
+    moment about the edge tangent; positive rolls the edge towards the ply's +z (reference
+    normal) side. Needs a bending ply."""
+
+    name: str
+    ply: str
+    box: dict
+    moment: float
+    ramp: str = "smooth"
+    ramp_time: float | None = None
 
 
 @dataclass
@@ -98,6 +115,11 @@ class SolverSpec:
     assembly: str = "fast"         # "fast" (numba cell loops) or "ufl" (dolfinx assembly)
     history_points: int = 200      # samples of reactions/probes/energies over the run
     progress_interval: float = 5.0  # seconds of wall time between progress lines (0: off)
+    bending_penalty: float = 8.0   # α of the interior-penalty edge terms (DESIGN §4b)
+    # multiplies C11 and C22 of every material (tension-stiffness scaling, DESIGN §6): a stated
+    # speed-up for problems governed by bending and shear (static cantilevers), whose effect is
+    # measured by tests/test_cantilever.py (independence of the tip from C11, C22)
+    tension_stiffness_scaling: float = 1.0
 
 
 @dataclass
@@ -119,10 +141,11 @@ class Scene:
     solver: SolverSpec
     output: OutputSpec
     raw: dict
+    edge_moments: list = field(default_factory=list)
 
 
 OUTPUT_FIELDS = ("displacement", "position", "shear_angle", "fibre_directions", "N",
-                 "fibre_strain")
+                 "fibre_strain", "curvature", "M")
 RAMPS = ("smooth", "linear", "none")
 AFFINE_PATHS = ("linear", "pinned_frame")
 
@@ -257,7 +280,8 @@ def _choice(table: _Table, key, choices, default):
 def validate(data: dict, file: str = "scene") -> Scene:
     """Check every key of the raw TOML data and build the :class:`Scene`."""
     top = _Table(data, "top level", file)
-    for key in ("scene", "material", "ply", "clamp", "gravity", "solver", "output", "probe"):
+    for key in ("scene", "material", "ply", "clamp", "gravity", "solver", "output", "probe",
+                "edge_moment"):
         top.used.add(key)
     top.finish()
 
@@ -271,6 +295,7 @@ def validate(data: dict, file: str = "scene") -> Scene:
     ply_names = {p.name for p in plies}
     clamps = _clamps(data.get("clamp", []), ply_names, file)
     probes = _probes(data.get("probe", []), plies, file)
+    edge_moments = _edge_moments(data.get("edge_moment", []), plies, materials, file)
 
     gravity = None
     if "gravity" in data:
@@ -292,7 +317,7 @@ def validate(data: dict, file: str = "scene") -> Scene:
     out.finish()
     return Scene(name=name, path=file, materials=materials, plies=plies, clamps=clamps,
                  probes=probes, gravity=gravity, solver=solver, output=output,
-                 raw=copy.deepcopy(data))
+                 raw=copy.deepcopy(data), edge_moments=edge_moments)
 
 
 def _materials(raw, file) -> dict:
@@ -371,16 +396,29 @@ def _plies(raw, materials, file) -> list:
         z = t.get("z", float, 0.0)
         warp = t.get("warp_angle", float, 0.0)
         m = _Table(t.get("mesh", dict, {}), f"ply '{name}'.mesh", file)
-        kind = _choice(m, "kind", ("aligned", "unstructured"), "aligned")
+        kind = _choice(m, "kind", ("aligned", "unstructured", "file"), "aligned")
         msize = m.get("size", float, 2.5, positive=True)
-        degree = m.get("degree", int, 1)
+        mspec = materials[mat]
+        bending = mspec.D11 > 0.0 or mspec.D22 > 0.0 or mspec.D12 > 0.0
+        # default: P2 where bending needs it (DESIGN §4), P1 for membrane-only plies
+        degree = m.get("degree", int, 2 if bending else 1)
         if degree not in (1, 2):
             raise m.err("degree", f"must be 1 or 2, got {degree}")
-        if msize > max(size):
+        if bending and degree != 2:
+            raise m.err("degree", f"material {mat!r} has bending stiffness (D11, D22, D12): "
+                                  f"bending needs degree 2 (P2 C0 interior penalty), got {degree}")
+        mpath = None
+        if kind == "file":
+            mpath = m.get("path", str)
+            resolved = Path(file).parent / mpath
+            if not resolved.is_file():
+                raise m.err("path", f"mesh file not found: {resolved}")
+            mpath = str(resolved)
+        elif msize > max(size):
             raise m.err("size", f"mesh size {msize} mm is larger than the ply {list(size)}")
         m.finish()
         t.finish()
-        plies.append(PlySpec(name, mat, size, origin, z, warp, MeshSpec(kind, msize, degree)))
+        plies.append(PlySpec(name, mat, size, origin, z, warp, MeshSpec(kind, msize, degree, mpath)))
     return plies
 
 
@@ -438,9 +476,42 @@ def _clamps(raw, ply_names, file) -> list:
             r.finish()
         ramp = _choice(t, "ramp", RAMPS, "smooth")
         ramp_time = t.get("ramp_time", float, None, positive=True)
+        slope = _choice(t, "slope", ("clamped", "free"), "clamped")
         t.finish()
         out.append(ClampSpec(name, ply, box, boundary, disp, A, center, path, axis, angle, ramp,
-                             ramp_time))
+                             ramp_time, slope))
+    return out
+
+
+def _edge_moments(raw, plies, materials, file) -> list:
+    if not isinstance(raw, list):
+        raise SceneError(f"{file}: edge_moment must be an array of tables [[edge_moment]]")
+    by_name = {p.name: p for p in plies}
+    out = []
+    for i, eraw in enumerate(raw):
+        t = _Table(eraw, f"edge_moment {i}", file)
+        name = t.get("name", str, f"edge_moment{i}")
+        t.where = f"edge_moment '{name}'"
+        if any(e.name == name for e in out):
+            raise t.err("name", f"duplicate edge_moment name {name!r}")
+        ply = t.get("ply", str, plies[0].name if len(plies) == 1 else ...)
+        if ply not in by_name:
+            raise t.err("ply", f"unknown ply {ply!r}")
+        m = materials[by_name[ply].material]
+        if not (m.D11 > 0.0 or m.D22 > 0.0 or m.D12 > 0.0):
+            raise t.err("ply", f"ply {ply!r} has no bending stiffness: an edge moment needs D11, "
+                               f"D22 or D12 > 0")
+        b = _Table(t.get("box", dict), f"edge_moment '{name}'.box", file)
+        box = {k: b.get(k, float, default) for k, default in
+               (("xmin", -math.inf), ("xmax", math.inf), ("ymin", -math.inf), ("ymax", math.inf))}
+        b.finish()
+        if box["xmin"] > box["xmax"] or box["ymin"] > box["ymax"]:
+            raise t.err("box", f"empty box {box}")
+        moment = t.get("moment", float)
+        ramp = _choice(t, "ramp", RAMPS, "smooth")
+        ramp_time = t.get("ramp_time", float, None, positive=True)
+        t.finish()
+        out.append(EdgeMomentSpec(name, ply, box, moment, ramp, ramp_time))
     return out
 
 
@@ -481,6 +552,8 @@ def _solver(raw, file) -> SolverSpec:
         assembly=_choice(t, "assembly", ("fast", "ufl"), "fast"),
         history_points=t.get("history_points", int, 200, positive=True),
         progress_interval=t.get("progress_interval", float, 5.0, nonneg=True),
+        bending_penalty=t.get("bending_penalty", float, 8.0, positive=True),
+        tension_stiffness_scaling=t.get("tension_stiffness_scaling", float, 1.0, positive=True),
     )
     if s.time_step_safety > 1.0:
         raise t.err("time_step_safety", f"must be in (0, 1], got {s.time_step_safety}")

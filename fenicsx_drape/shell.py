@@ -53,6 +53,11 @@ class PlyDiscretisation:
     law: FabricLaw
     areal_density: float
     mass_scaling: float = 1.0
+    d2NdX2: np.ndarray | None = None   # (n_owned_cells, n_dofs, 3) φ,11 φ,22 φ,12 (bending plies)
+
+    @property
+    def has_bending(self) -> bool:
+        return self.d2NdX2 is not None
 
     @property
     def x(self) -> np.ndarray:
@@ -88,6 +93,24 @@ def reference_cell_geometry(msh, degree: int, n_cells: int):
     dNdX = np.einsum("qna,cai->cqni", dxi, Jinv)
     wdet = wts[None, :] * det[:, None]
     return np.ascontiguousarray(dNdX), np.ascontiguousarray(wdet), pts
+
+
+def reference_second_derivatives(msh, degree: int, n_cells: int) -> np.ndarray:
+    """Second derivatives (φ,11, φ,22, φ,12) of the basis per straight cell (n_cells, n_dofs, 3).
+
+    On a straight triangle X(ξ) is affine, so ∂²φ/∂X_i∂X_j = Σ_ab (J⁻¹)_ai (J⁻¹)_bj ∂²φ/∂ξ_a∂ξ_b,
+    constant over the cell for P2 (zero for P1).
+    """
+    tab = compat.lagrange_tabulate(degree, np.array([[1.0 / 3.0, 1.0 / 3.0]]), 2)[:, 0, :]
+    # basix derivative order: 0, d/dξ0, d/dξ1, d²/dξ0², d²/dξ0dξ1, d²/dξ1²
+    Hxi = np.empty((tab.shape[1], 2, 2))
+    Hxi[:, 0, 0], Hxi[:, 0, 1], Hxi[:, 1, 0], Hxi[:, 1, 1] = tab[3], tab[4], tab[4], tab[5]
+    nodes = compat.geometry_cell_nodes(msh)[:n_cells]
+    xy = msh.geometry.x[:, :2][nodes]
+    J = np.stack([xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]], axis=-1)
+    Jinv = np.linalg.inv(J) if n_cells else np.zeros((0, 2, 2))
+    H = np.einsum("cai,cbj,nab->cnij", Jinv, Jinv, Hxi)
+    return np.ascontiguousarray(np.stack([H[..., 0, 0], H[..., 1, 1], H[..., 0, 1]], axis=-1))
 
 
 def hrz_lumped_mass(msh, V, degree: int, areal_density: float, n_cells: int, cell_dofs):
@@ -131,10 +154,17 @@ def build_ply(name, comm, points, cells, degree, law: FabricLaw, areal_density, 
     f_fn = fem.Function(V, name="internal_force")
     mass = hrz_lumped_mass(msh, V, degree, areal_density, n_cells, cdofs) * mass_scaling
     a1, a2 = fibre_axes(warp_angle)
+    d2 = None
+    if law.has_bending:
+        if degree != 2:
+            raise ValueError(f"ply '{name}': bending (D11, D22, D12 > 0) needs element degree 2 "
+                             f"(P2 C0 interior penalty, DESIGN §4), got degree {degree}")
+        d2 = reference_second_derivatives(msh, degree, n_cells)
     return PlyDiscretisation(name=name, msh=msh, V=V, degree=degree, x_fn=x_fn, f_fn=f_fn,
                              X=X.ravel().copy(), mass=mass, n_owned=compat.num_owned_dofs(V),
                              cell_dofs=cdofs, dNdX=dNdX, wdet=wdet, quad_points=qpts, a1=a1, a2=a2,
-                             law=law, areal_density=areal_density, mass_scaling=mass_scaling)
+                             law=law, areal_density=areal_density, mass_scaling=mass_scaling,
+                             d2NdX2=d2)
 
 
 # --- the UFL definition of the membrane virtual work ------------------------------------------
@@ -177,6 +207,188 @@ class UFLMembrane:
         fem.assemble_vector(f.x.array, self.form)
         compat.scatter_reverse_add(f)
         out[:] = f.x.array
+
+
+# --- bending: the UFL cell + facet forms (DESIGN §4b) -------------------------------------------
+
+class UFLBending:
+    """Bending internal force of a P2 ply, assembled by dolfinx from the forms of
+    :mod:`fenicsx_drape.bending` with M_ref from the kernel.
+
+    δW_b = ∫ M_ref : δκ dA₀ − ∫_F {M_νν} δθ ds₀ + ∫_F (α D̄/h_F) θ δθ ds₀ on interior edges,
+    plus the same two terms on every clamped edge against the clamp's prescribed unit normal
+    n̂(t) (a Constant per clamp, updated by the solver: the clamp's rotation applied to e_z);
+    free edges get nothing. M_ref goes into a degree-2 quadrature function (cell term) and a DG1
+    facet moment field (exact at the 3 points; dS and ds terms).
+
+    Symmetrised (``symmetric=True``, the default): the incomplete form alone is non-symmetric,
+    and in *explicit dynamics* its complex eigenvalue pairs λ = a ± ib grow at the rate
+    b/(2√a): measured on the 150×25 mm G1151 cantilever, h = 10 mm, 130 1/s at ω ≈ 4e4 rad/s,
+    far above what a mass-proportional damping near the lowest mode removes (flutter: the
+    internal force pumped energy in, W_bending < 0). So each penalised edge also gets
+    −∫ {ν·D⁰[δκ]·ν} θ ds with D⁰ the law's tangent at the reference (:func:`reference_moment`):
+    the adjoint of the consistency term, which makes the operator symmetric about the flat ply
+    (the kernel's M linearises to D⁰ there). It is consistent (θ = 0 for a smooth surface),
+    objective (δκ and θ are) and costs one more facet integrand; DESIGN §4a measured the
+    symmetric form converging at O(h²) as well.
+
+    ``clamp_edges``: list of facet index arrays (local, boundary facets whose nodes are all in
+    the clamp), one per clamp; ``moment_edges``: list of facet arrays of edge-moment loads, whose
+    external virtual work is δW_m = m ∫ δφ ds₀ (see :func:`edge_rotation_variation`; the value
+    of m is a Constant per load in ``self.moment``, set by the solver).
+
+    Cost: a dolfinx assembly of the dS form per step (the fast numba edge kernel is left for
+    later; FENICSX-NOTES measured ≈ 10× on the dS term).
+    """
+
+    def __init__(self, ply: PlyDiscretisation, clamp_edges=(), moment_edges=(), alpha=8.0,
+                 facet_degree=2, symmetric=True):
+        from . import bending as B
+        from dolfinx import mesh as dmesh
+        self.ply = ply
+        msh = ply.msh
+        law = ply.law
+        self.alpha = float(alpha)
+        self.D_bar = max(B.edge_bending_stiffness(law.D11, law.D22), 2.0 * law.D12)
+        self.Q = compat.quadrature_space(msh, 2, 3)
+        self.M_q = fem.Function(self.Q, name="M_ref")
+        self.facet_moment = B.FacetMoment(msh, degree=1, qdegree=2)
+        n_cells = ply.cell_dofs.shape[0]
+        self.qdofs = compat.cell_dofs(self.Q)[:n_cells]
+        x = ply.x_fn
+        v = ufl.TestFunction(ply.V)
+        form = B.bending_virtual_work(x, v, self.M_q, self.facet_moment.fn, self.D_bar,
+                                      alpha=self.alpha, facet_degree=facet_degree)
+        # symmetrising term (see the class docstring): −∫ {ν·D⁰[δκ]·ν} θ on every penalised edge
+        self.symmetric = bool(symmetric)
+        dkappa = ufl.derivative(B.curvature(x), x, v)
+        nu = ufl.FacetNormal(msh)
+        if self.symmetric:
+            mdS = {"quadrature_degree": facet_degree}
+            dS = ufl.dS(domain=msh, metadata=mdS)
+            th = B.kink_angle(x)
+            Ml_p = B._nn(reference_moment(dkappa("+"), law, ply.a1, ply.a2), nu("+"))
+            Ml_m = B._nn(reference_moment(dkappa("-"), law, ply.a1, ply.a2), nu("+"))
+            form += -0.5 * (Ml_p + Ml_m) * th * dS
+        # tagged boundary facets: clamp k → k + 1, edge moment j → 1000 + j
+        tdim = msh.topology.dim
+        msh.topology.create_connectivity(tdim - 1, tdim)
+        ids, vals = [], []
+        for k, fac in enumerate(clamp_edges):
+            ids.append(np.asarray(fac, dtype=np.int32))
+            vals.append(np.full(len(fac), k + 1, dtype=np.int32))
+        for j, fac in enumerate(moment_edges):
+            ids.append(np.asarray(fac, dtype=np.int32))
+            vals.append(np.full(len(fac), 1000 + j, dtype=np.int32))
+        self.n_hat = []
+        self.moment = []
+        self.moment_form = None
+        if ids:
+            allf = np.concatenate(ids)
+            allv = np.concatenate(vals)
+            allf, first = np.unique(allf, return_index=True)        # a facet keeps its first tag
+            tags = dmesh.meshtags(msh, tdim - 1, allf, allv[first])
+            mdf = {"quadrature_degree": facet_degree}
+            nu = ufl.FacetNormal(msh)
+            h = ufl.FacetArea(msh)
+            for k in range(len(clamp_edges)):
+                nh = fem.Constant(msh, np.array([0.0, 0.0, 1.0]))
+                self.n_hat.append(nh)
+                ds = ufl.ds(domain=msh, subdomain_data=tags, subdomain_id=k + 1, metadata=mdf)
+                th = B.clamp_kink_angle(x, nh)
+                dth = ufl.derivative(th, x, v)
+                Mnn = B._nn(self.facet_moment.fn, nu)
+                form += (-Mnn + self.alpha * self.D_bar / h * th) * dth * ds
+                if self.symmetric:
+                    form += -B._nn(reference_moment(dkappa, law, ply.a1, ply.a2), nu) * th * ds
+            mform = None
+            for j in range(len(moment_edges)):
+                m = fem.Constant(msh, 0.0)
+                self.moment.append(m)
+                ds = ufl.ds(domain=msh, subdomain_data=tags, subdomain_id=1000 + j, metadata=mdf)
+                term = m * edge_rotation_variation(x, v) * ds
+                mform = term if mform is None else mform + term
+            if mform is not None:
+                self.moment_form = fem.form(mform)
+                self.f_moment = fem.Function(ply.V)
+        self.form = fem.form(form)
+        self.f_b = fem.Function(ply.V, name="bending_force")
+
+    def set_moments(self, M: np.ndarray) -> None:
+        """Write per-point M_ref (n_cells n_q, 3), cell → point order, into both carriers."""
+        arr = self.M_q.x.array.reshape(-1, 3)
+        arr[self.qdofs.reshape(-1)] = M
+        compat.scatter_forward(self.M_q)
+        self.facet_moment.set(M)
+
+    def force(self) -> np.ndarray:
+        """Assemble the bending force (owned entries summed over processes); returns the array."""
+        f = self.f_b.x.array
+        f[:] = 0.0
+        fem.assemble_vector(f, self.form)
+        compat.scatter_reverse_add(self.f_b)
+        return f
+
+    def moment_force(self) -> np.ndarray:
+        """External force of the edge moments at their current values (zeros if none)."""
+        f = self.f_moment.x.array
+        f[:] = 0.0
+        fem.assemble_vector(f, self.moment_form)
+        compat.scatter_reverse_add(self.f_moment)
+        return f
+
+
+def reference_moment(kappa, law: FabricLaw, a1, a2):
+    """D⁰[κ]: the moment law's tangent at the reference (U = I, fibre frames = a1⁰, a2⁰) as a
+    UFL 2x2 matrix: in the fibre basis M = [[D11 χ11, 2 D12 χ12], [2 D12 χ12, D22 χ22]],
+    χ_αβ = a_α·κ·a_β (the law of DESIGN §3 at γ = 0)."""
+    A1 = ufl.as_vector([float(a1[0]), float(a1[1])])
+    A2 = ufl.as_vector([float(a2[0]), float(a2[1])])
+    c11 = ufl.dot(A1, ufl.dot(kappa, A1))
+    c22 = ufl.dot(A2, ufl.dot(kappa, A2))
+    c12 = ufl.dot(A1, ufl.dot(kappa, A2))
+    return (law.D11 * c11 * ufl.outer(A1, A1) + law.D22 * c22 * ufl.outer(A2, A2)
+            + 2.0 * law.D12 * c12 * (ufl.outer(A1, A2) + ufl.outer(A2, A1)))
+
+
+def edge_rotation_variation(x, v):
+    r"""δφ = −(n × δn)·t on a boundary edge: the virtual rotation of the normal about the edge
+    tangent t = F τ⁰/|F τ⁰| (τ⁰ = e_z × ν⁰, ν⁰ the outward reference co-normal), signed so that
+    φ > 0 turns the edge towards the +n side (a positive edge moment m rolls the ply up, towards
+    its reference normal). An edge moment per unit reference length m then does the virtual work
+    δW_m = ∫ m δφ ds₀, exactly the work-conjugate of a follower moment about the edge; for a
+    strip bent in its plane φ is the total slope angle and W = m φ L_edge (conservative).
+    """
+    from .bending import cell_normal
+    msh = x.function_space.mesh
+    nu = ufl.FacetNormal(msh)
+    tau = ufl.as_vector([-nu[1], nu[0]])
+    t = ufl.dot(ufl.grad(x), tau)
+    t = t / ufl.sqrt(ufl.dot(t, t))
+    n = cell_normal(x)
+    dn = ufl.derivative(n, x, v)
+    return -ufl.dot(ufl.cross(n, dn), t)
+
+
+def bending_stable_time_step(ply: PlyDiscretisation, comm, alpha=8.0) -> dict:
+    """Critical step of the bending operator (DESIGN §4a): Δt_b = 2/√λ_max with
+    λ_max = LAMBDA_MAX_H4 (α/8) D̄ / (ρ_A ℓ_min⁴), ℓ_min the shortest cell edge of the ply,
+    ρ_A after mass scaling (bending.bending_time_step, measured constant 4.6e3: the largest
+    over the mesh kinds measured there)."""
+    from . import bending as B
+    law = ply.law
+    D_bar = max(B.edge_bending_stiffness(law.D11, law.D22), 2.0 * law.D12)
+    nc = ply.cell_dofs.shape[0]
+    l_min = np.inf
+    if nc:
+        nodes = compat.geometry_cell_nodes(ply.msh)[:nc]
+        xy = ply.msh.geometry.x[:, :2][nodes]
+        l_min = float(min(np.linalg.norm(xy[:, (i + 1) % 3] - xy[:, i], axis=1).min()
+                          for i in range(3)))
+    l_min = comm.allreduce(l_min, op=_min_op())
+    crit = B.bending_time_step(D_bar, ply.areal_density * ply.mass_scaling, l_min, alpha,
+                               safety=1.0)
+    return {"critical": float(crit), "min_edge": l_min, "D_bar": D_bar}
 
 
 # --- stable time step ------------------------------------------------------------------------

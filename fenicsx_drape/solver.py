@@ -30,9 +30,10 @@ import numpy as np
 from mpi4py import MPI
 
 from . import compat
-from .kernels import membrane_forces
-from .material import STATE_SIZE
-from .shell import PlyDiscretisation, UFLMembrane, stable_time_step
+from .kernels import membrane_forces, shell_forces, work_increment
+from .material import STATE_SIZE, STATE_SIZE_BENDING
+from .shell import (PlyDiscretisation, UFLBending, UFLMembrane, bending_stable_time_step,
+                    stable_time_step)
 
 
 class SolverError(RuntimeError):
@@ -98,6 +99,8 @@ class Clamp:
     ramp: str
     ramp_time: float
     affine_path: str = "linear"
+    facets: np.ndarray | None = None   # local boundary facets whose nodes are all clamped
+    slope: bool = True                 # bending plies: prescribe the edge tangent (normal n̂(t))
     entries: np.ndarray = field(init=False)
 
     def __post_init__(self):
@@ -111,9 +114,35 @@ class Clamp:
             M = rotation_matrix(self.rotation_axis, s * self.rotation_angle) @ M
         return self.center + (self.X - self.center) @ M.T + s * self.displacement
 
+    def normal(self, t: float) -> np.ndarray:
+        """Prescribed unit normal n̂(t) of a clamped edge: the clamp's rotation applied to e_z
+        (the in-plane affine part keeps the plane, det A > 0 keeps its orientation)."""
+        e_z = np.array([0.0, 0.0, 1.0])
+        if not self.rotation_angle:
+            return e_z
+        s = ramp_value(self.ramp, t, self.ramp_time)
+        return rotation_matrix(self.rotation_axis, s * self.rotation_angle) @ e_z
+
     def translation(self, t: float) -> list:
         """The translation part s(t)·u of the prescribed motion (force–displacement curves)."""
         return (ramp_value(self.ramp, t, self.ramp_time) * self.displacement).tolist()
+
+
+@dataclass
+class EdgeMoment:
+    """A moment per unit reference length m(t) = s(t)·m on boundary edges of a ply (a follower
+    moment about the edge tangent; positive rolls the edge towards the ply's +normal side;
+    see :func:`shell.edge_rotation_variation`)."""
+
+    name: str
+    ply: int
+    facets: np.ndarray
+    moment: float                 # N·mm/mm
+    ramp: str
+    ramp_time: float
+
+    def value(self, t: float) -> float:
+        return ramp_value(self.ramp, t, self.ramp_time) * self.moment
 
 
 # --- energy bookkeeping (fused, no allocation) --------------------------------------------------
@@ -153,7 +182,8 @@ def central_difference_step(x, v, v_old, f_int, f_ext, inv_mass, dt, damping, n3
 class PlyState:
     """Velocities, forces and the law's state of one ply (everything a checkpoint needs)."""
 
-    def __init__(self, ply: PlyDiscretisation, gravity, assembly: str):
+    def __init__(self, ply: PlyDiscretisation, gravity, assembly: str, clamp_edges=(),
+                 moment_edges=(), bending_penalty=8.0):
         self.ply = ply
         n = ply.x.size
         self.n3 = 3 * ply.n_owned
@@ -164,31 +194,59 @@ class PlyState:
         g = np.zeros(3) if gravity is None else np.asarray(gravity, dtype=float)
         # gravity acts on the physical mass, not the scaled one
         self.f_ext = (ply.mass.reshape(-1, 3) / ply.mass_scaling * g).ravel()
+        self.f_gravity = self.f_ext.copy()
         self.clamped = np.zeros(n, dtype=np.bool_)
         npts = ply.n_points
         self.F_prev = np.zeros((npts, 3, 2))
         self.F_prev[:, 0, 0] = 1.0
         self.F_prev[:, 1, 1] = 1.0
-        self.state = np.zeros((npts, STATE_SIZE))
         self.S = np.zeros((npts, 3))
         self.gamma = np.zeros(npts)
         self.ufl = UFLMembrane(ply) if assembly == "ufl" else None
         self.params = ply.law.params          # packed once: no allocation in the step
         self.c12_data = ply.law.c12_data
+        # bending (DESIGN §4b): only for plies with D11, D22 or D12 > 0; otherwise nothing of it
+        # exists and the membrane-only kernel runs unchanged
+        self.bending = ply.has_bending
+        self.bend = None
+        if self.bending:
+            self.state = np.zeros((npts, STATE_SIZE_BENDING))
+            self.kappa = np.zeros((npts, 3))   # κ at the last update (flat reference: 0)
+            self.M = np.zeros((npts, 3))
+            self.dparams = ply.law.bending_params
+            self.bend = UFLBending(ply, clamp_edges, moment_edges, alpha=bending_penalty)
+            self.f_bend = self.bend.f_b.x.array
+        else:
+            self.state = np.zeros((npts, STATE_SIZE))
+        self.has_edge_loads = bool(moment_edges)
 
     def internal_force(self) -> None:
         """f_int(xₙ): the law over [tₙ₋₁, tₙ] at every point, then the virtual work."""
         p = self.ply
         f = p.f_fn.x.array
         f[:] = 0.0
-        membrane_forces(p.x, p.cell_dofs, p.dNdX, p.wdet, p.a1, p.a2, self.F_prev, self.state,
-                        self.params, self.c12_data, self.S, self.gamma, f)
+        if self.bending:
+            shell_forces(p.x, p.cell_dofs, p.dNdX, p.d2NdX2, p.wdet, p.a1, p.a2, self.F_prev,
+                         self.kappa, self.state, self.params, self.c12_data, self.dparams,
+                         self.S, self.M, self.gamma, f)
+        else:
+            membrane_forces(p.x, p.cell_dofs, p.dNdX, p.wdet, p.a1, p.a2, self.F_prev, self.state,
+                            self.params, self.c12_data, self.S, self.gamma, f)
         if self.ufl is not None:
             self.ufl.set_stress(self.S)
             self.ufl.force(self.f_int)
-            return
-        compat.scatter_reverse_add(p.f_fn)
-        self.f_int[:] = f
+        else:
+            compat.scatter_reverse_add(p.f_fn)
+            self.f_int[:] = f
+        if self.bending:
+            self.bend.set_moments(self.M)
+            self.f_int += self.bend.force()
+
+    def external_force(self, moments) -> None:
+        """f_ext(xₙ, tₙ) = gravity + edge moments (``moments``: the values m(tₙ), one per load)."""
+        for c, m in zip(self.bend.moment, moments):
+            c.value = m
+        np.add(self.f_gravity, self.bend.moment_force(), out=self.f_ext)
 
 
 # --- the solver ------------------------------------------------------------------------------
@@ -214,11 +272,29 @@ class ExplicitSolver:
     """
 
     def __init__(self, comm, plies, clamps, gravity, solver_spec, probes=None, n_frames=0,
-                 log=print):
+                 log=print, edge_moments=()):
         self.comm = comm
         self.n_frames = n_frames
         self.kernel_time = 0.0
-        self.plies = [PlyState(p, gravity, solver_spec.assembly) for p in plies]
+        self.edge_moments = list(edge_moments)
+        # bending plies: clamped edges with a prescribed normal, edge-moment loads
+        self._slope_clamps = {k: [c for c in clamps if c.ply == k and c.slope
+                                  and c.facets is not None and p.has_bending]
+                              for k, p in enumerate(plies)}
+        self._moments = {k: [m for m in self.edge_moments if m.ply == k]
+                         for k in range(len(plies))}
+        for m in self.edge_moments:
+            if not plies[m.ply].has_bending:
+                raise SolverError(f"edge moment '{m.name}': ply '{plies[m.ply].name}' has no "
+                                  f"bending stiffness (D11 = D22 = D12 = 0)")
+        alpha = getattr(solver_spec, "bending_penalty", 8.0)
+        self.plies = [PlyState(p, gravity, solver_spec.assembly,
+                               clamp_edges=[c.facets for c in self._slope_clamps[k]],
+                               moment_edges=[m.facets for m in self._moments[k]],
+                               bending_penalty=alpha)
+                      for k, p in enumerate(plies)]
+        self.bending_alpha = alpha
+        self.bending_work = 0.0
         self.clamps = clamps
         self.spec = solver_spec
         self.probes = probes or {}
@@ -234,24 +310,48 @@ class ExplicitSolver:
 
     # time step ------------------------------------------------------------------------------
     def _time_step(self) -> dict:
+        """Stable step = min over plies of the membrane (element eigenvalues) and, for bending
+        plies, the bending estimate (shell.bending_stable_time_step); says which one limits."""
         infos = [stable_time_step(s.ply, self.comm) for s in self.plies]
-        crit = min(i["critical"] for i in infos)
-        k = int(np.argmin([i["critical"] for i in infos]))
+        binfo = [bending_stable_time_step(s.ply, self.comm, self.bending_alpha) if s.bending
+                 else None for s in self.plies]
+        cands = []
+        for k, st in enumerate(self.plies):
+            cands.append((infos[k]["critical"], f"membrane (ply '{st.ply.name}')", k))
+            if binfo[k] is not None:
+                cands.append((binfo[k]["critical"], f"bending (ply '{st.ply.name}')", k))
+        crit, limited_by, k = min(cands, key=lambda c: c[0])
         safety = self.spec.time_step_safety
         if self.spec.time_step > 0.0:
             if self.spec.time_step > crit:
                 raise SolverError(
                     f"solver.time_step = {self.spec.time_step:.4g} s is above the stable step "
-                    f"{crit:.4g} s (membrane, ply '{self.plies[k].ply.name}'); use time_step = 0 "
+                    f"{crit:.4g} s ({limited_by}); use time_step = 0 "
                     f"for the automatic step {safety * crit:.4g} s")
             dt = self.spec.time_step
         else:
             dt = safety * crit
         n_steps = max(1, int(math.ceil(self.spec.end_time / dt - 1e-9)))
+        m_crit = min(i["critical"] for i in infos)
+        b_crit = [b["critical"] for b in binfo if b is not None]
         return {"time_step": self.spec.end_time / n_steps, "steps": n_steps, "critical": crit,
-                "limited_by": f"membrane (ply '{self.plies[k].ply.name}')",
+                "limited_by": limited_by, "membrane_critical": m_crit,
+                "bending_critical": min(b_crit) if b_crit else None,
                 "wave_speed_estimate": infos[k]["wave_speed_estimate"],
                 "min_altitude": infos[k]["min_altitude"], "safety": safety}
+
+    def _set_loads(self, t: float) -> None:
+        """Time-dependent data of the bending forms at t: clamp normals n̂(t), edge moments."""
+        for k, st in enumerate(self.plies):
+            if not st.bending:
+                continue
+            for c, nh in zip(self._slope_clamps[k], st.bend.n_hat):
+                nh.value[:] = c.normal(t)
+
+    def _external(self, t: float) -> None:
+        for k, st in enumerate(self.plies):
+            if st.has_edge_loads:
+                st.external_force([m.value(t) for m in self._moments[k]])
 
     # one step -------------------------------------------------------------------------------
     def advance(self) -> None:
@@ -272,10 +372,14 @@ class ExplicitSolver:
         for st in self.plies:
             accumulate_energy(st.f_int, st.f_ext, st.ply.mass, st.v_old, st.v, st.clamped,
                               self.spec.damping, dt, st.n3, self.energy_acc)
+            if st.bending:
+                self.bending_work += work_increment(st.f_bend, st.v_old, st.v, dt, st.n3)
         tk = time.perf_counter()
+        self._set_loads(t_new)
         for st in self.plies:
             compat.scatter_forward(st.ply.x_fn)
             st.internal_force()
+        self._external(t_new)
         self.kernel_time += time.perf_counter() - tk
         self.time = t_new
         self.step += 1
@@ -301,14 +405,22 @@ class ExplicitSolver:
         w_int, w_ext, w_damp = self.comm.allreduce(self.energy_acc, op=MPI.SUM)
         k = self.comm.allreduce(k, op=MPI.SUM)
         scale = max(abs(w_ext), abs(w_int) + k + abs(w_damp), 1e-300)
-        return {"external": w_ext, "internal": w_int, "kinetic": k, "damping": w_damp,
-                "friction": 0.0, "balance_error": (w_ext - w_int - k - w_damp) / scale}
+        out = {"external": w_ext, "internal": w_int, "kinetic": k, "damping": w_damp,
+               "friction": 0.0, "balance_error": (w_ext - w_int - k - w_damp) / scale}
+        if any(st.bending for st in self.plies):
+            # the internal work split by the force that did it (hypoelastic: work, not ½M:κ)
+            w_b = self.comm.allreduce(self.bending_work, op=MPI.SUM)
+            out["bending"] = w_b
+            out["membrane"] = w_int - w_b
+        return out
 
     def check_health(self) -> None:
         bad = 0
         for st in self.plies:
             x = st.ply.x[:st.n3]
             if not np.all(np.isfinite(x)) or not np.all(np.isfinite(st.S)):
+                bad = 1
+            if st.bending and not np.all(np.isfinite(st.M)):
                 bad = 1
         if self.comm.allreduce(bad, op=MPI.MAX):
             raise SolverError(f"the run diverged at step {self.step} (t = {self.time:.6g} s): "
@@ -332,8 +444,14 @@ class ExplicitSolver:
         self.log(f"time step {self.dt:.4g} s ({n_steps} steps to {self.spec.end_time:g} s; "
                  f"critical {self.dt_info['critical']:.4g} s, limited by {self.dt_info['limited_by']}; "
                  f"wave-speed estimate {self.dt_info['wave_speed_estimate']:.4g} s)")
+        if self.dt_info.get("bending_critical") is not None:
+            self.log(f"stable steps: membrane {self.dt_info['membrane_critical']:.4g} s, "
+                     f"bending {self.dt_info['bending_critical']:.4g} s "
+                     f"-> limited by {self.dt_info['limited_by']}")
+        self._set_loads(self.time)
         for st in self.plies:
             st.internal_force()
+        self._external(self.time)
         # f_int at the start of a sampled step, for its reactions
         self._f_int_sample = [np.zeros_like(st.f_int) for st in self.plies]
 

@@ -73,3 +73,21 @@ def test_one_and_two_ranks_agree(tmp_path, scene, extra):
     # the compared quantities are non-trivial (the comparison means something)
     assert np.abs(q1["shear_angle"]).max() > 0.5
     assert (tmp_path / "np2" / "specimen.xdmf").exists() or (tmp_path / "np2" / "fabric.xdmf").exists()
+
+
+def test_cantilever_one_and_two_ranks_agree(tmp_path):
+    """Bending ply (P2, UFL cell + interior-facet + clamped-edge forms, numba moment update):
+    the G1151 warp cantilever in its transient (0.05 s, ≈ 2400 steps) on 1 and 2 ranks."""
+    extra = ["--set", "solver.end_time=0.05", "--set", "output.frames=2",
+             "--set", "solver.progress_interval=0.0"]
+    r1 = mpirun(1, "demos/cantilever_warp.toml", tmp_path / "np1", extra)
+    r2 = mpirun(2, "demos/cantilever_warp.toml", tmp_path / "np2", extra)
+    assert r1["ranks"] == 1 and r2["ranks"] == 2 and r1["steps"] == r2["steps"]
+    p1 = np.array(r1["probes"]["tip"]["position"])
+    p2 = np.array(r2["probes"]["tip"]["position"])
+    assert abs(p1[2]) > 1.0                                  # it has moved (≈ 10 mm down)
+    scale = np.abs(p1).max()
+    assert np.abs(p1 - p2).max() <= 1e-8 * scale, np.abs(p1 - p2).max() / scale
+    e1, e2 = r1["energies"], r2["energies"]
+    assert e2["bending"] == pytest.approx(e1["bending"], rel=1e-8)
+    assert (tmp_path / "np2" / "strip.xdmf").exists()
