@@ -90,6 +90,8 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from .tools import closest_barycentric
+
 #: indices into ``stats`` (overwritten by every kernel call)
 STAT_ACTIVE, STAT_MAX_PENETRATION, STAT_ENERGY, STAT_FX, STAT_FY, STAT_FZ = range(6)
 N_STATS = 6
@@ -307,39 +309,8 @@ def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     inside, w0, w1, w2 = _projection(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
     if inside:
         return w0, w1, w2
-    abx, aby, abz = bx - ax, by - ay, bz - az
-    acx, acy, acz = cx - ax, cy - ay, cz - az
-    apx, apy, apz = px - ax, py - ay, pz - az
-    d1 = abx * apx + aby * apy + abz * apz
-    d2 = acx * apx + acy * apy + acz * apz
-    if d1 <= 0.0 and d2 <= 0.0:
-        return 1.0, 0.0, 0.0
-    bpx, bpy, bpz = px - bx, py - by, pz - bz
-    d3 = abx * bpx + aby * bpy + abz * bpz
-    d4 = acx * bpx + acy * bpy + acz * bpz
-    if d3 >= 0.0 and d4 <= d3:
-        return 0.0, 1.0, 0.0
-    vc = d1 * d4 - d3 * d2
-    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-        t = d1 / (d1 - d3)
-        return 1.0 - t, t, 0.0
-    cpx, cpy, cpz = px - cx, py - cy, pz - cz
-    d5 = abx * cpx + aby * cpy + abz * cpz
-    d6 = acx * cpx + acy * cpy + acz * cpz
-    if d6 >= 0.0 and d5 <= d6:
-        return 0.0, 0.0, 1.0
-    vb = d5 * d2 - d1 * d6
-    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-        t = d2 / (d2 - d6)
-        return 1.0 - t, 0.0, t
-    va = d3 * d6 - d5 * d4
-    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
-        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        return 0.0, 1.0 - t, t
-    den = 1.0 / (va + vb + vc)
-    wb = vb * den
-    wc = vc * den
-    return 1.0 - wb - wc, wb, wc
+    w0, w1, w2, _ = closest_barycentric(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
+    return w0, w1, w2
 
 
 @numba.njit(cache=True, error_model="numpy")
