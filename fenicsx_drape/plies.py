@@ -19,6 +19,7 @@ a2 = (−sin θ, cos θ) (weft at θ + 90°), θ = warp_angle_deg.
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from fractions import Fraction
 
 import numpy as np
@@ -612,6 +613,46 @@ def _gmsh_is_initialized(gmsh):
     return bool(version)
 
 
+@contextmanager
+def gmsh_session(options=(), terminal=False):
+    """A usable gmsh module for a block of code, whoever initialised it.
+
+    gmsh is initialised here (and finalised on exit) unless the caller already did; then the
+    caller's current model and the values of ``options`` (and General.Terminal) are restored
+    on exit. Terminal output is off unless ``terminal``.
+    """
+    import gmsh
+
+    owner = not _gmsh_is_initialized(gmsh)
+    if owner:
+        gmsh.initialize(readConfigFiles=False)
+    saved, prev_model = {}, None
+    if not owner:
+        try:
+            prev_model = gmsh.model.getCurrent()
+        except Exception:  # no current model
+            prev_model = None
+        for n in ("General.Terminal", *options):
+            try:
+                saved[n] = gmsh.option.getNumber(n)
+            except Exception:
+                pass
+    try:
+        gmsh.option.setNumber("General.Terminal", 1 if terminal else 0)
+        yield gmsh
+    finally:
+        if owner:
+            gmsh.finalize()
+        else:
+            for n, v in saved.items():
+                gmsh.option.setNumber(n, v)
+            if prev_model:
+                try:
+                    gmsh.model.setCurrent(prev_model)
+                except Exception:
+                    pass
+
+
 def unstructured_mesh(size, origin=(0.0, 0.0), h=2.5):
     """Unstructured triangle mesh of the ply rectangle by gmsh (for comparison, §5).
 
@@ -625,33 +666,13 @@ def unstructured_mesh(size, origin=(0.0, 0.0), h=2.5):
     """
     size, origin = _check_rectangle(size, origin)
     h = _check_spacing("mesh size h", h, size)
-    import gmsh
-
     Lx, Ly = size
     x0, y0 = origin
     x1, y1 = x0 + Lx, y0 + Ly
-    owner = not _gmsh_is_initialized(gmsh)
-    if owner:
-        gmsh.initialize(readConfigFiles=False)
-    prev_model = None
-    saved = {}
-    names = ["General.Terminal", "Mesh.Algorithm", "Mesh.CharacteristicLengthMin",
-             "Mesh.CharacteristicLengthMax", "Mesh.CharacteristicLengthFromPoints",
-             "Mesh.CharacteristicLengthExtendFromBoundary"]
-    try:
-        if not owner:
-            try:
-                prev_model = gmsh.model.getCurrent()
-            except Exception:  # no current model
-                prev_model = None
-            for n in names:
-                try:
-                    saved[n] = gmsh.option.getNumber(n)
-                except Exception:
-                    pass
-        gmsh.option.setNumber("General.Terminal", 0)
-        model = "fenicsx_drape_ply"
-        gmsh.model.add(model)
+    options = ("Mesh.Algorithm", "Mesh.CharacteristicLengthMin", "Mesh.CharacteristicLengthMax",
+               "Mesh.CharacteristicLengthFromPoints", "Mesh.CharacteristicLengthExtendFromBoundary")
+    with gmsh_session(options) as gmsh:
+        gmsh.model.add("fenicsx_drape_ply")
         try:
             geo = gmsh.model.geo
             p = [geo.addPoint(x, y, 0.0, h) for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
@@ -669,17 +690,6 @@ def unstructured_mesh(size, origin=(0.0, 0.0), h=2.5):
             _, node_tags = gmsh.model.mesh.getElementsByType(2)
         finally:
             gmsh.model.remove()
-    finally:
-        if owner:
-            gmsh.finalize()
-        else:
-            for n, v in saved.items():
-                gmsh.option.setNumber(n, v)
-            if prev_model:
-                try:
-                    gmsh.model.setCurrent(prev_model)
-                except Exception:
-                    pass
 
     tags = np.asarray(tags, dtype=np.int64)
     xyz = np.asarray(coords, dtype=float).reshape(-1, 3)

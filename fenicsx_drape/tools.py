@@ -693,26 +693,19 @@ def read_surface_mesh(path):
 
 
 def _read_with_gmsh(path):                            # pragma: no cover (meshio fallback)
-    import gmsh
+    from .plies import gmsh_session
 
-    from .plies import _gmsh_is_initialized
-    owner = not _gmsh_is_initialized(gmsh)
-    if owner:
-        gmsh.initialize(readConfigFiles=False)
     try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.model.add("fenicsx_drape_tool_read")
-        try:
-            gmsh.merge(str(path))
-            tags, xyz, _ = gmsh.model.mesh.getNodes()
-            _, nodes = gmsh.model.mesh.getElementsByType(2)
-        finally:
-            gmsh.model.remove()
+        with gmsh_session() as gmsh:
+            gmsh.model.add("fenicsx_drape_tool_read")
+            try:
+                gmsh.merge(str(path))
+                tags, xyz, _ = gmsh.model.mesh.getNodes()
+                _, nodes = gmsh.model.mesh.getElementsByType(2)
+            finally:
+                gmsh.model.remove()
     except Exception as exc:
         raise ToolMeshError(f"tool mesh file {path} could not be read by gmsh: {exc}") from None
-    finally:
-        if owner:
-            gmsh.finalize()
     tags = np.asarray(tags, dtype=np.int64)
     lookup = np.full(tags.max() + 1, -1, dtype=np.int64)
     lookup[tags] = np.arange(tags.size)

@@ -165,9 +165,7 @@ def build_tooling(params: HemisphereTooling | None = None, out_dir="results/tool
     fillet at size 2); ``coarse_size`` (default max(4 size, 20)) at the die's and holder's outer
     rims; ``which``: a subset of the tools to mesh. Returns {"punch": path, "die": path,
     "holder": path, "params": path}."""
-    import gmsh
-
-    from fenicsx_drape.plies import _gmsh_is_initialized
+    from fenicsx_drape.plies import gmsh_session
 
     p = params or HemisphereTooling()
     size = float(size)
@@ -183,23 +181,12 @@ def build_tooling(params: HemisphereTooling | None = None, out_dir="results/tool
     if unknown:
         raise ValueError(f"unknown tool(s) {unknown}: choose from {TOOLS}")
     tools = dict(zip(TOOLS, p.tools()))
-    owner = not _gmsh_is_initialized(gmsh)
-    if owner:
-        gmsh.initialize(readConfigFiles=False)
-    names = ["General.Terminal", "Mesh.CharacteristicLengthMin", "Mesh.CharacteristicLengthMax",
-             "Mesh.CharacteristicLengthFromPoints", "Mesh.CharacteristicLengthExtendFromBoundary",
-             "Mesh.CharacteristicLengthFromCurvature", "Mesh.MshFileVersion", "Mesh.Binary",
-             "Mesh.SaveAll"]
-    saved = {}
-    if not owner:
-        for n in names:
-            try:
-                saved[n] = gmsh.option.getNumber(n)
-            except Exception:
-                pass
+    options = ("Mesh.CharacteristicLengthMin", "Mesh.CharacteristicLengthMax",
+               "Mesh.CharacteristicLengthFromPoints", "Mesh.CharacteristicLengthExtendFromBoundary",
+               "Mesh.CharacteristicLengthFromCurvature", "Mesh.MshFileVersion", "Mesh.Binary",
+               "Mesh.SaveAll")
     paths, info = {}, {}
-    try:
-        gmsh.option.setNumber("General.Terminal", 1 if verbose else 0)
+    with gmsh_session(options, terminal=verbose) as gmsh:
         gmsh.option.setNumber("Mesh.CharacteristicLengthMin", 0.0)
         gmsh.option.setNumber("Mesh.CharacteristicLengthMax", coarse)
         gmsh.option.setNumber("Mesh.CharacteristicLengthFromPoints", 1)
@@ -211,12 +198,6 @@ def build_tooling(params: HemisphereTooling | None = None, out_dir="results/tool
             ntri, worst = _mesh_tool(gmsh, w, p, tools[w], size, coarse, path)
             paths[w] = str(path)
             info[w] = {"triangles": ntri, "max_normal_deviation_deg": worst}
-    finally:
-        if owner:
-            gmsh.finalize()
-        else:
-            for n, v in saved.items():
-                gmsh.option.setNumber(n, v)
     record = dataclasses.asdict(p)
     record.update(stack_thickness=p.stack_thickness, die_opening_radius=p.opening_radius,
                   holder_inner_radius=p.holder_inner, punch_tip=p.punch_tip,
