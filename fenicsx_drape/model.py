@@ -203,3 +203,57 @@ def build_probes(scene: Scene, plies, comm) -> dict:
     z = {p.name: p.z for p in scene.plies}
     return {p.name: Probe(p.name, index[p.ply], plies[index[p.ply]], p.point, z[p.ply], comm)
             for p in scene.probes}
+
+
+def hemisphere_tooling(scene: Scene):
+    """The :class:`tools.HemisphereTooling` of a scene's [tooling] (kind = "hemisphere")."""
+    from .tools import HemisphereTooling
+
+    t = scene.tooling
+    h = scene.materials[scene.plies[0].material].thickness
+    return HemisphereTooling(stroke=t.punch_stroke, n_plies=len(scene.plies), ply_thickness=h,
+                             holder_gap=t.holder.gap, **t.dimensions)
+
+
+def build_tools(scene: Scene, comm, out_dir=None, log=print) -> list:
+    """The solver's tools (punch: prescribed stroke; die: fixed; holder: gap or force) for a
+    scene's [tooling], as exact primitives or (representation = "mesh") gmsh surfaces meshed
+    by meshes/hemisphere_tooling.py on rank 0 and read by every rank."""
+    from .solver import Tool
+    from .tools import PrescribedMotion
+
+    t = scene.tooling
+    if t is None:
+        return []
+    ht = hemisphere_tooling(scene)
+    if t.representation == "analytic":
+        punch, die, holder = ht.tools()
+    else:
+        import importlib.util
+        from pathlib import Path
+
+        from .tools import MeshedTool
+
+        script = Path(__file__).resolve().parent.parent / "meshes" / "hemisphere_tooling.py"
+        base = Path(out_dir or scene.output.directory)
+        directory = base.parent / f"{base.name}_tooling"   # outside the run's staged directory
+        paths = None
+        if comm.rank == 0:
+            spec = importlib.util.spec_from_file_location("_hemisphere_tooling", script)
+            mod = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(mod)
+            paths = {k: str(v) for k, v in mod.build_tooling(ht, directory, size=t.mesh_size).items()}
+            log(f"tooling meshed at {t.mesh_size:g} mm into {directory}")
+        paths = comm.bcast(paths, root=0)
+        punch, die, holder = (MeshedTool.from_file(paths[k], name=k)
+                              for k in ("punch", "die", "holder"))
+    duration = t.punch_time or scene.solver.end_time
+    motion = PrescribedMotion(t.punch_stroke, duration, (0.0, 0.0, -1.0), t.punch_ramp)
+    tools = [Tool("punch", punch, motion="prescribed", prescribed=motion),
+             Tool("die", die, motion="fixed")]
+    if t.holder.mode == "force":
+        tools.append(Tool("holder", holder, motion="force", force=t.holder.force,
+                          force_ramp_time=t.holder.ramp_time, mass=t.holder.mass))
+    else:
+        tools.append(Tool("holder", holder, motion="fixed"))
+    return tools

@@ -15,6 +15,8 @@ XDMF fields (per frame, on the flat reference mesh; in ParaView apply *Warp By V
 - ``curvature``: DG0 (κ11, κ22, κ12) = n·x,αβ in reference axes, 1/mm (bending plies; zero
   otherwise);
 - ``M``: DG0 (M11, M22, M12) per reference length, reference axes, N·mm/mm (bending plies).
+- ``contact_pressure``: DG0 cell mean of the nodal contact pressure f_n/area (tools and
+  ply–ply together; N/mm² = MPa; zero without [tooling]/[contact]).
 """
 
 from __future__ import annotations
@@ -111,6 +113,7 @@ class FrameWriter:
                 "fibre_strain": fem.Function(D3, name="fibre_strain"),
                 "curvature": fem.Function(D3, name="curvature"),
                 "M": fem.Function(D3, name="M"),
+                "contact_pressure": fem.Function(D0, name="contact_pressure"),
             }
             ref = fem.Function(p.V)
             ref.x.array[:] = p.X
@@ -146,8 +149,11 @@ class FrameWriter:
             if st.bending:
                 fn["curvature"].x.array.reshape(-1, 3)[cells] = st.kappa.reshape(nc, nq, 3).mean(axis=1)
                 fn["M"].x.array.reshape(-1, 3)[cells] = st.M.reshape(nc, nq, 3).mean(axis=1)
+            if getattr(st, "pressure", None) is not None:
+                # nodal f_n/area (MPa = N/mm²) of all contacts of the ply, averaged per cell
+                fn["contact_pressure"].x.array[cells] = st.pressure[p.cell_dofs].mean(axis=1)
             for name in ("shear_angle", "warp_direction", "weft_direction", "N", "fibre_strain",
-                         "curvature", "M"):
+                         "curvature", "M", "contact_pressure"):
                 compat.scatter_forward(fn[name])
             for name in self._names():
                 compat.write_xdmf_function(out["file"], fn[name], t)
@@ -159,7 +165,7 @@ class FrameWriter:
                 names.append(f)
         if "fibre_directions" in self.fields:
             names += ["warp_direction", "weft_direction"]
-        for f in ("N", "fibre_strain", "curvature", "M"):
+        for f in ("N", "fibre_strain", "curvature", "M", "contact_pressure"):
             if f in self.fields:
                 names.append(f)
         return names

@@ -130,6 +130,50 @@ class OutputSpec:
 
 
 @dataclass
+class HolderSpec:
+    """Blank holder control: "gap" (held at ``gap`` mm above the stack top, i.e. fixed) or
+    "force" (a rigid body pushed down by ``force`` N, z̈ = (R_z − F)/mass; mass 0: chosen by the
+    solver so that it does not limit the time step)."""
+
+    mode: str = "gap"
+    force: float = 100.0           # N (mode = "force")
+    gap: float = 0.0               # mm above the stack top (mode = "gap"; initial gap in "force")
+    mass: float = 0.0              # t; 0: automatic (see solver.ToolSet)
+    ramp_time: float = 0.0         # s, force ramped smoothly over this time (0: at once)
+
+
+@dataclass
+class ToolingSpec:
+    """[tooling]: rigid tools (DESIGN §7, §9). kind = "hemisphere": ``dimensions`` are the
+    keyword arguments of :class:`tools.HemisphereTooling` (only the ones given; n_plies and
+    ply_thickness come from the plies)."""
+
+    kind: str = "hemisphere"
+    representation: str = "analytic"   # "analytic" (exact primitives) or "mesh" (gmsh surfaces)
+    mesh_size: float = 4.0             # mm, representation = "mesh"
+    dimensions: dict = field(default_factory=dict)
+    punch_stroke: float = 75.0         # mm, downwards
+    punch_time: float = 0.0            # s over which the stroke is applied (0: solver.end_time)
+    punch_ramp: str = "smooth"
+    holder: HolderSpec = field(default_factory=HolderSpec)
+    tool_friction: float = 0.2
+    place_plies: bool = True           # set each ply's z to the stack position (order of [[ply]])
+
+
+@dataclass
+class ContactSpec:
+    """[contact]: penalty factors k = α m/Δt² (contact.py: α_tool = 0.25, α_ply = 0.1),
+    ply–ply Coulomb friction, Verlet skin (mm), optional normal damping ratio."""
+
+    ply_friction: float = 0.2
+    alpha_tool: float = 0.25
+    alpha_ply: float = 0.1
+    skin: float = 0.25
+    damping_ratio: float = 0.0
+    ply_contact: bool = True           # false: no ply–ply contact even with several plies
+
+
+@dataclass
 class Scene:
     name: str
     path: str
@@ -142,10 +186,22 @@ class Scene:
     output: OutputSpec
     raw: dict
     edge_moments: list = field(default_factory=list)
+    tooling: ToolingSpec | None = None
+    contact: ContactSpec | None = None
 
 
 OUTPUT_FIELDS = ("displacement", "position", "shear_angle", "fibre_directions", "N",
-                 "fibre_strain", "curvature", "M")
+                 "fibre_strain", "curvature", "M", "contact_pressure")
+#: [tooling] keys of kind = "hemisphere" passed on to tools.HemisphereTooling (mm), with the
+#: defaults of that class: punch_radius 75, punch_shank 100, clearance 2 (die opening = punch
+#: radius + stack thickness + clearance unless die_opening_radius is given), die_fillet_radius
+#: 10, die_outer_radius 230, die_thickness 100, die_top 0, holder_inner_radius (default die
+#: opening + fillet + 2), holder_outer_radius 220, holder_thickness 20, stack_offset 0,
+#: punch_gap 1 (punch tip above the stack top).
+HEMISPHERE_DIMENSIONS = ("punch_radius", "punch_shank", "clearance", "die_opening_radius",
+                         "die_fillet_radius", "die_outer_radius", "die_thickness", "die_top",
+                         "holder_inner_radius", "holder_outer_radius", "holder_thickness",
+                         "stack_offset", "punch_gap")
 RAMPS = ("smooth", "linear", "none")
 AFFINE_PATHS = ("linear", "pinned_frame")
 
@@ -281,7 +337,7 @@ def validate(data: dict, file: str = "scene") -> Scene:
     """Check every key of the raw TOML data and build the :class:`Scene`."""
     top = _Table(data, "top level", file)
     for key in ("scene", "material", "ply", "clamp", "gravity", "solver", "output", "probe",
-                "edge_moment"):
+                "edge_moment", "tooling", "contact"):
         top.used.add(key)
     top.finish()
 
@@ -304,6 +360,8 @@ def validate(data: dict, file: str = "scene") -> Scene:
         g.finish()
 
     solver = _solver(data.get("solver"), file)
+    tooling = _tooling(data["tooling"], plies, materials, file) if "tooling" in data else None
+    contact = _contact(data.get("contact"), file) if ("contact" in data or tooling) else None
     out = _Table(data.get("output", {}), "output", file)
     fields = out.get("fields", list, list(OutputSpec.fields))
     bad = [f for f in fields if f not in OUTPUT_FIELDS]
@@ -317,7 +375,68 @@ def validate(data: dict, file: str = "scene") -> Scene:
     out.finish()
     return Scene(name=name, path=file, materials=materials, plies=plies, clamps=clamps,
                  probes=probes, gravity=gravity, solver=solver, output=output,
-                 raw=copy.deepcopy(data), edge_moments=edge_moments)
+                 raw=copy.deepcopy(data), edge_moments=edge_moments, tooling=tooling,
+                 contact=contact)
+
+
+def _tooling(raw, plies, materials, file) -> ToolingSpec:
+    from .tools import HemisphereTooling
+
+    t = _Table(raw, "tooling", file)
+    kind = _choice(t, "kind", ("hemisphere",), "hemisphere")
+    rep = _choice(t, "representation", ("analytic", "mesh"), "analytic")
+    mesh_size = t.get("mesh_size", float, 4.0, positive=True)
+    dims = {}
+    for key in HEMISPHERE_DIMENSIONS:
+        if key in t.data:
+            dims[key] = t.get(key, float)
+        t.used.add(key)
+    stroke = t.get("punch_stroke", float, 75.0, nonneg=True)
+    punch_time = t.get("punch_time", float, 0.0, nonneg=True)
+    ramp = _choice(t, "punch_ramp", RAMPS, "smooth")
+    mu = t.get("tool_friction", float, 0.2, nonneg=True)
+    place = t.get("place_plies", bool, True)
+    h = _Table(t.get("holder", dict, {}), "tooling.holder", file)
+    holder = HolderSpec(mode=_choice(h, "mode", ("gap", "force"), "gap"),
+                        force=h.get("force", float, 100.0, nonneg=True),
+                        gap=h.get("gap", float, 0.0, nonneg=True),
+                        mass=h.get("mass", float, 0.0, nonneg=True),
+                        ramp_time=h.get("ramp_time", float, 0.0, nonneg=True))
+    h.finish()
+    t.finish()
+    thick = {materials[p.material].thickness for p in plies}
+    if len(thick) != 1:
+        raise t.err("kind", f"the hemisphere stack needs plies of one thickness, got {sorted(thick)}")
+    try:
+        ht = HemisphereTooling(stroke=stroke, n_plies=len(plies), ply_thickness=thick.pop(),
+                               holder_gap=holder.gap, **dims)
+    except ValueError as exc:
+        raise t.err(", ".join(sorted(dims)) or "kind", str(exc)) from None
+    if place:
+        # the stack on the die in the order of [[ply]]: ply k at z = die_top + offset + (k + ½) h
+        for k, p in enumerate(plies):
+            p.z = ht.ply_z(k)
+    return ToolingSpec(kind=kind, representation=rep, mesh_size=mesh_size, dimensions=dims,
+                       punch_stroke=stroke, punch_time=punch_time, punch_ramp=ramp,
+                       holder=holder, tool_friction=mu, place_plies=place)
+
+
+def _contact(raw, file) -> ContactSpec:
+    from .contact import penalty_bound
+
+    t = _Table(raw if raw is not None else {}, "contact", file)
+    c = ContactSpec(ply_friction=t.get("ply_friction", float, 0.2, nonneg=True),
+                    alpha_tool=t.get("alpha_tool", float, 0.25, positive=True),
+                    alpha_ply=t.get("alpha_ply", float, 0.1, positive=True),
+                    skin=t.get("skin", float, 0.25, positive=True),
+                    damping_ratio=t.get("damping_ratio", float, 0.0, nonneg=True),
+                    ply_contact=t.get("ply_contact", bool, True))
+    for key in ("alpha_tool", "alpha_ply"):
+        if getattr(c, key) >= penalty_bound(0.0):
+            raise t.err(key, f"must be < {penalty_bound(0.0):g} (k = α m/Δt² must not lower the "
+                             f"time step; contact.py), got {getattr(c, key)}")
+    t.finish()
+    return c
 
 
 def _materials(raw, file) -> dict:

@@ -15,6 +15,17 @@ the discrete balance W_ext = W_int + K + W_damping holds to round-off:
 
     W_int += f_int·Δₙ,  W_ext += (f_ext + R)·Δₙ,  W_damping += c m ½(v_{n−½} + v_{n+½})·Δₙ.
 
+Rigid tools and contact (issue 4; :class:`ContactModel`): after f_int(x_{n+1}) the tools are
+moved to t_{n+1} (punch: prescribed stroke, die fixed, holder fixed (gap) or a rigid body
+under a prescribed force) and the contact forces f_c(x_{n+1}, v_{n+½}) of every tool–ply and
+neighbouring ply–ply pair are evaluated; they enter the next velocity update like f_ext
+(v += Δt m⁻¹(f_ext + f_c − f_int)). Bookkeeping: W_c += f_c·Δₙ (contact work on the plies),
+W_tool += (Σ f_c of a tool)·Δ(tool position) with the same centring, and
+
+    W_ext (loads, clamps) + W_tool = W_int + K + W_damping + D_friction + E_contact
+
+with E_contact the energy stored in the penalty and stick springs (contact.py's docstring).
+
 The loop keeps all state in arrays (positions, velocities, the law's frame components), so it
 can be checkpointed, and calls outputs only at frames.
 """
@@ -262,6 +273,7 @@ class RunResult:
     history: dict
     performance: dict
     time_step_info: dict
+    contact: dict | None = None
 
 
 class ExplicitSolver:
@@ -272,7 +284,8 @@ class ExplicitSolver:
     """
 
     def __init__(self, comm, plies, clamps, gravity, solver_spec, probes=None, n_frames=0,
-                 log=print, edge_moments=()):
+                 log=print, edge_moments=(), tools=None, contact_spec=None, tool_friction=0.2,
+                 thickness=None):
         self.comm = comm
         self.n_frames = n_frames
         self.kernel_time = 0.0
@@ -307,6 +320,27 @@ class ExplicitSolver:
         self.step = 0
         self.dt_info = self._time_step()
         self.dt = self.dt_info["time_step"]
+        # rigid tools and contact (None: nothing of it exists and the loop is unchanged)
+        self.contact = None
+        if tools or (contact_spec is not None and len(plies) > 1):
+            if contact_spec is None:
+                from .scene import ContactSpec
+                contact_spec = ContactSpec()
+            if thickness is None:
+                raise SolverError("contact needs the ply thicknesses")
+            self.contact = ContactModel(comm, self.plies, list(tools or []), contact_spec,
+                                        tool_friction, self.spec.time_step_safety
+                                        if self.spec.time_step <= 0.0 else
+                                        self.spec.time_step / self.dt_info["critical"],
+                                        thickness)
+            self.contact.dt = self.dt
+            m_plies = comm.allreduce(sum(float(st.ply.mass[:st.n3:3].sum()) for st in self.plies),
+                                     op=MPI.SUM)
+            for tool in self.contact.tools:
+                if tool.motion == "force" and tool.mass <= 0.0:
+                    # every ply node under the holder adds at most k = α m/Δt²: with m_h = the
+                    # total (scaled) ply mass, ω_h² Δt² ≤ α_tool ≪ 4, the step is not lowered
+                    tool.mass = m_plies
 
     # time step ------------------------------------------------------------------------------
     def _time_step(self) -> dict:
@@ -358,10 +392,15 @@ class ExplicitSolver:
         """tₙ → tₙ₊₁ for every ply (forces at tₙ are already in ``f_int``)."""
         dt = self.dt
         t_new = self.time + dt
+        contact = self.contact
         for st in self.plies:
             p = st.ply
             x = p.x
-            central_difference_step(x, st.v, st.v_old, st.f_int, st.f_ext, st.inv_mass, dt,
+            f = st.f_ext
+            if contact is not None:
+                np.add(st.f_ext, st.f_c, out=st.f_tot)
+                f = st.f_tot
+            central_difference_step(x, st.v, st.v_old, st.f_int, f, st.inv_mass, dt,
                                     self.spec.damping, st.n3)
         for c in self.clamps:
             st = self.plies[c.ply]
@@ -374,6 +413,10 @@ class ExplicitSolver:
                               self.spec.damping, dt, st.n3, self.energy_acc)
             if st.bending:
                 self.bending_work += work_increment(st.f_bend, st.v_old, st.v, dt, st.n3)
+            if contact is not None:
+                st.contact_work += work_increment(st.f_c, st.v_old, st.v, dt, st.n3)
+        if contact is not None:
+            contact.move_tools(t_new, dt)
         tk = time.perf_counter()
         self._set_loads(t_new)
         for st in self.plies:
@@ -381,6 +424,8 @@ class ExplicitSolver:
             st.internal_force()
         self._external(t_new)
         self.kernel_time += time.perf_counter() - tk
+        if contact is not None:
+            contact.evaluate()
         self.time = t_new
         self.step += 1
 
@@ -407,6 +452,16 @@ class ExplicitSolver:
         scale = max(abs(w_ext), abs(w_int) + k + abs(w_damp), 1e-300)
         out = {"external": w_ext, "internal": w_int, "kinetic": k, "damping": w_damp,
                "friction": 0.0, "balance_error": (w_ext - w_int - k - w_damp) / scale}
+        if self.contact is not None:
+            c = self.contact.summary()
+            w_c = self.comm.allreduce(sum(st.contact_work for st in self.plies), op=MPI.SUM)
+            ext = w_ext + c["tool_work"]
+            dissip = w_damp + c["friction"] + c["contact_damping"]
+            scale = max(abs(ext), abs(w_int) + k + abs(dissip) + abs(c["energy"]), 1e-300)
+            out.update({"external": ext, "tool": c["tool_work"], "loads": w_ext,
+                        "contact": w_c, "contact_energy": c["energy"],
+                        "friction": c["friction"], "contact_damping": c["contact_damping"],
+                        "balance_error": (ext - w_int - k - dissip - c["energy"]) / scale})
         if any(st.bending for st in self.plies):
             # the internal work split by the force that did it (hypoelastic: work, not ½M:κ)
             w_b = self.comm.allreduce(self.bending_work, op=MPI.SUM)
@@ -452,6 +507,11 @@ class ExplicitSolver:
         for st in self.plies:
             st.internal_force()
         self._external(self.time)
+        if self.contact is not None:
+            self.contact.evaluate()
+            history["contact"] = []
+            history["tools"] = {t.name: {"displacement": [], "force": []}
+                                for t in self.contact.tools}
         # f_int at the start of a sampled step, for its reactions
         self._f_int_sample = [np.zeros_like(st.f_int) for st in self.plies]
 
@@ -479,6 +539,12 @@ class ExplicitSolver:
                 for name, probe in self.probes.items():
                     history["probes"][name].append(probe(self))
                 history["energies"].append(self.energies())
+                if self.contact is not None:
+                    c = self.contact.summary()
+                    for name, tv in c.pop("tools").items():
+                        history["tools"][name]["displacement"].append(tv["displacement"])
+                        history["tools"][name]["force"].append(tv["force"])
+                    history["contact"].append(c)
             if self.step in frames:
                 write_frame()
             if self.spec.progress_interval and self.step % 64 == 0:
@@ -490,15 +556,61 @@ class ExplicitSolver:
         n_cells = self.comm.allreduce(sum(st.ply.cell_dofs.shape[0] for st in self.plies), op=MPI.SUM)
         per = 1e9 * self.comm.size / max(n_steps * n_cells, 1)   # ns per element-step per core
         final = history["energies"][-1] if history["energies"] else self.energies()
+        c_search = self.contact.search_time if self.contact is not None else 0.0
+        c_time = self.contact.contact_time if self.contact is not None else 0.0
         perf = {"elements": int(n_cells), "ns_per_element_step": per * wall,
                 "breakdown_ns": {"kernel_and_assembly": per * self.kernel_time,
-                                 "update": per * (wall - self.kernel_time - output_time),
+                                 "update": per * (wall - self.kernel_time - output_time
+                                                  - c_search - c_time),
                                  "output": per * output_time,
-                                 "contact_search": 0.0, "contact": 0.0}}
+                                 "contact_search": per * c_search, "contact": per * c_time}}
+        contact = None
+        if self.contact is not None:
+            contact = self._contact_result(history)
         return RunResult(steps=n_steps, time_step=self.dt, wall_time=wall, energies=final,
                          reactions={n: v[-1] for n, v in history["reactions"].items() if v},
                          probes={n: v[-1] for n, v in history["probes"].items() if v},
-                         history=history, performance=perf, time_step_info=self.dt_info)
+                         history=history, performance=perf, time_step_info=self.dt_info,
+                         contact=contact)
+
+    def _contact_result(self, history) -> dict:
+        """results.json "contact": maxima over the samples, final values, tool curves."""
+        hc = history["contact"]
+        last = self.contact.summary()
+        out = {"max_penetration": max((h["max_penetration"] for h in hc), default=0.0),
+               "max_penetration_tool": max((h["max_penetration_tool"] for h in hc), default=0.0),
+               "max_penetration_ply": max((h["max_penetration_ply"] for h in hc), default=0.0),
+               "max_active_tool_nodes": max((h["active_tool_nodes"] for h in hc), default=0),
+               "max_active_ply_nodes": max((h["active_ply_nodes"] for h in hc), default=0),
+               "active_tool_nodes": last["active_tool_nodes"],
+               "active_ply_nodes": last["active_ply_nodes"],
+               "friction_dissipation": last["friction"],
+               "friction_dissipation_tool": last["friction_tool"],
+               "friction_dissipation_ply": last["friction_ply"],
+               "ply_pairs": [[self.plies[p.a].ply.name, self.plies[p.b].ply.name]
+                             for p in self.contact.pairs],
+               "ply_pair_builds": [int(p.n_builds) for p in self.contact.pairs],
+               "penalty_alpha_sum": self.contact.alpha_sum,
+               "parallel_ply_contact": "allgather" if self.contact.pairs and self.comm.size > 1
+               else None,
+               "tools": {}}
+        for tool in self.contact.tools:
+            h = history["tools"][tool.name]
+            f = np.array(h["force"]).reshape(-1, 3)
+            out["tools"][tool.name] = {
+                "motion": tool.motion, "final": last["tools"][tool.name],
+                "max_force_z": float(np.abs(f[:, 2]).max()) if f.size else 0.0,
+                "mass": tool.mass if tool.motion == "force" else None}
+        # K/U: early in a stroke U is still ~0 (the ratio says nothing); reported over the second
+        # half of the run, and at the end
+        t_end = history["time"][-1] if history["time"] else 0.0
+        ratios = [e["kinetic"] / e["internal"] for t, e in zip(history["time"], history["energies"])
+                  if t >= 0.5 * t_end and e["internal"] > 0]
+        out["kinetic_internal_ratio_max"] = float(max(ratios)) if ratios else None
+        e = history["energies"][-1] if history["energies"] else None
+        out["kinetic_internal_ratio_end"] = (e["kinetic"] / e["internal"]
+                                             if e and e["internal"] > 0 else None)
+        return out
 
     def _progress(self, elapsed, n_steps, history) -> None:
         e = history["energies"][-1] if history["energies"] else self.energies()
@@ -507,3 +619,246 @@ class ExplicitSolver:
         ratio = 100 * e["kinetic"] / e["internal"] if e["internal"] > 0 else float("nan")
         self.log(f"step {self.step}/{n_steps}  t = {self.time:.5g} s  {100 * frac:.0f} %  "
                  f"ETA {eta:.0f} s  K/U = {ratio:.2f} %", flush=True)
+
+
+# --- rigid tools and contact (DESIGN §7, issue 4) --------------------------------------------
+
+@dataclass
+class Tool:
+    """A rigid tool in the step loop: ``geometry`` has gap/candidates/translate/position
+    (tools.py); ``motion`` "fixed", "prescribed" (``prescribed``: a PrescribedMotion from
+    ``start``) or "force" (rigid body z̈ = (R_z − F(t))/mass, R_z the plies' reaction)."""
+
+    name: str
+    geometry: object
+    motion: str = "fixed"
+    prescribed: object = None
+    force: float = 0.0            # N, downwards (motion = "force")
+    force_ramp_time: float = 0.0
+    mass: float = 0.0             # t (motion = "force"; 0: automatic)
+    start: np.ndarray = None
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))   # over the last step
+    force_on_plies: np.ndarray = field(default_factory=lambda: np.zeros(3))  # local, last eval
+    work: float = 0.0             # Σ (force on plies)·Δ(tool position), local
+
+    def __post_init__(self):
+        self.start = np.array(self.geometry.position, dtype=float)
+
+    def applied_force(self, t: float) -> float:
+        if self.force_ramp_time > 0.0:
+            return self.force * ramp_value("smooth", t, self.force_ramp_time)
+        return self.force
+
+    def displacement(self) -> np.ndarray:
+        return np.asarray(self.geometry.position, dtype=float) - self.start
+
+
+class ContactModel:
+    """Tool–ply contact for every (tool, ply) and ply–ply contact between neighbouring plies.
+
+    Forces are evaluated at x_{n+1} with v_{n+½} (``evaluate``) into ``f_c`` of each ply and
+    enter the next velocity update like f_ext. Only owned nodes are contact nodes; forces on
+    ghost nodes of the master ply of a pair are reverse-scattered. Ply–ply in parallel: the
+    master ply's coordinates and velocities are allgathered into a global array every step
+    (simple, O(N_B) communication per pair and step: acceptable for the sizes run here; a
+    halo of the overlapping region is the improvement to make).
+    """
+
+    def __init__(self, comm, plies, tools, spec, tool_friction, safety, thickness):
+        from .contact import ToolContact, neighbour_pairs, penalty_bound, surface_triangles
+
+        self.comm = comm
+        self.plies = plies               # PlyState list
+        self.tools = tools
+        self.spec = spec
+        bound = penalty_bound(safety)
+        # the most springs one node carries (contact.py): one ply, die and holder at once
+        # (2 α_tool); a stack, one tool plus slave and master of the pairs (α_tool + 4 α_ply)
+        ply_pairs = spec.ply_contact and len(plies) > 1
+        need = spec.alpha_tool + 4 * spec.alpha_ply if ply_pairs else 2 * spec.alpha_tool
+        if need > bound:
+            raise SolverError(f"contact penalties (α_tool + 4 α_ply with ply-ply contact, 2 α_tool "
+                              f"without) = {need:.3g} exceed "
+                              f"4(1 − s²) = {bound:.3g} at solver.time_step_safety = {safety}: "
+                              f"they would lower the stable step; reduce [contact] alpha_tool / "
+                              f"alpha_ply or the safety")
+        self.alpha_sum = need
+        for st in plies:
+            p = st.ply
+            n = p.x.size // 3
+            st.f_c = np.zeros(p.x.size)
+            st.f_tot = np.zeros(p.x.size)
+            st.pressure = np.zeros(n)
+            st.area = p.mass[0::3] / (p.areal_density * p.mass_scaling)
+            st.contact_work = 0.0
+            st.has_clamps = bool(st.clamped.any())
+        self.tool_pairs = []             # (tool, ply index, ToolContact)
+        for tool in tools:
+            for k, st in enumerate(plies):
+                h = thickness[k]
+                self.tool_pairs.append((tool, k, ToolContact(
+                    st.ply.x.size // 3, tool_friction, 0.5 * h, spec.alpha_tool, spec.alpha_tool,
+                    spec.damping_ratio)))
+        self.pairs = []
+        self.parallel_pairs = comm.size > 1
+        if spec.ply_contact and len(plies) > 1:
+            z = [st.ply.X[2] for st in plies]
+            thick = list(thickness)
+            if not self.parallel_pairs:
+                slaves = [np.arange(st.ply.n_owned) for st in plies]
+                tris = [surface_triangles(st.ply.cell_dofs) for st in plies]
+            else:
+                self._setup_global(plies)
+                slaves = [g["owned_global"] for g in self.glob]
+                tris = [g["triangles"] for g in self.glob]
+            self.pairs = neighbour_pairs(z, thick, slaves, tris, mu=spec.ply_friction,
+                                         skin=spec.skin, alpha_n=spec.alpha_ply,
+                                         alpha_t=spec.alpha_ply, side=1.0,
+                                         damping_ratio=spec.damping_ratio)
+        self.search_time = 0.0
+        self.contact_time = 0.0
+        self.step = 0
+
+    # parallel ply–ply: global arrays ------------------------------------------------------------
+    def _setup_global(self, plies):
+        from .contact import surface_triangles
+
+        self.glob = []
+        for st in plies:
+            p = st.ply
+            imap = p.V.dofmap.index_map
+            n_local = p.x.size // 3
+            l2g = np.asarray(imap.local_to_global(np.arange(n_local, dtype=np.int32)),
+                             dtype=np.int64)
+            n_glob = int(imap.size_global)
+            tris = l2g[surface_triangles(p.cell_dofs)]
+            tris = np.concatenate(self.comm.allgather(tris)).reshape(-1, 3)
+            owned = l2g[:p.n_owned]
+            all_owned = self.comm.allgather(owned)
+            order = np.concatenate(all_owned)
+            mass = np.zeros(3 * n_glob)
+            e3 = (3 * order[:, None] + np.arange(3)).ravel()
+            mass[e3] = np.concatenate(self.comm.allgather(p.mass[:3 * p.n_owned]))
+            area = np.zeros(n_glob)
+            area[order] = np.concatenate(self.comm.allgather(st.area[:p.n_owned]))
+            self.glob.append({"l2g": l2g, "n": n_glob, "triangles": tris, "owned_global": owned,
+                              "entries": e3, "x": np.zeros(3 * n_glob), "v": np.zeros(3 * n_glob),
+                              "f": np.zeros(3 * n_glob), "mass": mass, "area": area,
+                              "pressure": np.zeros(n_glob),
+                              "own_e": (3 * owned[:, None] + np.arange(3)).ravel()})
+
+    def _gather(self, k):
+        g, st = self.glob[k], self.plies[k]
+        n3 = st.n3
+        g["x"][g["entries"]] = np.concatenate(self.comm.allgather(st.ply.x[:n3]))
+        g["v"][g["entries"]] = np.concatenate(self.comm.allgather(st.v[:n3]))
+
+    # tools ---------------------------------------------------------------------------------------
+    def move_tools(self, t_new: float, dt: float) -> None:
+        """Tools to t_{n+1}; their work over the step with the force at tₙ (centred as the
+        solver's W_ext: Δₙ = ½Δt(v_{n−½} + v_{n+½}))."""
+        for tool in self.tools:
+            old = np.asarray(tool.geometry.position, dtype=float)
+            if tool.motion == "prescribed":
+                new = tool.start + tool.prescribed.displacement(t_new)
+            elif tool.motion == "force":
+                # reaction of the plies on the holder (global), applied force F downwards
+                r = -self.comm.allreduce(float(tool.force_on_plies[2]), op=MPI.SUM)
+                acc = (r - tool.applied_force(t_new - dt)) / tool.mass
+                vz = tool.velocity[2] + dt * acc
+                new = old + np.array([0.0, 0.0, dt * vz])
+            else:
+                new = old
+            v_new = (new - old) / dt
+            tool.work += float(tool.force_on_plies @ (0.5 * dt * (tool.velocity + v_new)))
+            tool.velocity = v_new
+            if tool.motion != "fixed":
+                tool.geometry.set_position(new)
+
+    def evaluate(self) -> None:
+        """Contact forces at the current positions (x_{n+1}) and velocities (v_{n+½})."""
+        t0 = time.perf_counter()
+        self.step += 1
+        step = self.step
+        for st in self.plies:
+            st.f_c[:] = 0.0
+            st.pressure[:] = 0.0
+        for tool in self.tools:
+            tool.force_on_plies[:] = 0.0
+        for tool, k, tc in self.tool_pairs:
+            st = self.plies[k]
+            pts = st.ply.x[:st.n3].reshape(-1, 3)
+            nodes = tool.geometry.candidates(pts, 2.0 * tc.offset + 1.0)
+            if nodes.size == 0:
+                tc.stats[:] = 0.0
+                continue
+            g, n, _ = tool.geometry.gap(pts[nodes])
+            tc.evaluate(nodes.astype(np.int64), g, np.ascontiguousarray(n), st.v, tool.velocity,
+                        st.ply.mass, st.area, self.dt, step, st.f_c, st.pressure)
+            tool.force_on_plies += tc.stats[3:6]
+        t1 = time.perf_counter()
+        search = 0.0
+        for pair in self.pairs:
+            A, B = self.plies[pair.a], self.plies[pair.b]
+            s0 = pair.search_time
+            if not self.parallel_pairs:
+                pair.evaluate(A.ply.x, A.v, B.ply.x, B.v, A.ply.mass, B.ply.mass, A.area,
+                              self.dt, step, A.f_c, B.f_c, A.pressure)
+            else:
+                self._gather(pair.a)
+                self._gather(pair.b)
+                ga, gb = self.glob[pair.a], self.glob[pair.b]
+                ga["f"][:] = 0.0
+                gb["f"][:] = 0.0
+                ga["pressure"][:] = 0.0
+                pair.evaluate(ga["x"], ga["v"], gb["x"], gb["v"], ga["mass"], gb["mass"],
+                              ga["area"], self.dt, step, ga["f"], gb["f"], ga["pressure"])
+                fb = self.comm.allreduce(gb["f"], op=MPI.SUM)
+                A.f_c[:A.n3] += ga["f"][ga["own_e"]]
+                B.f_c[:B.n3] += fb[gb["own_e"]]
+                A.pressure[:A.ply.n_owned] += ga["pressure"][ga["owned_global"]]
+            search += pair.search_time - s0
+        for st in self.plies:
+            if st.has_clamps:
+                st.f_c[st.clamped] = 0.0
+        self.search_time += search
+        self.contact_time += time.perf_counter() - t0 - search
+
+    # statistics ----------------------------------------------------------------------------------
+    def summary(self) -> dict:
+        """Global: active nodes, max penetration, stored energy, friction/damping dissipation,
+        tool forces (on the tools) and positions."""
+        loc = np.zeros(4)
+        pen = 0.0
+        tool_f = np.zeros((len(self.tools), 3))
+        tool_w = np.zeros(len(self.tools))
+        for tool, k, tc in self.tool_pairs:
+            loc += [tc.stats[0], tc.stats[2], tc.acc[0], tc.acc[1]]
+            pen = max(pen, tc.stats[1])
+        ply_loc = np.zeros(4)
+        for pair in self.pairs:
+            ply_loc += [pair.stats[0], pair.stats[2], pair.acc[0], pair.acc[1]]
+        for i, tool in enumerate(self.tools):
+            tool_f[i] = -tool.force_on_plies
+            tool_w[i] = tool.work
+        loc = self.comm.allreduce(loc, op=MPI.SUM)
+        # every rank evaluates its own (owned) slaves: the sums over ranks are disjoint
+        ply_loc = self.comm.allreduce(ply_loc, op=MPI.SUM)
+        pen = self.comm.allreduce(pen, op=MPI.MAX)
+        pen_ply = self.comm.allreduce(max([p.stats[1] for p in self.pairs], default=0.0),
+                                      op=MPI.MAX)
+        tool_f = self.comm.allreduce(tool_f, op=MPI.SUM)
+        tool_w = self.comm.allreduce(tool_w, op=MPI.SUM)
+        return {"active_tool_nodes": int(loc[0]), "active_ply_nodes": int(ply_loc[0]),
+                "max_penetration_tool": float(pen), "max_penetration_ply": float(pen_ply),
+                "max_penetration": float(max(pen, pen_ply)),
+                "energy": float(loc[1] + ply_loc[1]),
+                "friction": float(loc[2] + ply_loc[2]),
+                "friction_tool": float(loc[2]), "friction_ply": float(ply_loc[2]),
+                "contact_damping": float(loc[3] + ply_loc[3]),
+                "tool_work": float(tool_w.sum()),
+                "tools": {tool.name: {"force": tool_f[i].tolist(),
+                                      "position": np.asarray(tool.geometry.position).tolist(),
+                                      "displacement": tool.displacement().tolist(),
+                                      "work": float(tool_w[i])}
+                          for i, tool in enumerate(self.tools)}}

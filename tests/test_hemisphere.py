@@ -1,0 +1,232 @@
+"""Hemisphere forming (issue 4): tools and contact in the step loop.
+
+Fast cases (< 90 s together): a ply flat on the die under a force-controlled blank holder
+(penetration < 5 % of the thickness, holder force carried by the die), the 4-fold symmetry of
+a single 0/90 ply's shear map over the punch (short stroke, coarse), and 1 vs 2 MPI ranks on
+a tiny contact scene. The full demos are `make demo` / tests marked slow.
+"""
+
+import copy
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from fenicsx_drape.run import prepare, run_scene
+from fenicsx_drape.scene import SceneError, validate
+
+MATERIAL = {"areal_density": 6.3e-10, "thickness": 1.3, "C11": 10000.0, "C22": 10000.0,
+            "C12": [0.088, -0.83, 2.92, -4.01, 2.03], "D11": 0.0, "D22": 0.0}
+
+
+def scene_dict(plies, tooling, end_time, contact=None, gravity=True, name="contact_test",
+               tension_scaling=0.01):
+    d = {"scene": {"name": name}, "material": {"G1151": dict(MATERIAL)}, "ply": plies,
+         "tooling": tooling,
+         "solver": {"end_time": end_time, "tension_stiffness_scaling": tension_scaling,
+                    "progress_interval": 0.0, "history_points": 50},
+         "output": {"frames": 0}}
+    if gravity:
+        d["gravity"] = {"acceleration": [0.0, 0.0, -9810.0]}
+    if contact is not None:
+        d["contact"] = contact
+    return d
+
+
+def flat_under_holder(n_plies=1, force=20.0):
+    plies = [{"name": f"p{k}", "material": "G1151", "size": [40.0, 40.0],
+              "origin": [100.0, -20.0], "warp_angle": 0.0,
+              "mesh": {"kind": "aligned", "size": 5.0, "degree": 1}} for k in range(n_plies)]
+    tooling = {"kind": "hemisphere", "punch_stroke": 0.0, "tool_friction": 0.2,
+               "holder": {"mode": "force", "force": force, "ramp_time": 0.0005}}
+    # full tension stiffness: the penalty k = α m/Δt² and so the penetration p ≈ pΔt²/(α ρ_A)
+    # depend on the step (with tension_stiffness_scaling = 0.01, Δt × 10: p × 100, 0.1 mm here)
+    return scene_dict(plies, tooling, 0.001, tension_scaling=1.0)
+
+
+@pytest.mark.parametrize("n_plies", [1, 2])
+def test_flat_under_holder_penetration(tmp_path, n_plies):
+    scene = validate(flat_under_holder(n_plies), "flat.toml")
+    r = run_scene(scene, output=tmp_path, log=lambda *a, **k: None)
+    c = r["contact"]
+    # penetration below 5 % of the ply thickness, for tools and between the plies
+    assert c["max_penetration"] < 0.05 * 1.3, c
+    assert c["active_tool_nodes"] > 0
+    if n_plies == 2:
+        assert c["ply_pairs"] == [["p1", "p0"]] and c["active_ply_nodes"] > 0
+    else:
+        assert c["ply_pairs"] == []              # one ply: no ply–ply contact at all
+    # the holder force (20 N) and the weight are carried by the die at the end
+    fz_die = c["tools"]["die"]["final"]["force"][2]
+    fz_holder = c["tools"]["holder"]["final"]["force"][2]
+    weight = n_plies * 1600.0 * 6.3e-10 * 9810.0
+    assert fz_holder == pytest.approx(20.0, rel=0.05)
+    assert -fz_die == pytest.approx(20.0 + weight, rel=0.05)
+    assert abs(r["energies"]["balance_error"]) < 0.02, r["energies"]
+
+
+def test_scene_keys_validated():
+    d = flat_under_holder()
+    bad = copy.deepcopy(d)
+    bad["tooling"]["holder"]["mode"] = "pressure"
+    with pytest.raises(SceneError, match=r"tooling.holder\] mode"):
+        validate(bad, "x.toml")
+    bad = copy.deepcopy(d)
+    bad["tooling"]["punch_raduis"] = 70.0
+    with pytest.raises(SceneError, match="unknown key.*punch_raduis"):
+        validate(bad, "x.toml")
+    bad = copy.deepcopy(d)
+    bad["contact"] = {"alpha_tool": 5.0}
+    with pytest.raises(SceneError, match=r"\[contact\] alpha_tool"):
+        validate(bad, "x.toml")
+    bad = copy.deepcopy(d)
+    bad["tooling"]["die_opening_radius"] = 60.0
+    with pytest.raises(SceneError, match="die_opening_radius"):
+        validate(bad, "x.toml")
+    s = validate(copy.deepcopy(d), "x.toml")
+    assert s.plies[0].z == pytest.approx(0.65)          # placed on the die
+    assert s.contact.ply_friction == 0.2 and s.tooling.holder.mode == "force"
+
+
+def symmetric_lattice(path, size, h):
+    """A 0/90 fibre-aligned lattice centred on the punch axis whose square cells are split by
+    the diagonal pointing away from the centre: the mesh itself has the 4-fold symmetry (the
+    aligned_lattice's one-way diagonals only have the mirror symmetry about x = y)."""
+    import meshio
+
+    n = int(round(size / h))
+    t = np.linspace(-0.5 * size, 0.5 * size, n + 1)
+    X, Y = np.meshgrid(t, t, indexing="ij")
+    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    cells = []
+    for i in range(n):
+        for j in range(n):
+            a, b, c, d = idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1]
+            if (t[i] + 0.5 * h) * (t[j] + 0.5 * h) > 0:
+                cells += [[a, b, c], [a, c, d]]
+            else:
+                cells += [[a, b, d], [b, c, d]]
+    meshio.write(str(path), meshio.Mesh(pts, [("triangle", np.array(cells))]))
+    return str(path)
+
+
+def one_ply_over_punch(size=200.0, h=10.0, stroke=12.0, end_time=0.012, mesh_file=None):
+    mesh = ({"kind": "aligned", "size": h, "degree": 1} if mesh_file is None
+            else {"kind": "file", "path": mesh_file, "degree": 1})
+    plies = [{"name": "ply0", "material": "G1151", "size": [size, size],
+              "origin": [-0.5 * size, -0.5 * size], "warp_angle": 0.0, "mesh": mesh}]
+    tooling = {"kind": "hemisphere", "punch_stroke": stroke, "tool_friction": 0.2,
+               "holder": {"mode": "gap", "gap": 0.0}}
+    d = scene_dict(plies, tooling, end_time, gravity=False, name="symmetry")
+    d["solver"]["damping"] = 200.0
+    return d
+
+
+def test_single_ply_shear_map_fourfold_symmetry(tmp_path):
+    size, h = 200.0, 10.0
+    mesh = symmetric_lattice(tmp_path / "lattice.vtk", size, h)
+    scene = validate(one_ply_over_punch(size, h, mesh_file=mesh), str(tmp_path / "sym.toml"))
+    solver = prepare(scene, MPI.COMM_SELF, log=lambda *a, **k: None)
+    res = solver.run(None)
+    st = solver.plies[0]
+    p = st.ply
+    X = p.X.reshape(-1, 3)
+    cen = X[p.cell_dofs].mean(axis=1)[:, :2]
+    gam = np.degrees(st.gamma.reshape(p.cell_dofs.shape[0], -1).mean(axis=1))
+    # |γ| per lattice square (two triangles: the split diagonal is not 4-fold symmetric)
+    n = int(round(size / h))
+    ij = np.floor((cen + 0.5 * size) / h).astype(int)
+    sq = np.zeros((n, n))
+    np.add.at(sq, (ij[:, 0], ij[:, 1]), 0.5 * gam)
+    a = np.abs(sq)
+    assert a.max() > 2.0, "the punch must shear the ply"
+    for other in (np.rot90(a), a[::-1, :], a[:, ::-1], a.T):
+        assert np.abs(a - other).max() < 0.5
+    assert res.contact["max_penetration"] < 0.05 * 1.3
+
+
+def mpirun(n, scene, out):
+    exe = shutil.which("mpirun") or shutil.which("mpiexec")
+    if exe is None:
+        pytest.skip("no mpirun")
+    env = dict(os.environ)
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+    env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
+    env.setdefault("PRTE_MCA_rmaps_default_mapping_policy", ":oversubscribe")
+    cmd = [exe, "-n", str(n), sys.executable, "-m", "fenicsx_drape.cli", "run", str(scene),
+           "--output", str(out), "--quiet"]
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    with open(out / "results.json") as fh:
+        return json.load(fh)
+
+
+def _value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    return repr(v)
+
+
+def to_toml(d) -> str:
+    """The scene dictionaries of these tests as TOML (tables, arrays of tables, inline rest)."""
+    out = []
+    for key, val in d.items():
+        if isinstance(val, list) and val and isinstance(val[0], dict):
+            for item in val:
+                out.append(f"[[{key}]]")
+                out += [f"{k} = {_value(x)}" for k, x in item.items()]
+        elif isinstance(val, dict) and all(isinstance(x, dict) for x in val.values()) and val:
+            for sub, table in val.items():
+                out.append(f"[{key}.{sub}]")
+                out += [f"{k} = {_value(x)}" for k, x in table.items()]
+        else:
+            out.append(f"[{key}]")
+            out += [f"{k} = {_value(x)}" for k, x in val.items()]
+    return "\n".join(out) + "\n"
+
+
+@pytest.mark.mpi
+def test_contact_one_and_two_ranks_agree(tmp_path):
+    d = flat_under_holder(2)
+    d["solver"]["end_time"] = 0.002
+    d["probe"] = [{"name": "c", "ply": "p1", "point": [120.0, 0.0]}]
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(to_toml(d))
+    r1 = mpirun(1, scene, tmp_path / "np1")
+    r2 = mpirun(2, scene, tmp_path / "np2")
+    for name in ("die", "holder"):
+        f1 = np.array(r1["contact"]["tools"][name]["final"]["force"])
+        f2 = np.array(r2["contact"]["tools"][name]["final"]["force"])
+        # normal force to 1e-6; the in-plane components are friction residue of order 1e-6 of
+        # it (they change with the summation order across ranks): compared at that scale
+        assert np.allclose(f1, f2, rtol=1e-6, atol=1e-5 * max(1.0, np.abs(f1).max()))
+    p1, p2 = r1["probes"]["c"]["position"], r2["probes"]["c"]["position"]
+    assert np.allclose(p1, p2, rtol=0, atol=1e-8)
+    assert r1["contact"]["max_penetration"] == pytest.approx(r2["contact"]["max_penetration"],
+                                                             rel=1e-6, abs=1e-12)
+
+
+def test_meshed_tools_flat_under_holder(tmp_path):
+    """representation = "mesh": the gmsh surfaces of meshes/hemisphere_tooling.py through the
+    closest-point search carry the holder force like the exact primitives."""
+    pytest.importorskip("gmsh")
+    d = flat_under_holder(1)
+    d["tooling"].update(representation="mesh", mesh_size=8.0)
+    r = run_scene(validate(d, "mesh.toml"), output=tmp_path / "run",
+                  log=lambda *a, **k: None)
+    c = r["contact"]
+    assert c["max_penetration"] < 0.05 * 1.3
+    assert -c["tools"]["die"]["final"]["force"][2] == pytest.approx(20.0, rel=0.05)
