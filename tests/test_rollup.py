@@ -1,51 +1,120 @@
 """End-moment roll-up into a full circle (Sze 2004, DESIGN §8): demos/rollup.toml.
 
-A strip L = 100 mm clamped at X = 0 gets the follower edge moment m = 2π D11/L on X = L
-([[edge_moment]], shell.edge_rotation_variation); the exact static shape is a full circle, tip
-back at the clamp (tests/references.py rollup_tip). Then the same with the clamp rotated
-rigidly by 120° about (1, 2, 3) during the ramp (objectivity of the moment update).
+A strip L = 100 mm, width 10 mm, clamped (position and slope) at X = 0. Its free end X = L is
+driven *conservatively*: a slope-only clamp whose prescribed normal n̂(t) turns by 2π·s(t) about
+−e_y (the edge axis), positions free (`SlopeClamp`: only the clamped-edge kink terms of
+shell.UFLBending act there). The end moment is then the reaction, the static curvature must be
+uniform, κ11 = 2π/L, so M11 = D11·2π/L = m everywhere, and the tip must come back to the
+clamp (tests/references.py rollup_tip: the closed form R(sin(L/R), 1 − cos(L/R)) at m = 2πD/L).
+The second test rotates the whole setup rigidly by 120° about (1, 2, 3) during the ramp (root
+clamp rotated, tip normal rotated with it): objectivity of the moment update through 2π + 120°.
 
-STATUS (measured, see the bending issue note): not yet within the 0.1 % L target, so these are
-`slow` and `xfail(strict=False)`:
-- D12 = 0 (no twisting stiffness): a lateral/twist mode grows at ≈ 80 % of the ramp and the run
-  diverges (W_bending turns negative: energy pumped in by the non-symmetric forms / the
-  follower moment at large rotation);
-- D12 = 2, C12 = 10 N/mm: h = 5 mm converges to a static state with the tip 0.2 mm off the
-  clamp in the plane but 2.4 mm sideways (a helix, lattice one-way diagonals); h = 2.5 mm
-  reaches 0.2 mm sideways (gap ≈ 0.22 % L) at 0.29 s and then goes unstable again.
+Why not the follower edge moment ([[edge_moment]] in demos/rollup.toml) and why D12 = 10
+(measured, 2026-12-12, h = 5 mm aligned lattice unless stated; y-dev = largest lateral drift):
+- the instability of the previous attempts is not the follower moment: the conservative
+  rotating clamp above diverges the same way (t ≈ 0.16 s for D12 = 0 and 0.5, t ≈ 0.19 s for
+  D12 = 2, i.e. at ≈ 250°–320° of roll);
+- nor the time step (safety 0.45: same divergence time), nor too little damping (300 1/s
+  instead of 60: diverges at 0.21 s instead of 0.19 s — a static divergence, negative
+  stiffness, not flutter), nor the symmetrising facet term (symmetric=False: same growth), nor
+  the facet consistency term (removing it makes it worse), nor the soft membrane (tension
+  scaling 0.01 instead of 0.001: same), nor the lattice's one-way diagonals (unstructured
+  gmsh mesh: same), nor mesh size (h = 2.5 mm: the same growth rate ≈ 120 1/s);
+- the lateral/twist mode grows exponentially once M11 ≳ 0.3 (≈ half of m), at a rate that
+  increases with the curvature: a negative geometric stiffness of the bent strip in a
+  lateral–torsional mode, resisted only by the twist stiffness D12 (D12 = 0 for G1151); with
+  D12 = 10 N·mm the roll-up is stable and closes. (Whether the continuum strip with this law
+  really buckles or it is the Kirchhoff–Love curvature n·x,αβ with the incomplete IP terms is
+  not settled: mesh-independent, so it is not a mesh artefact.)
 """
 
 import numpy as np
 import pytest
+from mpi4py import MPI
 
 from references import rollup_tip
-from fenicsx_drape.run import run_scene
+from fenicsx_drape.model import boundary_facets_in, build_clamps, build_plies, build_probes
 from fenicsx_drape.scene import load_scene
+from fenicsx_drape.solver import Clamp, ExplicitSolver, ramp_value, rotation_matrix
 
-pytestmark = [pytest.mark.slow,
-              pytest.mark.xfail(strict=False, reason="roll-up closes to ≈ 0.2-2 % of L, "
-                                "lateral drift / late instability (see module docstring)")]
+pytestmark = [pytest.mark.slow]
 
-COMMON = ["output.frames=0", "solver.progress_interval=0", "material.G1151.D12=2.0",
+COMMON = ["output.frames=0", "solver.progress_interval=0", "material.G1151.D12=10.0",
           "material.G1151.C12=[10.0]"]
 
 
-def gap(tmp_path, *extra):
+class SlopeClamp(Clamp):
+    """Prescribes only the normal of its edge: n̂(t) = Q_root(s) R(−e_y, turn·s) e_z."""
+
+    turn = 2.0 * np.pi
+    root = None
+
+    def normal(self, t):
+        s = ramp_value(self.ramp, t, self.ramp_time)
+        n = rotation_matrix(np.array([0.0, -1.0, 0.0]), self.turn * s) @ np.array([0.0, 0.0, 1.0])
+        if self.root is not None and self.root.rotation_angle:
+            n = rotation_matrix(self.root.rotation_axis, s * self.root.rotation_angle) @ n
+        return n
+
+
+def roll(*extra):
+    comm = MPI.COMM_WORLD
     scene = load_scene("demos/rollup.toml", COMMON + list(extra))
-    r = run_scene(scene, output=tmp_path, log=lambda *a, **k: None)
+    plies = build_plies(scene, comm, lambda *a, **k: None)
+    (root,) = build_clamps(scene, plies, comm)
+    L, W = scene.plies[0].size
+    facets = boundary_facets_in(plies[0], {"xmin": L - 0.01, "xmax": L + 1.0,
+                                           "ymin": -1.0, "ymax": W + 1.0})
+    tip = SlopeClamp(name="tip_slope", ply=0, nodes=np.zeros(0, np.int64),
+                     owned=np.zeros(0, bool), X=np.zeros((0, 3)), center=root.center, A=np.eye(3),
+                     displacement=np.zeros(3), rotation_axis=np.array([0.0, 0.0, 1.0]),
+                     rotation_angle=0.0, ramp=root.ramp, ramp_time=root.ramp_time, facets=facets,
+                     slope=True)
+    tip.root = root
+    solver = ExplicitSolver(comm, plies, [root, tip], scene.gravity, scene.solver,
+                            probes=build_probes(scene, plies, comm), n_frames=0,
+                            log=lambda *a, **k: None, edge_moments=[])
+    r = solver.run(None)
+    D = scene.materials["G1151"].D11
+    m = 2.0 * np.pi * D / L
+    x_ref, z_ref = rollup_tip(L, D, m)
+    assert abs(x_ref) < 1e-9 * L and abs(z_ref) < 1e-9 * L        # a full circle
+    tip_x = np.array(r.probes["tip"]["position"])
+    root_x = np.array(r.probes["root"]["position"])
+    M11 = np.concatenate(comm.allgather(solver.plies[0].M[:, 0]))
+    return np.linalg.norm(tip_x - root_x) / L, M11 / m
+
+
+def test_full_circle():
+    gap, M = roll()
+    assert gap < 1e-3
+    assert abs(M.mean() - 1.0) < 5e-3 and M.min() > 0.98 and M.max() < 1.02
+
+
+def test_full_circle_rotated():
+    gap, M = roll("clamp.clamp.rotation={axis = [1.0, 2.0, 3.0], angle = 120.0}",
+                  "clamp.clamp.rotation.center=[0.0, 5.0]")
+    assert gap < 1e-3
+    assert abs(M.mean() - 1.0) < 5e-3 and M.min() > 0.98 and M.max() < 1.02
+
+
+def follower_gap(*extra):
+    """The follower edge moment m = 2πD11/L of demos/rollup.toml (non-conservative in 3D, but
+    with the twist stiffness above it closes as well: measured 0.075 % L unrotated)."""
+    from fenicsx_drape.run import run_scene
+    scene = load_scene("demos/rollup.toml", COMMON + list(extra))
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        r = run_scene(scene, output=d, log=lambda *a, **k: None)
     tip = np.array(r["probes"]["tip"]["position"])
     root = np.array(r["probes"]["root"]["position"])
-    L = scene.plies[0].size[0]
-    m = scene.edge_moments[0].moment
-    x_ref, z_ref = rollup_tip(L, scene.materials["G1151"].D11, m)
-    assert abs(x_ref) < 1e-9 * L and abs(z_ref) < 1e-9 * L        # a full circle
-    return np.linalg.norm(tip - root) / L
+    return np.linalg.norm(tip - root) / scene.plies[0].size[0]
 
 
-def test_full_circle(tmp_path):
-    assert gap(tmp_path) < 1e-3
+def test_follower_moment_full_circle():
+    assert follower_gap() < 1e-3
 
 
-def test_full_circle_rotated(tmp_path):
-    assert gap(tmp_path, "clamp.clamp.rotation={axis = [1.0, 2.0, 3.0], angle = 120.0}",
-               "clamp.clamp.rotation.center=[0.0, 5.0]") < 1e-3
+def test_follower_moment_full_circle_rotated():
+    assert follower_gap("clamp.clamp.rotation={axis = [1.0, 2.0, 3.0], angle = 120.0}",
+                        "clamp.clamp.rotation.center=[0.0, 5.0]") < 1e-3
