@@ -37,8 +37,6 @@ from fenicsx_drape.model import boundary_facets_in, build_clamps, build_plies, b
 from fenicsx_drape.scene import load_scene
 from fenicsx_drape.solver import Clamp, ExplicitSolver, ramp_value, rotation_matrix
 
-pytestmark = [pytest.mark.slow]
-
 COMMON = ["output.frames=0", "solver.progress_interval=0", "material.G1151.D12=10.0",
           "material.G1151.C12=[10.0]"]
 
@@ -111,10 +109,12 @@ def follower_gap(*extra):
     return np.linalg.norm(tip - root) / scene.plies[0].size[0]
 
 
+@pytest.mark.slow
 def test_follower_moment_full_circle():
     assert follower_gap() < 1e-3
 
 
+@pytest.mark.slow
 def test_follower_moment_full_circle_rotated():
     assert follower_gap("clamp.clamp.rotation={axis = [1.0, 2.0, 3.0], angle = 120.0}",
                         "clamp.clamp.rotation.center=[0.0, 5.0]") < 1e-3
