@@ -177,6 +177,50 @@ def _frame_components(t11, t22, t12, ex, ey, fx, fy):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _gn_increment(im11, im22, im12, d11, d22, d12):
+    """U⁻¹ d U⁻¹ for symmetric 2x2 U⁻¹ and d (GN components of an increment)."""
+    a11 = im11 * d11 + im12 * d12
+    a12 = im11 * d12 + im12 * d22
+    a21 = im12 * d11 + im22 * d12
+    a22 = im12 * d12 + im22 * d22
+    return (a11 * im11 + a12 * im12, a21 * im12 + a22 * im22, a11 * im12 + a12 * im22)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _resultant_ref(state, k, f1x, f1y, f2x, f2y, in11, in22, in12, jn):
+    """J U⁻¹ (T1 [·]_g T1ᵀ + T2 [·]_h T2ᵀ) U⁻¹ from state[k:k+6] and the frames at n+1."""
+    g2x, g2y = -f1y, f1x
+    h1x, h1y = f2y, -f2x
+    ng11, ng22, ng12 = state[k + 0], state[k + 1], state[k + 2]
+    nh11, nh22, nh12 = state[k + 3], state[k + 4], state[k + 5]
+    n11 = (ng11 * f1x * f1x + ng22 * g2x * g2x + 2.0 * ng12 * f1x * g2x
+           + nh11 * h1x * h1x + nh22 * f2x * f2x + 2.0 * nh12 * h1x * f2x)
+    n22 = (ng11 * f1y * f1y + ng22 * g2y * g2y + 2.0 * ng12 * f1y * g2y
+           + nh11 * h1y * h1y + nh22 * f2y * f2y + 2.0 * nh12 * h1y * f2y)
+    n12 = (ng11 * f1x * f1y + ng22 * g2x * g2y + ng12 * (f1x * g2y + g2x * f1y)
+           + nh11 * h1x * h1y + nh22 * f2x * f2y + nh12 * (h1x * f2y + f2x * h1y))
+    b11 = in11 * n11 + in12 * n12
+    b12 = in11 * n12 + in12 * n22
+    b21 = in12 * n11 + in22 * n12
+    b22 = in12 * n12 + in22 * n22
+    return (jn * (b11 * in11 + b12 * in12), jn * (b21 * in12 + b22 * in22),
+            jn * (b11 * in12 + b12 * in22))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _frame_increment(state, k, d11, d22, d12, f1x, f1y, f2x, f2y, k11, k22, k12):
+    """Hughes–Winget step of the frame components state[k:k+6] = ([·]_g, [·]_h) from the GN
+    increment d: [d·]_g = (k11 [d]_g11, 0, k12 [d]_g12), [d·]_h = (0, k22 [d]_h22, k12 [d]_h12),
+    g1 = f1, g2 = f1 turned +90°, h2 = f2, h1 = f2 turned −90°."""
+    g2x, g2y = -f1y, f1x
+    h1x, h1y = f2y, -f2x
+    state[k + 0] += k11 * _frame_components(d11, d22, d12, f1x, f1y, f1x, f1y)
+    state[k + 2] += k12 * _frame_components(d11, d22, d12, f1x, f1y, g2x, g2y)
+    state[k + 4] += k22 * _frame_components(d11, d22, d12, f2x, f2y, f2x, f2y)
+    state[k + 5] += k12 * _frame_components(d11, d22, d12, h1x, h1y, f2x, f2y)
+
+
+@numba.njit(cache=True, error_model="numpy")
 def fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cn12,
                        a1x, a1y, a2x, a2y, state, k, params, c12_data):
     """Advance the frame components of one point over one step and return S (per ref. area).
@@ -188,56 +232,21 @@ def fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cn12,
 
     Returns (S11, S22, S12, γ at n+1).
     """
-    C11 = params[0]
-    C22 = params[1]
     kind = int(params[3])
     # midpoint stretch, fibre frames and strain increment dε = U⁻¹ dE U⁻¹
     um11, um22, um12, im11, im22, im12, jm = right_stretch(0.5 * (cp11 + cn11), 0.5 * (cp22 + cn22),
                                                            0.5 * (cp12 + cn12))
-    de11 = 0.5 * (cn11 - cp11)
-    de22 = 0.5 * (cn22 - cp22)
-    de12 = 0.5 * (cn12 - cp12)
-    # A = U⁻¹ dE (not symmetric), then dε = A U⁻¹
-    a11 = im11 * de11 + im12 * de12
-    a12 = im11 * de12 + im12 * de22
-    a21 = im12 * de11 + im22 * de12
-    a22 = im12 * de12 + im22 * de22
-    d11 = a11 * im11 + a12 * im12
-    d22 = a21 * im12 + a22 * im22
-    d12 = a11 * im12 + a12 * im22
+    d11, d22, d12 = _gn_increment(im11, im22, im12, 0.5 * (cn11 - cp11), 0.5 * (cn22 - cp22),
+                                  0.5 * (cn12 - cp12))
     f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(um11, um22, um12, a1x, a1y, a2x, a2y)
-    gam = shear_angle_from_fibres(f1x, f1y, f2x, f2y)
-    c12 = c12_value(abs(gam), kind, c12_data)
-    # g frame: g1 = f1, g2 = f1 turned +90°;  h frame: h2 = f2, h1 = f2 turned -90°
-    g2x, g2y = -f1y, f1x
-    h1x, h1y = f2y, -f2x
-    c11_eff = C11 if l1 >= 1.0 else C11 * params[2]
-    c22_eff = C22 if l2 >= 1.0 else C22 * params[2]
-    state[k + 0] += c11_eff * _frame_components(d11, d22, d12, f1x, f1y, f1x, f1y)
-    state[k + 2] += c12 * _frame_components(d11, d22, d12, f1x, f1y, g2x, g2y)
-    state[k + 4] += c22_eff * _frame_components(d11, d22, d12, f2x, f2y, f2x, f2y)
-    state[k + 5] += c12 * _frame_components(d11, d22, d12, h1x, h1y, f2x, f2y)
-    # resultant at n+1 with the frames at n+1
+    c12 = c12_value(abs(shear_angle_from_fibres(f1x, f1y, f2x, f2y)), kind, c12_data)
+    c11_eff = params[0] if l1 >= 1.0 else params[0] * params[2]
+    c22_eff = params[1] if l2 >= 1.0 else params[1] * params[2]
+    _frame_increment(state, k, d11, d22, d12, f1x, f1y, f2x, f2y, c11_eff, c22_eff, c12)
+    # resultant at n+1 with the frames at n+1: S = J U⁻¹ (T1 [N]_g T1ᵀ + T2 [N]_h T2ᵀ) U⁻¹
     un11, un22, un12, in11, in22, in12, jn = right_stretch(cn11, cn22, cn12)
     f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(un11, un22, un12, a1x, a1y, a2x, a2y)
-    g2x, g2y = -f1y, f1x
-    h1x, h1y = f2y, -f2x
-    ng11, ng22, ng12 = state[k + 0], state[k + 1], state[k + 2]
-    nh11, nh22, nh12 = state[k + 3], state[k + 4], state[k + 5]
-    n11 = (ng11 * f1x * f1x + ng22 * g2x * g2x + 2.0 * ng12 * f1x * g2x
-           + nh11 * h1x * h1x + nh22 * f2x * f2x + 2.0 * nh12 * h1x * f2x)
-    n22 = (ng11 * f1y * f1y + ng22 * g2y * g2y + 2.0 * ng12 * f1y * g2y
-           + nh11 * h1y * h1y + nh22 * f2y * f2y + 2.0 * nh12 * h1y * f2y)
-    n12 = (ng11 * f1x * f1y + ng22 * g2x * g2y + ng12 * (f1x * g2y + g2x * f1y)
-           + nh11 * h1x * h1y + nh22 * f2x * f2y + nh12 * (h1x * f2y + f2x * h1y))
-    # S = J U⁻¹ N U⁻¹
-    b11 = in11 * n11 + in12 * n12
-    b12 = in11 * n12 + in12 * n22
-    b21 = in12 * n11 + in22 * n12
-    b22 = in12 * n12 + in22 * n22
-    s11 = jn * (b11 * in11 + b12 * in12)
-    s22 = jn * (b21 * in12 + b22 * in22)
-    s12 = jn * (b11 * in12 + b12 * in22)
+    s11, s22, s12 = _resultant_ref(state, k, f1x, f1y, f2x, f2y, in11, in22, in12, jn)
     return s11, s22, s12, shear_angle_from_fibres(f1x, f1y, f2x, f2y)
 
 
@@ -322,37 +331,6 @@ STATE_SIZE_BENDING = 12
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _gn_increment(im11, im22, im12, d11, d22, d12):
-    """U⁻¹ d U⁻¹ for symmetric 2x2 U⁻¹ and d (GN components of an increment)."""
-    a11 = im11 * d11 + im12 * d12
-    a12 = im11 * d12 + im12 * d22
-    a21 = im12 * d11 + im22 * d12
-    a22 = im12 * d12 + im22 * d22
-    return (a11 * im11 + a12 * im12, a21 * im12 + a22 * im22, a11 * im12 + a12 * im22)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _resultant_ref(state, k, f1x, f1y, f2x, f2y, in11, in22, in12, jn):
-    """J U⁻¹ (T1 [·]_g T1ᵀ + T2 [·]_h T2ᵀ) U⁻¹ from state[k:k+6] and the frames at n+1."""
-    g2x, g2y = -f1y, f1x
-    h1x, h1y = f2y, -f2x
-    ng11, ng22, ng12 = state[k + 0], state[k + 1], state[k + 2]
-    nh11, nh22, nh12 = state[k + 3], state[k + 4], state[k + 5]
-    n11 = (ng11 * f1x * f1x + ng22 * g2x * g2x + 2.0 * ng12 * f1x * g2x
-           + nh11 * h1x * h1x + nh22 * f2x * f2x + 2.0 * nh12 * h1x * f2x)
-    n22 = (ng11 * f1y * f1y + ng22 * g2y * g2y + 2.0 * ng12 * f1y * g2y
-           + nh11 * h1y * h1y + nh22 * f2y * f2y + 2.0 * nh12 * h1y * f2y)
-    n12 = (ng11 * f1x * f1y + ng22 * g2x * g2y + ng12 * (f1x * g2y + g2x * f1y)
-           + nh11 * h1x * h1y + nh22 * f2x * f2y + nh12 * (h1x * f2y + f2x * h1y))
-    b11 = in11 * n11 + in12 * n12
-    b12 = in11 * n12 + in12 * n22
-    b21 = in12 * n11 + in22 * n12
-    b22 = in12 * n12 + in22 * n22
-    return (jn * (b11 * in11 + b12 * in12), jn * (b21 * in12 + b22 * in22),
-            jn * (b11 * in12 + b12 * in22))
-
-
-@numba.njit(cache=True, error_model="numpy")
 def shell_frame_update(cp11, cp22, cp12, cn11, cn22, cn12, kp11, kp22, kp12, kn11, kn22, kn12,
                        a1x, a1y, a2x, a2y, state, k, params, c12_data, dparams):
     """Membrane *and* bending update of one point in one pass (DESIGN §3 with M).
@@ -369,41 +347,20 @@ def shell_frame_update(cp11, cp22, cp12, cn11, cn22, cn12, kp11, kp22, kp12, kn1
 
     Returns (S11, S22, S12, M11, M22, M12, γ at n+1), S and M per reference area.
     """
-    C11 = params[0]
-    C22 = params[1]
     kind = int(params[3])
     um11, um22, um12, im11, im22, im12, jm = right_stretch(0.5 * (cp11 + cn11), 0.5 * (cp22 + cn22),
                                                            0.5 * (cp12 + cn12))
-    de11 = 0.5 * (cn11 - cp11)
-    de22 = 0.5 * (cn22 - cp22)
-    de12 = 0.5 * (cn12 - cp12)
-    a11 = im11 * de11 + im12 * de12
-    a12 = im11 * de12 + im12 * de22
-    a21 = im12 * de11 + im22 * de12
-    a22 = im12 * de12 + im22 * de22
-    d11 = a11 * im11 + a12 * im12
-    d22 = a21 * im12 + a22 * im22
-    d12 = a11 * im12 + a12 * im22
+    d11, d22, d12 = _gn_increment(im11, im22, im12, 0.5 * (cn11 - cp11), 0.5 * (cn22 - cp22),
+                                  0.5 * (cn12 - cp12))
     f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(um11, um22, um12, a1x, a1y, a2x, a2y)
-    gam = shear_angle_from_fibres(f1x, f1y, f2x, f2y)
-    c12 = c12_value(abs(gam), kind, c12_data)
-    g2x, g2y = -f1y, f1x
-    h1x, h1y = f2y, -f2x
-    c11_eff = C11 if l1 >= 1.0 else C11 * params[2]
-    c22_eff = C22 if l2 >= 1.0 else C22 * params[2]
-    state[k + 0] += c11_eff * _frame_components(d11, d22, d12, f1x, f1y, f1x, f1y)
-    state[k + 2] += c12 * _frame_components(d11, d22, d12, f1x, f1y, g2x, g2y)
-    state[k + 4] += c22_eff * _frame_components(d11, d22, d12, f2x, f2y, f2x, f2y)
-    state[k + 5] += c12 * _frame_components(d11, d22, d12, h1x, h1y, f2x, f2y)
-    # curvature increment in GN components, same midpoint frames
+    c12 = c12_value(abs(shear_angle_from_fibres(f1x, f1y, f2x, f2y)), kind, c12_data)
+    c11_eff = params[0] if l1 >= 1.0 else params[0] * params[2]
+    c22_eff = params[1] if l2 >= 1.0 else params[1] * params[2]
+    _frame_increment(state, k, d11, d22, d12, f1x, f1y, f2x, f2y, c11_eff, c22_eff, c12)
+    # curvature increment in GN components, same midpoint frames, moments in state[k+6:k+12]
     x11, x22, x12 = _gn_increment(im11, im22, im12, kn11 - kp11, kn22 - kp22, kn12 - kp12)
-    D11 = dparams[0]
-    D22 = dparams[1]
-    D12 = dparams[2]
-    state[k + 6] += D11 * _frame_components(x11, x22, x12, f1x, f1y, f1x, f1y)
-    state[k + 8] += D12 * _frame_components(x11, x22, x12, f1x, f1y, g2x, g2y)
-    state[k + 10] += D22 * _frame_components(x11, x22, x12, f2x, f2y, f2x, f2y)
-    state[k + 11] += D12 * _frame_components(x11, x22, x12, h1x, h1y, f2x, f2y)
+    _frame_increment(state, k + 6, x11, x22, x12, f1x, f1y, f2x, f2y,
+                     dparams[0], dparams[1], dparams[2])
     # resultants at n+1 with the frames at n+1
     un11, un22, un12, in11, in22, in12, jn = right_stretch(cn11, cn22, cn12)
     f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(un11, un22, un12, a1x, a1y, a2x, a2y)

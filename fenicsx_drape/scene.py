@@ -120,6 +120,10 @@ class SolverSpec:
     # speed-up for problems governed by bending and shear (static cantilevers), whose effect is
     # measured by tests/test_cantilever.py (independence of the tip from C11, C22)
     tension_stiffness_scaling: float = 1.0
+    # run health (checked at every history sample; a breach stops the run, naming it):
+    max_fibre_strain: float = 0.2      # |λ − 1| of warp or weft at any point
+    min_area_ratio: float = 0.02       # J = current / reference area at any point (collapse)
+    max_energy_error: float = 0.1      # |W_ext − W_int − K − W_damp − …| / W_ext
 
 
 @dataclass
@@ -673,7 +677,12 @@ def _solver(raw, file) -> SolverSpec:
         progress_interval=t.get("progress_interval", float, 5.0, nonneg=True),
         bending_penalty=t.get("bending_penalty", float, 8.0, positive=True),
         tension_stiffness_scaling=t.get("tension_stiffness_scaling", float, 1.0, positive=True),
+        max_fibre_strain=t.get("max_fibre_strain", float, 0.2, positive=True),
+        min_area_ratio=t.get("min_area_ratio", float, 0.02, nonneg=True),
+        max_energy_error=t.get("max_energy_error", float, 0.1, positive=True),
     )
+    if s.min_area_ratio >= 1.0:
+        raise t.err("min_area_ratio", f"must be in [0, 1), got {s.min_area_ratio}")
     if s.time_step_safety > 1.0:
         raise t.err("time_step_safety", f"must be in (0, 1], got {s.time_step_safety}")
     t.finish()

@@ -470,17 +470,72 @@ class ExplicitSolver:
         return out
 
     def check_health(self) -> None:
-        bad = 0
+        """Stop the run when it can no longer be trusted: non-finite positions or resultants,
+        a collapsed element (area ratio J below ``solver.min_area_ratio``) or a yarn stretched or
+        compressed beyond ``solver.max_fibre_strain``. The message names the quantity, the
+        step, the ply and the place (reference coordinates of the worst cell)."""
+        spec = self.spec
+        worst = None                     # (kind, value, ply, x, y) of the first breach here
         for st in self.plies:
-            x = st.ply.x[:st.n3]
-            if not np.all(np.isfinite(x)) or not np.all(np.isfinite(st.S)):
-                bad = 1
-            if st.bending and not np.all(np.isfinite(st.M)):
-                bad = 1
-        if self.comm.allreduce(bad, op=MPI.MAX):
-            raise SolverError(f"the run diverged at step {self.step} (t = {self.time:.6g} s): "
-                              f"non-finite positions or stresses; reduce solver.time_step_safety "
-                              f"or check the scene")
+            p = st.ply
+            finite = np.all(np.isfinite(p.x[:st.n3])) and np.all(np.isfinite(st.S))
+            if st.bending:
+                finite = finite and np.all(np.isfinite(st.M))
+            if not finite:
+                worst = ("non-finite positions or stresses", float("nan"), p.name, None)
+                break
+            if st.F_prev.shape[0] == 0:
+                continue
+            F = st.F_prev
+            C = np.einsum("pia,pib->pab", F, F)
+            J = np.sqrt(np.maximum(C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2, 0.0))
+            lam = np.stack([np.sqrt(np.einsum("a,pab,b->p", a, C, a)) for a in (p.a1, p.a2)], axis=1)
+            strain = np.abs(lam - 1.0).max(axis=1)
+            nq = p.wdet.shape[1]
+            if J.min() < spec.min_area_ratio:
+                k = int(np.argmin(J))
+                worst = (f"collapsed element: area ratio J = {J[k]:.3g} < solver.min_area_ratio = "
+                         f"{spec.min_area_ratio:g}", J[k], p.name, k // nq)
+                break
+            if strain.max() > spec.max_fibre_strain:
+                k = int(np.argmax(strain))
+                worst = (f"fibre strain {strain[k]:.3g} beyond solver.max_fibre_strain = "
+                         f"{spec.max_fibre_strain:g}", strain[k], p.name, k // nq)
+                break
+        found = self.comm.allgather(None if worst is None else
+                                    (worst[0], worst[2], self._cell_centre(worst[2], worst[3])))
+        for f in found:
+            if f is not None:
+                what, ply, where = f
+                at = f" near X = ({where[0]:.1f}, {where[1]:.1f}) mm" if where is not None else ""
+                raise SolverError(f"the run diverged at step {self.step} (t = {self.time:.6g} s): "
+                                  f"{what} in ply '{ply}'{at}; reduce solver.time_step_safety "
+                                  f"or check the scene")
+
+    def _cell_centre(self, ply_name, cell):
+        """Reference centroid of a local cell of a ply (for messages)."""
+        if cell is None:
+            return None
+        for st in self.plies:
+            if st.ply.name == ply_name:
+                nodes = compat.geometry_cell_nodes(st.ply.msh)[cell]
+                return st.ply.msh.geometry.x[nodes, :2].mean(axis=0).tolist()
+        return None
+
+    def check_energy(self, e: dict) -> None:
+        """Stop when the energy balance is off by more than ``solver.max_energy_error`` of the
+        largest energy seen so far (external work, or kinetic + internal + damping). Not
+        checked in the first 10 % of the run, where all energies are near zero and contact or
+        clamps just start to act."""
+        scale = max(abs(e["external"]), e["kinetic"] + abs(e["internal"]) + abs(e["damping"]))
+        self._energy_scale = max(getattr(self, "_energy_scale", 0.0), scale)
+        if self.step < 0.1 * self.dt_info["steps"] or self._energy_scale <= 0.0:
+            return
+        error = e["balance_error"] * scale / self._energy_scale
+        if abs(error) > self.spec.max_energy_error:
+            raise SolverError(f"energy balance error {100 * error:.2f} % at step {self.step} "
+                              f"(t = {self.time:.6g} s) exceeds solver.max_energy_error = "
+                              f"{100 * self.spec.max_energy_error:g} %: the run is not to be trusted")
 
     # the loop ---------------------------------------------------------------------------------
     def run(self, frame_writer=None) -> RunResult:
@@ -539,6 +594,7 @@ class ExplicitSolver:
                 for name, probe in self.probes.items():
                     history["probes"][name].append(probe(self))
                 history["energies"].append(self.energies())
+                self.check_energy(history["energies"][-1])
                 if self.contact is not None:
                     c = self.contact.summary()
                     for name, tv in c.pop("tools").items():

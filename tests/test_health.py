@@ -1,0 +1,53 @@
+"""Run health: a run that can no longer be trusted stops with a message naming the quantity,
+the step, the ply and the place, exits 3 and leaves no results.json (scene keys
+solver.max_fibre_strain, solver.min_area_ratio, solver.max_energy_error)."""
+
+import pytest
+
+from fenicsx_drape.cli import main
+from fenicsx_drape.run import prepare
+from fenicsx_drape.scene import load_scene
+from fenicsx_drape.solver import SolverError
+
+QUIET = ["--set", "solver.progress_interval=0.0", "--set", "output.frames=1", "-q"]
+
+
+def test_overstretched_yarn_stops_the_run(tmp_path, capsys):
+    """A 0/90 specimen pulled 10 % along the warp: fibre strain 0.1 > limit 0.05."""
+    out = tmp_path / "out"
+    code = main(["run", "demos/bias_extension.toml", "--output", str(out),
+                 "--set", "ply.0.warp_angle=0.0", "--set", "ply.0.mesh.size=5.0",
+                 "--set", "clamp.moving.displacement=[15.0, 0.0, 0.0]",
+                 "--set", "solver.end_time=0.002", "--set", "solver.max_fibre_strain=0.05",
+                 "--set", "material.G1151.C11=100.0", "--set", "material.G1151.C22=100.0", *QUIET])
+    err = capsys.readouterr().err
+    assert code == 3
+    assert "fibre strain" in err and "max_fibre_strain" in err and "ply 'specimen'" in err
+    assert "near X = (" in err and "step" in err
+    assert not (out / "results.json").exists()
+    assert not list(out.glob("*.xdmf")) and not list(out.glob(".partial-*"))
+
+
+def test_collapsed_element_stops_the_run():
+    """Picture frame to 35°: the area ratio cos 35° = 0.82 is below a limit of 0.9."""
+    scene = load_scene("demos/picture_frame.toml", [
+        "solver.progress_interval=0.0", "output.frames=0", "solver.min_area_ratio=0.9",
+        "ply.0.size=[20.0, 20.0]", "clamp.frame.affine.center=[10.0, 10.0]",
+        "probe.centre.point=[10.0, 10.0]", "probe.quarter.point=[5.0, 15.0]",
+        "solver.end_time=0.004", "clamp.frame.ramp_time=0.003"])
+    solver = prepare(scene, log=lambda *a, **k: None)
+    with pytest.raises(SolverError, match=r"collapsed element: area ratio J = 0\.[0-8]"):
+        solver.run()
+    assert 0 < solver.step < solver.dt_info["steps"]       # stopped during the ramp
+
+
+def test_energy_balance_breach_is_reported():
+    scene = load_scene("demos/picture_frame.toml", ["solver.end_time=1e-5",
+                                                    "solver.max_energy_error=0.01"])
+    solver = prepare(scene, log=lambda *a, **k: None)
+    solver.step = solver.dt_info["steps"]                 # past the start-up window
+    ok = {"external": 10.0, "internal": 9.95, "kinetic": 0.0, "damping": 0.0, "balance_error": 0.005}
+    solver.check_energy(ok)
+    bad = dict(ok, internal=9.0, balance_error=0.1)
+    with pytest.raises(SolverError, match=r"energy balance error 10\.00 %.*max_energy_error = 1 %"):
+        solver.check_energy(bad)
