@@ -24,6 +24,24 @@ from .material import STATE_SIZE, STATE_SIZE_BENDING, fibre_frame_update, shell_
 
 
 @numba.njit(cache=True, error_model="numpy")
+def add_membrane_force(f, cell_dofs, dNdX, c, q, w, f00, f01, f10, f11, f20, f21, s11, s22, s12):
+    """f_i += w (F S) ∇φ_i for the dofs of cell c at point q (F S: first Piola resultant)."""
+    q00 = w * (f00 * s11 + f01 * s12)
+    q01 = w * (f00 * s12 + f01 * s22)
+    q10 = w * (f10 * s11 + f11 * s12)
+    q11 = w * (f10 * s12 + f11 * s22)
+    q20 = w * (f20 * s11 + f21 * s12)
+    q21 = w * (f20 * s12 + f21 * s22)
+    for i in range(cell_dofs.shape[1]):
+        d = 3 * cell_dofs[c, i]
+        gx = dNdX[c, q, i, 0]
+        gy = dNdX[c, q, i, 1]
+        f[d] += q00 * gx + q01 * gy
+        f[d + 1] += q10 * gx + q11 * gy
+        f[d + 2] += q20 * gx + q21 * gy
+
+
+@numba.njit(cache=True, error_model="numpy")
 def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12_data,
                     S, gamma, f):
     """Update the law at every quadrature point of the owned cells and add the internal force.
@@ -68,19 +86,8 @@ def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12
             gamma[p] = g
             # first Piola resultant P = F S (3x2), weighted
             w = wdet[c, q]
-            q00 = w * (f00 * s11 + f01 * s12)
-            q01 = w * (f00 * s12 + f01 * s22)
-            q10 = w * (f10 * s11 + f11 * s12)
-            q11 = w * (f10 * s12 + f11 * s22)
-            q20 = w * (f20 * s11 + f21 * s12)
-            q21 = w * (f20 * s12 + f21 * s22)
-            for i in range(n_dofs):
-                d = 3 * cell_dofs[c, i]
-                gx = dNdX[c, q, i, 0]
-                gy = dNdX[c, q, i, 1]
-                f[d] += q00 * gx + q01 * gy
-                f[d + 1] += q10 * gx + q11 * gy
-                f[d + 2] += q20 * gx + q21 * gy
+            add_membrane_force(f, cell_dofs, dNdX, c, q, w, f00, f01, f10, f11, f20, f21,
+                               s11, s22, s12)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -193,19 +200,8 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
             M[p, 0], M[p, 1], M[p, 2] = m11, m22, m12
             gamma[p] = g
             w = wdet[c, q]
-            q00 = w * (f00 * s11 + f01 * s12)
-            q01 = w * (f00 * s12 + f01 * s22)
-            q10 = w * (f10 * s11 + f11 * s12)
-            q11 = w * (f10 * s12 + f11 * s22)
-            q20 = w * (f20 * s11 + f21 * s12)
-            q21 = w * (f20 * s12 + f21 * s22)
-            for i in range(n_dofs):
-                d = 3 * cell_dofs[c, i]
-                gx = dNdX[c, q, i, 0]
-                gy = dNdX[c, q, i, 1]
-                f[d] += q00 * gx + q01 * gy
-                f[d + 1] += q10 * gx + q11 * gy
-                f[d + 2] += q20 * gx + q21 * gy
+            add_membrane_force(f, cell_dofs, dNdX, c, q, w, f00, f01, f10, f11, f20, f21,
+                               s11, s22, s12)
 
 
 @numba.njit(cache=True, error_model="numpy")

@@ -178,6 +178,15 @@ def membrane_virtual_work(x, S_q, v, degree: int):
     return ufl.inner(ufl.dot(F, S), ufl.grad(v)) * dx
 
 
+def _assemble_into(fn, form) -> np.ndarray:
+    """fn ← assembled vector of ``form`` (owned entries summed over processes); its array."""
+    f = fn.x.array
+    f[:] = 0.0
+    fem.assemble_vector(f, form)
+    compat.scatter_reverse_add(fn)
+    return f
+
+
 class UFLMembrane:
     """The membrane internal force assembled by dolfinx from the UFL form (the definition).
 
@@ -202,11 +211,7 @@ class UFLMembrane:
 
     def force(self, out: np.ndarray) -> None:
         """Assemble f_int (local, owned entries summed over processes) into ``out``."""
-        f = self.ply.f_fn
-        f.x.array[:] = 0.0
-        fem.assemble_vector(f.x.array, self.form)
-        compat.scatter_reverse_add(f)
-        out[:] = f.x.array
+        out[:] = _assemble_into(self.ply.f_fn, self.form)
 
 
 # --- bending: the UFL cell + facet forms (DESIGN §4b) -------------------------------------------
@@ -323,19 +328,11 @@ class UFLBending:
 
     def force(self) -> np.ndarray:
         """Assemble the bending force (owned entries summed over processes); returns the array."""
-        f = self.f_b.x.array
-        f[:] = 0.0
-        fem.assemble_vector(f, self.form)
-        compat.scatter_reverse_add(self.f_b)
-        return f
+        return _assemble_into(self.f_b, self.form)
 
     def moment_force(self) -> np.ndarray:
         """External force of the edge moments at their current values (zeros if none)."""
-        f = self.f_moment.x.array
-        f[:] = 0.0
-        fem.assemble_vector(f, self.moment_form)
-        compat.scatter_reverse_add(self.f_moment)
-        return f
+        return _assemble_into(self.f_moment, self.moment_form)
 
 
 def reference_moment(kappa, law: FabricLaw, a1, a2):
