@@ -53,8 +53,10 @@ so with k = α m/Δt²
 step is not lowered and a margin of 3× (α = 0.25) to 7.6× (α = 0.1) in k remains. The same
 bound holds for k_t (normal and tangential springs act on orthogonal directions, so the
 node's 3×3 block has eigenvalues k and k_t, not their sum). Defaults: tools α = 0.25; ply–ply
-k = α/(Δt² (1/m_a + 1/m_B)) with m_B the smallest nodal mass of ply B and α = 0.1 (the rank-one
-pair term is k(1/m_a + Σw_j²/m_j) ≤ α/Δt²; Gershgorin over several pairs sharing a node gives
+k = α/(Δt² (1/m_a + Σ w_j²/m_j)) with m_j the masses of the contact triangle's nodes and
+α = 0.1 (local and continuous in the contact point; a ply-wide minimum mass, used before, is
+set by the corner nodes of the ply's free edges, 5-10x lighter than interior nodes, and
+softened every contact by as much): the rank-one pair term k(1/m_a + Σw_j²/m_j) = α/Δt²; Gershgorin over several pairs sharing a node gives
 at most 2α per pair role, and a node of a middle ply can be slave in one pair, master in the
 next and touch a tool: 0.25 + 2·0.1 + 2·0.1 = 0.65 < 0.76 for meshes of similar size; a
 master ply much coarser than its slave carries more barycentric weight per node, scale α down
@@ -62,7 +64,11 @@ by (h_slave/h_master)²). tests/test_contact.py checks the bound: stable at 0.99
 at 1.05 α_max.
 
 Penetration scale: p = pressure·Δt²/(α ρ_A): G1151 (ρ_A = 6.3e-10 t/mm²) at Δt = 0.8 µs and
-α = 0.25 gives 1e-5 mm per kPa — far below 5 % of the 1.3 mm ply.
+α = 0.25 gives 1e-5 mm per kPa — far below 5 % of the 1.3 mm ply. Over a tool fillet of radius
+R a ply under tension T (N/mm) is pressed with p = T/R; at larger steps (stiffness scaling) the
+penetration grows with Δt²: with Δt = s Δt_c and α ≤ 4(1 − s²) it scales as s²/(1 − s²), so a
+lower safety s buys stiffness cheaply (s = 0.7 instead of 0.9: 4.4× stiffer for 29 % more
+steps), which is what demos/hemisphere.toml does.
 
 Energy bookkeeping
 ------------------
@@ -315,7 +321,7 @@ def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
 
 @numba.njit(cache=True, error_model="numpy")
 def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, x_a, v_a, x_b,
-                v_b, mass_a, area_a, m_b_ref, dt, offset, side, lateral_tol, alpha_n, alpha_t,
+                v_b, mass_a, area_a, mass_b, dt, offset, side, lateral_tol, alpha_n, alpha_t,
                 mu, damping_ratio, ft, stamp, step, f_a, f_b, pressure_a, stats, acc):
     """Node-to-surface penalty contact of ply A's nodes against ply B's triangles.
 
@@ -331,7 +337,9 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
     With c the closest point and w its barycentric weights, gap = side (x_a − c)·n_T − offset,
     n_T the unit normal of the current triangle (x1 − x0) × (x2 − x0); no contact when the lateral distance
     |(x_a − c) − ((x_a − c)·n_T) n_T| exceeds ``lateral_tol`` (beyond B's free edges).
-    k = alpha_n/(Δt² (1/m_a + 1/m_b_ref)), k_t alike with alpha_t. The force F on the slave
+    k = alpha_n/(Δt² (1/m_a + Σ_j w_j²/m_j)) with m_j the lumped masses of the contact
+    triangle's nodes (``mass_b`` per entry, like ``mass_a``): the pair's own rank-one term
+    k (1/m_a + Σ w_j²/m_j) is exactly α/Δt²; k_t alike with alpha_t. The force F on the slave
     (f_a) and −w_j F on the triangle's nodes (f_b); v_rel = v_a − Σ w_j v_b,j. State ft (s, 3),
     stamp (s,) per slave (index s, not the node number). pressure_a (N_a,) += f_n/area_a.
     """
@@ -398,7 +406,10 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
         if lx * lx + ly * ly + lz * lz > lateral_tol * lateral_tol:
             continue
         m = mass_a[3 * a]
-        m_eff = m * m_b_ref / (m + m_b_ref)
+        # exact rank-one term of the pair: k (1/m_a + Σ w_j²/m_j) = α/Δt² (continuous in the
+        # contact point: it does not jump when the slave crosses to the next triangle)
+        m_eff = 1.0 / (1.0 / m + w0 * w0 / mass_b[i0] + w1 * w1 / mass_b[i1]
+                       + w2 * w2 / mass_b[i2])
         k = alpha_n * m_eff * inv_dt2
         kt = alpha_t * m_eff * inv_dt2
         c_d = 2.0 * damping_ratio * math.sqrt(k * m_eff) if damping_ratio > 0.0 else 0.0
@@ -563,7 +574,6 @@ class ContactPair:
     stats: np.ndarray = field(init=False, repr=False)
     acc: np.ndarray = field(init=False, repr=False)
     n_builds: int = field(init=False, default=0)
-    m_b_ref: float = field(init=False, default=0.0)
 
     def __post_init__(self):
         self.slaves = np.ascontiguousarray(self.slaves, dtype=np.int64)
@@ -656,11 +666,9 @@ class ContactPair:
         """``update`` (search only if needed), then add the contact forces into f_a and f_b
         and f_n/area into pressure_a."""
         self.update(x_a, x_b)
-        if self.m_b_ref == 0.0:
-            self.m_b_ref = float(mass_b[3 * self.b_nodes].min())
         ply_contact(self.slaves, self.cand_ptr, self.cand_tri, self.cand_d0, 2.0 * self.delta,
                     self.reach, self.track, self.triangles, x_a, v_a, x_b, v_b, mass_a, area_a,
-                    self.m_b_ref, dt, self.offset, self.side, self.lateral_tol, self.alpha_n,
+                    mass_b, dt, self.offset, self.side, self.lateral_tol, self.alpha_n,
                     self.alpha_t, self.mu, self.damping_ratio, self.ft, self.stamp, step, f_a,
                     f_b, pressure_a, self.stats, self.acc)
 
