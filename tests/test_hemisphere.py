@@ -230,3 +230,66 @@ def test_meshed_tools_flat_under_holder(tmp_path):
     c = r["contact"]
     assert c["max_penetration"] < 0.05 * 1.3
     assert -c["tools"]["die"]["final"]["force"][2] == pytest.approx(20.0, rel=0.05)
+
+
+@pytest.mark.parametrize("slope", [0.8, 1.25])
+def test_ply_on_flat_tool_slips_at_the_coulomb_limit(tmp_path, slope):
+    """A ply resting on the flat die top under gravity tilted by θ (tan θ = slope·μ, μ = tool
+    friction 0.2): below the Coulomb limit (slope < 1) it sticks, above it slides as a rigid
+    body with a = g (sin θ − μ cos θ) — the incline with Coulomb friction, so its displacement
+    after the normal contact has settled is ½ a t² (closed form). The holder is lifted 10 mm off
+    the ply (no contact), the normal penalty oscillation is damped by contact.damping_ratio."""
+    mu, g = 0.2, 9810.0
+    theta = np.arctan(slope * mu)
+    d = flat_under_holder(1)
+    d["tooling"]["holder"] = {"mode": "gap", "gap": 10.0}
+    d["gravity"] = {"acceleration": [g * np.sin(theta), 0.0, -g * np.cos(theta)]}
+    d["contact"] = {"damping_ratio": 0.5}
+    t_end = 0.02
+    d["solver"]["end_time"] = t_end
+    d["probe"] = [{"name": "c", "ply": "p0", "point": [120.0, 0.0]}]
+    r = run_scene(validate(d, "slide.toml"), output=tmp_path, log=lambda *a, **k: None)
+    u_end = r["probes"]["c"]["displacement"][0]
+    slip_ref = 0.5 * g * (np.sin(theta) - mu * np.cos(theta)) * t_end ** 2
+    print(f"tan θ/μ = {slope}: u = {u_end:.4g} mm, incline reference {slip_ref:.4g} mm")
+    if slope < 1:
+        # stick: only the tangential penalty spring's stretch m g sin θ / k_t ≪ 1 µm
+        assert abs(u_end) < 1e-3 * 0.5 * g * np.sin(theta) * t_end ** 2, u_end
+        assert r["contact"]["friction_dissipation"] < 1e-6 * 1600 * 6.3e-10 * g * 1.0
+    else:
+        assert u_end == pytest.approx(slip_ref, rel=0.03), (u_end, slip_ref)
+        # dissipation = μ N × slip (N = m g cos θ, the whole ply)
+        m = 1600.0 * 6.3e-10
+        assert r["contact"]["friction_dissipation"] == pytest.approx(
+            mu * m * g * np.cos(theta) * slip_ref, rel=0.05)
+
+
+def test_meshed_and_analytic_punch_form_alike(tmp_path):
+    """The same single-ply forming run (12 mm stroke in 0.04 s) with the exact tool primitives
+    and with the gmsh surfaces of meshes/hemisphere_tooling.py (2.5 mm triangles, closest-point
+    search; within O(h²) ≈ 0.02 mm of the exact surfaces, tests/test_tools.py). Stated
+    tolerance: the punch work (∫ F du, the integral result of the forming) within 2 %, every
+    node within 0.25 mm (2 % of the stroke) and the shear field within 0.3° of the analytic
+    run; the two runs are not identical (the search really ran on the facets). Peak forces are
+    not compared: this membrane ply (no bending) is hit dynamically and the impact peaks depend
+    on the facets."""
+    pytest.importorskip("gmsh")
+    runs = {}
+    for rep in ("analytic", "mesh"):
+        d = one_ply_over_punch(size=160.0, h=10.0, end_time=0.04)
+        d["tooling"]["representation"] = rep
+        if rep == "mesh":
+            d["tooling"]["mesh_size"] = 2.5
+        scene = validate(d, str(tmp_path / f"{rep}.toml"))
+        solver = prepare(scene, MPI.COMM_SELF, log=lambda *a, **k: None)
+        res = solver.run(None)
+        st = solver.plies[0]
+        runs[rep] = (st.ply.x[:st.n3].copy(), np.degrees(st.gamma.copy()),
+                     res.contact["tools"]["punch"]["final"]["work"])
+    (xa, ga, wa), (xm, gm, wm) = runs["analytic"], runs["mesh"]
+    print(f"max |Δx| = {np.abs(xa - xm).max():.3g} mm, max |Δγ| = {np.abs(ga - gm).max():.3g}° "
+          f"(max γ {np.abs(ga).max():.3g}°), punch work {wa:.4g} / {wm:.4g} N·mm")
+    assert np.abs(ga).max() > 1.0 and wa > 0.0          # the punch formed the ply
+    assert wm == pytest.approx(wa, rel=0.02)
+    assert 0 < np.abs(xa - xm).max() < 0.25
+    assert np.abs(ga - gm).max() < 0.3
