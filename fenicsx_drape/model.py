@@ -34,7 +34,8 @@ def fabric_law(m: MaterialSpec, tension_scaling: float = 1.0) -> FabricLaw:
 def ply_mesh(spec, log=print):
     """Reference mesh (points, cells) of one ply, on the calling rank."""
     if spec.mesh.kind == "aligned":
-        points, cells = aligned_lattice(spec.size, spec.origin, spec.warp_angle, spec.mesh.size)
+        points, cells = aligned_lattice(spec.size, spec.origin, spec.warp_angle, spec.mesh.size,
+                                        spec.mesh.diagonals)
     elif spec.mesh.kind == "file":
         try:
             points, cells = read_mesh_file(spec.mesh.path)

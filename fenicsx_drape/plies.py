@@ -355,7 +355,10 @@ def _tri_area(a, b, c):
     return 0.5 * ((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
 
 
-def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5):
+DIAGONALS = ("one_way", "centre")
+
+
+def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5, diagonals="one_way"):
     """Fibre-aligned triangle lattice of the rectangular ply R = origin + [0, Lx] × [0, Ly].
 
     Lattice nodes X = X0 + i e1 + j e2 with e1 = s1 a1 (warp), e2 = s2 a2 (weft),
@@ -388,11 +391,22 @@ def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5):
     conforming (checked, RuntimeError otherwise), has no duplicate or unused nodes, boundary
     nodes lie exactly on the sides of R, and the areas sum to Lx·Ly to round-off.
 
+    Diagonals of the uncut cells: ``"one_way"`` splits every cell along c0–c2 (e1 + e2): the
+    mesh is only mirror-symmetric about that diagonal direction, and a ply draped over an
+    axisymmetric punch picks up a spurious two-fold pattern in its shear map. ``"centre"``
+    splits each cell by the diagonal that points away from the ply centre C (the cell centre
+    X_c relative to C in lattice coordinates (ξ, η): c0–c2 where ξη > 0, c1–c3 where ξη < 0):
+    the mesh then has the symmetry of the lattice about C — 4-fold for a square 0/90 ply whose
+    centre is a lattice node (even number of cells per side), and likewise for 45° diamond
+    lattices. Cut cells keep their own rule.
+
     Parameters: size (Lx, Ly) > 0; origin (x0, y0); warp_angle_deg θ; spacing s, the target
-    yarn-direction edge length (0 < s <= min(Lx, Ly)).
+    yarn-direction edge length (0 < s <= min(Lx, Ly)); diagonals "one_way" | "centre".
     Returns (points (N, 2) float64, cells (M, 3) int64).
     """
     size, origin = _check_rectangle(size, origin)
+    if diagonals not in DIAGONALS:
+        raise ValueError(f"lattice diagonals must be one of {DIAGONALS}, got {diagonals!r}")
     theta = float(_check_finite("warp angle", warp_angle_deg))
     s = _check_spacing("lattice spacing", spacing, size)
     Lx, Ly = size
@@ -431,8 +445,15 @@ def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5):
     outside = ((qx <= x0 + tol).all(1) | (qx >= x1 - tol).all(1)
                | (qy <= y0 + tol).all(1) | (qy >= y1 - tol).all(1))
     q_in = quad[inside]
-    # default split along the diagonal c0–c2: (c0, c1, c2) and (c0, c2, c3), both CCW
-    tris = [np.concatenate([q_in[:, [0, 1, 2]], q_in[:, [0, 2, 3]]])]
+    # split along the diagonal c0–c2: (c0, c1, c2) and (c0, c2, c3), or c1–c3: (c0, c1, c3) and
+    # (c1, c2, c3), all CCW
+    if diagonals == "centre":
+        rel = np.linalg.solve(E, (nodes[q_in].mean(axis=1) - (origin + 0.5 * np.asarray(size))).T).T
+        along = rel[:, 0] * rel[:, 1] >= 0.0
+    else:
+        along = np.ones(len(q_in), dtype=bool)
+    qa, qb = q_in[along], q_in[~along]
+    tris = [np.concatenate([qa[:, [0, 1, 2]], qa[:, [0, 2, 3]], qb[:, [0, 1, 3]], qb[:, [1, 2, 3]]])]
 
     r_merge = MERGE_FRACTION * hmin
     # cut cells: a split that adds no vertex (0°/45°: the side runs along a diagonal) if there

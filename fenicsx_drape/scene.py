@@ -46,6 +46,7 @@ class MeshSpec:
     size: float = 2.5              # mm
     degree: int = 1
     path: str | None = None        # kind = "file": a flat triangle mesh (gmsh .msh, … via meshio)
+    diagonals: str = "one_way"     # kind = "aligned": "one_way" | "centre" (plies.aligned_lattice)
 
 
 @dataclass
@@ -530,6 +531,7 @@ def _plies(raw, materials, file) -> list:
         if bending and degree != 2:
             raise m.err("degree", f"material {mat!r} has bending stiffness (D11, D22, D12): "
                                   f"bending needs degree 2 (P2 C0 interior penalty), got {degree}")
+        diagonals = _choice(m, "diagonals", ("one_way", "centre"), "one_way")
         mpath = None
         if kind == "file":
             mpath = m.get("path", str)
@@ -541,7 +543,8 @@ def _plies(raw, materials, file) -> list:
             raise m.err("size", f"mesh size {msize} mm is larger than the ply {list(size)}")
         m.finish()
         t.finish()
-        plies.append(PlySpec(name, mat, size, origin, z, warp, MeshSpec(kind, msize, degree, mpath)))
+        plies.append(PlySpec(name, mat, size, origin, z, warp, MeshSpec(kind, msize, degree, mpath,
+                                                                      diagonals)))
     return plies
 
 

@@ -241,3 +241,32 @@ def test_quality_bad_input():
         plies.mesh_quality(np.zeros((0, 2)), np.zeros((0, 3), dtype=np.int64))
     with pytest.raises(ValueError, match="warp angle must be finite"):
         plies.fibre_alignment(np.zeros((3, 2)), np.array([[0, 1, 2]]), float("nan"))
+
+
+def _triangle_set(points, cells, centre, rot90=0):
+    """The triangles as a set of rounded vertex-coordinate triples, after rotating the mesh
+    rot90 quarter turns about ``centre`` (order-free)."""
+    p = np.asarray(points, float) - centre
+    for _ in range(rot90):
+        p = np.column_stack([-p[:, 1], p[:, 0]])
+    key = np.round(p, 6)
+    return {tuple(sorted(map(tuple, key[c]))) for c in cells}
+
+
+@pytest.mark.parametrize("angle, size, spacing", [(0.0, (100.0, 100.0), 10.0),
+                                                  (45.0, (80 * 2 ** 0.5, 80 * 2 ** 0.5), 10.0),
+                                                  (90.0, (80.0, 80.0), 10.0)])
+def test_centre_diagonals_give_the_lattice_its_four_fold_symmetry(angle, size, spacing):
+    """diagonals = "centre": the mesh of a square ply is invariant under quarter turns about the
+    ply centre (the one-way split is not: its diagonals all run one way)."""
+    centre = np.array([-10.0, 5.0]) + 0.5 * np.array(size)
+    pts, cells = plies.aligned_lattice(size, (-10.0, 5.0), angle, spacing, diagonals="centre")
+    ref = _triangle_set(pts, cells, centre)
+    for k in (1, 2, 3):
+        assert _triangle_set(pts, cells, centre, k) == ref
+    pts1, cells1 = plies.aligned_lattice(size, (-10.0, 5.0), angle, spacing)
+    assert _triangle_set(pts1, cells1, centre, 1) != _triangle_set(pts1, cells1, centre)
+    # still fibre-aligned: every triangle has legs along warp and weft
+    assert plies.fibre_alignment(pts, cells, angle) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="diagonals"):
+        plies.aligned_lattice(size, (0.0, 0.0), angle, spacing, diagonals="both")
