@@ -93,32 +93,8 @@ def test_scene_keys_validated():
     assert s.contact.ply_friction == 0.2 and s.tooling.holder.mode == "force"
 
 
-def symmetric_lattice(path, size, h):
-    """A 0/90 fibre-aligned lattice centred on the punch axis whose square cells are split by
-    the diagonal pointing away from the centre: the mesh itself has the 4-fold symmetry (the
-    aligned_lattice's one-way diagonals only have the mirror symmetry about x = y)."""
-    import meshio
-
-    n = int(round(size / h))
-    t = np.linspace(-0.5 * size, 0.5 * size, n + 1)
-    X, Y = np.meshgrid(t, t, indexing="ij")
-    pts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
-    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
-    cells = []
-    for i in range(n):
-        for j in range(n):
-            a, b, c, d = idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1]
-            if (t[i] + 0.5 * h) * (t[j] + 0.5 * h) > 0:
-                cells += [[a, b, c], [a, c, d]]
-            else:
-                cells += [[a, b, d], [b, c, d]]
-    meshio.write(str(path), meshio.Mesh(pts, [("triangle", np.array(cells))]))
-    return str(path)
-
-
-def one_ply_over_punch(size=200.0, h=10.0, stroke=12.0, end_time=0.012, mesh_file=None):
-    mesh = ({"kind": "aligned", "size": h, "degree": 1} if mesh_file is None
-            else {"kind": "file", "path": mesh_file, "degree": 1})
+def one_ply_over_punch(size=200.0, h=10.0, stroke=12.0, end_time=0.012, diagonals="one_way"):
+    mesh = {"kind": "aligned", "size": h, "degree": 1, "diagonals": diagonals}
     plies = [{"name": "ply0", "material": "G1151", "size": [size, size],
               "origin": [-0.5 * size, -0.5 * size], "warp_angle": 0.0, "mesh": mesh}]
     tooling = {"kind": "hemisphere", "punch_stroke": stroke, "tool_friction": 0.2,
@@ -130,8 +106,9 @@ def one_ply_over_punch(size=200.0, h=10.0, stroke=12.0, end_time=0.012, mesh_fil
 
 def test_single_ply_shear_map_fourfold_symmetry(tmp_path):
     size, h = 200.0, 10.0
-    mesh = symmetric_lattice(tmp_path / "lattice.vtk", size, h)
-    scene = validate(one_ply_over_punch(size, h, mesh_file=mesh), str(tmp_path / "sym.toml"))
+    # diagonals = "centre": the 0/90 lattice centred on the punch axis has the 4-fold symmetry
+    # (one-way diagonals only have the mirror symmetry about x = y)
+    scene = validate(one_ply_over_punch(size, h, diagonals="centre"), str(tmp_path / "sym.toml"))
     solver = prepare(scene, MPI.COMM_SELF, log=lambda *a, **k: None)
     res = solver.run(None)
     st = solver.plies[0]
