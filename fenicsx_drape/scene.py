@@ -362,10 +362,15 @@ def validate(data: dict, file: str = "scene") -> Scene:
     if "gravity" in data:
         g = _Table(data["gravity"], "gravity", file)
         gravity = g.vector("acceleration", 3)
+        gn = math.sqrt(sum(c * c for c in gravity))
+        if 0.0 < gn <= 100.0:
+            raise g.err("acceleration", f"|g| = {gn:g} mm/s² looks like m/s²: lengths are in mm, "
+                                        f"so Earth's gravity is 9810 mm/s²")
         g.finish()
 
     solver = _solver(data.get("solver"), file)
     tooling = _tooling(data["tooling"], plies, materials, file) if "tooling" in data else None
+    _check_overlaps(plies, materials, file)        # after [tooling] placed the stack
     contact = _contact(data.get("contact"), file) if ("contact" in data or tooling) else None
     out = _Table(data.get("output", {}), "output", file)
     fields = out.get("fields", list, list(OutputSpec.fields))
@@ -382,6 +387,24 @@ def validate(data: dict, file: str = "scene") -> Scene:
                  probes=probes, gravity=gravity, solver=solver, output=output,
                  raw=copy.deepcopy(data), edge_moments=edge_moments, tooling=tooling,
                  contact=contact)
+
+
+def _check_overlaps(plies, materials, file) -> None:
+    """Two plies whose rectangles overlap in plan must be at least (h_a + h_b)/2 apart in z
+    (mid-surfaces): otherwise they start interpenetrating and contact would blow them apart."""
+    for i, a in enumerate(plies):
+        for b in plies[i + 1:]:
+            ox = min(a.origin[0] + a.size[0], b.origin[0] + b.size[0]) - max(a.origin[0], b.origin[0])
+            oy = min(a.origin[1] + a.size[1], b.origin[1] + b.size[1]) - max(a.origin[1], b.origin[1])
+            if ox <= 0.0 or oy <= 0.0:
+                continue
+            need = 0.5 * (materials[a.material].thickness + materials[b.material].thickness)
+            gap = abs(a.z - b.z)
+            if gap < need * (1.0 - 1e-9):
+                raise SceneError(f"{file}: [[ply]] '{a.name}' and '{b.name}' overlap: their "
+                                 f"mid-surfaces are {gap:g} mm apart in z where they overlap in "
+                                 f"plan, less than the half thicknesses' sum {need:g} mm (set "
+                                 f"ply.z, or let [tooling] place_plies stack them)")
 
 
 def _tooling(raw, plies, materials, file) -> ToolingSpec:
@@ -421,6 +444,25 @@ def _tooling(raw, plies, materials, file) -> ToolingSpec:
         # the stack on the die in the order of [[ply]]: ply k at z = die_top + offset + (k + ½) h
         for k, p in enumerate(plies):
             p.z = ht.ply_z(k)
+    else:
+        # plies placed by hand (ply.z): none may start inside a tool (die below, holder and
+        # punch tip above); the tolerance admits plies exactly touching a tool
+        tol = 1e-6 * max(1.0, ht.stack_thickness)
+        for p in plies:
+            hp = materials[p.material].thickness
+            lo, hi = p.z - 0.5 * hp, p.z + 0.5 * hp
+            if lo < ht.die_top - tol:
+                raise t.err("place_plies", f"ply '{p.name}' starts inside the die: its underside "
+                                           f"z - h/2 = {lo:g} mm is below the die top {ht.die_top:g} mm")
+            if hi > ht.holder_bottom + tol:
+                raise t.err("place_plies", f"ply '{p.name}' starts inside the blank holder: its top "
+                                           f"z + h/2 = {hi:g} mm is above the holder's underside "
+                                           f"{ht.holder_bottom:g} mm (holder gap above a "
+                                           f"{ht.stack_thickness:g} mm stack)")
+            if hi > ht.punch_tip + tol:
+                raise t.err("place_plies", f"ply '{p.name}' starts inside the punch: its top "
+                                           f"z + h/2 = {hi:g} mm is above the punch tip "
+                                           f"{ht.punch_tip:g} mm")
     return ToolingSpec(kind=kind, representation=rep, mesh_size=mesh_size, dimensions=dims,
                        punch_stroke=stroke, punch_time=punch_time, punch_ramp=ramp,
                        holder=holder, tool_friction=mu, place_plies=place)
@@ -453,7 +495,13 @@ def _materials(raw, file) -> dict:
     for mname, mraw in raw.items():
         t = _Table(mraw, f"material.{mname}", file)
         rho = t.get("areal_density", float, positive=True)
+        if rho > 1e-6:
+            raise t.err("areal_density", f"{rho:g} t/mm² is {rho * 1e9:g} kg/m²: units are t/mm² "
+                                         f"(G1151: 6.3e-10 t/mm² = 0.63 kg/m²; divide kg/m² by 1e9)")
         thick = t.get("thickness", float, positive=True)
+        if thick > 50.0:
+            raise t.err("thickness", f"{thick:g} mm is not a ply thickness: units are mm "
+                                     f"(G1151: 1.3 mm)")
         C11 = t.get("C11", float, positive=True)
         C22 = t.get("C22", float, positive=True)
         t.used.add("C12")
