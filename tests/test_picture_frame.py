@@ -56,3 +56,40 @@ def test_uniform_shear_equals_frame_angle(degree, rotation):
     assert dev < 2e-3 * L
     # yarns stay inextensible: the frame keeps their lengths, so should the interior
     assert comm.allreduce(np.abs(st.state[:, [0, 4]]).max(), op=MPI.MAX) < 1e-3 * 1000.0
+
+
+def test_locking_range_with_a_steep_c12_table():
+    """Shear into the locking range: picture frame to 58° with a C12 table that rises from
+    0.1 N/mm to 300 N/mm between 45° and 60° (3000x, 30 % of the yarn stiffness used here).
+    The run must stay stable on its automatic step (the stable-step estimate takes the largest
+    C12 over 0-60°), shear uniformly to the frame angle, and store the shear energy of the
+    reference, W = L² ∫₀^γ T(g) dg with T(γ) = cos γ ∫₀^γ C12 (tests/references.py), at the
+    end of the hold; the energy balance closes."""
+    from references import c12_table, shear_energy
+
+    gamma = np.radians(58.0)
+    table = [[0.0, 0.1], [np.radians(45.0), 0.1], [np.radians(52.0), 20.0],
+             [np.radians(60.0), 300.0]]
+    A = picture_frame_affine(gamma)
+    sets = [f"ply.0.size=[{L}, {L}]", "ply.0.mesh.size=2.5",
+            f"clamp.frame.affine.matrix={A.tolist()}",
+            f"clamp.frame.affine.center=[{L / 2}, {L / 2}]",
+            "clamp.frame.ramp_time=0.007", "solver.end_time=0.012", "solver.damping=1500.0",
+            "material.G1151.C11=1000.0", "material.G1151.C22=1000.0",
+            "solver.progress_interval=0.0", f"probe.centre.point=[{L / 2}, {L / 2}]",
+            f"probe.quarter.point=[{L / 4}, {3 * L / 4}]"]
+    scene = load_scene("demos/picture_frame.toml", sets)
+    scene.materials["G1151"].C12_polynomial = None
+    scene.materials["G1151"].C12_table = [list(map(float, r)) for r in table]
+    solver = prepare(scene, log=lambda *a, **k: None)
+    res = solver.run()
+    st = solver.plies[0]
+    comm = MPI.COMM_WORLD
+    worst = comm.allreduce(np.abs(np.degrees(np.abs(st.gamma) - gamma)).max(), op=MPI.MAX)
+    W_ref = L * L * shear_energy(gamma, c12_table(table))
+    e = res.energies
+    print(f"58° steep table: worst |γ − γ_frame| = {worst:.3f}°, stored {e['internal']:.5g} "
+          f"vs reference {W_ref:.5g} N·mm, balance error {e['balance_error']:.2e}")
+    assert np.isfinite(e["internal"]) and abs(e["balance_error"]) < 1e-9
+    assert worst < 0.3
+    assert e["internal"] == pytest.approx(W_ref, rel=0.02)

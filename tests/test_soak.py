@@ -12,12 +12,10 @@ the 1e-3 mm/s vibration stays in), in the leapfrog invariant
 
 which central differences conserve exactly for a linear conservative system (no O(Δt²)
 oscillation even for the modes near ωΔt = 2 that random velocities excite). Drift = |mean H
-over the last 2 % of the run − mean over the first 2 %| / K₀ < 0.1 %. (With the assembled linear
-K = Σ Bᵀ D⁰ B of shell.membrane_stiffness_voigt in place of the law's U, H wanders by ~10 %:
-the kernel's force equals K u to 2e-5 after one increment and along a quasi-static oscillating
-path, but drifts to 0.3 % from K u along this dynamic one — not understood yet, left open in
-issue 6's note; the stable-step estimate built on D⁰ is checked on its own in
-tests/test_stability.py.)
+over the last 2 % of the run − mean over the first 2 %| / K₀ < 0.1 %. (The assembled K = Σ Bᵀ D⁰ B of shell.membrane_stiffness_voigt
+is no substitute for U here: for a safe step D⁰ carries the largest C12 over 0–60° (0.26 N/mm
+for G1151), not the tangent C12(0) = 0.088 N/mm, so shear modes get the wrong energy and H
+built on it wanders by ~10 %.)
 """
 
 import numpy as np
