@@ -270,3 +270,32 @@ def test_meshed_and_analytic_punch_form_alike(tmp_path):
     assert wm == pytest.approx(wa, rel=0.02)
     assert 0 < np.abs(xa - xm).max() < 0.25
     assert np.abs(ga - gm).max() < 0.3
+
+
+@pytest.mark.parametrize("factor, stable", [(0.5, True), (0.98, True), (3.0, False)])
+def test_contact_penalty_sweep_on_a_pressed_stack(tmp_path, monkeypatch, factor, stable):
+    """Penalty sweep on a 3-ply stack pressed by a 200 N holder, at solver.time_step_safety
+    0.7: α_tool + 4 α_ply = factor · 4(1 − s²). At and below the bound the run is stable and
+    penetration stays below 5 % of the ply; at 3x the bound (the scene check bypassed) the
+    stiffest contact mode is beyond ωΔt = 2 and the run blows up — the bound is what keeps the
+    step, not a margin taken for comfort."""
+    from fenicsx_drape import contact as C
+    from fenicsx_drape.solver import SolverError
+
+    s = 0.7
+    bound = 4.0 * (1.0 - s * s)
+    a_tool, a_ply = factor * bound * 0.4, factor * bound * 0.15     # 0.4 + 4·0.15 = 1
+    if factor > 1.0:
+        monkeypatch.setattr(C, "penalty_bound", lambda safety: 1e9)
+    d = flat_under_holder(3, force=200.0)
+    d["solver"].update(time_step_safety=s, end_time=0.002)
+    d["contact"] = {"alpha_tool": min(a_tool, 4.0), "alpha_ply": min(a_ply, 1.0)}
+    d["tooling"]["holder"]["ramp_time"] = 0.0002
+    scene = validate(d, "sweep.toml")
+    if stable:
+        r = run_scene(scene, output=tmp_path, log=lambda *a, **k: None)
+        assert r["contact"]["max_penetration"] < 0.05 * 1.3
+        assert abs(r["energies"]["balance_error"]) < 0.02
+    else:
+        with pytest.raises(SolverError, match="non-finite|energy|area|strain"):
+            run_scene(scene, output=tmp_path, log=lambda *a, **k: None)
