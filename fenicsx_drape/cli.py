@@ -1,8 +1,13 @@
-"""Command line: ``fenicsx-drape run SCENE.toml`` and ``fenicsx-drape check SCENE.toml``.
+"""Command line: ``fenicsx-drape run SCENE.toml``, ``check SCENE.toml``, ``post RESULT_DIR``.
 
     fenicsx-drape run SCENE.toml [--output DIR] [--set key=value ...]
     fenicsx-drape check SCENE.toml [--set key=value ...]
+    fenicsx-drape post RESULT_DIR [--output DIR] [--wrinkle-radius MM] [--wrinkle-threshold MM]
     mpirun -n 2 fenicsx-drape run SCENE.toml
+
+``post`` reads a finished result directory (results.json + ply XDMF/HDF5) and writes PNGs
+(shear maps, draw-in, punch force, meridians, wrinkles) and postprocess.json into
+RESULT_DIR/post (fenicsx_drape/postprocess.py); serial, no dolfinx needed.
 
 Exit codes: 0 done, 2 bad scene or input, 3 the run failed (unstable, diverged).
 """
@@ -27,7 +32,26 @@ def _parser():
         if name == "run":
             s.add_argument("--output", "-o", default=None, help="output directory")
             s.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
+    s = sub.add_parser("post", help="plots and summary of a finished run (RESULT_DIR/post)")
+    s.add_argument("result_dir", help="directory with results.json and the ply XDMF files")
+    s.add_argument("--output", "-o", default=None, help="output directory (default RESULT_DIR/post)")
+    s.add_argument("--wrinkle-radius", type=float, default=None, metavar="MM",
+                   help="fit radius of the wrinkle indicator (default 4 mesh steps)")
+    s.add_argument("--wrinkle-threshold", type=float, default=0.5, metavar="MM",
+                   help="amplitude above which the wrinkled area is counted (default 0.5 mm)")
+    s.add_argument("--quiet", "-q", action="store_true", help="no summary line")
     return p
+
+
+def _post(args, log) -> int:
+    from .postprocess import ResultError, postprocess
+    try:
+        postprocess(args.result_dir, out_dir=args.output, wrinkle_radius=args.wrinkle_radius,
+                    wrinkle_threshold=args.wrinkle_threshold, log=log)
+    except (ResultError, OSError) as exc:
+        print(f"fenicsx-drape: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
 
 
 def main(argv=None) -> int:
@@ -41,6 +65,8 @@ def main(argv=None) -> int:
             print(*a, **k)
             sys.stdout.flush()
 
+    if args.command == "post":
+        return _post(args, log) if rank0 else 0
     from .scene import SceneError, load_scene
     from .solver import SolverError
     try:
