@@ -124,11 +124,12 @@ def _find_scene(result_dir: Path, results: dict):
 
 def _tooling(results, scene):
     """HemisphereTooling of the run (results["tooling"] kwargs if present, else the scene)."""
-    from .tools import HemisphereTooling
-    if isinstance(results.get("tooling"), dict):
-        return HemisphereTooling(**results["tooling"])
-    if scene is None or scene.tooling is None:
+    has = isinstance(results.get("tooling"), dict)
+    if not has and (scene is None or scene.tooling is None):
         return None
+    from .tools import HemisphereTooling
+    if has:
+        return HemisphereTooling(**results["tooling"])
     t = scene.tooling
     h = scene.materials[scene.plies[0].material].thickness
     return HemisphereTooling(stroke=t.punch_stroke, n_plies=len(scene.plies), ply_thickness=h,
@@ -392,8 +393,10 @@ def wrinkle_indicator(points, cells=None, radius=None, tool_distance=None, band=
     radius R gives δ ≈ ρ⁴/(48 R³) at interior nodes (the quartic term of the sphere not fitted).
 
     **Length scale.** ρ = ``radius`` (default 4 × the median nearest-node distance). For a
-    sinusoidal undulation A cos(2πξ/λ) the indicator reports ≈ A (gain 0.9–1.2) for λ ≤ ρ,
-    ≈ A/2 at λ ≈ 1.5ρ and < 0.05 A for λ ≥ 4ρ (then it is part of the smooth shape). Wrinkles
+    sinusoidal undulation A cos(2πξ/λ) the largest |δ| is ≈ A for λ ≤ ρ (gain 0.9–1.3 with
+    the phase and direction of the wave on the node lattice; the overshoot comes from the
+    unweighted disc window), ≈ A/2 at λ ≈ 1.5ρ, 0.2 A at 2ρ and < 0.05 A for λ ≥ 4ρ (then the
+    undulation is part of the smooth shape). Wrinkles
     are resolved by the mesh only for λ ≥ 4 node steps, hence the default ρ = 4 steps. For a
     mesh-refinement study pass the same ``radius`` (mm) at every resolution: ρ fixed in mesh
     steps would change the filter with the mesh.
