@@ -708,7 +708,6 @@ def postprocess(result_dir, out_dir=None, wrinkle_radius=None, wrinkle_threshold
     out = Path(out_dir) if out_dir is not None else Path(result_dir) / "post"
     out.mkdir(parents=True, exist_ok=True)
     plies, tooling, results = res["plies"], res["tooling"], res["results"]
-    center = (0.0, 0.0)
     tool_pos = {k: v["displacement"][-1] for k, v in (results.get("tool_forces") or {}).items()}
     summary = {"result_dir": str(res["dir"]), "scene": results.get("scene"),
                "scene_file_used": res["scene_file"], "time": plies[0]["time"],
@@ -722,6 +721,10 @@ def postprocess(result_dir, out_dir=None, wrinkle_radius=None, wrinkle_threshold
     drawins, wrinkles, meridians = [], [], {}
     n_plies = len(plies)
     for k, p in enumerate(plies):
+        # radial directions and meridians from the tool axis (x = y = 0) when there are tools,
+        # else from the centre of the ply's reference box
+        center = ((0.0, 0.0) if tooling is not None else
+                  tuple(0.5 * (p["X"][:, :2].min(axis=0) + p["X"][:, :2].max(axis=0))))
         gam = p["cell"].get("shear_angle")
         info = {}
         if gam is not None:

@@ -263,3 +263,23 @@ def test_rerun_replaces_results(tmp_path):
         assert list(series) == ["displacement"]
         assert series["displacement"][-1][0] == pytest.approx(end, rel=1e-9)
     assert sorted(p.name for p in out.iterdir()) == ["results.json", "specimen.h5", "specimen.xdmf"]
+
+
+def test_post_reads_a_real_run(bias_run, tmp_path):
+    # fenicsx-drape post on files written by dolfinx (postprocess.py reads them with h5py):
+    # the final shear field and displacement agree with the HDF5 arrays, the PNGs appear, no
+    # punch curve for a run without tools
+    out = tmp_path / "post"
+    rc, _, stderr = run_cli(["post", bias_run["dir"], "-o", out])
+    assert rc == 0, stderr
+    summary = json.loads((out / "postprocess.json").read_text())
+    assert "punch" not in summary and (out / "shear_maps.png").is_file() and (out / "draw_in.png").is_file()
+    with h5py.File(bias_run["dir"] / "specimen.h5", "r") as f:
+        last = max(f["Function/shear_angle"].keys(), key=lambda k: float(k.replace("_", ".")))
+        gamma = f[f"Function/shear_angle/{last}"][:, 0]
+    ply = summary["plies"]["specimen"]
+    assert ply["shear_angle_deg"]["max_abs"] == pytest.approx(np.abs(gamma).max())
+    # the moving clamp pulled the right edge by PULL, the left one is fixed: draw-in (radial from
+    # the specimen's centre without tools) is −PULL in the middle of the east edge, 0 on the west
+    assert ply["draw_in_mm"]["mid_E"]["draw_in"] == pytest.approx(-PULL, rel=1e-6)
+    assert abs(ply["draw_in_mm"]["mid_W"]["draw_in"]) < 1e-9
