@@ -311,3 +311,16 @@ def test_cli_post_missing_or_partial(tmp_path, capsys):
     (d / "results.json").write_text("{not json")
     assert cli.main(["post", str(d)]) == 2
     assert "malformed" in capsys.readouterr().err
+
+
+def test_hemisphere_demo_post_only(tmp_path):
+    # demos/hemisphere.py --post-only on an existing result: no run, plots + summary, table
+    import subprocess
+    import sys
+    d = write_result(tmp_path / "res", [synthetic_ply("ply0"), synthetic_ply("ply1", 0.95)])
+    demo = Path(__file__).resolve().parents[1] / "demos" / "hemisphere.py"
+    p = subprocess.run([sys.executable, str(demo), "--post-only", str(d), "--post-dir", str(tmp_path / "p")],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "ply1" in p.stdout and is_png(tmp_path / "p" / "shear_maps.png")
+    assert json.loads((tmp_path / "p" / "postprocess.json").read_text())["plies"]["ply1"]["draw_in_mm"]["mid_E"]["draw_in"] == pytest.approx(7.5)
