@@ -4,6 +4,7 @@
 #   make venv        .venv on Debian's /usr/bin/python3 (--system-site-packages) + editable install
 #   make test        fast test suite               make test-slow   only the tests marked `slow`
 #   make demo        run $(DEMO)                   make bench       run every benchmarks/*.py
+#   make hemisphere-figures   post-process $(HEMISPHERE_RESULT) and copy the README's two PNGs
 #   make clean
 #
 # Everything Python-related goes through /usr/bin/python3 or .venv/bin/python, never through the
@@ -19,6 +20,7 @@ VENV          := .venv
 VPY           := $(VENV)/bin/python
 STAMP         := $(VENV)/.fenicsx-drape-installed
 DEMO          ?= demos/bias_extension.toml
+HEMISPHERE_RESULT ?= results/hemisphere
 PYTEST_ARGS   ?=
 
 # Debian packages (all exist in bookworm and trixie). numpy, mpi4py, petsc4py, basix, ffcx, ufl come
@@ -44,7 +46,7 @@ $(RUN_TARGETS): export OMPI_MCA_btl ?= $(shell ompi_info --version 2>/dev/null |
 # subprocesses that call `python3`/`python` (e.g. `mpirun -n 2 python3 …`) get the venv too
 $(RUN_TARGETS): export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
-.PHONY: deps venv test test-slow demo bench clean print-deps
+.PHONY: deps venv test test-slow demo bench clean print-deps hemisphere-figures
 
 deps:
 	@command -v dpkg-query >/dev/null || { echo "deps: needs Debian 12/13 (dpkg/apt)" >&2; exit 1; }
@@ -99,6 +101,13 @@ bench: venv
 	  $(VPY) "$$f" || failed="$$failed $$f"; \
 	done; \
 	[ -z "$$failed" ] || { echo "bench: FAILED:$$failed" >&2; exit 1; }
+
+# docs/img/hemisphere_*.png (README) from a finished hemisphere run; the plots and postprocess.json
+# stay in $(HEMISPHERE_RESULT)/post/ (not committed).
+hemisphere-figures: venv
+	$(VENV)/bin/fenicsx-drape post $(HEMISPHERE_RESULT)
+	cp $(HEMISPHERE_RESULT)/post/shear_maps.png docs/img/hemisphere_shear.png
+	cp $(HEMISPHERE_RESULT)/post/punch_force.png docs/img/hemisphere_punch_force.png
 
 print-deps:                       # used by .ci/chroot.sh
 	@echo $(DEB_PKGS)

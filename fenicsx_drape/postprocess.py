@@ -525,17 +525,18 @@ def _target(path) -> Path:
     return path
 
 
-def _tool_circles(ax, tooling, mirror=False):
+def _tool_circles(ax, tooling):
+    """Punch radius (dotted), die opening (solid) and outer fillet edge (dashed), about x = y = 0."""
     if tooling is None:
         return
     th = np.linspace(0, 2 * np.pi, 181)
     for r, style, label in ((tooling.punch_radius, "k:", "punch"),
                             (tooling.opening_radius, "k-", "die opening"),
                             (tooling.opening_radius + tooling.die_fillet_radius, "k--", "fillet edge")):
-        ax.plot((-1 if mirror else 1) * r * np.cos(th), r * np.sin(th), style, lw=0.8, label=label)
+        ax.plot(r * np.cos(th), r * np.sin(th), style, lw=0.8, label=label)
 
 
-def plot_shear_maps(plies, path, tooling=None, field="shear_angle"):
+def plot_shear_maps(plies, path, tooling=None, field="shear_angle", title=None):
     """Shear angle (degrees, common symmetric colour scale) of every ply on its deformed shape
     projected on the xy plane, seen from the top (row 1) and from the bottom (row 2: x mirrored,
     as seen looking up), with the punch, die-opening and fillet-edge circles."""
@@ -544,22 +545,28 @@ def plot_shear_maps(plies, path, tooling=None, field="shear_angle"):
     from matplotlib.tri import Triangulation
     vmax = max(float(np.nanmax(np.abs(p["cell"][field]))) for p in plies)
     vmax = max(5.0, 5.0 * math.ceil(vmax / 5.0))
-    fig, axes = plt.subplots(2, len(plies), figsize=(3.3 * len(plies) + 1.0, 7.0), squeeze=False)
+    fig, axes = plt.subplots(2, len(plies), figsize=(3.0 * len(plies) + 1.2, 6.4), squeeze=False,
+                             constrained_layout=True)
     for j, p in enumerate(plies):
         tri, parent = linear_triangles(p["cells"])
         for row, mirror in ((0, False), (1, True)):
             ax = axes[row, j]
-            xs = -p["x"][:, 0] if mirror else p["x"][:, 0]
-            im = ax.tripcolor(Triangulation(xs, p["x"][:, 1], tri), facecolors=p["cell"][field][parent],
-                              cmap="RdBu_r", vmin=-vmax, vmax=vmax)
-            _tool_circles(ax, tooling, mirror)
+            im = ax.tripcolor(Triangulation(p["x"][:, 0], p["x"][:, 1], tri),
+                              facecolors=p["cell"][field][parent], cmap="RdBu_r", vmin=-vmax, vmax=vmax)
+            _tool_circles(ax, tooling)
             ax.set_aspect("equal")
+            if mirror:
+                ax.invert_xaxis()                 # seen from below: x runs right to left
             ax.set_title(f"{p['name']} — {'top' if row == 0 else 'bottom'} view", fontsize=9)
-            ax.set_xlabel("−x [mm]" if mirror else "x [mm]", fontsize=8)
+            ax.set_xlabel("x [mm]" + (" (from below)" if mirror else ""), fontsize=8)
             ax.tick_params(labelsize=7)
             if j == 0:
                 ax.set_ylabel("y [mm]", fontsize=8)
+                if tooling is not None and row == 0:
+                    ax.legend(fontsize=6, loc="lower left", framealpha=0.7)
     fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8, label="shear angle γ [°]")
+    if title:
+        fig.suptitle(title, fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -656,7 +663,8 @@ def plot_wrinkles(plies, wrinkles, path, tooling=None):
     path = _target(path)
     from matplotlib.tri import Triangulation
     vmax = max(max(w["max_amplitude"] for w in wrinkles), 1e-6)
-    fig, axes = plt.subplots(1, len(plies), figsize=(3.3 * len(plies) + 1.0, 3.7), squeeze=False)
+    fig, axes = plt.subplots(1, len(plies), figsize=(3.0 * len(plies) + 1.2, 3.4), squeeze=False,
+                             constrained_layout=True)
     for ax, p, w in zip(axes[0], plies, wrinkles):
         tri, _ = linear_triangles(p["cells"])
         im = ax.tripcolor(Triangulation(p["x"][:, 0], p["x"][:, 1], tri), w["amplitude"],
@@ -763,7 +771,10 @@ def postprocess(result_dir, out_dir=None, wrinkle_radius=None, wrinkle_threshold
                                    for a, s in m.items()} for name, m in meridians.items()}
     files = []
     if meridians:
-        files.append(plot_shear_maps(plies, out / "shear_maps.png", tooling))
+        names = " / ".join(p["name"] for p in plies)
+        files.append(plot_shear_maps(plies, out / "shear_maps.png", tooling,
+                                     title=f"{results.get('scene', '')}: shear angle of {names} at "
+                                           f"t = {plies[0]['time']:.4g} s (final frame)"))
         files.append(plot_meridians(meridians, out / "meridians.png", tooling))
     files.append(plot_draw_in(plies, drawins, out / "draw_in.png", tooling))
     files.append(plot_wrinkles(plies, wrinkles, out / "wrinkles.png", tooling))
