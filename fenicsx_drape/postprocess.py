@@ -267,7 +267,7 @@ def mesh_size(points) -> float:
 
 # ============================================================================== draw-in
 
-def _outline_targets(X2, names=True):
+def _outline_targets(X2):
     lo, hi = X2.min(axis=0), X2.max(axis=0)
     mx, my = 0.5 * (lo + hi)
     return {"corner_SW": (lo[0], lo[1]), "mid_S": (mx, lo[1]), "corner_SE": (hi[0], lo[1]),
@@ -317,12 +317,24 @@ def draw_in(X, u, cells, center=(0.0, 0.0), targets=None) -> dict:
 
 def _locate(xy, tri, q, k=12):
     """Index of the triangle (projected points ``xy``) holding each query point (−1: none) and
-    the barycentric coordinates."""
+    the barycentric coordinates: the k nearest centroids first, then every triangle for the
+    points they miss (slivers: a steep wall seen from above)."""
     P = xy[tri]                                   # (m, 3, 2)
     cen = P.mean(axis=1)
     k = min(k, tri.shape[0])
     _, cand = cKDTree(cen).query(q, k=k)
-    cand = cand.reshape(len(q), k)
+    idx, bary = _in_triangles(P, q, cand.reshape(len(q), k))
+    miss = np.flatnonzero(idx < 0)
+    step = max(1, int(2e6 // tri.shape[0]))       # bounded memory: ≤ 2e6 point-triangle pairs
+    for a in range(0, len(miss), step):
+        sel = miss[a:a + step]
+        i2, b2 = _in_triangles(P, q[sel], np.broadcast_to(np.arange(tri.shape[0]), (len(sel), tri.shape[0])))
+        idx[sel], bary[sel] = i2, b2
+    return idx, bary
+
+
+def _in_triangles(P, q, cand):
+    """First candidate triangle of each point that contains it (−1: none), barycentrics."""
     a, b, c = P[cand, 0], P[cand, 1], P[cand, 2]  # (nq, k, 2)
     v0, v1, v2 = b - a, c - a, q[:, None, :] - a
     det = v0[..., 0] * v1[..., 1] - v0[..., 1] * v1[..., 0]
@@ -683,7 +695,9 @@ def plot_wrinkles(plies, wrinkles, path, tooling=None):
 # ============================================================================== driver
 
 def write_json_atomic(path, data) -> None:
-    """JSON via a temporary file in the same directory and os.replace (never half-written)."""
+    """JSON via a temporary file in the same directory and os.replace (never half-written).
+    (output.write_json_atomic does the same but output.py imports dolfinx, which this module
+    must not need.)"""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     with open(tmp, "w") as fh:
