@@ -143,7 +143,9 @@ summary = pp.postprocess(result_dir, out_dir=post_dir, wrinkle_radius=args.wrink
 
 # ## Reading the numbers
 #
-# postprocess.json holds all of them; the lines below are the ones the issue asks for. On the
+# postprocess.json holds all of them; the lines below are the ones the issue asks for, and the
+# run-quality checks (energy balance within 1 %, kinetic energy below 5 % of the internal one,
+# penetration below 5 % of the ply thickness) read from results.json. On the
 # coarse mesh (10 mm) the largest wrinkle values sit on the die-fillet ring, where the 90° fold
 # over a 10 mm fillet is one mesh step wide and a quadratic over ρ = 40 mm cannot follow it:
 # they shrink with ρ (a shape error of the fit, not a wave), so wrinkling must be judged on a
@@ -161,4 +163,6 @@ if "punch" in summary:
     print(f"punch: max {summary['punch']['max_force_N']:.0f} N at {summary['punch']['at_stroke_mm']:.1f} mm")
 if "energies" in summary:
     print("energies:", json.dumps(summary["energies"]))
+for name, c in summary.get("checks", {}).items():
+    print(f"check {name}: {c['value']:.4g} (limit {c['limit']:g}) {'ok' if c['ok'] else 'NOT MET'}")
 print(f"plots and postprocess.json in {post_dir}")

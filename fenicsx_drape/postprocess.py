@@ -801,10 +801,43 @@ def postprocess(result_dir, out_dir=None, wrinkle_radius=None, wrinkle_threshold
     if e:
         summary["energies"] = {k: e.get(k) for k in ("external", "internal", "kinetic", "friction",
                                                      "damping", "balance_error")}
+    summary["checks"] = run_checks(results, plies[0]["thickness"])
     summary["files"] = [f.name for f in files] + [f"{p['name']}_final.vtu" for p in plies]
     write_json_atomic(out / "postprocess.json", summary)
     log(f"post-processing of {res['dir']} written to {out}: " + ", ".join(summary["files"]))
     return summary
+
+
+def run_checks(results, thickness=None) -> dict:
+    """The run-quality targets of the hemisphere issue, from results.json: |energy balance
+    error| ≤ 1 %, max kinetic/internal energy ratio ≤ 5 % (second half of the run, as the solver
+    reports it), max penetration ≤ 5 % of the ply thickness. Each: {"value", "limit", "ok"}."""
+    out = {}
+    e = (results.get("energies") or {}).get("balance_error")
+    if e is not None:
+        out["energy_balance_error"] = {"value": e, "limit": 0.01, "ok": abs(e) <= 0.01}
+    c = results.get("contact") or {}
+    if c.get("kinetic_internal_ratio_max") is not None:
+        v = c["kinetic_internal_ratio_max"]
+        out["kinetic_over_internal_max"] = {"value": v, "limit": 0.05, "ok": v <= 0.05}
+    h = results.get("history") or {}
+    if h.get("energies") and h.get("time"):
+        t = np.asarray(h["time"], dtype=float)
+        K = np.array([e.get("kinetic", 0.0) for e in h["energies"]])
+        U = np.array([e.get("internal", 0.0) for e in h["energies"]])
+        q = np.where(U > 0, K / np.where(U > 0, U, 1.0), np.inf)
+        late = t >= 0.5 * t[-1]
+        i = int(np.flatnonzero(late)[np.argmax(q[late])])
+        out["kinetic_over_internal_history"] = {"value": float(q[i]), "at_time": float(t[i]),
+                                                "final": float(q[-1]), "limit": 0.05,
+                                                "ok": bool(q[i] <= 0.05),
+                                                "note": "max over the history frames of the second half"}
+    if c.get("max_penetration") is not None and thickness:
+        v = c["max_penetration"] / thickness
+        out["penetration_over_thickness"] = {"value": v, "limit": 0.05, "ok": v <= 0.05,
+                                             "tool": c.get("max_penetration_tool", 0.0) / thickness,
+                                             "ply": c.get("max_penetration_ply", 0.0) / thickness}
+    return out
 
 
 def _write_vtu(path, ply, w):

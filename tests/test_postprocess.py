@@ -324,3 +324,18 @@ def test_hemisphere_demo_post_only(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "ply1" in p.stdout and is_png(tmp_path / "p" / "shear_maps.png")
     assert json.loads((tmp_path / "p" / "postprocess.json").read_text())["plies"]["ply1"]["draw_in_mm"]["mid_E"]["draw_in"] == pytest.approx(7.5)
+
+
+def test_run_checks():
+    # the run-quality targets, read from results.json keys
+    r = {"energies": {"balance_error": -0.011},
+         "contact": {"kinetic_internal_ratio_max": 0.01, "max_penetration": 0.05,
+                     "max_penetration_tool": 0.05, "max_penetration_ply": 0.01},
+         "history": {"time": [0.1, 0.2, 0.3, 0.4], "energies": [
+             {"kinetic": 1.0, "internal": 0.0}, {"kinetic": 1.0, "internal": 1.0},
+             {"kinetic": 1.0, "internal": 10.0}, {"kinetic": 0.1, "internal": 10.0}]}}
+    c = pp.run_checks(r, thickness=1.3)
+    assert not c["energy_balance_error"]["ok"] and c["kinetic_over_internal_max"]["ok"]
+    assert c["penetration_over_thickness"]["value"] == pytest.approx(0.05 / 1.3)
+    k = c["kinetic_over_internal_history"]
+    assert (k["value"], k["at_time"], k["final"], k["ok"]) == (0.1, 0.3, 0.01, False)
