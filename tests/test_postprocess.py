@@ -331,7 +331,7 @@ def test_run_checks():
     r = {"energies": {"balance_error": -0.011},
          "contact": {"kinetic_internal_ratio_max": 0.01, "max_penetration": 0.05,
                      "max_penetration_tool": 0.05, "max_penetration_ply": 0.01},
-         "history": {"time": [0.1, 0.2, 0.3, 0.4], "energies": [
+         "history": {"time": [0.1, 0.15, 0.3, 0.4], "energies": [
              {"kinetic": 1.0, "internal": 0.0}, {"kinetic": 1.0, "internal": 1.0},
              {"kinetic": 1.0, "internal": 10.0}, {"kinetic": 0.1, "internal": 10.0}]}}
     c = pp.run_checks(r, thickness=1.3)
