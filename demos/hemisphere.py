@@ -132,6 +132,11 @@ if not rank0:
 #   stroke, from results.json tool_forces.
 # * **meridians** (meridians.png): γ sampled along the rays at 0° and 45° from the pole in
 #   the projected current shape, against the arc length along the surface.
+# * **symmetry**: mirroring a ply about one of its yarn axes maps its yarn net onto itself
+#   with γ reversed, so a forming symmetric about that axis has γ(M p) = −γ(p); postprocess.json
+#   gives e_sym = |γ(p) + γ(M p)| over the dome (r ≤ die opening). A single 0/90 ply must be
+#   symmetric (issue: within 0.5°); in the [0/45/90/−45] stack the mirror swaps the +45 and
+#   −45 plies, which sit at different levels, so the stack is not exactly symmetric.
 # * **wrinkles** (wrinkles.png): the out-of-plane deviation of each node from a local
 #   quadratic least-squares fit over a radius ρ (default 4 mesh steps), or from the tool
 #   surface (offset by the plies in between) where the ply lies closer to it.
@@ -151,14 +156,16 @@ summary = pp.postprocess(result_dir, out_dir=post_dir, wrinkle_radius=args.wrink
 # they shrink with ρ (a shape error of the fit, not a wave), so wrinkling must be judged on a
 # finer mesh with a fixed ρ.
 
-print(f"{'ply':6s} {'max |γ| [°]':>11s} {'draw-in mid / corner [mm]':>27s} {'wrinkle [mm] at r [mm]':>24s}")
+print(f"{'ply':6s} {'max |γ| [°]':>11s} {'draw-in mid / corner [mm]':>27s} {'wrinkle [mm] at r [mm]':>24s}"
+      f" {'mirror e_sym p95 [°]':>21s}")
 for name, p in summary["plies"].items():
     d = p["draw_in_mm"]
     mid = sum(d[k]["draw_in"] for k in ("mid_N", "mid_S", "mid_E", "mid_W")) / 4
     corner = sum(d[k]["draw_in"] for k in ("corner_NE", "corner_NW", "corner_SE", "corner_SW")) / 4
     w = p["wrinkle"]
     print(f"{name:6s} {p['shear_angle_deg']['max_abs']:11.1f} {mid:13.1f} / {corner:11.1f} "
-          f"{w['max_amplitude_mm']:12.2f} at {w['at']['r']:6.1f}")
+          f"{w['max_amplitude_mm']:12.2f} at {w['at']['r']:6.1f} "
+          f"{p.get('shear_symmetry_deg', {}).get('warp_axis', {}).get('p95', float('nan')):14.2f}")
 if "punch" in summary:
     print(f"punch: max {summary['punch']['max_force_N']:.0f} N at {summary['punch']['at_stroke_mm']:.1f} mm")
 if "energies" in summary:

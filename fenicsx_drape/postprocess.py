@@ -25,6 +25,8 @@ Definitions (all lengths mm, angles degrees)
   projected on the xy plane; at each sample the (projected, deformed) triangle containing it
   gives the cell value (shear angle, DG0) and the barycentric interpolation of z; the arc length
   is s = Σ|x_{i+1} − x_i| along the sampled 3-D curve.
+* **Shear symmetry** (:func:`mirror_symmetry`): e_sym = |γ(p) + γ(M p)| for the mirror M about
+  a yarn axis through c (0 for a forming symmetric about that axis).
 * **Wrinkle indicator** (:func:`wrinkle_indicator`): the signed normal deviation of each node
   from a locally fitted smooth surface (a local quadratic regression), or from the tool where
   the ply lies on it. See that function for the formula and the length scale.
@@ -42,7 +44,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 __all__ = ["ResultError", "load_result", "linear_triangles", "boundary_loop", "draw_in",
-           "sample_ray", "wrinkle_indicator", "nodal_areas", "plot_shear_maps", "plot_draw_in",
+           "sample_ray", "cell_to_nodes", "mirror_symmetry", "wrinkle_indicator", "nodal_areas", "plot_shear_maps", "plot_draw_in",
            "plot_punch_force", "plot_meridians", "plot_wrinkles", "postprocess",
            "write_json_atomic", "WRINKLE_FIELD"]
 
@@ -161,6 +163,7 @@ def load_result(result_dir, frame: int = -1) -> dict:
     scene, scene_file = _find_scene(d, results)
     tooling = _tooling(results, scene)
     zs = {p.name: p.z for p in scene.plies} if scene is not None else {}
+    warp = {p.name: p.warp_angle for p in scene.plies} if scene is not None else {}
     thick = ({p.name: scene.materials[p.material].thickness for p in scene.plies}
              if scene is not None else {})
     plies = []
@@ -181,7 +184,7 @@ def load_result(result_dir, frame: int = -1) -> dict:
         t, _, ref = steps[frame]
         ply = {"name": name, "X": X, "cells": cells, "time": t, "node": {}, "cell": {},
                "thickness": thick.get(name, (results.get("plies", {}).get(name) or {}).get("thickness")),
-               "times": [s[0] for s in steps]}
+               "times": [s[0] for s in steps], "warp_angle": warp.get(name)}
         for field, series in x["fields"].items():
             match = [s for s in series if abs(s[0] - t) <= 1e-12 * max(1.0, abs(t))] or [series[frame]]
             arr = _read(match[0][2])
@@ -383,6 +386,50 @@ def sample_ray(x, cells, values, angle_deg, center=(0.0, 0.0), r_max=None, n=241
     return {"angle_deg": float(angle_deg), "r": r, "s": s, "z": z, "value": val}
 
 
+def cell_to_nodes(x, cells, values) -> np.ndarray:
+    """Area-weighted nodal average of a cell field: v_i = Σ_c A_c v_c / Σ_c A_c over the cells
+    at node i (areas of the linear sub-triangles in the configuration ``x``)."""
+    x = np.asarray(x, dtype=float)
+    tri, parent = linear_triangles(cells)
+    a = 0.5 * np.linalg.norm(np.cross(x[tri[:, 1]] - x[tri[:, 0]], x[tri[:, 2]] - x[tri[:, 0]]), axis=1)
+    num, den = np.zeros(len(x)), np.zeros(len(x))
+    v = np.asarray(values, dtype=float)[parent]
+    for k in range(3):
+        np.add.at(num, tri[:, k], a * v)
+        np.add.at(den, tri[:, k], a)
+    return num / np.where(den > 0, den, 1.0)
+
+
+def mirror_symmetry(x, cells, gamma, axis_deg, center=(0.0, 0.0), r_max=None) -> dict:
+    r"""Departure from the mirror symmetry of the shear field about a yarn axis.
+
+    Mirroring a ply about the line through c along one of its yarn directions (angle θ) maps
+    the yarn net onto itself with the angle between warp and weft changed in sign; a forming
+    symmetric about that line therefore has γ(M p) = −γ(p), M the reflection
+    M p = c + (2 e eᵀ − I)(p − c), e = (cos θ, sin θ). With γ the cell field averaged to the
+    nodes (:func:`cell_to_nodes`; a lattice's mirror image has its diagonals flipped, so cell
+    values are not comparable one to one), evaluated at the projected current nodes p with
+    |p − c| ≤ r_max and at their mirror images (barycentric interpolation):
+
+        e_sym = |γ(p) + γ(M p)|,   reported as max, 95th percentile and mean (degrees)."""
+    x = np.asarray(x, dtype=float)
+    tri, _ = linear_triangles(cells)
+    g = cell_to_nodes(x, cells, gamma)
+    c = np.asarray(center, dtype=float)
+    p = x[:, :2]
+    sel = np.flatnonzero(np.linalg.norm(p - c, axis=1) <= (np.inf if r_max is None else r_max))
+    e = np.array([math.cos(math.radians(axis_deg)), math.sin(math.radians(axis_deg))])
+    q = c + (p[sel] - c) @ (2 * np.outer(e, e) - np.eye(2)).T
+    idx, bary = _locate(p, tri, q)
+    ok = idx >= 0
+    if not ok.any():
+        return {"axis_deg": float(axis_deg), "nodes": 0}
+    gm = np.einsum("ij,ij->i", bary[ok], g[tri[idx[ok]]])
+    err = np.abs(g[sel][ok] + gm)
+    return {"axis_deg": float(axis_deg), "r_max": r_max, "nodes": int(len(err)),
+            "max": float(err.max()), "p95": float(np.percentile(err, 95)), "mean": float(err.mean())}
+
+
 # ============================================================================== wrinkles
 
 def wrinkle_indicator(points, cells=None, radius=None, tool_distance=None, band=None,
@@ -557,7 +604,7 @@ def plot_shear_maps(plies, path, tooling=None, field="shear_angle", title=None):
     from matplotlib.tri import Triangulation
     vmax = max(float(np.nanmax(np.abs(p["cell"][field]))) for p in plies)
     vmax = max(5.0, 5.0 * math.ceil(vmax / 5.0))
-    fig, axes = plt.subplots(2, len(plies), figsize=(3.0 * len(plies) + 1.2, 6.4), squeeze=False,
+    fig, axes = plt.subplots(2, len(plies), figsize=(max(6.0, 3.0 * len(plies) + 1.2), 6.4), squeeze=False,
                              constrained_layout=True)
     for j, p in enumerate(plies):
         tri, parent = linear_triangles(p["cells"])
@@ -758,6 +805,11 @@ def postprocess(result_dir, out_dir=None, wrinkle_radius=None, wrinkle_threshold
                                        "max_abs_at": {"position": cen[j].tolist(), **_polar(cen[j], center)}}
             meridians[p["name"]] = {f"{a:g}": sample_ray(p["x"], p["cells"], gam, a, center)
                                     for a in MERIDIAN_ANGLES}
+            if p.get("warp_angle") is not None:
+                r_sym = tooling.opening_radius if tooling is not None else None
+                info["shear_symmetry_deg"] = {
+                    name: mirror_symmetry(p["x"], p["cells"], gam, p["warp_angle"] + off, center, r_sym)
+                    for name, off in (("warp_axis", 0.0), ("weft_axis", 90.0))}
         d = draw_in(p["X"], p["u"], p["cells"], center)
         drawins.append(d)
         info["draw_in_mm"] = {name: {"draw_in": v["draw_in"], "tangential": v["tangential"],

@@ -339,3 +339,18 @@ def test_run_checks():
     assert c["penetration_over_thickness"]["value"] == pytest.approx(0.05 / 1.3)
     k = c["kinetic_over_internal_history"]
     assert (k["value"], k["at_time"], k["final"], k["ok"]) == (0.1, 0.3, 0.01, False)
+
+
+def test_mirror_symmetry():
+    # γ = k x y is reversed by the mirrors about both axes (a symmetric forming of a 0/90 ply):
+    # e_sym only carries the nodal averaging of the one-diagonal lattice, O(k h²); a uniform
+    # γ₀ (a shear mode that breaks the symmetry) gives e_sym = 2 γ₀ exactly
+    p2, cells = grid(30, 10.0)
+    x = np.column_stack([p2, np.zeros(len(p2))])
+    cen = p2[cells].mean(axis=1)
+    k = 30.0 / 150.0**2
+    for axis in (0.0, 90.0):
+        s = pp.mirror_symmetry(x, cells, k * cen[:, 0] * cen[:, 1], axis, r_max=100.0)
+        assert s["nodes"] > 250 and s["max"] < 2 * k * 10.0**2
+        s = pp.mirror_symmetry(x, cells, np.full(len(cells), 3.0), axis, r_max=100.0)
+        assert s["max"] == pytest.approx(6.0) and s["mean"] == pytest.approx(6.0)
