@@ -613,6 +613,14 @@ class ContactPair:
 
         pa = x_a.reshape(-1, 3)[self.slaves]
         pb = x_b.reshape(-1, 3)
+        if self.x_a_ref is None:
+            # canonical triangle order, by centroid at the first build: the closest-triangle
+            # choice breaks ties (a slave over a shared edge or vertex) by list order, and the
+            # node numbering — hence the order of surface_triangles — differs between rank
+            # counts; sorting by geometry makes 1 and 2 ranks pick the same triangle
+            cen = pb[self.triangles].mean(axis=1)
+            order = np.lexsort((cen[:, 2], cen[:, 1], cen[:, 0]))
+            self.triangles = np.ascontiguousarray(self.triangles[order])
         corners = pb[self.triangles]                       # (n_t, 3, 3)
         centroids = corners.mean(axis=1)
         R = float(np.sqrt(((corners - centroids[:, None, :]) ** 2).sum(axis=2)).max())

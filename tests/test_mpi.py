@@ -91,3 +91,66 @@ def test_cantilever_one_and_two_ranks_agree(tmp_path):
     e1, e2 = r1["energies"], r2["energies"]
     assert e2["bending"] == pytest.approx(e1["bending"], rel=1e-8)
     assert (tmp_path / "np2" / "strip.xdmf").exists()
+
+
+def _short_hemisphere(n_plies):
+    """The hemisphere demos, coarse (30 mm cells) and short (8 mm of stroke in 0.01 s). The
+    punch's impact on 30 mm cells at this speed breaks the energy balance by more than the
+    monitor's 10 % for a few steps (the half-step contact term ½Δt f·Δv of contact.py is large
+    on such heavy nodes): the monitor is relaxed here, the comparison is of 1 vs 2 ranks."""
+    sets = ["solver.end_time=0.01", "tooling.punch_stroke=8.0", "output.frames=2",
+            "solver.progress_interval=0.0", "solver.max_energy_error=100.0"]
+    sets += [f"ply.{k}.mesh.size=30.0" for k in range(n_plies)]
+    return [a for s in sets for a in ("--set", s)]
+
+
+@pytest.mark.parametrize("scene,extra", [
+    ("demos/cantilever_weft.toml", ["--set", "solver.end_time=0.03", "--set", "output.frames=2",
+                                    "--set", "solver.progress_interval=0.0"]),
+    ("demos/rollup.toml", ["--set", "solver.end_time=0.02", "--set", "output.frames=2",
+                           "--set", "solver.progress_interval=0.0"]),
+    ("demos/hemisphere_1ply.toml", _short_hemisphere(1)),
+    ("demos/hemisphere.toml", _short_hemisphere(4)),
+], ids=["cantilever-weft", "rollup", "hemisphere-1ply", "hemisphere-4ply"])
+def test_every_other_demo_one_and_two_ranks_agree(tmp_path, scene, extra):
+    """The remaining demo scenes (bias extension, picture frame and the warp cantilever above),
+    shortened: probe positions agree to 1e-8 of their size, energies to 1e-6 relative.
+
+    Contact scenes: the summation order of nodal and holder forces differs across ranks
+    (round-off), and every stick/slip switch and impact that the difference flips amplifies
+    it. The short, coarse, fast 4-ply run is *chaotic* at that level: changing the holder force
+    by 1e-12 relative on one rank moves its probes by ~1e-3 mm. So for contact scenes "the same
+    answer" is measured against that sensitivity: a serial run with the holder force perturbed
+    by 1e-10 relative (the size of the round-off a sum of ~1e3 terms accumulates over a few
+    hundred steps) sets the scale, and the 2-rank run must be no farther from the 1-rank one
+    than 10x that (or 1e-8 of the size, whichever is larger). Measured: 1 ply 5e-7 mm against
+    a sensitivity of ~5e-6 mm; 4 plies ~2e-2 mm against ~1e-2 mm."""
+    r1 = mpirun(1, scene, tmp_path / "np1", extra)
+    r2 = mpirun(2, scene, tmp_path / "np2", extra)
+    assert r1["ranks"] == 1 and r2["ranks"] == 2 and r1["steps"] == r2["steps"]
+    names = sorted(r1["probes"])
+
+    def positions(r):
+        return np.array([r["probes"][n]["position"] for n in names])
+
+    p1, p2 = positions(r1), positions(r2)
+    u1 = np.array([r1["probes"][n]["displacement"] for n in names])
+    assert np.abs(u1).max() > 0.1                         # something moved
+    scale = np.abs(p1).max()
+    err = np.abs(p1 - p2).max()
+    tol_p, tol_e = 1e-8 * scale, 1e-6
+    if r1.get("contact"):
+        force = r1["contact"]["tools"]["holder"]["final"]["force"][2]
+        rp = mpirun(1, scene, tmp_path / "np1-perturbed",
+                    extra + ["--set", f"tooling.holder.force={100.0 * (1 + 1e-10)!r}"])
+        sens = np.abs(p1 - positions(rp)).max()
+        e_sens = max(abs(rp["energies"][k] - r1["energies"][k]) / abs(r1["energies"][k])
+                     for k in ("external", "internal", "kinetic"))
+        tol_p, tol_e = max(tol_p, 10.0 * sens), max(tol_e, 10.0 * e_sens)
+        print(f"{scene}: holder force {force:.4g} N; sensitivity to 1e-10: {sens:.3g} mm, "
+              f"energies {e_sens:.2g}")
+    print(f"{scene}: max probe difference 1 vs 2 ranks {err:.3g} mm ({err / scale:.2g} "
+          f"relative), tolerance {tol_p:.3g} mm")
+    assert err <= tol_p
+    for key in ("external", "internal", "kinetic"):
+        assert r2["energies"][key] == pytest.approx(r1["energies"][key], rel=tol_e, abs=1e-12)
