@@ -206,7 +206,7 @@ OUTPUT_FIELDS = ("displacement", "position", "shear_angle", "fibre_directions", 
 HEMISPHERE_DIMENSIONS = ("punch_radius", "punch_shank", "clearance", "die_opening_radius",
                          "die_fillet_radius", "die_outer_radius", "die_thickness", "die_top",
                          "holder_inner_radius", "holder_outer_radius", "holder_thickness",
-                         "stack_offset", "punch_gap")
+                         "holder_fillet_radius", "stack_offset", "punch_gap")
 RAMPS = ("smooth", "linear", "none")
 AFFINE_PATHS = ("linear", "pinned_frame")
 

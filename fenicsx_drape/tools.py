@@ -380,7 +380,14 @@ class Die(_AxisymmetricTool):
 class BlankHolder(_AxisymmetricTool):
     """Annular plate between ``inner_radius`` and ``outer_radius`` whose bottom surface
     z = ``z_bottom`` presses the stack from above; the material is above it (``thickness``).
-    Moves as a rigid body (force- or gap-controlled by the solver)."""
+    The inner bottom edge is rounded by a toroidal fillet of radius ``fillet_radius`` (0: a
+    sharp edge). Moves as a rigid body (force- or gap-controlled by the solver).
+
+    Why the fillet: a fabric node drawn inwards under a sharp edge leaves the pressing face
+    with its penalty penetration p still loaded — its stored energy ½ k p² vanishes without
+    work (measured: a +3 % energy balance error on the 1-ply hemisphere under a gap-controlled
+    holder, 0.09 mm penetration); over a fillet the gap opens gradually, the force does the work.
+    """
 
     inner_radius: float = 94.2
     outer_radius: float = 220.0
@@ -388,6 +395,7 @@ class BlankHolder(_AxisymmetricTool):
     thickness: float = 20.0
     center: tuple = (0.0, 0.0)
     name: str = "holder"
+    fillet_radius: float = 0.0
 
     def __post_init__(self):
         self.inner_radius = _positive("holder inner radius", self.inner_radius)
@@ -395,22 +403,30 @@ class BlankHolder(_AxisymmetricTool):
         self.thickness = _positive("holder thickness", self.thickness)
         self.center = (float(self.center[0]), float(self.center[1]))
         self.z_bottom = float(self.z_bottom)
+        self.fillet_radius = float(self.fillet_radius)
         if self.outer_radius <= self.inner_radius:
             raise ValueError(f"holder outer radius {self.outer_radius} must exceed the inner "
                              f"radius {self.inner_radius}")
+        if not 0.0 <= self.fillet_radius < min(self.thickness,
+                                               self.outer_radius - self.inner_radius):
+            raise ValueError(f"holder fillet radius {self.fillet_radius} must be >= 0 and below "
+                             f"the holder's thickness and width")
 
     _z_ref = property(lambda self: self.z_bottom,
                       lambda self, v: setattr(self, "z_bottom", float(v)))
 
     def _geometry_key(self):
-        return (self.inner_radius, self.outer_radius, self.thickness)
+        return (self.inner_radius, self.outer_radius, self.thickness, self.fillet_radius)
 
     def _local_profile(self):
-        Ri, Ro, T = self.inner_radius, self.outer_radius, self.thickness
-        return [("seg", (Ri, 0.0), (Ro, 0.0)),                         # bottom (pressing face)
+        Ri, Ro, T, rf = self.inner_radius, self.outer_radius, self.thickness, self.fillet_radius
+        prof = [("seg", (Ri + rf, 0.0), (Ro, 0.0)),                    # bottom (pressing face)
                 ("seg", (Ro, 0.0), (Ro, T)),
                 ("seg", (Ro, T), (Ri, T)),
-                ("seg", (Ri, T), (Ri, 0.0))]                           # inner edge
+                ("seg", (Ri, T), (Ri, rf))]                            # inner edge
+        if rf > 0.0:                                                   # fillet, convex
+            prof.append(("arc", (Ri + rf, rf), rf, math.pi, 1.5 * math.pi, +1.0))
+        return prof
 
 
 # ============================================================================ meshed tools
@@ -1011,6 +1027,7 @@ class HemisphereTooling:
     holder_inner_radius: float | None = None  # None: die opening + fillet + 2 mm
     holder_outer_radius: float = 220.0
     holder_thickness: float = 20.0
+    holder_fillet_radius: float = 5.0    # rounded inner bottom edge of the holder (0: sharp)
     stack_offset: float = 0.0            # gap between the die top and the lowest ply
     holder_gap: float = 0.0              # gap between the stack top and the holder
     punch_gap: float = 1.0               # gap between the stack top and the punch tip
@@ -1031,6 +1048,11 @@ class HemisphereTooling:
         if self.holder_inner <= self.opening_radius:
             raise ValueError(f"holder inner radius {self.holder_inner} must exceed the die "
                              f"opening radius {self.opening_radius}")
+        rf = float(self.holder_fillet_radius)
+        if not 0.0 <= rf < min(self.holder_thickness, self.holder_outer_radius - self.holder_inner):
+            raise ValueError(f"holder fillet radius {rf} must be >= 0 and below the holder's "
+                             f"thickness {self.holder_thickness} and width "
+                             f"{self.holder_outer_radius - self.holder_inner:g}")
 
     @property
     def stack_thickness(self) -> float:
@@ -1078,7 +1100,7 @@ class HemisphereTooling:
 
     def holder(self) -> BlankHolder:
         return BlankHolder(self.holder_inner, self.holder_outer_radius, self.holder_bottom,
-                           self.holder_thickness)
+                           self.holder_thickness, fillet_radius=self.holder_fillet_radius)
 
     def tools(self):
         """(Punch, Die, BlankHolder) in their initial positions."""

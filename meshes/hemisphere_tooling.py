@@ -85,9 +85,23 @@ def _occ_solid(gmsh, which, p: HemisphereTooling):
         occ.remove([(0, centre)])
         return [t for d, t in out if d == 3], Rout - 1e-6 * Rout
     Ri, Ro, T, zb = p.holder_inner, p.holder_outer_radius, p.holder_thickness, p.holder_bottom
-    outer = occ.addCylinder(0.0, 0.0, zb, 0.0, 0.0, T, Ro)
-    inner = occ.addCylinder(0.0, 0.0, zb - 1.0, 0.0, 0.0, T + 2.0, Ri)
-    out, _ = occ.cut([(3, outer)], [(3, inner)])
+    rf = p.holder_fillet_radius
+    # the meridian profile revolved, as the die: bottom, outer side, top, inner side, fillet
+    corner = [(Ri, zb)] if rf <= 0.0 else [(Ri, zb + rf), (Ri + rf, zb)]
+    pts = [occ.addPoint(x, 0.0, z) for x, z in [(Ri + rf, zb) if rf > 0.0 else (Ri, zb),
+                                                (Ro, zb), (Ro, zb + T), (Ri, zb + T)]
+           + corner[:-1]]
+    curves = [occ.addLine(pts[0], pts[1]), occ.addLine(pts[1], pts[2]),
+              occ.addLine(pts[2], pts[3])]
+    if rf > 0.0:
+        centre = occ.addPoint(Ri + rf, 0.0, zb + rf)
+        curves += [occ.addLine(pts[3], pts[4]), occ.addCircleArc(pts[4], centre, pts[0])]
+    else:
+        curves += [occ.addLine(pts[3], pts[0])]
+    face = occ.addPlaneSurface([occ.addCurveLoop(curves)])
+    out = occ.revolve([(2, face)], 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, two_pi)
+    if rf > 0.0:
+        occ.remove([(0, centre)])
     return [t for d, t in out if d == 3], Ro - 1e-6 * Ro
 
 

@@ -29,7 +29,7 @@ ht = _load_script()
 #: small tooling for the mesh tests (same punch and die working surfaces as the scene defaults,
 #: short shank, narrow die and holder: fewer triangles)
 SMALL = HemisphereTooling(punch_shank=20.0, die_outer_radius=110.0, die_thickness=15.0,
-                          holder_outer_radius=110.0, holder_thickness=5.0)
+                          holder_outer_radius=110.0, holder_thickness=5.0, holder_fillet_radius=3.0)
 
 
 def check(tool, X, g, n, q, atol=1e-12):
@@ -84,6 +84,23 @@ def test_holder_hand_cases():
     check(h, X, [0.65, 44.2, dc, -0.5],
           [[0, 0, -1], [-1, 0, 0], [-4.2 / dc, 0, -3.0 / dc], [0, 0, -1]],
           [[0, 150, 5.2], [94.2, 0, 10], [94.2, 0, 5.2], [150, 0, 5.2]], atol=1e-12)
+    # rounded inner edge (fillet 5 mm, centre at r = 99.2, z = 10.2): a point below the fillet
+    # at 45° is at distance |p − c| − 5 from it, along the radial line through the centre
+    hf = BlankHolder(inner_radius=94.2, outer_radius=220.0, z_bottom=5.2, thickness=20.0,
+                     fillet_radius=5.0)
+    c = np.array([99.2, 10.2])
+    d = np.array([-1.0, -1.0]) / math.sqrt(2.0)
+    p = c + 7.0 * d                                            # 2 mm outside the fillet
+    check(hf, [[p[0], 0.0, p[1]], [150.0, 0.0, 4.55], [96.0, 0.0, 2.2]],
+          [2.0, 0.65, math.hypot(96.0 - 99.2, 2.2 - 10.2) - 5.0],
+          [[d[0], 0, d[1]], [0, 0, -1],
+           [(96.0 - 99.2) / math.hypot(3.2, 8.0), 0, (2.2 - 10.2) / math.hypot(3.2, 8.0)]],
+          [[c[0] + 5 * d[0], 0, c[1] + 5 * d[1]], [150, 0, 5.2],
+           [99.2 + 5 * (-3.2) / math.hypot(3.2, 8.0), 0, 10.2 + 5 * (-8.0) / math.hypot(3.2, 8.0)]],
+          atol=1e-12)
+    with pytest.raises(ValueError, match="fillet"):
+        BlankHolder(inner_radius=94.2, outer_radius=220.0, z_bottom=5.2, thickness=4.0,
+                    fillet_radius=5.0)
 
 
 def test_points_on_the_surfaces():
@@ -362,12 +379,12 @@ def test_tool_mesh_errors(meshes, tmp_path):
 def test_tooling_script_cli(tmp_path, capsys):
     argv = ["--out", str(tmp_path), "--size", "8", "--punch-shank", "20",
             "--die-outer-radius", "110", "--die-thickness", "15", "--holder-outer-radius", "110",
-            "--holder-thickness", "5", "--die-fillet-radius", "8"]
+            "--holder-thickness", "5", "--holder-fillet-radius", "2", "--die-fillet-radius", "8"]
     assert ht.main(argv) == 0
     rec = json.loads((tmp_path / "tooling.json").read_text())
     assert rec["die_opening_radius"] == pytest.approx(82.2)
     assert rec["holder_inner_radius"] == pytest.approx(92.2)   # 82.2 + 8 + 2
-    assert rec["die_fillet_radius"] == 8.0
+    assert rec["die_fillet_radius"] == 8.0 and rec["holder_fillet_radius"] == 2.0
     for k in ("punch", "die", "holder"):
         assert (tmp_path / f"{k}.msh").is_file()
         assert rec["mesh"][k]["triangles"] > 100
