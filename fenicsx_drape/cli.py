@@ -1,15 +1,19 @@
 """Command line: ``fenicsx-drape run SCENE.toml`` and ``fenicsx-drape check SCENE.toml``.
 
-    fenicsx-drape run SCENE.toml [--output DIR] [--set key=value ...]
+    fenicsx-drape run SCENE.toml [--output DIR] [--set key=value ...] [--restart CHECKPOINT.h5]
     fenicsx-drape check SCENE.toml [--set key=value ...]
     mpirun -n 2 fenicsx-drape run SCENE.toml
 
-Exit codes: 0 done, 2 bad scene or input, 3 the run failed (unstable, diverged).
+Exit codes: 0 done, 2 bad scene or input (also: a checkpoint that does not fit the run),
+3 the run failed (unstable, diverged, a health limit; the last good state is in DIR.failed/),
+130 / 143 stopped by SIGINT / SIGTERM after writing DIR/checkpoint.h5 (128 + signal number),
+4 stopped at --stop-at STEP after writing DIR/checkpoint.h5.
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 
 from mpi4py import MPI
@@ -27,6 +31,12 @@ def _parser():
         if name == "run":
             s.add_argument("--output", "-o", default=None, help="output directory")
             s.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
+            s.add_argument("--restart", default=None, metavar="CHECKPOINT.h5",
+                           help="continue from a checkpoint of this scene (same number of "
+                                "ranks); the result equals the uninterrupted run's")
+            s.add_argument("--stop-at", type=int, default=0, metavar="STEP",
+                           help="write a checkpoint after this step and stop (exit 4): run a "
+                                "long scene in chunks")
     return p
 
 
@@ -41,6 +51,7 @@ def main(argv=None) -> int:
             print(*a, **k)
             sys.stdout.flush()
 
+    from .checkpoint import RunInterrupted
     from .scene import SceneError, load_scene
     from .solver import SolverError
     try:
@@ -55,8 +66,15 @@ def main(argv=None) -> int:
                 f"{info['time_step']:.4g} s ({info['steps']} steps, critical {info['critical']:.4g} s)")
             return 0
         from .run import run_scene
-        run_scene(scene, output=args.output, comm=comm, log=log)
+        run_scene(scene, output=args.output, comm=comm, log=log, restart=args.restart,
+                  stop_at=args.stop_at)
         return 0
+    except RunInterrupted as exc:
+        if rank0:
+            print(f"fenicsx-drape: {exc}\ncontinue with: {_restart_command(argv, exc.path, comm.size)}",
+                  file=sys.stderr)
+            sys.stderr.flush()
+        return exc.exit_code
     except (SceneError, FileNotFoundError) as exc:
         if rank0:
             print(f"fenicsx-drape: error: {exc}", file=sys.stderr)
@@ -69,6 +87,18 @@ def main(argv=None) -> int:
         if rank0:
             print(f"fenicsx-drape: error: {exc}", file=sys.stderr)
         return 2
+
+
+def _restart_command(argv, path, ranks: int) -> str:
+    """The command line that continues an interrupted run from ``path``."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    for opt in ("--restart", "--stop-at"):
+        if opt in args:
+            i = args.index(opt)
+            del args[i:i + 2]
+        args = [a for a in args if not a.startswith(opt + "=")]
+    prefix = f"mpirun -n {ranks} " if ranks > 1 else ""
+    return prefix + shlex.join(["fenicsx-drape", *args, "--restart", str(path)])
 
 
 if __name__ == "__main__":

@@ -90,12 +90,17 @@ def _json_default(o):
 
 
 class FrameWriter:
-    """XDMF series of one run: one file per ply, written only at frames (collective)."""
+    """XDMF series of one run: one file per ply, written only at frames (collective).
 
-    def __init__(self, comm, solver, directory: Path, fields):
+    The written data of every frame is kept (``recorded``: [(t, {ply: {field: local array}})],
+    a copy per frame, i.e. as much memory as the run's XDMF data) for checkpoints; a restarted
+    run passes them as ``replay`` and they are written again first (checkpoint.py)."""
+
+    def __init__(self, comm, solver, directory: Path, fields, replay=()):
         self.comm = comm
         self.fields = set(fields)
         self.files = []
+        self.recorded = []
         for st in solver.plies:
             p = st.ply
             f = io.XDMFFile(comm, str(Path(directory) / f"{p.name}.xdmf"), "w")
@@ -123,8 +128,21 @@ class FrameWriter:
             self.files.append({"file": f, "fn": fn, "ref1": ref1.x.array.copy(),
                                "dg0": compat.cell_dofs(D0)[:nc, 0],
                                "F": np.zeros((p.n_points, 3, 2))})
+        for t, frame in replay:
+            self._replay(solver, t, frame)
+
+    def _replay(self, solver, t: float, frame: dict) -> None:
+        """Write a recorded frame again (restart)."""
+        for st, out in zip(solver.plies, self.files):
+            data = frame[st.ply.name]
+            for name in self._names():
+                fn = out["fn"][name]
+                fn.x.array[:] = data[name]
+                compat.write_xdmf_function(out["file"], fn, t)
+        self.recorded.append((t, frame))
 
     def __call__(self, solver, t: float) -> None:
+        frame = {}
         for st, out in zip(solver.plies, self.files):
             p, fn = st.ply, out["fn"]
             nc, nq = p.wdet.shape
@@ -157,6 +175,8 @@ class FrameWriter:
                 compat.scatter_forward(fn[name])
             for name in self._names():
                 compat.write_xdmf_function(out["file"], fn[name], t)
+            frame[p.name] = {name: fn[name].x.array.copy() for name in self._names()}
+        self.recorded.append((t, frame))
 
     def _names(self):
         names = []

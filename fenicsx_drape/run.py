@@ -4,6 +4,12 @@
     results = run_scene("demos/bias_extension.toml", overrides=["solver.end_time=0.05"])
 
 Returns the results.json dictionary (DESIGN §10) on every rank.
+
+Checkpoints (checkpoint.py): every ``output.checkpoint_every`` steps and on SIGINT/SIGTERM
+(then :class:`checkpoint.RunInterrupted` is raised) the state goes to DIR/checkpoint.h5;
+``run_scene(..., restart=PATH)`` continues from one. A finished run removes DIR/checkpoint.h5.
+On a health breach (SolverError in the step loop) the last good state is written to
+DIR.failed/ (checkpoint.h5, one XDMF frame per ply, failure.txt) before the error goes on.
 """
 
 from __future__ import annotations
@@ -11,13 +17,16 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import os
+import shutil
+
 from mpi4py import MPI
 
-from . import compat
+from . import checkpoint, compat
 from .model import build_clamps, build_edge_moments, build_plies, build_probes, build_tools
 from .output import FrameWriter, commit_staging, discard_staging, staging_directory, write_json_atomic
 from .scene import Scene, load_scene
-from .solver import ExplicitSolver
+from .solver import ExplicitSolver, SolverError
 
 
 def prepare(scene: Scene, comm=MPI.COMM_WORLD, log=print, n_frames=0,
@@ -36,8 +45,11 @@ def prepare(scene: Scene, comm=MPI.COMM_WORLD, log=print, n_frames=0,
                           thickness=thickness)
 
 
-def run_scene(scene, overrides=(), output=None, comm=MPI.COMM_WORLD, log=None) -> dict:
-    """Run a scene (a path or a :class:`Scene`) and write its results; returns results.json."""
+def run_scene(scene, overrides=(), output=None, comm=MPI.COMM_WORLD, log=None,
+              restart=None, stop_at=0) -> dict:
+    """Run a scene (a path or a :class:`Scene`) and write its results; returns results.json.
+    ``restart``: a checkpoint file of this scene to continue from (same number of ranks);
+    ``stop_at``: write a checkpoint after this step and stop (RunInterrupted; 0: never)."""
     if log is None:
         log = print if comm.rank == 0 else (lambda *a, **k: None)
     if not isinstance(scene, Scene):
@@ -48,21 +60,43 @@ def run_scene(scene, overrides=(), output=None, comm=MPI.COMM_WORLD, log=None) -
         stale = out_dir / "results.json"
         if stale.exists():
             stale.unlink()     # a failed run (even in prepare) must not leave an old result
-    solver = prepare(scene, comm, log, n_frames=scene.output.frames, out_dir=out_dir)
-    stage = staging_directory(out_dir, comm)
-    writer = None
-    try:
-        writer = FrameWriter(comm, solver, stage, scene.output.fields) if scene.output.frames else None
-        result = solver.run(writer)
-        if writer is not None:
-            writer.close()
-            writer = None
-    except BaseException:
-        if writer is not None:
-            writer.close()
-        discard_staging(stage, comm)
-        raise
-    commit_staging(stage, out_dir, comm)
+    flag = checkpoint.SignalFlag()
+    with checkpoint.signals_to_flag(flag):
+        solver = prepare(scene, comm, log, n_frames=scene.output.frames, out_dir=out_dir)
+        scene_id = checkpoint.scene_hash(scene)
+        ckpt = checkpoint.read(restart, comm, solver, scene_id) if restart else None
+        if ckpt is not None:
+            log(f"restart from {restart}: step {ckpt.meta['step']} of {ckpt.meta['steps']}, "
+                f"t = {ckpt.meta['time']:.6g} s, {len(ckpt.frame_times)} frame(s) so far")
+        stage = staging_directory(out_dir, comm)
+        writer = None
+        try:
+            if scene.output.frames:
+                replay = zip(ckpt.frame_times, ckpt.frames) if ckpt is not None else ()
+                writer = FrameWriter(comm, solver, stage, scene.output.fields, replay=replay)
+            hook = checkpoint.StepHook(comm, solver, scene_id, out_dir / checkpoint.CHECKPOINT_NAME,
+                                       scene.output.checkpoint_every, writer, flag, stop_at)
+            try:
+                result = solver.run(writer, step_hook=hook, restart=ckpt)
+            except SolverError as exc:
+                if writer is not None:
+                    writer.close()
+                    writer = None
+                where = save_failure(solver, hook, out_dir, scene, exc, comm)
+                raise SolverError(f"{exc}\nthe last good state (step {hook.snapshot.step}) is in "
+                                  f"{where}/ (checkpoint.h5, XDMF frame, failure.txt)") from None
+            if writer is not None:
+                writer.close()
+                writer = None
+        except BaseException:
+            if writer is not None:
+                writer.close()
+            discard_staging(stage, comm)
+            raise
+        commit_staging(stage, out_dir, comm)
+    if comm.rank == 0:
+        # a finished run needs no checkpoint (and the directory looks like an uninterrupted run's)
+        (out_dir / checkpoint.CHECKPOINT_NAME).unlink(missing_ok=True)
     data = {
         "scene": scene.name, "scene_file": scene.path, "dolfinx": compat.DOLFINX_VERSION,
         "ranks": comm.size, "steps": result.steps, "time_step": result.time_step,
@@ -95,3 +129,29 @@ def run_scene(scene, overrides=(), output=None, comm=MPI.COMM_WORLD, log=None) -
                 + (f"{100 * ku:.2f} %" if ku is not None else "n/a")
                 + (" WARNING: above 5 %, inertia pollutes the result" if ku and ku > 0.05 else ""))
     return data
+
+
+def save_failure(solver, hook, out_dir: Path, scene: Scene, exc, comm) -> Path:
+    """After a health breach: the last good state (checkpoint.h5), its XDMF frame and the
+    message into ``DIR.failed/`` (staged, then renamed: never half-written). Returns the path."""
+    failed = out_dir.with_name(out_dir.name + ".failed")
+    stage = failed.with_name(failed.name + ".partial")
+    if comm.rank == 0:
+        shutil.rmtree(stage, ignore_errors=True)
+        stage.mkdir(parents=True)
+    comm.barrier()
+    step = hook.save_last_good(solver, stage / checkpoint.CHECKPOINT_NAME)
+    frame = FrameWriter(comm, solver, stage, scene.output.fields)
+    frame(solver, solver.time)
+    frame.close()
+    if comm.rank == 0:
+        (stage / "failure.txt").write_text(
+            f"{exc}\n\nlast good state: step {step}, t = {solver.time:.9g} s "
+            f"(checkpoint.h5, one XDMF frame per ply)\n"
+            f"continue from it (e.g. with a relaxed limit: the health limits are not part of "
+            f"the scene hash): fenicsx-drape run {scene.path} --restart "
+            f"{failed / checkpoint.CHECKPOINT_NAME}\n")
+        shutil.rmtree(failed, ignore_errors=True)
+        os.replace(stage, failed)
+    comm.barrier()
+    return failed

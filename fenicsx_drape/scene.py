@@ -124,6 +124,7 @@ class SolverSpec:
     max_fibre_strain: float = 0.2      # |λ − 1| of warp or weft at any point
     min_area_ratio: float = 0.02       # J = current / reference area at any point (collapse)
     max_energy_error: float = 0.1      # |W_ext − W_int − K − W_damp − …| / W_ext
+    max_kinetic_ratio: float = 0.0     # K/U after the first 10 % of the run (0: off; monitors.py)
 
 
 @dataclass
@@ -131,6 +132,7 @@ class OutputSpec:
     directory: str = "results"
     frames: int = 20
     fields: tuple = ("displacement", "shear_angle", "fibre_directions", "N")
+    checkpoint_every: int = 0      # steps between checkpoints DIR/checkpoint.h5 (0: none)
 
 
 @dataclass
@@ -175,6 +177,7 @@ class ContactSpec:
     skin: float = 0.25
     damping_ratio: float = 0.0
     ply_contact: bool = True           # false: no ply–ply contact even with several plies
+    max_penetration: float = 0.0       # penetration / ply thickness that stops the run (0: off)
 
 
 @dataclass
@@ -373,9 +376,13 @@ def validate(data: dict, file: str = "scene") -> Scene:
         raise out.err("fields", f"unknown field(s) {bad}; known: {', '.join(OUTPUT_FIELDS)}")
     output = OutputSpec(directory=out.get("directory", str, f"results/{name}"),
                         frames=out.get("frames", int, 20),
-                        fields=tuple(fields))
+                        fields=tuple(fields),
+                        checkpoint_every=out.get("checkpoint_every", int, 0))
     if output.frames < 0:
         raise out.err("frames", f"must be >= 0, got {output.frames}")
+    if output.checkpoint_every < 0:
+        raise out.err("checkpoint_every", f"must be >= 0 (0: no checkpoints), got "
+                                          f"{output.checkpoint_every}")
     out.finish()
     return Scene(name=name, path=file, materials=materials, plies=plies, clamps=clamps,
                  probes=probes, gravity=gravity, solver=solver, output=output,
@@ -434,7 +441,8 @@ def _contact(raw, file) -> ContactSpec:
                     alpha_ply=t.get("alpha_ply", float, 0.1, positive=True),
                     skin=t.get("skin", float, 0.25, positive=True),
                     damping_ratio=t.get("damping_ratio", float, 0.0, nonneg=True),
-                    ply_contact=t.get("ply_contact", bool, True))
+                    ply_contact=t.get("ply_contact", bool, True),
+                    max_penetration=t.get("max_penetration", float, 0.0, nonneg=True))
     for key in ("alpha_tool", "alpha_ply"):
         if getattr(c, key) >= penalty_bound(0.0):
             raise t.err(key, f"must be < {penalty_bound(0.0):g} (k = α m/Δt² must not lower the "
@@ -680,6 +688,7 @@ def _solver(raw, file) -> SolverSpec:
         max_fibre_strain=t.get("max_fibre_strain", float, 0.2, positive=True),
         min_area_ratio=t.get("min_area_ratio", float, 0.02, nonneg=True),
         max_energy_error=t.get("max_energy_error", float, 0.1, positive=True),
+        max_kinetic_ratio=t.get("max_kinetic_ratio", float, 0.0, nonneg=True),
     )
     if s.min_area_ratio >= 1.0:
         raise t.err("min_area_ratio", f"must be in [0, 1), got {s.min_area_ratio}")

@@ -43,6 +43,7 @@ from mpi4py import MPI
 from . import compat
 from .kernels import membrane_forces, shell_forces, work_increment
 from .material import STATE_SIZE, STATE_SIZE_BENDING
+from .monitors import check_monitors
 from .shell import (PlyDiscretisation, UFLBending, UFLMembrane, bending_stable_time_step,
                     stable_time_step)
 
@@ -537,8 +538,24 @@ class ExplicitSolver:
                               f"(t = {self.time:.6g} s) exceeds solver.max_energy_error = "
                               f"{100 * self.spec.max_energy_error:g} %: the run is not to be trusted")
 
+    # checkpoint/restart (checkpoint.py) ------------------------------------------------------
+    def resume(self, state: dict, history: dict) -> dict:
+        """Continue from a checkpoint: the state between two steps (every array of the plies,
+        tools and contact; :func:`checkpoint.restore_state`) and the history so far; the
+        time-dependent form data (clamp normals, edge moments) are set for the restored time."""
+        from .checkpoint import restore_state
+
+        restore_state(self, state)
+        self._set_loads(self.time)
+        self._external(self.time)
+        return history
+
     # the loop ---------------------------------------------------------------------------------
-    def run(self, frame_writer=None) -> RunResult:
+    def run(self, frame_writer=None, step_hook=None, restart=None) -> RunResult:
+        """Step to end_time. ``step_hook`` (checkpoint.StepHook): ``start(solver)`` before the
+        first step, ``hook(solver, sampled)`` at the end of every step (checkpoints, signals,
+        the last good state). ``restart``: a checkpoint.Checkpoint to continue from (its
+        frames so far are the frame writer's business)."""
         n_steps = self.dt_info["steps"]
         frames = set()
         if frame_writer is not None and self.n_frames > 0:
@@ -558,15 +575,19 @@ class ExplicitSolver:
             self.log(f"stable steps: membrane {self.dt_info['membrane_critical']:.4g} s, "
                      f"bending {self.dt_info['bending_critical']:.4g} s "
                      f"-> limited by {self.dt_info['limited_by']}")
-        self._set_loads(self.time)
-        for st in self.plies:
-            st.internal_force()
-        self._external(self.time)
-        if self.contact is not None:
-            self.contact.evaluate()
-            history["contact"] = []
-            history["tools"] = {t.name: {"displacement": [], "force": []}
-                                for t in self.contact.tools}
+        if restart is None:
+            self._set_loads(self.time)
+            for st in self.plies:
+                st.internal_force()
+            self._external(self.time)
+            if self.contact is not None:
+                self.contact.evaluate()
+                history["contact"] = []
+                history["tools"] = {t.name: {"displacement": [], "force": []}
+                                    for t in self.contact.tools}
+        else:
+            history = self.resume(restart.state, restart.history)
+        self.history = history
         # f_int at the start of a sampled step, for its reactions
         self._f_int_sample = [np.zeros_like(st.f_int) for st in self.plies]
 
@@ -576,8 +597,10 @@ class ExplicitSolver:
             frame_writer(self, self.time)
             output_time += time.perf_counter() - t_out
 
-        if 0 in frames:
+        if 0 in frames and restart is None:
             write_frame()
+        if step_hook is not None:
+            step_hook.start(self)
         while self.step < n_steps:
             sampled = (self.step + 1) % every == 0 or self.step + 1 == n_steps
             if sampled:
@@ -595,6 +618,7 @@ class ExplicitSolver:
                     history["probes"][name].append(probe(self))
                 history["energies"].append(self.energies())
                 self.check_energy(history["energies"][-1])
+                check_monitors(self, history["energies"][-1])
                 if self.contact is not None:
                     c = self.contact.summary()
                     for name, tv in c.pop("tools").items():
@@ -608,6 +632,8 @@ class ExplicitSolver:
                 if now - last_log > self.spec.progress_interval:
                     last_log = now
                     self._progress(now - t0, n_steps, history)
+            if step_hook is not None:
+                step_hook(self, sampled)
         wall = time.perf_counter() - t0
         n_cells = self.comm.allreduce(sum(st.ply.cell_dofs.shape[0] for st in self.plies), op=MPI.SUM)
         per = 1e9 * self.comm.size / max(n_steps * n_cells, 1)   # ns per element-step per core
