@@ -39,7 +39,44 @@ def create_ply_mesh(comm, points: np.ndarray, cells: np.ndarray):
         partitioner = dmesh.create_cell_partitioner(dmesh.GhostMode.shared_facet)
         return dmesh.create_mesh(comm, cells, points, domain, partitioner=partitioner)
     domain = ufl.Mesh(ufl.VectorElement("Lagrange", ufl.Cell("triangle", geometric_dimension=2), 1))
-    return dmesh.create_mesh(comm, cells, points, domain, ghost_mode=dmesh.GhostMode.shared_facet)
+    # the default (PT-Scotch) partition differs from run to run on the same rank count (seen on
+    # Debian 12): a deterministic one makes parallel runs repeatable and checkpoints restartable
+    partitioner = dmesh.create_cell_partitioner(_repeatable_partitioner)
+    return dmesh.create_mesh(comm, cells, points, domain, ghost_mode=dmesh.GhostMode.shared_facet,
+                             partitioner=partitioner)
+
+
+def _repeatable_partitioner(comm, nparts, graph, ghosting):
+    """A graph partitioner with the same answer every time (dolfinx 0.5 signature): the cells in
+    reverse Cuthill–McKee order of the (gathered) dual graph cut into ``nparts`` equal runs;
+    with ghosting, every cell also goes to the parts of its facet neighbours. Compact strips,
+    fine for the few ranks these runs use."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    offsets = np.asarray(graph.offsets, dtype=np.int64)
+    links = np.asarray(graph.array, dtype=np.int64)
+    n_local = offsets.size - 1
+    counts = comm.allgather(n_local)
+    start = int(sum(counts[:comm.rank]))
+    degrees = np.concatenate(comm.allgather(np.diff(offsets)))
+    all_links = np.concatenate(comm.allgather(links))
+    n = int(degrees.size)
+    rows = np.repeat(np.arange(n), degrees)
+    A = csr_matrix((np.ones(all_links.size, dtype=np.int8), (rows, all_links)), shape=(n, n))
+    order = reverse_cuthill_mckee(A, symmetric_mode=True)
+    part = np.empty(n, dtype=np.int32)
+    part[order] = (np.arange(n, dtype=np.int64) * nparts // max(n, 1)).astype(np.int32)
+    dest, offs = [], [0]
+    for i in range(start, start + n_local):
+        own = int(part[i])
+        d = [own]
+        if ghosting:
+            d += sorted(set(part[A.indices[A.indptr[i]:A.indptr[i + 1]]].tolist()) - {own})
+        dest += d
+        offs.append(len(dest))
+    return dolfinx.cpp.graph.AdjacencyList_int32(np.asarray(dest, dtype=np.int32),
+                                                 np.asarray(offs, dtype=np.int32))
 
 
 def num_owned_cells(msh) -> int:
