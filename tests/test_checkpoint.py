@@ -1,0 +1,197 @@
+"""Checkpoint/restart (issue 6): a run stopped at a step (``--stop-at``) or by SIGTERM and
+continued with ``--restart`` gives the uninterrupted run's result bit for bit — results.json
+apart from wall times, every XDMF dataset — on 1 and 2 ranks, for a bending ply under tool
+contact (the coarse hemisphere) and a membrane ply (bias extension); a checkpoint of another
+scene or rank count is refused; a health breach leaves the last good state in DIR.failed/."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from fenicsx_drape.cli import main
+
+QUIET = ["--set", "solver.progress_interval=0.0", "-q"]
+# single G1151 ply (P2, bending) drawn 5 mm by the punch under the holder: 436 steps, ~1 s;
+# the start-up energy error of this coarse mesh is above the default limit (not the point here)
+HEMI = ["demos/hemisphere_1ply.toml", "--set", "ply.0.mesh.size=30.0",
+        "--set", "solver.end_time=0.01", "--set", "tooling.punch_stroke=5.0",
+        "--set", "output.frames=4", "--set", "solver.max_energy_error=100.0"]
+# membrane-only P1 bias extension (the short variant of tests/test_mpi.py)
+BIAS = ["demos/bias_extension.toml", "--set", "solver.end_time=0.004",
+        "--set", "clamp.moving.displacement=[1.0, 0.0, 0.0]", "--set", "ply.0.mesh.size=5.0",
+        "--set", "material.G1151.C11=1000.0", "--set", "material.G1151.C22=1000.0",
+        "--set", "output.frames=3"]
+SCENES = {"hemisphere": (HEMI, 150), "bias": (BIAS, 500)}     # (arguments, a step to stop at)
+TIMING = {"wall_time_s", "solver_wall_time_s", "performance"}
+
+
+def results(out):
+    with open(out / "results.json") as fh:
+        data = json.load(fh)
+    return {k: v for k, v in data.items() if k not in TIMING}
+
+
+def xdmf_datasets(out):
+    """{file: {dataset: array}} of every XDMF HDF5 file of a result directory."""
+    data = {}
+    for h5 in sorted(out.glob("*.h5")):
+        with h5py.File(h5, "r") as f:
+            names = []
+            f.visit(names.append)
+            data[h5.name] = {n: f[n][()] for n in names if isinstance(f[n], h5py.Dataset)}
+    return data
+
+
+def assert_same_run(a, b):
+    """Two result directories hold the same run: same files, results.json equal apart from
+    wall times, every XDMF dataset bitwise equal."""
+    assert sorted(p.name for p in a.iterdir()) == sorted(p.name for p in b.iterdir())
+    assert results(a) == results(b)
+    da, db = xdmf_datasets(a), xdmf_datasets(b)
+    assert da.keys() == db.keys() and da
+    for f in da:
+        assert da[f].keys() == db[f].keys()
+        for n in da[f]:
+            assert np.array_equal(da[f][n], db[f][n]), f"{f}:{n}"
+    for x in a.glob("*.xdmf"):
+        assert x.read_text() == (b / x.name).read_text()
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+def test_stop_and_restart_gives_the_uninterrupted_run(tmp_path, name):
+    args, step = SCENES[name]
+    full, part = tmp_path / "full", tmp_path / "part"
+    # the uninterrupted run writes periodic checkpoints (they change nothing) and removes them
+    assert main(["run", *args, "--output", str(full), "--set", "output.checkpoint_every=97",
+                 *QUIET]) == 0
+    assert not (full / "checkpoint.h5").exists()
+    assert main(["run", *args, "--output", str(part), "--stop-at", str(step), *QUIET]) == 4
+    assert sorted(p.name for p in part.iterdir()) == ["checkpoint.h5"]   # nothing half-written
+    with h5py.File(part / "checkpoint.h5", "r") as f:
+        assert f.attrs["step"] == step and f.attrs["ranks"] == 1
+        assert len(f["frames"].attrs["times"]) >= 1
+    assert main(["run", *args, "--output", str(part), "--restart", str(part / "checkpoint.h5"),
+                 *QUIET]) == 0
+    assert_same_run(full, part)
+
+
+def test_restart_of_another_scene_is_refused(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["run", *HEMI, "--output", str(out), "--stop-at", "20", *QUIET]) == 4
+    code = main(["run", *HEMI, "--set", "solver.damping=10.0", "--output", str(out),
+                 "--restart", str(out / "checkpoint.h5"), *QUIET])
+    assert code == 2
+    assert "another scene" in capsys.readouterr().err
+    assert not (out / "results.json").exists()
+
+
+def test_sigterm_writes_a_checkpoint_and_the_restart_finishes_the_run(tmp_path):
+    """SIGTERM in the middle of a run: exit 143, a checkpoint and no half-written output; the
+    restart gives the uninterrupted run's result."""
+    args = [*HEMI, "--set", "solver.end_time=0.03"]          # 1308 steps, a few seconds
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert main(["run", *args, "--output", str(full), *QUIET]) == 0
+    cmd = [sys.executable, "-m", "fenicsx_drape.cli", "run", *args, "--output", str(part),
+           "--set", "solver.progress_interval=0.2"]          # progress lines: the loop is running
+    p = subprocess.Popen(cmd, env=dict(os.environ), stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    for line in p.stdout:
+        if line.startswith("step "):
+            p.send_signal(signal.SIGTERM)
+            break
+    out, err = p.communicate(timeout=300)
+    assert p.returncode == 143, out + err
+    assert "SIGTERM received" in err and "--restart" in err and "checkpoint.h5" in err
+    assert sorted(x.name for x in part.iterdir()) == ["checkpoint.h5"]
+    with h5py.File(part / "checkpoint.h5", "r") as f:
+        assert 0 < f.attrs["step"] < f.attrs["steps"]
+    assert main(["run", *args, "--output", str(part), "--restart", str(part / "checkpoint.h5"),
+                 *QUIET]) == 0
+    assert_same_run(full, part)
+
+
+def test_interrupt_exit_codes():
+    from fenicsx_drape.checkpoint import RunInterrupted
+
+    assert RunInterrupted(signal.SIGINT, "c.h5", 3).exit_code == 130
+    assert RunInterrupted(signal.SIGTERM, "c.h5", 3).exit_code == 143
+    assert RunInterrupted(0, "c.h5", 3).exit_code == 4
+
+
+def test_health_breach_leaves_the_last_good_state(tmp_path, capsys):
+    """A 0/90 specimen overstretched (tests/test_health.py): exit 3, no results.json, and
+    DIR.failed/ with the last good state (checkpoint.h5, an XDMF frame, failure.txt) from which
+    the run continues with a relaxed limit (health limits are not part of the scene hash) to the
+    result of a run with that limit from the start."""
+    args = ["demos/bias_extension.toml", "--set", "ply.0.warp_angle=0.0",
+            "--set", "ply.0.mesh.size=5.0", "--set", "clamp.moving.displacement=[15.0, 0.0, 0.0]",
+            "--set", "solver.end_time=0.002", "--set", "material.G1151.C11=100.0",
+            "--set", "material.G1151.C22=100.0", "--set", "output.frames=2"]
+    out = tmp_path / "out"
+    code = main(["run", *args, "--set", "solver.max_fibre_strain=0.05", "--output", str(out),
+                 *QUIET])
+    err = capsys.readouterr().err
+    assert code == 3 and "fibre strain" in err and "out.failed" in err
+    assert not (out / "results.json").exists() and not list(out.glob(".partial-*"))
+    failed = tmp_path / "out.failed"
+    assert sorted(p.name for p in failed.iterdir()) == ["checkpoint.h5", "failure.txt",
+                                                       "specimen.h5", "specimen.xdmf"]
+    assert "fibre strain" in (failed / "failure.txt").read_text()
+    with h5py.File(failed / "checkpoint.h5", "r") as f:
+        step, steps = int(f.attrs["step"]), int(f.attrs["steps"])
+    assert 0 < step < steps
+    with h5py.File(failed / "specimen.h5", "r") as f:
+        u = f["Function/displacement"]
+        assert len(u) == 1                                   # one frame, the last good state
+        assert np.all(np.isfinite(next(iter(u.values()))[()]))
+    relaxed = ["--set", "solver.max_fibre_strain=1.0"]
+    ref, cont = tmp_path / "ref", tmp_path / "cont"
+    assert main(["run", *args, *relaxed, "--output", str(ref), *QUIET]) == 0
+    assert main(["run", *args, *relaxed, "--output", str(cont),
+                 "--restart", str(failed / "checkpoint.h5"), *QUIET]) == 0
+    assert_same_run(ref, cont)
+
+
+# --- two ranks ----------------------------------------------------------------------------------
+
+def mpirun(n, args, timeout=600):
+    exe = shutil.which("mpirun") or shutil.which("mpiexec")
+    if exe is None:
+        pytest.skip("no mpirun")
+    env = dict(os.environ)
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+    env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
+    env.setdefault("PRTE_MCA_rmaps_default_mapping_policy", ":oversubscribe")
+    p = subprocess.run([exe, "-n", str(n), sys.executable, "-m", "fenicsx_drape.cli", "run",
+                        *args, *QUIET], env=env, capture_output=True, text=True, timeout=timeout)
+    return p
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("name,step", [("hemisphere", 211), ("bias", 700)])
+def test_two_rank_restart_gives_the_uninterrupted_run(tmp_path, name, step):
+    args = SCENES[name][0]
+    full, part = tmp_path / "full", tmp_path / "part"
+    p = mpirun(2, [*args, "--output", str(full)])
+    assert p.returncode == 0, p.stdout + p.stderr
+    p = mpirun(2, [*args, "--output", str(part), "--stop-at", str(step)])
+    assert "stop step reached" in p.stderr and "mpirun -n 2" in p.stderr, p.stderr
+    with h5py.File(part / "checkpoint.h5", "r") as f:
+        assert f.attrs["ranks"] == 2 and f.attrs["step"] == step
+    if name == "bias":
+        # another rank count is refused with a clear message (exit 2)
+        code = main(["run", *args, "--output", str(tmp_path / "one"),
+                     "--restart", str(part / "checkpoint.h5"), *QUIET])
+        assert code == 2
+    p = mpirun(2, [*args, "--output", str(part), "--restart", str(part / "checkpoint.h5")])
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert_same_run(full, part)
