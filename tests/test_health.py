@@ -51,3 +51,42 @@ def test_energy_balance_breach_is_reported():
     bad = dict(ok, internal=9.0, balance_error=0.1)
     with pytest.raises(SolverError, match=r"energy balance error 10\.00 %.*max_energy_error = 1 %"):
         solver.check_energy(bad)
+
+
+# --- issue 6: kinetic/internal energy ratio and contact penetration -----------------------------
+
+# the coarse single-ply hemisphere of tests/test_checkpoint.py: 436 steps, punch 5 mm in 10 ms
+# (K/U ≈ 1.8 at the end, max penetration 0.049 mm = 0.038 of the 1.3 mm ply)
+HEMI = ["ply.0.mesh.size=30.0", "solver.end_time=0.01", "tooling.punch_stroke=5.0",
+        "output.frames=0", "solver.max_energy_error=100.0", "solver.progress_interval=0.0"]
+
+
+def test_kinetic_ratio_stops_the_run():
+    scene = load_scene("demos/hemisphere_1ply.toml", HEMI + ["solver.max_kinetic_ratio=0.5"])
+    solver = prepare(scene, log=lambda *a, **k: None)
+    with pytest.raises(SolverError, match=r"kinetic/internal energy ratio K/U = [\d.]+ at step "
+                                          r"\d+ .*solver.max_kinetic_ratio = 0.5 .*ply 'ply0'"):
+        solver.run()
+    # not in the first 10 % of the run (U ≈ 0 there), and before the end
+    assert 0.1 * solver.dt_info["steps"] <= solver.step < solver.dt_info["steps"]
+
+
+def test_penetration_stops_the_run_naming_ply_and_tool():
+    scene = load_scene("demos/hemisphere_1ply.toml", HEMI + ["contact.max_penetration=0.01"])
+    solver = prepare(scene, log=lambda *a, **k: None)
+    with pytest.raises(SolverError, match=r"contact penetration [\d.e-]+ mm = [\d.e-]+ of the ply "
+                                          r"thickness, ply 'ply0' into tool '\w+', at step \d+ "
+                                          r".*contact.max_penetration = 0.01"):
+        solver.run()
+    assert solver.step < solver.dt_info["steps"]
+
+
+def test_monitors_off_by_default_and_quiet_below_their_limits():
+    """Defaults (0: off) and generous limits leave the run alone."""
+    scene = load_scene("demos/hemisphere_1ply.toml",
+                       HEMI + ["solver.max_kinetic_ratio=100.0", "contact.max_penetration=0.5"])
+    assert load_scene("demos/hemisphere_1ply.toml").solver.max_kinetic_ratio == 0.0
+    assert load_scene("demos/hemisphere_1ply.toml").contact.max_penetration == 0.0
+    solver = prepare(scene, log=lambda *a, **k: None)
+    solver.run()
+    assert solver.step == solver.dt_info["steps"]
