@@ -75,6 +75,12 @@ def main(argv=None) -> int:
                   file=sys.stderr)
             sys.stderr.flush()
         return exc.exit_code
+    except KeyboardInterrupt:
+        # a second SIGINT/SIGTERM before the end of the step: no checkpoint
+        if rank0:
+            print("fenicsx-drape: stopped at once (second signal): no checkpoint written",
+                  file=sys.stderr)
+        return 130
     except (SceneError, FileNotFoundError) as exc:
         if rank0:
             print(f"fenicsx-drape: error: {exc}", file=sys.stderr)
