@@ -274,6 +274,7 @@ def write(path, comm, solver, scene_id: str, frames=(), frame_times=(), history=
     import h5py
 
     from . import compat
+    from .output import _json_default
 
     path = Path(path)
     state = collect_state(solver) if state is None else state
@@ -292,7 +293,7 @@ def write(path, comm, solver, scene_id: str, frames=(), frame_times=(), history=
             path.parent.mkdir(parents=True, exist_ok=True)
             with h5py.File(tmp, "w") as f:
                 f.attrs.update(info)
-                f.create_dataset("history", data=json.dumps(history))
+                f.create_dataset("history", data=json.dumps(history, default=_json_default))
                 fr = f.create_group("frames")
                 fr.attrs["times"] = np.asarray(list(frame_times), dtype=float)
                 for r, loc in enumerate(gathered):
@@ -461,9 +462,13 @@ class StepHook:
             raise RunInterrupted(signum, path, step)
 
     def _pending(self, step: int) -> int:
+        """The signal received (0: none), agreed by all ranks; none after the last step (the
+        run then finishes and writes its results)."""
+        if step >= self.n_steps:
+            return 0
         if self.comm.size == 1:
             return self.flag.signum
-        if step % SIGNAL_POLL_STEPS and step < self.n_steps:
+        if step % SIGNAL_POLL_STEPS:
             return 0
         from mpi4py import MPI
 

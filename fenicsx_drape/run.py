@@ -82,7 +82,11 @@ def run_scene(scene, overrides=(), output=None, comm=MPI.COMM_WORLD, log=None,
                 if writer is not None:
                     writer.close()
                     writer = None
-                where = save_failure(solver, hook, out_dir, scene, exc, comm)
+                try:
+                    where = save_failure(solver, hook, out_dir, scene, exc, comm)
+                except (OSError, checkpoint.CheckpointError) as exc2:
+                    raise SolverError(f"{exc}\n(the last good state could not be saved: "
+                                      f"{exc2})") from None
                 raise SolverError(f"{exc}\nthe last good state (step {hook.snapshot.step}) is in "
                                   f"{where}/ (checkpoint.h5, XDMF frame, failure.txt)") from None
             if writer is not None:

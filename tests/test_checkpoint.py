@@ -195,3 +195,39 @@ def test_two_rank_restart_gives_the_uninterrupted_run(tmp_path, name, step):
     p = mpirun(2, [*args, "--output", str(part), "--restart", str(part / "checkpoint.h5")])
     assert p.returncode == 0, p.stdout + p.stderr
     assert_same_run(full, part)
+
+
+@pytest.mark.mpi
+def test_two_rank_sigterm_and_restart(tmp_path):
+    """SIGTERM to mpirun (Open MPI forwards it to the ranks): the ranks agree within 16 steps,
+    write one checkpoint and stop; mpirun -n 2 --restart finishes the uninterrupted run."""
+    exe = shutil.which("mpirun") or shutil.which("mpiexec")
+    if exe is None:
+        pytest.skip("no mpirun")
+    args = [*HEMI, "--set", "solver.end_time=0.03"]
+    full, part = tmp_path / "full", tmp_path / "part"
+    p = mpirun(2, [*args, "--output", str(full)])
+    assert p.returncode == 0, p.stdout + p.stderr
+    env = dict(os.environ)
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+    env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
+    env.setdefault("PRTE_MCA_rmaps_default_mapping_policy", ":oversubscribe")
+    cmd = [exe, "-n", "2", sys.executable, "-m", "fenicsx_drape.cli", "run", *args,
+           "--output", str(part), "--set", "solver.progress_interval=0.2"]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    for line in proc.stdout:
+        if line.startswith("step "):
+            proc.send_signal(signal.SIGTERM)
+            break
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode != 0
+    assert "SIGTERM received" in err and "mpirun -n 2" in err, out + err
+    assert sorted(x.name for x in part.iterdir()) == ["checkpoint.h5"]
+    with h5py.File(part / "checkpoint.h5", "r") as f:
+        assert f.attrs["ranks"] == 2 and 0 < f.attrs["step"] < f.attrs["steps"]
+        assert f.attrs["step"] % 16 == 0
+    p = mpirun(2, [*args, "--output", str(part), "--restart", str(part / "checkpoint.h5")])
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert_same_run(full, part)
