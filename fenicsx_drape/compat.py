@@ -50,7 +50,8 @@ def _repeatable_partitioner(comm, nparts, graph, ghosting):
     """A graph partitioner with the same answer every time (dolfinx 0.5 signature): the cells in
     reverse Cuthill–McKee order of the (gathered) dual graph cut into ``nparts`` equal runs;
     with ghosting, every cell also goes to the parts of its facet neighbours. Compact strips,
-    fine for the few ranks these runs use."""
+    fine for the few ranks these runs use. (dolfinx 0.9 keeps its default partitioner here:
+    if that one is not repeatable either, a restart there is refused with a clear message.)"""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import reverse_cuthill_mckee
 

@@ -98,9 +98,6 @@ def run_scene(scene, overrides=(), output=None, comm=MPI.COMM_WORLD, log=None,
             discard_staging(stage, comm)
             raise
         commit_staging(stage, out_dir, comm)
-    if comm.rank == 0:
-        # a finished run needs no checkpoint (and the directory looks like an uninterrupted run's)
-        (out_dir / checkpoint.CHECKPOINT_NAME).unlink(missing_ok=True)
     data = {
         "scene": scene.name, "scene_file": scene.path, "dolfinx": compat.DOLFINX_VERSION,
         "ranks": comm.size, "steps": result.steps, "time_step": result.time_step,
@@ -120,6 +117,8 @@ def run_scene(scene, overrides=(), output=None, comm=MPI.COMM_WORLD, log=None,
                                for name, h in result.history["tools"].items()}
     if comm.rank == 0:
         write_json_atomic(out_dir / "results.json", data)
+        # a finished run needs no checkpoint (and the directory looks like an uninterrupted run's)
+        (out_dir / checkpoint.CHECKPOINT_NAME).unlink(missing_ok=True)
         e = result.energies
         log(f"done: {result.steps} steps in {result.wall_time:.1f} s "
             f"({result.performance['ns_per_element_step']:.0f} ns per element-step); "

@@ -199,12 +199,14 @@ def test_two_rank_restart_gives_the_uninterrupted_run(tmp_path, name, step):
 
 @pytest.mark.mpi
 def test_two_rank_sigterm_and_restart(tmp_path):
-    """SIGTERM to mpirun (Open MPI forwards it to the ranks): the ranks agree within 16 steps,
-    write one checkpoint and stop; mpirun -n 2 --restart finishes the uninterrupted run."""
+    """SIGTERM to the process group of mpirun and its ranks (what Ctrl-C in a terminal or a
+    batch system does; Open MPI 4.1's mpirun alone does not reliably forward it): the ranks
+    agree within 16 steps, write one checkpoint and stop; mpirun -n 2 --restart finishes the
+    uninterrupted run."""
     exe = shutil.which("mpirun") or shutil.which("mpiexec")
     if exe is None:
         pytest.skip("no mpirun")
-    args = [*HEMI, "--set", "solver.end_time=0.03"]
+    args = [*HEMI, "--set", "solver.end_time=0.015"]        # 654 steps
     full, part = tmp_path / "full", tmp_path / "part"
     p = mpirun(2, [*args, "--output", str(full)])
     assert p.returncode == 0, p.stdout + p.stderr
@@ -216,10 +218,10 @@ def test_two_rank_sigterm_and_restart(tmp_path):
     cmd = [exe, "-n", "2", sys.executable, "-m", "fenicsx_drape.cli", "run", *args,
            "--output", str(part), "--set", "solver.progress_interval=0.2"]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True, start_new_session=True)   # its own group: only ours
     for line in proc.stdout:
         if line.startswith("step "):
-            proc.send_signal(signal.SIGTERM)
+            os.killpg(proc.pid, signal.SIGTERM)
             break
     out, err = proc.communicate(timeout=300)
     assert proc.returncode != 0
