@@ -27,7 +27,8 @@ checkpointed without changes here.
 
 Restarting on a different number of ranks is refused (:class:`CheckpointError`), as is a
 restart with a different scene (the hash covers every scene key except output.directory,
-output.checkpoint_every, solver.progress_interval and the health limits).
+output.checkpoint_every, output.checkpoint_interval, solver.progress_interval and the health
+limits).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import hashlib
 import json
 import os
 import signal
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +50,7 @@ VERSION = 1
 CHECKPOINT_NAME = "checkpoint.h5"
 #: scene keys that may differ between a run and its restart
 _UNHASHED = {("output", "directory"), ("output", "checkpoint_every"),
+             ("output", "checkpoint_interval"),
              ("solver", "progress_interval"),
              # health limits: they stop a run but do not change it (continue past a breach)
              ("solver", "max_fibre_strain"), ("solver", "min_area_ratio"),
@@ -333,8 +336,8 @@ def read(path, comm, solver, scene_id: str) -> Checkpoint:
                     raise CheckpointError(
                         f"{path} was written for another scene (or other --set values): a "
                         f"restart must run the same scene; only output.directory, "
-                        f"output.checkpoint_every, solver.progress_interval and the health "
-                        f"limits may change")
+                        f"output.checkpoint_every/_interval, solver.progress_interval and the "
+                        f"health limits may change")
                 if int(meta["ranks"]) != comm.size:
                     raise CheckpointError(
                         f"{path} was written on {meta['ranks']} rank(s), this run has "
@@ -423,18 +426,21 @@ def signals_to_flag(flag: SignalFlag):
 class StepHook:
     """Called by :meth:`ExplicitSolver.run` at the end of every step (``hook(solver,
     sampled)``): keeps the last good state at history samples, writes the periodic checkpoint
-    every ``every`` steps and, after a signal or at step ``stop_at``, a checkpoint and
-    :class:`RunInterrupted`."""
+    every ``every`` steps and every ``interval`` seconds of wall time (rank 0's clock) and,
+    after a signal or at step ``stop_at``, a checkpoint and :class:`RunInterrupted`."""
 
     def __init__(self, comm, solver, scene_id: str, path, every: int = 0, writer=None,
-                 flag: SignalFlag | None = None, stop_at: int = 0):
+                 flag: SignalFlag | None = None, stop_at: int = 0, interval: float = 0.0,
+                 log=None):
         self.comm, self.scene_id, self.path, self.every = comm, scene_id, Path(path), every
-        self.stop_at = stop_at
+        self.stop_at, self.interval = stop_at, interval
+        self.log = log or (lambda *a, **k: None)
+        self._last = time.perf_counter()
         self.writer, self.flag = writer, flag or SignalFlag()
         self.n_steps = solver.dt_info["steps"]
         self.snapshot = Snapshot()
-        self._poll = np.zeros(1, dtype=np.int64)
-        self._agreed = np.zeros(1, dtype=np.int64)
+        self._poll = np.zeros(2, dtype=np.int64)
+        self._agreed = np.zeros(2, dtype=np.int64)
         self.written = []            # steps of the checkpoints written
 
     def start(self, solver) -> None:
@@ -454,32 +460,36 @@ class StepHook:
         if sampled:
             self.snapshot.take(solver, self._n_frames())
         step = solver.step
-        if self.every and step % self.every == 0 and step < self.n_steps:
-            self.save(solver)
-        signum = self._pending(step)
+        signum, due = self._agree(step)
+        if due or (self.every and step % self.every == 0 and step < self.n_steps):
+            self.log(f"checkpoint: step {step} -> {self.save(solver)}", flush=True)
         if signum or step == self.stop_at:
             path = self.save(solver) if self.written[-1:] != [step] else self.path
             raise RunInterrupted(signum, path, step)
 
-    def _pending(self, step: int) -> int:
-        """The signal received (0: none), agreed by all ranks; none after the last step (the
-        run then finishes and writes its results)."""
+    def _agree(self, step: int) -> tuple:
+        """(the signal received or 0, whether the wall-clock checkpoint is due), the same on
+        every rank (in parallel polled every SIGNAL_POLL_STEPS steps, rank 0's clock decides);
+        nothing after the last step (the run then finishes and writes its results)."""
         if step >= self.n_steps:
-            return 0
+            return 0, False
+        due = self.interval > 0.0 and time.perf_counter() - self._last >= self.interval
         if self.comm.size == 1:
-            return self.flag.signum
+            return self.flag.signum, due
         if step % SIGNAL_POLL_STEPS:
-            return 0
+            return 0, False
         from mpi4py import MPI
 
         self._poll[0] = self.flag.signum
+        self._poll[1] = int(due) if self.comm.rank == 0 else 0
         self.comm.Allreduce(self._poll, self._agreed, op=MPI.MAX)
-        return int(self._agreed[0])
+        return int(self._agreed[0]), bool(self._agreed[1])
 
     def save(self, solver, path=None) -> Path:
         times, frames = self._frames()
         p = write(path or self.path, self.comm, solver, self.scene_id, frames, times)
         self.written.append(solver.step)
+        self._last = time.perf_counter()
         return p
 
     def save_last_good(self, solver, path) -> int:

@@ -5,7 +5,8 @@
 
 Returns the results.json dictionary (DESIGN §10) on every rank.
 
-Checkpoints (checkpoint.py): every ``output.checkpoint_every`` steps and on SIGINT/SIGTERM
+Checkpoints (checkpoint.py): every ``output.checkpoint_every`` steps, every
+``output.checkpoint_interval`` seconds of wall time and on SIGINT/SIGTERM
 (then :class:`checkpoint.RunInterrupted` is raised) the state goes to DIR/checkpoint.h5;
 ``run_scene(..., restart=PATH)`` continues from one. A finished run removes DIR/checkpoint.h5.
 On a health breach (SolverError in the step loop) the last good state is written to
@@ -75,7 +76,8 @@ def run_scene(scene, overrides=(), output=None, comm=MPI.COMM_WORLD, log=None,
                 replay = zip(ckpt.frame_times, ckpt.frames) if ckpt is not None else ()
                 writer = FrameWriter(comm, solver, stage, scene.output.fields, replay=replay)
             hook = checkpoint.StepHook(comm, solver, scene_id, out_dir / checkpoint.CHECKPOINT_NAME,
-                                       scene.output.checkpoint_every, writer, flag, stop_at)
+                                       scene.output.checkpoint_every, writer, flag, stop_at,
+                                       scene.output.checkpoint_interval, log)
             try:
                 result = solver.run(writer, step_hook=hook, restart=ckpt)
             except SolverError as exc:

@@ -133,6 +133,7 @@ class OutputSpec:
     frames: int = 20
     fields: tuple = ("displacement", "shear_angle", "fibre_directions", "N")
     checkpoint_every: int = 0      # steps between checkpoints DIR/checkpoint.h5 (0: none)
+    checkpoint_interval: float = 0.0   # seconds of wall time between checkpoints (0: none)
 
 
 @dataclass
@@ -377,7 +378,9 @@ def validate(data: dict, file: str = "scene") -> Scene:
     output = OutputSpec(directory=out.get("directory", str, f"results/{name}"),
                         frames=out.get("frames", int, 20),
                         fields=tuple(fields),
-                        checkpoint_every=out.get("checkpoint_every", int, 0))
+                        checkpoint_every=out.get("checkpoint_every", int, 0),
+                        checkpoint_interval=out.get("checkpoint_interval", float, 0.0,
+                                                    nonneg=True))
     if output.frames < 0:
         raise out.err("frames", f"must be >= 0, got {output.frames}")
     if output.checkpoint_every < 0:

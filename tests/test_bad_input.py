@@ -251,6 +251,8 @@ CASES = {
                                   ["[output]", "checkpoint_every", ">= 0"]),
     "checkpoint_every-float": (setitem(["output", "checkpoint_every"], 10.5), [], 2,
                                ["checkpoint_every", "integer"]),
+    "checkpoint_interval-negative": (setitem(["output", "checkpoint_interval"], -1.0), [], 2,
+                                     ["checkpoint_interval", ">= 0"]),
     "max_kinetic_ratio-negative": (setitem(["solver", "max_kinetic_ratio"], -0.1), [], 2,
                                    ["[solver]", "max_kinetic_ratio", ">= 0"]),
     "max_penetration-negative": (setitem(["contact"], {"max_penetration": -0.05}), [], 2,

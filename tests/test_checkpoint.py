@@ -233,3 +233,15 @@ def test_two_rank_sigterm_and_restart(tmp_path):
     p = mpirun(2, [*args, "--output", str(part), "--restart", str(part / "checkpoint.h5")])
     assert p.returncode == 0, p.stdout + p.stderr
     assert_same_run(full, part)
+
+
+def test_wall_clock_checkpoints_change_nothing(tmp_path, capsys):
+    """output.checkpoint_interval: checkpoints every 0.05 s of wall time (reported), removed at
+    the end; the result is the one without checkpoints."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["run", *HEMI, "--output", str(a), *QUIET]) == 0
+    assert main(["run", *HEMI, "--output", str(b), "--set", "output.checkpoint_interval=0.05",
+                 "--set", "solver.progress_interval=0.0"]) == 0
+    assert "checkpoint: step" in capsys.readouterr().out
+    assert not (b / "checkpoint.h5").exists()
+    assert_same_run(a, b)
