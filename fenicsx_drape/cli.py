@@ -1,6 +1,7 @@
 """Command line: ``fenicsx-drape run SCENE.toml`` and ``fenicsx-drape check SCENE.toml``.
 
     fenicsx-drape run SCENE.toml [--output DIR] [--set key=value ...] [--restart CHECKPOINT.h5]
+                             [--stop-at STEP]
     fenicsx-drape check SCENE.toml [--set key=value ...]
     mpirun -n 2 fenicsx-drape run SCENE.toml
 
