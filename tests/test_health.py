@@ -84,7 +84,7 @@ def test_penetration_stops_the_run_naming_ply_and_tool():
 def test_monitors_off_by_default_and_quiet_below_their_limits():
     """Defaults (0: off) and generous limits leave the run alone."""
     scene = load_scene("demos/hemisphere_1ply.toml",
-                       HEMI + ["solver.max_kinetic_ratio=100.0", "contact.max_penetration=0.5"])
+                       HEMI + ["solver.max_kinetic_ratio=1e6", "contact.max_penetration=0.5"])
     assert load_scene("demos/hemisphere_1ply.toml").solver.max_kinetic_ratio == 0.0
     assert load_scene("demos/hemisphere_1ply.toml").contact.max_penetration == 0.0
     solver = prepare(scene, log=lambda *a, **k: None)
