@@ -192,3 +192,38 @@ def dg_space(msh, degree: int, components: int):
     if components == 1:
         return fem.FunctionSpace(msh, ("DG", degree))
     return fem.VectorFunctionSpace(msh, ("DG", degree), dim=components)
+
+
+# --- bending numba kernel (facet topology, added by the bending-kernel work) ---
+
+def facet_cell_topology(msh):
+    """Facet–cell topology of the local mesh (owned and ghost cells) for hand-written facet loops.
+
+    Returns ``(f2c_offsets, f2c_cells, c2f, n_owned_facets)``: the facet → cell adjacency as
+    offsets/array (in dolfinx's order: its first cell is the '+' side of dS integrals), the
+    cell → facet array (n_cells, 3) in the reference cell's facet order (local facet i is
+    opposite vertex i) and the number of facets owned by this rank (indices below it). dolfinx
+    assembles dS over the owned facets with two cells and tagged ds over the owned facets with
+    one cell (0.5.2 Form::set_domains, 0.9 compute_integration_domains); the same on both.
+    """
+    tdim = msh.topology.dim
+    msh.topology.create_connectivity(tdim - 1, tdim)
+    msh.topology.create_connectivity(tdim, tdim - 1)
+    f2c = msh.topology.connectivity(tdim - 1, tdim)
+    c2f = msh.topology.connectivity(tdim, tdim - 1)
+    return (np.asarray(f2c.offsets, dtype=np.int64), np.asarray(f2c.array, dtype=np.int64),
+            np.asarray(c2f.array, dtype=np.int64).reshape(-1, 3),
+            int(msh.topology.index_map(tdim - 1).size_local))
+
+
+def facet_midpoints(msh, facets: np.ndarray) -> np.ndarray:
+    """Midpoints (n, 3) of the given local facets (a check of the facet numbering)."""
+    return np.asarray(dmesh.compute_midpoints(msh, msh.topology.dim - 1,
+                                              np.asarray(facets, dtype=np.int32)))
+
+
+def facet_quadrature_rule(degree: int):
+    """Points (n,) on [0, 1] and weights (n,) of basix's default interval rule of ``degree``:
+    the rule FFCx uses for facet integrals (ds, dS) of that degree on triangles."""
+    pts, wts = basix.make_quadrature(basix.CellType.interval, degree)
+    return np.asarray(pts, dtype=np.float64)[:, 0], np.asarray(wts, dtype=np.float64)

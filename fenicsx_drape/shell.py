@@ -249,7 +249,6 @@ class UFLBending:
     def __init__(self, ply: PlyDiscretisation, clamp_edges=(), moment_edges=(), alpha=8.0,
                  facet_degree=2, symmetric=True):
         from . import bending as B
-        from dolfinx import mesh as dmesh
         self.ply = ply
         msh = ply.msh
         law = ply.law
@@ -275,26 +274,10 @@ class UFLBending:
             Ml_p = B._nn(reference_moment(dkappa("+"), law, ply.a1, ply.a2), nu("+"))
             Ml_m = B._nn(reference_moment(dkappa("-"), law, ply.a1, ply.a2), nu("+"))
             form += -0.5 * (Ml_p + Ml_m) * th * dS
-        # tagged boundary facets: clamp k → k + 1, edge moment j → 1000 + j
-        tdim = msh.topology.dim
-        msh.topology.create_connectivity(tdim - 1, tdim)
-        ids, vals = [], []
-        for k, fac in enumerate(clamp_edges):
-            ids.append(np.asarray(fac, dtype=np.int32))
-            vals.append(np.full(len(fac), k + 1, dtype=np.int32))
-        for j, fac in enumerate(moment_edges):
-            ids.append(np.asarray(fac, dtype=np.int32))
-            vals.append(np.full(len(fac), 1000 + j, dtype=np.int32))
+        tags = bending_facet_tags(msh, clamp_edges, moment_edges)
         self.n_hat = []
-        self.moment = []
-        self.moment_form = None
-        if ids:
-            allf = np.concatenate(ids)
-            allv = np.concatenate(vals)
-            allf, first = np.unique(allf, return_index=True)        # a facet keeps its first tag
-            tags = dmesh.meshtags(msh, tdim - 1, allf, allv[first])
+        if tags is not None:
             mdf = {"quadrature_degree": facet_degree}
-            nu = ufl.FacetNormal(msh)
             h = ufl.FacetArea(msh)
             for k in range(len(clamp_edges)):
                 nh = fem.Constant(msh, np.array([0.0, 0.0, 1.0]))
@@ -306,16 +289,10 @@ class UFLBending:
                 form += (-Mnn + self.alpha * self.D_bar / h * th) * dth * ds
                 if self.symmetric:
                     form += -B._nn(reference_moment(dkappa, law, ply.a1, ply.a2), nu) * th * ds
-            mform = None
-            for j in range(len(moment_edges)):
-                m = fem.Constant(msh, 0.0)
-                self.moment.append(m)
-                ds = ufl.ds(domain=msh, subdomain_data=tags, subdomain_id=1000 + j, metadata=mdf)
-                term = m * edge_rotation_variation(x, v) * ds
-                mform = term if mform is None else mform + term
-            if mform is not None:
-                self.moment_form = fem.form(mform)
-                self.f_moment = fem.Function(ply.V)
+        self.moment, self.moment_form, f_moment = edge_moment_form(ply, tags, len(moment_edges),
+                                                                   facet_degree)
+        if f_moment is not None:
+            self.f_moment = f_moment
         self.form = fem.form(form)
         self.f_b = fem.Function(ply.V, name="bending_force")
 
@@ -333,6 +310,50 @@ class UFLBending:
     def moment_force(self) -> np.ndarray:
         """External force of the edge moments at their current values (zeros if none)."""
         return _assemble_into(self.f_moment, self.moment_form)
+
+
+def bending_facet_tags(msh, clamp_edges=(), moment_edges=()):
+    """MeshTags of the bending boundary facets: clamp k → k + 1, edge moment j → 1000 + j; a
+    facet listed twice keeps its first tag (clamps before moments). None if there are none.
+    Shared by :class:`UFLBending` and :class:`bending_kernel.NumbaBending` (same facet sets)."""
+    from dolfinx import mesh as dmesh
+    tdim = msh.topology.dim
+    msh.topology.create_connectivity(tdim - 1, tdim)
+    ids, vals = [], []
+    for k, fac in enumerate(clamp_edges):
+        ids.append(np.asarray(fac, dtype=np.int32))
+        vals.append(np.full(len(fac), k + 1, dtype=np.int32))
+    for j, fac in enumerate(moment_edges):
+        ids.append(np.asarray(fac, dtype=np.int32))
+        vals.append(np.full(len(fac), 1000 + j, dtype=np.int32))
+    if not ids:
+        return None
+    allf = np.concatenate(ids)
+    allv = np.concatenate(vals)
+    allf, first = np.unique(allf, return_index=True)        # a facet keeps its first tag
+    return dmesh.meshtags(msh, tdim - 1, allf, allv[first])
+
+
+def edge_moment_form(ply: PlyDiscretisation, tags, n_moments: int, facet_degree=2):
+    """External virtual work of the edge-moment loads, δW_m = Σ_j m_j ∫_{Γ_j} δφ ds₀
+    (:func:`edge_rotation_variation`; facets tagged 1000 + j by :func:`bending_facet_tags`).
+
+    Returns (list of the m_j Constants, compiled form or None, force Function or None)."""
+    if tags is None or n_moments == 0:
+        return [], None, None
+    msh = ply.msh
+    x = ply.x_fn
+    v = ufl.TestFunction(ply.V)
+    mdf = {"quadrature_degree": facet_degree}
+    moments = []
+    mform = None
+    for j in range(n_moments):
+        m = fem.Constant(msh, 0.0)
+        moments.append(m)
+        ds = ufl.ds(domain=msh, subdomain_data=tags, subdomain_id=1000 + j, metadata=mdf)
+        term = m * edge_rotation_variation(x, v) * ds
+        mform = term if mform is None else mform + term
+    return moments, fem.form(mform), fem.Function(ply.V)
 
 
 def reference_moment(kappa, law: FabricLaw, a1, a2):

@@ -1,0 +1,503 @@
+r"""Hand-written numba loops for the bending internal force (DESIGN §4b): the fast path of
+:class:`fenicsx_drape.shell.UFLBending`, which stays the definition.
+
+The virtual work assembled (the forms of :mod:`fenicsx_drape.bending` plus the symmetrising
+term of UFLBending), with v the virtual displacement:
+
+    δW_b = Σ_T ∫_T M_ref : δκ dA₀                                                   (cell)
+         + Σ_F ∫_F [(−{M_νν} + α D̄/h_F θ) δθ − ½ (ν·D⁰[δκ⁺]·ν + ν·D⁰[δκ⁻]·ν) θ] ds₀  (interior)
+         + Σ_Γ ∫_Γ [(−M_νν + α D̄/h_F θ_b) δθ_b − ν·D⁰[δκ]·ν θ_b] ds₀              (clamped)
+
+(the D⁰ terms only with ``symmetric=True``), and f_i = ∂δW_b/∂v_i. Quadrature: the cell term on
+the degree-2 default triangle rule (the points of M_ref), the facet terms on basix's default
+interval rule of ``facet_degree`` mapped onto the physical edge: the rules FFCx uses, so the
+two paths agree to round-off (tests/test_bending_numba.py: ≤ 1e-11 relative).
+
+Kinematics at a point, from one side's straight P2 cell (dofs x_i, basis gradients ∇φ_i and
+constant second derivatives φ_i,αβ):
+
+    a_α = Σ_i x_i φ_i,α,   c = a₁ × a₂,   n = c/|c|,   x,αβ = Σ_i x_i φ_i,αβ,   κ_αβ = n·x,αβ.
+
+Variations used throughout (δ = directional derivative along v, P any constant symmetric 2×2):
+
+    δn = (I − n⊗n) δc / |c|,   δc = δa₁ × a₂ + a₁ × δa₂,
+    g·δn = h·δc = δa₁·(a₂ × h) + δa₂·(h × a₁),    h = (g − (g·n) n)/|c|,
+    P : δκ = δn·H_P + n·Σ_i v_i (P : ∇∇φ_i),       H_P = Σ_i x_i (P : ∇∇φ_i),
+
+so a term g·δn + B·(P:δκ) contributes f_i += (a₂ × h̃) φ_i,1 + (h̃ × a₁) φ_i,2 + B (P:∇∇φ_i) n
+with h̃ = (ĝ − (ĝ·n) n)/|c|, ĝ = g + B H_P (the normal's variation is linear in g).
+
+Kink angle (interior facet, '+' = dolfinx's first cell of the facet): ν the reference unit
+normal out of '+', τ = (−ν₂, ν₁), t̃ = F⁺τ = τ₁ a₁⁺ + τ₂ a₂⁺, t = t̃/|t̃|,
+
+    s = (n⁺ × n⁻)·t,   c = n⁺·n⁻,   θ = 2 atan(s/(1 + c)),
+    θ_s = ∂θ/∂s = 2(1 + c)/((1 + c)² + s²),   θ_c = ∂θ/∂c = −2 s/((1 + c)² + s²)
+
+(not simplified with s² + c² = 1: exactly the derivative UFL takes of the same expression),
+
+    δθ = g⁺·δn⁺ + g⁻·δn⁻ + g_t·δt,
+    g⁺ = θ_s (n⁻ × t) + θ_c n⁻,   g⁻ = θ_s (t × n⁺) + θ_c n⁺,   g_t = θ_s (n⁺ × n⁻),
+    g_t·δt = k·δt̃,  k = (g_t − (g_t·t) t)/|t̃|,   δt̃ = τ₁ δa₁⁺ + τ₂ δa₂⁺,
+
+so the '+' side also gets (τ₁ k) φ_i,1 + (τ₂ k) φ_i,2. Clamped edge (one cell, ν outward,
+n̂ the clamp's prescribed unit normal): s_b = (n × n̂)·t, c_b = n·n̂, the same θ(s, c) and
+g_n = θ_s (n̂ × t) + θ_c n̂, g_t = θ_s (n × n̂).
+
+Coefficients per facet point (weight w = w_q |F|, h_F = |F| the edge length):
+A = w(−M_νν + α D̄/h_F θ) multiplies δθ; B = −½ w θ (interior, each side) or −w θ (clamp)
+multiplies P:δκ with P = the dual of ν·D⁰[·]·ν (:func:`reference_moment_projector`).
+M_νν = ν·M·ν, M the DG1 facet moment of a side at the point, i.e. the linear field through the
+cell's three M_ref values (``FacetMoment``'s DG1), {M_νν} the mean of both sides.
+
+Parallel (as dolfinx assembles): cell term over the owned cells, interior facets over the owned
+facets with two (owned or ghost) cells, clamped facets over the owned tagged facets with one
+cell; forces go into the local array (ghost entries included) and the caller adds them across
+processes (compat.scatter_reverse_add). M_ref of ghost cells comes from a degree-2 quadrature
+Function filled on the owned cells and scattered forward.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from dolfinx import fem
+
+from . import compat
+from .shell import (PlyDiscretisation, _assemble_into, bending_facet_tags, edge_moment_form,
+                    reference_second_derivatives)
+
+__all__ = ["NumbaBending", "BendingFacets", "reference_moment_projector", "bending_cell_forces",
+           "interior_facet_forces", "clamped_facet_forces"]
+
+
+# --- small 3-vector algebra on tuples (no allocation inside the loops) --------------------------
+
+@numba.njit(cache=True)
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@numba.njit(cache=True)
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@numba.njit(cache=True)
+def _tangent_gradients(x, dofs, grad):
+    """a₁ = Σ_i x_i φ_i,1 and a₂ = Σ_i x_i φ_i,2 (grad: (n_dofs, 2) basis gradients)."""
+    a10 = a11 = a12 = a20 = a21 = a22 = 0.0
+    for i in range(dofs.shape[0]):
+        d = 3 * dofs[i]
+        gx = grad[i, 0]
+        gy = grad[i, 1]
+        a10 += x[d] * gx
+        a11 += x[d + 1] * gx
+        a12 += x[d + 2] * gx
+        a20 += x[d] * gy
+        a21 += x[d + 1] * gy
+        a22 += x[d + 2] * gy
+    return (a10, a11, a12), (a20, a21, a22)
+
+
+@numba.njit(cache=True)
+def _projected_second_derivative(x, dofs, pd2):
+    """H_P = Σ_i x_i (P : ∇∇φ_i) (pd2: (n_dofs,) the numbers P : ∇∇φ_i)."""
+    h0 = h1 = h2 = 0.0
+    for i in range(dofs.shape[0]):
+        d = 3 * dofs[i]
+        h0 += x[d] * pd2[i]
+        h1 += x[d + 1] * pd2[i]
+        h2 += x[d + 2] * pd2[i]
+    return (h0, h1, h2)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _add_normal_variation(f, dofs, grad, pd2, a1, a2, n, inv_c, g, b1, b2, B):
+    """f_i += (a₂ × h) φ_i,1 + (h × a₁) φ_i,2 + b₁ φ_i,1 + b₂ φ_i,2 + B (P:∇∇φ_i) n,
+    h = (g − (g·n) n)/|c|: the force of g·δn + b₁·δa₁ + b₂·δa₂ + B n·δ(P:∇∇x)."""
+    gn = _dot(g, n)
+    h = ((g[0] - gn * n[0]) * inv_c, (g[1] - gn * n[1]) * inv_c, (g[2] - gn * n[2]) * inv_c)
+    r1 = _cross(a2, h)
+    r2 = _cross(h, a1)
+    r10, r11, r12 = r1[0] + b1[0], r1[1] + b1[1], r1[2] + b1[2]
+    r20, r21, r22 = r2[0] + b2[0], r2[1] + b2[1], r2[2] + b2[2]
+    n0, n1, n2 = B * n[0], B * n[1], B * n[2]
+    for i in range(dofs.shape[0]):
+        d = 3 * dofs[i]
+        gx = grad[i, 0]
+        gy = grad[i, 1]
+        p = pd2[i]
+        f[d] += r10 * gx + r20 * gy + n0 * p
+        f[d + 1] += r11 * gx + r21 * gy + n1 * p
+        f[d + 2] += r12 * gx + r22 * gy + n2 * p
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _half_angle(s, c):
+    """θ = 2 atan(s/(1 + c)) and its partial derivatives θ_s, θ_c (module docstring)."""
+    e = 1.0 + c
+    den = e * e + s * s
+    return 2.0 * np.arctan(s / e), 2.0 * e / den, -2.0 * s / den
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _normal_moment(M, qrow, mw, nu0, nu1):
+    """M_νν = ν·M·ν of the DG1 facet moment at a facet point: Σ_k mw_k M(cell point k)."""
+    m = 0.0
+    for k in range(mw.shape[0]):
+        r = qrow[k]
+        m += mw[k] * (M[r, 0] * nu0 * nu0 + M[r, 1] * nu1 * nu1 + 2.0 * M[r, 2] * nu0 * nu1)
+    return m
+
+
+# --- the loops ------------------------------------------------------------------------------
+
+@numba.njit(cache=True, error_model="numpy")
+def bending_cell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, M, f):
+    """Cell term f_i += Σ_q w_q|J| ∂(M_ref : δκ)/∂v_i over the given (owned) cells.
+
+    M_ref : δκ = δn·H_M + n·Σ_i v_i (M : ∇∇φ_i), H_M = Σ_i x_i (M : ∇∇φ_i) (module docstring,
+    P = M_ref at the point, M : ∇∇φ = M11 φ,11 + M22 φ,22 + 2 M12 φ,12). x: (3 n_nodes,);
+    cell_dofs (n_cells, 6); dNdX (n_cells, n_q, 6, 2); d2NdX2 (n_cells, 6, 3) (φ,11 φ,22 φ,12);
+    wdet (n_cells, n_q); M (n_cells n_q, 3) (M11, M22, M12); f (3 n_nodes,), *added to*.
+    """
+    n_cells, n_q, n_dofs = dNdX.shape[0], dNdX.shape[1], dNdX.shape[2]
+    pd2 = np.empty(n_dofs)
+    zero = (0.0, 0.0, 0.0)
+    for c in range(n_cells):
+        dofs = cell_dofs[c]
+        for q in range(n_q):
+            p = c * n_q + q
+            w = wdet[c, q]
+            m11, m22, m12 = M[p, 0], M[p, 1], M[p, 2]
+            for i in range(n_dofs):
+                pd2[i] = w * (m11 * d2NdX2[c, i, 0] + m22 * d2NdX2[c, i, 1]
+                              + 2.0 * m12 * d2NdX2[c, i, 2])
+            a1, a2 = _tangent_gradients(x, dofs, dNdX[c, q])
+            cv = _cross(a1, a2)
+            inv_c = 1.0 / np.sqrt(_dot(cv, cv))
+            n = (cv[0] * inv_c, cv[1] * inv_c, cv[2] * inv_c)
+            g = _projected_second_derivative(x, dofs, pd2)          # w H_M
+            _add_normal_variation(f, dofs, dNdX[c, q], pd2, a1, a2, n, inv_c, g, zero, zero, 1.0)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha, D_bar, sym, f):
+    """Interior-facet terms f_i += ∂/∂v_i of Σ_q w [(−{M_νν} + α D̄/h θ) δθ + B (P:δκ⁺ + P:δκ⁻)],
+    B = −sym·θ (sym = ½ with the symmetrising term, 0 without), see the module docstring.
+
+    Per facet e, side s (0 = '+'), facet point q: fdofs (n_f, 2, 6) nodes; fgrad (n_f, 2, n_fq,
+    6, 2) ∇φ_i; fpd2 (n_f, 2, 6) P : ∇∇φ_i; fmq (n_f, 2, 3) rows of M of the side's cell points;
+    fmw (n_f, 2, n_fq, 3) DG1 weights of those rows at the point; fnu (n_f, 2) ν out of '+';
+    fw (n_f, n_fq) w_q |F|; fh (n_f,) h_F = |F|; M (n_rows, 3) M_ref incl. ghost cells.
+    """
+    n_f, n_fq = fgrad.shape[0], fgrad.shape[2]
+    pen = alpha * D_bar
+    for e in range(n_f):
+        dp = fdofs[e, 0]
+        dm = fdofs[e, 1]
+        nu0, nu1 = fnu[e, 0], fnu[e, 1]
+        tau0, tau1 = -nu1, nu0
+        if sym != 0.0:
+            Hp = _projected_second_derivative(x, dp, fpd2[e, 0])
+            Hm = _projected_second_derivative(x, dm, fpd2[e, 1])
+        else:
+            Hp = Hm = (0.0, 0.0, 0.0)
+        for q in range(n_fq):
+            a1p, a2p = _tangent_gradients(x, dp, fgrad[e, 0, q])
+            a1m, a2m = _tangent_gradients(x, dm, fgrad[e, 1, q])
+            cp = _cross(a1p, a2p)
+            icp = 1.0 / np.sqrt(_dot(cp, cp))
+            npl = (cp[0] * icp, cp[1] * icp, cp[2] * icp)
+            cm = _cross(a1m, a2m)
+            icm = 1.0 / np.sqrt(_dot(cm, cm))
+            nmi = (cm[0] * icm, cm[1] * icm, cm[2] * icm)
+            tt = (tau0 * a1p[0] + tau1 * a2p[0], tau0 * a1p[1] + tau1 * a2p[1],
+                  tau0 * a1p[2] + tau1 * a2p[2])
+            itt = 1.0 / np.sqrt(_dot(tt, tt))
+            t = (tt[0] * itt, tt[1] * itt, tt[2] * itt)
+            nxn = _cross(npl, nmi)
+            th, th_s, th_c = _half_angle(_dot(nxn, t), _dot(npl, nmi))
+            Mnn = 0.5 * (_normal_moment(M, fmq[e, 0], fmw[e, 0, q], nu0, nu1)
+                         + _normal_moment(M, fmq[e, 1], fmw[e, 1, q], nu0, nu1))
+            w = fw[e, q]
+            A = w * (-Mnn + pen / fh[e] * th)
+            B = -sym * w * th
+            # '+' side: g⁺ = θ_s (n⁻ × t) + θ_c n⁻, plus the tangent's k·δt̃
+            u = _cross(nmi, t)
+            gp = (A * (th_s * u[0] + th_c * nmi[0]) + B * Hp[0],
+                  A * (th_s * u[1] + th_c * nmi[1]) + B * Hp[1],
+                  A * (th_s * u[2] + th_c * nmi[2]) + B * Hp[2])
+            gt = (th_s * nxn[0], th_s * nxn[1], th_s * nxn[2])
+            gtt = _dot(gt, t)
+            k = (A * (gt[0] - gtt * t[0]) * itt, A * (gt[1] - gtt * t[1]) * itt,
+                 A * (gt[2] - gtt * t[2]) * itt)
+            _add_normal_variation(f, dp, fgrad[e, 0, q], fpd2[e, 0], a1p, a2p, npl, icp, gp,
+                                  (tau0 * k[0], tau0 * k[1], tau0 * k[2]),
+                                  (tau1 * k[0], tau1 * k[1], tau1 * k[2]), B)
+            # '−' side: g⁻ = θ_s (t × n⁺) + θ_c n⁺
+            u = _cross(t, npl)
+            gm = (A * (th_s * u[0] + th_c * npl[0]) + B * Hm[0],
+                  A * (th_s * u[1] + th_c * npl[1]) + B * Hm[1],
+                  A * (th_s * u[2] + th_c * npl[2]) + B * Hm[2])
+            zero = (0.0, 0.0, 0.0)
+            _add_normal_variation(f, dm, fgrad[e, 1, q], fpd2[e, 1], a1m, a2m, nmi, icm, gm,
+                                  zero, zero, B)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def clamped_facet_forces(x, bdofs, bgrad, bpd2, bmq, bmw, bnu, bw, bh, bclamp, n_hat, M, alpha,
+                         D_bar, sym, f):
+    """Clamped-edge terms f_i += ∂/∂v_i of Σ_q w [(−M_νν + α D̄/h θ_b) δθ_b + B P:δκ],
+    B = −sym·θ_b (sym = 1 with the symmetrising term, 0 without), θ_b against n̂ = n_hat[k]
+    of the facet's clamp k = bclamp[e] (module docstring). Arrays as in
+    :func:`interior_facet_forces` with one side: bdofs (n_b, 6), bgrad (n_b, n_fq, 6, 2),
+    bpd2 (n_b, 6), bmq (n_b, 3), bmw (n_b, n_fq, 3), bnu (n_b, 2) outward, bw (n_b, n_fq), bh.
+    """
+    n_b, n_fq = bgrad.shape[0], bgrad.shape[1]
+    pen = alpha * D_bar
+    for e in range(n_b):
+        dofs = bdofs[e]
+        nu0, nu1 = bnu[e, 0], bnu[e, 1]
+        tau0, tau1 = -nu1, nu0
+        kc = bclamp[e]
+        nh = (n_hat[kc, 0], n_hat[kc, 1], n_hat[kc, 2])
+        if sym != 0.0:
+            H = _projected_second_derivative(x, dofs, bpd2[e])
+        else:
+            H = (0.0, 0.0, 0.0)
+        for q in range(n_fq):
+            a1, a2 = _tangent_gradients(x, dofs, bgrad[e, q])
+            cv = _cross(a1, a2)
+            ic = 1.0 / np.sqrt(_dot(cv, cv))
+            n = (cv[0] * ic, cv[1] * ic, cv[2] * ic)
+            tt = (tau0 * a1[0] + tau1 * a2[0], tau0 * a1[1] + tau1 * a2[1],
+                  tau0 * a1[2] + tau1 * a2[2])
+            itt = 1.0 / np.sqrt(_dot(tt, tt))
+            t = (tt[0] * itt, tt[1] * itt, tt[2] * itt)
+            nxh = _cross(n, nh)
+            th, th_s, th_c = _half_angle(_dot(nxh, t), _dot(n, nh))
+            Mnn = _normal_moment(M, bmq[e], bmw[e, q], nu0, nu1)
+            w = bw[e, q]
+            A = w * (-Mnn + pen / bh[e] * th)
+            B = -sym * w * th
+            u = _cross(nh, t)
+            g = (A * (th_s * u[0] + th_c * nh[0]) + B * H[0],
+                 A * (th_s * u[1] + th_c * nh[1]) + B * H[1],
+                 A * (th_s * u[2] + th_c * nh[2]) + B * H[2])
+            gt = (th_s * nxh[0], th_s * nxh[1], th_s * nxh[2])
+            gtt = _dot(gt, t)
+            k = (A * (gt[0] - gtt * t[0]) * itt, A * (gt[1] - gtt * t[1]) * itt,
+                 A * (gt[2] - gtt * t[2]) * itt)
+            _add_normal_variation(f, dofs, bgrad[e, q], bpd2[e], a1, a2, n, ic, g,
+                                  (tau0 * k[0], tau0 * k[1], tau0 * k[2]),
+                                  (tau1 * k[0], tau1 * k[1], tau1 * k[2]), B)
+
+
+# --- precomputed facet data (numpy, once) -------------------------------------------------------
+
+def reference_moment_projector(nu, law, a1, a2) -> np.ndarray:
+    r"""P with P : K = ν·D⁰[K]·ν for every symmetric K (the symmetrising term), as (P11, P22, P12).
+
+    D⁰[K] = D11 χ11 A₁⊗A₁ + D22 χ22 A₂⊗A₂ + 2 D12 χ12 (A₁⊗A₂ + A₂⊗A₁), χ_αβ = A_α·K·A_β
+    (shell.reference_moment), so with p_α = A_α·ν
+    P = D11 p₁² A₁⊗A₁ + D22 p₂² A₂⊗A₂ + 2 D12 p₁ p₂ (A₁⊗A₂ + A₂⊗A₁). nu: (n, 2)."""
+    A1 = np.asarray(a1, dtype=float)
+    A2 = np.asarray(a2, dtype=float)
+    p1 = nu @ A1
+    p2 = nu @ A2
+    c1 = law.D11 * p1 ** 2
+    c2 = law.D22 * p2 ** 2
+    c3 = 2.0 * law.D12 * p1 * p2
+    P11 = c1 * A1[0] ** 2 + c2 * A2[0] ** 2 + c3 * 2.0 * A1[0] * A2[0]
+    P22 = c1 * A1[1] ** 2 + c2 * A2[1] ** 2 + c3 * 2.0 * A1[1] * A2[1]
+    P12 = c1 * A1[0] * A1[1] + c2 * A2[0] * A2[1] + c3 * (A1[0] * A2[1] + A2[0] * A1[1])
+    return np.stack([P11, P22, P12], axis=-1)
+
+
+class BendingFacets:
+    """Per-facet tables of one side set (interior: 2 sides, clamped: 1 side), built once.
+
+    For facet e (local index ``facets[e]``), side s with cell c and local facet l (opposite
+    vertex l, so its vertices are the other two in increasing order, X_a → X_b):
+    edge points X_q = X_a + ξ_q (X_b − X_a) on the interval rule (ξ_q, w_q); ν = unit normal
+    out of the first side's cell; ∇φ_i(X_q) = J_c⁻ᵀ ∇_ξ φ_i(ξ_c(X_q)), ξ_c(X) = J_c⁻¹(X − X_0) on
+    each side (the same physical points on both sides: the sum does not depend on how FFCx
+    orders them, the rule being symmetric); DG1 weights mw_k = Σ_j ψ_j(ξ_c(X_q)) A_jk (ψ the P1
+    basis, A the inverse of ψ at the cell's degree-2 points: FacetMoment's DG1); P : ∇∇φ_i
+    with P from :func:`reference_moment_projector`.
+    """
+
+    def __init__(self, ply: PlyDiscretisation, facets, cells, cell_dofs_all, d2_all, qdofs_all,
+                 xy_all, facet_degree: int, n_sides: int):
+        msh = ply.msh
+        facets = np.asarray(facets, dtype=np.int64)
+        cells = np.asarray(cells, dtype=np.int64).reshape(facets.size, n_sides)
+        self.facets = facets
+        n = facets.size
+        _, _, c2f, _ = compat.facet_cell_topology(msh)
+        xi_q, w_q = compat.facet_quadrature_rule(facet_degree)
+        n_fq = xi_q.size
+        # geometry of the facet from the first side
+        c0 = cells[:, 0]
+        lf0 = np.argmax(c2f[c0] == facets[:, None], axis=1) if n else np.zeros(0, np.int64)
+        if n and not np.all(c2f[c0, lf0] == facets):
+            raise RuntimeError("bending kernel: a facet is not a facet of its cell")
+        others = np.array([[1, 2], [0, 2], [0, 1]])
+        Xa = xy_all[c0, others[lf0, 0]]
+        Xb = xy_all[c0, others[lf0, 1]]
+        Xo = xy_all[c0, lf0]
+        if n:
+            mid = compat.facet_midpoints(msh, facets)[:, :2]
+            if not np.allclose(mid, 0.5 * (Xa + Xb), rtol=0.0,
+                               atol=1e-12 * max(1.0, float(np.abs(xy_all).max()))):
+                raise RuntimeError("bending kernel: local facet numbering is not 'facet i "
+                                   "opposite vertex i' (dolfinx changed?)")
+        edge = Xb - Xa
+        length = np.linalg.norm(edge, axis=1)
+        nu = np.stack([edge[:, 1], -edge[:, 0]], axis=1) / np.where(length > 0, length, 1.0)[:, None]
+        flip = np.einsum("ni,ni->n", nu, 0.5 * (Xa + Xb) - Xo) < 0.0
+        nu[flip] *= -1.0
+        Xq = Xa[:, None, :] + xi_q[None, :, None] * edge[:, None, :]        # (n, n_fq, 2)
+        self.nu = np.ascontiguousarray(nu)
+        self.h = np.ascontiguousarray(length)
+        self.w = np.ascontiguousarray(w_q[None, :] * length[:, None])
+        P = reference_moment_projector(nu, ply.law, ply.a1, ply.a2)          # (n, 3)
+        # DG1 facet moment: dof_j = Σ_k A_jk M_k (bending.FacetMoment)
+        qpts, _ = compat.quadrature_rule(2)
+        A = np.linalg.inv(compat.lagrange_tabulate(1, qpts, 0)[0])           # (3, 3)
+        n_dofs = cell_dofs_all.shape[1]
+        self.dofs = np.zeros((n, n_sides, n_dofs), dtype=np.int64)
+        self.grad = np.zeros((n, n_sides, n_fq, n_dofs, 2))
+        self.pd2 = np.zeros((n, n_sides, n_dofs))
+        self.mq = np.zeros((n, n_sides, qdofs_all.shape[1]), dtype=np.int64)
+        self.mw = np.zeros((n, n_sides, n_fq, 3))
+        for s in range(n_sides):
+            c = cells[:, s]
+            xy = xy_all[c]
+            J = np.stack([xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]], axis=-1)   # ∂X_i/∂ξ_a
+            Jinv = np.linalg.inv(J) if n else np.zeros((0, 2, 2))
+            xi = np.einsum("nai,nqi->nqa", Jinv, Xq - xy[:, None, 0, :])       # (n, n_fq, 2)
+            pts = xi.reshape(-1, 2)
+            tab = compat.lagrange_tabulate(2, pts, 1) if n else np.zeros((3, 0, n_dofs))
+            dxi = np.stack([tab[1], tab[2]], axis=-1).reshape(n, n_fq, n_dofs, 2)
+            self.grad[:, s] = np.einsum("nqib,nba->nqia", dxi, Jinv)
+            self.dofs[:, s] = cell_dofs_all[c]
+            d2 = d2_all[c]                                                     # (n, 6, 3)
+            self.pd2[:, s] = (P[:, None, 0] * d2[..., 0] + P[:, None, 1] * d2[..., 1]
+                              + 2.0 * P[:, None, 2] * d2[..., 2])
+            self.mq[:, s] = qdofs_all[c]
+            psi = (compat.lagrange_tabulate(1, pts, 0)[0] if n
+                   else np.zeros((0, 3))).reshape(n, n_fq, 3)
+            self.mw[:, s] = np.einsum("nqj,jk->nqk", psi, A)
+        for name in ("dofs", "grad", "pd2", "mq", "mw"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)))
+
+    def side(self, s=0):
+        """The one-side views of a boundary set (clamped edges)."""
+        return (np.ascontiguousarray(self.dofs[:, s]), np.ascontiguousarray(self.grad[:, s]),
+                np.ascontiguousarray(self.pd2[:, s]), np.ascontiguousarray(self.mq[:, s]),
+                np.ascontiguousarray(self.mw[:, s]))
+
+
+class NumbaBending:
+    """Bending internal force of a P2 ply by the numba loops above; same constructor, methods
+    and attributes the solver uses as :class:`shell.UFLBending` (``f_b``, ``n_hat``,
+    ``moment``, ``set_moments``, ``force``, ``moment_force``, ``alpha``, ``D_bar``,
+    ``symmetric``). Edge-moment loads (external force, few boundary facets) stay on the UFL form
+    :func:`shell.edge_moment_form`.
+
+    ``n_hat``: one fem.Constant per clamp (the prescribed unit normal, set by the solver through
+    ``.value``); read into a (n_clamps, 3) array at each :meth:`force`.
+    """
+
+    def __init__(self, ply: PlyDiscretisation, clamp_edges=(), moment_edges=(), alpha=8.0,
+                 facet_degree=2, symmetric=True):
+        from . import bending as B
+        if ply.degree != 2:
+            raise ValueError("NumbaBending needs a P2 ply")
+        self.ply = ply
+        msh = ply.msh
+        law = ply.law
+        self.alpha = float(alpha)
+        self.D_bar = max(B.edge_bending_stiffness(law.D11, law.D22), 2.0 * law.D12)
+        self.symmetric = bool(symmetric)
+        # M_ref on owned cells, scattered to the ghost cells (their facet moments)
+        self.Q = compat.quadrature_space(msh, 2, 3)
+        self.M_q = fem.Function(self.Q, name="M_ref")
+        n_own = ply.cell_dofs.shape[0]
+        qdofs_all = np.ascontiguousarray(compat.cell_dofs(self.Q), dtype=np.int64)
+        self._n_own_rows = n_own * qdofs_all.shape[1]
+        self._identity = bool(np.array_equal(qdofs_all[:n_own].ravel(),
+                                              np.arange(self._n_own_rows)))
+        self._qrows = qdofs_all[:n_own].ravel()
+        self._M_all = self.M_q.x.array.reshape(-1, 3)
+        self._M_owned = self._M_all[:self._n_own_rows]
+        # all local cells (owned + ghost): dofs, vertices, second derivatives
+        cell_dofs_all = np.ascontiguousarray(compat.cell_dofs(ply.V), dtype=np.int64)
+        n_all = cell_dofs_all.shape[0]
+        xy_all = msh.geometry.x[:, :2][compat.geometry_cell_nodes(msh)[:n_all]]
+        d2_all = reference_second_derivatives(msh, 2, n_all)
+        self.d2_owned = np.ascontiguousarray(d2_all[:n_own])
+        off, f2c, _, n_own_f = compat.facet_cell_topology(msh)
+        nlinks = np.diff(off)[:n_own_f]
+        interior = np.flatnonzero(nlinks == 2)
+        cells_i = np.stack([f2c[off[interior]], f2c[off[interior] + 1]], axis=1)
+        self.interior = BendingFacets(ply, interior, cells_i, cell_dofs_all, d2_all, qdofs_all,
+                                      xy_all, facet_degree, 2)
+        # clamped edges: the owned tagged facets with one cell (as dolfinx's tagged ds)
+        tags = bending_facet_tags(msh, clamp_edges, moment_edges)
+        self.n_hat = [fem.Constant(msh, np.array([0.0, 0.0, 1.0])) for _ in clamp_edges]
+        self._n_hat = np.zeros((max(1, len(clamp_edges)), 3))
+        bf = np.zeros(0, dtype=np.int64)
+        bk = np.zeros(0, dtype=np.int64)
+        if tags is not None and len(clamp_edges):
+            ti = np.asarray(tags.indices, dtype=np.int64)
+            tv = np.asarray(tags.values, dtype=np.int64)
+            keep = (ti < n_own_f) & (tv >= 1) & (tv <= len(clamp_edges))
+            keep[keep] &= np.diff(off)[ti[keep]] == 1
+            bf, bk = ti[keep], tv[keep] - 1
+        self.clamped = BendingFacets(ply, bf, f2c[off[bf]], cell_dofs_all, d2_all, qdofs_all,
+                                     xy_all, facet_degree, 1)
+        self.clamp_of_facet = np.ascontiguousarray(bk)
+        self._clamped_side = self.clamped.side(0)
+        self.moment, self.moment_form, f_moment = edge_moment_form(ply, tags, len(moment_edges),
+                                                                   facet_degree)
+        if f_moment is not None:
+            self.f_moment = f_moment
+        self.f_b = fem.Function(ply.V, name="bending_force")
+
+    def set_moments(self, M: np.ndarray) -> None:
+        """Per-point M_ref (n_owned_cells n_q, 3), cell → point order; ghost cells by scatter."""
+        self._M_owned = M
+        if self._identity:
+            self.M_q.x.array[:3 * self._n_own_rows] = M.reshape(-1)
+        else:
+            self._M_all[self._qrows] = M
+        compat.scatter_forward(self.M_q)
+
+    def force(self) -> np.ndarray:
+        """The bending force (owned entries summed over processes, as UFLBending); the array."""
+        p = self.ply
+        f = self.f_b.x.array
+        f[:] = 0.0
+        M = self._M_all
+        x = p.x
+        bending_cell_forces(x, p.cell_dofs, p.dNdX, self.d2_owned, p.wdet, self._M_owned, f)
+        fi = self.interior
+        interior_facet_forces(x, fi.dofs, fi.grad, fi.pd2, fi.mq, fi.mw, fi.nu, fi.w, fi.h, M,
+                              self.alpha, self.D_bar, 0.5 if self.symmetric else 0.0, f)
+        if self.clamp_of_facet.size:
+            for k, nh in enumerate(self.n_hat):
+                self._n_hat[k] = nh.value
+            fc = self.clamped
+            bd, bg, bp, bm, bw_ = self._clamped_side
+            clamped_facet_forces(x, bd, bg, bp, bm, bw_, fc.nu, fc.w, fc.h, self.clamp_of_facet,
+                                 self._n_hat, M, self.alpha, self.D_bar,
+                                 1.0 if self.symmetric else 0.0, f)
+        compat.scatter_reverse_add(self.f_b)
+        return f
+
+    def moment_force(self) -> np.ndarray:
+        """External force of the edge moments at their current values (the UFL form)."""
+        return _assemble_into(self.f_moment, self.moment_form)
