@@ -116,6 +116,9 @@ class SolverSpec:
     history_points: int = 200      # samples of reactions/probes/energies over the run
     progress_interval: float = 5.0  # seconds of wall time between progress lines (0: off)
     bending_penalty: float = 8.0   # α of the interior-penalty edge terms (DESIGN §4b)
+    # bending force: "numba" (hand-written loops, bending_kernel.py) or "ufl" (dolfinx assembly
+    # of the forms, the definition; same force to round-off)
+    bending_assembly: str = "numba"
     # multiplies C11 and C22 of every material (tension-stiffness scaling, DESIGN §6): a stated
     # speed-up for problems governed by bending and shear (static cantilevers), whose effect is
     # measured by tests/test_cantilever.py (independence of the tip from C11, C22)
@@ -676,6 +679,7 @@ def _solver(raw, file) -> SolverSpec:
         history_points=t.get("history_points", int, 200, positive=True),
         progress_interval=t.get("progress_interval", float, 5.0, nonneg=True),
         bending_penalty=t.get("bending_penalty", float, 8.0, positive=True),
+        bending_assembly=_choice(t, "bending_assembly", ("numba", "ufl"), "numba"),
         tension_stiffness_scaling=t.get("tension_stiffness_scaling", float, 1.0, positive=True),
         max_fibre_strain=t.get("max_fibre_strain", float, 0.2, positive=True),
         min_area_ratio=t.get("min_area_ratio", float, 0.02, nonneg=True),

@@ -43,6 +43,7 @@ from mpi4py import MPI
 from . import compat
 from .kernels import membrane_forces, shell_forces, work_increment
 from .material import STATE_SIZE, STATE_SIZE_BENDING
+from .bending_kernel import NumbaBending
 from .shell import (PlyDiscretisation, UFLBending, UFLMembrane, bending_stable_time_step,
                     stable_time_step)
 
@@ -194,7 +195,7 @@ class PlyState:
     """Velocities, forces and the law's state of one ply (everything a checkpoint needs)."""
 
     def __init__(self, ply: PlyDiscretisation, gravity, assembly: str, clamp_edges=(),
-                 moment_edges=(), bending_penalty=8.0):
+                 moment_edges=(), bending_penalty=8.0, bending_assembly="numba"):
         self.ply = ply
         n = ply.x.size
         self.n3 = 3 * ply.n_owned
@@ -225,7 +226,9 @@ class PlyState:
             self.kappa = np.zeros((npts, 3))   # κ at the last update (flat reference: 0)
             self.M = np.zeros((npts, 3))
             self.dparams = ply.law.bending_params
-            self.bend = UFLBending(ply, clamp_edges, moment_edges, alpha=bending_penalty)
+            # the same forces either way (tests/test_bending_numba.py); "ufl" is the definition
+            bending_class = {"numba": NumbaBending, "ufl": UFLBending}[bending_assembly]
+            self.bend = bending_class(ply, clamp_edges, moment_edges, alpha=bending_penalty)
             self.f_bend = self.bend.f_b.x.array
         else:
             self.state = np.zeros((npts, STATE_SIZE))
@@ -304,7 +307,8 @@ class ExplicitSolver:
         self.plies = [PlyState(p, gravity, solver_spec.assembly,
                                clamp_edges=[c.facets for c in self._slope_clamps[k]],
                                moment_edges=[m.facets for m in self._moments[k]],
-                               bending_penalty=alpha)
+                               bending_penalty=alpha,
+                               bending_assembly=getattr(solver_spec, "bending_assembly", "numba"))
                       for k, p in enumerate(plies)]
         self.bending_alpha = alpha
         self.bending_work = 0.0

@@ -256,6 +256,8 @@ CASES = {
     "mass_scaling-zero": (setitem(["solver", "mass_scaling"], 0.0), [], 2, ["mass_scaling"]),
     "damping-negative": (setitem(["solver", "damping"], -1.0), [], 2, ["damping"]),
     "assembly-unknown": (setitem(["solver", "assembly"], "slow"), [], 2, ["assembly", "slow"]),
+    "bending_assembly-unknown": (setitem(["solver", "bending_assembly"], "fast"), [], 2,
+                                 ["bending_assembly", "numba", "ufl", "fast"]),
     "gravity-two-numbers": (setitem(["gravity"], {"acceleration": [0.0, -9810.0]}), [], 2,
                             ["gravity", "acceleration", "3 numbers"]),
     # run failures (exit 3)
