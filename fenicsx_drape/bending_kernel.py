@@ -83,50 +83,53 @@ def _dot(a, b):
 
 
 @numba.njit(cache=True)
-def _tangent_gradients(x, dofs, grad):
-    """a₁ = Σ_i x_i φ_i,1 and a₂ = Σ_i x_i φ_i,2 (grad: (n_dofs, 2) basis gradients)."""
+def _tangent_gradients(x, dofs, r, grad, g):
+    """a₁ = Σ_i x_i φ_i,1, a₂ = Σ_i x_i φ_i,2 with the nodes dofs[r] and ∇φ_i = grad[g, i]."""
     a10 = a11 = a12 = a20 = a21 = a22 = 0.0
-    for i in range(dofs.shape[0]):
-        d = 3 * dofs[i]
-        gx = grad[i, 0]
-        gy = grad[i, 1]
-        a10 += x[d] * gx
-        a11 += x[d + 1] * gx
-        a12 += x[d + 2] * gx
-        a20 += x[d] * gy
-        a21 += x[d + 1] * gy
-        a22 += x[d + 2] * gy
+    for i in range(dofs.shape[1]):
+        d = 3 * dofs[r, i]
+        gx = grad[g, i, 0]
+        gy = grad[g, i, 1]
+        x0, x1, x2 = x[d], x[d + 1], x[d + 2]
+        a10 += x0 * gx
+        a11 += x1 * gx
+        a12 += x2 * gx
+        a20 += x0 * gy
+        a21 += x1 * gy
+        a22 += x2 * gy
     return (a10, a11, a12), (a20, a21, a22)
 
 
 @numba.njit(cache=True)
-def _projected_second_derivative(x, dofs, pd2):
-    """H_P = Σ_i x_i (P : ∇∇φ_i) (pd2: (n_dofs,) the numbers P : ∇∇φ_i)."""
+def _projected_second_derivative(x, dofs, r, pd2):
+    """H_P = Σ_i x_i (P : ∇∇φ_i), the nodes dofs[r], the numbers P : ∇∇φ_i in pd2[r]."""
     h0 = h1 = h2 = 0.0
-    for i in range(dofs.shape[0]):
-        d = 3 * dofs[i]
-        h0 += x[d] * pd2[i]
-        h1 += x[d + 1] * pd2[i]
-        h2 += x[d + 2] * pd2[i]
+    for i in range(dofs.shape[1]):
+        d = 3 * dofs[r, i]
+        p = pd2[r, i]
+        h0 += x[d] * p
+        h1 += x[d + 1] * p
+        h2 += x[d + 2] * p
     return (h0, h1, h2)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _add_normal_variation(f, dofs, grad, pd2, a1, a2, n, inv_c, g, b1, b2, B):
-    """f_i += (a₂ × h) φ_i,1 + (h × a₁) φ_i,2 + b₁ φ_i,1 + b₂ φ_i,2 + B (P:∇∇φ_i) n,
-    h = (g − (g·n) n)/|c|: the force of g·δn + b₁·δa₁ + b₂·δa₂ + B n·δ(P:∇∇x)."""
-    gn = _dot(g, n)
-    h = ((g[0] - gn * n[0]) * inv_c, (g[1] - gn * n[1]) * inv_c, (g[2] - gn * n[2]) * inv_c)
+def _add_normal_variation(f, dofs, r, grad, g, pd2, a1, a2, n, inv_c, gn_, b1, b2, B):
+    """f_i += (a₂ × h + b₁) φ_i,1 + (h × a₁ + b₂) φ_i,2 + B (P:∇∇φ_i) n for the nodes dofs[r]
+    (∇φ_i = grad[g, i], P:∇∇φ_i = pd2[r, i]), h = (ĝ − (ĝ·n) n)/|c|: the force of
+    ĝ·δn + b₁·δa₁ + b₂·δa₂ + B n·δ(P:∇∇x)."""
+    gn = _dot(gn_, n)
+    h = ((gn_[0] - gn * n[0]) * inv_c, (gn_[1] - gn * n[1]) * inv_c, (gn_[2] - gn * n[2]) * inv_c)
     r1 = _cross(a2, h)
     r2 = _cross(h, a1)
     r10, r11, r12 = r1[0] + b1[0], r1[1] + b1[1], r1[2] + b1[2]
     r20, r21, r22 = r2[0] + b2[0], r2[1] + b2[1], r2[2] + b2[2]
     n0, n1, n2 = B * n[0], B * n[1], B * n[2]
-    for i in range(dofs.shape[0]):
-        d = 3 * dofs[i]
-        gx = grad[i, 0]
-        gy = grad[i, 1]
-        p = pd2[i]
+    for i in range(dofs.shape[1]):
+        d = 3 * dofs[r, i]
+        gx = grad[g, i, 0]
+        gy = grad[g, i, 1]
+        p = pd2[r, i]
         f[d] += r10 * gx + r20 * gy + n0 * p
         f[d + 1] += r11 * gx + r21 * gy + n1 * p
         f[d + 2] += r12 * gx + r22 * gy + n2 * p
@@ -141,13 +144,20 @@ def _half_angle(s, c):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _normal_moment(M, qrow, mw, nu0, nu1):
-    """M_νν = ν·M·ν of the DG1 facet moment at a facet point: Σ_k mw_k M(cell point k)."""
+def _normal_moment(M, mq, r, mw, g, nu0, nu1):
+    """M_νν = ν·M·ν of the DG1 facet moment at a facet point: Σ_k mw[g, k] M[mq[r, k]]."""
     m = 0.0
-    for k in range(mw.shape[0]):
-        r = qrow[k]
-        m += mw[k] * (M[r, 0] * nu0 * nu0 + M[r, 1] * nu1 * nu1 + 2.0 * M[r, 2] * nu0 * nu1)
+    for k in range(mq.shape[1]):
+        j = mq[r, k]
+        m += mw[g, k] * (M[j, 0] * nu0 * nu0 + M[j, 1] * nu1 * nu1 + 2.0 * M[j, 2] * nu0 * nu1)
     return m
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _unit(v):
+    """(v/|v|, 1/|v|)."""
+    i = 1.0 / np.sqrt(_dot(v, v))
+    return (v[0] * i, v[1] * i, v[2] * i), i
 
 
 # --- the loops ------------------------------------------------------------------------------
@@ -162,23 +172,56 @@ def bending_cell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, M, f):
     wdet (n_cells, n_q); M (n_cells n_q, 3) (M11, M22, M12); f (3 n_nodes,), *added to*.
     """
     n_cells, n_q, n_dofs = dNdX.shape[0], dNdX.shape[1], dNdX.shape[2]
-    pd2 = np.empty(n_dofs)
-    zero = (0.0, 0.0, 0.0)
     for c in range(n_cells):
-        dofs = cell_dofs[c]
+        # x,11 x,22 x,12 (constant on the straight cell): h{k}{j}, k the component
+        h00 = h01 = h02 = h10 = h11 = h12 = h20 = h21 = h22 = 0.0
+        for i in range(n_dofs):
+            d = 3 * cell_dofs[c, i]
+            b0, b1, b2 = d2NdX2[c, i, 0], d2NdX2[c, i, 1], d2NdX2[c, i, 2]
+            x0, x1, x2 = x[d], x[d + 1], x[d + 2]
+            h00 += x0 * b0
+            h01 += x0 * b1
+            h02 += x0 * b2
+            h10 += x1 * b0
+            h11 += x1 * b1
+            h12 += x1 * b2
+            h20 += x2 * b0
+            h21 += x2 * b1
+            h22 += x2 * b2
         for q in range(n_q):
             p = c * n_q + q
             w = wdet[c, q]
-            m11, m22, m12 = M[p, 0], M[p, 1], M[p, 2]
+            m11, m22, m12 = w * M[p, 0], w * M[p, 1], w * M[p, 2]
+            a10 = a11 = a12 = a20 = a21 = a22 = 0.0
             for i in range(n_dofs):
-                pd2[i] = w * (m11 * d2NdX2[c, i, 0] + m22 * d2NdX2[c, i, 1]
-                              + 2.0 * m12 * d2NdX2[c, i, 2])
-            a1, a2 = _tangent_gradients(x, dofs, dNdX[c, q])
-            cv = _cross(a1, a2)
-            inv_c = 1.0 / np.sqrt(_dot(cv, cv))
-            n = (cv[0] * inv_c, cv[1] * inv_c, cv[2] * inv_c)
-            g = _projected_second_derivative(x, dofs, pd2)          # w H_M
-            _add_normal_variation(f, dofs, dNdX[c, q], pd2, a1, a2, n, inv_c, g, zero, zero, 1.0)
+                d = 3 * cell_dofs[c, i]
+                gx = dNdX[c, q, i, 0]
+                gy = dNdX[c, q, i, 1]
+                a10 += x[d] * gx
+                a11 += x[d + 1] * gx
+                a12 += x[d + 2] * gx
+                a20 += x[d] * gy
+                a21 += x[d + 1] * gy
+                a22 += x[d + 2] * gy
+            a1 = (a10, a11, a12)
+            a2 = (a20, a21, a22)
+            n, inv_c = _unit(_cross(a1, a2))
+            # w H_M and its normal projection h = (H − (H·n) n)/|c|
+            g0 = m11 * h00 + m22 * h01 + 2.0 * m12 * h02
+            g1 = m11 * h10 + m22 * h11 + 2.0 * m12 * h12
+            g2 = m11 * h20 + m22 * h21 + 2.0 * m12 * h22
+            gn = g0 * n[0] + g1 * n[1] + g2 * n[2]
+            hv = ((g0 - gn * n[0]) * inv_c, (g1 - gn * n[1]) * inv_c, (g2 - gn * n[2]) * inv_c)
+            r1 = _cross(a2, hv)
+            r2 = _cross(hv, a1)
+            for i in range(n_dofs):
+                d = 3 * cell_dofs[c, i]
+                gx = dNdX[c, q, i, 0]
+                gy = dNdX[c, q, i, 1]
+                pp = m11 * d2NdX2[c, i, 0] + m22 * d2NdX2[c, i, 1] + 2.0 * m12 * d2NdX2[c, i, 2]
+                f[d] += r1[0] * gx + r2[0] * gy + pp * n[0]
+                f[d + 1] += r1[1] * gx + r2[1] * gy + pp * n[1]
+                f[d + 2] += r1[2] * gx + r2[2] * gy + pp * n[2]
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -186,62 +229,58 @@ def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha
     """Interior-facet terms f_i += ∂/∂v_i of Σ_q w [(−{M_νν} + α D̄/h θ) δθ + B (P:δκ⁺ + P:δκ⁻)],
     B = −sym·θ (sym = ½ with the symmetrising term, 0 without), see the module docstring.
 
-    Per facet e, side s (0 = '+'), facet point q: fdofs (n_f, 2, 6) nodes; fgrad (n_f, 2, n_fq,
-    6, 2) ∇φ_i; fpd2 (n_f, 2, 6) P : ∇∇φ_i; fmq (n_f, 2, 3) rows of M of the side's cell points;
-    fmw (n_f, 2, n_fq, 3) DG1 weights of those rows at the point; fnu (n_f, 2) ν out of '+';
-    fw (n_f, n_fq) w_q |F|; fh (n_f,) h_F = |F|; M (n_rows, 3) M_ref incl. ghost cells.
+    Facet e, side s (0 = '+'), facet point q; side row r = 2e + s, point row g = r n_fq + q:
+    fdofs (2 n_f, 6) nodes; fgrad (2 n_f n_fq, 6, 2) ∇φ_i; fpd2 (2 n_f, 6) P : ∇∇φ_i;
+    fmq (2 n_f, 3) rows of M of the side's cell points; fmw (2 n_f n_fq, 3) DG1 weights of those
+    rows at the point; fnu (n_f, 2) ν out of '+'; fw (n_f, n_fq) w_q |F|; fh (n_f,) h_F = |F|;
+    M (n_rows, 3) M_ref including the ghost cells.
     """
-    n_f, n_fq = fgrad.shape[0], fgrad.shape[2]
+    n_f, n_fq = fw.shape[0], fw.shape[1]
     pen = alpha * D_bar
+    zero = (0.0, 0.0, 0.0)
     for e in range(n_f):
-        dp = fdofs[e, 0]
-        dm = fdofs[e, 1]
+        rp = 2 * e
+        rm = rp + 1
         nu0, nu1 = fnu[e, 0], fnu[e, 1]
         tau0, tau1 = -nu1, nu0
+        Hp = Hm = zero
         if sym != 0.0:
-            Hp = _projected_second_derivative(x, dp, fpd2[e, 0])
-            Hm = _projected_second_derivative(x, dm, fpd2[e, 1])
-        else:
-            Hp = Hm = (0.0, 0.0, 0.0)
+            Hp = _projected_second_derivative(x, fdofs, rp, fpd2)
+            Hm = _projected_second_derivative(x, fdofs, rm, fpd2)
         for q in range(n_fq):
-            a1p, a2p = _tangent_gradients(x, dp, fgrad[e, 0, q])
-            a1m, a2m = _tangent_gradients(x, dm, fgrad[e, 1, q])
-            cp = _cross(a1p, a2p)
-            icp = 1.0 / np.sqrt(_dot(cp, cp))
-            npl = (cp[0] * icp, cp[1] * icp, cp[2] * icp)
-            cm = _cross(a1m, a2m)
-            icm = 1.0 / np.sqrt(_dot(cm, cm))
-            nmi = (cm[0] * icm, cm[1] * icm, cm[2] * icm)
-            tt = (tau0 * a1p[0] + tau1 * a2p[0], tau0 * a1p[1] + tau1 * a2p[1],
-                  tau0 * a1p[2] + tau1 * a2p[2])
-            itt = 1.0 / np.sqrt(_dot(tt, tt))
-            t = (tt[0] * itt, tt[1] * itt, tt[2] * itt)
+            gp = rp * n_fq + q
+            gm = rm * n_fq + q
+            a1p, a2p = _tangent_gradients(x, fdofs, rp, fgrad, gp)
+            a1m, a2m = _tangent_gradients(x, fdofs, rm, fgrad, gm)
+            npl, icp = _unit(_cross(a1p, a2p))
+            nmi, icm = _unit(_cross(a1m, a2m))
+            t, itt = _unit((tau0 * a1p[0] + tau1 * a2p[0], tau0 * a1p[1] + tau1 * a2p[1],
+                            tau0 * a1p[2] + tau1 * a2p[2]))
             nxn = _cross(npl, nmi)
             th, th_s, th_c = _half_angle(_dot(nxn, t), _dot(npl, nmi))
-            Mnn = 0.5 * (_normal_moment(M, fmq[e, 0], fmw[e, 0, q], nu0, nu1)
-                         + _normal_moment(M, fmq[e, 1], fmw[e, 1, q], nu0, nu1))
+            Mnn = 0.5 * (_normal_moment(M, fmq, rp, fmw, gp, nu0, nu1)
+                         + _normal_moment(M, fmq, rm, fmw, gm, nu0, nu1))
             w = fw[e, q]
             A = w * (-Mnn + pen / fh[e] * th)
             B = -sym * w * th
-            # '+' side: g⁺ = θ_s (n⁻ × t) + θ_c n⁻, plus the tangent's k·δt̃
+            # '+' side: A g⁺ + B H⁺, g⁺ = θ_s (n⁻ × t) + θ_c n⁻, plus the tangent's A k·δt̃
             u = _cross(nmi, t)
-            gp = (A * (th_s * u[0] + th_c * nmi[0]) + B * Hp[0],
+            gv = (A * (th_s * u[0] + th_c * nmi[0]) + B * Hp[0],
                   A * (th_s * u[1] + th_c * nmi[1]) + B * Hp[1],
                   A * (th_s * u[2] + th_c * nmi[2]) + B * Hp[2])
-            gt = (th_s * nxn[0], th_s * nxn[1], th_s * nxn[2])
-            gtt = _dot(gt, t)
-            k = (A * (gt[0] - gtt * t[0]) * itt, A * (gt[1] - gtt * t[1]) * itt,
-                 A * (gt[2] - gtt * t[2]) * itt)
-            _add_normal_variation(f, dp, fgrad[e, 0, q], fpd2[e, 0], a1p, a2p, npl, icp, gp,
+            at = A * th_s * itt
+            gtt = _dot(nxn, t)
+            k = (at * (nxn[0] - gtt * t[0]), at * (nxn[1] - gtt * t[1]),
+                 at * (nxn[2] - gtt * t[2]))
+            _add_normal_variation(f, fdofs, rp, fgrad, gp, fpd2, a1p, a2p, npl, icp, gv,
                                   (tau0 * k[0], tau0 * k[1], tau0 * k[2]),
                                   (tau1 * k[0], tau1 * k[1], tau1 * k[2]), B)
-            # '−' side: g⁻ = θ_s (t × n⁺) + θ_c n⁺
+            # '−' side: A g⁻ + B H⁻, g⁻ = θ_s (t × n⁺) + θ_c n⁺
             u = _cross(t, npl)
-            gm = (A * (th_s * u[0] + th_c * npl[0]) + B * Hm[0],
+            gv = (A * (th_s * u[0] + th_c * npl[0]) + B * Hm[0],
                   A * (th_s * u[1] + th_c * npl[1]) + B * Hm[1],
                   A * (th_s * u[2] + th_c * npl[2]) + B * Hm[2])
-            zero = (0.0, 0.0, 0.0)
-            _add_normal_variation(f, dm, fgrad[e, 1, q], fpd2[e, 1], a1m, a2m, nmi, icm, gm,
+            _add_normal_variation(f, fdofs, rm, fgrad, gm, fpd2, a1m, a2m, nmi, icm, gv,
                                   zero, zero, B)
 
 
@@ -251,45 +290,42 @@ def clamped_facet_forces(x, bdofs, bgrad, bpd2, bmq, bmw, bnu, bw, bh, bclamp, n
     """Clamped-edge terms f_i += ∂/∂v_i of Σ_q w [(−M_νν + α D̄/h θ_b) δθ_b + B P:δκ],
     B = −sym·θ_b (sym = 1 with the symmetrising term, 0 without), θ_b against n̂ = n_hat[k]
     of the facet's clamp k = bclamp[e] (module docstring). Arrays as in
-    :func:`interior_facet_forces` with one side: bdofs (n_b, 6), bgrad (n_b, n_fq, 6, 2),
-    bpd2 (n_b, 6), bmq (n_b, 3), bmw (n_b, n_fq, 3), bnu (n_b, 2) outward, bw (n_b, n_fq), bh.
+    :func:`interior_facet_forces` with one side (row r = e, point row g = e n_fq + q):
+    bdofs (n_b, 6), bgrad (n_b n_fq, 6, 2), bpd2 (n_b, 6), bmq (n_b, 3), bmw (n_b n_fq, 3),
+    bnu (n_b, 2) outward, bw (n_b, n_fq), bh (n_b,).
     """
-    n_b, n_fq = bgrad.shape[0], bgrad.shape[1]
+    n_b, n_fq = bw.shape[0], bw.shape[1]
     pen = alpha * D_bar
     for e in range(n_b):
-        dofs = bdofs[e]
         nu0, nu1 = bnu[e, 0], bnu[e, 1]
         tau0, tau1 = -nu1, nu0
         kc = bclamp[e]
         nh = (n_hat[kc, 0], n_hat[kc, 1], n_hat[kc, 2])
+        H = (0.0, 0.0, 0.0)
         if sym != 0.0:
-            H = _projected_second_derivative(x, dofs, bpd2[e])
-        else:
-            H = (0.0, 0.0, 0.0)
+            H = _projected_second_derivative(x, bdofs, e, bpd2)
         for q in range(n_fq):
-            a1, a2 = _tangent_gradients(x, dofs, bgrad[e, q])
-            cv = _cross(a1, a2)
-            ic = 1.0 / np.sqrt(_dot(cv, cv))
-            n = (cv[0] * ic, cv[1] * ic, cv[2] * ic)
-            tt = (tau0 * a1[0] + tau1 * a2[0], tau0 * a1[1] + tau1 * a2[1],
-                  tau0 * a1[2] + tau1 * a2[2])
-            itt = 1.0 / np.sqrt(_dot(tt, tt))
-            t = (tt[0] * itt, tt[1] * itt, tt[2] * itt)
+            g = e * n_fq + q
+            a1, a2 = _tangent_gradients(x, bdofs, e, bgrad, g)
+            n, ic = _unit(_cross(a1, a2))
+            t, itt = _unit((tau0 * a1[0] + tau1 * a2[0], tau0 * a1[1] + tau1 * a2[1],
+                            tau0 * a1[2] + tau1 * a2[2]))
             nxh = _cross(n, nh)
             th, th_s, th_c = _half_angle(_dot(nxh, t), _dot(n, nh))
-            Mnn = _normal_moment(M, bmq[e], bmw[e, q], nu0, nu1)
+            Mnn = _normal_moment(M, bmq, e, bmw, g, nu0, nu1)
             w = bw[e, q]
             A = w * (-Mnn + pen / bh[e] * th)
             B = -sym * w * th
+            # A g_n + B H, g_n = θ_s (n̂ × t) + θ_c n̂, plus the tangent's A k·δt̃
             u = _cross(nh, t)
-            g = (A * (th_s * u[0] + th_c * nh[0]) + B * H[0],
-                 A * (th_s * u[1] + th_c * nh[1]) + B * H[1],
-                 A * (th_s * u[2] + th_c * nh[2]) + B * H[2])
-            gt = (th_s * nxh[0], th_s * nxh[1], th_s * nxh[2])
-            gtt = _dot(gt, t)
-            k = (A * (gt[0] - gtt * t[0]) * itt, A * (gt[1] - gtt * t[1]) * itt,
-                 A * (gt[2] - gtt * t[2]) * itt)
-            _add_normal_variation(f, dofs, bgrad[e, q], bpd2[e], a1, a2, n, ic, g,
+            gv = (A * (th_s * u[0] + th_c * nh[0]) + B * H[0],
+                  A * (th_s * u[1] + th_c * nh[1]) + B * H[1],
+                  A * (th_s * u[2] + th_c * nh[2]) + B * H[2])
+            at = A * th_s * itt
+            gtt = _dot(nxh, t)
+            k = (at * (nxh[0] - gtt * t[0]), at * (nxh[1] - gtt * t[1]),
+                 at * (nxh[2] - gtt * t[2]))
+            _add_normal_variation(f, bdofs, e, bgrad, g, bpd2, a1, a2, n, ic, gv,
                                   (tau0 * k[0], tau0 * k[1], tau0 * k[2]),
                                   (tau1 * k[0], tau1 * k[1], tau1 * k[2]), B)
 
@@ -393,11 +429,13 @@ class BendingFacets:
         for name in ("dofs", "grad", "pd2", "mq", "mw"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)))
 
-    def side(self, s=0):
-        """The one-side views of a boundary set (clamped edges)."""
-        return (np.ascontiguousarray(self.dofs[:, s]), np.ascontiguousarray(self.grad[:, s]),
-                np.ascontiguousarray(self.pd2[:, s]), np.ascontiguousarray(self.mq[:, s]),
-                np.ascontiguousarray(self.mw[:, s]))
+    def kernel_arrays(self):
+        """(dofs, grad, pd2, mq, mw) flattened to side rows r = n_sides e + s and point rows
+        g = r n_fq + q, as the loops index them (views, no copy)."""
+        nd = self.dofs.shape[-1]
+        return (self.dofs.reshape(-1, nd), self.grad.reshape(-1, nd, 2),
+                self.pd2.reshape(-1, nd), self.mq.reshape(-1, self.mq.shape[-1]),
+                self.mw.reshape(-1, 3))
 
 
 class NumbaBending:
@@ -460,7 +498,8 @@ class NumbaBending:
         self.clamped = BendingFacets(ply, bf, f2c[off[bf]], cell_dofs_all, d2_all, qdofs_all,
                                      xy_all, facet_degree, 1)
         self.clamp_of_facet = np.ascontiguousarray(bk)
-        self._clamped_side = self.clamped.side(0)
+        self._interior_arrays = self.interior.kernel_arrays()
+        self._clamped_arrays = self.clamped.kernel_arrays()
         self.moment, self.moment_form, f_moment = edge_moment_form(ply, tags, len(moment_edges),
                                                                    facet_degree)
         if f_moment is not None:
@@ -485,14 +524,15 @@ class NumbaBending:
         x = p.x
         bending_cell_forces(x, p.cell_dofs, p.dNdX, self.d2_owned, p.wdet, self._M_owned, f)
         fi = self.interior
-        interior_facet_forces(x, fi.dofs, fi.grad, fi.pd2, fi.mq, fi.mw, fi.nu, fi.w, fi.h, M,
+        dofs, grad, pd2, mq, mw = self._interior_arrays
+        interior_facet_forces(x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M,
                               self.alpha, self.D_bar, 0.5 if self.symmetric else 0.0, f)
         if self.clamp_of_facet.size:
             for k, nh in enumerate(self.n_hat):
                 self._n_hat[k] = nh.value
             fc = self.clamped
-            bd, bg, bp, bm, bw_ = self._clamped_side
-            clamped_facet_forces(x, bd, bg, bp, bm, bw_, fc.nu, fc.w, fc.h, self.clamp_of_facet,
+            dofs, grad, pd2, mq, mw = self._clamped_arrays
+            clamped_facet_forces(x, dofs, grad, pd2, mq, mw, fc.nu, fc.w, fc.h, self.clamp_of_facet,
                                  self._n_hat, M, self.alpha, self.D_bar,
                                  1.0 if self.symmetric else 0.0, f)
         compat.scatter_reverse_add(self.f_b)

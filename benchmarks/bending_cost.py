@@ -1,0 +1,160 @@
+"""Cost of the bending internal force per element and step: UFL assembly against the numba loops.
+
+On one P2 ply (a 100×100 mm G1151 square, aligned lattice at 30°, so cut lattice cells are
+included; clamped along X = 0 with a tilted prescribed normal) at three mesh sizes, in a bent,
+rotated and stretched state with smooth M_ref, measures
+- ``ufl``: shell.UFLBending, set_moments + force (dolfinx assembly of the cell, dS and ds forms
+  and the symmetrising term, scatters);
+- ``numba``: bending_kernel.NumbaBending, set_moments + force (same force; the max relative
+  difference is recorded too), and its three loops alone (cell, interior facets, clamped edges);
+- ``step``: a whole solver step of the G1151 warp cantilever (demos/cantilever_warp.toml, P2) at
+  mesh sizes giving similar cell counts, with solver.bending_assembly = "ufl" and "numba".
+
+Writes benchmarks/results/bending_cost.json. Speed is measured here, never asserted in a test.
+Run: ``.venv/bin/python benchmarks/bending_cost.py`` (about a minute; 1 core).
+"""
+
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "benchmarks" / "results"
+sys.path.insert(0, str(ROOT / "tests"))
+
+from fenicsx_drape import compat  # noqa: E402
+from fenicsx_drape.bending_kernel import (NumbaBending, bending_cell_forces,  # noqa: E402
+                                          clamped_facet_forces, interior_facet_forces)
+from fenicsx_drape.material import FabricLaw  # noqa: E402
+from fenicsx_drape.model import boundary_facets_in  # noqa: E402
+from fenicsx_drape.plies import aligned_lattice  # noqa: E402
+from fenicsx_drape.shell import UFLBending, build_ply  # noqa: E402
+
+LAW = FabricLaw(C11=1e4, C22=1e4, c12_coeffs=np.array([0.088, -0.83, 2.92, -4.01, 2.03]),
+                D11=10.5, D22=4.3, D12=0.0)
+
+
+def best_of(fn, repeats=5, inner=20):
+    fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        times.append((time.perf_counter() - t) / inner)
+    return min(times)
+
+
+def deform(X):
+    x = X.copy()
+    R = 60.0
+    s = X[:, 0] * 1.02
+    x[:, 0] = R * np.sin(s / R)
+    x[:, 2] = R * (1.0 - np.cos(s / R)) + 0.002 * (X[:, 1] - 50.0) ** 2
+    x[:, 1] = X[:, 1] * 0.99 + 0.01 * X[:, 0]
+    c, sn = np.cos(0.7), np.sin(0.7)
+    Q = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]])
+    return x @ Q.T
+
+
+def force_cost(spacing):
+    comm = MPI.COMM_WORLD
+    pts, cells = aligned_lattice((100.0, 100.0), (0.0, 0.0), 30.0, spacing)
+    ply = build_ply("p", comm, pts, cells, 2, LAW, 6.3e-10, 30.0)
+    X = ply.X.reshape(-1, 3)
+    ply.x[:] = deform(X).ravel()
+    clamp = [boundary_facets_in(ply, {"xmin": -1.0, "xmax": 0.01, "ymin": -1e9, "ymax": 1e9})]
+    ub = UFLBending(ply, clamp, ())
+    nb = NumbaBending(ply, clamp, ())
+    nh = np.array([0.0, -0.3, 1.0]) / np.hypot(0.3, 1.0)
+    ub.n_hat[0].value[:] = nh
+    nb.n_hat[0].value[:] = nh
+    nc, nq = ply.wdet.shape
+    M = np.zeros((nc * nq, 3))
+    M[:, 0] = 0.1 + 0.05 * np.sin(np.arange(nc * nq) * 0.01)
+    M[:, 1] = 0.02
+    M[:, 2] = 0.01
+    n3 = 3 * ply.n_owned
+
+    def ufl_force():
+        ub.set_moments(M)
+        ub.force()
+
+    def numba_force():
+        nb.set_moments(M)
+        nb.force()
+
+    ufl_force()
+    numba_force()
+    fu, fn = ub.f_b.x.array[:n3], nb.f_b.x.array[:n3]
+    rel = float(np.abs(fu - fn).max() / np.abs(fu).max())
+    t_ufl = best_of(ufl_force, inner=10)
+    t_nb = best_of(numba_force, inner=50)
+    f = np.zeros_like(nb.f_b.x.array)
+    p = ply
+    fi = nb.interior
+    fc = nb.clamped
+    bd, bg, bp, bm, bw = nb._clamped_arrays
+    idf, igr, ipd, imq, imw = nb._interior_arrays
+    t_cell = best_of(lambda: bending_cell_forces(p.x, p.cell_dofs, p.dNdX, nb.d2_owned, p.wdet,
+                                                 M, f), inner=50)
+    t_int = best_of(lambda: interior_facet_forces(p.x, idf, igr, ipd, imq, imw,
+                                                  fi.nu, fi.w, fi.h, nb._M_all, nb.alpha,
+                                                  nb.D_bar, 0.5, f), inner=50)
+    t_cl = best_of(lambda: clamped_facet_forces(p.x, bd, bg, bp, bm, bw, fc.nu, fc.w, fc.h,
+                                                nb.clamp_of_facet, nb._n_hat, nb._M_all,
+                                                nb.alpha, nb.D_bar, 1.0, f), inner=50)
+    ns = 1e9 / nc
+    return {"spacing_mm": spacing, "cells": nc, "interior_facets": int(fi.facets.size),
+            "clamped_facets": int(fc.facets.size),
+            "ufl_ns_per_cell": t_ufl * ns, "numba_ns_per_cell": t_nb * ns,
+            "speedup": t_ufl / t_nb, "max_rel_difference": rel,
+            "numba_loops_ns_per_cell": {"cell": t_cell * ns, "interior_facets": t_int * ns,
+                                        "clamped_edges": t_cl * ns}}
+
+
+def step_cost(size):
+    from fenicsx_drape.run import prepare
+    from fenicsx_drape.scene import load_scene
+    out = {"mesh_size_mm": size}
+    for mode in ("ufl", "numba"):
+        scene = load_scene(ROOT / "demos" / "cantilever_warp.toml",
+                           [f"ply.0.mesh.size={size}", "output.frames=0",
+                            "solver.progress_interval=0.0", f"solver.bending_assembly={mode}"])
+        solver = prepare(scene, log=lambda *a, **k: None)
+        nc = solver.plies[0].ply.cell_dofs.shape[0]
+        out["cells"] = nc
+        t = best_of(solver.advance, repeats=3, inner=20)
+        out[f"{mode}_step_ns_per_cell"] = 1e9 * t / nc
+    out["speedup"] = out["ufl_step_ns_per_cell"] / out["numba_step_ns_per_cell"]
+    return out
+
+
+def main():
+    rows = []
+    for spacing in (5.0, 2.5, 1.25):
+        r = force_cost(spacing)
+        rows.append(r)
+        print(json.dumps(r))
+    steps = []
+    for size in (2.5, 1.25, 0.625):
+        r = step_cost(size)
+        steps.append(r)
+        print(json.dumps(r))
+    info = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+            "dolfinx": compat.DOLFINX_VERSION, "ranks": MPI.COMM_WORLD.size,
+            "python": platform.python_version()}
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "bending_cost.json").write_text(json.dumps({"machine": info, "force": rows,
+                                                       "cantilever_step": steps}, indent=1))
+    print(f"written {OUT / 'bending_cost.json'}")
+
+
+if __name__ == "__main__":
+    main()
