@@ -10,7 +10,7 @@ rotated and stretched state with smooth M_ref, measures
 - ``step``: a whole solver step of the G1151 warp cantilever (demos/cantilever_warp.toml, P2) at
   mesh sizes giving similar cell counts, with solver.bending_assembly = "ufl" and "numba".
 
-Writes benchmarks/results/bending_cost.json. Speed is measured here, never asserted in a test.
+Writes benchmarks/results/bending_cost.json and .png. Speed is measured here, never asserted in a test.
 Run: ``.venv/bin/python benchmarks/bending_cost.py`` (about a minute; 1 core).
 """
 
@@ -153,7 +153,25 @@ def main():
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "bending_cost.json").write_text(json.dumps({"machine": info, "force": rows,
                                                        "cantilever_step": steps}, indent=1))
-    print(f"written {OUT / 'bending_cost.json'}")
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    n = [r["cells"] for r in rows]
+    ax.loglog(n, [r["ufl_ns_per_cell"] for r in rows], "s:", label="bending force, UFL assembly")
+    ax.loglog(n, [r["numba_ns_per_cell"] for r in rows], "s-", label="bending force, numba")
+    n = [r["cells"] for r in steps]
+    ax.loglog(n, [r["ufl_step_ns_per_cell"] for r in steps], "o:", label="cantilever step, UFL")
+    ax.loglog(n, [r["numba_step_ns_per_cell"] for r in steps], "o-", label="cantilever step, numba")
+    ax.set_xlabel("cells (P2)")
+    ax.set_ylabel("ns per cell per step (1 core)")
+    ax.set_title(f"bending cost, dolfinx {compat.DOLFINX_VERSION}")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(OUT / "bending_cost.png", dpi=110)
+    print(f"written {OUT / 'bending_cost.json'} and .png")
 
 
 if __name__ == "__main__":

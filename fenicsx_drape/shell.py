@@ -242,8 +242,11 @@ class UFLBending:
     external virtual work is δW_m = m ∫ δφ ds₀ (see :func:`edge_rotation_variation`; the value
     of m is a Constant per load in ``self.moment``, set by the solver).
 
-    Cost: a dolfinx assembly of the dS form per step (the fast numba edge kernel is left for
-    later; FENICSX-NOTES measured ≈ 10× on the dS term).
+    Cost: a dolfinx assembly of the cell, dS and ds forms per step, ≈ 2–4 µs per cell
+    (benchmarks/bending_cost.py). The solver's default is the same force from the numba loops of
+    :class:`fenicsx_drape.bending_kernel.NumbaBending` (equal to ≤ 1e-11 relative,
+    tests/test_bending_numba.py, ≈ 4–7× faster); this class stays the definition, selected by
+    ``solver.bending_assembly = "ufl"``.
     """
 
     def __init__(self, ply: PlyDiscretisation, clamp_edges=(), moment_edges=(), alpha=8.0,

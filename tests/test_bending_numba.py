@@ -234,3 +234,29 @@ def test_two_ranks_equal_ufl_and_one_rank(tmp_path):
         assert np.abs(a[:, :2] - b[:, :2]).max() < 1e-9          # same nodes, same order
         scale = np.abs(a[:, 2:]).max()
         assert np.abs(a[:, 2:] - b[:, 2:]).max() <= TOL * scale
+
+
+def test_solver_runs_agree():
+    """The warp cantilever (demos/cantilever_warp.toml, P2, clamped slope) stepped 300 times
+    with solver.bending_assembly = "numba" and "ufl": the same positions to round-off."""
+    from fenicsx_drape.run import prepare
+    from fenicsx_drape.scene import load_scene
+    root = Path(__file__).resolve().parent.parent
+    x = {}
+    for mode in ("numba", "ufl"):
+        scene = load_scene(root / "demos" / "cantilever_warp.toml",
+                           ["output.frames=0", "solver.progress_interval=0.0",
+                            f"solver.bending_assembly={mode}"])
+        solver = prepare(scene, log=lambda *a, **k: None)
+        assert type(solver.plies[0].bend).__name__ == {"numba": "NumbaBending",
+                                                       "ufl": "UFLBending"}[mode]
+        for _ in range(300):
+            solver.advance()
+        st = solver.plies[0]
+        x[mode] = (st.ply.x[:st.n3] - st.ply.X[:st.n3]).copy()
+    comm = MPI.COMM_WORLD
+    scale = comm.allreduce(float(np.abs(x["ufl"]).max()), op=MPI.MAX)
+    err = comm.allreduce(float(np.abs(x["numba"] - x["ufl"]).max()), op=MPI.MAX)
+    assert scale > 1e-3                                   # it has moved
+    print(f"solver runs: max |Δx| numba − ufl = {err:.3g} (relative {err / scale:.3g})")
+    assert err <= 1e-9 * scale, err / scale

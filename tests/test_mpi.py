@@ -76,7 +76,8 @@ def test_one_and_two_ranks_agree(tmp_path, scene, extra):
 
 
 def test_cantilever_one_and_two_ranks_agree(tmp_path):
-    """Bending ply (P2, UFL cell + interior-facet + clamped-edge forms, numba moment update):
+    """Bending ply (P2, cell + interior-facet + clamped-edge terms by the numba bending kernel,
+    the default solver.bending_assembly; numba moment update):
     the G1151 warp cantilever in its transient (0.05 s, ≈ 2400 steps) on 1 and 2 ranks."""
     extra = ["--set", "solver.end_time=0.05", "--set", "output.frames=2",
              "--set", "solver.progress_interval=0.0"]
