@@ -10,7 +10,8 @@ rotated and stretched state with smooth M_ref, measures
 - ``step``: a whole solver step of the G1151 warp cantilever (demos/cantilever_warp.toml, P2) at
   mesh sizes giving similar cell counts, with solver.bending_assembly = "ufl" and "numba".
 
-Writes benchmarks/results/bending_cost.json and .png. Speed is measured here, never asserted in a test.
+Times are CPU time of this process (time.process_time, best of 5): the 2-core machine is
+shared, and wall time there varied by 2× between runs. Writes benchmarks/results/bending_cost.json and .png. Speed is measured here, never asserted in a test.
 Run: ``.venv/bin/python benchmarks/bending_cost.py`` (about a minute; 1 core).
 """
 
@@ -44,10 +45,10 @@ def best_of(fn, repeats=5, inner=20):
     fn()
     times = []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = time.process_time()
         for _ in range(inner):
             fn()
-        times.append((time.perf_counter() - t) / inner)
+        times.append((time.process_time() - t) / inner)
     return min(times)
 
 

@@ -49,6 +49,12 @@ multiplies P:δκ with P = the dual of ν·D⁰[·]·ν (:func:`reference_moment
 M_νν = ν·M·ν, M the DG1 facet moment of a side at the point, i.e. the linear field through the
 cell's three M_ref values (``FacetMoment``'s DG1), {M_νν} the mean of both sides.
 
+Compiled with fastmath (reassociation and FMA contraction; no NaN/inf tests are made here):
+≈ 17 % faster (CPU time, benchmarks/bending_cost.py) and still within 2.1e-13 relative of the
+UFL force on the test meshes. A variant with per-cell inverse Jacobians and reference-cell
+tables instead of per-facet gradient tables (3× less memory) measured 9 % *slower*: the loops
+are bound by arithmetic (sqrt, divisions, atan per facet point), not by memory.
+
 Parallel (as dolfinx assembles): cell term over the owned cells, interior facets over the owned
 facets with two (owned or ghost) cells, clamped facets over the owned tagged facets with one
 cell; forces go into the local array (ghost entries included) and the caller adds them across
@@ -72,17 +78,17 @@ __all__ = ["NumbaBending", "BendingFacets", "reference_moment_projector", "bendi
 
 # --- small 3-vector algebra on tuples (no allocation inside the loops) --------------------------
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def _dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def _tangent_gradients(x, dofs, r, grad, g):
     """a₁ = Σ_i x_i φ_i,1, a₂ = Σ_i x_i φ_i,2 with the nodes dofs[r] and ∇φ_i = grad[g, i]."""
     a10 = a11 = a12 = a20 = a21 = a22 = 0.0
@@ -100,7 +106,7 @@ def _tangent_gradients(x, dofs, r, grad, g):
     return (a10, a11, a12), (a20, a21, a22)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def _projected_second_derivative(x, dofs, r, pd2):
     """H_P = Σ_i x_i (P : ∇∇φ_i), the nodes dofs[r], the numbers P : ∇∇φ_i in pd2[r]."""
     h0 = h1 = h2 = 0.0
@@ -113,7 +119,7 @@ def _projected_second_derivative(x, dofs, r, pd2):
     return (h0, h1, h2)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _add_normal_variation(f, dofs, r, grad, g, pd2, a1, a2, n, inv_c, gn_, b1, b2, B):
     """f_i += (a₂ × h + b₁) φ_i,1 + (h × a₁ + b₂) φ_i,2 + B (P:∇∇φ_i) n for the nodes dofs[r]
     (∇φ_i = grad[g, i], P:∇∇φ_i = pd2[r, i]), h = (ĝ − (ĝ·n) n)/|c|: the force of
@@ -135,7 +141,7 @@ def _add_normal_variation(f, dofs, r, grad, g, pd2, a1, a2, n, inv_c, gn_, b1, b
         f[d + 2] += r12 * gx + r22 * gy + n2 * p
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _half_angle(s, c):
     """θ = 2 atan(s/(1 + c)) and its partial derivatives θ_s, θ_c (module docstring)."""
     e = 1.0 + c
@@ -143,7 +149,7 @@ def _half_angle(s, c):
     return 2.0 * np.arctan(s / e), 2.0 * e / den, -2.0 * s / den
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _normal_moment(M, mq, r, mw, g, nu0, nu1):
     """M_νν = ν·M·ν of the DG1 facet moment at a facet point: Σ_k mw[g, k] M[mq[r, k]]."""
     m = 0.0
@@ -153,7 +159,7 @@ def _normal_moment(M, mq, r, mw, g, nu0, nu1):
     return m
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _unit(v):
     """(v/|v|, 1/|v|)."""
     i = 1.0 / np.sqrt(_dot(v, v))
@@ -162,7 +168,7 @@ def _unit(v):
 
 # --- the loops ------------------------------------------------------------------------------
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def bending_cell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, M, f):
     """Cell term f_i += Σ_q w_q|J| ∂(M_ref : δκ)/∂v_i over the given (owned) cells.
 
@@ -224,7 +230,7 @@ def bending_cell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, M, f):
                 f[d + 2] += r1[2] * gx + r2[2] * gy + pp * n[2]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha, D_bar, sym, f):
     """Interior-facet terms f_i += ∂/∂v_i of Σ_q w [(−{M_νν} + α D̄/h θ) δθ + B (P:δκ⁺ + P:δκ⁻)],
     B = −sym·θ (sym = ½ with the symmetrising term, 0 without), see the module docstring.
@@ -284,7 +290,7 @@ def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha
                                   zero, zero, B)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def clamped_facet_forces(x, bdofs, bgrad, bpd2, bmq, bmw, bnu, bw, bh, bclamp, n_hat, M, alpha,
                          D_bar, sym, f):
     """Clamped-edge terms f_i += ∂/∂v_i of Σ_q w [(−M_νν + α D̄/h θ_b) δθ_b + B P:δκ],
