@@ -383,10 +383,8 @@ class BlankHolder(_AxisymmetricTool):
     The inner bottom edge is rounded by a toroidal fillet of radius ``fillet_radius`` (0: a
     sharp edge). Moves as a rigid body (force- or gap-controlled by the solver).
 
-    Why the fillet: a fabric node drawn inwards under a sharp edge leaves the pressing face
-    with its penalty penetration p still loaded — its stored energy ½ k p² vanishes without
-    work (measured: a +3 % energy balance error on the 1-ply hemisphere under a gap-controlled
-    holder, 0.09 mm penetration); over a fillet the gap opens gradually, the force does the work.
+    The fillet: real holders have rounded edges, and over it the gap of a node drawn out from
+    under the holder opens gradually instead of at a corner.
     """
 
     inner_radius: float = 94.2

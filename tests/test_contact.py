@@ -464,7 +464,8 @@ def test_verlet_list_is_complete_and_rebuilt_only_beyond_skin():
     assert pair.update(x_a, x_b) and pair.n_builds == 1
 
     def check_complete(exact=False):
-        dist = brute_distance(x_a.reshape(-1, 3), x_b.reshape(-1, 3)[tb])
+        # pair.triangles: the pair's own (canonical, geometric) order of tb's rows
+        dist = brute_distance(x_a.reshape(-1, 3), x_b.reshape(-1, 3)[pair.triangles])
         want = set(map(tuple, np.argwhere(dist <= pair.reach)))
         have = set(map(tuple, pair.pairs()))
         assert want and want <= have
