@@ -3,7 +3,10 @@
 #   make deps        install the Debian packages below with apt (only the missing ones)
 #   make venv        .venv on Debian's /usr/bin/python3 (--system-site-packages) + editable install
 #   make test        fast test suite               make test-slow   only the tests marked `slow`
-#   make demo        run $(DEMO)                   make bench       run every benchmarks/*.py
+#   make demo        run $(DEMO) (default: the 4-ply hemisphere, coarse 10 mm, ~10 min on one
+#                    core) into $(DEMO_OUT), then `fenicsx-drape post` for scenes with tools
+#                    (shear maps, draw-in, punch force, meridians, wrinkles in $(DEMO_OUT)/post)
+#   make bench       run every benchmarks/*.py
 #   make hemisphere-figures   post-process $(HEMISPHERE_RESULT) and copy the README's two PNGs
 #   make clean
 #
@@ -19,7 +22,8 @@ SYSTEM_PYTHON := /usr/bin/python3
 VENV          := .venv
 VPY           := $(VENV)/bin/python
 STAMP         := $(VENV)/.fenicsx-drape-installed
-DEMO          ?= demos/bias_extension.toml
+DEMO          ?= demos/hemisphere.toml
+DEMO_OUT      ?= results/$(basename $(notdir $(DEMO)))
 HEMISPHERE_RESULT ?= results/hemisphere
 PYTEST_ARGS   ?=
 
@@ -91,7 +95,8 @@ test-slow: venv
 
 demo: venv
 	@[ -f "$(DEMO)" ] || { echo "demo: scene $(DEMO) not found" >&2; exit 1; }
-	$(VENV)/bin/fenicsx-drape run $(DEMO)
+	$(VENV)/bin/fenicsx-drape run $(DEMO) --output $(DEMO_OUT)
+	@if grep -q '^\[tooling\]' "$(DEMO)"; then $(VENV)/bin/fenicsx-drape post $(DEMO_OUT); fi
 
 bench: venv
 	@shopt -s nullglob; files=(benchmarks/*.py); failed=""; \
