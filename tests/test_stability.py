@@ -93,3 +93,46 @@ def test_time_step_sweep_finds_the_exact_critical_step(degree, warp):
     # the real loop is stable just below the exact step and blows up just above it
     assert growth[0.98] < 10.0
     assert growth[1.03] > 1e6
+
+
+def _blows_up(scene, factor, n_steps, v_ref=None):
+    """Run n_steps at Δt = factor · (the solver's estimated critical step); returns (blew up,
+    max |v|). 'Blew up': non-finite, or max |v| beyond 1e4 × the reference run's."""
+    solver = prepare(scene, MPI.COMM_SELF, log=lambda *a, **k: None)
+    solver.dt = factor * solver.dt_info["critical"]
+    vmax = 0.0
+    for _ in range(n_steps):
+        solver.advance()
+        for st in solver.plies:
+            if not np.all(np.isfinite(st.v)):
+                return True, np.inf
+            vmax = max(vmax, float(np.abs(st.v).max()))
+    return (v_ref is not None and vmax > 1e4 * v_ref), vmax
+
+
+@pytest.mark.parametrize("scene_file, sets, n_steps", [
+    ("demos/bias_extension.toml", ["material.G1151.C11=1000.0", "material.G1151.C22=1000.0",
+                                   "ply.0.mesh.size=5.0"], 3000),
+    ("demos/cantilever_warp.toml", [], 3000),
+], ids=["bias-extension", "cantilever"])
+def test_demo_scenes_stable_at_the_estimate_and_onset_measured(scene_file, sets, n_steps):
+    """DESIGN §6 / issue 6: the demo scenes run stably at 0.95 of the estimated critical step
+    (the membrane element-eigenvalue bound; for bending plies the bending estimate of
+    bending.bending_time_step, an estimate, not a bound), and the measured onset of
+    instability (bisection on Δt/Δt_est over 3000 steps from the scene's own start) lies at or
+    above the estimate: measured / estimated critical step ≥ 1 is what makes safety 0.9 safe."""
+    from fenicsx_drape.scene import load_scene
+
+    scene = load_scene(scene_file, sets + ["solver.progress_interval=0.0", "output.frames=0"])
+    stable, v_ref = _blows_up(scene, 0.95, n_steps)
+    assert not stable and np.isfinite(v_ref) and v_ref > 0.0
+    lo, hi = 0.95, 4.0
+    assert _blows_up(scene, hi, n_steps, v_ref)[0], "no instability found below 4x the estimate"
+    while hi - lo > 0.01:
+        mid = 0.5 * (lo + hi)
+        if _blows_up(scene, mid, n_steps, v_ref)[0]:
+            hi = mid
+        else:
+            lo = mid
+    print(f"{scene_file}: measured / estimated critical step = {lo:.3f} .. {hi:.3f}")
+    assert lo >= 1.0
