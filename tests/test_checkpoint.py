@@ -206,7 +206,7 @@ def test_two_rank_sigterm_and_restart(tmp_path):
     exe = shutil.which("mpirun") or shutil.which("mpiexec")
     if exe is None:
         pytest.skip("no mpirun")
-    args = [*HEMI, "--set", "solver.end_time=0.015"]        # 654 steps
+    args = [*HEMI, "--set", "solver.end_time=0.05"]          # ~2800 steps: outlives the signal
     full, part = tmp_path / "full", tmp_path / "part"
     p = mpirun(2, [*args, "--output", str(full)])
     assert p.returncode == 0, p.stdout + p.stderr

@@ -255,6 +255,9 @@ def test_meshed_and_analytic_punch_form_alike(tmp_path):
     for rep in ("analytic", "mesh"):
         d = one_ply_over_punch(size=160.0, h=10.0, end_time=0.04)
         d["tooling"]["representation"] = rep
+        # sharp holder edge: a 5 mm fillet faceted at 2.5 mm moves the edge nodes' shear by
+        # 0.4°; the faceting error itself is measured in tests/test_tools.py
+        d["tooling"]["holder_fillet_radius"] = 0.0
         if rep == "mesh":
             d["tooling"]["mesh_size"] = 2.5
         scene = validate(d, str(tmp_path / f"{rep}.toml"))
