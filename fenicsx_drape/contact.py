@@ -53,10 +53,12 @@ so with k = α m/Δt²
 step is not lowered and a margin of 3× (α = 0.25) to 7.6× (α = 0.1) in k remains. The same
 bound holds for k_t (normal and tangential springs act on orthogonal directions, so the
 node's 3×3 block has eigenvalues k and k_t, not their sum). Defaults: tools α = 0.25; ply–ply
-k = α/(Δt² (1/m_a + Σ w_j²/m_j)) with m_j the masses of the contact triangle's nodes and
-α = 0.1 (local and continuous in the contact point; a ply-wide minimum mass, used before, is
+k = α/(Δt² (1/m_a + 1/m_B,s)) with m_B,s the smallest master mass among slave s's Verlet
+candidates at the last list build, α = 0.1 (local: a ply-wide minimum mass, used before, is
 set by the corner nodes of the ply's free edges, 5-10x lighter than interior nodes, and
-softened every contact by as much): the rank-one pair term k(1/m_a + Σw_j²/m_j) = α/Δt²; Gershgorin over several pairs sharing a node gives
+softened every contact by as much; constant between builds: a k that follows the contact
+point, e.g. through its barycentric weights, makes the penalty force non-conservative): the
+rank-one pair term k(1/m_a + Σw_j²/m_j) ≤ α/Δt²; Gershgorin over several pairs sharing a node gives
 at most 2α per pair role, and a node of a middle ply can be slave in one pair, master in the
 next and touch a tool: 0.25 + 2·0.1 + 2·0.1 = 0.65 < 0.76 for meshes of similar size; a
 master ply much coarser than its slave carries more barycentric weight per node, scale α down
@@ -321,7 +323,7 @@ def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
 
 @numba.njit(cache=True, error_model="numpy")
 def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, x_a, v_a, x_b,
-                v_b, mass_a, area_a, mass_b, dt, offset, side, lateral_tol, alpha_n, alpha_t,
+                v_b, mass_a, area_a, m_b_slave, dt, offset, side, lateral_tol, alpha_n, alpha_t,
                 mu, damping_ratio, ft, stamp, step, f_a, f_b, pressure_a, stats, acc):
     """Node-to-surface penalty contact of ply A's nodes against ply B's triangles.
 
@@ -337,9 +339,10 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
     With c the closest point and w its barycentric weights, gap = side (x_a − c)·n_T − offset,
     n_T the unit normal of the current triangle (x1 − x0) × (x2 − x0); no contact when the lateral distance
     |(x_a − c) − ((x_a − c)·n_T) n_T| exceeds ``lateral_tol`` (beyond B's free edges).
-    k = alpha_n/(Δt² (1/m_a + Σ_j w_j²/m_j)) with m_j the lumped masses of the contact
-    triangle's nodes (``mass_b`` per entry, like ``mass_a``): the pair's own rank-one term
-    k (1/m_a + Σ w_j²/m_j) is exactly α/Δt²; k_t alike with alpha_t. The force F on the slave
+    k = alpha_n/(Δt² (1/m_a + 1/m_B,s)) with m_B,s = ``m_b_slave[s]`` the smallest lumped
+    mass of the master nodes among slave s's Verlet candidates (set at each list build, so k
+    is constant along the slave's path between builds: the penalty force stays conservative);
+    k_t alike with alpha_t. The force F on the slave
     (f_a) and −w_j F on the triangle's nodes (f_b); v_rel = v_a − Σ w_j v_b,j. State ft (s, 3),
     stamp (s,) per slave (index s, not the node number). pressure_a (N_a,) += f_n/area_a.
     """
@@ -406,10 +409,13 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
         if lx * lx + ly * ly + lz * lz > lateral_tol * lateral_tol:
             continue
         m = mass_a[3 * a]
-        # exact rank-one term of the pair: k (1/m_a + Σ w_j²/m_j) = α/Δt² (continuous in the
-        # contact point: it does not jump when the slave crosses to the next triangle)
-        m_eff = 1.0 / (1.0 / m + w0 * w0 / mass_b[i0] + w1 * w1 / mass_b[i1]
-                       + w2 * w2 / mass_b[i2])
+        # k constant per slave between list builds (m_b_slave: the smallest master mass of its
+        # candidates at the build): a k that varies along the slave's path, e.g. with its
+        # barycentric weights, makes f = k p n non-conservative (sliding at constant p from
+        # soft to stiff would store energy without work: -13 % energy balance on the 4-ply
+        # hemisphere)
+        m_t = m_b_slave[s]
+        m_eff = m * m_t / (m + m_t)
         k = alpha_n * m_eff * inv_dt2
         kt = alpha_t * m_eff * inv_dt2
         c_d = 2.0 * damping_ratio * math.sqrt(k * m_eff) if damping_ratio > 0.0 else 0.0
@@ -446,6 +452,21 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
     stats[STAT_FX], stats[STAT_FY], stats[STAT_FZ] = sx, sy, sz
     acc[ACC_FRICTION] += d_fric
     acc[ACC_DAMPING] += d_damp
+
+
+@numba.njit(cache=True)
+def _candidate_min_mass(cand_ptr, cand_tri, tri, mass_b, n_slaves):
+    """Per slave: the smallest lumped mass (entry 3j) of the nodes of its candidate triangles
+    (inf for a slave without candidates: it has no contact)."""
+    out = np.full(n_slaves, np.inf)
+    for s in range(n_slaves):
+        for c in range(cand_ptr[s], cand_ptr[s + 1]):
+            t = cand_tri[c]
+            for q in range(3):
+                m = mass_b[3 * tri[t, q]]
+                if m < out[s]:
+                    out[s] = m
+    return out
 
 
 @numba.njit(cache=True)
@@ -588,6 +609,7 @@ class ContactPair:
         self.ft = np.zeros((n, 3))
         self.stamp = np.full(n, -2, dtype=np.int64)
         self.track = np.full(n, -1, dtype=np.int64)
+        self.m_b_slave = np.zeros(0)
         self.stats = np.zeros(N_STATS)
         self.acc = np.zeros(N_ACC)
         self.x_a_ref = None
@@ -673,10 +695,12 @@ class ContactPair:
                  pressure_a) -> None:
         """``update`` (search only if needed), then add the contact forces into f_a and f_b
         and f_n/area into pressure_a."""
-        self.update(x_a, x_b)
+        if self.update(x_a, x_b) or self.m_b_slave.size != self.slaves.size:
+            self.m_b_slave = _candidate_min_mass(self.cand_ptr, self.cand_tri, self.triangles,
+                                                 mass_b, self.slaves.size)
         ply_contact(self.slaves, self.cand_ptr, self.cand_tri, self.cand_d0, 2.0 * self.delta,
                     self.reach, self.track, self.triangles, x_a, v_a, x_b, v_b, mass_a, area_a,
-                    mass_b, dt, self.offset, self.side, self.lateral_tol, self.alpha_n,
+                    self.m_b_slave, dt, self.offset, self.side, self.lateral_tol, self.alpha_n,
                     self.alpha_t, self.mu, self.damping_ratio, self.ft, self.stamp, step, f_a,
                     f_b, pressure_a, self.stats, self.acc)
 

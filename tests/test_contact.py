@@ -363,7 +363,7 @@ def _evaluate(pair, d, dt, step):
 def test_single_triangle_reaction_uses_barycentric_weights():
     """Node over a triangle at barycentric (0.6, 0.25, 0.15), penetration p, sliding with
     v_rel: F = k p n_T + (−k_t v_rel Δt) on the node, −w_j F on the triangle's nodes, with
-    k = α/(Δt² (1/m_a + Σ w_j²/m_j))."""
+    k = α/(Δt² (1/m_a + 1/m_b))."""
     xb = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
     tri = np.array([[0, 1, 2]])
     p, h = 1e-4, 0.65
@@ -375,8 +375,7 @@ def test_single_triangle_reaction_uses_barycentric_weights():
     pair.update(d["x_a"], d["x_b"])
     assert pair.side == 1.0
     _evaluate(pair, d, dt, 0)
-    w = np.array([0.6, 0.25, 0.15])
-    k = alpha / (dt ** 2 * (1 / m_a + np.sum(w ** 2) / m_b))    # exact rank-one pair term
+    k = alpha / (dt ** 2 * (1 / m_a + 1 / m_b))    # m_b: smallest master mass of the candidates
     F = np.array([-k * dt * 1.0, k * dt * 0.5, k * p])
     assert pair.friction_dissipation == 0.0 and np.hypot(F[0], F[1]) < 0.2 * F[2]
     np.testing.assert_allclose(d["f_a"], F, rtol=1e-9)
