@@ -31,9 +31,12 @@
 # * **die**: a plane at z = 0 with a circular opening of radius R + stack thickness + 2 mm
 #   = 75 + 4 × 1.3 + 2 = 82.2 mm, rounded by a toroidal fillet of radius 10 mm (the fabric
 #   slides over it into the opening);
-# * **blank holder**: an annulus from 94.2 mm (opening + fillet + 2 mm) to 220 mm, resting on
-#   the stack top; here gap-controlled (held fixed on the stack), or force-controlled as a
-#   rigid body under a prescribed force (`holder = {mode = "force", force = 100.0}`).
+# * **blank holder**: an annulus from 94.2 mm (opening + fillet + 2 mm) to 220 mm with a 5 mm
+#   rounded inner edge, resting on the stack top; here gap-controlled (held fixed on the
+#   stack: it carries what the flange pushes up), or force-controlled as a rigid body under a
+#   prescribed force (`holder = {mode = "force", force = 100.0}`; in this forming run the
+#   flange then buckles and launches the light holder and the energy balance breaks: not the
+#   default, see the scene file).
 #
 # The tools are rigid solids with exact signed distance g(x) and outward normal (spheres,
 # cylinders, planes, tori are solids of revolution: g is the 2-D distance to the meridian
@@ -42,8 +45,9 @@
 # ## Contact
 #
 # A node of a ply of thickness h touches a tool when g < h/2. The contact force is a penalty
-# f_n = k (h/2 − g) with k = α m_node/Δt² (α = 0.25 for the tools), so the penalty never lowers
-# the explicit time step; tangentially, regularised Coulomb friction (μ = 0.2 on the tools):
+# f_n = k (h/2 − g) with k = α m_node/Δt², so the penalty never lowers the explicit time step
+# as long as the α a node carries sum to at most 4(1 − s²), s the time-step safety (the
+# scene states its α and s); tangentially, regularised Coulomb friction (μ = 0.2 on the tools):
 # an elastic stick predictor, returned to the cone |f_t| ≤ μ f_n when it slips. Neighbouring
 # plies touch each other node-to-surface with the gap offset (h_a + h_b)/2 and μ = 0.2; their
 # search (cKDTree) is refreshed only when a node has moved more than a skin distance. The run
@@ -59,10 +63,11 @@
 #
 # ## Speed-ups of a quasi-static process
 #
-# Forming takes seconds; an explicit step is ~8 µs. The stroke is done in 0.12 s (peak punch
-# speed 1.2 m/s) and the yarn tension stiffness is scaled by 0.01 (the tension wave would
-# otherwise set a 25× smaller step; yarn strains stay ~1 %). Both are only valid if inertia
-# stays negligible: the run reports the largest kinetic/internal energy ratio.
+# Forming takes seconds; an explicit step is ~6 µs. The stroke is done in a fraction of a second
+# (the scene's end_time; smooth ramp) and the yarn tension stiffness is scaled by 0.01 (the
+# tension wave would otherwise set a 10× smaller step; yarn strains stay ~1 %). Both are only
+# valid if inertia stays negligible: the run reports the largest kinetic/internal energy ratio
+# over the second half of the stroke.
 
 import argparse
 import json
