@@ -336,8 +336,10 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
     slave's projection stays inside it (a triangle containing the projection is the closest
     one on a surface that does not fold back within the contact reach), else the closest
     candidate (Euclidean distance to its closest point), then stored in track[s] (−1: none).
-    With c the closest point and w its barycentric weights, gap = side (x_a − c)·n_T − offset,
-    n_T the unit normal of the current triangle (x1 − x0) × (x2 − x0); no contact when the lateral distance
+    With c the closest point and w its barycentric weights, gap = |x_a − c| − offset along
+    u = (x_a − c)/|x_a − c| (= side·n_T over the triangle's interior, n_T the unit normal of
+    (x1 − x0) × (x2 − x0); the Euclidean distance keeps the gap continuous across facet kinks),
+    side (x_a − c)·n_T − offset behind the mid-surface; no contact when the lateral distance
     |(x_a − c) − ((x_a − c)·n_T) n_T| exceeds ``lateral_tol`` (beyond B's free edges).
     k = alpha_n/(Δt² (1/m_a + 1/m_B,s)) with m_B,s = ``m_b_slave[s]`` the smallest lumped
     mass of the master nodes among slave s's Verlet candidates (set at each list build, so k
@@ -402,12 +404,24 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
         dy = py - (w0 * x_b[i0 + 1] + w1 * x_b[i1 + 1] + w2 * x_b[i2 + 1])
         dz = pz - (w0 * x_b[i0 + 2] + w1 * x_b[i1 + 2] + w2 * x_b[i2 + 2])
         dn = dx * nx + dy * ny + dz * nz
-        g = dn - offset
-        if g >= 0.0:
+        if dn - offset >= 0.0:
             continue
         lx, ly, lz = dx - dn * nx, dy - dn * ny, dz - dn * nz
         if lx * lx + ly * ly + lz * lz > lateral_tol * lateral_tol:
             continue
+        # gap from the Euclidean distance to the closest point (continuous over the kinks
+        # between B's facets, so the penalty energy ½ k p² is continuous and f = k p u is its
+        # gradient), along u = (x_a − c)/|x_a − c|; the plane distance dn alone jumps by up to
+        # offset·(1 − cos kink) when the slave passes to the next facet. Behind B's mid-surface
+        # (dn ≤ 0, deep): the facet normal.
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if dn > 0.0 and dist > 1e-12 * offset:
+            g = dist - offset
+            if g >= 0.0:
+                continue
+            nx, ny, nz = dx / dist, dy / dist, dz / dist
+        else:
+            g = dn - offset
         m = mass_a[3 * a]
         # k constant per slave between list builds (m_b_slave: the smallest master mass of its
         # candidates at the build): a k that varies along the slave's path, e.g. with its
