@@ -119,13 +119,26 @@ class Clamp:
     def __post_init__(self):
         self.entries = (3 * self.nodes[:, None] + np.arange(3)[None, :]).ravel()
 
-    def positions(self, t: float) -> np.ndarray:
-        """x̂(t) = c + Q(sθ)(I + s(A − I))(X − c) + s u, shape (n, 3)."""
+    def map_at(self, t: float):
+        """(M, s u) of x̂(t) = c + M (X − c) + s u, M = Q(sθ)(I + s(A − I))."""
         s = ramp_value(self.ramp, t, self.ramp_time)
         M = affine_at(self.A, s, self.affine_path)
         if self.rotation_angle:
             M = rotation_matrix(self.rotation_axis, s * self.rotation_angle) @ M
-        return self.center + (self.X - self.center) @ M.T + s * self.displacement
+        return M, s * self.displacement
+
+    def positions(self, t: float) -> np.ndarray:
+        """x̂(t) = c + Q(sθ)(I + s(A − I))(X − c) + s u, shape (n, 3)."""
+        M, su = self.map_at(t)
+        return self.center + (self.X - self.center) @ M.T + su
+
+    def apply(self, t: float, x: np.ndarray, v: np.ndarray, dt: float) -> None:
+        """Move the clamped entries of x to x̂(t) and set v = (x̂ − x_old)/Δt (x_old = x − Δt v
+        before the move), in place: no per-step arrays (the step loop calls it every step)."""
+        if not hasattr(self, "_Xc"):
+            self._Xc = np.ascontiguousarray(self.X - self.center)
+        M, su = self.map_at(t)
+        _apply_clamp(x, v, self.nodes, self._Xc, self.center, M, su, dt)
 
     def normal(self, t: float) -> np.ndarray:
         """Prescribed unit normal n̂(t) of a clamped edge: the clamp's rotation applied to e_z
@@ -139,6 +152,17 @@ class Clamp:
     def translation(self, t: float) -> list:
         """The translation part s(t)·u of the prescribed motion (force–displacement curves)."""
         return (ramp_value(self.ramp, t, self.ramp_time) * self.displacement).tolist()
+
+
+@numba.njit(cache=True)
+def _apply_clamp(x, v, nodes, Xc, center, M, su, dt):
+    """x̂_i = c + M Xc_i + s u for the clamped nodes; v_i = (x̂_i − (x_i − Δt v_i))/Δt."""
+    for k in range(nodes.shape[0]):
+        d = 3 * nodes[k]
+        for r in range(3):
+            xn = center[r] + M[r, 0] * Xc[k, 0] + M[r, 1] * Xc[k, 1] + M[r, 2] * Xc[k, 2] + su[r]
+            v[d + r] = (xn - (x[d + r] - dt * v[d + r])) / dt
+            x[d + r] = xn
 
 
 @dataclass
@@ -410,9 +434,7 @@ class ExplicitSolver:
         for c in self.clamps:
             st = self.plies[c.ply]
             x = st.ply.x
-            x_new = c.positions(t_new).ravel()
-            st.v[c.entries] = (x_new - (x[c.entries] - dt * st.v[c.entries])) / dt
-            x[c.entries] = x_new
+            c.apply(t_new, x, st.v, dt)
         for st in self.plies:
             accumulate_energy(st.f_int, st.f_ext, st.ply.mass, st.v_old, st.v, st.clamped,
                               self.spec.damping, dt, st.n3, self.energy_acc)
