@@ -53,12 +53,12 @@ so with k = α m/Δt²
 step is not lowered and a margin of 3× (α = 0.25) to 7.6× (α = 0.1) in k remains. The same
 bound holds for k_t (normal and tangential springs act on orthogonal directions, so the
 node's 3×3 block has eigenvalues k and k_t, not their sum). Defaults: tools α = 0.25; ply–ply
-k = α/(Δt² (1/m_a + 1/m_B,s)) with m_B,s the smallest master mass among slave s's Verlet
-candidates at the last list build, α = 0.1 (local: a ply-wide minimum mass, used before, is
-set by the corner nodes of the ply's free edges, 5-10x lighter than interior nodes, and
-softened every contact by as much; constant between builds: a k that follows the contact
-point, e.g. through its barycentric weights, makes the penalty force non-conservative): the
-rank-one pair term k(1/m_a + Σw_j²/m_j) ≤ α/Δt²; Gershgorin over several pairs sharing a node gives
+k = α/(Δt² (1/m_a + 1/m_B)) with m_B the smallest nodal mass of ply B and α = 0.1
+(``ContactPair.local_penalty``: m_B the smallest among each slave's Verlet candidates, 5-10x
+stiffer away from B's free-edge corners — but it made the middle plies of the 4-ply hemisphere
+band into ±40° shear stripes, so it is off; a k that follows the contact point, e.g. through
+its barycentric weights, is worse: non-conservative): the rank-one pair term
+k(1/m_a + Σw_j²/m_j) ≤ α/Δt²; Gershgorin over several pairs sharing a node gives
 at most 2α per pair role, and a node of a middle ply can be slave in one pair, master in the
 next and touch a tool: 0.25 + 2·0.1 + 2·0.1 = 0.65 < 0.76 for meshes of similar size; a
 master ply much coarser than its slave carries more barycentric weight per node, scale α down
@@ -341,10 +341,10 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
     (x1 − x0) × (x2 − x0); the Euclidean distance keeps the gap continuous across facet kinks),
     side (x_a − c)·n_T − offset behind the mid-surface; no contact when the lateral distance
     |(x_a − c) − ((x_a − c)·n_T) n_T| exceeds ``lateral_tol`` (beyond B's free edges).
-    k = alpha_n/(Δt² (1/m_a + 1/m_B,s)) with m_B,s = ``m_b_slave[s]`` the smallest lumped
-    mass of the master nodes among slave s's Verlet candidates (set at each list build, so k
-    is constant along the slave's path between builds: the penalty force stays conservative);
-    k_t alike with alpha_t. The force F on the slave
+    k = alpha_n/(Δt² (1/m_a + 1/m_B,s)) with m_B,s = ``m_b_slave[s]``: the smallest lumped
+    master mass of ply B, or with ``ContactPair.local_penalty`` of the master nodes among slave
+    s's Verlet candidates (set at each list build, so k is constant along the slave's path
+    between builds: the penalty force stays conservative); k_t alike with alpha_t. The force F on the slave
     (f_a) and −w_j F on the triangle's nodes (f_b); v_rel = v_a − Σ w_j v_b,j. State ft (s, 3),
     stamp (s,) per slave (index s, not the node number). pressure_a (N_a,) += f_n/area_a.
     """
@@ -602,6 +602,11 @@ class ContactPair:
     alpha_n: float = ALPHA_PLY
     alpha_t: float = ALPHA_PLY
     damping_ratio: float = 0.0
+    # m_B: the smallest master mass of the whole ply B (False, default) or of the slave's Verlet
+    # candidates (True: 5-10x stiffer away from B's free-edge corners; on the 4-ply hemisphere it
+    # made the middle plies band into alternating ±40° shear stripes and created 10 % energy:
+    # beyond the Gershgorin margin of master nodes that carry several slaves, open)
+    local_penalty: bool = False
     cand_ptr: np.ndarray = field(init=False, repr=False)
     cand_tri: np.ndarray = field(init=False, repr=False)
     ft: np.ndarray = field(init=False, repr=False)
@@ -710,8 +715,11 @@ class ContactPair:
         """``update`` (search only if needed), then add the contact forces into f_a and f_b
         and f_n/area into pressure_a."""
         if self.update(x_a, x_b) or self.m_b_slave.size != self.slaves.size:
-            self.m_b_slave = _candidate_min_mass(self.cand_ptr, self.cand_tri, self.triangles,
-                                                 mass_b, self.slaves.size)
+            if self.local_penalty:
+                self.m_b_slave = _candidate_min_mass(self.cand_ptr, self.cand_tri,
+                                                     self.triangles, mass_b, self.slaves.size)
+            else:
+                self.m_b_slave = np.full(self.slaves.size, float(mass_b[3 * self.b_nodes].min()))
         ply_contact(self.slaves, self.cand_ptr, self.cand_tri, self.cand_d0, 2.0 * self.delta,
                     self.reach, self.track, self.triangles, x_a, v_a, x_b, v_b, mass_a, area_a,
                     self.m_b_slave, dt, self.offset, self.side, self.lateral_tol, self.alpha_n,
