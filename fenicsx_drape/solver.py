@@ -627,6 +627,7 @@ class ExplicitSolver:
             write_frame()
         if step_hook is not None:
             step_hook.start(self)
+        first_step = self.step                 # > 0 after a restart: the cost counts this run's steps
         while self.step < n_steps:
             sampled = (self.step + 1) % every == 0 or self.step + 1 == n_steps
             if sampled:
@@ -662,7 +663,7 @@ class ExplicitSolver:
                 step_hook(self, sampled)
         wall = time.perf_counter() - t0
         n_cells = self.comm.allreduce(sum(st.ply.cell_dofs.shape[0] for st in self.plies), op=MPI.SUM)
-        per = 1e9 * self.comm.size / max(n_steps * n_cells, 1)   # ns per element-step per core
+        per = 1e9 * self.comm.size / max((n_steps - first_step) * n_cells, 1)   # ns/element-step/core
         final = history["energies"][-1] if history["energies"] else self.energies()
         c_search = self.contact.search_time if self.contact is not None else 0.0
         c_time = self.contact.contact_time if self.contact is not None else 0.0
