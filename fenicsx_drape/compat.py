@@ -36,7 +36,13 @@ def create_ply_mesh(comm, points: np.ndarray, cells: np.ndarray):
     if NEW_API:
         import basix.ufl
         domain = ufl.Mesh(basix.ufl.element("Lagrange", "triangle", 1, shape=(2,)))
-        partitioner = dmesh.create_cell_partitioner(dmesh.GhostMode.shared_facet)
+        if comm.size == 1:
+            partitioner = dmesh.create_cell_partitioner(dmesh.GhostMode.shared_facet)
+        else:
+            # the default partition is not repeatable either (seen on Debian 13: restarts on
+            # 2 ranks refused): the same reverse Cuthill–McKee strips as on 0.5, with the
+            # facet neighbours' ranks as ghosts (shared_facet)
+            partitioner = _repeatable_cell_partitioner_09
         return dmesh.create_mesh(comm, cells, points, domain, partitioner=partitioner)
     domain = ufl.Mesh(ufl.VectorElement("Lagrange", ufl.Cell("triangle", geometric_dimension=2), 1))
     # the default (PT-Scotch) partition differs from run to run on the same rank count (seen on
@@ -46,12 +52,42 @@ def create_ply_mesh(comm, points: np.ndarray, cells: np.ndarray):
                              partitioner=partitioner)
 
 
+def _repeatable_cell_partitioner_09(comm, nparts, cell_types, cells):
+    """dolfinx 0.9 cell partitioner (called on every rank with its input cells): destinations of
+    each local cell, owner first, then the other ranks of its facet neighbours (shared_facet
+    ghosts), from reverse Cuthill–McKee strips of the cells' facet-dual graph (gathered)."""
+    from dolfinx import graph as dgraph
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    local = np.asarray(cells[0], dtype=np.int64).reshape(-1, 3)
+    counts = comm.allgather(local.shape[0])
+    start = int(sum(counts[:comm.rank]))
+    tri = np.concatenate(comm.allgather(local)).reshape(-1, 3)
+    n = tri.shape[0]
+    edges = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
+    owner = np.tile(np.arange(n), 3)
+    order_e = np.lexsort((edges[:, 1], edges[:, 0]))
+    e, o = edges[order_e], owner[order_e]
+    same = np.all(e[1:] == e[:-1], axis=1)
+    a, b = o[:-1][same], o[1:][same]
+    A = csr_matrix((np.ones(2 * a.size, dtype=np.int8), (np.r_[a, b], np.r_[b, a])), shape=(n, n))
+    order = reverse_cuthill_mckee(A, symmetric_mode=True)
+    part = np.empty(n, dtype=np.int32)
+    part[order] = (np.arange(n, dtype=np.int64) * nparts // max(n, 1)).astype(np.int32)
+    dest, offs = [], [0]
+    for i in range(start, start + local.shape[0]):
+        own = int(part[i])
+        dest += [own] + sorted(set(part[A.indices[A.indptr[i]:A.indptr[i + 1]]].tolist()) - {own})
+        offs.append(len(dest))
+    return dgraph.adjacencylist(np.asarray(dest, dtype=np.int32), np.asarray(offs, dtype=np.int32))
+
+
 def _repeatable_partitioner(comm, nparts, graph, ghosting):
     """A graph partitioner with the same answer every time (dolfinx 0.5 signature): the cells in
     reverse Cuthill–McKee order of the (gathered) dual graph cut into ``nparts`` equal runs;
     with ghosting, every cell also goes to the parts of its facet neighbours. Compact strips,
-    fine for the few ranks these runs use. (dolfinx 0.9 keeps its default partitioner here:
-    if that one is not repeatable either, a restart there is refused with a clear message.)"""
+    fine for the few ranks these runs use. (dolfinx 0.9: `_repeatable_cell_partitioner_09`.)"""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import reverse_cuthill_mckee
 
