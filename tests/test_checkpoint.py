@@ -197,10 +197,24 @@ def test_two_rank_restart_gives_the_uninterrupted_run(tmp_path, name, step):
     assert_same_run(full, part)
 
 
+def _rank_pids(pgid):
+    """PIDs of the Python ranks in process group ``pgid`` (not mpirun/prterun/orted)."""
+    out = subprocess.run(["ps", "-o", "pid=,args=", "-g", str(pgid)], capture_output=True,
+                         text=True).stdout
+    pids = []
+    for row in out.splitlines():
+        pid, _, args = row.strip().partition(" ")
+        exe = os.path.basename(args.split()[0]) if args.split() else ""
+        if "fenicsx_drape.cli" in args and not exe.startswith(("mpirun", "mpiexec", "prterun",
+                                                                "orterun", "prte", "orted")):
+            pids.append(int(pid))
+    return pids
+
+
 @pytest.mark.mpi
 def test_two_rank_sigterm_and_restart(tmp_path):
-    """SIGTERM to the process group of mpirun and its ranks (what Ctrl-C in a terminal or a
-    batch system does; Open MPI 4.1's mpirun alone does not reliably forward it): the ranks
+    """SIGTERM to both ranks (what a batch system does to every task; Open MPI 4.1's mpirun
+    alone does not reliably forward it, Open MPI 5's prterun kills the ranks at once): the ranks
     agree within 16 steps, write one checkpoint and stop; mpirun -n 2 --restart finishes the
     uninterrupted run."""
     exe = shutil.which("mpirun") or shutil.which("mpiexec")
@@ -221,7 +235,12 @@ def test_two_rank_sigterm_and_restart(tmp_path):
                             text=True, start_new_session=True)   # its own group: only ours
     for line in proc.stdout:
         if line.startswith("step "):
-            os.killpg(proc.pid, signal.SIGTERM)
+            # signal every rank (as a batch system signals every task). Not the launcher: Open
+            # MPI 5's prterun, given SIGTERM, kills its ranks before they can checkpoint
+            ranks = _rank_pids(proc.pid)
+            assert len(ranks) == 2, ranks
+            for pid in ranks:
+                os.kill(pid, signal.SIGTERM)
             break
     out, err = proc.communicate(timeout=300)
     assert proc.returncode != 0
