@@ -11,7 +11,6 @@ and 1 vs 2 ranks give the same force at the same nodes.
 """
 
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -26,6 +25,7 @@ from fenicsx_drape.model import boundary_facets_in
 from fenicsx_drape.plies import aligned_lattice, unstructured_mesh
 from fenicsx_drape.shell import UFLBending, build_ply
 from fenicsx_drape.solver import rotation_matrix
+from mpi_launch import mpi_launcher
 
 LAW = FabricLaw(C11=1e4, C22=8e3, c12_coeffs=np.array([0.088, -0.83, 2.92, -4.01, 2.03]),
                 D11=10.5, D22=4.3, D12=1.3)
@@ -206,14 +206,7 @@ def _mpi_main(out):
 
 @pytest.mark.mpi
 def test_two_ranks_equal_ufl_and_one_rank(tmp_path):
-    exe = shutil.which("mpirun") or shutil.which("mpiexec")
-    if exe is None:
-        pytest.skip("no mpirun")
-    env = dict(os.environ)
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-    env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
-    env.setdefault("PRTE_MCA_rmaps_default_mapping_policy", ":oversubscribe")
+    exe, env = mpi_launcher()
     here = Path(__file__).resolve().parent
     env["PYTHONPATH"] = os.pathsep.join([str(here.parent), str(here), env.get("PYTHONPATH", "")])
     code = "import test_bending_numba as t; import sys; t._mpi_main(sys.argv[1])"

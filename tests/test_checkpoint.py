@@ -6,7 +6,6 @@ scene or rank count is refused; a health breach leaves the last good state in DI
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -17,6 +16,7 @@ import numpy as np
 import pytest
 
 from fenicsx_drape.cli import main
+from mpi_launch import mpi_launcher
 
 QUIET = ["--set", "solver.progress_interval=0.0", "-q"]
 # single G1151 ply (P2, bending) drawn 5 mm by the punch under the holder: 436 steps, ~1 s;
@@ -163,14 +163,7 @@ def test_health_breach_leaves_the_last_good_state(tmp_path, capsys):
 # --- two ranks ----------------------------------------------------------------------------------
 
 def mpirun(n, args, timeout=600):
-    exe = shutil.which("mpirun") or shutil.which("mpiexec")
-    if exe is None:
-        pytest.skip("no mpirun")
-    env = dict(os.environ)
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-    env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
-    env.setdefault("PRTE_MCA_rmaps_default_mapping_policy", ":oversubscribe")
+    exe, env = mpi_launcher()
     p = subprocess.run([exe, "-n", str(n), sys.executable, "-m", "fenicsx_drape.cli", "run",
                         *args, *QUIET], env=env, capture_output=True, text=True, timeout=timeout)
     return p
@@ -217,18 +210,11 @@ def test_two_rank_sigterm_and_restart(tmp_path):
     alone does not reliably forward it, Open MPI 5's prterun kills the ranks at once): the ranks
     agree within 16 steps, write one checkpoint and stop; mpirun -n 2 --restart finishes the
     uninterrupted run."""
-    exe = shutil.which("mpirun") or shutil.which("mpiexec")
-    if exe is None:
-        pytest.skip("no mpirun")
+    exe, env = mpi_launcher()
     args = [*HEMI, "--set", "solver.end_time=0.05"]          # ~2800 steps: outlives the signal
     full, part = tmp_path / "full", tmp_path / "part"
     p = mpirun(2, [*args, "--output", str(full)])
     assert p.returncode == 0, p.stdout + p.stderr
-    env = dict(os.environ)
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-    env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
-    env.setdefault("PRTE_MCA_rmaps_default_mapping_policy", ":oversubscribe")
     cmd = [exe, "-n", "2", sys.executable, "-m", "fenicsx_drape.cli", "run", *args,
            "--output", str(part), "--set", "solver.progress_interval=0.2"]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -8,8 +8,6 @@ a tiny contact scene. The full demos are `make demo` / tests marked slow.
 
 import copy
 import json
-import os
-import shutil
 import subprocess
 import sys
 
@@ -19,6 +17,7 @@ from mpi4py import MPI
 
 from fenicsx_drape.run import prepare, run_scene
 from fenicsx_drape.scene import SceneError, validate
+from mpi_launch import mpi_launcher
 
 MATERIAL = {"areal_density": 6.3e-10, "thickness": 1.3, "C11": 10000.0, "C22": 10000.0,
             "C12": [0.088, -0.83, 2.92, -4.01, 2.03], "D11": 0.0, "D22": 0.0}
@@ -129,14 +128,7 @@ def test_single_ply_shear_map_fourfold_symmetry(tmp_path):
 
 
 def mpirun(n, scene, out):
-    exe = shutil.which("mpirun") or shutil.which("mpiexec")
-    if exe is None:
-        pytest.skip("no mpirun")
-    env = dict(os.environ)
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-    env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
-    env.setdefault("PRTE_MCA_rmaps_default_mapping_policy", ":oversubscribe")
+    exe, env = mpi_launcher()
     cmd = [exe, "-n", str(n), sys.executable, "-m", "fenicsx_drape.cli", "run", str(scene),
            "--output", str(out), "--quiet"]
     p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)

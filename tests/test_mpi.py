@@ -4,13 +4,13 @@ The runs go through the command line in subprocesses (``mpirun -n 2``), as a use
 """
 
 import json
-import os
-import shutil
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+
+from mpi_launch import mpi_launcher
 
 pytestmark = pytest.mark.mpi
 
@@ -20,18 +20,9 @@ SHORT = ["--set", "solver.end_time=0.01", "--set", "clamp.moving.displacement=[2
 
 
 def mpirun(n, scene, out, extra):
-    exe = shutil.which("mpirun") or shutil.which("mpiexec")
-    if exe is None:
-        pytest.skip("no mpirun")
+    exe, env = mpi_launcher()
     cmd = [exe, "-n", str(n), sys.executable, "-m", "fenicsx_drape.cli", "run", scene,
            "--output", str(out), "--quiet", *extra]
-    # a fresh environment copy: a child mpirun of a process that imported mpi4py otherwise fails;
-    # as root Open MPI needs the two ALLOW variables (the Makefile sets them too)
-    env = dict(os.environ)
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-    env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
-    env.setdefault("PRTE_MCA_rmaps_default_mapping_policy", ":oversubscribe")
     p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stdout + p.stderr
     with open(out / "results.json") as fh:

@@ -17,8 +17,8 @@ GAMMA = np.radians(35.0)
 L = 30.0
 
 
-def frame_scene(degree, rotation=None):
-    A = picture_frame_affine(GAMMA)
+def frame_scene(degree, rotation=None, gamma=GAMMA):
+    A = picture_frame_affine(gamma)
     sets = [f"ply.0.size=[{L}, {L}]", "ply.0.mesh.size=2.5" if degree == 1 else "ply.0.mesh.size=5.0",
             f"ply.0.mesh.degree={degree}",
             f"clamp.frame.affine.matrix={A.tolist()}",
@@ -70,15 +70,7 @@ def test_locking_range_with_a_steep_c12_table():
     gamma = np.radians(58.0)
     table = [[0.0, 0.1], [np.radians(45.0), 0.1], [np.radians(52.0), 20.0],
              [np.radians(60.0), 300.0]]
-    A = picture_frame_affine(gamma)
-    sets = [f"ply.0.size=[{L}, {L}]", "ply.0.mesh.size=2.5",
-            f"clamp.frame.affine.matrix={A.tolist()}",
-            f"clamp.frame.affine.center=[{L / 2}, {L / 2}]",
-            "clamp.frame.ramp_time=0.007", "solver.end_time=0.012", "solver.damping=1500.0",
-            "material.G1151.C11=1000.0", "material.G1151.C22=1000.0",
-            "solver.progress_interval=0.0", f"probe.centre.point=[{L / 2}, {L / 2}]",
-            f"probe.quarter.point=[{L / 4}, {3 * L / 4}]"]
-    scene = load_scene("demos/picture_frame.toml", sets)
+    scene = frame_scene(1, gamma=gamma)
     scene.materials["G1151"].C12_polynomial = None
     scene.materials["G1151"].C12_table = [list(map(float, r)) for r in table]
     solver = prepare(scene, log=lambda *a, **k: None)
