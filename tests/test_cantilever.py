@@ -127,3 +127,23 @@ def test_bending_scene_keys():
         load_scene("demos/rollup.toml", ["material.G1151.D11=0.0", "material.G1151.D22=0.0"])
     s = load_scene("demos/bias_extension.toml")
     assert s.plies[0].mesh.degree == 1 and s.solver.tension_stiffness_scaling == 1.0
+
+
+@pytest.mark.parametrize("alpha", [4.0, 16.0, 32.0])
+def test_bending_penalty_sweep(tmp_dir, alpha):
+    """Bending penalty sweep (issue 6): the interior-penalty factor α of the edge terms (scene
+    default 8) changes the bending stiffness of the edges only, so the warp cantilever's tip must
+    stay on the heavy elastica (within 0.5 % as at α = 8) for α = 4 … 32, and the automatic
+    step must follow the bending estimate Δt_b ∝ 1/√α (bending.bending_time_step) so that the
+    stiffer penalty runs stably."""
+    r8, scene = cantilever("demos/cantilever_warp.toml", tmp_dir)
+    r, _ = cantilever("demos/cantilever_warp.toml", tmp_dir, f"solver.bending_penalty={alpha}")
+    ref, L = reference(scene)
+    d = tip_deflection(r, scene)
+    err = (d - ref["delta_over_L"]) / ref["delta_over_L"]
+    print(f"α = {alpha:g}: tip error {err:+.2e}, steps {r['steps']} (α = 8: {r8['steps']})")
+    assert abs(err) < 5e-3
+    b8 = r8["time_step_info"]["bending_critical"]
+    b = r["time_step_info"]["bending_critical"]
+    assert b == pytest.approx(b8 * np.sqrt(8.0 / alpha), rel=1e-6)
+    assert abs(r["energies"]["balance_error"]) < 1e-9

@@ -63,6 +63,14 @@ def test_inverted_and_missing_meshes_are_refused(tmp_path, capsys):
     assert main(["run", str(scene), "-o", str(tmp_path / "out"), "-q"]) == 2
     assert "3 inverted" in capsys.readouterr().err
     assert not (tmp_path / "out" / "results.json").exists()
+    # a degenerate (zero-area) triangle: three collinear nodes
+    points2, cells2 = aligned_lattice((20.0, 10.0), (0.0, 0.0), 0.0, 2.5)
+    points2 = np.vstack([points2, [[1.0, 0.5], [2.0, 1.0], [3.0, 1.5]]])
+    n0 = len(points2) - 3
+    cells2 = np.vstack([cells2, [[n0, n0 + 1, n0 + 2]]])
+    scene = write(tmp_path, cells2, points2)
+    assert main(["check", str(scene)]) == 2
+    assert "1 degenerate triangle" in capsys.readouterr().err
     scene.write_text(SCENE.format(path="nowhere.msh"))
     assert main(["check", str(scene)]) == 2
     err = capsys.readouterr().err
