@@ -179,6 +179,21 @@ def _penalty_friction(gap, nx, ny, nz, vx, vy, vz, k, kt, mu, c_damp, dt, ft, i,
 
 # --- tool–ply ----------------------------------------------------------------------------------
 
+@numba.njit(cache=True)
+def _tally(stats, acc, g, fx, fy, fz, energy, d_fric, d_damp):
+    """One active contact (gap g < 0, force f on the node) into the call's ``stats`` (zeroed
+    at the start of each kernel call) and the accumulated dissipation ``acc``."""
+    stats[STAT_ACTIVE] += 1.0
+    if -g > stats[STAT_MAX_PENETRATION]:
+        stats[STAT_MAX_PENETRATION] = -g
+    stats[STAT_ENERGY] += energy
+    stats[STAT_FX] += fx
+    stats[STAT_FY] += fy
+    stats[STAT_FZ] += fz
+    acc[ACC_FRICTION] += d_fric
+    acc[ACC_DAMPING] += d_damp
+
+
 @numba.njit(cache=True, error_model="numpy")
 def tool_contact(nodes, gap, normal, v, v_tool, mass, area, dt, offset, alpha_n, alpha_t, mu,
                  damping_ratio, ft, stamp, step, f, pressure, stats, acc):
@@ -194,12 +209,7 @@ def tool_contact(nodes, gap, normal, v, v_tool, mass, area, dt, offset, alpha_n,
     Output: f (3N,) += force on the nodes; pressure (N,) += f_n/area; stats (6,) overwritten;
     acc (2,) += [friction, damping dissipation].
     """
-    n_act = 0
-    max_pen = 0.0
-    energy = 0.0
-    sx = sy = sz = 0.0
-    d_fric = 0.0
-    d_damp = 0.0
+    stats[:] = 0.0
     inv_dt2 = 1.0 / (dt * dt)
     one_row = v_tool.shape[0] == 1
     for c in range(nodes.shape[0]):
@@ -222,21 +232,7 @@ def tool_contact(nodes, gap, normal, v, v_tool, mass, area, dt, offset, alpha_n,
         f[3 * i + 1] += fy
         f[3 * i + 2] += fz
         pressure[i] += fn / area[i]
-        n_act += 1
-        if -g > max_pen:
-            max_pen = -g
-        energy += e
-        d_fric += df
-        d_damp += dd
-        sx += fx
-        sy += fy
-        sz += fz
-    stats[STAT_ACTIVE] = n_act
-    stats[STAT_MAX_PENETRATION] = max_pen
-    stats[STAT_ENERGY] = energy
-    stats[STAT_FX], stats[STAT_FY], stats[STAT_FZ] = sx, sy, sz
-    acc[ACC_FRICTION] += d_fric
-    acc[ACC_DAMPING] += d_damp
+        _tally(stats, acc, g, fx, fy, fz, e, df, dd)
 
 
 @dataclass
@@ -348,12 +344,7 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
     (f_a) and −w_j F on the triangle's nodes (f_b); v_rel = v_a − Σ w_j v_b,j. State ft (s, 3),
     stamp (s,) per slave (index s, not the node number). pressure_a (N_a,) += f_n/area_a.
     """
-    n_act = 0
-    max_pen = 0.0
-    energy = 0.0
-    sx = sy = sz = 0.0
-    d_fric = 0.0
-    d_damp = 0.0
+    stats[:] = 0.0
     inv_dt2 = 1.0 / (dt * dt)
     for s in range(slaves.shape[0]):
         a = slaves[s]
@@ -451,21 +442,7 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
         f_b[i2 + 1] -= w2 * fy
         f_b[i2 + 2] -= w2 * fz
         pressure_a[a] += fn / area_a[a]
-        n_act += 1
-        if -g > max_pen:
-            max_pen = -g
-        energy += e
-        d_fric += df
-        d_damp += dd
-        sx += fx
-        sy += fy
-        sz += fz
-    stats[STAT_ACTIVE] = n_act
-    stats[STAT_MAX_PENETRATION] = max_pen
-    stats[STAT_ENERGY] = energy
-    stats[STAT_FX], stats[STAT_FY], stats[STAT_FZ] = sx, sy, sz
-    acc[ACC_FRICTION] += d_fric
-    acc[ACC_DAMPING] += d_damp
+        _tally(stats, acc, g, fx, fy, fz, e, df, dd)
 
 
 @numba.njit(cache=True)
