@@ -430,6 +430,22 @@ def membrane_stiffness_voigt(law: FabricLaw, a1, a2) -> np.ndarray:
     return T.T @ Df @ T
 
 
+def membrane_element_stiffness(ply: PlyDiscretisation) -> np.ndarray:
+    """In-plane stiffness of every owned cell at the reference, K_e = Σ_q w_q|J| Bᵀ D B with the
+    tangent D of :func:`membrane_stiffness_voigt` and B the strain–displacement matrix
+    (ε11, ε22, 2ε12) of the in-plane dofs, ordered (u_x, u_y) per node: (n_cells, 2 n_dofs,
+    2 n_dofs)."""
+    D = membrane_stiffness_voigt(ply.law, ply.a1, ply.a2)
+    g = ply.dNdX                                       # (nc, nq, nd, 2)
+    nc, nq, nd, _ = g.shape
+    B = np.zeros((nc, nq, 3, 2 * nd))
+    B[:, :, 0, 0::2] = g[..., 0]
+    B[:, :, 1, 1::2] = g[..., 1]
+    B[:, :, 2, 0::2] = g[..., 1]
+    B[:, :, 2, 1::2] = g[..., 0]
+    return np.einsum("cq,cqki,kl,cqlj->cij", ply.wdet, B, D, B)
+
+
 def stable_time_step(ply: PlyDiscretisation, comm) -> dict:
     """Critical central-difference step of the membrane from element eigenvalues.
 
@@ -438,18 +454,11 @@ def stable_time_step(ply: PlyDiscretisation, comm) -> dict:
     (the out-of-plane direction of a flat, unstressed membrane has no stiffness). Also returns
     the wave-speed estimate min ℓ_e / c, c = √(max(C11, C22)/ρ_A) of DESIGN §6, for the log.
     """
-    D = membrane_stiffness_voigt(ply.law, ply.a1, ply.a2)
-    nc, nq, nd, _ = ply.dNdX.shape
+    nc = ply.dNdX.shape[0]
     lam_max = 0.0
     min_alt = np.inf
     if nc:
-        g = ply.dNdX
-        B = np.zeros((nc, nq, 3, 2 * nd))
-        B[:, :, 0, 0::2] = g[..., 0]
-        B[:, :, 1, 1::2] = g[..., 1]
-        B[:, :, 2, 0::2] = g[..., 1]
-        B[:, :, 2, 1::2] = g[..., 0]
-        K = np.einsum("cq,cqki,kl,cqlj->cij", ply.wdet, B, D, B)
+        K = membrane_element_stiffness(ply)
         # each cell's own HRZ masses (its share of the assembled nodal masses)
         pts, wts = compat.quadrature_rule(2 * ply.degree)
         phi = compat.lagrange_tabulate(ply.degree, pts, 0)[0]

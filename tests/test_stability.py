@@ -2,8 +2,9 @@
 the exact critical step of the linearised membrane.
 
 Reference (independent of the step loop): the flat, unstressed membrane linearises to
-K u = Σ_e ∫ Bᵀ D B dA u (D the law's tangent, shell.membrane_stiffness_voigt), assembled here
-with scipy from the element gradients; central differences with the lumped mass M are stable
+K u = Σ_e ∫ Bᵀ D B dA u (D the law's tangent, shell.membrane_element_stiffness), assembled
+here with scipy — the global eigenvalue, against which the solver's element-by-element bound
+is checked; central differences with the lumped mass M are stable
 iff Δt ≤ 2/ω_max, ω_max² = λ_max(M^{-½} K M^{-½}) (eigsh). The sweep runs the real solver
 (fibre-frame law, fast kernel, its own mass) from a tiny random velocity for a fixed number of
 steps at Δt = f · Δt_exact and measures the energy growth: bounded below f = 1, exponential
@@ -18,7 +19,7 @@ from mpi4py import MPI
 
 from fenicsx_drape.run import prepare
 from fenicsx_drape.scene import validate
-from fenicsx_drape.shell import membrane_stiffness_voigt
+from fenicsx_drape.shell import membrane_element_stiffness
 
 MATERIAL = {"areal_density": 6.3e-10, "thickness": 1.3, "C11": 10000.0, "C22": 10000.0,
             "C12": [0.088, -0.83, 2.92, -4.01, 2.03], "D11": 0.0, "D22": 0.0}
@@ -35,15 +36,8 @@ def free_ply(degree, warp):
 
 def exact_critical_step(ply) -> float:
     """2/ω_max of the assembled linear membrane (in-plane dofs, lumped mass), by eigsh."""
-    D = membrane_stiffness_voigt(ply.law, ply.a1, ply.a2)
-    g = ply.dNdX                                      # (nc, nq, nd, 2)
-    nc, nq, nd, _ = g.shape
-    B = np.zeros((nc, nq, 3, 2 * nd))
-    B[:, :, 0, 0::2] = g[..., 0]
-    B[:, :, 1, 1::2] = g[..., 1]
-    B[:, :, 2, 0::2] = g[..., 1]
-    B[:, :, 2, 1::2] = g[..., 0]
-    Ke = np.einsum("cq,cqki,kl,cqlj->cij", ply.wdet, B, D, B)
+    Ke = membrane_element_stiffness(ply)         # the element matrices, assembled here
+    nc, nd = ply.cell_dofs.shape
     dofs = np.stack([2 * ply.cell_dofs, 2 * ply.cell_dofs + 1], axis=-1).reshape(nc, -1)
     n = 2 * (ply.X.size // 3)
     rows = np.repeat(dofs, 2 * nd, axis=1).ravel()
