@@ -335,8 +335,10 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
     With c the closest point and w its barycentric weights, gap = |x_a − c| − offset along
     u = (x_a − c)/|x_a − c| (= side·n_T over the triangle's interior, n_T the unit normal of
     (x1 − x0) × (x2 − x0); the Euclidean distance keeps the gap continuous across facet kinks),
-    side (x_a − c)·n_T − offset behind the mid-surface; no contact when the lateral distance
-    |(x_a − c) − ((x_a − c)·n_T) n_T| exceeds ``lateral_tol`` (beyond B's free edges).
+    side (x_a − c)·n_T − offset behind the mid-surface (over B's interior), |l| − offset
+    along l beside B's free edges behind the mid-surface, l = (x_a − c) − ((x_a − c)·n_T) n_T
+    the lateral part; no contact when |l| exceeds ``lateral_tol`` (default offset: the free
+    edges of B are rounded, radius offset).
     k = alpha_n/(Δt² (1/m_a + 1/m_B,s)) with m_B,s = ``m_b_slave[s]``: the smallest lumped
     master mass of ply B, or with ``ContactPair.local_penalty`` of the master nodes among slave
     s's Verlet candidates (set at each list build, so k is constant along the slave's path
@@ -398,19 +400,30 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
         if dn - offset >= 0.0:
             continue
         lx, ly, lz = dx - dn * nx, dy - dn * ny, dz - dn * nz
-        if lx * lx + ly * ly + lz * lz > lateral_tol * lateral_tol:
+        lat2 = lx * lx + ly * ly + lz * lz
+        if lat2 > lateral_tol * lateral_tol:
             continue
         # gap from the Euclidean distance to the closest point (continuous over the kinks
-        # between B's facets, so the penalty energy ½ k p² is continuous and f = k p u is its
-        # gradient), along u = (x_a − c)/|x_a − c|; the plane distance dn alone jumps by up to
-        # offset·(1 − cos kink) when the slave passes to the next facet. Behind B's mid-surface
-        # (dn ≤ 0, deep): the facet normal.
+        # between B's facets and around B's free edges, so the penalty energy ½ k p² is
+        # continuous and f = k p u is its gradient), along u = (x_a − c)/|x_a − c|; the plane
+        # distance dn alone jumps by up to offset·(1 − cos kink) when the slave passes to the
+        # next facet. Beside a free edge of B the contact surface is the rounded edge (radius
+        # offset): a node that B's edge slides towards is pushed off it gradually; a cut-off
+        # there (contact only within offset/4 of the edge, as before) switched a node on at
+        # up to 3/4 of the offset deep, energy without work (−3 % on the 4-ply hemisphere,
+        # −0.25 % without it). Beside the edge and behind B's mid-surface (dn ≤ 0): the
+        # lateral distance only (the rounded edge continued, pushing sideways, never down
+        # through B); behind the mid-surface over B's interior (deep): the facet normal.
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         if dn > 0.0 and dist > 1e-12 * offset:
             g = dist - offset
             if g >= 0.0:
                 continue
             nx, ny, nz = dx / dist, dy / dist, dz / dist
+        elif lat2 > 1e-24 * offset * offset:
+            lat = math.sqrt(lat2)
+            g = lat - offset
+            nx, ny, nz = lx / lat, ly / lat, lz / lat
         else:
             g = dn - offset
         m = mass_a[3 * a]
@@ -563,8 +576,11 @@ class ContactPair:
     R + reach + 2·skin (R the largest centroid–vertex distance), then the exact distance
     filters them. ``side`` = +1/−1: which side of B's triangles (normal (x1−x0)×(x2−x0)) ply A
     lies on; 0 = decide at the first build from the geometry. ``lateral_tol`` (default
-    offset/4) admits nodes just beyond B's free edges and in the wedges over convex kinks of
-    B (lateral offset ≈ offset·kink angle).
+    offset): the largest distance beside B's free edges (and in the wedges over convex kinks)
+    at which a node still touches B; with the default, the rounded edge of radius offset is
+    the whole contact surface there and the penalty energy stays continuous. A smaller value
+    cuts contact off beside the edge: a node that B's edge slides under is then switched on
+    at depth, which creates energy.
     """
 
     a: int
@@ -574,7 +590,7 @@ class ContactPair:
     offset: float                       # (h_a + h_b)/2
     mu: float = 0.2
     skin: float = 0.25                  # mm: the largest motion of any node between builds
-    lateral_tol: float | None = None    # None: offset/4
+    lateral_tol: float | None = None    # None: offset
     side: float = 0.0
     alpha_n: float = ALPHA_PLY
     alpha_t: float = ALPHA_PLY
@@ -597,7 +613,7 @@ class ContactPair:
         self.triangles = np.ascontiguousarray(self.triangles, dtype=np.int64)
         self.b_nodes = np.unique(self.triangles)
         if self.lateral_tol is None:
-            self.lateral_tol = 0.25 * self.offset
+            self.lateral_tol = self.offset
         self.reach = math.hypot(self.offset, self.lateral_tol)
         n = self.slaves.size
         self.cand_ptr = np.zeros(n + 1, dtype=np.int64)

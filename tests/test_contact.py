@@ -391,6 +391,48 @@ def test_single_triangle_reaction_uses_barycentric_weights():
     assert pair2.n_active == 0 and not d2["f_a"].any()
 
 
+@pytest.mark.parametrize("height", [0.3, -0.1])
+def test_node_meeting_a_free_edge_conserves_energy(height):
+    """Frictionless node sliding towards the free edge of a fixed ply B, at ``height``·offset
+    above B's mid-surface (negative: below it, as a ply beside B's edge on the die): the
+    rounded edge (radius offset) turns it back or over; kinetic + penalty energy stays at its
+    initial value to O(Δt²), so no energy appears when the edge comes under the node (a
+    contact that started only within offset/4 of the edge switched on at 0.6·offset deep).
+    Below the mid-surface the edge pushes sideways only: z and |v| are kept."""
+    h = 0.65
+    offset = 2 * h
+    xb, tb = grid_patch(6, 2.0, (6.0, 6.0), 0.0, 0.0)     # B over x, y in [0, 12]
+    x0 = np.array([[-offset - 0.05, 6.3, height * offset]])
+    m_a, m_b, dt, v0 = 2e-9, 1e-6, 1e-6, 2e4
+    d = _pair_arrays(x0, xb, m_a, m_b)
+    d["v_a"][:] = [v0, 0.0, 0.0]
+    pair = contact.ContactPair(a=1, b=0, slaves=[0], triangles=tb, offset=offset, mu=0.0,
+                               side=1.0, skin=0.05)
+    e0 = 0.5 * m_a * v0 ** 2
+    worst, touched = 0.0, 0
+    for step in range(600):
+        d["f_a"][:] = 0.0
+        d["f_b"][:] = 0.0
+        _evaluate(pair, d, dt, step)
+        touched += pair.n_active
+        # energy at the step: the leapfrog's kinetic energy at the half steps averaged
+        v_half = d["v_a"].copy()
+        d["v_a"] += dt * d["f_a"] / d["mass_a"]
+        k_avg = 0.25 * m_a * (v_half @ v_half + d["v_a"] @ d["v_a"])
+        worst = max(worst, abs(k_avg + pair.stats[contact.STAT_ENERGY] - e0))
+        d["x_a"] += dt * d["v_a"]
+    assert touched > 5, "the node must reach the edge"
+    assert d["v_a"][0] < 0.0 or d["x_a"][0] > 0.0        # turned back, or over the edge
+    # during the contact the leapfrog's energy wobbles by O((ωΔt)²) = O(α) (here ≈ 2 %);
+    # once the node has left the edge, the kinetic energy is back at its initial value
+    assert pair.n_active == 0
+    assert worst < 0.05 * e0, worst / e0
+    assert 0.5 * m_a * (d["v_a"] @ d["v_a"]) == pytest.approx(e0, rel=5e-3)
+    if height < 0.0:
+        assert d["x_a"][2] == pytest.approx(height * offset, abs=1e-12)
+        assert d["v_a"][0] == pytest.approx(-v0, rel=1e-3)
+
+
 def test_ply_pair_momentum_and_friction():
     """Patch A (free nodes) pressed onto a heavier patch B (free nodes) while sliding over it:
     the total momentum changes by the external impulse only, to round-off (action =
