@@ -30,6 +30,10 @@ Definitions (all lengths mm, angles degrees)
 * **Wrinkle indicator** (:func:`wrinkle_indicator`): the signed normal deviation of each node
   from a locally fitted smooth surface (a local quadratic regression), or from the tool where
   the ply lies on it. See that function for the formula and the length scale.
+* **Flange waves** (:func:`flange_waves`): the classical wrinkle measure of a hemisphere test,
+  the ply's rise w = u_z above its flat position on rings r = const (current configuration)
+  under the blank holder, binned by the polar angle: amplitude ½(max − min) of the ring
+  profile, mean lift and number of crests.
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 __all__ = ["ResultError", "load_result", "linear_triangles", "boundary_loop", "draw_in",
-           "sample_ray", "cell_to_nodes", "mirror_symmetry", "wrinkle_indicator", "nodal_areas", "plot_shear_maps", "plot_draw_in",
+           "sample_ray", "cell_to_nodes", "mirror_symmetry", "wrinkle_indicator", "flange_waves", "nodal_areas", "plot_shear_maps", "plot_draw_in",
            "plot_punch_force", "plot_meridians", "plot_wrinkles", "postprocess",
            "write_json_atomic", "WRINKLE_FIELD"]
 
@@ -549,6 +553,48 @@ def wrinkle_indicator(points, cells=None, radius=None, tool_distance=None, band=
     return out
 
 
+def flange_waves(x, u_z, radii, center=(0.0, 0.0), width=None, n_bins=72,
+                 threshold=0.25) -> dict:
+    r"""Waves of the flange on rings of the current configuration.
+
+    For each ring radius R: the nodes with |r − R| ≤ width/2, r = |x − c| projected on xy,
+    binned by θ = atan2(y − c_y, x − c_x) into ``n_bins`` sectors; the ring profile w(θ_i) is
+    the mean rise u_z of the nodes in sector i (u_z = height above the flat blank, the flange
+    lies at u_z = 0 on the die). Reported: amplitude A = ½(max w − min w), mean lift w̄,
+    max w, and the crests: sectors where w is a local maximum (circularly) and exceeds
+    w̄ + ``threshold`` (mm). A flat flange lifted uniformly has A = 0 and no crests; a flange
+    w = a(1 + cos nθ) has A = a and n crests once the bins resolve it (n_bins ≥ 4n).
+    ``width`` defaults to the mean node spacing × 1.5 (so every sector holds nodes).
+    Returns {"rings": [{"radius", "amplitude", "mean", "max", "crests", "sectors"}...],
+    "max_amplitude", "max_crests"}; sectors without nodes are left out of the profile."""
+    x = np.asarray(x, dtype=float)
+    u_z = np.asarray(u_z, dtype=float)
+    dx, dy = x[:, 0] - center[0], x[:, 1] - center[1]
+    r, th = np.hypot(dx, dy), np.arctan2(dy, dx)
+    if width is None:
+        width = 1.5 * mesh_size(x)
+    rings = []
+    for R in radii:
+        sel = np.abs(r - R) <= 0.5 * width
+        b = np.floor((th[sel] + np.pi) / (2 * np.pi) * n_bins).astype(int) % n_bins
+        cnt = np.bincount(b, minlength=n_bins)
+        tot = np.bincount(b, weights=u_z[sel], minlength=n_bins)
+        ok = cnt > 0
+        if not ok.any():
+            rings.append({"radius": float(R), "amplitude": 0.0, "mean": 0.0, "max": 0.0,
+                          "crests": 0, "sectors": 0})
+            continue
+        w = tot[ok] / cnt[ok]
+        mean = float(w.mean())
+        crest = (w > np.roll(w, 1)) & (w >= np.roll(w, -1)) & (w > mean + threshold)
+        rings.append({"radius": float(R), "amplitude": float(0.5 * (w.max() - w.min())),
+                      "mean": mean, "max": float(w.max()), "crests": int(crest.sum()),
+                      "sectors": int(ok.sum())})
+    return {"rings": rings, "max_amplitude": max(g["amplitude"] for g in rings),
+            "max_crests": max(g["crests"] for g in rings), "width": float(width),
+            "threshold": float(threshold)}
+
+
 def hemisphere_tool_distance(tooling, tool_positions, k, n_plies, thickness):
     r"""``tool_distance`` of ply k (0 = lowest) for :func:`wrinkle_indicator`: the punch and the
     holder lie on the stack top, the die under its bottom, so ply k is in contact with a tool
@@ -785,7 +831,10 @@ def postprocess(result_dir, out_dir=None, wrinkle_radius=None, wrinkle_threshold
                    "draw_in_mm": "-u·e_r at the reference corner/mid-edge point, e_r radial from the tool axis; > 0 inwards",
                    "meridian": "ray from the pole in the projected current configuration; s = arc length along the surface",
                    "wrinkle_amplitude_mm": "|normal deviation| from a local quadratic least-squares fit over radius rho "
-                                           "(or from the tool/stack surface where |d| <= band); see postprocess.wrinkle_indicator"},
+                                           "(or from the tool/stack surface where |d| <= band); see postprocess.wrinkle_indicator",
+                   "flange_waves": "rise u_z of the ply above the flat blank on rings r = holder inner radius + 5/15/25 mm "
+                                   "(current configuration), binned by polar angle: amplitude (max-min)/2, mean lift, "
+                                   "crests; see postprocess.flange_waves"},
                "plies": {}, "meridians": {}}
     drawins, wrinkles, meridians = [], [], {}
     n_plies = len(plies)
@@ -831,6 +880,11 @@ def postprocess(result_dir, out_dir=None, wrinkle_radius=None, wrinkle_threshold
                            "fit_radius_mm": w["radius"], "mesh_size_mm": w["mesh_size"],
                            "nodes_on_tool": int(w["on_tool"].sum()), "tool_reference": dist is not None,
                            "band_mm": w["band"]}
+        if tooling is not None:
+            # rings under the blank holder, 5 / 15 / 25 mm outside its inner edge
+            r0 = float(tooling.holder_inner)
+            info["flange_waves"] = flange_waves(p["x"], p["u"][:, 2], [r0 + 5.0, r0 + 15.0, r0 + 25.0],
+                                                center)
         summary["plies"][p["name"]] = info
         _write_vtu(out / f"{p['name']}_final.vtu", p, w)
     summary["meridians"] = {name: {a: {key: np.asarray(v).tolist() for key, v in s.items()}

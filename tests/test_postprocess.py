@@ -123,6 +123,27 @@ def test_wrinkle_tool_reference():
 
 # --- draw-in ------------------------------------------------------------------------------
 
+@pytest.mark.parametrize("n_waves, lift", [(12, 0.0), (20, 1.5)])
+def test_flange_waves_of_a_cosine_flange(n_waves, lift):
+    """w = lift + a(1 + cos nθ) on a polar grid: amplitude a, n crests, mean lift + a; a
+    uniformly lifted flange (a = 0) has no waves."""
+    r, th = np.meshgrid(np.linspace(90.0, 150.0, 61), np.linspace(-np.pi, np.pi, 721)[:-1])
+    x = np.column_stack([r.ravel() * np.cos(th.ravel()), r.ravel() * np.sin(th.ravel()),
+                         np.zeros(r.size)])
+    a = 0.8
+    w = lift + a * (1.0 + np.cos(n_waves * th.ravel() + 0.3))
+    out = pp.flange_waves(x, w, [100.0, 120.0], width=2.0, n_bins=144)
+    for ring in out["rings"]:
+        assert ring["crests"] == n_waves
+        # sector means of a cosine: a·sinc(n/N) at a crest centred in its sector, down to
+        # a·sinc(n/N)·cos(πn/N) when the crest sits on a sector edge (1 %: 5 samples per sector)
+        top = a * np.sinc(n_waves / 144)
+        assert 0.99 * top * np.cos(np.pi * n_waves / 144) <= ring["amplitude"] <= 1.01 * top
+        assert ring["mean"] == pytest.approx(lift + a, abs=0.01 * a)
+    flat = pp.flange_waves(x, np.full(r.size, lift), [100.0, 120.0], width=2.0)
+    assert flat["max_amplitude"] == pytest.approx(0.0, abs=1e-12) and flat["max_crests"] == 0
+
+
 @pytest.mark.parametrize("s", [0.9, 0.97])
 def test_draw_in_uniform_shrink(s):
     # x = c + s (X − c): draw-in (1 − s)|P − c| at every point: 150(1 − s) at the edge middles,
