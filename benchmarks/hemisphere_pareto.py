@@ -1,0 +1,368 @@
+"""Hemisphere forming: shear-angle error against a fine reference run versus wall time, over
+mesh size, punch time (speed) and mass scaling: which settings give which accuracy.
+
+Scene: demos/hemisphere_1ply.toml, one 0/90 G1151 ply (aligned P2 mesh, 75 mm stroke over
+solver.end_time with a smooth ramp, tension_stiffness_scaling 0.01). The 4-ply default
+(demos/hemisphere.toml) costs several times more per run and is too expensive for a sweep on
+this 2-core machine; the settings found here are a guide for it, not a measurement of it.
+
+Error measure (Lagrangian, no output files): the signed shear angle of the formed ply at
+t = end_time at reference-plane material points on the 0° meridian (r, 0) and the 45° meridian
+(r/√2, r/√2), r = 0, 10, …, 100 mm (11 points each), compared with the reference run at the
+same material points: max and RMS of |γ − γ_ref| over the 22 points in degrees (also per
+meridian). The points are sampled like scene [[probe]] entries (model.Probe: γ from the
+deformation gradient of the P2 field at the point, history every 1/200 of the run), except that
+γ is the mean over *all* cells that contain the point (:class:`MeanProbe`, attached to the
+solver in code): on these aligned lattices most meridian points lie on a cell edge or vertex
+(y = 0 is a grid line of the 5, 10 and 15 mm meshes, x = y runs along the "centre" diagonals),
+where the gradient jumps between cells, and model.Probe takes one cell by a fixed rule. The
+shear is odd about the 0° meridian (γ = 0 there for a mirror-symmetric forming), so a one-sided
+cell value is of order h·∂γ/∂y and would measure the cell size, not the accuracy; the mean of
+the cells on both sides does not. (postprocess.sample_ray samples meridians in the *current*
+configuration from the XDMF cell fields instead: that needs frames on disk and compares
+different material points between meshes.) The 20 mm mesh has an odd number of cells per side
+(15), so its "centre" diagonals are not mirror-symmetric about the axes and it carries a
+spurious asymmetric shear, also on the 0° meridian.
+
+Reference: 5 mm mesh, end_time 0.2 s, mass_scaling 1, at time_step_safety 0.6: on the default
+0.9 the 5 mm run diverges at t = 0.147 s (non-finite positions; the 10–20 mm meshes are stable
+at 0.9). 78432 steps, ≈ 15–20 min alone on one core of this machine; measured 1343 s with
+other jobs running. It is cached in
+benchmarks/results/hemisphere_pareto_reference_<size>mm.json and reused when the settings
+(scene file contents, mesh size, end time, mass scaling, time step safety, probe points,
+dolfinx version) match;
+``--fresh`` redoes it.
+
+Sweep (default): mesh {20, 15, 10} mm × end_time {0.1, 0.2} s × mass_scaling {1, 4}, 12 runs,
+≈ 7 min after the reference. Mass scaling k² at punch time T is the same run as mass scaling 1
+at T/k (the equations of motion scale, the step grows by k): same steps, same K/U, same shear,
+so end_time 0.2 with mass_scaling 4 repeats end_time 0.1 with 1. ``--quick``: mesh {20, 15} ×
+end_time 0.2 × mass_scaling 1 against a 10 mm reference (a few minutes). Recorded per run: solver wall time (1 rank; the
+meshing and setup time separately), steps, cells, max K/U over the second half of the stroke
+(results contact.kinetic_internal_ratio_max), final energy balance error
+(energies.balance_error), the shear errors. A run that stops on a health or energy check is
+recorded with its error message and left out of the plot.
+
+Writes benchmarks/results/hemisphere_pareto.json and .png (``--quick``: *_quick.*): error (max
+over the meridian points) against wall time, colour = mesh size, marker = punch time, filled =
+mass scaling 1, hollow = 4, the Pareto front as a step line and a line at 1°. The machine
+(2 cores, shared) is stated in the JSON; other jobs on it disturb the wall times.
+``make bench`` runs the default sweep (the reference only when it is not cached).
+"""
+
+import argparse
+import hashlib
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from fenicsx_drape import compat  # noqa: E402
+from fenicsx_drape.run import prepare  # noqa: E402
+from fenicsx_drape.material import shear_angle  # noqa: E402
+from fenicsx_drape.scene import load_scene  # noqa: E402
+from fenicsx_drape.solver import SolverError  # noqa: E402
+
+SCENE = ROOT / "demos" / "hemisphere_1ply.toml"
+OUT = ROOT / "benchmarks" / "results"
+RADII = [10.0 * k for k in range(11)]          # reference-plane radius, mm
+MERIDIANS = (0.0, 45.0)                       # degrees from the warp (x) axis
+# the 5 mm run diverges at t = 0.147 s on the default step (time_step_safety 0.9, non-finite
+# positions): the reference runs at 0.6 of the estimated stable step
+REFERENCE = {"mesh_size_mm": 5.0, "end_time_s": 0.2, "mass_scaling": 1.0, "time_step_safety": 0.6}
+QUICK_REFERENCE = {"mesh_size_mm": 10.0, "end_time_s": 0.2, "mass_scaling": 1.0, "time_step_safety": 0.9}
+SWEEP = {"mesh_size_mm": (20.0, 15.0, 10.0), "end_time_s": (0.1, 0.2), "mass_scaling": (1.0, 4.0)}
+QUICK_SWEEP = {"mesh_size_mm": (20.0, 15.0), "end_time_s": (0.2,), "mass_scaling": (1.0,)}
+TOLERANCE_DEG = 1.0
+OTHER_TOLERANCES_DEG = (2.0, 5.0)             # also reported: the cheapest run within these
+
+
+def probe_points():
+    """{name: (meridian angle, r, (X, Y))} of the material points sampled."""
+    pts = {}
+    for ang in MERIDIANS:
+        for r in RADII:
+            if ang == 0.0:
+                xy = (r, 0.0)
+            else:        # the same number for X and Y (cos 45° and sin 45° differ in the last bit)
+                v = r * math.cos(math.radians(ang))
+                xy = (v, v) if ang == 45.0 else (v, r * math.sin(math.radians(ang)))
+            pts[f"m{ang:g}_r{r:g}"] = (ang, r, xy)
+    return pts
+
+
+class MeanProbe:
+    """Shear angle (deg) at a material point of a ply: the mean over every cell that contains the
+    point (1 inside a cell, 2 on an edge, all of them at a vertex) of γ(F) with F = Σ x_i ⊗ ∇φ_i
+    at the point, as model.Probe computes it in its one cell. Rank-collective."""
+
+    def __init__(self, name, state, point, comm):
+        ply = state.ply
+        self.name, self.state, self.comm = name, state, comm
+        nodes = compat.geometry_cell_nodes(ply.msh)[:ply.cell_dofs.shape[0]]
+        xy = ply.msh.geometry.x[:, :2][nodes]
+        J = np.stack([xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]], axis=-1)
+        xi = np.linalg.solve(J, (np.asarray(point) - xy[:, 0])[..., None])[..., 0]
+        tol = 1e-8
+        inside = np.flatnonzero((xi[:, 0] >= -tol) & (xi[:, 1] >= -tol) & (xi.sum(axis=1) <= 1 + tol))
+        self.dofs, self.dNdX = [], []
+        for c in inside:
+            tab = compat.lagrange_tabulate(ply.degree, xi[c][None, :], 1)[:, 0, :]
+            self.dofs.append(ply.cell_dofs[c])
+            self.dNdX.append(np.stack([tab[1], tab[2]], axis=-1) @ np.linalg.inv(J[c]))
+        self.n_cells = comm.allreduce(len(inside))
+        if self.n_cells == 0:
+            raise ValueError(f"probe {name}: point {list(point)} is not inside ply {ply.name!r}")
+        self.a1, self.a2 = ply.a1, ply.a2
+
+    def __call__(self, solver) -> dict:
+        x = self.state.ply.x.reshape(-1, 3)
+        g = sum(float(np.degrees(shear_angle((x[d].T @ B)[None], self.a1[None], self.a2[None])[0]))
+                for d, B in zip(self.dofs, self.dNdX))
+        return {"shear_angle_deg": self.comm.allreduce(g) / self.n_cells, "cells": self.n_cells}
+
+
+def run(size, end_time, mass_scaling, time_step_safety=None):
+    """One run of the 1-ply hemisphere; the final shear angle at the probe points.
+    time_step_safety None: the scene's (default 0.9)."""
+    scene = load_scene(SCENE, [f"ply.0.mesh.size={size}", f"solver.end_time={end_time}",
+                               f"solver.mass_scaling={mass_scaling}", "output.frames=0",
+                               "solver.progress_interval=0.0"]
+                       + ([f"solver.time_step_safety={time_step_safety}"] if time_step_safety else []))
+    row = {"mesh_size_mm": size, "end_time_s": end_time, "mass_scaling": mass_scaling,
+           "time_step_safety": scene.solver.time_step_safety}
+    t0 = time.perf_counter()
+    solver = prepare(scene, log=lambda *a, **k: None)
+    row["setup_time_s"] = time.perf_counter() - t0
+    row["cells"] = int(solver.plies[0].ply.cell_dofs.shape[0])
+    row["degree"] = int(solver.plies[0].ply.degree)
+    # the meridian points replace the scene's three probes
+    solver.probes = {n: MeanProbe(n, solver.plies[0], xy, solver.comm)
+                     for n, (_, _, xy) in probe_points().items()}
+    row["cells_per_point"] = {n: pr.n_cells for n, pr in solver.probes.items()}
+    try:
+        r = solver.run()
+    except SolverError as exc:
+        row.update({"failed": str(exc).splitlines()[0], "wall_time_s": time.perf_counter() - t0
+                    - row["setup_time_s"], "steps": int(solver.dt_info["steps"])})
+        return row
+    c = r.contact or {}
+    row.update({"steps": r.steps, "time_step_s": r.time_step, "wall_time_s": r.wall_time,
+                "kinetic_internal_ratio_max": c.get("kinetic_internal_ratio_max"),
+                "energy_balance_error": r.energies["balance_error"],
+                "max_penetration_mm": c.get("max_penetration"),
+                "shear_deg": {n: r.probes[n]["shear_angle_deg"] for n in probe_points()}})
+    return row
+
+
+def errors(row, ref):
+    """Max / RMS |γ − γ_ref| (deg) over all probe points and per meridian."""
+    pts = probe_points()
+    d = {n: abs(row["shear_deg"][n] - ref["shear_deg"][n]) for n in pts}
+    out = {"shear_error_max_deg": max(d.values()),
+           "shear_error_rms_deg": float(np.sqrt(np.mean(np.square(list(d.values())))))}
+    for ang in MERIDIANS:
+        v = [d[n] for n, (a, _, _) in pts.items() if a == ang]
+        out[f"shear_error_max_deg_{ang:g}"] = max(v)
+        out[f"shear_error_rms_deg_{ang:g}"] = float(np.sqrt(np.mean(np.square(v))))
+    return out
+
+
+def settings_key(ref):
+    return {"scene_sha256": hashlib.sha256(SCENE.read_bytes()).hexdigest(),
+            "dolfinx": compat.DOLFINX_VERSION, "sampling": "MeanProbe: mean over the containing cells",
+            "probes": {n: list(p[2]) for n, p in probe_points().items()},
+            **ref}
+
+
+def reference(ref, fresh):
+    path = OUT / f"hemisphere_pareto_reference_{ref['mesh_size_mm']:g}mm.json"
+    key = settings_key(ref)
+    if path.exists() and not fresh:
+        try:
+            cached = json.loads(path.read_text())
+            if cached.get("settings") == key and "shear_deg" in cached.get("row", {}):
+                print(f"reference: cached {path.relative_to(ROOT)} "
+                      f"({cached['row']['wall_time_s']:.0f} s when run)", flush=True)
+                return cached["row"], True
+        except (OSError, ValueError):
+            pass
+    print(f"reference: {ref['mesh_size_mm']:g} mm, end_time {ref['end_time_s']:g} s, "
+          f"mass scaling {ref['mass_scaling']:g}, time_step_safety {ref['time_step_safety']:g} ...",
+          flush=True)
+    row = run(ref["mesh_size_mm"], ref["end_time_s"], ref["mass_scaling"], ref["time_step_safety"])
+    if "failed" in row:
+        raise SystemExit(f"reference run failed: {row['failed']}")
+    OUT.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"settings": key, "machine": machine(), "row": row}, indent=1))
+    print(f"reference: {row['cells']} cells, {row['steps']} steps, {row['wall_time_s']:.0f} s", flush=True)
+    return row, False
+
+
+def machine():
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
+                                text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = None
+    return {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+            "dolfinx": compat.DOLFINX_VERSION, "python": platform.python_version(), "ranks": 1,
+            "nice": os.nice(0), "load_average": list(os.getloadavg()), "git_commit": commit,
+            "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+def pareto(rows):
+    """Rows not dominated in (wall time, max error), by increasing wall time."""
+    front, best = [], math.inf
+    for r in sorted(rows, key=lambda r: (r["wall_time_s"], r["shear_error_max_deg"])):
+        if r["shear_error_max_deg"] < best:
+            front.append(r)
+            best = r["shear_error_max_deg"]
+    return front
+
+
+def label(r):
+    return f"{r['mesh_size_mm']:g} mm, {r['end_time_s']:g} s, ms {r['mass_scaling']:g}"
+
+
+def plot(rows, front, ref, path, quick, failed=()):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+
+    sizes = sorted({r["mesh_size_mm"] for r in rows}, reverse=True)
+    colours = dict(zip(sizes, plt.cm.viridis(np.linspace(0.0, 0.85, max(len(sizes), 1)))))
+    markers = {0.1: "s", 0.2: "o"}
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    for r in rows:
+        col = colours[r["mesh_size_mm"]]
+        filled = r["mass_scaling"] == 1.0
+        ax.plot(r["wall_time_s"], r["shear_error_max_deg"], markers.get(r["end_time_s"], "D"),
+                ms=9, mec=col, mew=1.8, mfc=col if filled else "none", zorder=3)
+        ax.annotate(f"{r['mesh_size_mm']:g}", (r["wall_time_s"], r["shear_error_max_deg"]),
+                    xytext=(6, 4) if filled else (-4, -13), textcoords="offset points", fontsize=7)
+    if front:
+        x = [r["wall_time_s"] for r in front]
+        y = [r["shear_error_max_deg"] for r in front]
+        ax.step(x + [max(x) * 1.5], y + [y[-1]], where="post", color="0.4", lw=1.2,
+                zorder=2, label="Pareto front")
+    ax.axhline(TOLERANCE_DEG, color="tab:red", ls="--", lw=1, label=f"{TOLERANCE_DEG:g}°")
+    ax.axvline(ref["wall_time_s"], color="0.6", ls=":", lw=1,
+               label=f"reference ({ref['mesh_size_mm']:g} mm) wall time")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("solver wall time [s] (1 rank, shared 2-core machine)")
+    ax.set_ylabel("max |γ − γ_ref| on the 0° and 45° meridians [°]")
+    handles = [Line2D([], [], ls="", marker="o", color=colours[s], ms=8, label=f"{s:g} mm mesh")
+               for s in sizes]
+    handles += [Line2D([], [], ls="", marker=m, color="k", mfc="k", ms=8, label=f"punch time {t:g} s")
+                for t, m in markers.items() if any(r["end_time_s"] == t for r in rows)]
+    handles += [Line2D([], [], ls="", marker="o", color="k", mfc="k", ms=8, label="mass scaling 1")]
+    if any(r["mass_scaling"] != 1.0 for r in rows):
+        handles += [Line2D([], [], ls="", marker="o", color="k", mfc="none", ms=8, label="mass scaling 4")]
+    h2, _ = ax.get_legend_handles_labels()
+    ax.legend(handles=handles + h2, fontsize=8, loc="upper right")
+    ax.grid(alpha=0.3, which="both")
+    if failed:
+        ax.text(0.01, 0.01, "stopped (not plotted): " + "; ".join(failed), transform=ax.transAxes,
+                fontsize=7, va="bottom")
+    ax.set_title(f"hemisphere, 1 ply 0/90 G1151, P2 aligned mesh: error vs {ref['mesh_size_mm']:g} mm "
+                 f"reference{' (--quick)' if quick else ''}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="2 coarse runs against a 10 mm reference")
+    p.add_argument("--fresh", action="store_true", help="redo the reference even if cached")
+    p.add_argument("--replot", action="store_true", help="only redraw the PNG from the JSON")
+    args = p.parse_args()
+    suffix = "_quick" if args.quick else ""
+    if args.replot:
+        data = json.loads((OUT / f"hemisphere_pareto{suffix}.json").read_text())
+        ok = [r for r in data["rows"] if "failed" not in r]
+        plot(ok, pareto(ok), data["reference"], OUT / f"hemisphere_pareto{suffix}.png", args.quick,
+             [label(r) for r in data["rows"] if "failed" in r])
+        return
+    ref_set = QUICK_REFERENCE if args.quick else REFERENCE
+    sweep = QUICK_SWEEP if args.quick else SWEEP
+    info = machine()
+    ref, cached = reference(ref_set, args.fresh)
+    rows = []
+    for size in sweep["mesh_size_mm"]:
+        for end_time in sweep["end_time_s"]:
+            for ms in sweep["mass_scaling"]:
+                r = run(size, end_time, ms)
+                if "failed" not in r:
+                    r.update(errors(r, ref))
+                    ku = r["kinetic_internal_ratio_max"]
+                    print(f"{label(r)}: {r['cells']} cells, {r['steps']} steps, "
+                          f"{r['wall_time_s']:.0f} s, error max {r['shear_error_max_deg']:.2f}° "
+                          f"rms {r['shear_error_rms_deg']:.2f}°, K/U "
+                          + (f"{100 * ku:.2f} %" if ku is not None else "n/a")
+                          + f", energy {100 * r['energy_balance_error']:.2f} %", flush=True)
+                else:
+                    print(f"{label(r)}: FAILED after {r['wall_time_s']:.0f} s: {r['failed']}", flush=True)
+                rows.append(r)
+    ok = [r for r in rows if "failed" not in r]
+    front = pareto(ok)
+    cheapest_within = {}
+    for tol in (TOLERANCE_DEG, *OTHER_TOLERANCES_DEG):
+        within = [r for r in ok if r["shear_error_max_deg"] <= tol]
+        cheapest_within[f"{tol:g}"] = label(min(within, key=lambda r: r["wall_time_s"])) if within else None
+    cheapest = cheapest_within[f"{TOLERANCE_DEG:g}"]
+    info["load_average_end"] = list(os.getloadavg())
+    OUT.mkdir(parents=True, exist_ok=True)
+    data = {"machine": info, "scene": str(SCENE.relative_to(ROOT)),
+            "error_measure": "final signed shear angle (deg) at material points on the 0° and 45° "
+                             "meridians, reference-plane radii " + ", ".join(f"{r:g}" for r in RADII)
+                             + " mm (MeanProbe: mean over the P2 cells containing the point of "
+                               "γ(F) at the point); max and RMS of |γ − γ_ref| over the 22 points",
+            "reference": {**ref_set, "cached": cached, "wall_time_s": ref["wall_time_s"],
+                          "setup_time_s": ref["setup_time_s"], "cells": ref["cells"],
+                          "steps": ref["steps"], "kinetic_internal_ratio_max": ref["kinetic_internal_ratio_max"],
+                          "energy_balance_error": ref["energy_balance_error"],
+                          "note": "5 mm at time_step_safety 0.6 (0.9 diverges at t = 0.147 s); ≈ 15–20 min "
+                                  "alone on one core of this machine" if not args.quick else "--quick"},
+            "reference_shear_deg": ref["shear_deg"],
+            "tolerance_deg": TOLERANCE_DEG,
+            "pareto_front": [label(r) for r in front],
+            "cheapest_within_tolerance": cheapest,
+            "cheapest_within_deg": cheapest_within,
+            "rows": rows}
+    (OUT / f"hemisphere_pareto{suffix}.json").write_text(json.dumps(data, indent=1))
+    if ok:
+        plot(ok, front, ref, OUT / f"hemisphere_pareto{suffix}.png", args.quick,
+             [label(r) for r in rows if "failed" in r])
+    print(f"\n{'mesh':>5} {'t_end':>6} {'ms':>3} {'cells':>6} {'steps':>7} {'wall s':>7} "
+          f"{'max °':>6} {'rms °':>6} {'K/U %':>6} {'E err %':>7}")
+    for r in rows:
+        if "failed" in r:
+            print(f"{r['mesh_size_mm']:5g} {r['end_time_s']:6g} {r['mass_scaling']:3g} {r['cells']:6d} "
+                  f"FAILED: {r['failed']}")
+            continue
+        ku = r["kinetic_internal_ratio_max"]
+        print(f"{r['mesh_size_mm']:5g} {r['end_time_s']:6g} {r['mass_scaling']:3g} {r['cells']:6d} "
+              f"{r['steps']:7d} {r['wall_time_s']:7.1f} {r['shear_error_max_deg']:6.2f} "
+              f"{r['shear_error_rms_deg']:6.2f} {100 * ku if ku is not None else float('nan'):6.2f} "
+              f"{100 * r['energy_balance_error']:7.2f}")
+    print(f"reference {ref_set['mesh_size_mm']:g} mm: {ref['wall_time_s']:.0f} s"
+          f"{' (cached)' if cached else ''}; Pareto front: {'; '.join(label(r) for r in front)}")
+    for tol, lab in cheapest_within.items():
+        print(f"cheapest within {tol}° (max over the points): {lab or 'none'}")
+
+
+if __name__ == "__main__":
+    main()
