@@ -32,11 +32,11 @@
 #   = 75 + 4 × 1.3 + 2 = 82.2 mm, rounded by a toroidal fillet of radius 10 mm (the fabric
 #   slides over it into the opening);
 # * **blank holder**: an annulus from 94.2 mm (opening + fillet + 2 mm) to 220 mm with a 5 mm
-#   rounded inner edge, resting on the stack top; here gap-controlled (held fixed on the
-#   stack: it carries what the flange pushes up), or force-controlled as a rigid body under a
-#   prescribed force (`holder = {mode = "force", force = 100.0}`; in this forming run the
-#   flange then buckles and launches the light holder and the energy balance breaks: not the
-#   default, see the scene file).
+#   rounded inner edge, resting on the stack top, force-controlled: a rigid 20 kg body pushed
+#   down by a prescribed 100 N (DESIGN §9) and free to rise when the flange thickens or
+#   wrinkles (it rises about 5 mm here). A gap-controlled holder (`holder = {mode = "gap"}`,
+#   held fixed on the stack) is the other option; it pinches the stack at its nominal
+#   thickness, so its force is whatever the contact penalty makes of that pinch.
 #
 # The tools are rigid solids with exact signed distance g(x) and outward normal (spheres,
 # cylinders, planes, tori are solids of revolution: g is the 2-D distance to the meridian
@@ -159,7 +159,9 @@ summary = pp.postprocess(result_dir, out_dir=post_dir, wrinkle_radius=args.wrink
 # coarse mesh (10 mm) the largest wrinkle values sit on the die-fillet ring, where the 90° fold
 # over a 10 mm fillet is one mesh step wide and a quadratic over ρ = 40 mm cannot follow it:
 # they shrink with ρ (a shape error of the fit, not a wave), so wrinkling must be judged on a
-# finer mesh with a fixed ρ.
+# finer mesh with a fixed ρ. The flange rings (`flange_waves`: the rise of each ply above the
+# flat blank on rings under the holder) say directly how far the light holder let the flange
+# buckle.
 
 print(f"{'ply':6s} {'max |γ| [°]':>11s} {'draw-in mid / corner [mm]':>27s} {'wrinkle [mm] at r [mm]':>24s}"
       f" {'mirror e_sym p95 [°]':>21s}")
@@ -173,6 +175,11 @@ for name, p in summary["plies"].items():
           f"{p.get('shear_symmetry_deg', {}).get('warp_axis', {}).get('p95', float('nan')):14.2f}")
 if "punch" in summary:
     print(f"punch: max {summary['punch']['max_force_N']:.0f} N at {summary['punch']['at_stroke_mm']:.1f} mm")
+for name, p in summary["plies"].items():
+    if "flange_waves" in p:
+        rings = ", ".join(f"r {g['radius']:.0f}: lift {g['mean']:.2f} ± {g['amplitude']:.2f} mm, {g['crests']} crests"
+                          for g in p["flange_waves"]["rings"])
+        print(f"{name} flange: {rings}")
 if "energies" in summary:
     print("energies:", json.dumps(summary["energies"]))
 for name, c in summary.get("checks", {}).items():
