@@ -198,6 +198,7 @@ def restore_state(solver, state: dict) -> None:
             for name in ("x_a_ref", "x_b_ref"):
                 if state.pop(f"pair{i}/{name}_none", None) is not None:
                     setattr(pair, name, None)
+        c.forget_halos()          # the parallel exchanges follow the restored Verlet lists
     for key, val in state.items():
         prefix, name = key.split("/", 1)
         if prefix not in objs:

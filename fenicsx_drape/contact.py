@@ -564,7 +564,9 @@ class ContactPair:
 
     which first calls ``update(x_a, x_b)`` (measures the largest motion δ since the last build,
     rebuilds only if ``needs_rebuild``; time in ``search_time``) and then :func:`ply_contact`.
-    f_b may receive forces on ghost nodes of B: reverse-scatter (add) it like f_int.
+    f_b may receive forces on ghost nodes of B: reverse-scatter (add) it like f_int. In
+    parallel the solver decides the rebuild for all ranks (:meth:`motion`), calls
+    :meth:`rebuild` and then :meth:`forces`, which reads B only at :meth:`master_nodes_read`.
 
     The list holds every (slave, triangle) at an exact point–triangle distance ≤ reach +
     2·skin at the last build, reach = √(offset² + lateral_tol²) (the farthest a node in
@@ -636,11 +638,16 @@ class ContactPair:
     def needs_rebuild(self, x_a: np.ndarray, x_b: np.ndarray) -> bool:
         """True before the first build or once any slave or B node moved more than ``skin``
         since it (the largest motion δ is kept in ``delta`` for the evaluation's bounds)."""
-        if self.x_a_ref is None:
-            return True
-        self.delta = _max_displacement2(x_a, self.x_a_ref, self.slaves, x_b, self.x_b_ref,
-                                        self.b_nodes)
+        self.delta = self.motion(x_a, x_b, self.slaves, self.b_nodes)
         return self.delta > self.skin
+
+    def motion(self, x_a: np.ndarray, x_b: np.ndarray, nodes_a, nodes_b) -> float:
+        """The largest motion of the nodes ``nodes_a`` of ply A and ``nodes_b`` of ply B since
+        the last build (inf before the first). In parallel each rank measures the nodes it
+        owns and the ranks take the maximum (solver.ContactModel), so all rebuild together."""
+        if self.x_a_ref is None:
+            return math.inf
+        return _max_displacement2(x_a, self.x_a_ref, nodes_a, x_b, self.x_b_ref, nodes_b)
 
     def rebuild(self, x_a: np.ndarray, x_b: np.ndarray) -> None:
         from scipy.spatial import cKDTree
@@ -697,6 +704,13 @@ class ContactPair:
         self.search_time += time.perf_counter() - t0
         return rebuilt
 
+    def master_nodes_read(self) -> np.ndarray:
+        """The nodes of ply B whose x, v :meth:`forces` reads until the next build: those of
+        the candidate triangles and of the tracked ones (a tracked triangle may have left the
+        list at the build and is still tried first)."""
+        rows = np.concatenate([self.cand_tri, self.track[self.track >= 0]])
+        return np.unique(self.triangles[rows])
+
     def pairs(self) -> np.ndarray:
         """The candidate list as (slave index, triangle) rows (for inspection and tests)."""
         counts = np.diff(self.cand_ptr)
@@ -706,8 +720,18 @@ class ContactPair:
     def evaluate(self, x_a, v_a, x_b, v_b, mass_a, mass_b, area_a, dt, step, f_a, f_b,
                  pressure_a) -> None:
         """``update`` (search only if needed), then add the contact forces into f_a and f_b
-        and f_n/area into pressure_a."""
-        if self.update(x_a, x_b) or self.m_b_slave.size != self.slaves.size:
+        and f_n/area into pressure_a (:meth:`forces`)."""
+        rebuilt = self.update(x_a, x_b)
+        self.forces(x_a, v_a, x_b, v_b, mass_a, mass_b, area_a, dt, step, f_a, f_b, pressure_a,
+                    rebuilt)
+
+    def forces(self, x_a, v_a, x_b, v_b, mass_a, mass_b, area_a, dt, step, f_a, f_b,
+               pressure_a, rebuilt: bool) -> None:
+        """:func:`ply_contact` over the current Verlet list (no search): the contact forces
+        into f_a and f_b, f_n/area into pressure_a. It reads x, v of ply B only at the nodes
+        of the candidate triangles and of the tracked ones (``track``), of ply A only at the
+        slaves. ``rebuilt``: the list was just built (the penalty masses are set again)."""
+        if rebuilt or self.m_b_slave.size != self.slaves.size:
             if self.local_penalty:
                 self.m_b_slave = _candidate_min_mass(self.cand_ptr, self.cand_tri,
                                                      self.triangles, mass_b, self.slaves.size)

@@ -767,10 +767,16 @@ class ContactModel:
 
     Forces are evaluated at x_{n+1} with v_{n+½} (``evaluate``) into ``f_c`` of each ply and
     enter the next velocity update like f_ext. Only owned nodes are contact nodes; forces on
-    ghost nodes of the master ply of a pair are reverse-scattered. Ply–ply in parallel: the
-    master ply's coordinates and velocities are allgathered into a global array every step
-    (simple, O(N_B) communication per pair and step: acceptable for the sizes run here; a
-    halo of the overlapping region is the improvement to make).
+    ghost nodes of the master ply of a pair are reverse-scattered.
+
+    Ply–ply in parallel (``parallel_pairs``): the pairs work on arrays in global node numbers
+    (``glob``, one per ply), of which a rank fills per step only what its contact evaluation
+    reads: its owned nodes (slaves and owned master nodes, copied once per ply and step) and,
+    per pair, the master nodes of its Verlet list owned by another rank (``halos``,
+    halo.NodeExchange: x, v from the owners, the forces on them sent back and summed there).
+    The rebuild decision is collective (the largest motion of any node, allreduce MAX, so all
+    ranks build together, at the steps one rank would); a build allgathers the master ply's
+    positions (the search needs all its triangles) and makes the pair's exchange anew.
     """
 
     def __init__(self, comm, plies, tools, spec, tool_friction, safety, thickness):
@@ -824,6 +830,7 @@ class ContactModel:
                                          skin=spec.skin, alpha_n=spec.alpha_ply,
                                          alpha_t=spec.alpha_ply, side=1.0,
                                          damping_ratio=spec.damping_ratio)
+        self.halos = [None] * len(self.pairs)
         self.search_time = 0.0
         self.contact_time = 0.0
         self.step = 0
@@ -850,17 +857,82 @@ class ContactModel:
             mass[e3] = np.concatenate(self.comm.allgather(p.mass[:3 * p.n_owned]))
             area = np.zeros(n_glob)
             area[order] = np.concatenate(self.comm.allgather(st.area[:p.n_owned]))
+            owner = np.empty(n_glob, dtype=np.int64)
+            owner[order] = np.repeat(np.arange(self.comm.size), [o.size for o in all_owned])
+            g2l = np.full(n_glob, -1, dtype=np.int64)
+            g2l[owned] = np.arange(p.n_owned)
             self.glob.append({"l2g": l2g, "n": n_glob, "triangles": tris, "owned_global": owned,
                               "entries": e3, "x": np.zeros(3 * n_glob), "v": np.zeros(3 * n_glob),
                               "f": np.zeros(3 * n_glob), "mass": mass, "area": area,
-                              "pressure": np.zeros(n_glob),
+                              "pressure": np.zeros(n_glob), "owner": owner, "g2l": g2l,
                               "own_e": (3 * owned[:, None] + np.arange(3)).ravel()})
 
-    def _gather(self, k):
-        g, st = self.glob[k], self.plies[k]
-        n3 = st.n3
-        g["x"][g["entries"]] = np.concatenate(self.comm.allgather(st.ply.x[:n3]))
-        g["v"][g["entries"]] = np.concatenate(self.comm.allgather(st.v[:n3]))
+    def _own_to_global(self) -> None:
+        """Each ply's owned x, v into its global-numbered arrays (once per step), its force
+        and pressure arrays zeroed."""
+        for g, st in zip(self.glob, self.plies):
+            g["x"][g["own_e"]] = st.ply.x[:st.n3]
+            g["v"][g["own_e"]] = st.v[:st.n3]
+            g["f"][:] = 0.0
+            g["pressure"][:] = 0.0
+
+    def _global_rebuild(self) -> list[bool]:
+        """Per pair: rebuild its Verlet list (and exchange) if any node of its two plies, on
+        any rank, moved more than the skin since its last build; sets the pair's motion δ
+        (the same on all ranks). True for the pairs rebuilt."""
+        local = [pair.motion(self.glob[pair.a]["x"], self.glob[pair.b]["x"],
+                             self.glob[pair.a]["owned_global"], self.glob[pair.b]["owned_global"])
+                 for pair in self.pairs]
+        delta = np.array(local)
+        self.comm.Allreduce(MPI.IN_PLACE, delta, op=MPI.MAX)
+        rebuilt = []
+        for i, pair in enumerate(self.pairs):
+            t0 = time.perf_counter()
+            pair.delta = float(delta[i])
+            rebuilt.append(pair.delta > pair.skin)
+            if rebuilt[-1]:
+                self._rebuild_pair(pair)
+                self.halos[i] = None
+            if self.halos[i] is None:         # just built, or restarted from a checkpoint
+                self.halos[i] = self._pair_halo(pair)
+            pair.search_time += time.perf_counter() - t0
+        return rebuilt
+
+    def _rebuild_pair(self, pair) -> None:
+        """The Verlet list of ``pair`` with all of ply B's positions (allgathered)."""
+        gb, B = self.glob[pair.b], self.plies[pair.b]
+        gb["x"][gb["entries"]] = np.concatenate(self.comm.allgather(B.ply.x[:B.n3]))
+        pair.rebuild(self.glob[pair.a]["x"], gb["x"])
+
+    def _pair_halo(self, pair):
+        """The exchange of the master nodes this rank's part of ``pair`` reads (its Verlet
+        list's triangles and tracked ones) that another rank owns."""
+        from .halo import build_exchange
+
+        gb = self.glob[pair.b]
+        return build_exchange(self.comm, pair.master_nodes_read(), gb["owner"], gb["g2l"])
+
+    def forget_halos(self) -> None:
+        """After the pairs' state was replaced (checkpoint restore): make the exchanges anew
+        from the restored Verlet lists at the next evaluation."""
+        self.halos = [None] * len(self.pairs)
+
+    def _evaluate_pairs_parallel(self, step) -> None:
+        """Ply–ply contact on several ranks: this rank's slaves against its Verlet lists, the
+        forces on master nodes of other ranks sent back to them."""
+        self._own_to_global()
+        rebuilt = self._global_rebuild()
+        for pair, halo, new in zip(self.pairs, self.halos, rebuilt):
+            B, gb = self.plies[pair.b], self.glob[pair.b]
+            halo.gather([B.ply.x, B.v], [gb["x"], gb["v"]])
+            ga = self.glob[pair.a]
+            pair.forces(ga["x"], ga["v"], gb["x"], gb["v"], ga["mass"], gb["mass"], ga["area"],
+                        self.dt, step, ga["f"], gb["f"], ga["pressure"], new)
+        for g, st in zip(self.glob, self.plies):
+            st.f_c[:st.n3] += g["f"][g["own_e"]]
+            st.pressure[:st.ply.n_owned] += g["pressure"][g["owned_global"]]
+        for pair, halo in zip(self.pairs, self.halos):
+            halo.add_back(self.glob[pair.b]["f"], self.plies[pair.b].f_c)
 
     # tools ---------------------------------------------------------------------------------------
     def move_tools(self, t_new: float, dt: float) -> None:
@@ -906,27 +978,15 @@ class ContactModel:
                         st.ply.mass, st.area, self.dt, step, st.f_c, st.pressure)
             tool.force_on_plies += tc.stats[3:6]
         t1 = time.perf_counter()
-        search = 0.0
-        for pair in self.pairs:
-            A, B = self.plies[pair.a], self.plies[pair.b]
-            s0 = pair.search_time
-            if not self.parallel_pairs:
+        s0 = sum(pair.search_time for pair in self.pairs)
+        if not self.parallel_pairs:
+            for pair in self.pairs:
+                A, B = self.plies[pair.a], self.plies[pair.b]
                 pair.evaluate(A.ply.x, A.v, B.ply.x, B.v, A.ply.mass, B.ply.mass, A.area,
                               self.dt, step, A.f_c, B.f_c, A.pressure)
-            else:
-                self._gather(pair.a)
-                self._gather(pair.b)
-                ga, gb = self.glob[pair.a], self.glob[pair.b]
-                ga["f"][:] = 0.0
-                gb["f"][:] = 0.0
-                ga["pressure"][:] = 0.0
-                pair.evaluate(ga["x"], ga["v"], gb["x"], gb["v"], ga["mass"], gb["mass"],
-                              ga["area"], self.dt, step, ga["f"], gb["f"], ga["pressure"])
-                fb = self.comm.allreduce(gb["f"], op=MPI.SUM)
-                A.f_c[:A.n3] += ga["f"][ga["own_e"]]
-                B.f_c[:B.n3] += fb[gb["own_e"]]
-                A.pressure[:A.ply.n_owned] += ga["pressure"][ga["owned_global"]]
-            search += pair.search_time - s0
+        elif self.pairs:
+            self._evaluate_pairs_parallel(step)
+        search = sum(pair.search_time for pair in self.pairs) - s0
         for st in self.plies:
             if st.has_clamps:
                 st.f_c[st.clamped] = 0.0

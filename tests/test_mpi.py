@@ -154,3 +154,79 @@ def test_every_other_demo_one_and_two_ranks_agree(tmp_path, scene, extra):
     assert err <= tol_p
     for key in ("external", "internal", "kinetic"):
         assert r2["energies"][key] == pytest.approx(r1["energies"][key], rel=tol_e, abs=1e-12)
+
+
+# --- the ply–ply halo exchange ------------------------------------------------------------------
+
+def _halo_main(n_steps):
+    """On 2 ranks: step the short 4-ply hemisphere ``n_steps``, then evaluate the ply–ply
+    forces once through the sparse exchange (solver.ContactModel) and once from the same state
+    with both plies of every pair allgathered and the master forces allreduced (the path it
+    replaced); prints the largest difference relative to the largest force."""
+    from mpi4py import MPI
+    from fenicsx_drape.run import prepare
+    from fenicsx_drape.scene import load_scene
+
+    comm = MPI.COMM_WORLD
+    extra = _short_hemisphere(4)
+    scene = load_scene("demos/hemisphere.toml", [s for s in extra if s != "--set"])
+    solver = prepare(scene, comm, log=lambda *a, **k: None)
+    solver.dt_info["steps"] = n_steps
+    solver.run()
+    c = solver.contact
+    names = ("ft", "stamp", "track", "stats", "acc")
+    saved = [{n: getattr(p, n).copy() for n in names} for p in c.pairs]
+    step = c.step + 1
+
+    def zero():
+        for st in c.plies:
+            st.f_c[:] = 0.0
+            st.pressure[:] = 0.0
+
+    zero()
+    c._evaluate_pairs_parallel(step)
+    sparse = [np.concatenate([st.f_c, st.pressure]) for st in c.plies]
+    halo = sum(h.recv_global.size for h in c.halos)
+    for p, s in zip(c.pairs, saved):
+        for n in names:
+            getattr(p, n)[...] = s[n]
+    zero()
+    for g, st in zip(c.glob, c.plies):
+        g["x"][g["entries"]] = np.concatenate(comm.allgather(st.ply.x[:st.n3]))
+        g["v"][g["entries"]] = np.concatenate(comm.allgather(st.v[:st.n3]))
+    for pair in c.pairs:
+        A, B, ga, gb = c.plies[pair.a], c.plies[pair.b], c.glob[pair.a], c.glob[pair.b]
+        ga["f"][:], gb["f"][:], ga["pressure"][:] = 0.0, 0.0, 0.0
+        pair.forces(ga["x"], ga["v"], gb["x"], gb["v"], ga["mass"], gb["mass"], ga["area"],
+                    c.dt, step, ga["f"], gb["f"], ga["pressure"], False)
+        fb = comm.allreduce(gb["f"], op=MPI.SUM)
+        A.f_c[:A.n3] += ga["f"][ga["own_e"]]
+        B.f_c[:B.n3] += fb[gb["own_e"]]
+        A.pressure[:A.ply.n_owned] += ga["pressure"][ga["owned_global"]]
+    full = [np.concatenate([st.f_c, st.pressure]) for st in c.plies]
+    err = comm.allreduce(max(np.abs(a - b).max() for a, b in zip(sparse, full)), op=MPI.MAX)
+    scale = comm.allreduce(max(np.abs(b).max() for b in full), op=MPI.MAX)
+    active = comm.allreduce(sum(p.n_active for p in c.pairs))
+    halo = comm.allreduce(halo)
+    builds = [p.n_builds for p in c.pairs]
+    if comm.rank == 0:
+        print(json.dumps({"error": err, "scale": scale, "active": active, "halo": halo,
+                          "builds": builds}))
+
+
+def test_ply_contact_halo_exchange_equals_the_full_gather(tmp_path):
+    """The sparse exchange of the parallel ply–ply contact (x, v of the master nodes of this
+    rank's Verlet lists from their owners, forces back) gives the forces of the full allgather
+    from the same state, to round-off, with master nodes actually crossing the partition."""
+    from pathlib import Path
+
+    exe, env = mpi_launcher()
+    here = Path(__file__).resolve().parent
+    env["PYTHONPATH"] = ":".join([str(here.parent), str(here), env.get("PYTHONPATH", "")])
+    code = "import test_mpi as t; import sys; t._halo_main(int(sys.argv[1]))"
+    p = subprocess.run([exe, "-n", "2", sys.executable, "-c", code, "300"], env=env,
+                       capture_output=True, text=True, timeout=600, cwd=str(here.parent))
+    assert p.returncode == 0, p.stdout + p.stderr
+    r = json.loads(p.stdout.strip().splitlines()[-1])
+    assert r["active"] > 0 and r["halo"] > 0 and min(r["builds"]) > 1, r
+    assert r["error"] <= 1e-12 * r["scale"], r
