@@ -14,7 +14,8 @@ holding everything the step loop keeps between two steps, so that a restarted ru
   resultants, frame components, κ, M ... : every array of :class:`solver.PlyState`), the tools
   (position, velocity, force, work), the contact springs (stick forces, stamps, tracked
   triangles, statistics and dissipation), the ply–ply Verlet lists (kept rather than rebuilt:
-  a rebuild at another step would change the candidate order and the last bits) and the
+  a rebuild at another step would change the candidate order and the last bits; the parallel
+  halo exchanges are not stored: they are made again from the restored lists) and the
   energy accumulators;
 - ``/rank_<r>/frames/<j>/<ply>/<field>``: the data of the XDMF frames so far, so that the
   restarted run rewrites them and its result directory looks like an uninterrupted run's;
