@@ -69,6 +69,7 @@ sys.path.insert(0, str(ROOT))
 from fenicsx_drape import compat  # noqa: E402
 from fenicsx_drape.run import prepare  # noqa: E402
 from fenicsx_drape.material import shear_angle  # noqa: E402
+from fenicsx_drape.model import cells_containing, shape_functions_at  # noqa: E402
 from fenicsx_drape.scene import load_scene  # noqa: E402
 from fenicsx_drape.solver import SolverError  # noqa: E402
 
@@ -108,17 +109,11 @@ class MeanProbe:
     def __init__(self, name, state, point, comm):
         ply = state.ply
         self.name, self.state, self.comm = name, state, comm
-        nodes = compat.geometry_cell_nodes(ply.msh)[:ply.cell_dofs.shape[0]]
-        xy = ply.msh.geometry.x[:, :2][nodes]
-        J = np.stack([xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]], axis=-1)
-        xi = np.linalg.solve(J, (np.asarray(point) - xy[:, 0])[..., None])[..., 0]
-        tol = 1e-8
-        inside = np.flatnonzero((xi[:, 0] >= -tol) & (xi[:, 1] >= -tol) & (xi.sum(axis=1) <= 1 + tol))
+        inside, xi, J, _ = cells_containing(ply, point, 1e-8)
         self.dofs, self.dNdX = [], []
         for c in inside:
-            tab = compat.lagrange_tabulate(ply.degree, xi[c][None, :], 1)[:, 0, :]
             self.dofs.append(ply.cell_dofs[c])
-            self.dNdX.append(np.stack([tab[1], tab[2]], axis=-1) @ np.linalg.inv(J[c]))
+            self.dNdX.append(shape_functions_at(ply, xi[c], J[c])[1])
         self.n_cells = comm.allreduce(len(inside))
         if self.n_cells == 0:
             raise ValueError(f"probe {name}: point {list(point)} is not inside ply {ply.name!r}")

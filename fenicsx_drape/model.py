@@ -149,6 +149,29 @@ def build_clamps(scene: Scene, plies, comm) -> list:
     return clamps
 
 
+def cells_containing(ply, point, tol: float = 1e-10):
+    """The local cells of ``ply`` whose flat reference triangle contains ``point`` (X, Y).
+
+    With X = X₀ + J ξ the affine map of a cell (J = [X₁ − X₀, X₂ − X₀]), the point's reference
+    coordinates are ξ = J⁻¹ (P − X₀) and it is inside when ξ₁, ξ₂ ≥ −tol and ξ₁ + ξ₂ ≤ 1 + tol.
+    Returns (cells, ξ (n_local, 2), J (n_local, 2, 2), vertex coordinates (n_local, 3, 2)) —
+    ξ, J and the vertices for every local cell, indexed by the entries of ``cells``."""
+    nodes = compat.geometry_cell_nodes(ply.msh)[:ply.cell_dofs.shape[0]]
+    xy = ply.msh.geometry.x[:, :2][nodes]
+    J = np.stack([xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]], axis=-1)
+    xi = (np.linalg.solve(J, (np.asarray(point) - xy[:, 0])[..., None])[..., 0] if len(xy)
+          else np.zeros((0, 2)))
+    inside = np.flatnonzero((xi[:, 0] >= -tol) & (xi[:, 1] >= -tol) & (xi.sum(axis=1) <= 1 + tol))
+    return inside, xi, J, xy
+
+
+def shape_functions_at(ply, xi, J):
+    """φ_i(ξ) and their reference-plane gradients ∇_X φ_i = (∂φ_i/∂ξ) J⁻¹ (n_dofs, 2) for the
+    dofs of a cell of ``ply`` with Jacobian J, at the reference point ξ."""
+    tab = compat.lagrange_tabulate(ply.degree, np.asarray(xi)[None, :], 1)[:, 0, :]   # (3, n_dofs)
+    return tab[0], np.stack([tab[1], tab[2]], axis=-1) @ np.linalg.inv(J)
+
+
 class Probe:
     """Position, displacement and shear angle at a reference point of a ply.
 
@@ -160,12 +183,7 @@ class Probe:
     def __init__(self, name, ply_index, ply, point, z, comm):
         self.name, self.k, self.comm = name, ply_index, comm
         self.X = np.array([point[0], point[1], z])
-        nodes = compat.geometry_cell_nodes(ply.msh)[:ply.cell_dofs.shape[0]]
-        xy = ply.msh.geometry.x[:, :2][nodes]
-        J = np.stack([xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]], axis=-1)
-        xi = np.linalg.solve(J, (np.asarray(point) - xy[:, 0])[..., None])[..., 0] if len(xy) else np.zeros((0, 2))
-        inside = np.flatnonzero((xi[:, 0] >= -1e-10) & (xi[:, 1] >= -1e-10)
-                                & (xi.sum(axis=1) <= 1 + 1e-10))
+        inside, xi, J, xy = cells_containing(ply, point, 1e-10)
         # a point on an edge or vertex lies in several cells (F jumps between them): take the
         # one with the lexicographically smallest centroid, whatever the partition
         key = (np.inf, np.inf, comm.rank)
@@ -180,9 +198,7 @@ class Probe:
         self.owner = key[2]
         if comm.rank == self.owner:
             c = inside[0]
-            tab = compat.lagrange_tabulate(ply.degree, xi[c][None, :], 1)[:, 0, :]   # (3, n_dofs)
-            self.phi = tab[0]
-            self.dNdX = np.stack([tab[1], tab[2]], axis=-1) @ np.linalg.inv(J[c])
+            self.phi, self.dNdX = shape_functions_at(ply, xi[c], J[c])
             self.dofs = ply.cell_dofs[c]
             self.a1, self.a2 = ply.a1, ply.a2
 
