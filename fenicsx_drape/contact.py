@@ -14,9 +14,10 @@ Two interactions
   their signed distance g (> 0 outside) and outward unit normal n; the kernel uses the gap
   g − offset, offset = half the ply thickness.
 * Ply–ply, node to surface (:func:`ply_contact`, state in :class:`ContactPair`): the nodes of
-  ply A against the current (flat) triangles of ply B, gap = side·(x_a − c)·n_T − (h_a + h_b)/2
-  with c the closest point of the chosen triangle (the closest triangle among the Verlet
-  candidates), weights w = barycentric coordinates of c. The force F on the A node and −w_j F
+  ply A against the current (flat) triangles of ply B, gap = |x_a − c| − (h_a + h_b)/2 with
+  c the closest point of the chosen triangle (the closest triangle among the Verlet
+  candidates; B's free edges rounded, see :func:`ply_contact`), weights w = barycentric
+  coordinates of c. The force F on the A node and −w_j F
   on the triangle's nodes: action = reaction, total momentum is conserved to round-off.
   P2 plies are handled through their 4-triangle subdivision (:func:`surface_triangles`).
   :func:`neighbour_pairs` makes one pair per neighbouring couple of plies in the stack and
@@ -54,10 +55,10 @@ step is not lowered and a margin of 3× (α = 0.25) to 7.6× (α = 0.1) in k rem
 bound holds for k_t (normal and tangential springs act on orthogonal directions, so the
 node's 3×3 block has eigenvalues k and k_t, not their sum). Defaults: tools α = 0.25; ply–ply
 k = α/(Δt² (1/m_a + 1/m_B)) with m_B the smallest nodal mass of ply B and α = 0.1
-(``ContactPair.local_penalty``: m_B the smallest among each slave's Verlet candidates, 5-10x
-stiffer away from B's free-edge corners — but it made the middle plies of the 4-ply hemisphere
-band into ±40° shear stripes, so it is off; a k that follows the contact point, e.g. through
-its barycentric weights, is worse: non-conservative): the rank-one pair term
+(``ContactPair.local_penalty``: m_B the smallest among each slave's Verlet candidates, stiffer
+away from B's free-edge corners; off by default — on the 4-ply hemisphere with the old
+gap-controlled holder it took the penetration only from 0.72 to 0.52 mm; a k that follows the
+contact point, e.g. through its barycentric weights, is non-conservative): the rank-one pair term
 k(1/m_a + Σw_j²/m_j) ≤ α/Δt²; Gershgorin over several pairs sharing a node gives
 at most 2α per pair role, and a node of a middle ply can be slave in one pair, master in the
 next and touch a tool: 0.25 + 2·0.1 + 2·0.1 = 0.65 < 0.76 for meshes of similar size; a
@@ -598,9 +599,10 @@ class ContactPair:
     alpha_t: float = ALPHA_PLY
     damping_ratio: float = 0.0
     # m_B: the smallest master mass of the whole ply B (False, default) or of the slave's Verlet
-    # candidates (True: 5-10x stiffer away from B's free-edge corners; on the 4-ply hemisphere it
-    # made the middle plies band into alternating ±40° shear stripes and created 10 % energy:
-    # beyond the Gershgorin margin of master nodes that carry several slaves, open)
+    # candidates (True: stiffer away from B's free-edge corners). Measured on the 4-ply
+    # hemisphere under the old gap-controlled holder: penetration 0.72 -> 0.52 mm, energy
+    # -0.25 % once B's free edges were rounded (-10 % before); the ±40° shear stripes seen then
+    # came from that holder's pinch. Not re-measured under the force-controlled holder.
     local_penalty: bool = False
     cand_ptr: np.ndarray = field(init=False, repr=False)
     cand_tri: np.ndarray = field(init=False, repr=False)
