@@ -564,7 +564,7 @@ def flange_waves(x, u_z, radii, center=(0.0, 0.0), width=None, n_bins=72,
     max w, and the crests: sectors where w is a local maximum (circularly) and exceeds
     w̄ + ``threshold`` (mm). A flat flange lifted uniformly has A = 0 and no crests; a flange
     w = a(1 + cos nθ) has A = a and n crests once the bins resolve it (n_bins ≥ 4n).
-    ``width`` defaults to the mean node spacing × 1.5 (so every sector holds nodes).
+    ``width`` defaults to 1.5 × :func:`mesh_size` (so every sector holds nodes).
     Returns {"rings": [{"radius", "amplitude", "mean", "max", "crests", "sectors"}...],
     "max_amplitude", "max_crests"}; sectors without nodes are left out of the profile."""
     x = np.asarray(x, dtype=float)
