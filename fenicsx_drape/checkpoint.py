@@ -292,6 +292,12 @@ def write(path, comm, solver, scene_id: str, frames=(), frame_times=(), history=
                 "ranks": comm.size, "step": int(state["solver/step"]),
                 "time": float(state["solver/time"]), "time_step": float(solver.dt),
                 "steps": int(solver.dt_info["steps"]), "dolfinx": compat.DOLFINX_VERSION,
+                # a step lowered during the run (solver.follow_stable_step): the scene's own
+                # step, the pending velocity step of a change and the changes so far
+                "initial_time_step": float(solver.dt_info["initial_time_step"]),
+                "initial_steps": int(solver.dt_info["initial_steps"]),
+                "velocity_time_step": float(solver._dt_velocity),
+                "time_step_changes": json.dumps(solver.dt_info["changes"], default=_json_default),
                 **(meta or {})}
         tmp = path.with_name(f".{path.name}.tmp")
         try:
@@ -370,9 +376,11 @@ def read(path, comm, solver, scene_id: str) -> Checkpoint:
     bad = None
     if loc["partition"] != partition_fingerprint(solver):
         bad = f"rank {comm.rank}: the mesh or its partition differs from the checkpoint's"
-    elif abs(float(meta["time_step"]) - solver.dt) > 0.0 or int(meta["steps"]) != solver.dt_info["steps"]:
+    elif (abs(float(meta.get("initial_time_step", meta["time_step"])) - solver.dt) > 0.0
+          or int(meta.get("initial_steps", meta["steps"])) != solver.dt_info["steps"]):
         bad = (f"time step {solver.dt:.6g} s ({solver.dt_info['steps']} steps) differs from the "
-               f"checkpoint's {float(meta['time_step']):.6g} s ({meta['steps']} steps)")
+               f"checkpoint's {float(meta.get('initial_time_step', meta['time_step'])):.6g} s "
+               f"({meta.get('initial_steps', meta['steps'])} steps)")
     bad = [b for b in comm.allgather(bad) if b]
     if bad:
         raise CheckpointError(f"{path}: cannot restart: {bad[0]}")
@@ -439,7 +447,7 @@ class StepHook:
         self.log = log or (lambda *a, **k: None)
         self._last = time.perf_counter()
         self.writer, self.flag = writer, flag or SignalFlag()
-        self.n_steps = solver.dt_info["steps"]
+        self.dt_info = solver.dt_info        # its "steps" grow when the step is lowered
         self.snapshot = Snapshot()
         self._poll = np.zeros(2, dtype=np.int64)
         self._agreed = np.zeros(2, dtype=np.int64)
@@ -463,7 +471,7 @@ class StepHook:
             self.snapshot.take(solver, self._n_frames())
         step = solver.step
         signum, due = self._agree(step)
-        if due or (self.every and step % self.every == 0 and step < self.n_steps):
+        if due or (self.every and step % self.every == 0 and step < self.dt_info["steps"]):
             self.log(f"checkpoint: step {step} -> {self.save(solver)}", flush=True)
         if signum or step == self.stop_at:
             path = self.save(solver) if self.written[-1:] != [step] else self.path
@@ -473,7 +481,7 @@ class StepHook:
         """(the signal received or 0, whether the wall-clock checkpoint is due), the same on
         every rank (in parallel polled every SIGNAL_POLL_STEPS steps, rank 0's clock decides);
         nothing after the last step (the run then finishes and writes its results)."""
-        if step >= self.n_steps:
+        if step >= self.dt_info["steps"]:
             return 0, False
         due = self.interval > 0.0 and time.perf_counter() - self._last >= self.interval
         if self.comm.size == 1:

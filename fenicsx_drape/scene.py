@@ -129,6 +129,9 @@ class SolverSpec:
     min_area_ratio: float = 0.02       # J = current / reference area at any point (collapse)
     max_energy_error: float = 0.1      # |W_ext − W_int − K − W_damp − …| / W_ext
     max_kinetic_ratio: float = 0.0     # K/U after the first 10 % of the run (0: off; monitors.py)
+    # lower the step when shear or stretch brings the critical step of the deformed plies below
+    # it (checked at every history sample; solver.ExplicitSolver.follow_stable_step)
+    adaptive_time_step: bool = True
 
 
 @dataclass
@@ -747,6 +750,7 @@ def _solver(raw, file) -> SolverSpec:
         min_area_ratio=t.get("min_area_ratio", float, 0.02, nonneg=True),
         max_energy_error=t.get("max_energy_error", float, 0.1, positive=True),
         max_kinetic_ratio=t.get("max_kinetic_ratio", float, 0.0, nonneg=True),
+        adaptive_time_step=t.get("adaptive_time_step", bool, True),
     )
     if s.min_area_ratio >= 1.0:
         raise t.err("min_area_ratio", f"must be in [0, 1), got {s.min_area_ratio}")

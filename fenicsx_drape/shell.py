@@ -430,35 +430,76 @@ def membrane_stiffness_voigt(law: FabricLaw, a1, a2) -> np.ndarray:
     return T.T @ Df @ T
 
 
-def membrane_element_stiffness(ply: PlyDiscretisation) -> np.ndarray:
-    """In-plane stiffness of every owned cell at the reference, K_e = Σ_q w_q|J| Bᵀ D B with the
-    tangent D of :func:`membrane_stiffness_voigt` and B the strain–displacement matrix
-    (ε11, ε22, 2ε12) of the in-plane dofs, ordered (u_x, u_y) per node: (n_cells, 2 n_dofs,
-    2 n_dofs)."""
-    D = membrane_stiffness_voigt(ply.law, ply.a1, ply.a2)
+def membrane_element_stiffness(ply: PlyDiscretisation, F=None) -> np.ndarray:
+    """In-plane stiffness of every owned cell, K_e = Σ_q w_q|J| Bᵀ D B with B the
+    strain–displacement matrix (ε11, ε22, 2ε12) of the in-plane dofs, ordered (u_x, u_y) per
+    node: (n_cells, 2 n_dofs, 2 n_dofs).
+
+    At the reference (``F`` None) D is :func:`membrane_stiffness_voigt`. With the deformation
+    gradient ``F`` (n_points, 3, 2) of a deformed ply, the stiffness of the current
+    configuration in the tangent frame R of the polar decomposition F = R U: gradients
+    ∇ₓφ = U⁻¹∇_Xφ, areas J dA₀ (J = det U), and the yarns along their current directions
+    ã = U a⁰/|U a⁰|, so that
+
+        D = C11 t₁t₁ᵀ + C22 t₂t₂ᵀ + C12 s sᵀ,   t = (ã_x², ã_y², ã_x ã_y),
+        s = (2ã₁ₓã₂ₓ, 2ã₁ᵧã₂ᵧ, ã₁ₓã₂ᵧ + ã₁ᵧã₂ₓ)
+
+    (C12 the largest over 0..60°), which at F = I is the same D. A sheared cell is thinner
+    across the yarns, and this is what the step has to follow (:func:`stable_time_step`).
+    """
     g = ply.dNdX                                       # (nc, nq, nd, 2)
     nc, nq, nd, _ = g.shape
+    law = ply.law
+    w = ply.wdet
+    if F is None:
+        D = np.broadcast_to(membrane_stiffness_voigt(law, ply.a1, ply.a2), (nc, nq, 3, 3))
+    else:
+        F = np.asarray(F).reshape(nc, nq, 3, 2)
+        C = np.einsum("cqia,cqib->cqab", F, F)
+        lam, Q = np.linalg.eigh(C)                     # C = Q diag(λ) Qᵀ, U = Q diag(√λ) Qᵀ
+        root = np.sqrt(np.maximum(lam, 1e-300))
+        U = np.einsum("cqak,cqk,cqbk->cqab", Q, root, Q)
+        U_inv = np.einsum("cqak,cqk,cqbk->cqab", Q, 1.0 / root, Q)
+        g = np.einsum("cqna,cqab->cqnb", g, U_inv)
+        w = w * root[..., 0] * root[..., 1]
+        t1 = np.einsum("cqab,b->cqa", U, ply.a1)
+        t2 = np.einsum("cqab,b->cqa", U, ply.a2)
+        t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
+        t2 /= np.linalg.norm(t2, axis=-1, keepdims=True)
+        c12_max = max(float(np.max(law.c12(np.linspace(0.0, np.pi / 3, 61)))), 0.0)
+
+        def voigt(a):
+            return np.stack([a[..., 0] ** 2, a[..., 1] ** 2, a[..., 0] * a[..., 1]], axis=-1)
+
+        v1, v2 = voigt(t1), voigt(t2)
+        sh = np.stack([2 * t1[..., 0] * t2[..., 0], 2 * t1[..., 1] * t2[..., 1],
+                       t1[..., 0] * t2[..., 1] + t1[..., 1] * t2[..., 0]], axis=-1)
+        D = (law.C11 * v1[..., :, None] * v1[..., None, :]
+             + law.C22 * v2[..., :, None] * v2[..., None, :]
+             + c12_max * sh[..., :, None] * sh[..., None, :])
     B = np.zeros((nc, nq, 3, 2 * nd))
     B[:, :, 0, 0::2] = g[..., 0]
     B[:, :, 1, 1::2] = g[..., 1]
     B[:, :, 2, 0::2] = g[..., 1]
     B[:, :, 2, 1::2] = g[..., 0]
-    return np.einsum("cq,cqki,kl,cqlj->cij", ply.wdet, B, D, B)
+    return np.einsum("cq,cqki,cqkl,cqlj->cij", w, B, D, B)
 
 
-def stable_time_step(ply: PlyDiscretisation, comm) -> dict:
+def stable_time_step(ply: PlyDiscretisation, comm, F=None) -> dict:
     """Critical central-difference step of the membrane from element eigenvalues.
 
     Each cell's in-plane stiffness K_e = Σ_q w_q|J| Bᵀ D B and lumped mass M_e bound the global
     highest frequency: ω_max² ≤ max_e λ_max(M_e^{-½} K_e M_e^{-½}), so Δt_crit = 2/ω_max is safe
-    (the out-of-plane direction of a flat, unstressed membrane has no stiffness). Also returns
+    (the out-of-plane direction of a flat, unstressed membrane has no stiffness). With ``F``
+    (the current deformation gradient at the points) the same bound for the current
+    configuration (:func:`membrane_element_stiffness`; the masses do not change). Also returns
     the wave-speed estimate min ℓ_e / c, c = √(max(C11, C22)/ρ_A) of DESIGN §6, for the log.
     """
     nc = ply.dNdX.shape[0]
     lam_max = 0.0
     min_alt = np.inf
     if nc:
-        K = membrane_element_stiffness(ply)
+        K = membrane_element_stiffness(ply, F)
         # each cell's own HRZ masses (its share of the assembled nodal masses)
         pts, wts = compat.quadrature_rule(2 * ply.degree)
         phi = compat.lagrange_tabulate(ply.degree, pts, 0)[0]
@@ -480,6 +521,41 @@ def stable_time_step(ply: PlyDiscretisation, comm) -> dict:
     c = np.sqrt(max(ply.law.C11, ply.law.C22) / (ply.areal_density * ply.mass_scaling))
     return {"critical": 2.0 / np.sqrt(lam_max) if lam_max > 0 else np.inf,
             "wave_speed_estimate": min_alt / c, "min_altitude": min_alt, "wave_speed": c}
+
+
+def bending_step_factor(ply: PlyDiscretisation, comm) -> tuple:
+    """(f, h/h₀ of the cell that sets it): the critical bending step of the deformed ply over
+    that of the reference (:func:`bending_stable_time_step`),
+
+        f = min_c (ℓ_c / ℓ_min)² h_c / h₀_c,
+
+    with ℓ_c the shortest reference edge of cell c (ℓ_min over the ply: the reference step goes
+    as ℓ_min²) and h_c/h₀_c the shortest altitude of the triangle of its vertices now (3D
+    positions) over the same at the reference. Shear thins the cells across the yarns: on a
+    lattice sheared by γ, h/h₀ = √(1 − sin γ) (one_way diagonals). The measured highest
+    frequency of a sheared, stress-free bending ply (power iteration on the solver's own force,
+    tests/test_stability.py) follows Δt_crit ∝ h/h₀ from 20° to 55°, on both diagonal kinds and
+    with the lattice at 0° and 45°. f = 1 at the reference."""
+    nc = ply.cell_dofs.shape[0]
+    l_c = np.zeros(0)
+    ratio = np.zeros(0)
+    if nc:
+        corner = ply.cell_dofs[:, :3]
+
+        def altitude_and_shortest_edge(P):
+            e = [P[:, (i + 1) % 3] - P[:, i] for i in range(3)]
+            two_area = np.linalg.norm(np.cross(e[0], e[1]), axis=1)
+            lengths = np.stack([np.linalg.norm(v, axis=1) for v in e])
+            return two_area / lengths.max(axis=0), lengths.min(axis=0)
+
+        h, _ = altitude_and_shortest_edge(ply.x.reshape(-1, 3)[corner])
+        h0, l_c = altitude_and_shortest_edge(ply.X.reshape(-1, 3)[corner])
+        ratio = h / h0
+    l_min = comm.allreduce(float(l_c.min()) if nc else np.inf, op=_min_op())
+    f = (l_c / l_min) ** 2 * ratio
+    k = int(np.argmin(f)) if nc else -1
+    best = comm.allreduce((float(f[k]), float(ratio[k])) if nc else (np.inf, 1.0), op=_min_op())
+    return best
 
 
 def _max_op():

@@ -32,6 +32,7 @@ can be checkpointed, and calls outputs only at frames.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -46,7 +47,7 @@ from .material import STATE_SIZE, STATE_SIZE_BENDING
 from .bending_kernel import NumbaBending
 from .monitors import check_monitors
 from .shell import (PlyDiscretisation, UFLBending, UFLMembrane, bending_stable_time_step,
-                    stable_time_step)
+                    bending_step_factor, stable_time_step)
 
 
 class SolverError(RuntimeError):
@@ -204,14 +205,16 @@ def accumulate_energy(f_int, f_ext, mass, v_old, v_new, clamped, damping, dt, n3
 
 
 @numba.njit(cache=True, error_model="numpy")
-def central_difference_step(x, v, v_old, f_int, f_ext, inv_mass, dt, damping, n3):
-    """v_old ← v; advance v and x of the owned entries by one damped central-difference step."""
+def central_difference_step(x, v, v_old, f_int, f_ext, inv_mass, dt, damping, n3, dt_x):
+    """v_old ← v; advance v and x of the owned entries by one damped central-difference step:
+    the velocity over ``dt`` = tₙ₊½ − tₙ₋½, the position over ``dt_x`` = tₙ₊₁ − tₙ (the two
+    differ at the one step where the step size changes: dt = ½(Δt_old + Δt_new))."""
     a = 1.0 - 0.5 * damping * dt
     b = 1.0 / (1.0 + 0.5 * damping * dt)
     for i in range(n3):
         v_old[i] = v[i]
         v[i] = (a * v[i] + dt * inv_mass[i] * (f_ext[i] - f_int[i])) * b
-        x[i] += dt * v[i]
+        x[i] += dt_x * v[i]
 
 
 # --- per-ply state ---------------------------------------------------------------------------
@@ -349,6 +352,8 @@ class ExplicitSolver:
         self.step = 0
         self.dt_info = self._time_step()
         self.dt = self.dt_info["time_step"]
+        self._dt_velocity = 0.0              # > 0: the velocity step of the next step (a change)
+        self.last_velocity_step = self.dt
         # rigid tools and contact (None: nothing of it exists and the loop is unchanged)
         self.contact = None
         if tools or (contact_spec is not None and len(plies) > 1):
@@ -363,6 +368,7 @@ class ExplicitSolver:
                                         self.spec.time_step / self.dt_info["critical"],
                                         thickness)
             self.contact.dt = self.dt
+            self.contact.penalty_time_step = self.dt
             m_plies = comm.allreduce(sum(float(st.ply.mass[:st.n3:3].sum()) for st in self.plies),
                                      op=MPI.SUM)
             for tool in self.contact.tools:
@@ -397,11 +403,77 @@ class ExplicitSolver:
         n_steps = max(1, int(math.ceil(self.spec.end_time / dt - 1e-9)))
         m_crit = min(i["critical"] for i in infos)
         b_crit = [b["critical"] for b in binfo if b is not None]
+        self._bending_reference = [b["critical"] if b is not None else None for b in binfo]
         return {"time_step": self.spec.end_time / n_steps, "steps": n_steps, "critical": crit,
                 "limited_by": limited_by, "membrane_critical": m_crit,
                 "bending_critical": min(b_crit) if b_crit else None,
                 "wave_speed_estimate": infos[k]["wave_speed_estimate"],
-                "min_altitude": infos[k]["min_altitude"], "safety": safety}
+                "min_altitude": infos[k]["min_altitude"], "safety": safety,
+                "initial_time_step": self.spec.end_time / n_steps, "initial_steps": n_steps,
+                "changes": []}
+
+    def current_stable_time_step(self) -> tuple:
+        """(critical step, what limits it) of the current configuration, min over the plies of
+
+        - the membrane bound of the deformed cells (shell.stable_time_step with the
+          deformation gradient F of the last force evaluation), and
+        - the bending estimate of the reference scaled by the thinning h/h₀ of the cells'
+          shortest altitude (shell.bending_step_factor).
+
+        Shear thins the cells across the yarns, and the bending frequency follows (measured in
+        tests/test_stability.py): at 47° of shear the step is half the flat one, below the step
+        a 0.9 safety had chosen there (the divergences of the stiff wrinkle scene).
+        """
+        cands = []
+        for k, st in enumerate(self.plies):
+            m = stable_time_step(st.ply, self.comm, st.F_prev)["critical"]
+            cands.append((m, f"membrane (ply '{st.ply.name}')"))
+            if self._bending_reference[k] is not None:
+                f, r = bending_step_factor(st.ply, self.comm)
+                cands.append((self._bending_reference[k] * f,
+                              f"bending (ply '{st.ply.name}', cells thinned to h/h0 = {r:.3f})"))
+        return min(cands, key=lambda c: c[0])
+
+    def step_limit(self) -> float:
+        """The largest Δt/Δt_crit the run lets the current configuration reach before it lowers
+        the step: 0.95, or less where the contact penalties need room (α-sum ≤ 4(1 − s²),
+        contact.penalty_bound), and never below the scene's own safety."""
+        limit = 0.95
+        if self.contact is not None:
+            limit = min(limit, math.sqrt(max(1.0 - self.contact.alpha_sum / 4.0, 0.0)))
+        s = self.dt_info["initial_time_step"] / self.dt_info["critical"]
+        return max(limit, s)
+
+    def follow_stable_step(self) -> bool:
+        """Lower the step when the deforming plies have brought the critical step below it
+        (Δt > step_limit · Δt_crit(now)): the new step is safety · Δt_crit(now), rounded so that
+        the remaining steps end at end_time; the contact springs keep their stiffness
+        (ContactModel.set_time_step). Called at the sampled steps; the step never grows again.
+        Returns whether the step was changed."""
+        crit, limited_by = self.current_stable_time_step()
+        if self.dt <= self.step_limit() * crit:
+            return False
+        s = self.dt_info["initial_time_step"] / self.dt_info["critical"]
+        remaining = self.spec.end_time - self.time
+        n = max(1, int(math.ceil(remaining / (s * crit) - 1e-9)))
+        self.set_time_step(remaining / n, self.step + n)
+        change = {"step": self.step, "time": self.time, "time_step": self.dt,
+                  "critical": crit, "limited_by": limited_by}
+        self.dt_info["changes"].append(change)
+        self.log(f"step {self.step} (t = {self.time:.5g} s): critical step now {crit:.4g} s, "
+                 f"limited by {limited_by}; time step lowered to {self.dt:.4g} s "
+                 f"({self.dt_info['steps']} steps in all)", flush=True)
+        return True
+
+    def set_time_step(self, dt: float, steps: int) -> None:
+        """Continue with step ``dt`` for a run of ``steps`` steps in all (the next step's velocity
+        advances over ½(Δt_old + Δt_new), :meth:`advance`)."""
+        self._dt_velocity = 0.5 * (self.dt + dt)
+        self.dt = dt
+        self.dt_info["time_step"] = dt
+        self.dt_info["steps"] = steps
+        if self.contact is not None:
+            self.contact.set_time_step(dt)
 
     def _set_loads(self, t: float) -> None:
         """Time-dependent data of the bending forms at t: clamp normals n̂(t), edge moments."""
@@ -418,9 +490,15 @@ class ExplicitSolver:
 
     # one step -------------------------------------------------------------------------------
     def advance(self) -> None:
-        """tₙ → tₙ₊₁ for every ply (forces at tₙ are already in ``f_int``)."""
-        dt = self.dt
-        t_new = self.time + dt
+        """tₙ → tₙ₊₁ for every ply (forces at tₙ are already in ``f_int``). After a change of
+        the step (:meth:`follow_stable_step`) the velocity of the first step at the new size
+        advances over ½(Δt_old + Δt_new), the interval between the half steps; so do its energy
+        increments (then ΔK = f·Δ still holds to round-off)."""
+        dt_x = self.dt
+        dt = self._dt_velocity if self._dt_velocity > 0.0 else dt_x
+        self._dt_velocity = 0.0
+        self.last_velocity_step = dt
+        t_new = self.time + dt_x
         contact = self.contact
         for st in self.plies:
             p = st.ply
@@ -430,11 +508,11 @@ class ExplicitSolver:
                 np.add(st.f_ext, st.f_c, out=st.f_tot)
                 f = st.f_tot
             central_difference_step(x, st.v, st.v_old, st.f_int, f, st.inv_mass, dt,
-                                    self.spec.damping, st.n3)
+                                    self.spec.damping, st.n3, dt_x)
         for c in self.clamps:
             st = self.plies[c.ply]
             x = st.ply.x
-            c.apply(t_new, x, st.v, dt)
+            c.apply(t_new, x, st.v, dt_x)
         for st in self.plies:
             accumulate_energy(st.f_int, st.f_ext, st.ply.mass, st.v_old, st.v, st.clamped,
                               self.spec.damping, dt, st.n3, self.energy_acc)
@@ -443,7 +521,7 @@ class ExplicitSolver:
             if contact is not None:
                 st.contact_work += work_increment(st.f_c, st.v_old, st.v, dt, st.n3)
         if contact is not None:
-            contact.move_tools(t_new, dt)
+            contact.move_tools(t_new, dt_x)
         tk = time.perf_counter()
         self._set_loads(t_new)
         for st in self.plies:
@@ -464,7 +542,7 @@ class ExplicitSolver:
         for c in self.clamps:
             st = self.plies[c.ply]
             e = c.entries.reshape(-1, 3)[c.owned].ravel()
-            R = (st.ply.mass[e] * (st.v[e] - st.v_old[e]) / self.dt
+            R = (st.ply.mass[e] * (st.v[e] - st.v_old[e]) / self.last_velocity_step
                  + self._f_int_sample[c.ply][e] - st.f_ext[e])
             out[c.name] = R.reshape(-1, 3).sum(axis=0)
         names = list(out)
@@ -565,13 +643,20 @@ class ExplicitSolver:
                               f"{100 * self.spec.max_energy_error:g} %: the run is not to be trusted")
 
     # checkpoint/restart (checkpoint.py) ------------------------------------------------------
-    def resume(self, state: dict, history: dict) -> dict:
+    def resume(self, state: dict, history: dict, meta=None) -> dict:
         """Continue from a checkpoint: the state between two steps (every array of the plies,
         tools and contact; :func:`checkpoint.restore_state`) and the history so far; the
-        time-dependent form data (clamp normals, edge moments) are set for the restored time."""
+        time-dependent form data (clamp normals, edge moments) are set for the restored time;
+        a step lowered before the checkpoint (``meta``: its time_step, steps and the pending
+        velocity step) is taken up again."""
         from .checkpoint import restore_state
 
         restore_state(self, state)
+        if meta is not None and float(meta["time_step"]) != self.dt:
+            self.set_time_step(float(meta["time_step"]), int(meta["steps"]))
+            self.dt_info["changes"] = json.loads(meta.get("time_step_changes", "[]"))
+        if meta is not None:
+            self._dt_velocity = float(meta.get("velocity_time_step", 0.0))
         self._set_loads(self.time)
         self._external(self.time)
         return history
@@ -582,10 +667,11 @@ class ExplicitSolver:
         first step, ``hook(solver, sampled)`` at the end of every step (checkpoints, signals,
         the last good state). ``restart``: a checkpoint.Checkpoint to continue from (its
         frames so far are the frame writer's business)."""
-        n_steps = self.dt_info["steps"]
-        frames = set()
+        n_steps = self.dt_info["steps"]      # grows when the step is lowered (follow_stable_step)
+        # frames at the times k T / n_frames: written at the step nearest to each
+        frame_times = []
         if frame_writer is not None and self.n_frames > 0:
-            frames = {round(k * n_steps / self.n_frames) for k in range(self.n_frames + 1)}
+            frame_times = [k * self.spec.end_time / self.n_frames for k in range(self.n_frames + 1)]
         every = max(1, n_steps // max(1, self.spec.history_points))
         history = {"time": [], "reactions": {c.name: [] for c in self.clamps},
                    "clamp_displacement": {c.name: [] for c in self.clamps},
@@ -612,8 +698,10 @@ class ExplicitSolver:
                 history["tools"] = {t.name: {"displacement": [], "force": []}
                                     for t in self.contact.tools}
         else:
-            history = self.resume(restart.state, restart.history)
+            history = self.resume(restart.state, restart.history, restart.meta)
         self.history = history
+        # the frames up to now are written (at t = 0 just below, or before the checkpoint)
+        next_frame = sum(1 for t in frame_times if t <= self.time + 0.5 * self.dt)
         # f_int at the start of a sampled step, for its reactions
         self._f_int_sample = [np.zeros_like(st.f_int) for st in self.plies]
 
@@ -623,12 +711,13 @@ class ExplicitSolver:
             frame_writer(self, self.time)
             output_time += time.perf_counter() - t_out
 
-        if 0 in frames and restart is None:
+        if frame_times and restart is None:
             write_frame()
         if step_hook is not None:
             step_hook.start(self)
         first_step = self.step                 # > 0 after a restart: the cost counts this run's steps
-        while self.step < n_steps:
+        while self.step < self.dt_info["steps"]:
+            n_steps = self.dt_info["steps"]
             sampled = (self.step + 1) % every == 0 or self.step + 1 == n_steps
             if sampled:
                 for k, st in enumerate(self.plies):
@@ -652,8 +741,13 @@ class ExplicitSolver:
                         history["tools"][name]["displacement"].append(tv["displacement"])
                         history["tools"][name]["force"].append(tv["force"])
                     history["contact"].append(c)
-            if self.step in frames:
+                if self.spec.adaptive_time_step and self.step < n_steps:
+                    self.follow_stable_step()
+            if next_frame < len(frame_times) and self.time >= frame_times[next_frame] - 0.5 * self.dt:
                 write_frame()
+                while (next_frame < len(frame_times)
+                       and frame_times[next_frame] <= self.time + 0.5 * self.dt):
+                    next_frame += 1
             if self.spec.progress_interval and self.step % 64 == 0:
                 now = time.perf_counter()
                 if now - last_log > self.spec.progress_interval:
@@ -662,6 +756,7 @@ class ExplicitSolver:
             if step_hook is not None:
                 step_hook(self, sampled)
         wall = time.perf_counter() - t0
+        n_steps = self.dt_info["steps"]
         n_cells = self.comm.allreduce(sum(st.ply.cell_dofs.shape[0] for st in self.plies), op=MPI.SUM)
         per = 1e9 * self.comm.size / max((n_steps - first_step) * n_cells, 1)   # ns/element-step/core
         final = history["energies"][-1] if history["energies"] else self.energies()
@@ -933,6 +1028,19 @@ class ContactModel:
             st.pressure[:st.ply.n_owned] += g["pressure"][g["owned_global"]]
         for pair, halo in zip(self.pairs, self.halos):
             halo.add_back(self.glob[pair.b]["f"], self.plies[pair.b].f_c)
+
+    def set_time_step(self, dt: float) -> None:
+        """A new step: every penalty and stick spring keeps its stiffness k = α m/Δt₀² (Δt₀ the
+        step the springs were sized for), i.e. α ← α (Δt/Δt₀)², so the stored contact energy
+        does not jump and the springs stay within the stable step."""
+        self.dt = dt
+        scale = (dt / self.penalty_time_step) ** 2
+        for _, _, tc in self.tool_pairs:
+            tc.alpha_n = self.spec.alpha_tool * scale
+            tc.alpha_t = self.spec.alpha_tool * scale
+        for pair in self.pairs:
+            pair.alpha_n = self.spec.alpha_ply * scale
+            pair.alpha_t = self.spec.alpha_ply * scale
 
     # tools ---------------------------------------------------------------------------------------
     def move_tools(self, t_new: float, dt: float) -> None:

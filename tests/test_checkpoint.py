@@ -29,7 +29,14 @@ BIAS = ["demos/bias_extension.toml", "--set", "solver.end_time=0.004",
         "--set", "clamp.moving.displacement=[1.0, 0.0, 0.0]", "--set", "ply.0.mesh.size=5.0",
         "--set", "material.G1151.C11=1000.0", "--set", "material.G1151.C22=1000.0",
         "--set", "output.frames=3"]
-SCENES = {"hemisphere": (HEMI, 150), "bias": (BIAS, 500)}     # (arguments, a step to stop at)
+# a stiff-bending P2 ply sheared 35° by its frame: the shear thins the cells and the run lowers
+# its step three times (solver.follow_stable_step); stopped between the first and second change
+SHEARED = ["demos/picture_frame.toml", "--set", "ply.0.mesh.size=10.0", "--set",
+           "ply.0.mesh.degree=2", "--set", "material.G1151.D11=50.0", "--set",
+           "material.G1151.D22=50.0", "--set", "solver.tension_stiffness_scaling=0.01",
+           "--set", "output.frames=4"]
+SCENES = {"hemisphere": (HEMI, 150), "bias": (BIAS, 500),
+          "lowered_step": (SHEARED, 1500)}                      # (arguments, a step to stop at)
 TIMING = {"wall_time_s", "solver_wall_time_s", "performance"}
 
 
@@ -81,6 +88,9 @@ def test_stop_and_restart_gives_the_uninterrupted_run(tmp_path, name):
     assert main(["run", *args, "--output", str(part), "--restart", str(part / "checkpoint.h5"),
                  *QUIET]) == 0
     assert_same_run(full, part)
+    if name == "lowered_step":
+        changes = results(full)["time_step_info"]["changes"]
+        assert len(changes) >= 2 and changes[0]["step"] < step < changes[1]["step"]
 
 
 def test_restart_of_another_scene_is_refused(tmp_path, capsys):

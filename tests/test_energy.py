@@ -72,3 +72,51 @@ def test_hanging_ply_reaction_balances_its_weight():
     fz = r.reactions["bottom"][2] + r.reactions["top"][2]
     assert fz == pytest.approx(weight, rel=1e-3)
     assert r.energies["kinetic"] < 1e-6 * r.energies["internal"]
+
+
+class _LowerTheStep:
+    """A step hook that lowers the step to 0.6 of itself once, at ``at``."""
+
+    def __init__(self, at):
+        self.at = at
+
+    def start(self, solver):
+        pass
+
+    def __call__(self, solver, sampled):
+        if solver.step == self.at:
+            remaining = solver.spec.end_time - solver.time
+            n = int(np.ceil(remaining / (0.6 * solver.dt)))
+            solver.set_time_step(remaining / n, solver.step + n)
+
+
+def test_energy_balance_to_round_off_across_a_step_change():
+    """The step lowered in mid-run (solver.set_time_step, as follow_stable_step does): the
+    velocity of the first new step advances over ½(Δt_old + Δt_new), the time between the half
+    steps, and the balance W_ext = W_int + K + W_damping still holds to round-off; the run ends
+    at end_time."""
+    clamps = [{"name": "fixed", "box": {"xmax": 0.01}},
+              {"name": "moving", "box": {"xmin": 39.99}, "displacement": [0.5, 0.0, -3.0]}]
+    solver = prepare(scene(clamps, 300.0, degree=2), log=lambda *a, **k: None)
+    n0 = solver.dt_info["steps"]
+    r = solver.run(step_hook=_LowerTheStep(n0 // 3))
+    e = r.energies
+    assert r.steps > n0
+    assert solver.time == pytest.approx(solver.spec.end_time, rel=1e-12)
+    assert e["external"] > 0 and e["kinetic"] > 0
+    assert abs(e["balance_error"]) < 1e-9, e
+
+
+def test_free_fall_across_a_step_change():
+    """Constant acceleration: central differences keep v_{n+½} = −g (t_{n+½} + ½Δt₀) at every
+    half step (t_{n+½} the middle of the last step, from rest), also across a change of the
+    step, because the first new velocity advances over the time between the two half steps
+    ½(Δt_old + Δt_new) (an update over Δt_new alone would shift it by ¼ g Δt₀ here)."""
+    solver = prepare(scene([], end_time=5e-3), log=lambda *a, **k: None)
+    dt0 = solver.dt
+    solver.run(step_hook=_LowerTheStep(solver.dt_info["steps"] // 2))
+    assert solver.dt < 0.7 * dt0
+    st = solver.plies[0]
+    vz = st.v.reshape(-1, 3)[:st.ply.n_owned, 2]
+    t_mid = solver.time - 0.5 * solver.dt
+    assert np.allclose(vz, -G * (t_mid + 0.5 * dt0), rtol=1e-9, atol=0)

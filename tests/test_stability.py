@@ -130,3 +130,105 @@ def test_demo_scenes_stable_at_the_estimate_and_onset_measured(scene_file, sets,
             lo = mid
     print(f"{scene_file}: measured / estimated critical step = {lo:.3f} .. {hi:.3f}")
     assert lo >= 1.0
+
+
+# --- the step of the deformed ply (solver.follow_stable_step) ---------------------------------
+
+def sheared_bending_ply(diagonals, warp):
+    """A free 60 x 60 mm G1151 ply with D × 4 and tension-stiffness scaling 0.01 (the stiff
+    wrinkle scene's law), 7.5 mm P2 lattice."""
+    mat = dict(MATERIAL, D11=42.0, D22=17.2)
+    data = {"scene": {"name": "sheared"}, "material": {"G1151": mat},
+            "ply": [{"name": "p", "material": "G1151", "size": [60.0, 60.0],
+                     "origin": [0.0, 0.0], "warp_angle": warp,
+                     "mesh": {"kind": "aligned", "size": 7.5, "degree": 2,
+                              "diagonals": diagonals}}],
+            "solver": {"end_time": 1e-3, "progress_interval": 0.0,
+                       "tension_stiffness_scaling": 0.01},
+            "output": {"frames": 0}}
+    return prepare(validate(data, "sheared.toml"), MPI.COMM_SELF, log=lambda *a, **k: None)
+
+
+def shear_through_the_law(solver, gamma, n=40):
+    """Shear the ply by γ in its fibre frame (warp fixed, weft turned by γ, yarn lengths kept)
+    in n increments through the law, then freeze that state; returns f(x) with the law's state
+    reset to the frozen one before every evaluation (the tangent about the sheared state)."""
+    st = solver.plies[0]
+    p = st.ply
+    X = p.X.reshape(-1, 3).copy()
+    a1, a2 = np.array([*p.a1, 0.0]), np.array([*p.a2, 0.0])
+    for s in np.linspace(0.0, 1.0, n + 1)[1:]:
+        g = s * gamma
+        F = np.eye(3) + np.outer(np.sin(g) * a1 + (np.cos(g) - 1.0) * a2, a2)
+        p.x[:] = (X @ F.T).ravel()
+        st.internal_force()
+    names = ["F_prev", "S", "state", "gamma", "kappa", "M"]
+    frozen = {k: getattr(st, k).copy() for k in names}
+
+    def force(x):
+        for k in names:
+            getattr(st, k)[:] = frozen[k]
+        p.x[:] = x
+        st.internal_force()
+        return st.f_int.copy()
+
+    x0 = p.x.copy()
+    force(x0)                                   # leaves the ply in the sheared state
+    return x0, force
+
+
+def measured_critical_step(solver, x0, force, eps=1e-6):
+    """2/ω_max of the solver's own internal force linearised about x0: K by central
+    differences column by column, λ_max(M^{-½} K M^{-½}) by a dense symmetric eigensolve."""
+    m = solver.plies[0].ply.mass
+    n = x0.size
+    K = np.empty((n, n))
+    for j in range(n):
+        d = np.zeros(n)
+        d[j] = eps
+        K[:, j] = (force(x0 + d) - force(x0 - d)) / (2 * eps)
+    force(x0)
+    s = 1.0 / np.sqrt(m)
+    A = s[:, None] * 0.5 * (K + K.T) * s[None, :]
+    return 2.0 / np.sqrt(np.linalg.eigvalsh(A)[-1])
+
+
+@pytest.mark.parametrize("diagonals, warp", [("one_way", 0.0), ("centre", 45.0)])
+def test_stable_step_of_a_sheared_bending_ply(diagonals, warp):
+    """Shear thins the cells across the yarns and raises the bending frequency: at 47° the
+    highest frequency of the sheared ply (from its measured tangent, an independent reference)
+    must stay at or above the solver's estimate for the current configuration
+    (current_stable_time_step), which must not be wastefully low (≥ 0.5 of it); and, on the
+    0° lattice, the step chosen at the flat reference (safety 0.9) is above the sheared ply's
+    critical step, so a run that kept it would diverge (the wrinkle scene at D × 4 did)."""
+    solver = sheared_bending_ply(diagonals, warp)
+    flat = solver.dt_info["critical"]
+    x0, force = shear_through_the_law(solver, 0.0, n=1)
+    assert solver.current_stable_time_step()[0] == pytest.approx(flat, rel=1e-9)
+    x0, force = shear_through_the_law(solver, np.deg2rad(47.0))
+    measured = measured_critical_step(solver, x0, force)
+    estimate, limited_by = solver.current_stable_time_step()
+    print(f"{diagonals} {warp}°: flat estimate {flat:.4g}, sheared 47°: estimate {estimate:.4g} "
+          f"({limited_by}), measured {measured:.4g}")
+    assert estimate <= measured
+    assert estimate >= 0.5 * measured
+    if warp == 0.0:
+        assert 0.9 * flat > measured
+        assert "bending" in limited_by
+
+
+def test_follow_stable_step_lowers_the_step_and_still_ends_at_end_time():
+    """With the ply sheared by 47°, follow_stable_step lowers Δt to safety · Δt_crit(now) and
+    rounds it so that the remaining steps land on end_time; a second call changes nothing."""
+    solver = sheared_bending_ply("one_way", 0.0)
+    dt0 = solver.dt
+    solver.time, solver.step = 0.4e-3, 10
+    shear_through_the_law(solver, np.deg2rad(47.0))
+    assert solver.follow_stable_step()
+    crit = solver.current_stable_time_step()[0]
+    assert solver.dt < dt0
+    assert solver.dt <= 0.9 * crit * (1 + 1e-12)
+    assert solver.time + (solver.dt_info["steps"] - solver.step) * solver.dt == pytest.approx(
+        solver.spec.end_time, rel=1e-12)
+    assert not solver.follow_stable_step()
+    assert solver.dt_info["changes"][0]["time_step"] == solver.dt
