@@ -14,8 +14,9 @@ Values are 3 per node, node-major (entries 3i, 3i+1, 3i+2 of node i), as the sol
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from mpi4py import MPI
 
@@ -26,39 +27,74 @@ class NodeExchange:
 
     send_local: local indices (owned nodes) this rank sends, grouped by destination rank
     (send_counts[r] nodes to rank r); recv_global: global indices of the nodes this rank
-    receives, grouped by owner (recv_counts[r] nodes from rank r)."""
+    receives, grouped by owner (recv_counts[r] nodes from rank r). The message buffers are
+    made at the first exchange of each width and reused: no allocation per step."""
 
     comm: MPI.Comm
     send_local: np.ndarray
     send_counts: np.ndarray
     recv_global: np.ndarray
     recv_counts: np.ndarray
+    _buffers: dict = field(default_factory=dict, repr=False)
+
+    def _messages(self, key, n_send, send_counts, n_recv, recv_counts, width):
+        """(send, recv, send spec, recv spec) buffers of ``width`` values per node, cached."""
+        if key not in self._buffers:
+            send = np.empty((n_send, width))
+            recv = np.empty((n_recv, width))
+            sc, rc = send_counts * width, recv_counts * width
+            self._buffers[key] = (send, recv, [send, (sc, _displacements(sc)), MPI.DOUBLE],
+                                  [recv, (rc, _displacements(rc)), MPI.DOUBLE])
+        return self._buffers[key]
 
     def gather(self, local_arrays, global_arrays) -> None:
         """Owner → needing rank: for each (local, global) pair of arrays, the received nodes'
         entries of the global-numbered array are set to the owner's values of its local one."""
-        send = np.hstack([a.reshape(-1, 3)[self.send_local] for a in local_arrays])
-        recv = np.empty((self.recv_global.size, send.shape[1]))
-        _alltoallv(self.comm, send, self.send_counts, recv, self.recv_counts)
+        width = 3 * len(local_arrays)
+        send, recv, s_spec, r_spec = self._messages(
+            ("gather", width), self.send_local.size, self.send_counts, self.recv_global.size,
+            self.recv_counts, width)
+        for j, a in enumerate(local_arrays):
+            _pack(a, self.send_local, send, 3 * j)
+        self.comm.Alltoallv(s_spec, r_spec)
         for j, g in enumerate(global_arrays):
-            g.reshape(-1, 3)[self.recv_global] = recv[:, 3 * j:3 * j + 3]
+            _unpack(recv, 3 * j, self.recv_global, g)
 
     def add_back(self, global_array, local_array) -> None:
         """Needing rank → owner: the received nodes' entries of ``global_array`` (forces
         computed here on nodes another rank owns) are added to the owner's ``local_array``,
         summed over the ranks in rank order."""
-        send = global_array.reshape(-1, 3)[self.recv_global]
-        recv = np.empty((self.send_local.size, 3))
-        _alltoallv(self.comm, send, self.recv_counts, recv, self.send_counts)
-        np.add.at(local_array.reshape(-1, 3), self.send_local, recv)
+        send, recv, s_spec, r_spec = self._messages(
+            ("add_back", 3), self.recv_global.size, self.recv_counts, self.send_local.size,
+            self.send_counts, 3)
+        _pack(global_array, self.recv_global, send, 0)
+        self.comm.Alltoallv(s_spec, r_spec)
+        _add(recv, self.send_local, local_array)
 
 
-def _alltoallv(comm, send, send_counts, recv, recv_counts) -> None:
-    """Alltoallv of the rows of (n, w) float arrays, counts in rows per rank."""
-    w = send.shape[1]
-    sc, rc = send_counts * w, recv_counts * w
-    comm.Alltoallv([send, (sc, _displacements(sc)), MPI.DOUBLE],
-                   [recv, (rc, _displacements(rc)), MPI.DOUBLE])
+@numba.njit(cache=True)
+def _pack(values, nodes, out, col):
+    """out[i, col:col+3] = the 3 values of node nodes[i]."""
+    for i in range(nodes.size):
+        for c in range(3):
+            out[i, col + c] = values[3 * nodes[i] + c]
+
+
+@numba.njit(cache=True)
+def _unpack(buf, col, nodes, values):
+    """The 3 values of node nodes[i] = buf[i, col:col+3]."""
+    for i in range(nodes.size):
+        for c in range(3):
+            values[3 * nodes[i] + c] = buf[i, col + c]
+
+
+@numba.njit(cache=True)
+def _add(buf, nodes, values):
+    """values of node nodes[i] += buf[i] in row order (a node sent by several ranks gets their
+    sums in rank order)."""
+    for i in range(nodes.size):
+        for c in range(3):
+            values[3 * nodes[i] + c] += buf[i, c]
 
 
 def build_exchange(comm, needed_global, owner, global_to_local) -> NodeExchange:
