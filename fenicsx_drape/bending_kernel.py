@@ -521,14 +521,17 @@ class NumbaBending:
             self._M_all[self._qrows] = M
         compat.scatter_forward(self.M_q)
 
-    def force(self) -> np.ndarray:
-        """The bending force (owned entries summed over processes, as UFLBending); the array."""
+    def force(self, cells=True) -> np.ndarray:
+        """The bending force (owned entries summed over processes, as UFLBending); the array.
+        ``cells=False``: the cell term is already in ``f_b`` (kernels.shell_forces computed it
+        with the moments, in the same pass); only the facet terms are added."""
         p = self.ply
         f = self.f_b.x.array
-        f[:] = 0.0
         M = self._M_all
         x = p.x
-        bending_cell_forces(x, p.cell_dofs, p.dNdX, self.d2_owned, p.wdet, self._M_owned, f)
+        if cells:
+            f[:] = 0.0
+            bending_cell_forces(x, p.cell_dofs, p.dNdX, self.d2_owned, p.wdet, self._M_owned, f)
         fi = self.interior
         dofs, grad, pd2, mq, mw = self._interior_arrays
         interior_facet_forces(x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M,

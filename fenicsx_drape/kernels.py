@@ -123,7 +123,7 @@ def central_difference_update(x, v, f_int, f_ext, inv_mass, dt, damping, n_owned
 
 @numba.njit(cache=True, error_model="numpy")
 def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, state, params,
-                 c12_data, dparams, S, M, gamma, f):
+                 c12_data, dparams, S, M, gamma, f, fb, bending_cells):
     """Membrane + bending point update and the membrane internal force (bending plies).
 
     As :func:`membrane_forces` (the membrane force is the same sum), plus at each point the
@@ -137,6 +137,15 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
     by the caller). d2NdX2: (n_cells, n_dofs, 3) second derivatives (11, 22, 12) of the basis;
     kappa_prev: (n_points, 3) curvature at the previous step, overwritten with the new one;
     state: (n_points, 12). Owned cells only.
+
+    ``bending_cells``: also the cell term of the bending virtual work at the same points into
+    ``fb`` (*added to*), with the a_α, n, x,αβ just computed for the curvature:
+
+        f_b,i += w |J| [(a₂ × h) φ_i,1 + (h × a₁) φ_i,2 + (M : ∇∇φ_i) n],
+        h = (H_M − (H_M·n) n)/|a₁ × a₂|,   H_M = Σ_j x_j (M : ∇∇φ_j)
+
+    (bending_kernel.bending_cell_forces, the same sum; its second pass over the cells is then
+    not made: NumbaBending.force(cells=False) adds the facet terms).
     """
     n_cells, n_q, n_dofs = dNdX.shape[0], dNdX.shape[1], dNdX.shape[2]
     flat = state.reshape(-1)
@@ -202,6 +211,41 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
             w = wdet[c, q]
             add_membrane_force(f, cell_dofs, dNdX, c, q, w, f00, f01, f10, f11, f20, f21,
                                s11, s22, s12)
+            if bending_cells:
+                add_bending_cell_force(fb, cell_dofs, dNdX, d2NdX2, c, q, w * m11, w * m22,
+                                       w * m12, f00, f10, f20, f01, f11, f21, nx, ny, nz, nn,
+                                       h00, h01, h02, h10, h11, h12, h20, h21, h22)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def add_bending_cell_force(fb, cell_dofs, dNdX, d2NdX2, c, q, m11, m22, m12, a10, a11, a12,
+                           a20, a21, a22, nx, ny, nz, inv_c, h00, h01, h02, h10, h11, h12, h20,
+                           h21, h22):
+    """The bending cell term at point q of cell c (weighted moments m = w M): with
+    H_M = m11 x,11 + m22 x,22 + 2 m12 x,12 and h = (H_M − (H_M·n) n)/|c|,
+    f_b,i += (a₂ × h) φ_i,1 + (h × a₁) φ_i,2 + (m : ∇∇φ_i) n."""
+    g0 = m11 * h00 + m22 * h01 + 2.0 * m12 * h02
+    g1 = m11 * h10 + m22 * h11 + 2.0 * m12 * h12
+    g2 = m11 * h20 + m22 * h21 + 2.0 * m12 * h22
+    gn = g0 * nx + g1 * ny + g2 * nz
+    h0 = (g0 - gn * nx) * inv_c
+    h1 = (g1 - gn * ny) * inv_c
+    h2 = (g2 - gn * nz) * inv_c
+    # r1 = a₂ × h, r2 = h × a₁
+    r10 = a21 * h2 - a22 * h1
+    r11 = a22 * h0 - a20 * h2
+    r12 = a20 * h1 - a21 * h0
+    r20 = h1 * a12 - h2 * a11
+    r21 = h2 * a10 - h0 * a12
+    r22 = h0 * a11 - h1 * a10
+    for i in range(cell_dofs.shape[1]):
+        d = 3 * cell_dofs[c, i]
+        gx = dNdX[c, q, i, 0]
+        gy = dNdX[c, q, i, 1]
+        pp = m11 * d2NdX2[c, i, 0] + m22 * d2NdX2[c, i, 1] + 2.0 * m12 * d2NdX2[c, i, 2]
+        fb[d] += r10 * gx + r20 * gy + pp * nx
+        fb[d + 1] += r11 * gx + r21 * gy + pp * ny
+        fb[d + 2] += r12 * gx + r22 * gy + pp * nz
 
 
 @numba.njit(cache=True, error_model="numpy")

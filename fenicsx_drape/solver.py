@@ -258,6 +258,8 @@ class PlyState:
             bending_class = {"numba": NumbaBending, "ufl": UFLBending}[bending_assembly]
             self.bend = bending_class(ply, clamp_edges, moment_edges, alpha=bending_penalty)
             self.f_bend = self.bend.f_b.x.array
+            self.fused_bending_cells = (bending_assembly == "numba"
+                                        and np.array_equal(self.bend.d2_owned, ply.d2NdX2))
         else:
             self.state = np.zeros((npts, STATE_SIZE))
         self.has_edge_loads = bool(moment_edges)
@@ -268,9 +270,14 @@ class PlyState:
         f = p.f_fn.x.array
         f[:] = 0.0
         if self.bending:
+            # the numba bending force takes its cell term from this pass (fused), the facet
+            # terms after it; the UFL one assembles everything itself
+            fused = self.fused_bending_cells
+            if fused:
+                self.f_bend[:] = 0.0
             shell_forces(p.x, p.cell_dofs, p.dNdX, p.d2NdX2, p.wdet, p.a1, p.a2, self.F_prev,
                          self.kappa, self.state, self.params, self.c12_data, self.dparams,
-                         self.S, self.M, self.gamma, f)
+                         self.S, self.M, self.gamma, f, self.f_bend, fused)
         else:
             membrane_forces(p.x, p.cell_dofs, p.dNdX, p.wdet, p.a1, p.a2, self.F_prev, self.state,
                             self.params, self.c12_data, self.S, self.gamma, f)
@@ -282,7 +289,10 @@ class PlyState:
             self.f_int[:] = f
         if self.bending:
             self.bend.set_moments(self.M)
-            self.f_int += self.bend.force()
+            if self.fused_bending_cells:
+                self.f_int += self.bend.force(cells=False)
+            else:
+                self.f_int += self.bend.force()
 
     def external_force(self, moments) -> None:
         """f_ext(xₙ, tₙ) = gravity + edge moments (``moments``: the values m(tₙ), one per load)."""

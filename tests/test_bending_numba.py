@@ -231,7 +231,8 @@ def test_two_ranks_equal_ufl_and_one_rank(tmp_path):
 
 def test_solver_runs_agree():
     """The warp cantilever (demos/cantilever_warp.toml, P2, clamped slope) stepped 300 times
-    with solver.bending_assembly = "numba" and "ufl": the same positions to round-off."""
+    with solver.bending_assembly = "numba" (cell term fused into the material kernel's pass)
+    and "ufl": the same positions to round-off; the fused bending force equals the two-pass one."""
     from fenicsx_drape.run import prepare
     from fenicsx_drape.scene import load_scene
     root = Path(__file__).resolve().parent.parent
@@ -243,10 +244,17 @@ def test_solver_runs_agree():
         solver = prepare(scene, log=lambda *a, **k: None)
         assert type(solver.plies[0].bend).__name__ == {"numba": "NumbaBending",
                                                        "ufl": "UFLBending"}[mode]
+        st = solver.plies[0]
+        # numba: the cell term comes from the material kernel's pass (kernels.shell_forces)
+        assert st.fused_bending_cells == (mode == "numba")
         for _ in range(300):
             solver.advance()
-        st = solver.plies[0]
         x[mode] = (st.ply.x[:st.n3] - st.ply.X[:st.n3]).copy()
+        if mode == "numba":
+            # the fused force equals NumbaBending's own two-pass one (cell loop, then facets)
+            fused = st.f_bend.copy()
+            separate = st.bend.force(cells=True).copy()
+            assert np.abs(fused - separate).max() <= 1e-12 * np.abs(separate).max()
     comm = MPI.COMM_WORLD
     scale = comm.allreduce(float(np.abs(x["ufl"]).max()), op=MPI.MAX)
     err = comm.allreduce(float(np.abs(x["numba"] - x["ufl"]).max()), op=MPI.MAX)
