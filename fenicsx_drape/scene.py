@@ -132,6 +132,9 @@ class SolverSpec:
     # lower the step when shear or stretch brings the critical step of the deformed plies below
     # it (checked at every history sample; solver.ExplicitSolver.follow_stable_step)
     adaptive_time_step: bool = True
+    # ... but a run whose stable step falls below this fraction of its first step stops with an
+    # error (cells collapsing: a smaller step does not cure it, the run would only crawl)
+    min_time_step_ratio: float = 0.2
 
 
 @dataclass
@@ -751,7 +754,10 @@ def _solver(raw, file) -> SolverSpec:
         max_energy_error=t.get("max_energy_error", float, 0.1, positive=True),
         max_kinetic_ratio=t.get("max_kinetic_ratio", float, 0.0, nonneg=True),
         adaptive_time_step=t.get("adaptive_time_step", bool, True),
+        min_time_step_ratio=t.get("min_time_step_ratio", float, 0.2, positive=True),
     )
+    if s.min_time_step_ratio >= 1.0:
+        raise t.err("min_time_step_ratio", f"must be in (0, 1), got {s.min_time_step_ratio}")
     if s.min_area_ratio >= 1.0:
         raise t.err("min_area_ratio", f"must be in [0, 1), got {s.min_area_ratio}")
     if s.time_step_safety > 1.0:

@@ -524,7 +524,7 @@ def stable_time_step(ply: PlyDiscretisation, comm, F=None) -> dict:
 
 
 def bending_step_factor(ply: PlyDiscretisation, comm) -> tuple:
-    """(f, h/h₀ of the cell that sets it): the critical bending step of the deformed ply over
+    """(f, h/h₀ of the cell that sets it, its reference centroid (x, y)): the critical bending step of the deformed ply over
     that of the reference (:func:`bending_stable_time_step`),
 
         f = min_c (ℓ_c / ℓ_min)² h_c / h₀_c,
@@ -548,14 +548,17 @@ def bending_step_factor(ply: PlyDiscretisation, comm) -> tuple:
             lengths = np.stack([np.linalg.norm(v, axis=1) for v in e])
             return two_area / lengths.max(axis=0), lengths.min(axis=0)
 
+        X0 = ply.X.reshape(-1, 3)[corner]
         h, _ = altitude_and_shortest_edge(ply.x.reshape(-1, 3)[corner])
-        h0, l_c = altitude_and_shortest_edge(ply.X.reshape(-1, 3)[corner])
+        h0, l_c = altitude_and_shortest_edge(X0)
         ratio = h / h0
     l_min = comm.allreduce(float(l_c.min()) if nc else np.inf, op=_min_op())
     f = (l_c / l_min) ** 2 * ratio
     k = int(np.argmin(f)) if nc else -1
-    best = comm.allreduce((float(f[k]), float(ratio[k])) if nc else (np.inf, 1.0), op=_min_op())
-    return best
+    mine = ((float(f[k]), float(ratio[k]), *X0[k, :, :2].mean(axis=0).tolist()) if nc
+            else (np.inf, 1.0, 0.0, 0.0))
+    best = comm.allreduce(mine, op=_min_op())
+    return best[0], best[1], (best[2], best[3])
 
 
 def _max_op():

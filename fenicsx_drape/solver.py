@@ -439,9 +439,10 @@ class ExplicitSolver:
             m = stable_time_step(st.ply, self.comm, st.F_prev)["critical"]
             cands.append((m, f"membrane (ply '{st.ply.name}')"))
             if self._bending_reference[k] is not None:
-                f, r = bending_step_factor(st.ply, self.comm)
+                f, r, at = bending_step_factor(st.ply, self.comm)
                 cands.append((self._bending_reference[k] * f,
-                              f"bending (ply '{st.ply.name}', cells thinned to h/h0 = {r:.3f})"))
+                              f"bending (ply '{st.ply.name}', cells thinned to h/h0 = {r:.3f} "
+                              f"near X = ({at[0]:.1f}, {at[1]:.1f}) mm)"))
         return min(cands, key=lambda c: c[0])
 
     def step_limit(self) -> float:
@@ -464,6 +465,14 @@ class ExplicitSolver:
         if self.dt <= self.step_limit() * crit:
             return False
         s = self.dt_info["initial_time_step"] / self.dt_info["critical"]
+        floor = self.spec.min_time_step_ratio * self.dt_info["initial_time_step"]
+        if s * crit < floor:
+            raise SolverError(
+                f"the run diverged at step {self.step} (t = {self.time:.6g} s): the stable step "
+                f"fell to {crit:.4g} s, limited by {limited_by}, below solver.min_time_step_ratio "
+                f"= {self.spec.min_time_step_ratio:g} of the first step {self.dt_info['initial_time_step']:.4g} s: "
+                f"cells are collapsing there (a fold or a crushed region), which a smaller step "
+                f"does not cure; check the scene (holder force, bending stiffness, mesh)")
         remaining = self.spec.end_time - self.time
         n = max(1, int(math.ceil(remaining / (s * crit) - 1e-9)))
         self.set_time_step(remaining / n, self.step + n)

@@ -261,6 +261,8 @@ CASES = {
                                  ["time_step_safety", "(0, 1]"]),
     "time_step_safety-zero": (setitem(["solver", "time_step_safety"], 0.0), [], 2,
                               ["time_step_safety"]),
+    "min_time_step_ratio-above-1": (setitem(["solver", "min_time_step_ratio"], 1.0), [], 2,
+                                    ["min_time_step_ratio", "(0, 1)"]),
     "end_time-zero": (setitem(["solver", "end_time"], 0.0), [], 2, ["end_time", "> 0"]),
     "time_step-negative": (setitem(["solver", "time_step"], -1e-7), [], 2, ["time_step", ">= 0"]),
     "mass_scaling-zero": (setitem(["solver", "mass_scaling"], 0.0), [], 2, ["mass_scaling"]),

@@ -232,3 +232,16 @@ def test_follow_stable_step_lowers_the_step_and_still_ends_at_end_time():
         solver.spec.end_time, rel=1e-12)
     assert not solver.follow_stable_step()
     assert solver.dt_info["changes"][0]["time_step"] == solver.dt
+
+
+def test_a_collapsing_ply_stops_with_an_error_instead_of_crawling():
+    """When the step would have to fall below solver.min_time_step_ratio of the first one, the
+    run stops naming the limit, the ply and the place (here: 47° of shear with the ratio set to
+    0.9, the sheared ply needs 0.55)."""
+    from fenicsx_drape.solver import SolverError
+
+    solver = sheared_bending_ply("one_way", 0.0)
+    solver.spec.min_time_step_ratio = 0.9
+    shear_through_the_law(solver, np.deg2rad(47.0))
+    with pytest.raises(SolverError, match=r"ply 'p'.*near X = \(.*min_time_step_ratio = 0.9"):
+        solver.follow_stable_step()
