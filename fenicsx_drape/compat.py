@@ -30,9 +30,20 @@ def create_ply_mesh(comm, points: np.ndarray, cells: np.ndarray):
 
     Other ranks pass empty arrays. Ghost mode is ``shared_facet`` so that interior-facet (dS)
     integrals see both cells of a facet on a process boundary (FENICSX-NOTES pitfall 1).
+
+    In parallel every ply is cut the same way, by position: the cells in order of their
+    centroid's x (then y) split into equal runs (:func:`geometric_cell_order`), so that the
+    plies of a stack, each on its own lattice, share their partition boundaries and a rank's
+    nodes lie over the nodes of the neighbouring plies that it owns too (the ply–ply contact
+    then exchanges only the nodes near the cut, solver.ContactModel). Repeatable, unlike the
+    default partitioners.
     """
     points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
     cells = np.ascontiguousarray(cells, dtype=np.int64).reshape(-1, 3)
+    order = None
+    if comm.size > 1:
+        order = comm.bcast(geometric_cell_order(points, cells) if comm.rank == 0 else None,
+                           root=0)
     if NEW_API:
         import basix.ufl
         domain = ufl.Mesh(basix.ufl.element("Lagrange", "triangle", 1, shape=(2,)))
@@ -42,23 +53,44 @@ def create_ply_mesh(comm, points: np.ndarray, cells: np.ndarray):
             # the default partition is not repeatable either (seen on Debian 13: restarts on
             # 2 ranks refused): the same reverse Cuthill–McKee strips as on 0.5, with the
             # facet neighbours' ranks as ghosts (shared_facet)
-            partitioner = _repeatable_cell_partitioner_09
+            def partitioner(comm_, nparts, cell_types, cells_):
+                return _repeatable_cell_partitioner_09(comm_, nparts, cell_types, cells_, order)
         return dmesh.create_mesh(comm, cells, points, domain, partitioner=partitioner)
     domain = ufl.Mesh(ufl.VectorElement("Lagrange", ufl.Cell("triangle", geometric_dimension=2), 1))
     # the default (PT-Scotch) partition differs from run to run on the same rank count (seen on
     # Debian 12): a deterministic one makes parallel runs repeatable and checkpoints restartable
-    partitioner = dmesh.create_cell_partitioner(_repeatable_partitioner)
+    def graph_partitioner(comm_, nparts, graph, ghosting):
+        return _repeatable_partitioner(comm_, nparts, graph, ghosting, order)
+    partitioner = dmesh.create_cell_partitioner(graph_partitioner)
     return dmesh.create_mesh(comm, cells, points, domain, ghost_mode=dmesh.GhostMode.shared_facet,
                              partitioner=partitioner)
 
 
-def _repeatable_cell_partitioner_09(comm, nparts, cell_types, cells):
+def geometric_cell_order(points, cells) -> np.ndarray:
+    """The cells sorted by the x, then y, of their centroids (ties by index): cut into equal
+    runs this gives slabs across x with the same boundaries for plies of the same outline."""
+    c = points[cells].mean(axis=1)
+    return np.lexsort((np.arange(cells.shape[0]), np.round(c[:, 1], 9), np.round(c[:, 0], 9)))
+
+
+def _cell_parts(n, nparts, order, A):
+    """Part of every cell: ``order`` (or, without one, reverse Cuthill–McKee of the dual graph
+    A) cut into ``nparts`` equal runs."""
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    if order is None or len(order) != n:
+        order = reverse_cuthill_mckee(A, symmetric_mode=True)
+    part = np.empty(n, dtype=np.int32)
+    part[order] = (np.arange(n, dtype=np.int64) * nparts // max(n, 1)).astype(np.int32)
+    return part
+
+
+def _repeatable_cell_partitioner_09(comm, nparts, cell_types, cells, order=None):
     """dolfinx 0.9 cell partitioner (called on every rank with its input cells): destinations of
     each local cell, owner first, then the other ranks of its facet neighbours (shared_facet
     ghosts), from reverse Cuthill–McKee strips of the cells' facet-dual graph (gathered)."""
     from dolfinx import graph as dgraph
     from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import reverse_cuthill_mckee
 
     local = np.asarray(cells[0], dtype=np.int64).reshape(-1, 3)
     counts = comm.allgather(local.shape[0])
@@ -72,9 +104,7 @@ def _repeatable_cell_partitioner_09(comm, nparts, cell_types, cells):
     same = np.all(e[1:] == e[:-1], axis=1)
     a, b = o[:-1][same], o[1:][same]
     A = csr_matrix((np.ones(2 * a.size, dtype=np.int8), (np.r_[a, b], np.r_[b, a])), shape=(n, n))
-    order = reverse_cuthill_mckee(A, symmetric_mode=True)
-    part = np.empty(n, dtype=np.int32)
-    part[order] = (np.arange(n, dtype=np.int64) * nparts // max(n, 1)).astype(np.int32)
+    part = _cell_parts(n, nparts, order, A)
     dest, offs = [], [0]
     for i in range(start, start + local.shape[0]):
         own = int(part[i])
@@ -83,13 +113,12 @@ def _repeatable_cell_partitioner_09(comm, nparts, cell_types, cells):
     return dgraph.adjacencylist(np.asarray(dest, dtype=np.int32), np.asarray(offs, dtype=np.int32))
 
 
-def _repeatable_partitioner(comm, nparts, graph, ghosting):
+def _repeatable_partitioner(comm, nparts, graph, ghosting, order=None):
     """A graph partitioner with the same answer every time (dolfinx 0.5 signature): the cells in
     reverse Cuthill–McKee order of the (gathered) dual graph cut into ``nparts`` equal runs;
     with ghosting, every cell also goes to the parts of its facet neighbours. Compact strips,
     fine for the few ranks these runs use. (dolfinx 0.9: `_repeatable_cell_partitioner_09`.)"""
     from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import reverse_cuthill_mckee
 
     offsets = np.asarray(graph.offsets, dtype=np.int64)
     links = np.asarray(graph.array, dtype=np.int64)
@@ -101,9 +130,7 @@ def _repeatable_partitioner(comm, nparts, graph, ghosting):
     n = int(degrees.size)
     rows = np.repeat(np.arange(n), degrees)
     A = csr_matrix((np.ones(all_links.size, dtype=np.int8), (rows, all_links)), shape=(n, n))
-    order = reverse_cuthill_mckee(A, symmetric_mode=True)
-    part = np.empty(n, dtype=np.int32)
-    part[order] = (np.arange(n, dtype=np.int64) * nparts // max(n, 1)).astype(np.int32)
+    part = _cell_parts(n, nparts, order, A)
     dest, offs = [], [0]
     for i in range(start, start + n_local):
         own = int(part[i])
