@@ -30,8 +30,11 @@ def worker(fraction: float, out: str) -> None:
     from fenicsx_drape.scene import load_scene
 
     comm = MPI.COMM_WORLD
+    # the run is cut by its step count, so the step is kept fixed (the demo lowers it first
+    # at t = 0.113 s, after the part measured here)
     scene = load_scene(ROOT / "demos" / "hemisphere.toml",
-                       ["output.frames=0", "solver.progress_interval=0.0"])
+                       ["output.frames=0", "solver.progress_interval=0.0",
+                        "solver.adaptive_time_step=false"])
     solver = prepare(scene, comm, log=lambda *a, **k: None)
     total = solver.dt_info["steps"]
     solver.dt_info["steps"] = int(round(fraction * total))
