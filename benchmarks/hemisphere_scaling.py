@@ -13,10 +13,11 @@ import argparse
 import json
 import os
 import platform
-import shutil
 import subprocess
 import sys
 from pathlib import Path
+
+from fenicsx_drape.launch import mpirun_environment
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "results"
@@ -47,13 +48,10 @@ def worker(fraction: float, out: str) -> None:
 
 
 def launch(n: int, fraction: float) -> dict:
-    env = dict(os.environ)
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-    env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
+    exe, env = mpirun_environment()
     OUT.mkdir(parents=True, exist_ok=True)
     out = OUT / f"hemisphere_scaling_np{n}.json"
-    cmd = [shutil.which("mpirun"), "-n", str(n), sys.executable, str(Path(__file__).resolve()),
+    cmd = [exe, "-n", str(n), sys.executable, str(Path(__file__).resolve()),
            "--worker", "--fraction", str(fraction), "--out", str(out)]
     subprocess.run(cmd, env=env, check=True, cwd=ROOT)
     with open(out) as fh:

@@ -9,21 +9,19 @@ The machine (2 cores) is stated in the JSON; other jobs on it disturb the number
 import json
 import os
 import platform
-import shutil
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from fenicsx_drape.launch import mpirun_environment
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "results"
 
 
 def run(n, degree, size, steps_time):
-    exe = shutil.which("mpirun")
-    env = dict(os.environ)
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
-    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+    exe, env = mpirun_environment()
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [exe, "-n", str(n), sys.executable, "-m", "fenicsx_drape.cli", "run",
                str(ROOT / "demos" / "bias_extension.toml"), "--output", tmp, "--quiet",

@@ -1,0 +1,21 @@
+"""Starting ``mpirun -n N`` child runs (the tests and benchmarks that run the program as a user
+would, one process group per rank count)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+
+def mpirun_environment():
+    """(mpirun path or None, environment). The environment is a fresh copy (a child mpirun of a
+    process that imported mpi4py otherwise fails); as root Open MPI needs the two ALLOW
+    variables, and oversubscription is allowed for 2 ranks on small machines (Open MPI 4 reads
+    OMPI_MCA_*, 5 PRTE_MCA_*); the Makefile sets them too. Values already set are kept."""
+    exe = shutil.which("mpirun") or shutil.which("mpiexec")
+    env = dict(os.environ)
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+    env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
+    env.setdefault("PRTE_MCA_rmaps_default_mapping_policy", ":oversubscribe")
+    return exe, env
