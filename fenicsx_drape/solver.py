@@ -26,6 +26,14 @@ W_tool += (Σ f_c of a tool)·Δ(tool position) with the same centring, and
 
 with E_contact the energy stored in the penalty and stick springs (contact.py's docstring).
 
+The step (``solver.adaptive_time_step``): the first Δt is safety × the stable step of the flat
+reference. At every history sample the stable step of the deformed plies is estimated again
+(:meth:`ExplicitSolver.current_stable_time_step`: shear thins the cells across the yarns and
+raises the bending frequency), and Δt is lowered when it has come too close to it
+(:meth:`ExplicitSolver.follow_stable_step`). The velocity of the first step at the new size
+advances over ½(Δt_old + Δt_new), the time between the two half steps, and so do that step's
+energy increments; the contact springs keep their stiffness.
+
 The loop keeps all state in arrays (positions, velocities, the law's frame components), so it
 can be checkpointed, and calls outputs only at frames.
 """
