@@ -475,7 +475,7 @@ def _candidate_min_mass(cand_ptr, cand_tri, tri, mass_b, n_slaves):
 
 
 @numba.njit(cache=True)
-def _max_displacement(x, x_ref, nodes):
+def max_displacement(x, x_ref, nodes):
     m = 0.0
     for i in nodes:
         dx = x[3 * i] - x_ref[3 * i]
@@ -537,8 +537,8 @@ def _filter_candidates(slaves, near, n_tri, tri, x_a, x_b, r_list, ptr):
 
 
 @numba.njit(cache=True)
-def _max_displacement2(x_a, x_a_ref, nodes_a, x_b, x_b_ref, nodes_b):
-    return max(_max_displacement(x_a, x_a_ref, nodes_a), _max_displacement(x_b, x_b_ref, nodes_b))
+def max_displacement2(x_a, x_a_ref, nodes_a, x_b, x_b_ref, nodes_b):
+    return max(max_displacement(x_a, x_a_ref, nodes_a), max_displacement(x_b, x_b_ref, nodes_b))
 
 
 def surface_triangles(cell_dofs: np.ndarray) -> np.ndarray:
@@ -649,7 +649,7 @@ class ContactPair:
         owns and the ranks take the maximum (solver.ContactModel), so all rebuild together."""
         if self.x_a_ref is None:
             return math.inf
-        return _max_displacement2(x_a, self.x_a_ref, nodes_a, x_b, self.x_b_ref, nodes_b)
+        return max_displacement2(x_a, self.x_a_ref, nodes_a, x_b, self.x_b_ref, nodes_b)
 
     def rebuild(self, x_a: np.ndarray, x_b: np.ndarray) -> None:
         from scipy.spatial import cKDTree

@@ -53,6 +53,7 @@ from . import compat
 from .kernels import membrane_forces, shell_forces, work_increment
 from .material import STATE_SIZE, STATE_SIZE_BENDING
 from .bending_kernel import NumbaBending
+from .contact import max_displacement
 from .monitors import check_monitors
 from .shell import (PlyDiscretisation, UFLBending, UFLMembrane, bending_stable_time_step,
                     bending_step_factor, stable_time_step)
@@ -953,6 +954,10 @@ class ContactModel:
                                          alpha_t=spec.alpha_ply, side=1.0,
                                          damping_ratio=spec.damping_ratio)
         self.halos = [None] * len(self.pairs)
+        # tool–ply Verlet lists, per ply: (positions at the build, {tool pair: (nodes, tool
+        # position at the build)}); None: build at the next evaluation
+        self.tool_lists = [None] * len(plies)
+        self._owned_nodes = [np.arange(st.ply.n_owned, dtype=np.int64) for st in plies]
         self.search_time = 0.0
         self.contact_time = 0.0
         self.step = 0
@@ -1036,8 +1041,44 @@ class ContactModel:
 
     def forget_halos(self) -> None:
         """After the pairs' state was replaced (checkpoint restore): make the exchanges anew
-        from the restored Verlet lists at the next evaluation."""
+        from the restored Verlet lists at the next evaluation, and the tool lists anew."""
         self.halos = [None] * len(self.pairs)
+        self.tool_lists = [None] * len(self.plies)
+
+    def _tool_candidates(self, i, tool, k, tc, pts):
+        """The nodes of ply k that tool pair i evaluates: a Verlet list of the nodes within
+        2·offset + 1 mm + skin of the tool's (r, z) box (tools.candidates) at its build. The
+        box distance of a node changes by at most its own motion plus the tool's, so while
+        (largest node motion of the ply) + (tool motion) since the build ≤ skin, every node
+        within 2·offset + 1 mm now is in the list; beyond, the ply's lists are built again.
+        The forces do not depend on the list (nodes farther than the offset get none)."""
+        entry = self.tool_lists[k]
+        skin = self.spec.skin
+        pos = np.asarray(tool.geometry.position, dtype=float)
+        if entry is not None and i in entry[1]:
+            if not self._tool_motion_checked[k]:
+                self._tool_motion[k] = max_displacement(self.plies[k].ply.x, entry[0],
+                                                         self._owned_nodes[k])
+                self._tool_motion_checked[k] = True
+            nodes, p_ref = entry[1][i]
+            if self._tool_motion[k] + float(np.linalg.norm(pos - p_ref)) <= skin:
+                return nodes
+            entry = None
+        t0 = time.perf_counter()
+        if entry is None:
+            entry = (self.plies[k].ply.x.copy(), {})
+            self.tool_lists[k] = entry
+            self._tool_motion[k] = 0.0
+            self._tool_motion_checked[k] = True
+            rebuilt = [j for j, (_, kk, _) in enumerate(self.tool_pairs) if kk == k]
+        else:
+            rebuilt = [i]
+        for j in rebuilt:
+            tl, _, tcj = self.tool_pairs[j]
+            nodes = tl.geometry.candidates(pts, 2.0 * tcj.offset + 1.0 + skin).astype(np.int64)
+            entry[1][j] = (nodes, np.asarray(tl.geometry.position, dtype=float).copy())
+        self._tool_search += time.perf_counter() - t0
+        return entry[1][i][0]
 
     def _evaluate_pairs_parallel(self, step) -> None:
         """Ply–ply contact on several ranks: this rank's slaves against its Verlet lists, the
@@ -1101,15 +1142,18 @@ class ContactModel:
             st.pressure[:] = 0.0
         for tool in self.tools:
             tool.force_on_plies[:] = 0.0
-        for tool, k, tc in self.tool_pairs:
+        self._tool_motion = [0.0] * len(self.plies)
+        self._tool_motion_checked = [False] * len(self.plies)
+        self._tool_search = 0.0
+        for i, (tool, k, tc) in enumerate(self.tool_pairs):
             st = self.plies[k]
             pts = st.ply.x[:st.n3].reshape(-1, 3)
-            nodes = tool.geometry.candidates(pts, 2.0 * tc.offset + 1.0)
+            nodes = self._tool_candidates(i, tool, k, tc, pts)
             if nodes.size == 0:
                 tc.stats[:] = 0.0
                 continue
             g, n, _ = tool.geometry.gap(pts[nodes])
-            tc.evaluate(nodes.astype(np.int64), g, np.ascontiguousarray(n), st.v, tool.velocity,
+            tc.evaluate(nodes, g, np.ascontiguousarray(n), st.v, tool.velocity,
                         st.ply.mass, st.area, self.dt, step, st.f_c, st.pressure)
             tool.force_on_plies += tc.stats[3:6]
         t1 = time.perf_counter()
@@ -1121,7 +1165,7 @@ class ContactModel:
                               self.dt, step, A.f_c, B.f_c, A.pressure)
         elif self.pairs:
             self._evaluate_pairs_parallel(step)
-        search = sum(pair.search_time for pair in self.pairs) - s0
+        search = sum(pair.search_time for pair in self.pairs) - s0 + self._tool_search
         for st in self.plies:
             if st.has_clamps:
                 st.f_c[st.clamped] = 0.0
