@@ -403,9 +403,7 @@ def bending_stable_time_step(ply: PlyDiscretisation, comm, alpha=8.0) -> dict:
     l_min = np.inf
     if nc:
         nodes = compat.geometry_cell_nodes(ply.msh)[:nc]
-        xy = ply.msh.geometry.x[:, :2][nodes]
-        l_min = float(min(np.linalg.norm(xy[:, (i + 1) % 3] - xy[:, i], axis=1).min()
-                          for i in range(3)))
+        l_min = float(triangle_shape(ply.msh.geometry.x[nodes])[1].min())
     l_min = comm.allreduce(l_min, op=_min_op())
     crit = B.bending_time_step(D_bar, ply.areal_density * ply.mass_scaling, l_min, alpha,
                                safety=1.0)
@@ -511,11 +509,7 @@ def stable_time_step(ply: PlyDiscretisation, comm, F=None) -> dict:
         A = K * minv[:, :, None] * minv[:, None, :]
         lam_max = float(np.max(np.linalg.eigvalsh(A)[:, -1]))
         nodes = compat.geometry_cell_nodes(ply.msh)[:nc]
-        xy = ply.msh.geometry.x[:, :2][nodes]
-        e = [xy[:, (i + 1) % 3] - xy[:, i] for i in range(3)]
-        two_area = np.abs(e[0][:, 0] * e[1][:, 1] - e[0][:, 1] * e[1][:, 0])
-        longest = np.max(np.stack([np.linalg.norm(v, axis=1) for v in e]), axis=0)
-        min_alt = float(np.min(two_area / longest))
+        min_alt = float(triangle_shape(ply.msh.geometry.x[nodes])[0].min())
     lam_max = comm.allreduce(lam_max, op=_max_op())
     min_alt = comm.allreduce(min_alt, op=_min_op())
     c = np.sqrt(max(ply.law.C11, ply.law.C22) / (ply.areal_density * ply.mass_scaling))
@@ -523,9 +517,18 @@ def stable_time_step(ply: PlyDiscretisation, comm, F=None) -> dict:
             "wave_speed_estimate": min_alt / c, "min_altitude": min_alt, "wave_speed": c}
 
 
+def triangle_shape(P: np.ndarray) -> tuple:
+    """(shortest altitude, shortest edge) of each triangle with vertices P (n, 3, 3):
+    h = 2A / (longest edge), 2A = |(P₁ − P₀) × (P₂ − P₁)|."""
+    e = [P[:, (i + 1) % 3] - P[:, i] for i in range(3)]
+    two_area = np.linalg.norm(np.cross(e[0], e[1]), axis=1)
+    lengths = np.stack([np.linalg.norm(v, axis=1) for v in e])
+    return two_area / lengths.max(axis=0), lengths.min(axis=0)
+
+
 def bending_step_factor(ply: PlyDiscretisation, comm) -> tuple:
-    """(f, h/h₀ of the cell that sets it, its reference centroid (x, y)): the critical bending step of the deformed ply over
-    that of the reference (:func:`bending_stable_time_step`),
+    """(f, h/h₀ of the cell that sets it, its reference centroid (x, y)): the critical bending
+    step of the deformed ply over that of the reference (:func:`bending_stable_time_step`),
 
         f = min_c (ℓ_c / ℓ_min)² h_c / h₀_c,
 
@@ -533,7 +536,7 @@ def bending_step_factor(ply: PlyDiscretisation, comm) -> tuple:
     as ℓ_min²) and h_c/h₀_c the shortest altitude of the triangle of its vertices now (3D
     positions) over the same at the reference. Shear thins the cells across the yarns: on a
     lattice sheared by γ, h/h₀ = √(1 − sin γ) (one_way diagonals). The measured highest
-    frequency of a sheared, stress-free bending ply (power iteration on the solver's own force,
+    frequency of a sheared, stress-free bending ply (dense tangent of the solver's own force,
     tests/test_stability.py) follows Δt_crit ∝ h/h₀ from 20° to 55°, on both diagonal kinds and
     with the lattice at 0° and 45°. f = 1 at the reference."""
     nc = ply.cell_dofs.shape[0]
@@ -541,16 +544,9 @@ def bending_step_factor(ply: PlyDiscretisation, comm) -> tuple:
     ratio = np.zeros(0)
     if nc:
         corner = ply.cell_dofs[:, :3]
-
-        def altitude_and_shortest_edge(P):
-            e = [P[:, (i + 1) % 3] - P[:, i] for i in range(3)]
-            two_area = np.linalg.norm(np.cross(e[0], e[1]), axis=1)
-            lengths = np.stack([np.linalg.norm(v, axis=1) for v in e])
-            return two_area / lengths.max(axis=0), lengths.min(axis=0)
-
         X0 = ply.X.reshape(-1, 3)[corner]
-        h, _ = altitude_and_shortest_edge(ply.x.reshape(-1, 3)[corner])
-        h0, l_c = altitude_and_shortest_edge(X0)
+        h, _ = triangle_shape(ply.x.reshape(-1, 3)[corner])
+        h0, l_c = triangle_shape(X0)
         ratio = h / h0
     l_min = comm.allreduce(float(l_c.min()) if nc else np.inf, op=_min_op())
     f = (l_c / l_min) ** 2 * ratio
