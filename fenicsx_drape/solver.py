@@ -461,8 +461,11 @@ class ExplicitSolver:
         limit = 0.95
         if self.contact is not None:
             limit = min(limit, math.sqrt(max(1.0 - self.contact.alpha_sum / 4.0, 0.0)))
-        s = self.dt_info["initial_time_step"] / self.dt_info["critical"]
-        return max(limit, s)
+        return max(limit, self._initial_safety())
+
+    def _initial_safety(self) -> float:
+        """Δt₀/Δt_crit at the reference: the scene's safety (or its given step) as used."""
+        return self.dt_info["initial_time_step"] / self.dt_info["critical"]
 
     def follow_stable_step(self) -> bool:
         """Lower the step when the deforming plies have brought the critical step below it
@@ -473,7 +476,7 @@ class ExplicitSolver:
         crit, limited_by = self.current_stable_time_step()
         if self.dt <= self.step_limit() * crit:
             return False
-        s = self.dt_info["initial_time_step"] / self.dt_info["critical"]
+        s = self._initial_safety()
         floor = self.spec.min_time_step_ratio * self.dt_info["initial_time_step"]
         if s * crit < floor:
             raise SolverError(
@@ -1054,29 +1057,24 @@ class ContactModel:
         The forces do not depend on the list (nodes farther than the offset get none)."""
         entry = self.tool_lists[k]
         skin = self.spec.skin
-        pos = np.asarray(tool.geometry.position, dtype=float)
-        if entry is not None and i in entry[1]:
-            if not self._tool_motion_checked[k]:
+        if entry is not None:
+            if self._tool_motion[k] is None:          # once per ply and step
                 self._tool_motion[k] = max_displacement(self.plies[k].ply.x, entry[0],
-                                                         self._owned_nodes[k])
-                self._tool_motion_checked[k] = True
+                                                        self._owned_nodes[k])
             nodes, p_ref = entry[1][i]
+            pos = np.asarray(tool.geometry.position, dtype=float)
             if self._tool_motion[k] + float(np.linalg.norm(pos - p_ref)) <= skin:
                 return nodes
-            entry = None
+        # build the lists of all the tools on ply k, from its positions now
         t0 = time.perf_counter()
-        if entry is None:
-            entry = (self.plies[k].ply.x.copy(), {})
-            self.tool_lists[k] = entry
-            self._tool_motion[k] = 0.0
-            self._tool_motion_checked[k] = True
-            rebuilt = [j for j, (_, kk, _) in enumerate(self.tool_pairs) if kk == k]
-        else:
-            rebuilt = [i]
-        for j in rebuilt:
-            tl, _, tcj = self.tool_pairs[j]
-            nodes = tl.geometry.candidates(pts, 2.0 * tcj.offset + 1.0 + skin).astype(np.int64)
-            entry[1][j] = (nodes, np.asarray(tl.geometry.position, dtype=float).copy())
+        entry = (self.plies[k].ply.x.copy(), {})
+        self.tool_lists[k] = entry
+        self._tool_motion[k] = 0.0
+        for j, (tl, kj, tcj) in enumerate(self.tool_pairs):
+            if kj == k:
+                nodes = tl.geometry.candidates(pts, 2.0 * tcj.offset + 1.0 + skin)
+                entry[1][j] = (nodes.astype(np.int64),
+                               np.asarray(tl.geometry.position, dtype=float).copy())
         self._tool_search += time.perf_counter() - t0
         return entry[1][i][0]
 
@@ -1142,8 +1140,7 @@ class ContactModel:
             st.pressure[:] = 0.0
         for tool in self.tools:
             tool.force_on_plies[:] = 0.0
-        self._tool_motion = [0.0] * len(self.plies)
-        self._tool_motion_checked = [False] * len(self.plies)
+        self._tool_motion = [None] * len(self.plies)     # largest node motion since the build
         self._tool_search = 0.0
         for i, (tool, k, tc) in enumerate(self.tool_pairs):
             st = self.plies[k]
