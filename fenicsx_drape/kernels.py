@@ -108,20 +108,6 @@ def deformation_gradients(x, cell_dofs, dNdX, F):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def central_difference_update(x, v, f_int, f_ext, inv_mass, dt, damping, n_owned3):
-    """Advance the owned entries by one central-difference step with mass-proportional damping.
-
-        v_{n+½} = [(1 − cΔt/2) v_{n−½} + Δt m⁻¹ (f_ext − f_int)] / (1 + cΔt/2),
-        x_{n+1} = xₙ + Δt v_{n+½}.
-    """
-    a = 1.0 - 0.5 * damping * dt
-    b = 1.0 / (1.0 + 0.5 * damping * dt)
-    for i in range(n_owned3):
-        v[i] = (a * v[i] + dt * inv_mass[i] * (f_ext[i] - f_int[i])) * b
-        x[i] += dt * v[i]
-
-
-@numba.njit(cache=True, error_model="numpy")
 def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, state, params,
                  c12_data, dparams, S, M, gamma, f, fb, bending_cells):
     """Membrane + bending point update and the membrane internal force (bending plies).
