@@ -269,8 +269,10 @@ def build_tools(scene: Scene, comm, out_dir=None, log=print) -> list:
     tools = [Tool("punch", punch, motion="prescribed", prescribed=motion),
              Tool("die", die, motion="fixed")]
     if t.holder.mode == "force":
+        # mass 0: a steel ring of the holder's dimensions (HemisphereTooling.holder_mass)
         tools.append(Tool("holder", holder, motion="force", force=t.holder.force,
-                          force_ramp_time=t.holder.ramp_time, mass=t.holder.mass))
+                          force_ramp_time=t.holder.ramp_time,
+                          mass=t.holder.mass if t.holder.mass > 0.0 else ht.holder_mass()))
     else:
         tools.append(Tool("holder", holder, motion="fixed"))
     return tools

@@ -149,13 +149,14 @@ class OutputSpec:
 @dataclass
 class HolderSpec:
     """Blank holder control: "gap" (held at ``gap`` mm above the stack top, i.e. fixed) or
-    "force" (a rigid body pushed down by ``force`` N, z̈ = (R_z − F)/mass; mass 0: chosen by the
-    solver so that it does not limit the time step)."""
+    "force" (a rigid body pushed down by ``force`` N, z̈ = (R_z − F)/mass; mass 0: a steel
+    ring of the holder's dimensions, :meth:`tools.HemisphereTooling.holder_mass`, about 20 kg
+    for the default tooling)."""
 
     mode: str = "gap"
     force: float = 100.0           # N (mode = "force")
     gap: float = 0.0               # mm above the stack top (mode = "gap"; initial gap in "force")
-    mass: float = 0.0              # t; 0: automatic (see solver.ToolSet)
+    mass: float = 0.0              # t; 0: a steel ring of the holder's dimensions
     ramp_time: float = 0.0         # s, force ramped smoothly over this time (0: at once)
 
 

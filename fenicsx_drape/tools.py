@@ -1001,6 +1001,9 @@ class PrescribedMotion:
 
 # ============================================================================ hemisphere set
 
+STEEL_DENSITY = 7.85e-9                 # t/mm³, the default holder material
+
+
 @dataclass
 class HemisphereTooling:
     """Every dimension of the hemisphere forming tools (DESIGN §9), mm. Derived values (None)
@@ -1099,6 +1102,22 @@ class HemisphereTooling:
     def holder(self) -> BlankHolder:
         return BlankHolder(self.holder_inner, self.holder_outer_radius, self.holder_bottom,
                            self.holder_thickness, fillet_radius=self.holder_fillet_radius)
+
+    def holder_mass(self, density: float = STEEL_DENSITY) -> float:
+        """Mass (t) of a solid holder ring of these dimensions,
+
+            m_h = ρ [π (R_o² − R_i²) t_h − (1 − π/4) r_f² · 2π (R_i + r_f (1 − 2/(3(4 − π))))],
+
+        the annulus R_i..R_o of thickness t_h less the material the fillet r_f removes from its
+        inner bottom edge (the corner area (1 − π/4) r_f² swept round its centroid, Pappus);
+        ρ = 7.85e-9 t/mm³ (steel). The default mass of a force-controlled holder: a real press
+        pushes a ring of this order (about 20 kg for the default tooling), and that inertia
+        keeps it from rattling on the flange's contact springs."""
+        ri, ro, th, rf = self.holder_inner, self.holder_outer_radius, self.holder_thickness, \
+            float(self.holder_fillet_radius)
+        corner = (1.0 - np.pi / 4.0) * rf * rf
+        r_corner = ri + rf * (1.0 - 2.0 / (3.0 * (4.0 - np.pi)))
+        return float(density) * (np.pi * (ro * ro - ri * ri) * th - corner * 2.0 * np.pi * r_corner)
 
     def tools(self):
         """(Punch, Die, BlankHolder) in their initial positions."""

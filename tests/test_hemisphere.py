@@ -42,7 +42,9 @@ def flat_under_holder(n_plies=1, force=20.0):
               "origin": [100.0, -20.0], "warp_angle": 0.0,
               "mesh": {"kind": "aligned", "size": 5.0, "degree": 1}} for k in range(n_plies)]
     tooling = {"kind": "hemisphere", "punch_stroke": 0.0, "tool_friction": 0.2,
-               "holder": {"mode": "force", "force": force, "ramp_time": 0.0005}}
+               "holder": {"mode": "force", "force": force, "ramp_time": 0.0005, "mass": 1e-6}}
+    # mass 1e-6 t (the patch's own order): the default, a 19.5 kg steel ring, would swing on
+    # the patch's contact springs with a period 2π√(M/k) ≈ 1.8 ms, longer than this 1 ms run
     # full tension stiffness: the penalty k = α m/Δt² and so the penetration p ≈ pΔt²/(α ρ_A)
     # depend on the step (with tension_stiffness_scaling = 0.01, Δt × 10: p × 100, 0.1 mm here)
     return scene_dict(plies, tooling, 0.001, tension_scaling=1.0)

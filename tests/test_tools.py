@@ -200,6 +200,26 @@ def test_bad_dimensions():
         HemisphereTooling(die_opening_radius=78.0)
 
 
+def test_default_holder_mass_is_the_holder_solid():
+    """HemisphereTooling.holder_mass (Pappus, closed form) against the volume of the solid the
+    contact sees: 2π ∫∫ r [g(r, z) < 0] dr dz over the holder's own signed distance, midpoint
+    rule on a 0.04 mm grid. A 15 mm fillet takes 1.2 % off the ring: the test tells it."""
+    t = HemisphereTooling(holder_fillet_radius=15.0)
+    holder = t.holder()
+    dr = 0.04
+    r = np.arange(t.holder_inner + 0.5 * dr, t.holder_outer_radius, dr)
+    z = np.arange(t.holder_bottom + 0.5 * dr, t.holder_bottom + t.holder_thickness, dr)
+    R, Z = np.meshgrid(r, z, indexing="ij")
+    g, _, _ = holder.gap(np.c_[R.ravel(), np.zeros(R.size), Z.ravel()])
+    volume = 2.0 * np.pi * float(np.sum(R.ravel()[g < 0.0])) * dr * dr
+    ring = np.pi * (t.holder_outer_radius ** 2 - t.holder_inner ** 2) * t.holder_thickness
+    assert 1.0 - volume / ring > 0.01                          # the fillet matters at this size
+    assert t.holder_mass() == pytest.approx(7.85e-9 * volume, rel=2e-4)
+    assert t.holder_mass(density=1.0) == pytest.approx(volume, rel=2e-4)
+    # the default tooling: about 19.5 kg of steel
+    assert HemisphereTooling().holder_mass() == pytest.approx(0.0195, rel=0.01)
+
+
 def test_hemisphere_tooling_defaults():
     t = HemisphereTooling()
     assert t.stack_thickness == pytest.approx(5.2)
