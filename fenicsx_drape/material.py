@@ -281,6 +281,20 @@ def update_points(F_prev, F_new, a1, a2, state, params, c12_data, S_out, gamma_o
         gamma_out[p] = g
 
 
+def in_plane_stability_margin(state, gamma, law) -> np.ndarray:
+    """Margin of in-plane stability at each point (N/mm): C12(|γ|) + min(N_warp, N_weft).
+
+    A yarn carrying N (its frame component, ``state[:, 0]`` warp, ``state[:, 4]`` weft: the
+    resultant per current length) turns in plane against the shear stiffness plus its own
+    tension: for the mode that turns it, v·K·v = (C12 + N)/λ ∫ (∂v/∂ξ)² dA₀
+    (tests/test_stability.py). A compressed yarn with N < −C12 therefore makes the ply lose
+    in-plane stability (the shear-mode kink of fibre composites, Rosen's σ_c = G); with no
+    in-plane yarn bending in the model nothing sets the width of the band, and it collapses
+    one row of cells. Negative margin: beyond that limit. ``law``: the ply's FabricLaw."""
+    state = np.asarray(state)
+    return law.c12(np.abs(np.asarray(gamma))) + np.minimum(state[:, 0], state[:, 4])
+
+
 def fibre_frame_resultants(F, a1, a2, state):
     """GN resultant N (n, 2, 2), fibre stretches (n, 2) and current 3D fibre vectors (n, 2, 3)
     at the points from F (n, 3, 2) and the frame components (numpy; used at output frames).

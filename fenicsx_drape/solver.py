@@ -51,7 +51,7 @@ from mpi4py import MPI
 
 from . import compat
 from .kernels import membrane_forces, shell_forces, work_increment
-from .material import STATE_SIZE, STATE_SIZE_BENDING
+from .material import STATE_SIZE, STATE_SIZE_BENDING, in_plane_stability_margin
 from .bending_kernel import NumbaBending
 from .contact import max_displacement
 from .monitors import check_monitors
@@ -484,7 +484,8 @@ class ExplicitSolver:
                 f"fell to {crit:.4g} s, limited by {limited_by}, below solver.min_time_step_ratio "
                 f"= {self.spec.min_time_step_ratio:g} of the first step {self.dt_info['initial_time_step']:.4g} s: "
                 f"cells are collapsing there (a fold or a crushed region), which a smaller step "
-                f"does not cure; check the scene (holder force, bending stiffness, mesh)")
+                f"does not cure; check the scene (holder force, bending stiffness, mesh)"
+                f"{self.in_plane_stability_report()}")
         remaining = self.spec.end_time - self.time
         n = max(1, int(math.ceil(remaining / (s * crit) - 1e-9)))
         self.set_time_step(remaining / n, self.step + n)
@@ -495,6 +496,43 @@ class ExplicitSolver:
                  f"limited by {limited_by}; time step lowered to {self.dt:.4g} s "
                  f"({self.dt_info['steps']} steps in all)", flush=True)
         return True
+
+    def in_plane_stability_report(self) -> str:
+        """A sentence for the divergence messages when some yarn is compressed beyond the
+        in-plane stability limit (margin C12(|γ|) + N_yarn < 0, material.in_plane_stability_margin):
+        where the margin is least (ply, place, the yarn's N, C12 there) and on how many points
+        of that ply it is negative; "" when every point is within the limit."""
+        worst, counts = None, {}
+        for st in self.plies:
+            m = in_plane_stability_margin(st.state, st.gamma, st.ply.law)
+            counts[st.ply.name] = (int(np.count_nonzero(m < 0.0)), int(m.size))
+            if m.size == 0:
+                continue
+            k = int(np.argmin(m))
+            if worst is None or m[k] < worst[0]:
+                yarn = "warp" if st.state[k, 0] <= st.state[k, 4] else "weft"
+                worst = (float(m[k]), st.ply.name, k // st.ply.dNdX.shape[1], yarn,
+                         float(min(st.state[k, 0], st.state[k, 4])), float(np.degrees(abs(st.gamma[k]))))
+        found = [f for f in self.comm.allgather(None if worst is None else
+                                                worst + (self._cell_centre(worst[1], worst[2]),))
+                 if f is not None]
+        totals = {}
+        for c in self.comm.allgather(counts):
+            for name, (neg, n) in c.items():
+                a, b = totals.get(name, (0, 0))
+                totals[name] = (a + neg, b + n)
+        if not found:
+            return ""
+        margin, ply, _, yarn, N, gamma, where = min(found, key=lambda f: f[0])
+        if margin >= 0.0:
+            return ""
+        neg, n = totals[ply]
+        return (f"; in-plane stability is lost in ply '{ply}': near X = ({where[0]:.1f}, "
+                f"{where[1]:.1f}) mm its {yarn} carries N = {N:.3g} N/mm against the shear "
+                f"stiffness C12({gamma:.0f}°) = {margin - N:.3g} N/mm (C12 + N < 0 at "
+                f"{100.0 * neg / max(n, 1):.1f} % of the ply's points): a yarn compressed beyond "
+                f"C12 turns in plane and the cells shear into a band one cell wide (README, "
+                f"Wrinkles)")
 
     def set_time_step(self, dt: float, steps: int) -> None:
         """Continue with step ``dt`` for a run of ``steps`` steps in all (the next step's velocity

@@ -11,6 +11,8 @@ steps at Δt = f · Δt_exact and measures the energy growth: bounded below f = 
 above. The solver's own estimate (element eigenvalues) must be at or below Δt_exact.
 """
 
+import re
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -19,6 +21,7 @@ from mpi4py import MPI
 
 from fenicsx_drape.run import prepare
 from fenicsx_drape.scene import validate
+from fenicsx_drape.material import in_plane_stability_margin
 from fenicsx_drape.shell import membrane_element_stiffness
 
 MATERIAL = {"areal_density": 6.3e-10, "thickness": 1.3, "C11": 10000.0, "C22": 10000.0,
@@ -245,3 +248,101 @@ def test_a_collapsing_ply_stops_with_an_error_instead_of_crawling():
     shear_through_the_law(solver, np.deg2rad(47.0))
     with pytest.raises(SolverError, match=r"ply 'p'.*near X = \(.*min_time_step_ratio = 0.9"):
         solver.follow_stable_step()
+
+
+def stretched_ply(stretch, compressed_yarn, n=20):
+    """A free 60 x 30 mm P1 G1151 ply (tension-stiffness scaling 0.01: C11 = C22 = 100 N/mm,
+    C12(0) = 0.088 N/mm, no bending), warp along x, one yarn stretched by λ = ``stretch``
+    (λ < 1: compressed) in n increments through the law, the other left at its length; returns
+    (solver, reference positions, the stretched positions, f(x) about that frozen state) as
+    shear_through_the_law."""
+    data = {"scene": {"name": "kink"}, "material": {"G1151": dict(MATERIAL)},
+            "ply": [{"name": "p", "material": "G1151", "size": [60.0, 30.0], "origin": [0.0, 0.0],
+                     "warp_angle": 0.0, "mesh": {"kind": "aligned", "size": 5.0, "degree": 1}}],
+            "solver": {"end_time": 1e-3, "progress_interval": 0.0,
+                       "tension_stiffness_scaling": 0.01},
+            "output": {"frames": 0}}
+    solver = prepare(validate(data, "kink.toml"), MPI.COMM_SELF, log=lambda *a, **k: None)
+    st = solver.plies[0]
+    p = st.ply
+    X = p.X.reshape(-1, 3).copy()
+    k = 0 if compressed_yarn == "warp" else 1
+    for s in np.linspace(0.0, 1.0, n + 1)[1:]:
+        x = X.copy()
+        x[:, k] *= 1.0 + s * (stretch - 1.0)
+        p.x[:] = x.ravel()
+        st.internal_force()
+    names = ["F_prev", "S", "state", "gamma"]
+    frozen = {name: getattr(st, name).copy() for name in names}
+
+    def force(x):
+        for name in names:
+            getattr(st, name)[:] = frozen[name]
+        p.x[:] = x
+        st.internal_force()
+        return st.f_int.copy()
+
+    return solver, X, p.x.copy(), force
+
+
+@pytest.mark.parametrize("compressed_yarn", ["warp", "weft"])
+@pytest.mark.parametrize("stretch", [1.002, 0.9995, 0.998])
+def test_in_plane_shear_stiffness_of_a_stretched_ply_is_c12_plus_n(stretch, compressed_yarn):
+    """A yarn carrying a resultant N (per current length; hypoelastic, exact: N = C ln λ)
+    turns in plane against C12 + N: for the in-plane mode that turns that yarn,
+    v = sin(π ξ/L) across it (ξ along the yarn), the second variation of the internal work is
+
+        v·K·v = (C12 + N)/λ ∫ (∂v/∂ξ)² dA₀
+
+    (shear: S12 = C12 γ, γ = v'/λ; geometric: S_ξξ v'², S_ξξ = N/λ), with the integral taken
+    exactly on the P1 interpolant of v. So a compressed yarn with N < −C12 makes the ply lose
+    in-plane stability (Rosen's shear-mode kink, σ_c = G): with no in-plane yarn bending in the
+    model nothing sets the band's width, and the shortest waves, one cell wide, grow fastest —
+    the shear band that collapsed the 5 mm D × 4 wrinkle run. For G1151 at C11 = 100 N/mm it
+    takes a compression of only C12(0)/C11 = 0.09 %; here λ = 0.998 is beyond it (negative),
+    0.9995 short of it, 1.002 in tension."""
+    solver, X, x0, force = stretched_ply(stretch, compressed_yarn)
+    st = solver.plies[0]
+    k = 0 if compressed_yarn == "warp" else 1          # along the yarn; the mode moves across
+    L = 60.0 if k == 0 else 30.0
+    v = np.zeros_like(X)
+    v[:, 1 - k] = np.sin(np.pi * X[:, k] / L)
+    v = v.ravel()
+    eps = 1e-4
+    vKv = v @ (force(x0 + eps * v) - force(x0 - eps * v)) / (2 * eps)
+    # ∫ (∂v_h/∂ξ)² dA₀ on the P1 interpolant: constant gradient per cell
+    p = st.ply
+    cells = p.cell_dofs
+    Xc = X[cells][:, :, :2]                            # (n_cells, 3, 2)
+    vc = v.reshape(-1, 3)[cells, 1 - k]
+    J = np.stack([Xc[:, 1] - Xc[:, 0], Xc[:, 2] - Xc[:, 0]], axis=2)
+    grad = np.linalg.solve(np.transpose(J, (0, 2, 1)),
+                           np.stack([vc[:, 1] - vc[:, 0], vc[:, 2] - vc[:, 0]], axis=1))
+    area = 0.5 * np.abs(np.linalg.det(J))
+    integral = float(np.sum(area * grad[:, k] ** 2))
+    C, C12 = 0.01 * MATERIAL["C11"], MATERIAL["C12"][0]
+    N = C * np.log(stretch)
+    expected = (C12 + N) / stretch * integral
+    print(f"{compressed_yarn} λ = {stretch}: N = {N:.4f} N/mm, v·K·v = {vKv:.6g}, "
+          f"(C12 + N)/λ ∫v'² = {expected:.6g}")
+    assert vKv == pytest.approx(expected, rel=5e-4)
+    assert (vKv < 0.0) == (N < -C12)
+    # the margin the divergence messages report, C12(|γ|) + min(N_warp, N_weft), on the
+    # frozen state: the compressed yarn's C12 + N at every point (the other yarn carries 0)
+    force(x0)
+    margin = in_plane_stability_margin(st.state, st.gamma, st.ply.law)
+    np.testing.assert_allclose(margin, C12 + min(N, 0.0), rtol=1e-6, atol=1e-9)
+
+
+def test_divergence_message_names_a_yarn_compressed_beyond_c12():
+    """solver.in_plane_stability_report: empty while every yarn is within C12 + N ≥ 0, and
+    naming the ply, the yarn and the numbers once a yarn is compressed beyond it."""
+    for stretch, unstable in [(0.9995, False), (0.998, True)]:
+        solver, X, x0, force = stretched_ply(stretch, "weft")
+        force(x0)
+        report = solver.in_plane_stability_report()
+        if unstable:
+            assert re.search(r"in-plane stability is lost in ply 'p'.*its weft carries "
+                             r"N = -0.2 N/mm.*C12\(0°\) = 0.088 N/mm.*at 100.0 % of", report), report
+        else:
+            assert report == ""
