@@ -13,6 +13,13 @@ over the owned cells, fused with the material update of :mod:`fenicsx_drape.mate
 Only owned cells are visited; the caller adds ghost contributions across processes
 (``scatter_reverse``). tests/test_shell.py checks this path against dolfinx assembly of the
 UFL form to 1e-12.
+
+These loops and the law of :mod:`fenicsx_drape.material` are compiled with fastmath, as the
+bending loops are (reassociation, FMA contraction, no NaN/inf semantics inside: the solver's
+health checks test x and S after the pass): shell_forces on the 10 mm P2 ply of
+demos/hemisphere_1ply.toml, A/B in one process, 810 → 595 ns per cell (−27 %; 668 with only
+reassociation, contraction, reciprocals and signed zeros); the force moves by 8e-13 of its
+largest entry.
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ import numpy as np
 from .material import STATE_SIZE, STATE_SIZE_BENDING, fibre_frame_update, shell_frame_update
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def add_membrane_force(f, cell_dofs, dNdX, c, q, w, f00, f01, f10, f11, f20, f21, s11, s22, s12):
     """f_i += w (F S) ∇φ_i for the dofs of cell c at point q (F S: first Piola resultant)."""
     q00 = w * (f00 * s11 + f01 * s12)
@@ -41,7 +48,7 @@ def add_membrane_force(f, cell_dofs, dNdX, c, q, w, f00, f01, f10, f11, f20, f21
         f[d + 2] += q20 * gx + q21 * gy
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12_data,
                     S, gamma, f):
     """Update the law at every quadrature point of the owned cells and add the internal force.
@@ -90,7 +97,7 @@ def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12
                                s11, s22, s12)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def deformation_gradients(x, cell_dofs, dNdX, F):
     """F_q = Σ_i x_i ⊗ ∇φ_i at every quadrature point of the given cells: F (n_cells n_q, 3, 2)."""
     n_cells, n_q, n_dofs = dNdX.shape[0], dNdX.shape[1], dNdX.shape[2]
@@ -107,7 +114,7 @@ def deformation_gradients(x, cell_dofs, dNdX, F):
                     F[p, k, 1] += x[d + k] * dNdX[c, q, i, 1]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, state, params,
                  c12_data, dparams, S, M, gamma, f, fb, bending_cells):
     """Membrane + bending point update and the membrane internal force (bending plies).
@@ -203,7 +210,7 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
                                        h00, h01, h02, h10, h11, h12, h20, h21, h22)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def add_bending_cell_force(fb, cell_dofs, dNdX, d2NdX2, c, q, m11, m22, m12, a10, a11, a12,
                            a20, a21, a22, nx, ny, nz, inv_c, h00, h01, h02, h10, h11, h12, h20,
                            h21, h22):
@@ -234,7 +241,7 @@ def add_bending_cell_force(fb, cell_dofs, dNdX, d2NdX2, c, q, m11, m22, m12, a10
         fb[d + 2] += r12 * gx + r22 * gy + pp * nz
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def cell_curvatures(x, cell_dofs, dNdX, d2NdX2, kappa):
     """κ = n·x,αβ at every point of the given cells (same arithmetic as :func:`shell_forces`):
     kappa (n_cells n_q, 3) = (κ11, κ22, κ12)."""
@@ -261,7 +268,7 @@ def cell_curvatures(x, cell_dofs, dNdX, d2NdX2, kappa):
                 kappa[c * n_q + q, j] = (nx * h[0, j] + ny * h[1, j] + nz * h[2, j]) / nn
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def work_increment(f, v_old, v_new, dt, n3):
     """Σ f·½Δt(v_old + v_new) over the owned entries (the bending share of W_int)."""
     w = 0.0

@@ -104,7 +104,7 @@ class FabricLaw:
         return np.array([self.D11, self.D22, self.D12], dtype=np.float64)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def c12_value(gamma_abs, kind, data):
     """C12(|γ|): Horner evaluation of the polynomial, or linear interpolation in the table."""
     if kind == C12_POLYNOMIAL:
@@ -124,7 +124,7 @@ def c12_value(gamma_abs, kind, data):
     return data[2 * n - 1]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def right_stretch(c11, c22, c12):
     """U = √C for a 2x2 SPD C, its inverse and J = det U (closed form, DESIGN §2).
 
@@ -140,13 +140,13 @@ def right_stretch(c11, c22, c12):
     return u11, u22, u12, u22 / j, u11 / j, -u12 / j, j
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _unit(x, y):
     n = math.sqrt(x * x + y * y)
     return x / n, y / n
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def fibre_directions(u11, u22, u12, a1x, a1y, a2x, a2y):
     """GN components of the current unit fibre vectors f_α = U a_α⁰ / |U a_α⁰|, and the
     fibre stretches λ_α = |U a_α⁰|."""
@@ -159,7 +159,7 @@ def fibre_directions(u11, u22, u12, a1x, a1y, a2x, a2y):
     return w1x / l1, w1y / l1, w2x / l2, w2y / l2, l1, l2
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def shear_angle_from_fibres(f1x, f1y, f2x, f2y):
     """γ = π/2 − acos(f1·f2) = asin(f1·f2) (rad), positive when the yarns close up."""
     c = f1x * f2x + f1y * f2y
@@ -170,13 +170,13 @@ def shear_angle_from_fibres(f1x, f1y, f2x, f2y):
     return math.asin(c)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _frame_components(t11, t22, t12, ex, ey, fx, fy):
     """e·T·f for a symmetric 2x2 tensor T."""
     return ex * (t11 * fx + t12 * fy) + ey * (t12 * fx + t22 * fy)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _gn_increment(im11, im22, im12, d11, d22, d12):
     """U⁻¹ d U⁻¹ for symmetric 2x2 U⁻¹ and d (GN components of an increment)."""
     a11 = im11 * d11 + im12 * d12
@@ -186,7 +186,7 @@ def _gn_increment(im11, im22, im12, d11, d22, d12):
     return (a11 * im11 + a12 * im12, a21 * im12 + a22 * im22, a11 * im12 + a12 * im22)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _resultant_ref(state, k, f1x, f1y, f2x, f2y, in11, in22, in12, jn):
     """J U⁻¹ (T1 [·]_g T1ᵀ + T2 [·]_h T2ᵀ) U⁻¹ from state[k:k+6] and the frames at n+1."""
     g2x, g2y = -f1y, f1x
@@ -207,7 +207,7 @@ def _resultant_ref(state, k, f1x, f1y, f2x, f2y, in11, in22, in12, jn):
             jn * (b11 * in12 + b12 * in22))
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _frame_increment(state, k, d11, d22, d12, f1x, f1y, f2x, f2y, k11, k22, k12):
     """Hughes–Winget step of the frame components state[k:k+6] = ([·]_g, [·]_h) from the GN
     increment d: [d·]_g = (k11 [d]_g11, 0, k12 [d]_g12), [d·]_h = (0, k22 [d]_h22, k12 [d]_h12),
@@ -220,7 +220,7 @@ def _frame_increment(state, k, d11, d22, d12, f1x, f1y, f2x, f2y, k11, k22, k12)
     state[k + 5] += k12 * _frame_components(d11, d22, d12, h1x, h1y, f2x, f2y)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cn12,
                        a1x, a1y, a2x, a2y, state, k, params, c12_data):
     """Advance the frame components of one point over one step and return S (per ref. area).
@@ -250,7 +250,7 @@ def fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cn12,
     return s11, s22, s12, shear_angle_from_fibres(f1x, f1y, f2x, f2y)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def update_points(F_prev, F_new, a1, a2, state, params, c12_data, S_out, gamma_out):
     """The law over flat arrays of points (the kernel in isolation, used by unit tests).
 
@@ -344,13 +344,13 @@ def shear_angle(F, a1, a2) -> np.ndarray:
 STATE_SIZE_BENDING = 12
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def shell_frame_update(cp11, cp22, cp12, cn11, cn22, cn12, kp11, kp22, kp12, kn11, kn22, kn12,
                        a1x, a1y, a2x, a2y, state, k, params, c12_data, dparams):
     """Membrane *and* bending update of one point in one pass (DESIGN §3 with M).
 
     As :func:`fibre_frame_update` (same arithmetic for N, so the membrane part agrees with it
-    to the last bit), plus the curvature increment in GN components at the same midpoint
+    to round-off: fastmath lets LLVM contract each caller's loop its own way), plus the curvature increment in GN components at the same midpoint
     metric, dχ = U⁻¹_{n+½} (κₙ₊₁ − κₙ) U⁻¹_{n+½} with U²_{n+½} = ½(Cₙ + Cₙ₊₁), and
 
         [dM]_g = (D11 [dχ]_g11, 0, D12 [dχ]_g12),  [dM]_h = (0, D22 [dχ]_h22, D12 [dχ]_h12),

@@ -25,9 +25,12 @@ def _error(msg):
 
 
 def check_kinetic_ratio(solver, e: dict) -> None:
-    """K/U above ``solver.max_kinetic_ratio`` after the first 10 % of the run."""
+    """K/U above ``solver.max_kinetic_ratio`` after the first 10 % of the run, once the plies
+    deform: an internal energy at round-off level (U ≤ 1e-12 K, a ply still moving rigidly, e.g.
+    falling onto a tool) has no ratio to speak of."""
     limit = getattr(solver.spec, "max_kinetic_ratio", 0.0)
-    if limit <= 0.0 or solver.step < 0.1 * solver.dt_info["steps"] or e["internal"] <= 0.0:
+    if (limit <= 0.0 or solver.step < 0.1 * solver.dt_info["steps"]
+            or e["internal"] <= 1e-12 * e["kinetic"]):
         return
     ratio = e["kinetic"] / e["internal"]
     if ratio <= limit:
