@@ -164,7 +164,7 @@ class Clamp:
         return (ramp_value(self.ramp, t, self.ramp_time) * self.displacement).tolist()
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def _apply_clamp(x, v, nodes, Xc, center, M, su, dt):
     """x̂_i = c + M Xc_i + s u for the clamped nodes; v_i = (x̂_i − (x_i − Δt v_i))/Δt."""
     for k in range(nodes.shape[0]):
@@ -194,7 +194,7 @@ class EdgeMoment:
 
 # --- energy bookkeeping (fused, no allocation) --------------------------------------------------
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def accumulate_energy(f_int, f_ext, mass, v_old, v_new, clamped, damping, dt, n3, acc):
     """Add this step's increments to acc = [W_int, W_ext, W_damping] (owned entries)."""
     w_int = 0.0
@@ -213,7 +213,7 @@ def accumulate_energy(f_int, f_ext, mass, v_old, v_new, clamped, damping, dt, n3
     acc[2] += w_damp
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def central_difference_step(x, v, v_old, f_int, f_ext, inv_mass, dt, damping, n3, dt_x):
     """v_old ← v; advance v and x of the owned entries by one damped central-difference step:
     the velocity over ``dt`` = tₙ₊½ − tₙ₋½, the position over ``dt_x`` = tₙ₊₁ − tₙ (the two

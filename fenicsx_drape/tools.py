@@ -79,7 +79,7 @@ class ToolMeshError(ValueError):
 # ps/pe: unit pseudo-normals at the start/end point (mean of the normals of the two pieces
 # that meet there; the piece's own normal where it ends on the axis).
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _profile_sdf(r, z, P):
     """Signed distance of (r, z) to the profile P: (g, nr, nz, qr, qz)."""
     best = np.inf
@@ -138,7 +138,7 @@ def _profile_sdf(r, z, P):
     return g, bnr, bnz, bqr, bqz
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _axisym_gap(X, cx, cy, z0, P, g, n, q):
     """Signed gap of the points X (n, 3) to the solid of revolution of the profile P (local z
     measured from z0) about the vertical axis through (cx, cy). Fills g, n, q."""
@@ -155,7 +155,7 @@ def _axisym_gap(X, cx, cy, z0, P, g, n, q):
         q[i, 0], q[i, 1], q[i, 2] = cx + qr * ex, cy + qr * ey, z0 + qz
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _axisym_box_distance(X, cx, cy, z0, rmin, rmax, zmin, zmax, out):
     """Distance in the meridian plane from each point to the profile's (r, z) box."""
     for i in range(X.shape[0]):
@@ -429,7 +429,7 @@ class BlankHolder(_AxisymmetricTool):
 
 # ============================================================================ meshed tools
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def closest_barycentric(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Closest point of triangle abc to p as barycentric weights (wa, wb, wc) and its feature:
     0 face, 1/2/3 vertex a/b/c, 4/5/6 edge ab/bc/ca (Ericson, Real-Time Collision Detection
@@ -469,7 +469,7 @@ def closest_barycentric(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     return 1.0 - wb - wc, wb, wc, 0
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Closest point of triangle abc to p and its feature (see :func:`closest_barycentric`)."""
     wa, wb, wc, feature = closest_barycentric(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
@@ -477,7 +477,7 @@ def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
             feature)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _finish(i, px, py, pz, best, bt, bf, bqx, bqy, bqz, T, tri_edges, fn, en, vn, g, n, q, tri):
     """Write the result of point i from its closest triangle bt, feature bf, point bq."""
     tri[i] = bt
@@ -506,7 +506,7 @@ def _finish(i, px, py, pz, best, bt, bf, bqx, bqy, bqz, T, tri_edges, fn, en, vn
     q[i, 0], q[i, 1], q[i, 2] = bqx, bqy, bqz
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _mesh_gap(X, off, idx, V, T, tri_edges, fn, en, vn, g, n, q, tri):
     """Closest point of each X[i] over the triangles idx[off[i]:off[i+1]] (a Verlet list):
     fills g (signed by the pseudo-normal of the closest feature), n, q and tri (the closest
@@ -532,7 +532,7 @@ def _mesh_gap(X, off, idx, V, T, tri_edges, fn, en, vn, g, n, q, tri):
 _LEAF = 4
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=True)
 def _bvh_build(tlo, thi, cen):
     """Bounding-volume hierarchy over triangles (median split of the centroids along the
     longest axis, leaves of <= _LEAF triangles). Returns node boxes (nn, 6), children
@@ -585,7 +585,7 @@ def _bvh_build(tlo, thi, cen):
     return box[:nn].copy(), child[:nn].copy(), rng[:nn].copy(), order
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _box_d2(nodes, k, px, py, pz):
     dx = max(nodes[k, 0] - px, 0.0, px - nodes[k, 3])
     dy = max(nodes[k, 1] - py, 0.0, py - nodes[k, 4])
@@ -593,14 +593,14 @@ def _box_d2(nodes, k, px, py, pz):
     return dx * dx + dy * dy + dz * dz
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _leaf_closest(px, py, pz, TV, j):
     """Closest point of triangle j of the leaf-ordered vertex table TV (M, 9)."""
     return _closest_on_triangle(px, py, pz, TV[j, 0], TV[j, 1], TV[j, 2], TV[j, 3], TV[j, 4],
                                 TV[j, 5], TV[j, 6], TV[j, 7], TV[j, 8])
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _bvh_gap(X, nodes, TV, order, T, tri_edges, fn, en, vn, g, n, q, tri):
     """Exact closest triangle of every point by a branch-and-bound descent of the BVH
     (nearer child first, subtrees farther than the best distance pruned). nodes (nn, 10):
@@ -643,7 +643,7 @@ def _bvh_gap(X, nodes, TV, order, T, tri_edges, fn, en, vn, g, n, q, tri):
         _finish(i, px, py, pz, best, bt, bf, bqx, bqy, bqz, T, tri_edges, fn, en, vn, g, n, q, tri)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _bvh_range(X, r2, nodes, TV, order, off, idx, fill):
     """Triangles within sqrt(r2) of each point (exact point–triangle distance). First pass
     (fill False): counts into off[i + 1]; second pass: writes idx[off[i]:off[i+1]]."""
