@@ -1,0 +1,128 @@
+"""Run time of the 4-ply hemisphere at full resolution (2.5 mm lattices), measured.
+
+The full run (demos/hemisphere.toml with every ply on a 2.5 mm lattice: 16× the cells of the
+10 mm default and, the step being set by the cell size, 4× the steps) takes many hours on this
+2-core machine, so it is not run to the end. What is measured is its cost per step: the scene
+is prepared at 2.5 mm exactly as a full run would be, and the first ``--steps`` steps are run
+on 1 and on 2 MPI ranks (each in its own ``mpirun -n N`` of this file with ``--worker``). The
+run time of the whole stroke is then
+
+    T_full = (wall time of the measured steps / steps measured) × steps of the full run,
+
+stated as a projection from a measurement. The same is done for the 10 mm default over the same
+number of steps, whose whole run is known (README: 65 115 steps), to show how the first steps
+compare with the average step: in the first steps the plies already lie in contact with die,
+holder and each other (tool–ply and ply–ply contact on), the punch is not yet touching them.
+The step is held fixed (``adaptive_time_step = false``); the demo lowers it once by 3 %.
+
+Writes benchmarks/results/hemisphere_full_resolution.json and .png: setup time, steps of the
+full run, measured ns per cell-step (and per-part breakdown), projected run time, on 1 and 2
+ranks, with the machine and its load.
+"""
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from fenicsx_drape.launch import mpirun_environment
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "benchmarks" / "results"
+SIZES = (10.0, 2.5)                  # mm: the default and the full resolution
+
+
+def worker(size: float, steps: int, out: str) -> None:
+    """Prepare the demo at lattice ``size`` on MPI.COMM_WORLD, run its first ``steps`` steps."""
+    from mpi4py import MPI
+
+    from fenicsx_drape.run import prepare
+    from fenicsx_drape.scene import load_scene
+
+    comm = MPI.COMM_WORLD
+    sets = ["output.frames=0", "solver.progress_interval=0.0", "solver.adaptive_time_step=false"]
+    sets += [f"ply.{k}.mesh.size={size}" for k in range(4)]
+    t0 = time.perf_counter()
+    scene = load_scene(ROOT / "demos" / "hemisphere.toml", sets)
+    solver = prepare(scene, comm, log=lambda *a, **k: None)
+    setup = time.perf_counter() - t0
+    total = solver.dt_info["steps"]
+    solver.dt_info["steps"] = min(steps, total)
+    r = solver.run()
+    cells = comm.allreduce(sum(st.ply.cell_dofs.shape[0] for st in solver.plies))
+    if comm.rank == 0:
+        per_step = r.wall_time / r.steps
+        with open(out, "w") as fh:
+            json.dump({"mesh_size_mm": size, "ranks": comm.size, "cells": cells,
+                       "time_step_s": solver.dt, "steps_full_run": total, "steps_measured": r.steps,
+                       "setup_s": setup, "solver_wall_time_s": r.wall_time,
+                       "wall_per_step_s": per_step, "projected_full_run_s": per_step * total,
+                       "performance": r.performance}, fh, indent=1, default=float)
+
+
+def launch(n: int, size: float, steps: int) -> dict:
+    exe, env = mpirun_environment()
+    OUT.mkdir(parents=True, exist_ok=True)
+    out = OUT / f"hemisphere_full_resolution_{size:g}mm_np{n}.json"
+    cmd = [exe, "-n", str(n), sys.executable, str(Path(__file__).resolve()),
+           "--worker", "--size", str(size), "--steps", str(steps), "--out", str(out)]
+    subprocess.run(cmd, env=env, check=True, cwd=ROOT)
+    with open(out) as fh:
+        return json.load(fh)
+
+
+def hours(s: float) -> str:
+    return f"{s / 3600:.1f} h" if s > 5400 else f"{s / 60:.0f} min"
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=1000, help="steps measured per run (1000)")
+    p.add_argument("--worker", action="store_true")
+    p.add_argument("--size", type=float, default=2.5)
+    p.add_argument("--out", default=None)
+    args = p.parse_args()
+    if args.worker:
+        worker(args.size, args.steps, args.out)
+        return
+    load0 = os.getloadavg()
+    runs = [launch(n, size, args.steps) for size in SIZES for n in (1, 2)]
+    res = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                       "load_before": load0, "load_after": os.getloadavg()},
+           "scene": "demos/hemisphere.toml", "steps_measured": args.steps, "runs": runs}
+    with open(OUT / "hemisphere_full_resolution.json", "w") as fh:
+        json.dump(res, fh, indent=1)
+    for r in runs:
+        print(f"{r['mesh_size_mm']:g} mm, {r['ranks']} rank(s): {r['cells']} cells, "
+              f"{r['steps_full_run']} steps in the full run, setup {r['setup_s']:.0f} s, "
+              f"{r['performance']['ns_per_element_step']:.0f} ns per cell-step and core, "
+              f"full run {hours(r['projected_full_run_s'])} (projected)")
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    labels = [f"{r['mesh_size_mm']:g} mm\n{r['ranks']} rank(s)" for r in runs]
+    ax[0].bar(labels, [r["projected_full_run_s"] / 3600 for r in runs],
+              color=["C0", "C1", "C0", "C1"])
+    ax[0].set_ylabel("full stroke [h] (projected)")
+    ax[0].set_yscale("log")
+    ax[0].set_title(f"4-ply hemisphere: first {args.steps} steps measured", fontsize=9)
+    keys = sorted(runs[0]["performance"]["breakdown_ns"])
+    for i, r in enumerate(runs):
+        b = r["performance"]["breakdown_ns"]
+        ax[1].bar([k + 0.2 * i for k in range(len(keys))], [b[k] for k in keys], width=0.2,
+                  label=labels[i].replace("\n", ", "))
+    ax[1].set_xticks(range(len(keys)))
+    ax[1].set_xticklabels(keys, rotation=30, fontsize=7)
+    ax[1].set_ylabel("ns per cell-step and core")
+    ax[1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(OUT / "hemisphere_full_resolution.png", dpi=110)
+
+
+if __name__ == "__main__":
+    main()
