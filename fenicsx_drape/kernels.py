@@ -17,9 +17,9 @@ UFL form to 1e-12.
 These loops and the law of :mod:`fenicsx_drape.material` are compiled with fastmath, as the
 bending loops are (reassociation, FMA contraction, no NaN/inf semantics inside: the solver's
 health checks test x and S after the pass): shell_forces on the 10 mm P2 ply of
-demos/hemisphere_1ply.toml, A/B in one process, 810 → 595 ns per cell (−27 %; 668 with only
-reassociation, contraction, reciprocals and signed zeros); the force moves by 8e-13 of its
-largest entry.
+demos/hemisphere_1ply.toml, A/B in one process on a quiet machine, 514 → 458 ns per cell
+(−11 %; 511 with only reassociation, contraction, reciprocals and signed zeros: the gain is in
+the no-NaN/inf and approximate-function flags); the force moves by 8e-13 of its largest entry.
 """
 
 from __future__ import annotations
