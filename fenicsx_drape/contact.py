@@ -128,9 +128,16 @@ def penalty_stiffness(mass: float, dt: float, alpha: float = ALPHA_TOOL) -> floa
     return alpha * mass / (dt * dt)
 
 
+#: fastmath for the contact loops without reassociation: with it, a loop compiled in this process
+#: and the same loop loaded from numba's cache gave results differing in the last bits (a
+#: checkpoint restart was no longer bitwise the uninterrupted run); contraction, no-NaN/inf and
+#: approximate functions keep every result reproducible.
+FASTMATH = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
+
+
 # --- the law -------------------------------------------------------------------------------------
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _penalty_friction(gap, nx, ny, nz, vx, vy, vz, k, kt, mu, c_damp, dt, ft, i, stamp, step):
     """Force on the node (fx, fy, fz), normal force f_n, friction and damping dissipation of
     this evaluation and the stored energy, for a penetrating pair (gap < 0); updates ft[i]."""
@@ -180,7 +187,7 @@ def _penalty_friction(gap, nx, ny, nz, vx, vy, vz, k, kt, mu, c_damp, dt, ft, i,
 
 # --- tool–ply ----------------------------------------------------------------------------------
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _tally(stats, acc, g, fx, fy, fz, energy, d_fric, d_damp):
     """One active contact (gap g < 0, force f on the node) into the call's ``stats`` (zeroed
     at the start of each kernel call) and the accumulated dissipation ``acc``."""
@@ -195,7 +202,7 @@ def _tally(stats, acc, g, fx, fy, fz, energy, d_fric, d_damp):
     acc[ACC_DAMPING] += d_damp
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def tool_contact(nodes, gap, normal, v, v_tool, mass, area, dt, offset, alpha_n, alpha_t, mu,
                  damping_ratio, ft, stamp, step, f, pressure, stats, acc):
     """Node-to-rigid-surface penalty contact with regularised Coulomb friction.
@@ -287,7 +294,7 @@ class ToolContact:
 
 # --- ply–ply: geometry ----------------------------------------------------------------------------
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _projection(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """(inside, wa, wb, wc): barycentric weights of p's projection on the plane of abc and
     whether it falls inside the triangle (then it is the closest point)."""
@@ -306,7 +313,7 @@ def _projection(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     return inside, 1.0 - l1 - l2, l1, l2
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Barycentric weights (wa, wb, wc) of the closest point of triangle abc to p: the
     projection when it falls inside (the common, branch-predictable case), else Ericson's
@@ -318,7 +325,7 @@ def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     return w0, w1, w2
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, x_a, v_a, x_b,
                 v_b, mass_a, area_a, m_b_slave, dt, offset, side, lateral_tol, alpha_n, alpha_t,
                 mu, damping_ratio, ft, stamp, step, f_a, f_b, pressure_a, stats, acc):
@@ -459,7 +466,7 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
         _tally(stats, acc, g, fx, fy, fz, e, df, dd)
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _candidate_min_mass(cand_ptr, cand_tri, tri, mass_b, n_slaves):
     """Per slave: the smallest lumped mass (entry 3j) of the nodes of its candidate triangles
     (inf for a slave without candidates: it has no contact)."""
@@ -474,7 +481,7 @@ def _candidate_min_mass(cand_ptr, cand_tri, tri, mass_b, n_slaves):
     return out
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def max_displacement(x, x_ref, nodes):
     m = 0.0
     for i in nodes:
@@ -487,7 +494,7 @@ def max_displacement(x, x_ref, nodes):
     return math.sqrt(m)
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _point_triangle_d2(x_a, a, x_b, tri, t):
     i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
     px, py, pz = x_a[3 * a], x_a[3 * a + 1], x_a[3 * a + 2]
@@ -500,7 +507,7 @@ def _point_triangle_d2(x_a, a, x_b, tri, t):
     return qx * qx + qy * qy + qz * qz
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def _filter_candidates(slaves, near, n_tri, tri, x_a, x_b, r_list, ptr):
     """CSR list of the triangles among ``near`` (kd-tree hits, n_tri = missing) whose exact
     distance to the slave is ≤ r_list, each slave's sorted by that distance; fills ptr
@@ -536,7 +543,7 @@ def _filter_candidates(slaves, near, n_tri, tri, x_a, x_b, r_list, ptr):
     return out, dist
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=FASTMATH)
 def max_displacement2(x_a, x_a_ref, nodes_a, x_b, x_b_ref, nodes_b):
     return max(max_displacement(x_a, x_a_ref, nodes_a), max_displacement(x_b, x_b_ref, nodes_b))
 
