@@ -152,6 +152,23 @@ def sheared_bending_ply(diagonals, warp):
     return prepare(validate(data, "sheared.toml"), MPI.COMM_SELF, log=lambda *a, **k: None)
 
 
+def frozen_force(st):
+    """f(x) of a ply about its present state: the law's state (and, for bending plies, the
+    curvature and moments) is reset to the present one before every evaluation, so that f is
+    the tangent's force about it, not a further step of the law."""
+    names = ["F_prev", "S", "state", "gamma"] + (["kappa", "M"] if st.bending else [])
+    frozen = {name: getattr(st, name).copy() for name in names}
+
+    def force(x):
+        for name in names:
+            getattr(st, name)[:] = frozen[name]
+        st.ply.x[:] = x
+        st.internal_force()
+        return st.f_int.copy()
+
+    return force
+
+
 def shear_through_the_law(solver, gamma, n=40):
     """Shear the ply by γ in its fibre frame (warp fixed, weft turned by γ, yarn lengths kept)
     in n increments through the law, then freeze that state; returns f(x) with the law's state
@@ -165,16 +182,7 @@ def shear_through_the_law(solver, gamma, n=40):
         F = np.eye(3) + np.outer(np.sin(g) * a1 + (np.cos(g) - 1.0) * a2, a2)
         p.x[:] = (X @ F.T).ravel()
         st.internal_force()
-    names = ["F_prev", "S", "state", "gamma", "kappa", "M"]
-    frozen = {k: getattr(st, k).copy() for k in names}
-
-    def force(x):
-        for k in names:
-            getattr(st, k)[:] = frozen[k]
-        p.x[:] = x
-        st.internal_force()
-        return st.f_int.copy()
-
+    force = frozen_force(st)
     x0 = p.x.copy()
     force(x0)                                   # leaves the ply in the sheared state
     return x0, force
@@ -272,17 +280,7 @@ def stretched_ply(stretch, compressed_yarn, n=20):
         x[:, k] *= 1.0 + s * (stretch - 1.0)
         p.x[:] = x.ravel()
         st.internal_force()
-    names = ["F_prev", "S", "state", "gamma"]
-    frozen = {name: getattr(st, name).copy() for name in names}
-
-    def force(x):
-        for name in names:
-            getattr(st, name)[:] = frozen[name]
-        p.x[:] = x
-        st.internal_force()
-        return st.f_int.copy()
-
-    return solver, X, p.x.copy(), force
+    return solver, X, p.x.copy(), frozen_force(st)
 
 
 @pytest.mark.parametrize("compressed_yarn", ["warp", "weft"])
