@@ -17,6 +17,10 @@ XDMF fields (per frame, on the flat reference mesh; in ParaView apply *Warp By V
 - ``M``: DG0 (M11, M22, M12) per reference length, reference axes, N·mm/mm (bending plies).
 - ``contact_pressure``: DG0 cell mean of the nodal contact pressure f_n/area (tools and
   ply–ply together; N/mm² = MPa; zero without [tooling]/[contact]).
+- ``in_plane_stability_margin``: DG0 cell mean of C12(|γ|) + min(N_warp, N_weft), N/mm
+  (material.in_plane_stability_margin): negative where a yarn is compressed beyond the shear
+  stiffness, the range in which the ply has no in-plane stability and bands form along the
+  yarn lines.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from dolfinx import fem, io
 
 from . import compat
 from .kernels import deformation_gradients
-from .material import fibre_frame_resultants
+from .material import fibre_frame_resultants, in_plane_stability_margin
 
 
 def staging_directory(final_dir: Path, comm) -> Path:
@@ -119,6 +123,7 @@ class FrameWriter:
                 "curvature": fem.Function(D3, name="curvature"),
                 "M": fem.Function(D3, name="M"),
                 "contact_pressure": fem.Function(D0, name="contact_pressure"),
+                "in_plane_stability_margin": fem.Function(D0, name="in_plane_stability_margin"),
             }
             ref = fem.Function(p.V)
             ref.x.array[:] = p.X
@@ -170,8 +175,11 @@ class FrameWriter:
             if getattr(st, "pressure", None) is not None:
                 # nodal f_n/area (MPa = N/mm²) of all contacts of the ply, averaged per cell
                 fn["contact_pressure"].x.array[cells] = st.pressure[p.cell_dofs].mean(axis=1)
+            if "in_plane_stability_margin" in self.fields:
+                margin = in_plane_stability_margin(st.state, st.gamma, p.law)
+                fn["in_plane_stability_margin"].x.array[cells] = margin.reshape(nc, nq).mean(axis=1)
             for name in ("shear_angle", "warp_direction", "weft_direction", "N", "fibre_strain",
-                         "curvature", "M", "contact_pressure"):
+                         "curvature", "M", "contact_pressure", "in_plane_stability_margin"):
                 compat.scatter_forward(fn[name])
             for name in self._names():
                 compat.write_xdmf_function(out["file"], fn[name], t)
@@ -185,7 +193,8 @@ class FrameWriter:
                 names.append(f)
         if "fibre_directions" in self.fields:
             names += ["warp_direction", "weft_direction"]
-        for f in ("N", "fibre_strain", "curvature", "M", "contact_pressure"):
+        for f in ("N", "fibre_strain", "curvature", "M", "contact_pressure",
+                  "in_plane_stability_margin"):
             if f in self.fields:
                 names.append(f)
         return names

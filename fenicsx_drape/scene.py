@@ -210,7 +210,7 @@ class Scene:
 
 
 OUTPUT_FIELDS = ("displacement", "position", "shear_angle", "fibre_directions", "N",
-                 "fibre_strain", "curvature", "M", "contact_pressure")
+                 "fibre_strain", "curvature", "M", "contact_pressure", "in_plane_stability_margin")
 #: [tooling] keys of kind = "hemisphere" passed on to tools.HemisphereTooling (mm), with the
 #: defaults of that class: punch_radius 75, punch_shank 100, clearance 2 (die opening = punch
 #: radius + stack thickness + clearance unless die_opening_radius is given), die_fillet_radius

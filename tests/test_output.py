@@ -283,3 +283,33 @@ def test_post_reads_a_real_run(bias_run, tmp_path):
     # the specimen's centre without tools) is −PULL in the middle of the east edge, 0 on the west
     assert ply["draw_in_mm"]["mid_E"]["draw_in"] == pytest.approx(-PULL, rel=1e-6)
     assert abs(ply["draw_in_mm"]["mid_W"]["draw_in"]) < 1e-9
+
+
+def test_in_plane_stability_margin_field_of_a_compressed_strip(tmp_path):
+    """The ``in_plane_stability_margin`` field of a strip compressed along its warp to λ = 0.9995
+    (quasi-static: smooth ramp over 40 wave transits, damped) is C12(0) + C11 ln λ in every cell:
+    the hypoelastic N = C11 ln λ, no shear, the weft unloaded; here 0.088 − 0.0500 = 0.0380 N/mm,
+    positive (a compression of 0.09 % would make it negative, tests/test_stability.py)."""
+    from fenicsx_drape.run import run_scene
+    from fenicsx_drape.scene import validate
+
+    lam = 0.9995
+    data = {"scene": {"name": "strip"},
+            "material": {"m": {"areal_density": 6.3e-10, "thickness": 1.3, "C11": 100.0,
+                               "C22": 100.0, "C12": [0.088, -0.83, 2.92, -4.01, 2.03]}},
+            "ply": [{"name": "strip", "material": "m", "size": [60.0, 20.0], "warp_angle": 0.0,
+                     "mesh": {"kind": "aligned", "size": 5.0, "degree": 1}}],
+            "clamp": [{"name": "fixed", "box": {"xmax": 0.01}},
+                      {"name": "pushed", "box": {"xmin": 59.99},
+                       "displacement": [60.0 * (lam - 1.0), 0.0, 0.0], "ramp_time": 6e-3}],
+            "solver": {"end_time": 8e-3, "damping": 3000.0, "progress_interval": 0.0},
+            "output": {"frames": 1, "fields": ["in_plane_stability_margin"]}}
+    run_scene(validate(data, "strip.toml"), output=tmp_path, log=lambda *a, **k: None)
+    with h5py.File(tmp_path / "strip.h5", "r") as f:
+        g = f["Function/in_plane_stability_margin"]
+        last = sorted(g.keys(), key=lambda k: float(k.replace("_", ".")))[-1]
+        margin = g[last][()].ravel()
+    expected = 0.088 + 100.0 * math.log(lam)
+    assert expected == pytest.approx(0.0380, abs=1e-4)
+    print(f"margin {margin.min():.6f} … {margin.max():.6f}, expected {expected:.6f}")
+    np.testing.assert_allclose(margin, expected, rtol=1e-4)
