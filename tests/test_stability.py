@@ -315,7 +315,7 @@ def test_in_plane_shear_stiffness_of_a_stretched_ply_is_c12_plus_n(stretch, comp
     vc = v.reshape(-1, 3)[cells, 1 - k]
     J = np.stack([Xc[:, 1] - Xc[:, 0], Xc[:, 2] - Xc[:, 0]], axis=2)
     grad = np.linalg.solve(np.transpose(J, (0, 2, 1)),
-                           np.stack([vc[:, 1] - vc[:, 0], vc[:, 2] - vc[:, 0]], axis=1))
+                           np.stack([vc[:, 1] - vc[:, 0], vc[:, 2] - vc[:, 0]], axis=1)[..., None])[..., 0]
     area = 0.5 * np.abs(np.linalg.det(J))
     integral = float(np.sum(area * grad[:, k] ** 2))
     C, C12 = 0.01 * MATERIAL["C11"], MATERIAL["C12"][0]
