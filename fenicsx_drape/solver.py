@@ -367,6 +367,13 @@ class ExplicitSolver:
             st = self.plies[c.ply]
             st.clamped[c.entries] = True
         self.energy_acc = np.zeros(3)
+        # dead loads (weights, force-controlled tools) times the thinnest ply: the energy
+        # below which a balance error means nothing (check_energy)
+        weight = comm.allreduce(sum(float(np.linalg.norm(st.f_gravity[:st.n3].reshape(-1, 3),
+                                                         axis=1).sum()) for st in self.plies),
+                                op=MPI.SUM)
+        pushed = sum(abs(t.force) for t in (tools or []) if t.motion == "force")
+        self.energy_floor = (weight + pushed) * (min(thickness) if thickness else 0.0)
         self.time = 0.0
         self.step = 0
         self.dt_info = self._time_step()
@@ -698,11 +705,14 @@ class ExplicitSolver:
 
     def check_energy(self, e: dict) -> None:
         """Stop when the energy balance is off by more than ``solver.max_energy_error`` of the
-        largest energy seen so far (external work, or kinetic + internal + damping). Not
-        checked in the first 10 % of the run, where all energies are near zero and contact or
-        clamps just start to act."""
+        largest energy seen so far (external work, or kinetic + internal + damping), and at
+        least of ``energy_floor``, the dead loads (weights, force-controlled tools) times the
+        thinnest ply: a ply resting on a tool under its weight has only the energy of its
+        contact springs' oscillation, ~W Δt²/α·W ≪ W h, whose relative error says nothing.
+        Not checked in the first 10 % of the run, where all energies are near zero and contact
+        or clamps just start to act."""
         scale = max(abs(e["external"]), e["kinetic"] + abs(e["internal"]) + abs(e["damping"]))
-        self._energy_scale = max(getattr(self, "_energy_scale", 0.0), scale)
+        self._energy_scale = max(getattr(self, "_energy_scale", 0.0), scale, self.energy_floor)
         if self.step < 0.1 * self.dt_info["steps"] or self._energy_scale <= 0.0:
             return
         error = e["balance_error"] * scale / self._energy_scale
@@ -909,6 +919,7 @@ class Tool:
     force: float = 0.0            # N, downwards (motion = "force")
     force_ramp_time: float = 0.0
     mass: float = 0.0             # t (motion = "force"; 0: automatic)
+    friction: float | None = None  # Coulomb coefficient with the plies (None: the solver's)
     start: np.ndarray = None
     velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))   # over the last step
     force_on_plies: np.ndarray = field(default_factory=lambda: np.zeros(3))  # local, last eval
@@ -975,8 +986,9 @@ class ContactModel:
         for tool in tools:
             for k, st in enumerate(plies):
                 h = thickness[k]
+                mu = tool_friction if tool.friction is None else tool.friction
                 self.tool_pairs.append((tool, k, ToolContact(
-                    st.ply.x.size // 3, tool_friction, 0.5 * h, spec.alpha_tool, spec.alpha_tool,
+                    st.ply.x.size // 3, mu, 0.5 * h, spec.alpha_tool, spec.alpha_tool,
                     spec.damping_ratio)))
         self.pairs = []
         self.parallel_pairs = comm.size > 1
