@@ -241,7 +241,7 @@ def build_tools(scene: Scene, comm, out_dir=None, log=print) -> list:
 
     t = scene.tooling
     if t is None:
-        return []
+        return mesh_file_tools(scene, 0.2)
     ht = hemisphere_tooling(scene)
     if t.representation == "analytic":
         punch, die, holder = ht.tools()
@@ -275,4 +275,69 @@ def build_tools(scene: Scene, comm, out_dir=None, log=print) -> list:
                           mass=t.holder.mass if t.holder.mass > 0.0 else ht.holder_mass()))
     else:
         tools.append(Tool("holder", holder, motion="fixed"))
-    return tools
+    return tools + mesh_file_tools(scene, t.tool_friction)
+
+
+def mesh_file_tools(scene: Scene, default_friction: float) -> list:
+    """The solver's tools of the scene's [[tool]] tables: each surface mesh file read by every
+    rank (:class:`tools.MeshedTool`, checked for orientation and closedness), placed at its
+    ``translation``, with its motion and friction (``default_friction`` if not given)."""
+    from .solver import Tool
+    from .tools import STEEL_DENSITY, MeshedTool, PrescribedMotion, ToolMeshError
+
+    out = []
+    for ts in scene.tools:
+        where = f"{scene.path}: [tool '{ts.name}']"
+        try:
+            geometry = MeshedTool.from_file(ts.path, name=ts.name, translation=ts.translation,
+                                            flip=ts.flip)
+        except ToolMeshError as exc:
+            raise SceneError(f"{where} file: {exc}") from None
+        mu = default_friction if ts.friction is None else ts.friction
+        if ts.motion == "prescribed":
+            d = np.asarray(ts.displacement, dtype=float)
+            stroke = float(np.linalg.norm(d))
+            motion = PrescribedMotion(stroke, ts.time or scene.solver.end_time,
+                                      tuple(d / stroke) if stroke > 0.0 else (0.0, 0.0, -1.0),
+                                      ts.ramp)
+            out.append(Tool(ts.name, geometry, motion="prescribed", prescribed=motion, friction=mu))
+        elif ts.motion == "force":
+            mass = ts.mass
+            if mass <= 0.0:
+                if not geometry.closed:
+                    raise SceneError(f"{where} mass: a force-controlled tool needs a mass: its mesh "
+                                     f"is an open surface, so it has no volume to take it from")
+                mass = STEEL_DENSITY * geometry.enclosed_volume
+            out.append(Tool(ts.name, geometry, motion="force", force=ts.force,
+                            force_ramp_time=ts.ramp_time, mass=mass, friction=mu))
+        else:
+            out.append(Tool(ts.name, geometry, motion="fixed", friction=mu))
+    return out
+
+
+def check_tool_clearance(scene: Scene, plies, tools, comm) -> None:
+    """Refuse a ply that starts inside a [[tool]]: a node whose mid-surface is closer to the
+    tool than half the ply thickness (beyond 5 % of it, the penetration limit of the contact)
+    would start with a penalty force of order α m/Δt² · h and blow the ply away."""
+    names = {ts.name for ts in scene.tools}
+    for tool in tools:
+        if tool.name not in names:
+            continue
+        for k, p in enumerate(plies):
+            h = scene.materials[scene.plies[k].material].thickness
+            X = p.X.reshape(-1, 3)[:p.n_owned]
+            g = tool.geometry.gap(X)[0] if len(X) else np.zeros(0)
+            pen = (0.5 * h - g) / h if len(g) else np.zeros(0)
+            if not tool.geometry.closed:
+                # behind an open surface, far from it, a node is not in contact (the search
+                # radius is a few thicknesses): only nodes through the sheet count
+                pen[g < -2.0 * h] = -np.inf
+            i = int(np.argmax(pen)) if len(pen) else -1
+            worst = (float(pen[i]), list(map(float, X[i]))) if i >= 0 else (-np.inf, None)
+            worst = max(comm.allgather(worst), key=lambda w: w[0])
+            if worst[0] > 0.05:
+                raise SceneError(
+                    f"{scene.path}: [tool '{tool.name}'] ply '{p.name}' starts inside the tool: "
+                    f"at X = [{', '.join(f'{c:g}' for c in worst[1])}] its surface is "
+                    f"{worst[0] * h:.3g} mm into it ({100 * worst[0]:.0f} % of the ply "
+                    f"thickness {h:g} mm; move the tool (translation) or the ply (ply.z))")

@@ -24,7 +24,8 @@ import shutil
 from mpi4py import MPI
 
 from . import checkpoint, compat
-from .model import build_clamps, build_edge_moments, build_plies, build_probes, build_tools
+from .model import (build_clamps, build_edge_moments, build_plies, build_probes, build_tools,
+                    check_tool_clearance)
 from .output import FrameWriter, commit_staging, discard_staging, staging_directory, write_json_atomic
 from .scene import Scene, load_scene
 from .solver import ExplicitSolver, SolverError
@@ -38,6 +39,7 @@ def prepare(scene: Scene, comm=MPI.COMM_WORLD, log=print, n_frames=0,
     probes = build_probes(scene, plies, comm)
     moments = build_edge_moments(scene, plies, comm)
     tools = build_tools(scene, comm, out_dir, log)
+    check_tool_clearance(scene, plies, tools, comm)
     thickness = [scene.materials[p.material].thickness for p in scene.plies]
     return ExplicitSolver(comm, plies, clamps, scene.gravity, scene.solver, probes=probes,
                           n_frames=n_frames, log=log, edge_moments=moments, tools=tools,

@@ -179,6 +179,32 @@ class ToolingSpec:
 
 
 @dataclass
+class ToolSpec:
+    """[[tool]]: a rigid tool given as a surface mesh file (gmsh .msh or any format meshio
+    reads), with or without [tooling]: closest-point contact with every ply
+    (:class:`tools.MeshedTool`; normals out of the tool material, ``flip`` reverses them).
+
+    ``motion``: "fixed"; "prescribed", u(t) = s(t/time)·``displacement`` from the file's
+    position (s the ``ramp``); or "force", a rigid body pushed along −z by ``force`` N,
+    z̈ = (R_z − F(t))/mass, like a force-controlled blank holder (mass 0: the mesh's enclosed
+    volume in steel, which needs a closed surface)."""
+
+    name: str
+    path: str
+    flip: bool = False
+    translation: tuple = (0.0, 0.0, 0.0)   # mm, added to the file's coordinates
+    motion: str = "fixed"
+    displacement: tuple = (0.0, 0.0, 0.0)  # mm, motion = "prescribed"
+    ramp: str = "smooth"
+    time: float = 0.0                      # s over which the displacement is applied (0: end_time)
+    force: float = 0.0                     # N along −z, motion = "force"
+    mass: float = 0.0                      # t, motion = "force" (0: enclosed volume in steel)
+    ramp_time: float = 0.0                 # s, force ramped smoothly over this time
+    friction: float | None = None          # Coulomb coefficient with the plies (None: [tooling]
+    #                                        tool_friction, else 0.2)
+
+
+@dataclass
 class ContactSpec:
     """[contact]: penalty factors k = α m/Δt² (contact.py: α_tool = 0.25, α_ply = 0.1),
     ply–ply Coulomb friction, Verlet skin (mm), optional normal damping ratio."""
@@ -207,6 +233,7 @@ class Scene:
     edge_moments: list = field(default_factory=list)
     tooling: ToolingSpec | None = None
     contact: ContactSpec | None = None
+    tools: list = field(default_factory=list)      # [[tool]]: ToolSpec
 
 
 OUTPUT_FIELDS = ("displacement", "position", "shear_angle", "fibre_directions", "N",
@@ -356,7 +383,7 @@ def validate(data: dict, file: str = "scene") -> Scene:
     """Check every key of the raw TOML data and build the :class:`Scene`."""
     top = _Table(data, "top level", file)
     for key in ("scene", "material", "ply", "clamp", "gravity", "solver", "output", "probe",
-                "edge_moment", "tooling", "contact"):
+                "edge_moment", "tooling", "contact", "tool"):
         top.used.add(key)
     top.finish()
 
@@ -385,7 +412,9 @@ def validate(data: dict, file: str = "scene") -> Scene:
     solver = _solver(data.get("solver"), file)
     tooling = _tooling(data["tooling"], plies, materials, file) if "tooling" in data else None
     _check_overlaps(plies, materials, file)        # after [tooling] placed the stack
-    contact = _contact(data.get("contact"), file) if ("contact" in data or tooling) else None
+    tools = _tools(data.get("tool", []), tooling, file)
+    contact = (_contact(data.get("contact"), file)
+               if ("contact" in data or tooling or tools) else None)
     out = _Table(data.get("output", {}), "output", file)
     fields = out.get("fields", list, list(OutputSpec.fields))
     bad = [f for f in fields if f not in OUTPUT_FIELDS]
@@ -406,7 +435,7 @@ def validate(data: dict, file: str = "scene") -> Scene:
     return Scene(name=name, path=file, materials=materials, plies=plies, clamps=clamps,
                  probes=probes, gravity=gravity, solver=solver, output=output,
                  raw=copy.deepcopy(data), edge_moments=edge_moments, tooling=tooling,
-                 contact=contact)
+                 contact=contact, tools=tools)
 
 
 def _check_overlaps(plies, materials, file) -> None:
@@ -486,6 +515,49 @@ def _tooling(raw, plies, materials, file) -> ToolingSpec:
     return ToolingSpec(kind=kind, representation=rep, mesh_size=mesh_size, dimensions=dims,
                        punch_stroke=stroke, punch_time=punch_time, punch_ramp=ramp,
                        holder=holder, tool_friction=mu, place_plies=place)
+
+
+TOOL_MOTIONS = ("fixed", "prescribed", "force")
+
+
+def _tools(raw, tooling, file) -> list:
+    """[[tool]] tables → :class:`ToolSpec` (the file is read when the run is prepared)."""
+    if not isinstance(raw, list):
+        raise SceneError(f"{file}: tool must be an array of tables [[tool]]")
+    taken = {"punch", "die", "holder"} if tooling is not None else set()
+    out = []
+    for i, traw in enumerate(raw):
+        t = _Table(traw, f"tool {i}", file)
+        name = t.get("name", str, f"tool{i}")
+        t.where = f"tool '{name}'"
+        if name in taken or any(o.name == name for o in out):
+            raise t.err("name", f"duplicate tool name {name!r}"
+                                + (" ([tooling] has punch, die and holder)" if name in taken else ""))
+        path = t.get("file", str)
+        resolved = Path(file).parent / path
+        if not resolved.is_file():
+            raise t.err("file", f"tool mesh file not found: {resolved}")
+        motion = _choice(t, "motion", TOOL_MOTIONS, "fixed")
+        spec = ToolSpec(name=name, path=str(resolved), flip=t.get("flip", bool, False),
+                        translation=t.vector("translation", 3, (0.0, 0.0, 0.0)), motion=motion,
+                        friction=t.get("friction", float, None, nonneg=True))
+        if motion == "prescribed":
+            spec.displacement = t.vector("displacement", 3)
+            spec.ramp = _choice(t, "ramp", RAMPS, "smooth")
+            spec.time = t.get("time", float, 0.0, nonneg=True)
+        if motion == "force":
+            spec.force = t.get("force", float, nonneg=True)
+            spec.mass = t.get("mass", float, 0.0, nonneg=True)
+            spec.ramp_time = t.get("ramp_time", float, 0.0, nonneg=True)
+        for key, needs in (("displacement", "prescribed"), ("ramp", "prescribed"),
+                           ("time", "prescribed"), ("force", "force"), ("mass", "force"),
+                           ("ramp_time", "force")):
+            if key in t.data and motion != needs:
+                raise t.err(key, f"only for motion = \"{needs}\" (this tool's motion is "
+                                 f"\"{motion}\")")
+        t.finish()
+        out.append(spec)
+    return out
 
 
 def _contact(raw, file) -> ContactSpec:
