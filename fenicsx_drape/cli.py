@@ -89,7 +89,8 @@ def main(argv=None) -> int:
             info = solver.dt_info
             cells = sum(comm.allreduce(st.ply.cell_dofs.shape[0]) for st in solver.plies)
             log(f"{scene.path}: ok — {len(scene.plies)} ply(ies), {cells} cells, "
-                f"{len(scene.clamps)} clamp(s), {len(scene.probes)} probe(s); time step "
+                f"{len(scene.clamps)} clamp(s), {len(scene.probes)} probe(s), "
+                f"{len(solver.contact.tools) if solver.contact else 0} tool(s); time step "
                 f"{info['time_step']:.4g} s ({info['steps']} steps, critical {info['critical']:.4g} s)")
             return 0
         from .run import run_scene
