@@ -1104,17 +1104,22 @@ class ContactModel:
         box distance of a node changes by at most its own motion plus the tool's, so while
         (largest node motion of the ply) + (tool motion) since the build ≤ skin, every node
         within 2·offset + 1 mm now is in the list; beyond, the ply's lists are built again.
-        The forces do not depend on the list (nodes farther than the offset get none)."""
+        The forces do not depend on the list (nodes farther than the offset get none).
+
+        A meshed tool (tools.MeshedTool) gets, with its nodes, their Verlet lists of triangles
+        within the same radius (``neighbours``): its gap is then the closest of those, exact for
+        every node within 2·offset + 1 mm of the surface under the same skin criterion, instead
+        of a full tree search per node and step. Returns (nodes, triangle lists or None)."""
         entry = self.tool_lists[k]
         skin = self.spec.skin
         if entry is not None:
             if self._tool_motion[k] is None:          # once per ply and step
                 self._tool_motion[k] = max_displacement(self.plies[k].ply.x, entry[0],
                                                         self._owned_nodes[k])
-            nodes, p_ref = entry[1][i]
+            nodes, p_ref, near = entry[1][i]
             pos = np.asarray(tool.geometry.position, dtype=float)
             if self._tool_motion[k] + float(np.linalg.norm(pos - p_ref)) <= skin:
-                return nodes
+                return nodes, near
         # build the lists of all the tools on ply k, from its positions now
         t0 = time.perf_counter()
         entry = (self.plies[k].ply.x.copy(), {})
@@ -1122,11 +1127,13 @@ class ContactModel:
         self._tool_motion[k] = 0.0
         for j, (tl, kj, tcj) in enumerate(self.tool_pairs):
             if kj == k:
-                nodes = tl.geometry.candidates(pts, 2.0 * tcj.offset + 1.0 + skin)
-                entry[1][j] = (nodes.astype(np.int64),
-                               np.asarray(tl.geometry.position, dtype=float).copy())
+                radius = 2.0 * tcj.offset + 1.0 + skin
+                nodes = tl.geometry.candidates(pts, radius).astype(np.int64)
+                near = (tl.geometry.neighbours(pts[nodes], radius)
+                        if hasattr(tl.geometry, "neighbours") else None)
+                entry[1][j] = (nodes, np.asarray(tl.geometry.position, dtype=float).copy(), near)
         self._tool_search += time.perf_counter() - t0
-        return entry[1][i][0]
+        return entry[1][i][0], entry[1][i][2]
 
     def _evaluate_pairs_parallel(self, step) -> None:
         """Ply–ply contact on several ranks: this rank's slaves against its Verlet lists, the
@@ -1195,11 +1202,12 @@ class ContactModel:
         for i, (tool, k, tc) in enumerate(self.tool_pairs):
             st = self.plies[k]
             pts = st.ply.x[:st.n3].reshape(-1, 3)
-            nodes = self._tool_candidates(i, tool, k, tc, pts)
+            nodes, near = self._tool_candidates(i, tool, k, tc, pts)
             if nodes.size == 0:
                 tc.stats[:] = 0.0
                 continue
-            g, n, _ = tool.geometry.gap(pts[nodes])
+            g, n, _ = (tool.geometry.gap(pts[nodes]) if near is None
+                       else tool.geometry.gap(pts[nodes], near))
             tc.evaluate(nodes, g, np.ascontiguousarray(n), st.v, tool.velocity,
                         st.ply.mass, st.area, self.dt, step, st.f_c, st.pressure)
             tool.force_on_plies += tc.stats[3:6]

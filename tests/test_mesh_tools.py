@@ -224,3 +224,30 @@ def test_meshed_incline_one_and_two_ranks_agree(tmp_path):
     f2 = np.array(r2["tool_forces"]["plate"]["force"])
     assert np.abs(f1 - f2).max() < 1e-8 * np.abs(f1).max()
     assert r2["energies"]["friction"] == pytest.approx(r1["energies"]["friction"], rel=1e-8)
+
+
+def test_tool_verlet_lists_give_the_full_search_result(tmp_path, monkeypatch):
+    """The step loop gives a meshed tool's nodes Verlet lists of triangles
+    (MeshedTool.neighbours, rebuilt beyond the skin); a short meshed-tooling forming run is the
+    same as with the full tree search for every node and step (monkeypatched away)."""
+    from fenicsx_drape.tools import MeshedTool
+
+    args = ["--set", "ply.0.mesh.size=30.0", "--set", "solver.end_time=0.01",
+            "--set", "tooling.punch_stroke=5.0", "--set", 'tooling.representation="mesh"',
+            "--set", "tooling.mesh_size=8.0", "--set", "output.frames=0",
+            "--set", "solver.max_energy_error=100.0"]   # the punch has just touched: W ~ 0
+    scene = load_scene("demos/hemisphere_1ply.toml", [a for a in args if a != "--set"])
+    fast = run_scene(scene, output=tmp_path / "lists", log=lambda *a, **k: None)
+    monkeypatch.delattr(MeshedTool, "neighbours")
+    scene = load_scene("demos/hemisphere_1ply.toml", [a for a in args if a != "--set"])
+    full = run_scene(scene, output=tmp_path / "full", log=lambda *a, **k: None)
+    assert fast["contact"]["max_active_tool_nodes"] > 0
+    assert fast["steps"] == full["steps"]
+    for name in full["probes"]:
+        a = np.array(fast["probes"][name]["position"])
+        b = np.array(full["probes"][name]["position"])
+        assert np.abs(a - b).max() < 1e-9 * np.abs(b).max()
+    for tool in ("punch", "die", "holder"):
+        a = np.array(fast["tool_forces"][tool]["force"])
+        b = np.array(full["tool_forces"][tool]["force"])
+        assert np.abs(a - b).max() <= 1e-9 * max(np.abs(b).max(), 1e-12)
