@@ -899,9 +899,11 @@ class ExplicitSolver:
         e = history["energies"][-1] if history["energies"] else self.energies()
         frac = self.step / n_steps
         eta = elapsed * (1 - frac) / max(frac, 1e-12)
-        ratio = 100 * e["kinetic"] / e["internal"] if e["internal"] > 0 else float("nan")
+        # no internal energy yet (a ply still falling or moved rigidly): K/U says nothing
+        ratio = (f"{100 * e['kinetic'] / e['internal']:.2f} %" if e["internal"] > 0
+                 else "n/a (U = 0)")
         self.log(f"step {self.step}/{n_steps}  t = {self.time:.5g} s  {100 * frac:.0f} %  "
-                 f"ETA {eta:.0f} s  K/U = {ratio:.2f} %", flush=True)
+                 f"ETA {eta:.0f} s  K/U = {ratio}", flush=True)
 
 
 # --- rigid tools and contact (DESIGN §7, issue 4) --------------------------------------------
