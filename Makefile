@@ -26,12 +26,14 @@ DEMO          ?= demos/hemisphere.toml
 DEMO_OUT      ?= results/$(basename $(notdir $(DEMO)))
 HEMISPHERE_RESULT ?= results/hemisphere
 PYTEST_ARGS   ?=
+# pytest-xdist workers for `make test` (0: one process); test files stay whole on one worker
+PYTEST_JOBS   ?= 2
 
 # Debian packages (all exist in bookworm and trixie). numpy, mpi4py, petsc4py, basix, ffcx, ufl come
 # with python3-dolfinx-real. python3-wheel: setuptools < 70 (bookworm) needs it for editable installs.
 DEB_PKGS := python3-dolfinx-real python3-gmsh python3-numba python3-numpy python3-scipy python3-h5py \
             python3-pytest python3-matplotlib python3-venv python3-pip python3-setuptools python3-wheel \
-            python3-meshio openmpi-bin
+            python3-meshio python3-pytest-xdist openmpi-bin
 
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
@@ -88,7 +90,7 @@ $(STAMP): pyproject.toml | deps
 
 # pytest exit code 5 (no tests collected) fails the target like any other non-zero code.
 test: venv
-	$(VPY) -m pytest -q $(PYTEST_ARGS)
+	$(VPY) -m pytest -q -n $(PYTEST_JOBS) --dist loadfile --durations=12 $(PYTEST_ARGS)
 
 test-slow: venv
 	$(VPY) -m pytest -q -m slow $(PYTEST_ARGS)
