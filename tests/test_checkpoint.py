@@ -35,8 +35,11 @@ SHEARED = ["demos/picture_frame.toml", "--set", "ply.0.mesh.size=10.0", "--set",
            "ply.0.mesh.degree=2", "--set", "material.G1151.D11=50.0", "--set",
            "material.G1151.D22=50.0", "--set", "solver.tension_stiffness_scaling=0.01",
            "--set", "output.frames=4"]
+# the same with gmsh-meshed tools: their triangle Verlet lists are rebuilt on a restart
+MESHED = [*HEMI, "--set", 'tooling.representation="mesh"', "--set", "tooling.mesh_size=8.0"]
 SCENES = {"hemisphere": (HEMI, 150), "bias": (BIAS, 500),
-          "lowered_step": (SHEARED, 1500)}                      # (arguments, a step to stop at)
+          "lowered_step": (SHEARED, 1500),
+          "meshed_tools": (MESHED, 150)}                        # (arguments, a step to stop at)
 TIMING = {"wall_time_s", "solver_wall_time_s", "performance"}
 
 
