@@ -551,7 +551,9 @@ def test_p2_cells_split_into_four_oriented_triangles():
     mid = np.array([(X[1] + X[2]) / 2, (X[0] + X[2]) / 2, (X[0] + X[1]) / 2])
     pts = np.vstack([X, mid])
     sub = contact.surface_triangles(np.arange(6)[None, :])
-    area = lambda t: 0.5 * np.cross(pts[t[1]] - pts[t[0]], pts[t[2]] - pts[t[0]])  # noqa: E731
+    def area(t):                      # signed area: z of the cross product of two edges
+        (ax, ay), (bx, by) = pts[t[1]] - pts[t[0]], pts[t[2]] - pts[t[0]]
+        return 0.5 * (ax * by - ay * bx)
     areas = np.array([area(t) for t in sub])
     assert sub.shape == (4, 3) and np.allclose(areas, area([0, 1, 2]) / 4)
     assert np.all(areas > 0)
