@@ -480,7 +480,11 @@ def membrane_element_stiffness(ply: PlyDiscretisation, F=None) -> np.ndarray:
     B[:, :, 1, 1::2] = g[..., 1]
     B[:, :, 2, 0::2] = g[..., 1]
     B[:, :, 2, 1::2] = g[..., 0]
-    return np.einsum("cq,cqki,cqkl,cqlj->cij", w, B, D, B)
+    # Σ_q w_q B_qᵀ (D_q B_q) as one batched matrix product per cell (BLAS; the four-operand
+    # einsum looped over all six indices and took most of a small run's time)
+    DB = np.matmul(D, B).reshape(nc, nq * 3, 2 * nd)
+    Bw = (B * w[:, :, None, None]).reshape(nc, nq * 3, 2 * nd)
+    return np.matmul(Bw.transpose(0, 2, 1), DB)
 
 
 def stable_time_step(ply: PlyDiscretisation, comm, F=None) -> dict:
