@@ -241,7 +241,7 @@ def build_tools(scene: Scene, comm, out_dir=None, log=print) -> list:
 
     t = scene.tooling
     if t is None:
-        return mesh_file_tools(scene, 0.2)
+        return mesh_file_tools(scene)
     ht = hemisphere_tooling(scene)
     if t.representation == "analytic":
         punch, die, holder = ht.tools()
@@ -275,13 +275,14 @@ def build_tools(scene: Scene, comm, out_dir=None, log=print) -> list:
                           mass=t.holder.mass if t.holder.mass > 0.0 else ht.holder_mass()))
     else:
         tools.append(Tool("holder", holder, motion="fixed"))
-    return tools + mesh_file_tools(scene, t.tool_friction)
+    return tools + mesh_file_tools(scene)
 
 
-def mesh_file_tools(scene: Scene, default_friction: float) -> list:
+def mesh_file_tools(scene: Scene) -> list:
     """The solver's tools of the scene's [[tool]] tables: each surface mesh file read by every
     rank (:class:`tools.MeshedTool`, checked for orientation and closedness), placed at its
-    ``translation``, with its motion and friction (``default_friction`` if not given)."""
+    ``translation``, with its motion and friction (not given: None, the solver's tool friction,
+    i.e. [tooling] tool_friction or 0.2)."""
     from .solver import Tool
     from .tools import STEEL_DENSITY, MeshedTool, PrescribedMotion, ToolMeshError
 
@@ -293,14 +294,14 @@ def mesh_file_tools(scene: Scene, default_friction: float) -> list:
                                             flip=ts.flip)
         except ToolMeshError as exc:
             raise SceneError(f"{where} file: {exc}") from None
-        mu = default_friction if ts.friction is None else ts.friction
         if ts.motion == "prescribed":
             d = np.asarray(ts.displacement, dtype=float)
             stroke = float(np.linalg.norm(d))
             motion = PrescribedMotion(stroke, ts.time or scene.solver.end_time,
                                       tuple(d / stroke) if stroke > 0.0 else (0.0, 0.0, -1.0),
                                       ts.ramp)
-            out.append(Tool(ts.name, geometry, motion="prescribed", prescribed=motion, friction=mu))
+            out.append(Tool(ts.name, geometry, motion="prescribed", prescribed=motion,
+                            friction=ts.friction))
         elif ts.motion == "force":
             mass = ts.mass
             if mass <= 0.0:
@@ -309,9 +310,9 @@ def mesh_file_tools(scene: Scene, default_friction: float) -> list:
                                      f"is an open surface, so it has no volume to take it from")
                 mass = STEEL_DENSITY * geometry.enclosed_volume
             out.append(Tool(ts.name, geometry, motion="force", force=ts.force,
-                            force_ramp_time=ts.ramp_time, mass=mass, friction=mu))
+                            force_ramp_time=ts.ramp_time, mass=mass, friction=ts.friction))
         else:
-            out.append(Tool(ts.name, geometry, motion="fixed", friction=mu))
+            out.append(Tool(ts.name, geometry, motion="fixed", friction=ts.friction))
     return out
 
 
