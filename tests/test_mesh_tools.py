@@ -18,6 +18,7 @@ from fenicsx_drape.tools import STEEL_DENSITY
 
 G = 9810.0                        # mm/s²
 H = 1.3                           # mm, ply thickness
+PLY_MASS = 6.3e-10 * 40.0 * 40.0  # t, the 40 × 40 mm G1151 ply of the scenes below
 
 MATERIAL = """
 [material.G1151]
@@ -67,9 +68,12 @@ def write_scene(path, text):
     return path
 
 
-def incline_scene(tmp_path, theta_deg, mu, end_time, extra=""):
+def incline_scene(tmp_path, theta_deg, mu, end_time, extra="", gravity=True):
+    """A 40 mm ply resting on a meshed plate, gravity tilted by θ (or none)."""
     plate(tmp_path / "plate.msh")
     th = math.radians(theta_deg)
+    g = (f"[gravity]\nacceleration = [{G * math.sin(th)}, 0.0, {-G * math.cos(th)}]"
+         if gravity else "")
     text = f"""
 [scene]
 name = "incline"
@@ -87,8 +91,7 @@ name = "plate"
 file = "plate.msh"
 friction = {mu}
 
-[gravity]
-acceleration = [{G * math.sin(th)}, 0.0, {-G * math.cos(th)}]
+{g}
 
 [solver]
 end_time = {end_time}
@@ -104,9 +107,7 @@ ply = "ply0"
 point = [0.0, 0.0]
 {extra}
 """
-    path = tmp_path / "incline.toml"
-    path.write_text(text)
-    return path
+    return write_scene(tmp_path / "incline.toml", text)
 
 
 @pytest.mark.parametrize("theta,mu", [(30.0, 0.2), (30.0, 0.0), (15.0, 0.2)])
@@ -125,8 +126,7 @@ def test_ply_slides_down_a_meshed_incline_at_g_sin_minus_mu_cos(tmp_path, theta,
     e = res["energies"]
     assert abs(e["balance_error"]) < 1e-2
     # friction dissipation = μ N × distance slid, N = m g cos θ (the ply's weight on the plane)
-    m = 6.3e-10 * 40.0 * 40.0
-    assert e["friction"] == pytest.approx(mu * m * G * math.cos(th) * d[0], rel=1e-2, abs=1e-12)
+    assert e["friction"] == pytest.approx(mu * PLY_MASS * G * math.cos(th) * d[0], rel=1e-2, abs=1e-12)
     print(f"theta {theta}, mu {mu}: slid {d[0]:.5f} mm (1/2 a T^2 = {0.5 * a * T ** 2:.5f}), "
           f"balance {e['balance_error']:.2e}")
 
@@ -140,7 +140,7 @@ def test_ply_sticks_on_a_meshed_incline_below_the_friction_angle(tmp_path):
     free = 0.5 * G * math.sin(math.radians(theta)) * T ** 2
     d = res["probes"]["centre"]["displacement"]
     assert abs(d[0]) < 1e-4 * free
-    assert res["energies"]["friction"] < 1e-6 * (6.3e-10 * 1600 * G * free)
+    assert res["energies"]["friction"] < 1e-6 * (PLY_MASS * G * free)
 
 
 def test_force_controlled_box_weighs_its_steel_volume_and_presses_with_its_force(tmp_path):
@@ -157,10 +157,12 @@ file = "box.msh"
 motion = "force"
 force = {F}
 ramp_time = 0.01
+
+[contact]
+damping_ratio = 0.5
 """
-    path = incline_scene(tmp_path, 0.0, 0.2, 0.03, extra)
-    text = path.read_text().replace("[gravity]\nacceleration = [0.0, 0.0, -9810.0]\n", "")
-    path.write_text(text + "\n[contact]\ndamping_ratio = 0.5\n")
+    path = incline_scene(tmp_path, 0.0, 0.2, 0.03, extra, gravity=False)
+    assert "[gravity]" not in path.read_text()
     res = run_scene(path, output=tmp_path / "out", log=lambda *a, **k: None)
     tools = res["contact"]["tools"]
     assert tools["weight"]["mass"] == pytest.approx(STEEL_DENSITY * 30 * 30 * 10, rel=1e-12)
