@@ -59,6 +59,11 @@ from .shell import (PlyDiscretisation, UFLBending, UFLMembrane, bending_stable_t
                     bending_step_factor, stable_time_step)
 
 
+# yarn strain whose strain energy over the plies is the least energy the balance check judges
+# against (ExplicitSolver.check_energy)
+MICROSTRAIN = 1e-6
+
+
 class SolverError(RuntimeError):
     """The run cannot go on (unstable step, divergence): the message says why."""
 
@@ -373,7 +378,13 @@ class ExplicitSolver:
                                                          axis=1).sum()) for st in self.plies),
                                 op=MPI.SUM)
         pushed = sum(abs(t.force) for t in (tools or []) if t.motion == "force")
-        self.energy_floor = (weight + pushed) * (min(thickness) if thickness else 0.0)
+        # and the strain energy of a yarn strain of 1e-6 over every ply, ½ min(C11, C22) ε² A:
+        # a ply lying untouched (no gravity, the punch still above it) has only round-off
+        # energies (1e-18 N·mm), whose balance "error" is anything
+        microstrain = comm.allreduce(sum(0.5 * min(st.ply.law.C11, st.ply.law.C22)
+                                         * MICROSTRAIN ** 2 * float(st.ply.wdet.sum())
+                                         for st in self.plies), op=MPI.SUM)
+        self.energy_floor = (weight + pushed) * (min(thickness) if thickness else 0.0) + microstrain
         self.time = 0.0
         self.step = 0
         self.dt_info = self._time_step()
@@ -707,8 +718,10 @@ class ExplicitSolver:
         """Stop when the energy balance is off by more than ``solver.max_energy_error`` of the
         largest energy seen so far (external work, or kinetic + internal + damping), and at
         least of ``energy_floor``, the dead loads (weights, force-controlled tools) times the
-        thinnest ply: a ply resting on a tool under its weight has only the energy of its
-        contact springs' oscillation, ~W Δt²/α·W ≪ W h, whose relative error says nothing.
+        thinnest ply plus the strain energy of a yarn strain of 1e-6 (MICROSTRAIN) over every
+        ply: a ply resting on a tool under its weight has only the energy of its contact
+        springs' oscillation, ~W Δt²/α·W ≪ W h, and an untouched ply without gravity only
+        round-off (1e-18 N·mm); the relative error of either says nothing.
         Not checked in the first 10 % of the run, where all energies are near zero and contact
         or clamps just start to act."""
         scale = max(abs(e["external"]), e["kinetic"] + abs(e["internal"]) + abs(e["damping"]))

@@ -53,6 +53,30 @@ def test_energy_balance_breach_is_reported():
         solver.check_energy(bad)
 
 
+def test_round_off_energies_of_an_untouched_ply_are_not_judged():
+    """A ply lying flat and untouched, no gravity (the 3.75 mm hemisphere before the punch
+    arrives, past 10 % of the run at t = 0.021 s): energies of round-off, 1e-18 N·mm, whose
+    relative balance error (−13 % there) stopped the run. The check judges against at least
+    the strain energy of a yarn strain of 1e-6 over the ply, ½ C ε² A, and still stops a real
+    breach."""
+    scene = load_scene("demos/picture_frame.toml", ["solver.end_time=1e-5"])     # no gravity
+    solver = prepare(scene, log=lambda *a, **k: None)
+    ply = scene.plies[0]
+    C = min(scene.materials[ply.material].C11, scene.materials[ply.material].C22)
+    C *= scene.solver.tension_stiffness_scaling
+    floor = 0.5 * C * 1e-12 * ply.size[0] * ply.size[1]
+    assert solver.energy_floor == pytest.approx(floor, rel=1e-9)
+    solver.step = solver.dt_info["steps"]                 # past the start-up window
+    noise = {"external": 0.0, "internal": -1.18e-18, "kinetic": 6.93e-19, "damping": 0.0,
+             "balance_error": -0.13}
+    solver.check_energy(noise)
+    # an error of 13 % of an energy 1e3 times the floor is a breach
+    u = 1e3 * floor
+    real = {"external": u, "internal": 0.87 * u, "kinetic": 0.0, "damping": 0.0, "balance_error": 0.13}
+    with pytest.raises(SolverError, match=r"energy balance error 13\.00 %"):
+        solver.check_energy(real)
+
+
 # --- issue 6: kinetic/internal energy ratio and contact penetration -----------------------------
 
 # the coarse single-ply hemisphere of tests/test_checkpoint.py: 436 steps, punch 5 mm in 10 ms
