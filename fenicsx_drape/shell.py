@@ -16,6 +16,7 @@ the cell's mass ρ_A A_e, which is the row sum for P1 and keeps every P2 node po
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -431,7 +432,17 @@ def membrane_stiffness_voigt(law: FabricLaw, a1, a2) -> np.ndarray:
 def membrane_element_stiffness(ply: PlyDiscretisation, F=None) -> np.ndarray:
     """In-plane stiffness of every owned cell, K_e = Σ_q w_q|J| Bᵀ D B with B the
     strain–displacement matrix (ε11, ε22, 2ε12) of the in-plane dofs, ordered (u_x, u_y) per
-    node: (n_cells, 2 n_dofs, 2 n_dofs).
+    node: (n_cells, 2 n_dofs, 2 n_dofs); K_e = G_eᵀ G_e with G_e of
+    :func:`membrane_element_factor`."""
+    G = membrane_element_factor(ply, F)
+    return np.matmul(G.transpose(0, 2, 1), G)
+
+
+def membrane_element_factor(ply: PlyDiscretisation, F=None) -> np.ndarray:
+    """G_e (n_cells, 3 n_q, 2 n_dofs) with K_e = G_eᵀ G_e (:func:`membrane_element_stiffness`):
+    the rows √(w_q|J|) L_qᵀ B_q of every point, D_q = L_q L_qᵀ. Its n_q·3 rows are fewer than
+    the 2 n_dofs columns (9 against 12 for P2), and the nonzero eigenvalues of GᵀG and G Gᵀ
+    are the same, so the stable step takes the smaller matrix (:func:`stable_time_step`).
 
     At the reference (``F`` None) D is :func:`membrane_stiffness_voigt`. With the deformation
     gradient ``F`` (n_points, 3, 2) of a deformed ply, the stiffness of the current
@@ -450,18 +461,27 @@ def membrane_element_stiffness(ply: PlyDiscretisation, F=None) -> np.ndarray:
     law = ply.law
     w = ply.wdet
     if F is None:
-        D = np.broadcast_to(membrane_stiffness_voigt(law, ply.a1, ply.a2), (nc, nq, 3, 3))
+        lam, Q = np.linalg.eigh(membrane_stiffness_voigt(law, ply.a1, ply.a2))
+        Lt = np.broadcast_to((Q * np.sqrt(np.maximum(lam, 0.0))).T, (nc, nq, 3, 3))
     else:
         F = np.asarray(F).reshape(nc, nq, 3, 2)
-        C = np.einsum("cqia,cqib->cqab", F, F)
-        lam, Q = np.linalg.eigh(C)                     # C = Q diag(λ) Qᵀ, U = Q diag(√λ) Qᵀ
-        root = np.sqrt(np.maximum(lam, 1e-300))
-        U = np.einsum("cqak,cqk,cqbk->cqab", Q, root, Q)
-        U_inv = np.einsum("cqak,cqk,cqbk->cqab", Q, 1.0 / root, Q)
-        g = np.einsum("cqna,cqab->cqnb", g, U_inv)
-        w = w * root[..., 0] * root[..., 1]
-        t1 = np.einsum("cqab,b->cqa", U, ply.a1)
-        t2 = np.einsum("cqab,b->cqa", U, ply.a2)
+        C = np.matmul(F.transpose(0, 1, 3, 2), F)     # C = FᵀF (2x2)
+        # U = √C in closed form (2x2): U = (C + √det C I)/√(tr C + 2√det C), det U = √det C
+        det_u = np.sqrt(np.maximum(C[..., 0, 0] * C[..., 1, 1] - C[..., 0, 1] ** 2, 1e-300))
+        U = C.copy()
+        U[..., 0, 0] += det_u
+        U[..., 1, 1] += det_u
+        U /= np.sqrt(C[..., 0, 0] + C[..., 1, 1] + 2.0 * det_u)[..., None, None]
+        U_inv = np.empty_like(U)                       # adj(U)/det U
+        U_inv[..., 0, 0] = U[..., 1, 1]
+        U_inv[..., 1, 1] = U[..., 0, 0]
+        U_inv[..., 0, 1] = -U[..., 0, 1]
+        U_inv[..., 1, 0] = -U[..., 1, 0]
+        U_inv /= det_u[..., None, None]
+        g = np.matmul(g, U_inv)
+        w = w * det_u
+        t1 = np.matmul(U, ply.a1)
+        t2 = np.matmul(U, ply.a2)
         t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
         t2 /= np.linalg.norm(t2, axis=-1, keepdims=True)
         c12_max = max(float(np.max(law.c12(np.linspace(0.0, np.pi / 3, 61)))), 0.0)
@@ -469,22 +489,18 @@ def membrane_element_stiffness(ply: PlyDiscretisation, F=None) -> np.ndarray:
         def voigt(a):
             return np.stack([a[..., 0] ** 2, a[..., 1] ** 2, a[..., 0] * a[..., 1]], axis=-1)
 
-        v1, v2 = voigt(t1), voigt(t2)
         sh = np.stack([2 * t1[..., 0] * t2[..., 0], 2 * t1[..., 1] * t2[..., 1],
                        t1[..., 0] * t2[..., 1] + t1[..., 1] * t2[..., 0]], axis=-1)
-        D = (law.C11 * v1[..., :, None] * v1[..., None, :]
-             + law.C22 * v2[..., :, None] * v2[..., None, :]
-             + c12_max * sh[..., :, None] * sh[..., None, :])
+        # D = L Lᵀ with the columns of L = √C11 t₁, √C22 t₂, √C12 s (Voigt vectors)
+        Lt = np.stack([math.sqrt(law.C11) * voigt(t1), math.sqrt(law.C22) * voigt(t2),
+                       math.sqrt(c12_max) * sh], axis=-2)
     B = np.zeros((nc, nq, 3, 2 * nd))
     B[:, :, 0, 0::2] = g[..., 0]
     B[:, :, 1, 1::2] = g[..., 1]
     B[:, :, 2, 0::2] = g[..., 1]
     B[:, :, 2, 1::2] = g[..., 0]
-    # Σ_q w_q B_qᵀ (D_q B_q) as one batched matrix product per cell (BLAS; the four-operand
-    # einsum looped over all six indices and took most of a small run's time)
-    DB = np.matmul(D, B).reshape(nc, nq * 3, 2 * nd)
-    Bw = (B * w[:, :, None, None]).reshape(nc, nq * 3, 2 * nd)
-    return np.matmul(Bw.transpose(0, 2, 1), DB)
+    G = np.matmul(Lt, B) * np.sqrt(w)[:, :, None, None]
+    return G.reshape(nc, nq * 3, 2 * nd)
 
 
 def stable_time_step(ply: PlyDiscretisation, comm, F=None) -> dict:
@@ -501,7 +517,7 @@ def stable_time_step(ply: PlyDiscretisation, comm, F=None) -> dict:
     lam_max = 0.0
     min_alt = np.inf
     if nc:
-        K = membrane_element_stiffness(ply, F)
+        G = membrane_element_factor(ply, F)
         # each cell's own HRZ masses (its share of the assembled nodal masses)
         pts, wts = compat.quadrature_rule(2 * ply.degree)
         phi = compat.lagrange_tabulate(ply.degree, pts, 0)[0]
@@ -510,8 +526,9 @@ def stable_time_step(ply: PlyDiscretisation, comm, F=None) -> dict:
         area = ply.wdet.sum(axis=1)
         me = ply.mass_scaling * ply.areal_density * area[:, None] * share[None, :]
         minv = 1.0 / np.sqrt(np.repeat(me, 2, axis=1))
-        A = K * minv[:, :, None] * minv[:, None, :]
-        lam_max = float(np.max(np.linalg.eigvalsh(A)[:, -1]))
+        # λ_max(M⁻½ GᵀG M⁻½) = λ_max(H Hᵀ), H = G M⁻½: 9x9 for P2 instead of 12x12
+        H = G * minv[:, None, :]
+        lam_max = float(np.max(np.linalg.eigvalsh(np.matmul(H, H.transpose(0, 2, 1)))[:, -1]))
         nodes = compat.geometry_cell_nodes(ply.msh)[:nc]
         min_alt = float(triangle_shape(ply.msh.geometry.x[nodes])[0].min())
     lam_max = comm.allreduce(lam_max, op=_max_op())

@@ -228,6 +228,56 @@ def test_stable_step_of_a_sheared_bending_ply(diagonals, warp):
         assert "bending" in limited_by
 
 
+@pytest.mark.parametrize("warp", [0.0, 45.0])
+def test_deformed_element_stiffness_and_its_factored_eigenvalue(warp):
+    """The stiffness of the deformed cells (membrane_element_stiffness, built from the factor
+    G, K_e = GᵀG, with U = √(FᵀF) in closed form) against the definition written out point by
+    point (U from an eigendecomposition of FᵀF, D = C11 t₁t₁ᵀ + C22 t₂t₂ᵀ + C12 s sᵀ with the
+    yarns along U a⁰, K_e = Σ_q w_q det U Bᵀ D B with B of U⁻¹∇φ), on a ply sheared 30° and
+    stretched; and the stable step, which takes the eigenvalue of the smaller G M⁻½ (G M⁻½)ᵀ,
+    against the largest eigenvalue of M⁻½ K_e M⁻½ itself."""
+    from fenicsx_drape import compat
+    from fenicsx_drape.shell import stable_time_step
+
+    solver = sheared_bending_ply("centre", warp)
+    st = solver.plies[0]
+    ply = st.ply
+    shear_through_the_law(solver, np.deg2rad(30.0), n=10)
+    F = st.F_prev * np.array([1.01, 0.995])[None, None, :]       # and a stretch of the axes
+    nc, nq, nd, _ = ply.dNdX.shape
+    law = ply.law
+    c12 = max(float(np.max(law.c12(np.linspace(0.0, np.pi / 3, 61)))), 0.0)
+    K = np.zeros((nc, 2 * nd, 2 * nd))
+    for c in range(nc):
+        for q in range(nq):
+            Fq = F[c * nq + q]
+            lam, Q = np.linalg.eigh(Fq.T @ Fq)
+            U = Q @ np.diag(np.sqrt(lam)) @ Q.T
+            g = ply.dNdX[c, q] @ np.linalg.inv(U)
+            t1, t2 = U @ ply.a1, U @ ply.a2
+            t1, t2 = t1 / np.linalg.norm(t1), t2 / np.linalg.norm(t2)
+            v1 = np.array([t1[0] ** 2, t1[1] ** 2, t1[0] * t1[1]])
+            v2 = np.array([t2[0] ** 2, t2[1] ** 2, t2[0] * t2[1]])
+            sh = np.array([2 * t1[0] * t2[0], 2 * t1[1] * t2[1], t1[0] * t2[1] + t1[1] * t2[0]])
+            D = law.C11 * np.outer(v1, v1) + law.C22 * np.outer(v2, v2) + c12 * np.outer(sh, sh)
+            B = np.zeros((3, 2 * nd))
+            B[0, 0::2], B[1, 1::2] = g[:, 0], g[:, 1]
+            B[2, 0::2], B[2, 1::2] = g[:, 1], g[:, 0]
+            K[c] += ply.wdet[c, q] * np.sqrt(np.prod(lam)) * B.T @ D @ B
+    Ke = membrane_element_stiffness(ply, F)
+    assert np.max(np.abs(Ke - K)) <= 1e-12 * np.max(np.abs(K))
+    # the cells' HRZ masses as stable_time_step takes them: the assembled lumped masses are
+    # their sums, and each cell's share is the same fraction for every cell of a mesh
+    crit = stable_time_step(ply, MPI.COMM_SELF, F)["critical"]
+    pts, wts = compat.quadrature_rule(2 * ply.degree)
+    phi = compat.lagrange_tabulate(ply.degree, pts, 0)[0]
+    share = np.einsum("q,qn->n", wts, phi ** 2)
+    me = ply.mass_scaling * ply.areal_density * ply.wdet.sum(axis=1)[:, None] * (share / share.sum())[None, :]
+    s = 1.0 / np.sqrt(np.repeat(me, 2, axis=1))
+    lam_max = np.linalg.eigvalsh(K * s[:, :, None] * s[:, None, :])[:, -1].max()
+    assert crit == pytest.approx(2.0 / np.sqrt(lam_max), rel=1e-12)
+
+
 def test_follow_stable_step_lowers_the_step_and_still_ends_at_end_time():
     """With the ply sheared by 47°, follow_stable_step lowers Δt to safety · Δt_crit(now) and
     rounds it so that the remaining steps land on end_time; a second call changes nothing."""
