@@ -20,7 +20,13 @@ shear is odd about the 0° meridian (γ = 0 there for a mirror-symmetric forming
 cell value is of order h·∂γ/∂y and would measure the cell size, not the accuracy; the mean of
 the cells on both sides does not. (postprocess.sample_ray samples meridians in the *current*
 configuration from the XDMF cell fields instead: that needs frames on disk and compares
-different material points between meshes.) The 20 mm mesh has an odd number of cells per side
+different material points between meshes.) The error is also taken over the *stable* points
+only: those where the in-plane stability margin C12(|γ|) + min(N_warp, N_weft) of their cells
+stayed ≥ 0 over the whole run (MeanProbe records it), in the run and in the reference. At the
+others a yarn was compressed beyond the shear stiffness, the shear localises on the lattice
+(README *Wrinkles*: no in-plane yarn bending sets a width) and it has no mesh-converged value:
+at r = 90 and 100 mm on the 45° meridian the 10 / 7.5 / 6.25 / 5 mm lattices give 38.6 / 36.8 /
+40.1 / 37.0° and 45.3 / 48.0 / 49.2 / 49.1°. The 20 mm mesh has an odd number of cells per side
 (15), so its "centre" diagonals are not mirror-symmetric about the axes and it carries a
 spurious asymmetric shear, also on the 0° meridian.
 
@@ -33,8 +39,8 @@ benchmarks/results/hemisphere_pareto_reference_<size>mm.json and reused when the
 dolfinx version) match;
 ``--fresh`` redoes it.
 
-Sweep (default): mesh {20, 15, 10} mm × end_time {0.1, 0.2} s × mass_scaling {1, 4}, 12 runs,
-≈ 7 min after the reference. Mass scaling k² at punch time T is the same run as mass scaling 1
+Sweep (default): mesh {20, 15, 10, 7.5} mm × end_time {0.1, 0.2} s × mass_scaling {1, 4},
+16 runs, ≈ 20 min after the reference (``--sizes`` restricts the meshes). Mass scaling k² at punch time T is the same run as mass scaling 1
 at T/k (the equations of motion scale, the step grows by k): same steps, same K/U, same shear,
 so end_time 0.2 with mass_scaling 4 repeats end_time 0.1 with 1. ``--quick``: mesh {20, 15} ×
 end_time 0.2 × mass_scaling 1 against a 10 mm reference (a few minutes). Recorded per run: solver wall time (1 rank; the
@@ -42,6 +48,12 @@ meshing and setup time separately), steps, cells, max K/U over the second half o
 (results contact.kinetic_internal_ratio_max), final energy balance error
 (energies.balance_error), the shear errors. A run that stops on a health or energy check is
 recorded with its error message and left out of the plot.
+
+Target of issue 5 (the hemisphere within 1° of the converged shear in ≤ 2 min on 2 ranks): the
+cheapest quasi-static run within 1° (K/U ≤ 5 % over the second half) is run again on 2 ranks,
+in its own ``mpirun -n 2`` as a user would start it, and its solver, setup and whole-process
+wall times, its error and its largest difference to the 1-rank run are recorded
+(``two_ranks_cheapest_quasi_static_within_tolerance``; ``--no-ranks`` skips it).
 
 Writes benchmarks/results/hemisphere_pareto.json and .png (``--quick``: *_quick.*): error (max
 over the meridian points) against wall time, colour = mesh size, marker = punch time, filled =
@@ -62,13 +74,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+from mpi4py import MPI
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from fenicsx_drape import compat  # noqa: E402
 from fenicsx_drape.run import prepare  # noqa: E402
-from fenicsx_drape.material import shear_angle  # noqa: E402
+from fenicsx_drape.material import in_plane_stability_margin, shear_angle  # noqa: E402
 from fenicsx_drape.model import cells_containing, shape_functions_at  # noqa: E402
 from fenicsx_drape.scene import load_scene  # noqa: E402
 from fenicsx_drape.solver import SolverError  # noqa: E402
@@ -81,9 +94,14 @@ MERIDIANS = (0.0, 45.0)                       # degrees from the warp (x) axis
 # positions): the reference runs at 0.6 of the estimated stable step
 REFERENCE = {"mesh_size_mm": 5.0, "end_time_s": 0.2, "mass_scaling": 1.0, "time_step_safety": 0.6}
 QUICK_REFERENCE = {"mesh_size_mm": 10.0, "end_time_s": 0.2, "mass_scaling": 1.0, "time_step_safety": 0.9}
-SWEEP = {"mesh_size_mm": (20.0, 15.0, 10.0), "end_time_s": (0.1, 0.2), "mass_scaling": (1.0, 4.0)}
+SWEEP = {"mesh_size_mm": (20.0, 15.0, 10.0, 7.5), "end_time_s": (0.1, 0.2), "mass_scaling": (1.0, 4.0)}
+# the yarn-tension stiffness scaling (solver.tension_stiffness_scaling; the scene's 0.01 sets the
+# membrane step, the bending one is 2x longer at 7.5 mm): lower scalings at 0.2 s, mass scaling 1
+TENSION_SWEEP = {"mesh_size_mm": (10.0, 7.5, 6.25), "tension_stiffness_scaling": (0.005, 0.0025)}
+SCENE_TENSION_SCALING = load_scene(SCENE).solver.tension_stiffness_scaling      # 0.01
 QUICK_SWEEP = {"mesh_size_mm": (20.0, 15.0), "end_time_s": (0.2,), "mass_scaling": (1.0,)}
 TOLERANCE_DEG = 1.0
+KU_LIMIT = 0.05                               # quasi-static: max K/U over the second half
 OTHER_TOLERANCES_DEG = (2.0, 5.0)             # also reported: the cheapest run within these
 
 
@@ -104,7 +122,10 @@ def probe_points():
 class MeanProbe:
     """Shear angle (deg) at a material point of a ply: the mean over every cell that contains the
     point (1 inside a cell, 2 on an edge, all of them at a vertex) of γ(F) with F = Σ x_i ⊗ ∇φ_i
-    at the point, as model.Probe computes it in its one cell. Rank-collective."""
+    at the point, as model.Probe computes it in its one cell; and the least in-plane stability
+    margin C12(|γ|) + min(N_warp, N_weft) over the quadrature points of those cells
+    (material.in_plane_stability_margin: negative where a compressed yarn has lost in-plane
+    stability). Rank-collective."""
 
     def __init__(self, name, state, point, comm):
         ply = state.ply
@@ -114,31 +135,43 @@ class MeanProbe:
         for c in inside:
             self.dofs.append(ply.cell_dofs[c])
             self.dNdX.append(shape_functions_at(ply, xi[c], J[c])[1])
+        n_q = ply.dNdX.shape[1]
+        self.points = (np.asarray(inside)[:, None] * n_q + np.arange(n_q)[None, :]).ravel()
         self.n_cells = comm.allreduce(len(inside))
         if self.n_cells == 0:
             raise ValueError(f"probe {name}: point {list(point)} is not inside ply {ply.name!r}")
         self.a1, self.a2 = ply.a1, ply.a2
 
     def __call__(self, solver) -> dict:
-        x = self.state.ply.x.reshape(-1, 3)
+        st = self.state
+        x = st.ply.x.reshape(-1, 3)
         g = sum(float(np.degrees(shear_angle((x[d].T @ B)[None], self.a1[None], self.a2[None])[0]))
                 for d, B in zip(self.dofs, self.dNdX))
-        return {"shear_angle_deg": self.comm.allreduce(g) / self.n_cells, "cells": self.n_cells}
+        m = in_plane_stability_margin(st.state[self.points], st.gamma[self.points], st.ply.law)
+        margin = self.comm.allreduce(float(m.min()) if m.size else math.inf, op=MPI.MIN)
+        return {"shear_angle_deg": self.comm.allreduce(g) / self.n_cells, "cells": self.n_cells,
+                "in_plane_stability_margin": margin}
 
 
-def run(size, end_time, mass_scaling, time_step_safety=None):
+def run(size, end_time, mass_scaling, time_step_safety=None, tension_scaling=None, comm=None):
     """One run of the 1-ply hemisphere; the final shear angle at the probe points.
-    time_step_safety None: the scene's (default 0.9)."""
+    time_step_safety, tension_scaling None: the scene's (0.9, 0.01). Rank-collective on
+    ``comm`` (default COMM_WORLD)."""
+    comm = comm or MPI.COMM_WORLD
     scene = load_scene(SCENE, [f"ply.0.mesh.size={size}", f"solver.end_time={end_time}",
                                f"solver.mass_scaling={mass_scaling}", "output.frames=0",
                                "solver.progress_interval=0.0"]
-                       + ([f"solver.time_step_safety={time_step_safety}"] if time_step_safety else []))
+                       + ([f"solver.time_step_safety={time_step_safety}"] if time_step_safety else [])
+                       + ([f"solver.tension_stiffness_scaling={tension_scaling}"]
+                          if tension_scaling else []))
     row = {"mesh_size_mm": size, "end_time_s": end_time, "mass_scaling": mass_scaling,
-           "time_step_safety": scene.solver.time_step_safety}
+           "time_step_safety": scene.solver.time_step_safety,
+           "tension_stiffness_scaling": scene.solver.tension_stiffness_scaling}
     t0 = time.perf_counter()
-    solver = prepare(scene, log=lambda *a, **k: None)
+    solver = prepare(scene, comm=comm, log=lambda *a, **k: None)
     row["setup_time_s"] = time.perf_counter() - t0
-    row["cells"] = int(solver.plies[0].ply.cell_dofs.shape[0])
+    row["cells"] = int(comm.allreduce(solver.plies[0].ply.cell_dofs.shape[0]))
+    row["ranks"] = comm.size
     row["degree"] = int(solver.plies[0].ply.degree)
     # the meridian points replace the scene's three probes
     solver.probes = {n: MeanProbe(n, solver.plies[0], xy, solver.comm)
@@ -155,21 +188,71 @@ def run(size, end_time, mass_scaling, time_step_safety=None):
                 "kinetic_internal_ratio_max": c.get("kinetic_internal_ratio_max"),
                 "energy_balance_error": r.energies["balance_error"],
                 "max_penetration_mm": c.get("max_penetration"),
-                "shear_deg": {n: r.probes[n]["shear_angle_deg"] for n in probe_points()}})
+                "performance": r.performance,
+                "time_step_changes": len(r.time_step_info.get("changes", [])),
+                "shear_deg": {n: r.probes[n]["shear_angle_deg"] for n in probe_points()},
+                # the least margin of in-plane stability at each point over the run (N/mm)
+                "margin_min": {n: min(h["in_plane_stability_margin"]
+                                      for h in solver.history["probes"][n])
+                               for n in probe_points()}})
+    return row
+
+
+def worker(size, end_time, mass_scaling, tension_scaling, out):
+    """``mpirun -n N`` child: one run on N ranks, the row written by rank 0."""
+    row = run(size, end_time, mass_scaling, tension_scaling=tension_scaling)
+    if MPI.COMM_WORLD.rank == 0:
+        Path(out).write_text(json.dumps(row, indent=1, default=float))
+
+
+def run_on_ranks(n, size, end_time, mass_scaling, tension_scaling):
+    """The same run as :func:`run` on ``n`` ranks, each count in its own ``mpirun`` (the way a
+    user starts it); also the whole process time (start-up, JIT cache load, meshing, setup)."""
+    from fenicsx_drape.launch import mpirun_environment
+    exe, env = mpirun_environment()
+    if exe is None:
+        return {"failed": "no mpirun"}
+    OUT.mkdir(parents=True, exist_ok=True)
+    out = OUT / f"hemisphere_pareto_np{n}.json"
+    cmd = [exe, "-n", str(n), sys.executable, str(Path(__file__).resolve()), "--worker",
+           str(size), str(end_time), str(mass_scaling), str(tension_scaling), "--out", str(out)]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, env=env, check=True, cwd=ROOT)
+    row = json.loads(out.read_text())
+    row["process_wall_time_s"] = time.perf_counter() - t0
     return row
 
 
 def errors(row, ref):
-    """Max / RMS |γ − γ_ref| (deg) over all probe points and per meridian."""
+    """Max / RMS |γ − γ_ref| (deg) over all probe points and per meridian; and the max over the
+    *stable* points: those where the in-plane stability margin C12 + min N stayed ≥ 0 all run
+    long, in this run and in the reference (where the reference recorded it). Where a
+    compressed yarn has lost in-plane stability the shear localises on the lattice (the band of
+    README *Wrinkles*) and has no mesh-converged value to be within 1° of."""
     pts = probe_points()
     d = {n: abs(row["shear_deg"][n] - ref["shear_deg"][n]) for n in pts}
     out = {"shear_error_max_deg": max(d.values()),
            "shear_error_rms_deg": float(np.sqrt(np.mean(np.square(list(d.values())))))}
+    margins = [m for m in (row.get("margin_min"), ref.get("margin_min")) if m]
+    if margins:
+        stable = [n for n in pts if min(m[n] for m in margins) >= 0.0]
+        out["stable_points"] = stable
+        out["shear_error_max_deg_stable"] = max((d[n] for n in stable), default=None)
     for ang in MERIDIANS:
         v = [d[n] for n, (a, _, _) in pts.items() if a == ang]
         out[f"shear_error_max_deg_{ang:g}"] = max(v)
         out[f"shear_error_rms_deg_{ang:g}"] = float(np.sqrt(np.mean(np.square(v))))
     return out
+
+
+def stable_error(row) -> float:
+    """Max error over the stable points (inf when the run has none or did not record them)."""
+    e = row.get("shear_error_max_deg_stable")
+    return math.inf if e is None else e
+
+
+def fmt(e: float) -> str:
+    return "n/a" if math.isinf(e) else f"{e:.2f}"
 
 
 def settings_key(ref):
@@ -226,7 +309,9 @@ def pareto(rows):
 
 
 def label(r):
-    return f"{r['mesh_size_mm']:g} mm, {r['end_time_s']:g} s, ms {r['mass_scaling']:g}"
+    s = r.get("tension_stiffness_scaling", SCENE_TENSION_SCALING)
+    return (f"{r['mesh_size_mm']:g} mm, {r['end_time_s']:g} s, ms {r['mass_scaling']:g}"
+            + (f", tension {s:g}" if s != SCENE_TENSION_SCALING else ""))
 
 
 def plot(rows, front, ref, path, quick, failed=()):
@@ -244,6 +329,10 @@ def plot(rows, front, ref, path, quick, failed=()):
         filled = r["mass_scaling"] == 1.0
         ax.plot(r["wall_time_s"], r["shear_error_max_deg"], markers.get(r["end_time_s"], "D"),
                 ms=9, mec=col, mew=1.8, mfc=col if filled else "none", zorder=3)
+        if math.isfinite(stable_error(r)):
+            ax.plot([r["wall_time_s"]] * 2, [r["shear_error_max_deg"], max(stable_error(r), 1e-2)],
+                    color=col, lw=0.8, zorder=2)
+            ax.plot(r["wall_time_s"], max(stable_error(r), 1e-2), "v", ms=5, color=col, zorder=3)
         ax.annotate(f"{r['mesh_size_mm']:g}", (r["wall_time_s"], r["shear_error_max_deg"]),
                     xytext=(6, 4) if filled else (-4, -13), textcoords="offset points", fontsize=7)
     if front:
@@ -265,6 +354,9 @@ def plot(rows, front, ref, path, quick, failed=()):
     handles += [Line2D([], [], ls="", marker="o", color="k", mfc="k", ms=8, label="mass scaling 1")]
     if any(r["mass_scaling"] != 1.0 for r in rows):
         handles += [Line2D([], [], ls="", marker="o", color="k", mfc="none", ms=8, label="mass scaling 4")]
+    if any(math.isfinite(stable_error(r)) for r in rows):
+        handles += [Line2D([], [], ls="", marker="v", color="k", ms=5,
+                           label="max over the stable points (C12 + N ≥ 0)")]
     h2, _ = ax.get_legend_handles_labels()
     ax.legend(handles=handles + h2, fontsize=8, loc="upper right")
     ax.grid(alpha=0.3, which="both")
@@ -283,7 +375,16 @@ def main():
     p.add_argument("--quick", action="store_true", help="2 coarse runs against a 10 mm reference")
     p.add_argument("--fresh", action="store_true", help="redo the reference even if cached")
     p.add_argument("--replot", action="store_true", help="only redraw the PNG from the JSON")
+    p.add_argument("--no-ranks", action="store_true", help="no 2-rank run of the best setting")
+    p.add_argument("--sizes", type=float, nargs="+", help="mesh sizes of the sweep (mm)")
+    p.add_argument("--worker", type=float, nargs=4,
+                   metavar=("SIZE", "END_TIME", "MASS_SCALING", "TENSION_SCALING"),
+                   help=argparse.SUPPRESS)
+    p.add_argument("--out", help=argparse.SUPPRESS)
     args = p.parse_args()
+    if args.worker:
+        worker(*args.worker, args.out)
+        return
     suffix = "_quick" if args.quick else ""
     if args.replot:
         data = json.loads((OUT / f"hemisphere_pareto{suffix}.json").read_text())
@@ -292,25 +393,31 @@ def main():
              [label(r) for r in data["rows"] if "failed" in r])
         return
     ref_set = QUICK_REFERENCE if args.quick else REFERENCE
-    sweep = QUICK_SWEEP if args.quick else SWEEP
+    sweep = dict(QUICK_SWEEP if args.quick else SWEEP)
+    if args.sizes:
+        sweep["mesh_size_mm"] = tuple(args.sizes)
     info = machine()
     ref, cached = reference(ref_set, args.fresh)
     rows = []
-    for size in sweep["mesh_size_mm"]:
-        for end_time in sweep["end_time_s"]:
-            for ms in sweep["mass_scaling"]:
-                r = run(size, end_time, ms)
-                if "failed" not in r:
-                    r.update(errors(r, ref))
-                    ku = r["kinetic_internal_ratio_max"]
-                    print(f"{label(r)}: {r['cells']} cells, {r['steps']} steps, "
-                          f"{r['wall_time_s']:.0f} s, error max {r['shear_error_max_deg']:.2f}° "
-                          f"rms {r['shear_error_rms_deg']:.2f}°, K/U "
-                          + (f"{100 * ku:.2f} %" if ku is not None else "n/a")
-                          + f", energy {100 * r['energy_balance_error']:.2f} %", flush=True)
-                else:
-                    print(f"{label(r)}: FAILED after {r['wall_time_s']:.0f} s: {r['failed']}", flush=True)
-                rows.append(r)
+    settings = [(size, end_time, ms, None) for size in sweep["mesh_size_mm"]
+                for end_time in sweep["end_time_s"] for ms in sweep["mass_scaling"]]
+    if not args.quick:
+        settings += [(size, 0.2, 1.0, ts) for size in TENSION_SWEEP["mesh_size_mm"]
+                     if not args.sizes or size in args.sizes
+                     for ts in TENSION_SWEEP["tension_stiffness_scaling"]]
+    for size, end_time, ms, ts in settings:
+        r = run(size, end_time, ms, tension_scaling=ts)
+        if "failed" not in r:
+            r.update(errors(r, ref))
+            ku = r["kinetic_internal_ratio_max"]
+            print(f"{label(r)}: {r['cells']} cells, {r['steps']} steps, "
+                  f"{r['wall_time_s']:.0f} s, error max {r['shear_error_max_deg']:.2f}° "
+                  f"rms {r['shear_error_rms_deg']:.2f}°, stable points {fmt(stable_error(r))}°, K/U "
+                  + (f"{100 * ku:.2f} %" if ku is not None else "n/a")
+                  + f", energy {100 * r['energy_balance_error']:.2f} %", flush=True)
+        else:
+            print(f"{label(r)}: FAILED after {r['wall_time_s']:.0f} s: {r['failed']}", flush=True)
+        rows.append(r)
     ok = [r for r in rows if "failed" not in r]
     front = pareto(ok)
     cheapest_within = {}
@@ -318,6 +425,32 @@ def main():
         within = [r for r in ok if r["shear_error_max_deg"] <= tol]
         cheapest_within[f"{tol:g}"] = label(min(within, key=lambda r: r["wall_time_s"])) if within else None
     cheapest = cheapest_within[f"{TOLERANCE_DEG:g}"]
+    cheapest_stable_within = {}
+    for tol in (TOLERANCE_DEG, *OTHER_TOLERANCES_DEG):
+        within = [r for r in ok if stable_error(r) <= tol]
+        cheapest_stable_within[f"{tol:g}"] = (label(min(within, key=lambda r: r["wall_time_s"]))
+                                              if within else None)
+    # the target of issue 5 on 2 ranks: the cheapest quasi-static run (K/U <= 5 % over the
+    # second half) within 1° at the stable points, run again on 2 ranks as a user would start it
+    quasi_static = [r for r in ok if stable_error(r) <= TOLERANCE_DEG
+                    and (r["kinetic_internal_ratio_max"] or 0.0) <= KU_LIMIT]
+    two_ranks = None
+    if quasi_static and not args.no_ranks:
+        best = min(quasi_static, key=lambda r: r["wall_time_s"])
+        print(f"2 ranks: {label(best)} ...", flush=True)
+        two_ranks = run_on_ranks(2, best["mesh_size_mm"], best["end_time_s"], best["mass_scaling"],
+                                 best["tension_stiffness_scaling"])
+        if "failed" not in two_ranks:
+            two_ranks.update(errors(two_ranks, ref))
+            two_ranks["max_difference_to_1_rank_deg"] = max(
+                abs(two_ranks["shear_deg"][n] - best["shear_deg"][n]) for n in probe_points())
+            two_ranks["parallel_efficiency"] = best["wall_time_s"] / (2 * two_ranks["wall_time_s"])
+            print(f"2 ranks: {label(two_ranks)}: solver {two_ranks['wall_time_s']:.1f} s, setup "
+                  f"{two_ranks['setup_time_s']:.1f} s, whole process "
+                  f"{two_ranks['process_wall_time_s']:.1f} s, error max "
+                  f"{two_ranks['shear_error_max_deg']:.2f}° (stable points "
+                  f"{fmt(stable_error(two_ranks))}°), vs 1 rank "
+                  f"{two_ranks['max_difference_to_1_rank_deg']:.1e}°", flush=True)
     info["load_average_end"] = list(os.getloadavg())
     OUT.mkdir(parents=True, exist_ok=True)
     data = {"machine": info, "scene": str(SCENE.relative_to(ROOT)),
@@ -336,13 +469,15 @@ def main():
             "pareto_front": [label(r) for r in front],
             "cheapest_within_tolerance": cheapest,
             "cheapest_within_deg": cheapest_within,
+            "cheapest_within_deg_at_stable_points": cheapest_stable_within,
+            "two_ranks_cheapest_quasi_static_within_tolerance": two_ranks,
             "rows": rows}
     (OUT / f"hemisphere_pareto{suffix}.json").write_text(json.dumps(data, indent=1))
     if ok:
         plot(ok, front, ref, OUT / f"hemisphere_pareto{suffix}.png", args.quick,
              [label(r) for r in rows if "failed" in r])
     print(f"\n{'mesh':>5} {'t_end':>6} {'ms':>3} {'cells':>6} {'steps':>7} {'wall s':>7} "
-          f"{'max °':>6} {'rms °':>6} {'K/U %':>6} {'E err %':>7}")
+          f"{'max °':>6} {'rms °':>6} {'stable':>6} {'K/U %':>6} {'E err %':>7}")
     for r in rows:
         if "failed" in r:
             print(f"{r['mesh_size_mm']:5g} {r['end_time_s']:6g} {r['mass_scaling']:3g} {r['cells']:6d} "
@@ -351,12 +486,14 @@ def main():
         ku = r["kinetic_internal_ratio_max"]
         print(f"{r['mesh_size_mm']:5g} {r['end_time_s']:6g} {r['mass_scaling']:3g} {r['cells']:6d} "
               f"{r['steps']:7d} {r['wall_time_s']:7.1f} {r['shear_error_max_deg']:6.2f} "
-              f"{r['shear_error_rms_deg']:6.2f} {100 * ku if ku is not None else float('nan'):6.2f} "
+              f"{r['shear_error_rms_deg']:6.2f} {fmt(stable_error(r)):>6} "
+              f"{100 * ku if ku is not None else float('nan'):6.2f} "
               f"{100 * r['energy_balance_error']:7.2f}")
     print(f"reference {ref_set['mesh_size_mm']:g} mm: {ref['wall_time_s']:.0f} s"
           f"{' (cached)' if cached else ''}; Pareto front: {'; '.join(label(r) for r in front)}")
     for tol, lab in cheapest_within.items():
-        print(f"cheapest within {tol}° (max over the points): {lab or 'none'}")
+        print(f"cheapest within {tol}° (max over the points): {lab or 'none'}; over the stable "
+              f"points: {cheapest_stable_within[tol] or 'none'}")
 
 
 if __name__ == "__main__":
