@@ -375,6 +375,8 @@ def main():
     p.add_argument("--quick", action="store_true", help="2 coarse runs against a 10 mm reference")
     p.add_argument("--fresh", action="store_true", help="redo the reference even if cached")
     p.add_argument("--replot", action="store_true", help="only redraw the PNG from the JSON")
+    p.add_argument("--reference-mesh", type=float,
+                   help="mesh size of the reference (mm; default 5, 3.75 took 3447 s on one core)")
     p.add_argument("--no-ranks", action="store_true", help="no 2-rank run of the best setting")
     p.add_argument("--sizes", type=float, nargs="+", help="mesh sizes of the sweep (mm)")
     p.add_argument("--worker", type=float, nargs=4,
@@ -393,6 +395,9 @@ def main():
              [label(r) for r in data["rows"] if "failed" in r])
         return
     ref_set = QUICK_REFERENCE if args.quick else REFERENCE
+    if args.reference_mesh:
+        # a finer reference at the default safety (the adaptive step follows the sheared ply)
+        ref_set = dict(REFERENCE, mesh_size_mm=args.reference_mesh, time_step_safety=0.9)
     sweep = dict(QUICK_SWEEP if args.quick else SWEEP)
     if args.sizes:
         sweep["mesh_size_mm"] = tuple(args.sizes)
@@ -462,8 +467,10 @@ def main():
                           "setup_time_s": ref["setup_time_s"], "cells": ref["cells"],
                           "steps": ref["steps"], "kinetic_internal_ratio_max": ref["kinetic_internal_ratio_max"],
                           "energy_balance_error": ref["energy_balance_error"],
-                          "note": "5 mm at time_step_safety 0.6 (0.9 diverges at t = 0.147 s); ≈ 15–20 min "
-                                  "alone on one core of this machine" if not args.quick else "--quick"},
+                          "note": ("5 mm at time_step_safety 0.6 (0.9 diverged at t = 0.147 s with a "
+                                   "fixed step); ≈ 15–20 min alone on one core of this machine"
+                                   if ref_set is REFERENCE else "--quick" if args.quick
+                                   else "--reference-mesh")},
             "reference_shear_deg": ref["shear_deg"],
             "tolerance_deg": TOLERANCE_DEG,
             "pareto_front": [label(r) for r in front],
