@@ -40,7 +40,8 @@ dolfinx version) match;
 ``--fresh`` redoes it.
 
 Sweep (default): mesh {20, 15, 10, 7.5} mm × end_time {0.1, 0.2} s × mass_scaling {1, 4},
-16 runs, ≈ 20 min after the reference (``--sizes`` restricts the meshes). Mass scaling k² at punch time T is the same run as mass scaling 1
+16 runs, and yarn-tension scaling {0.005, 0.0025} on 10 and 7.5 mm (0.2 s, mass scaling 1),
+4 runs: ≈ 25 min after the reference (``--sizes`` restricts the meshes). Mass scaling k² at punch time T is the same run as mass scaling 1
 at T/k (the equations of motion scale, the step grows by k): same steps, same K/U, same shear,
 so end_time 0.2 with mass_scaling 4 repeats end_time 0.1 with 1. ``--quick``: mesh {20, 15} ×
 end_time 0.2 × mass_scaling 1 against a 10 mm reference (a few minutes). Recorded per run: solver wall time (1 rank; the
@@ -97,7 +98,7 @@ QUICK_REFERENCE = {"mesh_size_mm": 10.0, "end_time_s": 0.2, "mass_scaling": 1.0,
 SWEEP = {"mesh_size_mm": (20.0, 15.0, 10.0, 7.5), "end_time_s": (0.1, 0.2), "mass_scaling": (1.0, 4.0)}
 # the yarn-tension stiffness scaling (solver.tension_stiffness_scaling; the scene's 0.01 sets the
 # membrane step, the bending one is 2x longer at 7.5 mm): lower scalings at 0.2 s, mass scaling 1
-TENSION_SWEEP = {"mesh_size_mm": (10.0, 7.5, 6.25), "tension_stiffness_scaling": (0.005, 0.0025)}
+TENSION_SWEEP = {"mesh_size_mm": (10.0, 7.5), "tension_stiffness_scaling": (0.005, 0.0025)}
 SCENE_TENSION_SCALING = load_scene(SCENE).solver.tension_stiffness_scaling      # 0.01
 QUICK_SWEEP = {"mesh_size_mm": (20.0, 15.0), "end_time_s": (0.2,), "mass_scaling": (1.0,)}
 TOLERANCE_DEG = 1.0
