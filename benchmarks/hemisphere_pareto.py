@@ -22,7 +22,7 @@ the cells on both sides does not. (postprocess.sample_ray samples meridians in t
 configuration from the XDMF cell fields instead: that needs frames on disk and compares
 different material points between meshes.) The error is also taken over the *stable* points
 only: those where the in-plane stability margin C12(|γ|) + min(N_warp, N_weft) of their cells
-stayed ≥ 0 over the whole run (MeanProbe records it), in the run and in the reference. At the
+stayed ≥ 0 over the whole run (MeanProbe records it) in the reference and in the run. At the
 others a yarn was compressed beyond the shear stiffness, the shear localises on the lattice
 (README *Wrinkles*: no in-plane yarn bending sets a width) and it has no mesh-converged value:
 at r = 90 and 100 mm on the 45° meridian the 10 / 7.5 / 6.25 / 5 mm lattices give 38.6 / 36.8 /
@@ -227,16 +227,17 @@ def run_on_ranks(n, size, end_time, mass_scaling, tension_scaling):
 def errors(row, ref):
     """Max / RMS |γ − γ_ref| (deg) over all probe points and per meridian; and the max over the
     *stable* points: those where the in-plane stability margin C12 + min N stayed ≥ 0 all run
-    long, in this run and in the reference (where the reference recorded it). Where a
-    compressed yarn has lost in-plane stability the shear localises on the lattice (the band of
-    README *Wrinkles*) and has no mesh-converged value to be within 1° of."""
+    long in the reference and in this run. Where a compressed yarn has lost in-plane stability
+    the shear localises on the lattice (the band of README *Wrinkles*) and has no mesh-converged
+    value to be within 1° of. The reference decides (a coarse run's own margins alone would
+    let it leave out its worst points: the 15 mm lattice is below zero almost everywhere); a
+    reference without the record (cached before it was kept) gives no stable-point error."""
     pts = probe_points()
     d = {n: abs(row["shear_deg"][n] - ref["shear_deg"][n]) for n in pts}
     out = {"shear_error_max_deg": max(d.values()),
            "shear_error_rms_deg": float(np.sqrt(np.mean(np.square(list(d.values())))))}
-    margins = [m for m in (row.get("margin_min"), ref.get("margin_min")) if m]
-    if margins:
-        stable = [n for n in pts if min(m[n] for m in margins) >= 0.0]
+    if ref.get("margin_min") and row.get("margin_min"):
+        stable = [n for n in pts if min(row["margin_min"][n], ref["margin_min"][n]) >= 0.0]
         out["stable_points"] = stable
         out["shear_error_max_deg_stable"] = max((d[n] for n in stable), default=None)
     for ang in MERIDIANS:
@@ -258,7 +259,7 @@ def fmt(e: float) -> str:
 
 def settings_key(ref):
     return {"scene_sha256": hashlib.sha256(SCENE.read_bytes()).hexdigest(),
-            "dolfinx": compat.DOLFINX_VERSION, "sampling": "MeanProbe: mean over the containing cells",
+            "dolfinx": compat.DOLFINX_VERSION, "sampling": "MeanProbe: mean over the containing cells; least in-plane margin",
             "probes": {n: list(p[2]) for n, p in probe_points().items()},
             **ref}
 
