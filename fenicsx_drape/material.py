@@ -295,6 +295,25 @@ def in_plane_stability_margin(state, gamma, law) -> np.ndarray:
     return law.c12(np.abs(np.asarray(gamma))) + np.minimum(state[:, 0], state[:, 4])
 
 
+def right_stretch_tensors(C, floor=None):
+    """The array form of :func:`right_stretch` (numpy): U = √C of symmetric positive definite
+    2x2 tensors C (..., 2, 2), its inverse and J = det U, in closed form (Cayley–Hamilton):
+
+        U = (C + √det C I) / √(tr C + 2 √det C),   U⁻¹ = adj(U)/J,   J = √det C.
+
+    ``floor``: det C taken at least this, so that a degenerate cell stays finite."""
+    det = C[..., 0, 0] * C[..., 1, 1] - C[..., 0, 1] ** 2
+    j = np.sqrt(det if floor is None else np.maximum(det, floor))
+    t = np.sqrt(C[..., 0, 0] + C[..., 1, 1] + 2 * j)
+    U = (C + j[..., None, None] * np.eye(2)) / t[..., None, None]
+    U_inv = np.empty_like(U)
+    U_inv[..., 0, 0] = U[..., 1, 1]
+    U_inv[..., 1, 1] = U[..., 0, 0]
+    U_inv[..., 0, 1] = -U[..., 0, 1]
+    U_inv[..., 1, 0] = -U[..., 1, 0]
+    return U, U_inv / j[..., None, None], j
+
+
 def fibre_frame_resultants(F, a1, a2, state):
     """GN resultant N (n, 2, 2), fibre stretches (n, 2) and current 3D fibre vectors (n, 2, 3)
     at the points from F (n, 3, 2) and the frame components (numpy; used at output frames).
@@ -302,11 +321,7 @@ def fibre_frame_resultants(F, a1, a2, state):
     N = T1 [N]_g T1ᵀ + T2 [N]_h T2ᵀ as in the kernel; the 3D fibre vectors are F a_α⁰ / |F a_α⁰|.
     """
     F = np.asarray(F)
-    C = np.einsum("pia,pib->pab", F, F)
-    det_c = C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2
-    s = np.sqrt(det_c)
-    t = np.sqrt(C[:, 0, 0] + C[:, 1, 1] + 2 * s)
-    U = (C + s[:, None, None] * np.eye(2)) / t[:, None, None]
+    U, _, _ = right_stretch_tensors(np.einsum("pia,pib->pab", F, F))
     w1 = np.einsum("pab,pb->pa", U, a1)
     w2 = np.einsum("pab,pb->pa", U, a2)
     l1 = np.linalg.norm(w1, axis=1)

@@ -24,7 +24,7 @@ import ufl
 from dolfinx import fem
 
 from . import compat
-from .material import STATE_SIZE, FabricLaw
+from .material import STATE_SIZE, FabricLaw, right_stretch_tensors
 
 
 @dataclass
@@ -465,19 +465,9 @@ def membrane_element_factor(ply: PlyDiscretisation, F=None) -> np.ndarray:
         Lt = np.broadcast_to((Q * np.sqrt(np.maximum(lam, 0.0))).T, (nc, nq, 3, 3))
     else:
         F = np.asarray(F).reshape(nc, nq, 3, 2)
-        C = np.matmul(F.transpose(0, 1, 3, 2), F)     # C = FᵀF (2x2)
-        # U = √C in closed form (2x2): U = (C + √det C I)/√(tr C + 2√det C), det U = √det C
-        det_u = np.sqrt(np.maximum(C[..., 0, 0] * C[..., 1, 1] - C[..., 0, 1] ** 2, 1e-300))
-        U = C.copy()
-        U[..., 0, 0] += det_u
-        U[..., 1, 1] += det_u
-        U /= np.sqrt(C[..., 0, 0] + C[..., 1, 1] + 2.0 * det_u)[..., None, None]
-        U_inv = np.empty_like(U)                       # adj(U)/det U
-        U_inv[..., 0, 0] = U[..., 1, 1]
-        U_inv[..., 1, 1] = U[..., 0, 0]
-        U_inv[..., 0, 1] = -U[..., 0, 1]
-        U_inv[..., 1, 0] = -U[..., 1, 0]
-        U_inv /= det_u[..., None, None]
+        # U = √(FᵀF) in closed form, U⁻¹, det U
+        U, U_inv, det_u = right_stretch_tensors(np.matmul(F.transpose(0, 1, 3, 2), F),
+                                                floor=1e-300)
         g = np.matmul(g, U_inv)
         w = w * det_u
         t1 = np.matmul(U, ply.a1)
