@@ -74,6 +74,10 @@ class FabricLaw:
     D11: float = 0.0
     D22: float = 0.0
     D12: float = 0.0
+    #: in-plane (geodesic) bending stiffness of the warp and weft yarns, N·mm per unit width
+    #: (the second-gradient term of :mod:`fenicsx_drape.inplane_bending`; 0: none)
+    in_plane_bending_warp: float = 0.0
+    in_plane_bending_weft: float = 0.0
 
     def c12(self, gamma) -> np.ndarray:
         """C12(|γ|) evaluated with numpy (for time-step estimates, checks and plots)."""
@@ -97,6 +101,10 @@ class FabricLaw:
     @property
     def has_bending(self) -> bool:
         return self.D11 != 0.0 or self.D22 != 0.0 or self.D12 != 0.0
+
+    @property
+    def has_in_plane_bending(self) -> bool:
+        return self.in_plane_bending_warp > 0.0 or self.in_plane_bending_weft > 0.0
 
     @property
     def bending_params(self) -> np.ndarray:

@@ -25,10 +25,14 @@ def fabric_law(m: MaterialSpec, tension_scaling: float = 1.0) -> FabricLaw:
     C11, C22 = m.C11 * tension_scaling, m.C22 * tension_scaling
     if m.C12_table is not None:
         return FabricLaw(C11=C11, C22=C22, c12_kind=C12_TABLE, c12_table=np.array(m.C12_table),
-                         compression_factor=m.compression_factor, D11=m.D11, D22=m.D22, D12=m.D12)
+                         compression_factor=m.compression_factor, D11=m.D11, D22=m.D22, D12=m.D12,
+                         in_plane_bending_warp=m.in_plane_bending[0],
+                         in_plane_bending_weft=m.in_plane_bending[1])
     return FabricLaw(C11=C11, C22=C22, c12_kind=C12_POLYNOMIAL,
                      c12_coeffs=np.array(m.C12_polynomial), compression_factor=m.compression_factor,
-                     D11=m.D11, D22=m.D22, D12=m.D12)
+                     D11=m.D11, D22=m.D22, D12=m.D12,
+                     in_plane_bending_warp=m.in_plane_bending[0],
+                     in_plane_bending_weft=m.in_plane_bending[1])
 
 
 def ply_mesh(spec, log=print):

@@ -38,6 +38,7 @@ class MaterialSpec:
     D22: float = 0.0
     D12: float = 0.0
     compression_factor: float = 1.0
+    in_plane_bending: tuple = (0.0, 0.0)   # N·mm, (warp, weft): in-plane yarn bending
 
 
 @dataclass
@@ -633,9 +634,23 @@ def _materials(raw, file) -> dict:
         cf = t.get("compression_factor", float, 1.0, positive=True)
         if cf > 1.0:
             raise t.err("compression_factor", f"must be in (0, 1], got {cf}")
+        dg = _in_plane_bending(t)
         t.finish()
-        out[mname] = MaterialSpec(mname, rho, thick, C11, C22, poly, table, D11, D22, D12, cf)
+        out[mname] = MaterialSpec(mname, rho, thick, C11, C22, poly, table, D11, D22, D12, cf, dg)
     return out
+
+
+def _in_plane_bending(t) -> tuple:
+    """``in_plane_bending``: D_g of both yarns (a number) or [warp, weft], N·mm, ≥ 0."""
+    t.used.add("in_plane_bending")
+    raw = t.data.get("in_plane_bending", 0.0)
+    vals = raw if isinstance(raw, list) else [raw, raw]
+    if (len(vals) != 2 or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                              for v in vals)):
+        raise t.err("in_plane_bending", f"expected a number or [warp, weft] in N·mm, got {raw!r}")
+    if min(vals) < 0.0 or not all(np.isfinite(vals)):
+        raise t.err("in_plane_bending", f"must be finite and >= 0 (N·mm), got {raw!r}")
+    return (float(vals[0]), float(vals[1]))
 
 
 def _plies(raw, materials, file) -> list:
@@ -664,13 +679,15 @@ def _plies(raw, materials, file) -> list:
         kind = _choice(m, "kind", ("aligned", "unstructured", "file"), "aligned")
         msize = m.get("size", float, 2.5, positive=True)
         mspec = materials[mat]
-        bending = mspec.D11 > 0.0 or mspec.D22 > 0.0 or mspec.D12 > 0.0
+        bending = (mspec.D11 > 0.0 or mspec.D22 > 0.0 or mspec.D12 > 0.0
+                   or max(mspec.in_plane_bending) > 0.0)
         # default: P2 where bending needs it (DESIGN §4), P1 for membrane-only plies
         degree = m.get("degree", int, 2 if bending else 1)
         if degree not in (1, 2):
             raise m.err("degree", f"must be 1 or 2, got {degree}")
         if bending and degree != 2:
-            raise m.err("degree", f"material {mat!r} has bending stiffness (D11, D22, D12): "
+            raise m.err("degree", f"material {mat!r} has bending stiffness (D11, D22, D12 or "
+                                  f"in_plane_bending): "
                                   f"bending needs degree 2 (P2 C0 interior penalty), got {degree}")
         diagonals = _choice(m, "diagonals", ("one_way", "centre"), "one_way")
         mpath = None

@@ -58,7 +58,13 @@ class PlyDiscretisation:
 
     @property
     def has_bending(self) -> bool:
-        return self.d2NdX2 is not None
+        """Out-of-plane bending stiffness (D11, D22, D12): the curvature work exists."""
+        return self.law.has_bending
+
+    @property
+    def has_in_plane_bending(self) -> bool:
+        """In-plane yarn bending (:mod:`fenicsx_drape.inplane_bending`) exists."""
+        return self.law.has_in_plane_bending
 
     @property
     def x(self) -> np.ndarray:
@@ -156,10 +162,11 @@ def build_ply(name, comm, points, cells, degree, law: FabricLaw, areal_density, 
     mass = hrz_lumped_mass(msh, V, degree, areal_density, n_cells, cdofs) * mass_scaling
     a1, a2 = fibre_axes(warp_angle)
     d2 = None
-    if law.has_bending:
+    if law.has_bending or law.has_in_plane_bending:
         if degree != 2:
-            raise ValueError(f"ply '{name}': bending (D11, D22, D12 > 0) needs element degree 2 "
-                             f"(P2 C0 interior penalty, DESIGN §4), got degree {degree}")
+            raise ValueError(f"ply '{name}': bending (D11, D22, D12 > 0 or in-plane yarn "
+                             f"bending) needs element degree 2 (P2 C0 interior penalty, "
+                             f"DESIGN §4), got degree {degree}")
         d2 = reference_second_derivatives(msh, degree, n_cells)
     return PlyDiscretisation(name=name, msh=msh, V=V, degree=degree, x_fn=x_fn, f_fn=f_fn,
                              X=X.ravel().copy(), mass=mass, n_owned=compat.num_owned_dofs(V),
@@ -392,6 +399,16 @@ def edge_rotation_variation(x, v):
     return -ufl.dot(ufl.cross(n, dn), t)
 
 
+def shortest_edge(ply: PlyDiscretisation, comm) -> float:
+    """ℓ_min: the shortest reference cell edge of the ply over all ranks."""
+    nc = ply.cell_dofs.shape[0]
+    l_min = np.inf
+    if nc:
+        nodes = compat.geometry_cell_nodes(ply.msh)[:nc]
+        l_min = float(triangle_shape(ply.msh.geometry.x[nodes])[1].min())
+    return comm.allreduce(l_min, op=_min_op())
+
+
 def bending_stable_time_step(ply: PlyDiscretisation, comm, alpha=8.0) -> dict:
     """Critical step of the bending operator (DESIGN §4a): Δt_b = 2/√λ_max with
     λ_max = LAMBDA_MAX_H4 (α/8) D̄ / (ρ_A ℓ_min⁴), ℓ_min the shortest cell edge of the ply,
@@ -400,12 +417,7 @@ def bending_stable_time_step(ply: PlyDiscretisation, comm, alpha=8.0) -> dict:
     from . import bending as B
     law = ply.law
     D_bar = max(B.edge_bending_stiffness(law.D11, law.D22), 2.0 * law.D12)
-    nc = ply.cell_dofs.shape[0]
-    l_min = np.inf
-    if nc:
-        nodes = compat.geometry_cell_nodes(ply.msh)[:nc]
-        l_min = float(triangle_shape(ply.msh.geometry.x[nodes])[1].min())
-    l_min = comm.allreduce(l_min, op=_min_op())
+    l_min = shortest_edge(ply, comm)
     crit = B.bending_time_step(D_bar, ply.areal_density * ply.mass_scaling, l_min, alpha,
                                safety=1.0)
     return {"critical": float(crit), "min_edge": l_min, "D_bar": D_bar}

@@ -53,6 +53,7 @@ from . import compat
 from .kernels import membrane_forces, shell_forces, work_increment
 from .material import STATE_SIZE, STATE_SIZE_BENDING, in_plane_stability_margin
 from .bending_kernel import NumbaBending
+from .inplane_bending import NumbaInPlaneBending, UFLInPlaneBending, eigenvalue_bound
 from .contact import max_displacement
 from .monitors import check_monitors
 from .shell import (PlyDiscretisation, UFLBending, UFLMembrane, bending_stable_time_step,
@@ -233,6 +234,13 @@ def central_difference_step(x, v, v_old, f_int, f_ext, inv_mass, dt, damping, n3
 
 # --- per-ply state ---------------------------------------------------------------------------
 
+def _with_in_plane(critical: float, lam_g: float) -> float:
+    """Δt = 2/√(λ_m + λ_g), λ_m = (2/Δt_m)²: the membrane step with the in-plane bending bound
+    added (both act on the in-plane dofs; λ_max(K_m + K_g) ≤ λ_m + λ_g)."""
+    lam_m = (2.0 / critical) ** 2 if np.isfinite(critical) else 0.0
+    return 2.0 / math.sqrt(lam_m + lam_g)
+
+
 class PlyState:
     """Velocities, forces and the law's state of one ply (everything a checkpoint needs)."""
 
@@ -276,6 +284,11 @@ class PlyState:
                                         and np.array_equal(self.bend.d2_owned, ply.d2NdX2))
         else:
             self.state = np.zeros((npts, STATE_SIZE))
+        # in-plane yarn bending (inplane_bending.py): only for plies whose material has it
+        self.in_plane = None
+        if ply.has_in_plane_bending:
+            cls = {"numba": NumbaInPlaneBending, "ufl": UFLInPlaneBending}[bending_assembly]
+            self.in_plane = cls(ply, alpha=bending_penalty)
         self.has_edge_loads = bool(moment_edges)
 
     def internal_force(self) -> None:
@@ -307,6 +320,8 @@ class PlyState:
                 self.f_int += self.bend.force(cells=False)
             else:
                 self.f_int += self.bend.force()
+        if self.in_plane is not None:
+            self.f_int += self.in_plane.force()
 
     def external_force(self, moments) -> None:
         """f_ext(xₙ, tₙ) = gravity + edge moments (``moments``: the values m(tₙ), one per load)."""
@@ -421,9 +436,17 @@ class ExplicitSolver:
         infos = [stable_time_step(s.ply, self.comm) for s in self.plies]
         binfo = [bending_stable_time_step(s.ply, self.comm, self.bending_alpha) if s.bending
                  else None for s in self.plies]
+        # in-plane yarn bending acts on the membrane's dofs: its λ adds to the membrane's
+        self._in_plane_lambda = [eigenvalue_bound(s.ply, self.comm, self.bending_alpha)
+                                 for s in self.plies]
+        for k, lam in enumerate(self._in_plane_lambda):
+            if lam > 0.0:
+                infos[k]["critical"] = _with_in_plane(infos[k]["critical"], lam)
         cands = []
         for k, st in enumerate(self.plies):
-            cands.append((infos[k]["critical"], f"membrane (ply '{st.ply.name}')", k))
+            what = ("membrane + in-plane bending" if self._in_plane_lambda[k] > 0.0
+                    else "membrane")
+            cands.append((infos[k]["critical"], f"{what} (ply '{st.ply.name}')", k))
             if binfo[k] is not None:
                 cands.append((binfo[k]["critical"], f"bending (ply '{st.ply.name}')", k))
         crit, limited_by, k = min(cands, key=lambda c: c[0])
@@ -464,9 +487,15 @@ class ExplicitSolver:
         cands = []
         for k, st in enumerate(self.plies):
             m = stable_time_step(st.ply, self.comm, st.F_prev)["critical"]
-            cands.append((m, f"membrane (ply '{st.ply.name}')"))
-            if self._bending_reference[k] is not None:
+            lam_g = self._in_plane_lambda[k]
+            if lam_g > 0.0 or self._bending_reference[k] is not None:
                 f, r, at = bending_step_factor(st.ply, self.comm)
+            if lam_g > 0.0:
+                # the in-plane bending bound follows the thinned cells as bending does
+                m = _with_in_plane(m, lam_g / f ** 2)
+            cands.append((m, f"membrane{' + in-plane bending' if lam_g > 0.0 else ''} "
+                             f"(ply '{st.ply.name}')"))
+            if self._bending_reference[k] is not None:
                 cands.append((self._bending_reference[k] * f,
                               f"bending (ply '{st.ply.name}', cells thinned to h/h0 = {r:.3f} "
                               f"near X = ({at[0]:.1f}, {at[1]:.1f}) mm)"))

@@ -104,7 +104,10 @@ def _short_hemisphere(n_plies):
     ("demos/hemisphere_1ply.toml", _short_hemisphere(1)),
     ("demos/hemisphere.toml", _short_hemisphere(4)),
     ("demos/hemisphere_wrinkle.toml", _short_hemisphere(1)),
-], ids=["cantilever-weft", "rollup", "hemisphere-1ply", "hemisphere-4ply", "hemisphere-wrinkle"])
+    ("demos/hemisphere_wrinkle.toml", _short_hemisphere(1)
+     + ["--set", "material.G1151.in_plane_bending=10.0"]),
+], ids=["cantilever-weft", "rollup", "hemisphere-1ply", "hemisphere-4ply", "hemisphere-wrinkle",
+        "hemisphere-wrinkle-in-plane-bending"])
 def test_every_other_demo_one_and_two_ranks_agree(tmp_path, scene, extra):
     """The remaining demo scenes (bias extension, picture frame and the warp cantilever above),
     shortened: probe positions agree to 1e-8 of their size, energies to 1e-6 relative.
