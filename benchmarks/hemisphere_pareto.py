@@ -154,20 +154,24 @@ class MeanProbe:
                 "in_plane_stability_margin": margin}
 
 
-def run(size, end_time, mass_scaling, time_step_safety=None, tension_scaling=None, comm=None):
+def run(size, end_time, mass_scaling, time_step_safety=None, tension_scaling=None, comm=None,
+        overrides=()):
     """One run of the 1-ply hemisphere; the final shear angle at the probe points.
-    time_step_safety, tension_scaling None: the scene's (0.9, 0.01). Rank-collective on
-    ``comm`` (default COMM_WORLD)."""
+    time_step_safety, tension_scaling None: the scene's (0.9, 0.01); ``overrides``: more
+    ``key=value`` scene settings (e.g. ``material.G1151.in_plane_bending=10``). Rank-collective
+    on ``comm`` (default COMM_WORLD)."""
     comm = comm or MPI.COMM_WORLD
     scene = load_scene(SCENE, [f"ply.0.mesh.size={size}", f"solver.end_time={end_time}",
                                f"solver.mass_scaling={mass_scaling}", "output.frames=0",
                                "solver.progress_interval=0.0"]
                        + ([f"solver.time_step_safety={time_step_safety}"] if time_step_safety else [])
                        + ([f"solver.tension_stiffness_scaling={tension_scaling}"]
-                          if tension_scaling else []))
+                          if tension_scaling else [])
+                       + list(overrides))
     row = {"mesh_size_mm": size, "end_time_s": end_time, "mass_scaling": mass_scaling,
            "time_step_safety": scene.solver.time_step_safety,
-           "tension_stiffness_scaling": scene.solver.tension_stiffness_scaling}
+           "tension_stiffness_scaling": scene.solver.tension_stiffness_scaling,
+           "in_plane_bending_Nmm": list(scene.materials["G1151"].in_plane_bending)}
     t0 = time.perf_counter()
     solver = prepare(scene, comm=comm, log=lambda *a, **k: None)
     row["setup_time_s"] = time.perf_counter() - t0
@@ -209,19 +213,13 @@ def worker(size, end_time, mass_scaling, tension_scaling, out):
 def run_on_ranks(n, size, end_time, mass_scaling, tension_scaling):
     """The same run as :func:`run` on ``n`` ranks, each count in its own ``mpirun`` (the way a
     user starts it); also the whole process time (start-up, JIT cache load, meshing, setup)."""
-    from fenicsx_drape.launch import mpirun_environment
-    exe, env = mpirun_environment()
-    if exe is None:
-        return {"failed": "no mpirun"}
-    OUT.mkdir(parents=True, exist_ok=True)
-    out = OUT / f"hemisphere_pareto_np{n}.json"
-    cmd = [exe, "-n", str(n), sys.executable, str(Path(__file__).resolve()), "--worker",
-           str(size), str(end_time), str(mass_scaling), str(tension_scaling), "--out", str(out)]
-    t0 = time.perf_counter()
-    subprocess.run(cmd, env=env, check=True, cwd=ROOT)
-    row = json.loads(out.read_text())
-    row["process_wall_time_s"] = time.perf_counter() - t0
-    return row
+    from fenicsx_drape.launch import run_script_on_ranks
+    try:
+        return run_script_on_ranks(n, __file__, ["--worker", size, end_time, mass_scaling,
+                                                 tension_scaling],
+                                   OUT / f"hemisphere_pareto_np{n}.json", cwd=ROOT)
+    except RuntimeError as exc:
+        return {"failed": str(exc)}
 
 
 def errors(row, ref):

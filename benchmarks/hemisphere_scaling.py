@@ -13,11 +13,9 @@ import argparse
 import json
 import os
 import platform
-import subprocess
-import sys
 from pathlib import Path
 
-from fenicsx_drape.launch import mpirun_environment
+from fenicsx_drape.launch import run_script_on_ranks
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "results"
@@ -48,14 +46,8 @@ def worker(fraction: float, out: str) -> None:
 
 
 def launch(n: int, fraction: float) -> dict:
-    exe, env = mpirun_environment()
-    OUT.mkdir(parents=True, exist_ok=True)
-    out = OUT / f"hemisphere_scaling_np{n}.json"
-    cmd = [exe, "-n", str(n), sys.executable, str(Path(__file__).resolve()),
-           "--worker", "--fraction", str(fraction), "--out", str(out)]
-    subprocess.run(cmd, env=env, check=True, cwd=ROOT)
-    with open(out) as fh:
-        return json.load(fh)
+    return run_script_on_ranks(n, __file__, ["--worker", "--fraction", fraction],
+                               OUT / f"hemisphere_scaling_np{n}.json", cwd=ROOT)
 
 
 def main():

@@ -574,11 +574,20 @@ class ExplicitSolver:
         if margin >= 0.0:
             return ""
         neg, n = totals[ply]
+        law = next(st.ply.law for st in self.plies if st.ply.name == ply)
+        Dg = max(law.in_plane_bending_warp, law.in_plane_bending_weft)
+        if Dg > 0.0:
+            # with in-plane yarn bending, waves shorter than 2π √(D_g/|C12 + N|) stay stable
+            cure = (f"with in_plane_bending = {Dg:g} N·mm only in-plane waves longer than "
+                    f"2π√(D_g/|C12 + N|) = {2.0 * np.pi * np.sqrt(Dg / -margin):.3g} mm can grow")
+        else:
+            cure = ("a yarn compressed beyond C12 turns in plane and, with no in-plane yarn "
+                    "bending (material in_plane_bending), the cells shear into a band one cell "
+                    "wide")
         return (f"; in-plane stability is lost in ply '{ply}': near X = ({where[0]:.1f}, "
                 f"{where[1]:.1f}) mm its {yarn} carries N = {N:.3g} N/mm against the shear "
                 f"stiffness C12({gamma:.0f}°) = {margin - N:.3g} N/mm (C12 + N < 0 at "
-                f"{100.0 * neg / max(n, 1):.1f} % of the ply's points): a yarn compressed beyond "
-                f"C12 turns in plane and the cells shear into a band one cell wide (README, "
+                f"{100.0 * neg / max(n, 1):.1f} % of the ply's points): {cure} (README, "
                 f"Wrinkles)")
 
     def set_time_step(self, dt: float, steps: int) -> None:

@@ -4,6 +4,8 @@ mode converges to the closed form ½ D_g ∫ (w'')² at O(h²); the force is obj
 operator's largest eigenvalue stays under the step's bound; the scene key is checked.
 """
 
+import re
+
 import numpy as np
 import pytest
 from mpi4py import MPI
@@ -220,3 +222,17 @@ def test_in_plane_bending_restores_the_stability_of_short_modes_of_a_compressed_
     assert results[0.0] == pytest.approx(expected - bending_part, rel=0.01)
     assert results[Dg] - results[0.0] == pytest.approx(bending_part, rel=0.04)
     assert (results[Dg] > 0.0) == (half_waves == 8)
+
+
+def test_divergence_message_gives_the_shortest_wave_that_can_grow():
+    """With in-plane bending the report of a yarn compressed beyond C12 names the shortest
+    in-plane wave that can still grow, 2π √(D_g/|C12 + N|) (the mode above: 26.6 mm for
+    D_g = 2 N·mm, C12 + N = −0.112 N/mm)."""
+    solver, X, x0, force = compressed_ply(0.998, 2.0, h=5.0, n=5)
+    force(x0)
+    report = solver.in_plane_stability_report()
+    margin = 0.088 + 100.0 * np.log(0.998)
+    m = re.search(r"its warp carries .* in_plane_bending = 2 N·mm only in-plane waves longer "
+                  r"than 2π√\(D_g/\|C12 \+ N\|\) = ([0-9.]+) mm can grow", report)
+    assert m, report
+    assert float(m.group(1)) == pytest.approx(2 * np.pi * np.sqrt(2.0 / -margin), rel=2e-3)

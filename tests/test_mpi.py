@@ -233,3 +233,19 @@ def test_ply_contact_halo_exchange_equals_the_full_gather(tmp_path):
     r = json.loads(p.stdout.strip().splitlines()[-1])
     assert r["active"] > 0 and r["halo"] > 0 and min(r["builds"]) > 1, r
     assert r["error"] <= 1e-12 * r["scale"], r
+
+
+def test_run_script_on_ranks_returns_rank_zeros_json(tmp_path):
+    """launch.run_script_on_ranks (the benchmarks' 1- and 2-rank runs): the child runs on the
+    asked number of ranks, its rank 0 writes the JSON, the caller gets it with the process time."""
+    from fenicsx_drape.launch import run_script_on_ranks
+    mpi_launcher()
+    script = tmp_path / "child.py"
+    script.write_text(
+        "import json, sys\nfrom mpi4py import MPI\n"
+        "c = MPI.COMM_WORLD\ns = c.allreduce(c.rank + 1)\n"
+        "if c.rank == 0:\n"
+        "    json.dump({'size': c.size, 'sum': s, 'arg': sys.argv[1]}, open(sys.argv[-1], 'w'))\n")
+    row = run_script_on_ranks(2, script, ["x1"], tmp_path / "out.json")
+    assert row["size"] == 2 and row["sum"] == 3 and row["arg"] == "x1"
+    assert row["process_wall_time_s"] > 0.0
