@@ -188,7 +188,7 @@ def yarn_projected_second_derivatives(d2, yarns) -> np.ndarray:
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _yarn_terms(n, a1, a2, A0, A1, p):
+def yarn_terms(n, a1, a2, A0, A1, p):
     """e = A₀ a₁ + A₁ a₂, κ_g and the coefficients g, b, c of δκ_g = g·δn + b·δe + c·δp
     (module docstring) at a point with normal n."""
     e = (A0 * a1[0] + A1 * a2[0], A0 * a1[1] + A1 * a2[1], A0 * a1[2] + A1 * a2[2])
@@ -281,7 +281,7 @@ def in_plane_cell_forces(x, cell_dofs, grad, pA, wdet, yarnA, yarnD, f):
             gn = b1 = b2 = c0 = c1 = zero
             for k in range(ny):
                 A0, A1 = yarnA[k, 0], yarnA[k, 1]
-                e, kap, gk, bk, ck = _yarn_terms(n, a1, a2, A0, A1, p_0 if k == 0 else p_1)
+                e, kap, gk, bk, ck = yarn_terms(n, a1, a2, A0, A1, p_0 if k == 0 else p_1)
                 s = wdet[c, q] * yarnD[k] * kap
                 energy += 0.5 * s * kap
                 gn = _axpy(s, gk, gn)
@@ -325,8 +325,8 @@ def in_plane_facet_forces(x, fdofs, fgrad, fpA, fnu, fw, fh, yarnA, yarnD, alpha
             for k in range(ny):
                 A0, A1 = yarnA[k, 0], yarnA[k, 1]
                 an = A0 * nu0 + A1 * nu1
-                ep, kp, gkp, bkp, ckp = _yarn_terms(npl, a1p, a2p, A0, A1, pp0 if k == 0 else pp1)
-                em, km, gkm, bkm, ckm = _yarn_terms(nmi, a1m, a2m, A0, A1, pm0 if k == 0 else pm1)
+                ep, kp, gkp, bkp, ckp = yarn_terms(npl, a1p, a2p, A0, A1, pp0 if k == 0 else pp1)
+                em, km, gkm, bkm, ckm = yarn_terms(nmi, a1m, a2m, A0, A1, pm0 if k == 0 else pm1)
                 eb = (0.5 * (ep[0] + em[0]), 0.5 * (ep[1] + em[1]), 0.5 * (ep[2] + em[2]))
                 dv = (ep[0] - em[0], ep[1] - em[1], ep[2] - em[2])
                 ieb2 = 1.0 / _dot(eb, eb)
@@ -404,14 +404,18 @@ class NumbaInPlaneBending:
         self.f_g = fem.Function(ply.V, name="in_plane_bending_force")
         self._energy = 0.0
 
-    def force(self) -> np.ndarray:
-        """The force (owned entries summed over processes); the array."""
+    def force(self, cells=True) -> np.ndarray:
+        """The force (owned entries summed over processes); the array. ``cells=False``: the
+        cell term is computed elsewhere (kernels.shell_forces adds it to the bending force in
+        the material pass); only the facet terms, and ``energy()`` then has only their part."""
         p = self.ply
         f = self.f_g.x.array
         f[:] = 0.0
         fc = self.facets
-        e = in_plane_cell_forces(p.x, p.cell_dofs, self.grad_cells, self.pA_cells, p.wdet,
-                                 self.yarnA, self.yarnD, f)
+        e = 0.0
+        if cells:
+            e = in_plane_cell_forces(p.x, p.cell_dofs, self.grad_cells, self.pA_cells, p.wdet,
+                                     self.yarnA, self.yarnD, f)
         e += in_plane_facet_forces(p.x, self.fdofs, self.fgrad, self.fpA, fc.nu, fc.w, fc.h,
                                    self.yarnA, self.yarnD, self.alpha, f)
         self._energy = e

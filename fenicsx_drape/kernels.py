@@ -27,6 +27,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from .inplane_bending import yarn_terms
 from .material import STATE_SIZE, STATE_SIZE_BENDING, fibre_frame_update, shell_frame_update
 
 
@@ -116,7 +117,7 @@ def deformation_gradients(x, cell_dofs, dNdX, F):
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, state, params,
-                 c12_data, dparams, S, M, gamma, f, fb, bending_cells):
+                 c12_data, dparams, S, M, gamma, f, fb, bending_cells, yarnA, yarnD):
     """Membrane + bending point update and the membrane internal force (bending plies).
 
     As :func:`membrane_forces` (the membrane force is the same sum), plus at each point the
@@ -139,6 +140,12 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
 
     (bending_kernel.bending_cell_forces, the same sum; its second pass over the cells is then
     not made: NumbaBending.force(cells=False) adds the facet terms).
+
+    ``yarnA`` (n_yarns, 2), ``yarnD`` (n_yarns,): with ``bending_cells`` and n_yarns > 0 also
+    the cell term of the in-plane yarn bending (inplane_bending.in_plane_cell_forces, the same
+    sum) into ``fb``, from the same a_α, n and x,αβ (p = A⊗A : x,αβ), in the same scatter over
+    the nodes; (0, 2) and (0,) arrays: none (NumbaInPlaneBending.force(cells=False) then adds
+    only its facet terms).
     """
     n_cells, n_q, n_dofs = dNdX.shape[0], dNdX.shape[1], dNdX.shape[2]
     flat = state.reshape(-1)
@@ -204,10 +211,15 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
             w = wdet[c, q]
             add_membrane_force(f, cell_dofs, dNdX, c, q, w, f00, f01, f10, f11, f20, f21,
                                s11, s22, s12)
-            if bending_cells:
+            if bending_cells and yarnA.shape[0] == 0:
                 add_bending_cell_force(fb, cell_dofs, dNdX, d2NdX2, c, q, w * m11, w * m22,
                                        w * m12, f00, f10, f20, f01, f11, f21, nx, ny, nz, nn,
                                        h00, h01, h02, h10, h11, h12, h20, h21, h22)
+            elif bending_cells:
+                add_bending_and_in_plane_cell_force(
+                    fb, cell_dofs, dNdX, d2NdX2, c, q, w, w * m11, w * m22, w * m12,
+                    (f00, f10, f20), (f01, f11, f21), (nx, ny, nz), nn,
+                    (h00, h10, h20), (h01, h11, h21), (h02, h12, h22), yarnA, yarnD)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -239,6 +251,68 @@ def add_bending_cell_force(fb, cell_dofs, dNdX, d2NdX2, c, q, m11, m22, m12, a10
         fb[d] += r10 * gx + r20 * gy + pp * nx
         fb[d + 1] += r11 * gx + r21 * gy + pp * ny
         fb[d + 2] += r12 * gx + r22 * gy + pp * nz
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def add_bending_and_in_plane_cell_force(fb, cell_dofs, dNdX, d2NdX2, c, q, w, m11, m22, m12, a1,
+                                        a2, n, inv_c, x11, x22, x12, yarnA, yarnD):
+    """:func:`add_bending_cell_force` plus the in-plane yarn bending cell term at the same point
+    (inplane_bending: w D_g κ_g δκ_g per yarn, δκ_g = g·δn + b·δe + c·δp, p = A⊗A : x,αβ), both
+    in one pass over the nodes: f_b,i += (a₂ × h + b₁) φ_i,1 + (h × a₁ + b₂) φ_i,2
+    + (m : ∇∇φ_i) n + Σ_k c_k (A_k⊗A_k : ∇∇φ_i), h = (H_M + Σ_k g_k − (·n) n)/|c|."""
+    g0 = m11 * x11[0] + m22 * x22[0] + 2.0 * m12 * x12[0]
+    g1 = m11 * x11[1] + m22 * x22[1] + 2.0 * m12 * x12[1]
+    g2 = m11 * x11[2] + m22 * x22[2] + 2.0 * m12 * x12[2]
+    b10 = b11 = b12 = b20 = b21 = b22 = 0.0
+    c0 = c1 = (0.0, 0.0, 0.0)
+    for k in range(yarnA.shape[0]):
+        A0, A1 = yarnA[k, 0], yarnA[k, 1]
+        p = (A0 * A0 * x11[0] + A1 * A1 * x22[0] + 2.0 * A0 * A1 * x12[0],
+             A0 * A0 * x11[1] + A1 * A1 * x22[1] + 2.0 * A0 * A1 * x12[1],
+             A0 * A0 * x11[2] + A1 * A1 * x22[2] + 2.0 * A0 * A1 * x12[2])
+        _, kap, gk, bk, ck = yarn_terms(n, a1, a2, A0, A1, p)
+        s = w * yarnD[k] * kap
+        g0 += s * gk[0]
+        g1 += s * gk[1]
+        g2 += s * gk[2]
+        b10 += s * A0 * bk[0]
+        b11 += s * A0 * bk[1]
+        b12 += s * A0 * bk[2]
+        b20 += s * A1 * bk[0]
+        b21 += s * A1 * bk[1]
+        b22 += s * A1 * bk[2]
+        if k == 0:
+            c0 = (s * ck[0], s * ck[1], s * ck[2])
+        else:
+            c1 = (s * ck[0], s * ck[1], s * ck[2])
+    nx, ny, nz = n[0], n[1], n[2]
+    gn = g0 * nx + g1 * ny + g2 * nz
+    h0 = (g0 - gn * nx) * inv_c
+    h1 = (g1 - gn * ny) * inv_c
+    h2 = (g2 - gn * nz) * inv_c
+    a10, a11, a12 = a1[0], a1[1], a1[2]
+    a20, a21, a22 = a2[0], a2[1], a2[2]
+    r10 = a21 * h2 - a22 * h1 + b10
+    r11 = a22 * h0 - a20 * h2 + b11
+    r12 = a20 * h1 - a21 * h0 + b12
+    r20 = h1 * a12 - h2 * a11 + b20
+    r21 = h2 * a10 - h0 * a12 + b21
+    r22 = h0 * a11 - h1 * a10 + b22
+    A00, A01 = yarnA[0, 0], yarnA[0, 1]
+    two = yarnA.shape[0] > 1
+    A10 = yarnA[1, 0] if two else 0.0
+    A11 = yarnA[1, 1] if two else 0.0
+    for i in range(cell_dofs.shape[1]):
+        d = 3 * cell_dofs[c, i]
+        gx = dNdX[c, q, i, 0]
+        gy = dNdX[c, q, i, 1]
+        d11, d22, d12 = d2NdX2[c, i, 0], d2NdX2[c, i, 1], d2NdX2[c, i, 2]
+        pp = m11 * d11 + m22 * d22 + 2.0 * m12 * d12
+        q0 = A00 * A00 * d11 + A01 * A01 * d22 + 2.0 * A00 * A01 * d12
+        q1 = A10 * A10 * d11 + A11 * A11 * d22 + 2.0 * A10 * A11 * d12
+        fb[d] += r10 * gx + r20 * gy + pp * nx + c0[0] * q0 + c1[0] * q1
+        fb[d + 1] += r11 * gx + r21 * gy + pp * ny + c0[1] * q0 + c1[1] * q1
+        fb[d + 2] += r12 * gx + r22 * gy + pp * nz + c0[2] * q0 + c1[2] * q1
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)

@@ -120,15 +120,21 @@ def reference_second_derivatives(msh, degree: int, n_cells: int) -> np.ndarray:
     return np.ascontiguousarray(np.stack([H[..., 0, 0], H[..., 1, 1], H[..., 0, 1]], axis=-1))
 
 
+def hrz_shares(degree: int) -> np.ndarray:
+    """M^e_ii / Σ_j M^e_jj (n_dofs,): each node's share of a straight cell's mass under HRZ
+    lumping, M^e_ij = ∫_e φ_i φ_j dA (the same fractions on every straight cell)."""
+    pts, wts = compat.quadrature_rule(2 * degree)
+    phi = compat.lagrange_tabulate(degree, pts, 0)[0]     # (n_q, n_dofs)
+    diag_ref = np.einsum("q,qn->n", wts, phi ** 2)        # ∫ φ_i² on the reference cell
+    return diag_ref / diag_ref.sum()
+
+
 def hrz_lumped_mass(msh, V, degree: int, areal_density: float, n_cells: int, cell_dofs):
     """HRZ lumped nodal mass (n_nodes,) on this rank, summed over processes.
 
     m_i = Σ_e ρ_A A_e M^e_ii / Σ_j M^e_jj with M^e_ij = ∫_e φ_i φ_j dA (consistent mass).
     """
-    pts, wts = compat.quadrature_rule(2 * degree)
-    phi = compat.lagrange_tabulate(degree, pts, 0)[0]     # (n_q, n_dofs)
-    diag_ref = np.einsum("q,qn->n", wts, phi ** 2)        # ∫ φ_i² on the reference cell
-    share = diag_ref / diag_ref.sum()
+    share = hrz_shares(degree)
     nodes = compat.geometry_cell_nodes(msh)[:n_cells]
     xy = msh.geometry.x[:, :2][nodes]
     area = 0.5 * np.abs((xy[:, 1, 0] - xy[:, 0, 0]) * (xy[:, 2, 1] - xy[:, 0, 1])
@@ -521,10 +527,7 @@ def stable_time_step(ply: PlyDiscretisation, comm, F=None) -> dict:
     if nc:
         G = membrane_element_factor(ply, F)
         # each cell's own HRZ masses (its share of the assembled nodal masses)
-        pts, wts = compat.quadrature_rule(2 * ply.degree)
-        phi = compat.lagrange_tabulate(ply.degree, pts, 0)[0]
-        share = np.einsum("q,qn->n", wts, phi ** 2)
-        share = share / share.sum()
+        share = hrz_shares(ply.degree)
         area = ply.wdet.sum(axis=1)
         me = ply.mass_scaling * ply.areal_density * area[:, None] * share[None, :]
         minv = 1.0 / np.sqrt(np.repeat(me, 2, axis=1))

@@ -286,9 +286,14 @@ class PlyState:
             self.state = np.zeros((npts, STATE_SIZE))
         # in-plane yarn bending (inplane_bending.py): only for plies whose material has it
         self.in_plane = None
+        self.no_yarns = (np.zeros((0, 2)), np.zeros(0))
+        self.fused_yarns = self.no_yarns
         if ply.has_in_plane_bending:
             cls = {"numba": NumbaInPlaneBending, "ufl": UFLInPlaneBending}[bending_assembly]
             self.in_plane = cls(ply, alpha=bending_penalty)
+            if self.bending and self.fused_bending_cells and cls is NumbaInPlaneBending:
+                # its cell term rides in the material pass with the bending cell term
+                self.fused_yarns = (self.in_plane.yarnA, self.in_plane.yarnD)
         self.has_edge_loads = bool(moment_edges)
 
     def internal_force(self) -> None:
@@ -304,7 +309,7 @@ class PlyState:
                 self.f_bend[:] = 0.0
             shell_forces(p.x, p.cell_dofs, p.dNdX, p.d2NdX2, p.wdet, p.a1, p.a2, self.F_prev,
                          self.kappa, self.state, self.params, self.c12_data, self.dparams,
-                         self.S, self.M, self.gamma, f, self.f_bend, fused)
+                         self.S, self.M, self.gamma, f, self.f_bend, fused, *self.fused_yarns)
         else:
             membrane_forces(p.x, p.cell_dofs, p.dNdX, p.wdet, p.a1, p.a2, self.F_prev, self.state,
                             self.params, self.c12_data, self.S, self.gamma, f)
@@ -321,7 +326,10 @@ class PlyState:
             else:
                 self.f_int += self.bend.force()
         if self.in_plane is not None:
-            self.f_int += self.in_plane.force()
+            if self.fused_yarns is self.no_yarns:
+                self.f_int += self.in_plane.force()
+            else:
+                self.f_int += self.in_plane.force(cells=False)
 
     def external_force(self, moments) -> None:
         """f_ext(xₙ, tₙ) = gravity + edge moments (``moments``: the values m(tₙ), one per load)."""

@@ -61,7 +61,8 @@ class Kernel:
         f = np.zeros_like(p.x)
         shell_forces(p.x, p.cell_dofs, p.dNdX, p.d2NdX2, p.wdet, p.a1, p.a2, self.F_prev,
                      self.kappa, self.state, p.law.params, p.law.c12_data, p.law.bending_params,
-                     self.S, self.M, self.gamma, f, np.zeros_like(f), False)
+                     self.S, self.M, self.gamma, f, np.zeros_like(f), False,
+                     np.zeros((0, 2)), np.zeros(0))
         return f
 
 

@@ -236,3 +236,37 @@ def test_divergence_message_gives_the_shortest_wave_that_can_grow():
                   r"than 2π√\(D_g/\|C12 \+ N\|\) = ([0-9.]+) mm can grow", report)
     assert m, report
     assert float(m.group(1)) == pytest.approx(2 * np.pi * np.sqrt(2.0 / -margin), rel=2e-3)
+
+
+def test_fused_cell_term_in_the_material_pass_equals_the_separate_loops():
+    """With out-of-plane bending, the solver adds the in-plane cell term in the material
+    kernel's pass (kernels.shell_forces, one scatter with the bending cell term) and only the
+    facet terms afterwards: the internal force equals the one with the separate in-plane
+    loops (NumbaInPlaneBending.force()), and the UFL definition, to round-off."""
+    from fenicsx_drape.run import prepare
+    from test_stability import MATERIAL, frozen_force
+    mat = dict(MATERIAL, D11=10.5, D22=4.3, in_plane_bending=[7.0, 3.0])
+    data = {"scene": {"name": "fused"}, "material": {"G1151": mat},
+            "ply": [{"name": "p", "material": "G1151", "size": [40.0, 20.0], "warp_angle": 30.0,
+                     "mesh": {"kind": "aligned", "size": 4.0}}],
+            "solver": {"end_time": 1e-3, "progress_interval": 0.0,
+                       "tension_stiffness_scaling": 0.01},
+            "output": {"frames": 0}}
+    solver = prepare(validate(data, "fused.toml"), MPI.COMM_SELF, log=lambda *a, **k: None)
+    st = solver.plies[0]
+    assert st.fused_yarns[0].shape == (2, 2)              # the fused path is the one in use
+    X = st.ply.X.reshape(-1, 3)
+    for s in np.linspace(0.0, 1.0, 6)[1:]:               # a deformation through the law
+        st.ply.x[:] = (X + s * (rough(X, 4) - X)).ravel()
+        st.internal_force()
+    force = frozen_force(st)
+    x = st.ply.x.copy()
+    fused = force(x)
+    st.fused_yarns = st.no_yarns                          # the separate in-plane loops
+    separate = force(x)
+    ufl_in_plane = UFLInPlaneBending(st.ply)
+    in_plane = st.in_plane.force().copy()
+    scale = np.abs(separate).max()
+    assert np.abs(in_plane).max() > 1e-3 * scale            # the term is really there
+    assert np.abs(fused - separate).max() <= 1e-12 * scale
+    assert np.abs(in_plane - ufl_in_plane.force()).max() <= 1e-11 * np.abs(in_plane).max()
