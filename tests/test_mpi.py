@@ -103,11 +103,8 @@ def _short_hemisphere(n_plies):
                            "--set", "solver.progress_interval=0.0"]),
     ("demos/hemisphere_1ply.toml", _short_hemisphere(1)),
     ("demos/hemisphere.toml", _short_hemisphere(4)),
-    ("demos/hemisphere_wrinkle.toml", _short_hemisphere(1)),
-    ("demos/hemisphere_wrinkle.toml", _short_hemisphere(1)
-     + ["--set", "material.G1151.in_plane_bending=10.0"]),
-], ids=["cantilever-weft", "rollup", "hemisphere-1ply", "hemisphere-4ply", "hemisphere-wrinkle",
-        "hemisphere-wrinkle-in-plane-bending"])
+    ("demos/hemisphere_wrinkle.toml", _short_hemisphere(1)),     # with in-plane yarn bending
+], ids=["cantilever-weft", "rollup", "hemisphere-1ply", "hemisphere-4ply", "hemisphere-wrinkle"])
 def test_every_other_demo_one_and_two_ranks_agree(tmp_path, scene, extra):
     """The remaining demo scenes (bias extension, picture frame and the warp cantilever above),
     shortened: probe positions agree to 1e-8 of their size, energies to 1e-6 relative.
