@@ -162,6 +162,14 @@ summary = pp.postprocess(result_dir, out_dir=post_dir, wrinkle_radius=args.wrink
 # finer mesh with a fixed ρ. The flange rings (`flange_waves`: the rise of each ply above the
 # flat blank on rings under the holder) say directly how far the light holder let the flange
 # buckle.
+#
+# One more limit of the coarse answer: where the drawn-in flange compresses a yarn beyond the
+# shear stiffness (C12 + N < 0) it turns in plane, and the first-gradient law has no length to
+# set how wide that band is, so the flange-corner shear there depends on the lattice. The
+# material key `in_plane_bending` (N·mm, the yarns' in-plane bending stiffness, a
+# second-gradient term) gives that band a width of the material: run this scene with
+# `--set material.G1151.in_plane_bending=10` to see its effect (README, *Wrinkles*; the
+# single-ply lattices then agree within 0.36° up to r = 80 mm).
 
 print(f"{'ply':6s} {'max |γ| [°]':>11s} {'draw-in mid / corner [mm]':>27s} {'wrinkle [mm] at r [mm]':>24s}"
       f" {'mirror e_sym p95 [°]':>21s}")
