@@ -152,15 +152,19 @@ def ply_yarns(ply: PlyDiscretisation):
     return out
 
 
+def _p2_ply(ply: PlyDiscretisation) -> PlyDiscretisation:
+    """The ply, if it is P2 (κ_g needs the second derivatives of x); else a ValueError."""
+    if ply.degree != 2:
+        raise ValueError(f"ply '{ply.name}': in-plane bending needs element degree 2")
+    return ply
+
+
 class UFLInPlaneBending:
     """f = ∂Π_g/∂x assembled by dolfinx from ``ufl.derivative`` of :func:`in_plane_bending_energy`
     (the definition; ``solver.bending_assembly = "ufl"``). ``energy()``: Π_g, summed over ranks."""
 
     def __init__(self, ply: PlyDiscretisation, alpha=8.0, facet_degree=2):
-        if ply.degree != 2:
-            raise ValueError(f"ply '{ply.name}': in-plane bending needs element degree 2")
-        self.ply = ply
-        self.alpha = float(alpha)
+        self.ply, self.alpha = _p2_ply(ply), float(alpha)
         x = ply.x_fn
         self.Pi = in_plane_bending_energy(x, ply_yarns(ply), self.alpha, 2, facet_degree)
         v = ufl.TestFunction(ply.V)
@@ -372,10 +376,7 @@ class NumbaInPlaneBending:
     positions of the last :meth:`force` (summed over ranks)."""
 
     def __init__(self, ply: PlyDiscretisation, alpha=8.0, facet_degree=2):
-        if ply.degree != 2:
-            raise ValueError(f"ply '{ply.name}': in-plane bending needs element degree 2")
-        self.ply = ply
-        self.alpha = float(alpha)
+        self.ply, self.alpha = _p2_ply(ply), float(alpha)
         msh = ply.msh
         yarns = ply_yarns(ply)
         self.yarnA = np.ascontiguousarray([A for A, _ in yarns], dtype=float).reshape(-1, 2)
