@@ -376,6 +376,7 @@ class BendingFacets:
         facets = np.asarray(facets, dtype=np.int64)
         cells = np.asarray(cells, dtype=np.int64).reshape(facets.size, n_sides)
         self.facets = facets
+        self.cells = cells           # (n, n_sides) the side cells, local indices
         n = facets.size
         _, _, c2f, _ = compat.facet_cell_topology(msh)
         xi_q, w_q = compat.facet_quadrature_rule(facet_degree)

@@ -373,9 +373,11 @@ def in_plane_facet_forces(x, fdofs, fgrad, fpA, fnu, fw, fh, yarnA, yarnD, alpha
 class NumbaInPlaneBending:
     """f = ∂Π_g/∂x of a P2 ply by the numba loops above (same attributes as
     :class:`UFLInPlaneBending`: ``f_g``, ``force``, ``energy``). ``energy()`` is Π_g at the
-    positions of the last :meth:`force` (summed over ranks)."""
+    positions of the last :meth:`force` (summed over ranks). ``interior_facets``: the
+    :class:`bending_kernel.BendingFacets` of the ply's interior facets at ``facet_degree``
+    (NumbaBending.interior), to share instead of building them again."""
 
-    def __init__(self, ply: PlyDiscretisation, alpha=8.0, facet_degree=2):
+    def __init__(self, ply: PlyDiscretisation, alpha=8.0, facet_degree=2, interior_facets=None):
         self.ply, self.alpha = _p2_ply(ply), float(alpha)
         msh = ply.msh
         yarns = ply_yarns(ply)
@@ -390,18 +392,21 @@ class NumbaInPlaneBending:
         self.pA_cells = np.ascontiguousarray(pA_all[:n_own])
         nq = ply.dNdX.shape[1]
         self.grad_cells = np.ascontiguousarray(ply.dNdX.reshape(n_own * nq, -1, 2))
-        # interior facets: the bending kernel's tables (dofs, ∇φ at the edge points, ν, w, h)
-        off, f2c, _, n_own_f = compat.facet_cell_topology(msh)
-        interior = np.flatnonzero(np.diff(off)[:n_own_f] == 2)
-        cells_i = np.stack([f2c[off[interior]], f2c[off[interior] + 1]], axis=1)
-        qdofs_all = np.ascontiguousarray(compat.cell_dofs(compat.quadrature_space(msh, 2, 3)),
-                                         dtype=np.int64)
-        self.facets = BendingFacets(ply, interior, cells_i, cell_dofs_all, d2_all, qdofs_all,
-                                    xy_all, facet_degree, 2)
+        # interior facets: the bending kernel's tables (dofs, ∇φ at the edge points, ν, w, h),
+        # those of the ply's NumbaBending when it has one (same facets, same rule), else built
+        if interior_facets is None:
+            off, f2c, _, n_own_f = compat.facet_cell_topology(msh)
+            interior = np.flatnonzero(np.diff(off)[:n_own_f] == 2)
+            cells_i = np.stack([f2c[off[interior]], f2c[off[interior] + 1]], axis=1)
+            qdofs_all = np.ascontiguousarray(
+                compat.cell_dofs(compat.quadrature_space(msh, 2, 3)), dtype=np.int64)
+            interior_facets = BendingFacets(ply, interior, cells_i, cell_dofs_all, d2_all,
+                                            qdofs_all, xy_all, facet_degree, 2)
+        self.facets = interior_facets
         nd = cell_dofs_all.shape[1]
         self.fdofs = self.facets.dofs.reshape(-1, nd)
         self.fgrad = self.facets.grad.reshape(-1, nd, 2)
-        self.fpA = np.ascontiguousarray(pA_all[cells_i.reshape(-1)])     # rows 2e + s
+        self.fpA = np.ascontiguousarray(pA_all[self.facets.cells.reshape(-1)])   # rows 2e + s
         self.f_g = fem.Function(ply.V, name="in_plane_bending_force")
         self._energy = 0.0
 

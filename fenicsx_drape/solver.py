@@ -289,9 +289,14 @@ class PlyState:
         self.no_yarns = (np.zeros((0, 2)), np.zeros(0))
         self.fused_yarns = self.no_yarns
         if ply.has_in_plane_bending:
-            cls = {"numba": NumbaInPlaneBending, "ufl": UFLInPlaneBending}[bending_assembly]
-            self.in_plane = cls(ply, alpha=bending_penalty)
-            if self.bending and self.fused_bending_cells and cls is NumbaInPlaneBending:
+            if bending_assembly == "numba":
+                # the facet tables of the bending force serve it too (same facets and rule)
+                shared = self.bend.interior if self.bending else None
+                self.in_plane = NumbaInPlaneBending(ply, alpha=bending_penalty,
+                                                    interior_facets=shared)
+            else:
+                self.in_plane = UFLInPlaneBending(ply, alpha=bending_penalty)
+            if self.bending and self.fused_bending_cells and bending_assembly == "numba":
                 # its cell term rides in the material pass with the bending cell term
                 self.fused_yarns = (self.in_plane.yarnA, self.in_plane.yarnD)
         self.has_edge_loads = bool(moment_edges)
