@@ -164,27 +164,10 @@ def test_scene_key_in_plane_bending():
 
 
 def compressed_ply(stretch, in_plane, h=1.25, n=20):
-    """A free 60 x 30 mm P2 G1151 ply (tension scaling 0.01: C11 = 100 N/mm, C12(0) =
-    0.088 N/mm, no out-of-plane bending), warp along x, compressed along the warp by λ in n
-    increments through the law; (solver, X, x, f about the frozen state) as test_stability."""
-    from fenicsx_drape.run import prepare
-    from test_stability import MATERIAL, frozen_force
-    mat = dict(MATERIAL, in_plane_bending=in_plane)
-    data = {"scene": {"name": "kink"}, "material": {"G1151": mat},
-            "ply": [{"name": "p", "material": "G1151", "size": [60.0, 30.0], "warp_angle": 0.0,
-                     "mesh": {"kind": "aligned", "size": h, "degree": 2}}],
-            "solver": {"end_time": 1e-3, "progress_interval": 0.0,
-                       "tension_stiffness_scaling": 0.01},
-            "output": {"frames": 0}}
-    solver = prepare(validate(data, "kink.toml"), MPI.COMM_SELF, log=lambda *a, **k: None)
-    st = solver.plies[0]
-    X = st.ply.X.reshape(-1, 3).copy()
-    for s in np.linspace(0.0, 1.0, n + 1)[1:]:
-        x = X.copy()
-        x[:, 0] *= 1.0 + s * (stretch - 1.0)
-        st.ply.x[:] = x.ravel()
-        st.internal_force()
-    return solver, X, st.ply.x.copy(), frozen_force(st)
+    """test_stability.stretched_ply with the warp compressed, on a P2 lattice of size h, with
+    in-plane yarn bending D_g = ``in_plane``: (solver, X, x, f about the frozen state)."""
+    from test_stability import stretched_ply
+    return stretched_ply(stretch, "warp", n=n, degree=2, mesh_size=h, in_plane_bending=in_plane)
 
 
 @pytest.mark.parametrize("half_waves", [2, 8])
@@ -255,6 +238,7 @@ def test_fused_cell_term_in_the_material_pass_equals_the_separate_loops():
     solver = prepare(validate(data, "fused.toml"), MPI.COMM_SELF, log=lambda *a, **k: None)
     st = solver.plies[0]
     assert st.fused_yarns[0].shape == (2, 2)              # the fused path is the one in use
+    assert st.in_plane.facets is st.bend.interior          # one set of facet tables
     X = st.ply.X.reshape(-1, 3)
     for s in np.linspace(0.0, 1.0, 6)[1:]:               # a deformation through the law
         st.ply.x[:] = (X + s * (rough(X, 4) - X)).ravel()

@@ -308,15 +308,18 @@ def test_a_collapsing_ply_stops_with_an_error_instead_of_crawling():
         solver.follow_stable_step()
 
 
-def stretched_ply(stretch, compressed_yarn, n=20):
+def stretched_ply(stretch, compressed_yarn, n=20, degree=1, mesh_size=5.0, in_plane_bending=0.0):
     """A free 60 x 30 mm P1 G1151 ply (tension-stiffness scaling 0.01: C11 = C22 = 100 N/mm,
     C12(0) = 0.088 N/mm, no bending), warp along x, one yarn stretched by λ = ``stretch``
     (λ < 1: compressed) in n increments through the law, the other left at its length; returns
     (solver, reference positions, the stretched positions, f(x) about that frozen state) as
-    shear_through_the_law."""
-    data = {"scene": {"name": "kink"}, "material": {"G1151": dict(MATERIAL)},
+    shear_through_the_law. ``degree``, ``mesh_size``, ``in_plane_bending`` (N·mm): the element
+    degree, the lattice and the material's in-plane yarn bending (test_inplane_bending.py)."""
+    mat = dict(MATERIAL, in_plane_bending=in_plane_bending)
+    data = {"scene": {"name": "kink"}, "material": {"G1151": mat},
             "ply": [{"name": "p", "material": "G1151", "size": [60.0, 30.0], "origin": [0.0, 0.0],
-                     "warp_angle": 0.0, "mesh": {"kind": "aligned", "size": 5.0, "degree": 1}}],
+                     "warp_angle": 0.0,
+                     "mesh": {"kind": "aligned", "size": mesh_size, "degree": degree}}],
             "solver": {"end_time": 1e-3, "progress_interval": 0.0,
                        "tension_stiffness_scaling": 0.01},
             "output": {"frames": 0}}
