@@ -231,6 +231,41 @@ def bending_cell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, M, f):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
+def interior_kink_angle(a1p, a2p, npl, nmi, tau0, tau1):
+    """The kink angle across an interior facet at one point (module docstring), from the '+'
+    side's tangents a₁⁺, a₂⁺, both unit normals and τ = (τ₀, τ₁): the tuple
+    (θ, θ_s, θ_c, t, 1/|t̃|, n⁺ × n⁻) that :func:`interior_kink_force_terms` takes."""
+    t, itt = _unit((tau0 * a1p[0] + tau1 * a2p[0], tau0 * a1p[1] + tau1 * a2p[1],
+                    tau0 * a1p[2] + tau1 * a2p[2]))
+    nxn = _cross(npl, nmi)
+    th, th_s, th_c = _half_angle(_dot(nxn, t), _dot(npl, nmi))
+    return th, th_s, th_c, t, itt, nxn
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def interior_kink_force_terms(kink, npl, nmi, tau0, tau1, A, B, Hp, Hm):
+    """Coefficients of the force of A δθ + B (P:δκ⁺ + P:δκ⁻) at an interior facet point, with
+    ``kink`` from :func:`interior_kink_angle`: (ĝ⁺, b₁⁺, b₂⁺, ĝ⁻), ĝ± = A g± + B H± the
+    normal-variation vectors of the two sides and b₁⁺ = τ₀ k, b₂⁺ = τ₁ k the '+' tangent's
+    (f_i += b₁ φ_i,1 + b₂ φ_i,2 on '+'; :func:`_add_normal_variation` takes them)."""
+    _, th_s, th_c, t, itt, nxn = kink
+    # '+' side: A g⁺ + B H⁺, g⁺ = θ_s (n⁻ × t) + θ_c n⁻, plus the tangent's A k·δt̃
+    u = _cross(nmi, t)
+    gvp = (A * (th_s * u[0] + th_c * nmi[0]) + B * Hp[0],
+           A * (th_s * u[1] + th_c * nmi[1]) + B * Hp[1],
+           A * (th_s * u[2] + th_c * nmi[2]) + B * Hp[2])
+    at = A * th_s * itt
+    gtt = _dot(nxn, t)
+    k = (at * (nxn[0] - gtt * t[0]), at * (nxn[1] - gtt * t[1]), at * (nxn[2] - gtt * t[2]))
+    # '−' side: A g⁻ + B H⁻, g⁻ = θ_s (t × n⁺) + θ_c n⁺
+    u = _cross(t, npl)
+    gvm = (A * (th_s * u[0] + th_c * npl[0]) + B * Hm[0],
+           A * (th_s * u[1] + th_c * npl[1]) + B * Hm[1],
+           A * (th_s * u[2] + th_c * npl[2]) + B * Hm[2])
+    return gvp, (tau0 * k[0], tau0 * k[1], tau0 * k[2]), (tau1 * k[0], tau1 * k[1], tau1 * k[2]), gvm
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha, D_bar, sym, f):
     """Interior-facet terms f_i += ∂/∂v_i of Σ_q w [(−{M_νν} + α D̄/h θ) δθ + B (P:δκ⁺ + P:δκ⁻)],
     B = −sym·θ (sym = ½ with the symmetrising term, 0 without), see the module docstring.
@@ -248,7 +283,6 @@ def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha
         rp = 2 * e
         rm = rp + 1
         nu0, nu1 = fnu[e, 0], fnu[e, 1]
-        tau0, tau1 = -nu1, nu0
         Hp = Hm = zero
         if sym != 0.0:
             Hp = _projected_second_derivative(x, fdofs, rp, fpd2)
@@ -260,33 +294,18 @@ def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha
             a1m, a2m = _tangent_gradients(x, fdofs, rm, fgrad, gm)
             npl, icp = _unit(_cross(a1p, a2p))
             nmi, icm = _unit(_cross(a1m, a2m))
-            t, itt = _unit((tau0 * a1p[0] + tau1 * a2p[0], tau0 * a1p[1] + tau1 * a2p[1],
-                            tau0 * a1p[2] + tau1 * a2p[2]))
-            nxn = _cross(npl, nmi)
-            th, th_s, th_c = _half_angle(_dot(nxn, t), _dot(npl, nmi))
+            kink = interior_kink_angle(a1p, a2p, npl, nmi, -nu1, nu0)
+            th = kink[0]
             Mnn = 0.5 * (_normal_moment(M, fmq, rp, fmw, gp, nu0, nu1)
                          + _normal_moment(M, fmq, rm, fmw, gm, nu0, nu1))
             w = fw[e, q]
             A = w * (-Mnn + pen / fh[e] * th)
             B = -sym * w * th
-            # '+' side: A g⁺ + B H⁺, g⁺ = θ_s (n⁻ × t) + θ_c n⁻, plus the tangent's A k·δt̃
-            u = _cross(nmi, t)
-            gv = (A * (th_s * u[0] + th_c * nmi[0]) + B * Hp[0],
-                  A * (th_s * u[1] + th_c * nmi[1]) + B * Hp[1],
-                  A * (th_s * u[2] + th_c * nmi[2]) + B * Hp[2])
-            at = A * th_s * itt
-            gtt = _dot(nxn, t)
-            k = (at * (nxn[0] - gtt * t[0]), at * (nxn[1] - gtt * t[1]),
-                 at * (nxn[2] - gtt * t[2]))
-            _add_normal_variation(f, fdofs, rp, fgrad, gp, fpd2, a1p, a2p, npl, icp, gv,
-                                  (tau0 * k[0], tau0 * k[1], tau0 * k[2]),
-                                  (tau1 * k[0], tau1 * k[1], tau1 * k[2]), B)
-            # '−' side: A g⁻ + B H⁻, g⁻ = θ_s (t × n⁺) + θ_c n⁺
-            u = _cross(t, npl)
-            gv = (A * (th_s * u[0] + th_c * npl[0]) + B * Hm[0],
-                  A * (th_s * u[1] + th_c * npl[1]) + B * Hm[1],
-                  A * (th_s * u[2] + th_c * npl[2]) + B * Hm[2])
-            _add_normal_variation(f, fdofs, rm, fgrad, gm, fpd2, a1m, a2m, nmi, icm, gv,
+            gvp, b1p, b2p, gvm = interior_kink_force_terms(kink, npl, nmi, -nu1, nu0, A, B,
+                                                           Hp, Hm)
+            _add_normal_variation(f, fdofs, rp, fgrad, gp, fpd2, a1p, a2p, npl, icp, gvp,
+                                  b1p, b2p, B)
+            _add_normal_variation(f, fdofs, rm, fgrad, gm, fpd2, a1m, a2m, nmi, icm, gvm,
                                   zero, zero, B)
 
 
@@ -522,10 +541,15 @@ class NumbaBending:
             self._M_all[self._qrows] = M
         compat.scatter_forward(self.M_q)
 
-    def force(self, cells=True) -> np.ndarray:
+    def force(self, cells=True, in_plane=None) -> np.ndarray:
         """The bending force (owned entries summed over processes, as UFLBending); the array.
         ``cells=False``: the cell term is already in ``f_b`` (kernels.shell_forces computed it
-        with the moments, in the same pass); only the facet terms are added."""
+        with the moments, in the same pass); only the facet terms are added.
+
+        ``in_plane``: the ply's :class:`inplane_bending.NumbaInPlaneBending` built on these
+        interior facets; its facet terms are then added to ``f_b`` in the same facet loop
+        (inplane_bending.bending_and_in_plane_facet_forces) and its ``energy()`` set to their
+        part of Π_g; its own ``force`` is then not called."""
         p = self.ply
         f = self.f_b.x.array
         M = self._M_all
@@ -535,8 +559,18 @@ class NumbaBending:
             bending_cell_forces(x, p.cell_dofs, p.dNdX, self.d2_owned, p.wdet, self._M_owned, f)
         fi = self.interior
         dofs, grad, pd2, mq, mw = self._interior_arrays
-        interior_facet_forces(x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M,
-                              self.alpha, self.D_bar, 0.5 if self.symmetric else 0.0, f)
+        sym = 0.5 if self.symmetric else 0.0
+        if in_plane is None:
+            interior_facet_forces(x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M,
+                                  self.alpha, self.D_bar, sym, f)
+        else:
+            from .inplane_bending import bending_and_in_plane_facet_forces
+            if in_plane.facets is not fi or in_plane.alpha != self.alpha:
+                raise ValueError("in-plane bending fused with the bending facets needs the "
+                                 "same interior facet tables and penalty")
+            in_plane.set_facet_energy(bending_and_in_plane_facet_forces(
+                x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M, self.alpha, self.D_bar, sym,
+                in_plane.fpA, in_plane.yarnA, in_plane.yarnD, f))
         if self.clamp_of_facet.size:
             for k, nh in enumerate(self.n_hat):
                 self._n_hat[k] = nh.value

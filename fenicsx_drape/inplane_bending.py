@@ -76,7 +76,9 @@ from dolfinx import fem
 
 from . import compat
 from .bending import cell_normal
-from .bending_kernel import BendingFacets, _cross, _dot, _tangent_gradients, _unit
+from .bending_kernel import (BendingFacets, _cross, _dot, _normal_moment,
+                             _projected_second_derivative, _tangent_gradients, _unit,
+                             interior_kink_angle, interior_kink_force_terms)
 from .shell import PlyDiscretisation, _assemble_into, reference_second_derivatives
 
 #: λ_max ℓ⁴ ρ_A / D_g of the in-plane bending operator (dense tangent by central differences of
@@ -85,6 +87,9 @@ from .shell import PlyDiscretisation, _assemble_into, reference_second_derivativ
 #: 2.28e3, 30° cut lattice 1.0e3, unstructured gmsh 1.37e3 (tests/test_inplane_bending.py);
 #: the largest with 20 % margin, 0.6 of the out-of-plane bending.LAMBDA_MAX_H4.
 IN_PLANE_LAMBDA_MAX_H4 = 2.75e3
+
+#: the 'no out-of-plane term' table of :func:`_add_variation`
+NO_PD2 = np.zeros((0, 0))
 
 __all__ = ["yarn_tangent", "yarn_second_derivative", "geodesic_curvature", "yarn_kink_angle",
            "in_plane_bending_energy", "UFLInPlaneBending", "NumbaInPlaneBending",
@@ -231,10 +236,12 @@ def _yarn_second_derivatives(x, dofs, r, pA):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _add_variation(f, dofs, r, grad, g, pA, a1, a2, n, inv_c, gn_, b1, b2, c0, c1):
-    """f_i += ∂/∂v_i of ĝ·δn + b₁·δa₁ + b₂·δa₂ + c₀·δp₀ + c₁·δp₁ at a point of row r:
-    (a₂ × h + b₁) φ_i,1 + (h × a₁ + b₂) φ_i,2 + c₀ (A₀⊗A₀:∇∇φ_i) + c₁ (A₁⊗A₁:∇∇φ_i),
-    h = (ĝ − (ĝ·n)n)/|c| (the yarns' terms summed: one pass over the nodes)."""
+def _add_variation(f, dofs, r, grad, g, pd2, B, pA, a1, a2, n, inv_c, gn_, b1, b2, c0, c1):
+    """f_i += ∂/∂v_i of ĝ·δn + b₁·δa₁ + b₂·δa₂ + B n·δ(P:∇∇x) + c₀·δp₀ + c₁·δp₁ at a point of
+    row r: (a₂ × h + b₁) φ_i,1 + (h × a₁ + b₂) φ_i,2 + B (P:∇∇φ_i) n + c₀ (A₀⊗A₀:∇∇φ_i)
+    + c₁ (A₁⊗A₁:∇∇φ_i), h = (ĝ − (ĝ·n)n)/|c| (the yarns' and the out-of-plane bending's terms
+    summed: one pass over the nodes). pd2 (rows, 6) P:∇∇φ_i, or an empty (0, 0) array: no
+    out-of-plane term (B unused)."""
     gn = _dot(gn_, n)
     h = ((gn_[0] - gn * n[0]) * inv_c, (gn_[1] - gn * n[1]) * inv_c, (gn_[2] - gn * n[2]) * inv_c)
     r1 = _cross(a2, h)
@@ -242,6 +249,8 @@ def _add_variation(f, dofs, r, grad, g, pA, a1, a2, n, inv_c, gn_, b1, b2, c0, c
     r10, r11, r12 = r1[0] + b1[0], r1[1] + b1[1], r1[2] + b1[2]
     r20, r21, r22 = r2[0] + b2[0], r2[1] + b2[1], r2[2] + b2[2]
     two = pA.shape[2] > 1
+    bend = pd2.shape[0] > 0
+    n0, n1, n2 = B * n[0], B * n[1], B * n[2]
     for i in range(dofs.shape[1]):
         d = 3 * dofs[r, i]
         gx = grad[g, i, 0]
@@ -255,6 +264,11 @@ def _add_variation(f, dofs, r, grad, g, pA, a1, a2, n, inv_c, gn_, b1, b2, c0, c
             f0 += c1[0] * q
             f1 += c1[1] * q
             f2 += c1[2] * q
+        if bend:
+            q = pd2[r, i]
+            f0 += n0 * q
+            f1 += n1 * q
+            f2 += n2 * q
         f[d] += f0
         f[d + 1] += f1
         f[d + 2] += f2
@@ -295,8 +309,63 @@ def in_plane_cell_forces(x, cell_dofs, grad, pA, wdet, yarnA, yarnD, f):
                     c0 = (s * ck[0], s * ck[1], s * ck[2])
                 else:
                     c1 = (s * ck[0], s * ck[1], s * ck[2])
-            _add_variation(f, cell_dofs, c, grad, g, pA, a1, a2, n, inv_c, gn, b1, b2, c0, c1)
+            _add_variation(f, cell_dofs, c, grad, g, NO_PD2, 0.0, pA, a1, a2, n, inv_c, gn, b1,
+                           b2, c0, c1)
     return energy
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def yarn_facet_terms(npl, nmi, a1p, a2p, a1m, a2m, pp, pm, nu0, nu1, ih, w, yarnA, yarnD, alpha):
+    """The facet terms of the yarns at one interior facet point (weight w, 1/h_F = ih, ν out of
+    '+'; pp, pm = the sides' (p₀, p₁)): Π_g's facet part there and the coefficients of its
+    variation on each side, (energy, ĝ⁺, ĝ⁻, b₁⁺, b₂⁺, b₁⁻, b₂⁻, c₀⁺, c₁⁺, c₀⁻, c₁⁻), as
+    :func:`_add_variation` takes them (module docstring: δθ_g through G_n, G_e, G_d)."""
+    zero = (0.0, 0.0, 0.0)
+    nb = (npl[0] + nmi[0], npl[1] + nmi[1], npl[2] + nmi[2])
+    inb2 = 1.0 / _dot(nb, nb)
+    inb = np.sqrt(inb2)
+    gnp = gnm = b1p = b2p = b1m = b2m = c0p = c1p = c0m = c1m = zero
+    energy = 0.0
+    for k in range(yarnA.shape[0]):
+        A0, A1 = yarnA[k, 0], yarnA[k, 1]
+        an = A0 * nu0 + A1 * nu1
+        ep, kp, gkp, bkp, ckp = yarn_terms(npl, a1p, a2p, A0, A1, pp[0] if k == 0 else pp[1])
+        em, km, gkm, bkm, ckm = yarn_terms(nmi, a1m, a2m, A0, A1, pm[0] if k == 0 else pm[1])
+        eb = (0.5 * (ep[0] + em[0]), 0.5 * (ep[1] + em[1]), 0.5 * (ep[2] + em[2]))
+        dv = (ep[0] - em[0], ep[1] - em[1], ep[2] - em[2])
+        ieb2 = 1.0 / _dot(eb, eb)
+        sc = inb * ieb2
+        m = _cross(nb, eb)
+        th = _dot(m, dv) * sc
+        exd = _cross(eb, dv)
+        dxn = _cross(dv, nb)
+        Gn = (exd[0] * sc - th * nb[0] * inb2, exd[1] * sc - th * nb[1] * inb2,
+              exd[2] * sc - th * nb[2] * inb2)
+        Ge = (dxn[0] * sc - 2.0 * th * eb[0] * ieb2, dxn[1] * sc - 2.0 * th * eb[1] * ieb2,
+              dxn[2] * sc - 2.0 * th * eb[2] * ieb2)
+        Gd = (m[0] * sc, m[1] * sc, m[2] * sc)
+        wD = w * yarnD[k]
+        energy += wD * (-0.5 * (kp + km) * an * th + 0.5 * alpha * ih * an * an * th * th)
+        St = wD * (-0.5 * an * (kp + km) + alpha * ih * an * an * th)
+        Sk = -0.5 * wD * an * th
+        # δn⁺, δn⁻: St G_n + Sk g±;  δe±: St (½G_e ± G_d) + Sk b±;  δp±: Sk c±
+        gnp = _axpy(Sk, gkp, _axpy(St, Gn, gnp))
+        gnm = _axpy(Sk, gkm, _axpy(St, Gn, gnm))
+        bp = (St * (0.5 * Ge[0] + Gd[0]) + Sk * bkp[0], St * (0.5 * Ge[1] + Gd[1]) + Sk * bkp[1],
+              St * (0.5 * Ge[2] + Gd[2]) + Sk * bkp[2])
+        bm = (St * (0.5 * Ge[0] - Gd[0]) + Sk * bkm[0], St * (0.5 * Ge[1] - Gd[1]) + Sk * bkm[1],
+              St * (0.5 * Ge[2] - Gd[2]) + Sk * bkm[2])
+        b1p = _axpy(A0, bp, b1p)
+        b2p = _axpy(A1, bp, b2p)
+        b1m = _axpy(A0, bm, b1m)
+        b2m = _axpy(A1, bm, b2m)
+        if k == 0:
+            c0p = (Sk * ckp[0], Sk * ckp[1], Sk * ckp[2])
+            c0m = (Sk * ckm[0], Sk * ckm[1], Sk * ckm[2])
+        else:
+            c1p = (Sk * ckp[0], Sk * ckp[1], Sk * ckp[2])
+            c1m = (Sk * ckm[0], Sk * ckm[1], Sk * ckm[2])
+    return energy, gnp, gnm, b1p, b2p, b1m, b2m, c0p, c1p, c0m, c1m
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -305,16 +374,12 @@ def in_plane_facet_forces(x, fdofs, fgrad, fpA, fnu, fw, fh, yarnA, yarnD, alpha
     (module docstring); arrays as bending_kernel.interior_facet_forces (side rows r = 2e + s,
     point rows r n_fq + q), fpA (2 n_f, 6, n_yarns). Returns Π_g's facet part."""
     n_f, n_fq = fw.shape[0], fw.shape[1]
-    ny = yarnA.shape[0]
-    zero = (0.0, 0.0, 0.0)
     energy = 0.0
     for e in range(n_f):
         rp = 2 * e
         rm = rp + 1
-        nu0, nu1 = fnu[e, 0], fnu[e, 1]
-        ih = 1.0 / fh[e]
-        pp0, pp1 = _yarn_second_derivatives(x, fdofs, rp, fpA)
-        pm0, pm1 = _yarn_second_derivatives(x, fdofs, rm, fpA)
+        pp = _yarn_second_derivatives(x, fdofs, rp, fpA)
+        pm = _yarn_second_derivatives(x, fdofs, rm, fpA)
         for q in range(n_fq):
             gp = rp * n_fq + q
             gm = rm * n_fq + q
@@ -322,51 +387,63 @@ def in_plane_facet_forces(x, fdofs, fgrad, fpA, fnu, fw, fh, yarnA, yarnD, alpha
             a1m, a2m = _tangent_gradients(x, fdofs, rm, fgrad, gm)
             npl, icp = _unit(_cross(a1p, a2p))
             nmi, icm = _unit(_cross(a1m, a2m))
-            nb = (npl[0] + nmi[0], npl[1] + nmi[1], npl[2] + nmi[2])
-            inb2 = 1.0 / _dot(nb, nb)
-            inb = np.sqrt(inb2)
-            gnp = gnm = b1p = b2p = b1m = b2m = c0p = c1p = c0m = c1m = zero
-            for k in range(ny):
-                A0, A1 = yarnA[k, 0], yarnA[k, 1]
-                an = A0 * nu0 + A1 * nu1
-                ep, kp, gkp, bkp, ckp = yarn_terms(npl, a1p, a2p, A0, A1, pp0 if k == 0 else pp1)
-                em, km, gkm, bkm, ckm = yarn_terms(nmi, a1m, a2m, A0, A1, pm0 if k == 0 else pm1)
-                eb = (0.5 * (ep[0] + em[0]), 0.5 * (ep[1] + em[1]), 0.5 * (ep[2] + em[2]))
-                dv = (ep[0] - em[0], ep[1] - em[1], ep[2] - em[2])
-                ieb2 = 1.0 / _dot(eb, eb)
-                sc = inb * ieb2
-                m = _cross(nb, eb)
-                th = _dot(m, dv) * sc
-                exd = _cross(eb, dv)
-                dxn = _cross(dv, nb)
-                Gn = (exd[0] * sc - th * nb[0] * inb2, exd[1] * sc - th * nb[1] * inb2,
-                      exd[2] * sc - th * nb[2] * inb2)
-                Ge = (dxn[0] * sc - 2.0 * th * eb[0] * ieb2, dxn[1] * sc - 2.0 * th * eb[1] * ieb2,
-                      dxn[2] * sc - 2.0 * th * eb[2] * ieb2)
-                Gd = (m[0] * sc, m[1] * sc, m[2] * sc)
-                wD = fw[e, q] * yarnD[k]
-                energy += wD * (-0.5 * (kp + km) * an * th + 0.5 * alpha * ih * an * an * th * th)
-                St = wD * (-0.5 * an * (kp + km) + alpha * ih * an * an * th)
-                Sk = -0.5 * wD * an * th
-                # δn⁺, δn⁻: St G_n + Sk g±;  δe±: St (½G_e ± G_d) + Sk b±;  δp±: Sk c±
-                gnp = _axpy(Sk, gkp, _axpy(St, Gn, gnp))
-                gnm = _axpy(Sk, gkm, _axpy(St, Gn, gnm))
-                bp = (St * (0.5 * Ge[0] + Gd[0]) + Sk * bkp[0], St * (0.5 * Ge[1] + Gd[1]) + Sk * bkp[1],
-                      St * (0.5 * Ge[2] + Gd[2]) + Sk * bkp[2])
-                bm = (St * (0.5 * Ge[0] - Gd[0]) + Sk * bkm[0], St * (0.5 * Ge[1] - Gd[1]) + Sk * bkm[1],
-                      St * (0.5 * Ge[2] - Gd[2]) + Sk * bkm[2])
-                b1p = _axpy(A0, bp, b1p)
-                b2p = _axpy(A1, bp, b2p)
-                b1m = _axpy(A0, bm, b1m)
-                b2m = _axpy(A1, bm, b2m)
-                if k == 0:
-                    c0p = (Sk * ckp[0], Sk * ckp[1], Sk * ckp[2])
-                    c0m = (Sk * ckm[0], Sk * ckm[1], Sk * ckm[2])
-                else:
-                    c1p = (Sk * ckp[0], Sk * ckp[1], Sk * ckp[2])
-                    c1m = (Sk * ckm[0], Sk * ckm[1], Sk * ckm[2])
-            _add_variation(f, fdofs, rp, fgrad, gp, fpA, a1p, a2p, npl, icp, gnp, b1p, b2p, c0p, c1p)
-            _add_variation(f, fdofs, rm, fgrad, gm, fpA, a1m, a2m, nmi, icm, gnm, b1m, b2m, c0m, c1m)
+            en, gnp, gnm, b1p, b2p, b1m, b2m, c0p, c1p, c0m, c1m = yarn_facet_terms(
+                npl, nmi, a1p, a2p, a1m, a2m, pp, pm, fnu[e, 0], fnu[e, 1], 1.0 / fh[e],
+                fw[e, q], yarnA, yarnD, alpha)
+            energy += en
+            _add_variation(f, fdofs, rp, fgrad, gp, NO_PD2, 0.0, fpA, a1p, a2p, npl, icp, gnp,
+                           b1p, b2p, c0p, c1p)
+            _add_variation(f, fdofs, rm, fgrad, gm, NO_PD2, 0.0, fpA, a1m, a2m, nmi, icm, gnm,
+                           b1m, b2m, c0m, c1m)
+    return energy
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def bending_and_in_plane_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha,
+                                      D_bar, sym, fpA, yarnA, yarnD, f):
+    """bending_kernel.interior_facet_forces and :func:`in_plane_facet_forces` in one loop over
+    the interior facets (same tables, arguments as theirs): the sides' tangents and normals are
+    computed once per facet point and both terms go into ``f`` in one pass over each side's
+    nodes. The same sum as the two loops. Returns Π_g's facet part."""
+    n_f, n_fq = fw.shape[0], fw.shape[1]
+    pen = alpha * D_bar
+    zero = (0.0, 0.0, 0.0)
+    energy = 0.0
+    for e in range(n_f):
+        rp = 2 * e
+        rm = rp + 1
+        nu0, nu1 = fnu[e, 0], fnu[e, 1]
+        ih = 1.0 / fh[e]
+        Hp = Hm = zero
+        if sym != 0.0:
+            Hp = _projected_second_derivative(x, fdofs, rp, fpd2)
+            Hm = _projected_second_derivative(x, fdofs, rm, fpd2)
+        pp = _yarn_second_derivatives(x, fdofs, rp, fpA)
+        pm = _yarn_second_derivatives(x, fdofs, rm, fpA)
+        for q in range(n_fq):
+            gp = rp * n_fq + q
+            gm = rm * n_fq + q
+            a1p, a2p = _tangent_gradients(x, fdofs, rp, fgrad, gp)
+            a1m, a2m = _tangent_gradients(x, fdofs, rm, fgrad, gm)
+            npl, icp = _unit(_cross(a1p, a2p))
+            nmi, icm = _unit(_cross(a1m, a2m))
+            w = fw[e, q]
+            # out-of-plane bending: (−{M_νν} + α D̄/h θ) δθ + B (P:δκ⁺ + P:δκ⁻)
+            kink = interior_kink_angle(a1p, a2p, npl, nmi, -nu1, nu0)
+            Mnn = 0.5 * (_normal_moment(M, fmq, rp, fmw, gp, nu0, nu1)
+                         + _normal_moment(M, fmq, rm, fmw, gm, nu0, nu1))
+            A = w * (-Mnn + pen * ih * kink[0])
+            B = -sym * w * kink[0]
+            hp, k1p, k2p, hm = interior_kink_force_terms(kink, npl, nmi, -nu1, nu0, A, B, Hp, Hm)
+            # the yarns' in-plane bending
+            en, gnp, gnm, b1p, b2p, b1m, b2m, c0p, c1p, c0m, c1m = yarn_facet_terms(
+                npl, nmi, a1p, a2p, a1m, a2m, pp, pm, nu0, nu1, ih, w, yarnA, yarnD, alpha)
+            energy += en
+            _add_variation(f, fdofs, rp, fgrad, gp, fpd2, B, fpA, a1p, a2p, npl, icp,
+                           _axpy(1.0, hp, gnp), _axpy(1.0, k1p, b1p), _axpy(1.0, k2p, b2p),
+                           c0p, c1p)
+            _add_variation(f, fdofs, rm, fgrad, gm, fpd2, B, fpA, a1m, a2m, nmi, icm,
+                           _axpy(1.0, hm, gnm), b1m, b2m, c0m, c1m)
     return energy
 
 
@@ -427,6 +504,11 @@ class NumbaInPlaneBending:
         self._energy = e
         compat.scatter_reverse_add(self.f_g)
         return f
+
+    def set_facet_energy(self, energy: float) -> None:
+        """Π_g's facet part on this rank, when the facet loop ran fused with the bending one
+        (bending_kernel.NumbaBending.force(in_plane=self))."""
+        self._energy = float(energy)
 
     def energy(self) -> float:
         return float(self.ply.msh.comm.allreduce(self._energy))

@@ -144,8 +144,8 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
     ``yarnA`` (n_yarns, 2), ``yarnD`` (n_yarns,): with ``bending_cells`` and n_yarns > 0 also
     the cell term of the in-plane yarn bending (inplane_bending.in_plane_cell_forces, the same
     sum) into ``fb``, from the same a_α, n and x,αβ (p = A⊗A : x,αβ), in the same scatter over
-    the nodes; (0, 2) and (0,) arrays: none (NumbaInPlaneBending.force(cells=False) then adds
-    only its facet terms).
+    the nodes (its facet terms then ride in the bending facet loop,
+    NumbaBending.force(cells=False, in_plane=…)); (0, 2) and (0,) arrays: none.
     """
     n_cells, n_q, n_dofs = dNdX.shape[0], dNdX.shape[1], dNdX.shape[2]
     flat = state.reshape(-1)

@@ -297,7 +297,8 @@ class PlyState:
             else:
                 self.in_plane = UFLInPlaneBending(ply, alpha=bending_penalty)
             if self.bending and self.fused_bending_cells and bending_assembly == "numba":
-                # its cell term rides in the material pass with the bending cell term
+                # its cell term rides in the material pass with the bending cell term, its
+                # facet terms in the bending facet loop: it has no loop of its own
                 self.fused_yarns = (self.in_plane.yarnA, self.in_plane.yarnD)
         self.has_edge_loads = bool(moment_edges)
 
@@ -324,17 +325,17 @@ class PlyState:
         else:
             compat.scatter_reverse_add(p.f_fn)
             self.f_int[:] = f
+        fused_in_plane = self.fused_yarns is not self.no_yarns
         if self.bending:
             self.bend.set_moments(self.M)
-            if self.fused_bending_cells:
+            if fused_in_plane:
+                self.f_int += self.bend.force(cells=False, in_plane=self.in_plane)
+            elif self.fused_bending_cells:
                 self.f_int += self.bend.force(cells=False)
             else:
                 self.f_int += self.bend.force()
-        if self.in_plane is not None:
-            if self.fused_yarns is self.no_yarns:
-                self.f_int += self.in_plane.force()
-            else:
-                self.f_int += self.in_plane.force(cells=False)
+        if self.in_plane is not None and not fused_in_plane:
+            self.f_int += self.in_plane.force()
 
     def external_force(self, moments) -> None:
         """f_ext(xₙ, tₙ) = gravity + edge moments (``moments``: the values m(tₙ), one per load)."""

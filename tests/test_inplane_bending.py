@@ -223,9 +223,10 @@ def test_divergence_message_gives_the_shortest_wave_that_can_grow():
 
 def test_fused_cell_term_in_the_material_pass_equals_the_separate_loops():
     """With out-of-plane bending, the solver adds the in-plane cell term in the material
-    kernel's pass (kernels.shell_forces, one scatter with the bending cell term) and only the
-    facet terms afterwards: the internal force equals the one with the separate in-plane
-    loops (NumbaInPlaneBending.force()), and the UFL definition, to round-off."""
+    kernel's pass (kernels.shell_forces, one scatter with the bending cell term) and the facet
+    terms in the bending facet loop (NumbaBending.force(in_plane=…)): the internal force equals
+    the one with the separate in-plane loops (NumbaInPlaneBending.force()), and the UFL
+    definition, to round-off."""
     from fenicsx_drape.run import prepare
     from test_stability import MATERIAL, frozen_force
     mat = dict(MATERIAL, D11=10.5, D22=4.3, in_plane_bending=[7.0, 3.0])
@@ -254,3 +255,39 @@ def test_fused_cell_term_in_the_material_pass_equals_the_separate_loops():
     assert np.abs(in_plane).max() > 1e-3 * scale            # the term is really there
     assert np.abs(fused - separate).max() <= 1e-12 * scale
     assert np.abs(in_plane - ufl_in_plane.force()).max() <= 1e-11 * np.abs(in_plane).max()
+
+
+def test_fused_facet_loop_equals_the_bending_and_in_plane_facet_loops():
+    """inplane_bending.bending_and_in_plane_facet_forces (one loop over the interior facets for
+    both terms) adds the same force as bending_kernel.interior_facet_forces followed by
+    in_plane_facet_forces, and returns the same facet energy, with and without the
+    symmetrising term, on a rough deformed ply carrying moments."""
+    from fenicsx_drape.bending_kernel import NumbaBending, interior_facet_forces
+    from fenicsx_drape.inplane_bending import (bending_and_in_plane_facet_forces,
+                                               in_plane_facet_forces)
+    ply = make_ply("unstructured", 20.0)
+    bend = NumbaBending(ply)
+    ipb = NumbaInPlaneBending(ply, interior_facets=bend.interior)
+    ply.x[:] = rough(ply.X.reshape(-1, 3), 5).ravel()
+    rng = np.random.default_rng(0)
+    M = bend._M_all
+    M[:] = rng.uniform(-0.5, 0.5, M.shape)
+    fi = bend.interior
+    dofs, grad, pd2, mq, mw = bend._interior_arrays
+    for sym in (0.5, 0.0):
+        separate = np.zeros(ply.x.size)
+        interior_facet_forces(ply.x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M, bend.alpha,
+                              bend.D_bar, sym, separate)
+        scale_b = np.abs(separate).max()
+        e_sep = in_plane_facet_forces(ply.x, ipb.fdofs, ipb.fgrad, ipb.fpA, fi.nu, fi.w, fi.h,
+                                      ipb.yarnA, ipb.yarnD, ipb.alpha, separate)
+        fused = np.zeros(ply.x.size)
+        e_fused = bending_and_in_plane_facet_forces(
+            ply.x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M, bend.alpha, bend.D_bar, sym,
+            ipb.fpA, ipb.yarnA, ipb.yarnD, fused)
+        scale = np.abs(separate).max()
+        assert scale_b > 1e-2 * scale and abs(e_sep) > 0.0    # both terms really there
+        assert np.abs(separate - fused).max() <= 1e-12 * scale
+        assert e_fused == pytest.approx(e_sep, rel=1e-12)
+    with pytest.raises(ValueError, match="same interior facet tables"):
+        bend.force(in_plane=NumbaInPlaneBending(ply))        # its own (equal) tables: refused
