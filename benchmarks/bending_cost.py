@@ -8,7 +8,11 @@ rotated and stretched state with smooth M_ref, measures
 - ``numba``: bending_kernel.NumbaBending, set_moments + force (same force; the max relative
   difference is recorded too), and its three loops alone (cell, interior facets, clamped edges);
 - ``step``: a whole solver step of the G1151 warp cantilever (demos/cantilever_warp.toml, P2) at
-  mesh sizes giving similar cell counts, with solver.bending_assembly = "ufl" and "numba".
+  mesh sizes giving similar cell counts, with solver.bending_assembly = "ufl" and "numba";
+- ``in_plane_facets``: with in-plane yarn bending (D_g = 10 N·mm both yarns), the interior-facet
+  terms as two loops (bending_kernel.interior_facet_forces, then
+  inplane_bending.in_plane_facet_forces) against the one fused loop the solver runs
+  (inplane_bending.bending_and_in_plane_facet_forces; the max relative difference is recorded).
 
 Times are CPU time of this process (time.process_time, best of 5): the 2-core machine is
 shared, and wall time there varied by 2× between runs. Writes benchmarks/results/bending_cost.json and .png. Speed is measured here, never asserted in a test.
@@ -32,6 +36,9 @@ sys.path.insert(0, str(ROOT / "tests"))
 from fenicsx_drape import compat  # noqa: E402
 from fenicsx_drape.bending_kernel import (NumbaBending, bending_cell_forces,  # noqa: E402
                                           clamped_facet_forces, interior_facet_forces)
+from fenicsx_drape.inplane_bending import (NumbaInPlaneBending,  # noqa: E402
+                                           bending_and_in_plane_facet_forces,
+                                           in_plane_facet_forces)
 from fenicsx_drape.material import FabricLaw  # noqa: E402
 from fenicsx_drape.model import boundary_facets_in  # noqa: E402
 from fenicsx_drape.plies import aligned_lattice  # noqa: E402
@@ -120,6 +127,43 @@ def force_cost(spacing):
                                         "clamped_edges": t_cl * ns}}
 
 
+def in_plane_facet_cost(spacing):
+    """The interior-facet terms with in-plane yarn bending: two loops against the fused one."""
+    from dataclasses import replace
+    law = replace(LAW, in_plane_bending_warp=10.0, in_plane_bending_weft=10.0)
+    pts, cells = aligned_lattice((100.0, 100.0), (0.0, 0.0), 30.0, spacing)
+    ply = build_ply("p", MPI.COMM_WORLD, pts, cells, 2, law, 6.3e-10, 30.0)
+    ply.x[:] = deform(ply.X.reshape(-1, 3)).ravel()
+    nb = NumbaBending(ply, (), ())
+    ipb = NumbaInPlaneBending(ply, alpha=nb.alpha, interior_facets=nb.interior)
+    nc = ply.wdet.shape[0]
+    M = nb._M_all
+    M[:, 0] = 0.1 + 0.05 * np.sin(np.arange(M.shape[0]) * 0.01)
+    M[:, 1], M[:, 2] = 0.02, 0.01
+    fi = nb.interior
+    dofs, grad, pd2, mq, mw = nb._interior_arrays
+    f_two, f_one = np.zeros(ply.x.size), np.zeros(ply.x.size)
+
+    def two_loops(f=f_two):
+        interior_facet_forces(ply.x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M, nb.alpha,
+                              nb.D_bar, 0.5, f)
+        in_plane_facet_forces(ply.x, ipb.fdofs, ipb.fgrad, ipb.fpA, fi.nu, fi.w, fi.h,
+                              ipb.yarnA, ipb.yarnD, ipb.alpha, f)
+
+    def one_loop(f=f_one):
+        bending_and_in_plane_facet_forces(ply.x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M,
+                                          nb.alpha, nb.D_bar, 0.5, ipb.fpA, ipb.yarnA,
+                                          ipb.yarnD, f)
+
+    two_loops()
+    one_loop()
+    rel = float(np.abs(f_two - f_one).max() / np.abs(f_two).max())
+    ns = 1e9 / nc
+    return {"spacing_mm": spacing, "cells": nc, "interior_facets": int(fi.facets.size),
+            "two_loops_ns_per_cell": best_of(two_loops, inner=50) * ns,
+            "fused_ns_per_cell": best_of(one_loop, inner=50) * ns, "max_rel_difference": rel}
+
+
 def step_cost(size):
     from fenicsx_drape.run import prepare
     from fenicsx_drape.scene import load_scene
@@ -143,6 +187,11 @@ def main():
         r = force_cost(spacing)
         rows.append(r)
         print(json.dumps(r))
+    in_plane = []
+    for spacing in (5.0, 2.5, 1.25):
+        r = in_plane_facet_cost(spacing)
+        in_plane.append(r)
+        print(json.dumps(r))
     steps = []
     for size in (2.5, 1.25, 0.625):
         r = step_cost(size)
@@ -153,7 +202,8 @@ def main():
             "python": platform.python_version()}
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "bending_cost.json").write_text(json.dumps({"machine": info, "force": rows,
-                                                       "cantilever_step": steps}, indent=1))
+                                                       "cantilever_step": steps,
+                                                       "in_plane_facets": in_plane}, indent=1))
 
     import matplotlib
     matplotlib.use("Agg")
@@ -162,6 +212,11 @@ def main():
     n = [r["cells"] for r in rows]
     ax.loglog(n, [r["ufl_ns_per_cell"] for r in rows], "s:", label="bending force, UFL assembly")
     ax.loglog(n, [r["numba_ns_per_cell"] for r in rows], "s-", label="bending force, numba")
+    n = [r["cells"] for r in in_plane]
+    ax.loglog(n, [r["two_loops_ns_per_cell"] for r in in_plane], "^:",
+              label="facets with in-plane bending, two loops")
+    ax.loglog(n, [r["fused_ns_per_cell"] for r in in_plane], "^-",
+              label="facets with in-plane bending, fused")
     n = [r["cells"] for r in steps]
     ax.loglog(n, [r["ufl_step_ns_per_cell"] for r in steps], "o:", label="cantilever step, UFL")
     ax.loglog(n, [r["numba_step_ns_per_cell"] for r in steps], "o-", label="cantilever step, numba")

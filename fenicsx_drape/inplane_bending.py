@@ -78,6 +78,7 @@ from . import compat
 from .bending import cell_normal
 from .bending_kernel import (BendingFacets, _cross, _dot, _normal_moment,
                              _projected_second_derivative, _tangent_gradients, _unit,
+                             node_positions,
                              interior_kink_angle, interior_kink_force_terms)
 from .shell import PlyDiscretisation, _assemble_into, reference_second_derivatives
 
@@ -215,14 +216,13 @@ def yarn_terms(n, a1, a2, A0, A1, p):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _yarn_second_derivatives(x, dofs, r, pA):
+def _yarn_second_derivatives(xs, r, pA):
     """p_k = Σ_i x_i (A_k⊗A_k : ∇∇φ_i) of side/cell row r for yarns k = 0, 1 (the second is
-    zero when the ply has one yarn with in-plane bending)."""
+    zero when the ply has one yarn with in-plane bending); xs = node_positions of row r."""
     p0 = p1 = p2 = q0 = q1 = q2 = 0.0
     two = pA.shape[2] > 1
-    for i in range(dofs.shape[1]):
-        d = 3 * dofs[r, i]
-        x0, x1, x2 = x[d], x[d + 1], x[d + 2]
+    for i in range(6):
+        x0, x1, x2 = xs[i]
         w = pA[r, i, 0]
         p0 += x0 * w
         p1 += x1 * w
@@ -291,10 +291,11 @@ def in_plane_cell_forces(x, cell_dofs, grad, pA, wdet, yarnA, yarnD, f):
     zero = (0.0, 0.0, 0.0)
     energy = 0.0
     for c in range(n_cells):
-        p_0, p_1 = _yarn_second_derivatives(x, cell_dofs, c, pA)
+        xs = node_positions(x, cell_dofs, c)
+        p_0, p_1 = _yarn_second_derivatives(xs, c, pA)
         for q in range(n_q):
             g = c * n_q + q
-            a1, a2 = _tangent_gradients(x, cell_dofs, c, grad, g)
+            a1, a2 = _tangent_gradients(xs, grad, g)
             n, inv_c = _unit(_cross(a1, a2))
             gn = b1 = b2 = c0 = c1 = zero
             for k in range(ny):
@@ -378,13 +379,15 @@ def in_plane_facet_forces(x, fdofs, fgrad, fpA, fnu, fw, fh, yarnA, yarnD, alpha
     for e in range(n_f):
         rp = 2 * e
         rm = rp + 1
-        pp = _yarn_second_derivatives(x, fdofs, rp, fpA)
-        pm = _yarn_second_derivatives(x, fdofs, rm, fpA)
+        xp = node_positions(x, fdofs, rp)
+        xm = node_positions(x, fdofs, rm)
+        pp = _yarn_second_derivatives(xp, rp, fpA)
+        pm = _yarn_second_derivatives(xm, rm, fpA)
         for q in range(n_fq):
             gp = rp * n_fq + q
             gm = rm * n_fq + q
-            a1p, a2p = _tangent_gradients(x, fdofs, rp, fgrad, gp)
-            a1m, a2m = _tangent_gradients(x, fdofs, rm, fgrad, gm)
+            a1p, a2p = _tangent_gradients(xp, fgrad, gp)
+            a1m, a2m = _tangent_gradients(xm, fgrad, gm)
             npl, icp = _unit(_cross(a1p, a2p))
             nmi, icm = _unit(_cross(a1m, a2m))
             en, gnp, gnm, b1p, b2p, b1m, b2m, c0p, c1p, c0m, c1m = yarn_facet_terms(
@@ -414,17 +417,19 @@ def bending_and_in_plane_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, 
         rm = rp + 1
         nu0, nu1 = fnu[e, 0], fnu[e, 1]
         ih = 1.0 / fh[e]
+        xp = node_positions(x, fdofs, rp)
+        xm = node_positions(x, fdofs, rm)
         Hp = Hm = zero
         if sym != 0.0:
-            Hp = _projected_second_derivative(x, fdofs, rp, fpd2)
-            Hm = _projected_second_derivative(x, fdofs, rm, fpd2)
-        pp = _yarn_second_derivatives(x, fdofs, rp, fpA)
-        pm = _yarn_second_derivatives(x, fdofs, rm, fpA)
+            Hp = _projected_second_derivative(xp, rp, fpd2)
+            Hm = _projected_second_derivative(xm, rm, fpd2)
+        pp = _yarn_second_derivatives(xp, rp, fpA)
+        pm = _yarn_second_derivatives(xm, rm, fpA)
         for q in range(n_fq):
             gp = rp * n_fq + q
             gm = rm * n_fq + q
-            a1p, a2p = _tangent_gradients(x, fdofs, rp, fgrad, gp)
-            a1m, a2m = _tangent_gradients(x, fdofs, rm, fgrad, gm)
+            a1p, a2p = _tangent_gradients(xp, fgrad, gp)
+            a1m, a2m = _tangent_gradients(xm, fgrad, gm)
             npl, icp = _unit(_cross(a1p, a2p))
             nmi, icm = _unit(_cross(a1m, a2m))
             w = fw[e, q]

@@ -27,6 +27,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from .bending_kernel import node_positions
 from .inplane_bending import yarn_terms
 from .material import STATE_SIZE, STATE_SIZE_BENDING, fibre_frame_update, shell_frame_update
 
@@ -150,36 +151,40 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
     n_cells, n_q, n_dofs = dNdX.shape[0], dNdX.shape[1], dNdX.shape[2]
     flat = state.reshape(-1)
     a1x, a1y, a2x, a2y = a1[0], a1[1], a2[0], a2[1]
+    if n_dofs != 6:
+        raise ValueError("shell_forces: bending plies are P2 (6 nodes per cell)")
     for c in range(n_cells):
+        # the cell's node positions, read once (bending_kernel.node_positions)
+        xs = node_positions(x, cell_dofs, c)
         # second derivatives of x, constant on the straight cell: H[k, (11, 22, 12)]
         h00 = h01 = h02 = h10 = h11 = h12 = h20 = h21 = h22 = 0.0
-        for i in range(n_dofs):
-            d = 3 * cell_dofs[c, i]
+        for i in range(6):
+            x0, x1, x2 = xs[i]
             b0 = d2NdX2[c, i, 0]
             b1 = d2NdX2[c, i, 1]
             b2 = d2NdX2[c, i, 2]
-            h00 += x[d] * b0
-            h01 += x[d] * b1
-            h02 += x[d] * b2
-            h10 += x[d + 1] * b0
-            h11 += x[d + 1] * b1
-            h12 += x[d + 1] * b2
-            h20 += x[d + 2] * b0
-            h21 += x[d + 2] * b1
-            h22 += x[d + 2] * b2
+            h00 += x0 * b0
+            h01 += x0 * b1
+            h02 += x0 * b2
+            h10 += x1 * b0
+            h11 += x1 * b1
+            h12 += x1 * b2
+            h20 += x2 * b0
+            h21 += x2 * b1
+            h22 += x2 * b2
         for q in range(n_q):
             p = c * n_q + q
             f00 = f01 = f10 = f11 = f20 = f21 = 0.0
-            for i in range(n_dofs):
-                d = 3 * cell_dofs[c, i]
+            for i in range(6):
+                x0, x1, x2 = xs[i]
                 gx = dNdX[c, q, i, 0]
                 gy = dNdX[c, q, i, 1]
-                f00 += x[d] * gx
-                f01 += x[d] * gy
-                f10 += x[d + 1] * gx
-                f11 += x[d + 1] * gy
-                f20 += x[d + 2] * gx
-                f21 += x[d + 2] * gy
+                f00 += x0 * gx
+                f01 += x0 * gy
+                f10 += x1 * gx
+                f11 += x1 * gy
+                f20 += x2 * gx
+                f21 += x2 * gy
             # unit normal n = x,1 × x,2 / |x,1 × x,2| and κ = n · x,αβ
             nx = f10 * f21 - f20 * f11
             ny = f20 * f01 - f00 * f21
