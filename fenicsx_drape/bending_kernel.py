@@ -88,6 +88,13 @@ def _dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def _unit(v):
+    """(v/|v|, 1/|v|)."""
+    i = 1.0 / np.sqrt(_dot(v, v))
+    return (v[0] * i, v[1] * i, v[2] * i), i
+
+
 @numba.njit(cache=True, fastmath=True)
 def node_positions(x, dofs, r):
     """The positions x_i of the six nodes dofs[r] of a P2 cell as six 3-tuples. Read once per
@@ -133,6 +140,35 @@ def _projected_second_derivative(xs, r, pd2):
     return (h0, h1, h2)
 
 
+@numba.njit(cache=True, fastmath=True)
+def _side_frame(xs, grad, g):
+    """(a₁, a₂, n, 1/|a₁ × a₂|) at point row g: tangents (:func:`_tangent_gradients`) and the
+    unit normal n = a₁ × a₂/|a₁ × a₂|."""
+    a1, a2 = _tangent_gradients(xs, grad, g)
+    n, inv_c = _unit(_cross(a1, a2))
+    return a1, a2, n, inv_c
+
+
+@numba.njit(cache=True, fastmath=True)
+def cell_second_derivatives(xs, d2NdX2, c):
+    """x,11, x,22, x,12 = Σ_i x_i φ_i,αβ of straight P2 cell c (constant on it), xs =
+    :func:`node_positions`, d2NdX2 (n_cells, 6, 3) = (φ,11, φ,22, φ,12)."""
+    h00 = h01 = h02 = h10 = h11 = h12 = h20 = h21 = h22 = 0.0
+    for i in range(6):
+        x0, x1, x2 = xs[i]
+        b0, b1, b2 = d2NdX2[c, i, 0], d2NdX2[c, i, 1], d2NdX2[c, i, 2]
+        h00 += x0 * b0
+        h01 += x0 * b1
+        h02 += x0 * b2
+        h10 += x1 * b0
+        h11 += x1 * b1
+        h12 += x1 * b2
+        h20 += x2 * b0
+        h21 += x2 * b1
+        h22 += x2 * b2
+    return (h00, h10, h20), (h01, h11, h21), (h02, h12, h22)
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _add_normal_variation(f, dofs, r, grad, g, pd2, a1, a2, n, inv_c, gn_, b1, b2, B):
     """f_i += (a₂ × h + b₁) φ_i,1 + (h × a₁ + b₂) φ_i,2 + B (P:∇∇φ_i) n for the nodes dofs[r]
@@ -173,13 +209,6 @@ def _normal_moment(M, mq, r, mw, g, nu0, nu1):
     return m
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _unit(v):
-    """(v/|v|, 1/|v|)."""
-    i = 1.0 / np.sqrt(_dot(v, v))
-    return (v[0] * i, v[1] * i, v[2] * i), i
-
-
 # --- the loops ------------------------------------------------------------------------------
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -191,41 +220,16 @@ def bending_cell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, M, f):
     cell_dofs (n_cells, 6); dNdX (n_cells, n_q, 6, 2); d2NdX2 (n_cells, 6, 3) (φ,11 φ,22 φ,12);
     wdet (n_cells, n_q); M (n_cells n_q, 3) (M11, M22, M12); f (3 n_nodes,), *added to*.
     """
-    n_cells, n_q, n_dofs = dNdX.shape[0], dNdX.shape[1], dNdX.shape[2]
+    n_cells, n_q = dNdX.shape[0], dNdX.shape[1]
     for c in range(n_cells):
+        xs = node_positions(x, cell_dofs, c)
         # x,11 x,22 x,12 (constant on the straight cell): h{k}{j}, k the component
-        h00 = h01 = h02 = h10 = h11 = h12 = h20 = h21 = h22 = 0.0
-        for i in range(n_dofs):
-            d = 3 * cell_dofs[c, i]
-            b0, b1, b2 = d2NdX2[c, i, 0], d2NdX2[c, i, 1], d2NdX2[c, i, 2]
-            x0, x1, x2 = x[d], x[d + 1], x[d + 2]
-            h00 += x0 * b0
-            h01 += x0 * b1
-            h02 += x0 * b2
-            h10 += x1 * b0
-            h11 += x1 * b1
-            h12 += x1 * b2
-            h20 += x2 * b0
-            h21 += x2 * b1
-            h22 += x2 * b2
+        (h00, h10, h20), (h01, h11, h21), (h02, h12, h22) = cell_second_derivatives(xs, d2NdX2, c)
         for q in range(n_q):
             p = c * n_q + q
             w = wdet[c, q]
             m11, m22, m12 = w * M[p, 0], w * M[p, 1], w * M[p, 2]
-            a10 = a11 = a12 = a20 = a21 = a22 = 0.0
-            for i in range(n_dofs):
-                d = 3 * cell_dofs[c, i]
-                gx = dNdX[c, q, i, 0]
-                gy = dNdX[c, q, i, 1]
-                a10 += x[d] * gx
-                a11 += x[d + 1] * gx
-                a12 += x[d + 2] * gx
-                a20 += x[d] * gy
-                a21 += x[d + 1] * gy
-                a22 += x[d + 2] * gy
-            a1 = (a10, a11, a12)
-            a2 = (a20, a21, a22)
-            n, inv_c = _unit(_cross(a1, a2))
+            a1, a2, n, inv_c = _side_frame(xs, dNdX[c], q)
             # w H_M and its normal projection h = (H − (H·n) n)/|c|
             g0 = m11 * h00 + m22 * h01 + 2.0 * m12 * h02
             g1 = m11 * h10 + m22 * h11 + 2.0 * m12 * h12
@@ -234,7 +238,7 @@ def bending_cell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, M, f):
             hv = ((g0 - gn * n[0]) * inv_c, (g1 - gn * n[1]) * inv_c, (g2 - gn * n[2]) * inv_c)
             r1 = _cross(a2, hv)
             r2 = _cross(hv, a1)
-            for i in range(n_dofs):
+            for i in range(6):
                 d = 3 * cell_dofs[c, i]
                 gx = dNdX[c, q, i, 0]
                 gy = dNdX[c, q, i, 1]
@@ -245,10 +249,11 @@ def bending_cell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, M, f):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def interior_kink_angle(a1p, a2p, npl, nmi, tau0, tau1):
+def kink_angle(a1p, a2p, npl, nmi, tau0, tau1):
     """The kink angle across an interior facet at one point (module docstring), from the '+'
-    side's tangents a₁⁺, a₂⁺, both unit normals and τ = (τ₀, τ₁): the tuple
-    (θ, θ_s, θ_c, t, 1/|t̃|, n⁺ × n⁻) that :func:`interior_kink_force_terms` takes."""
+    side's tangents a₁⁺, a₂⁺, both unit normals and τ = (τ₀, τ₁) (a clamped edge: n⁻ = n̂,
+    the clamp's normal, and the '−' results unused): the tuple
+    (θ, θ_s, θ_c, t, 1/|t̃|, n⁺ × n⁻) that :func:`kink_force_terms` takes."""
     t, itt = _unit((tau0 * a1p[0] + tau1 * a2p[0], tau0 * a1p[1] + tau1 * a2p[1],
                     tau0 * a1p[2] + tau1 * a2p[2]))
     nxn = _cross(npl, nmi)
@@ -257,9 +262,9 @@ def interior_kink_angle(a1p, a2p, npl, nmi, tau0, tau1):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def interior_kink_force_terms(kink, npl, nmi, tau0, tau1, A, B, Hp, Hm):
+def kink_force_terms(kink, npl, nmi, tau0, tau1, A, B, Hp, Hm):
     """Coefficients of the force of A δθ + B (P:δκ⁺ + P:δκ⁻) at an interior facet point, with
-    ``kink`` from :func:`interior_kink_angle`: (ĝ⁺, b₁⁺, b₂⁺, ĝ⁻), ĝ± = A g± + B H± the
+    ``kink`` from :func:`kink_angle`: (ĝ⁺, b₁⁺, b₂⁺, ĝ⁻), ĝ± = A g± + B H± the
     normal-variation vectors of the two sides and b₁⁺ = τ₀ k, b₂⁺ = τ₁ k the '+' tangent's
     (f_i += b₁ φ_i,1 + b₂ φ_i,2 on '+'; :func:`_add_normal_variation` takes them)."""
     _, th_s, th_c, t, itt, nxn = kink
@@ -306,19 +311,16 @@ def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha
         for q in range(n_fq):
             gp = rp * n_fq + q
             gm = rm * n_fq + q
-            a1p, a2p = _tangent_gradients(xp, fgrad, gp)
-            a1m, a2m = _tangent_gradients(xm, fgrad, gm)
-            npl, icp = _unit(_cross(a1p, a2p))
-            nmi, icm = _unit(_cross(a1m, a2m))
-            kink = interior_kink_angle(a1p, a2p, npl, nmi, -nu1, nu0)
+            a1p, a2p, npl, icp = _side_frame(xp, fgrad, gp)
+            a1m, a2m, nmi, icm = _side_frame(xm, fgrad, gm)
+            kink = kink_angle(a1p, a2p, npl, nmi, -nu1, nu0)
             th = kink[0]
             Mnn = 0.5 * (_normal_moment(M, fmq, rp, fmw, gp, nu0, nu1)
                          + _normal_moment(M, fmq, rm, fmw, gm, nu0, nu1))
             w = fw[e, q]
             A = w * (-Mnn + pen / fh[e] * th)
             B = -sym * w * th
-            gvp, b1p, b2p, gvm = interior_kink_force_terms(kink, npl, nmi, -nu1, nu0, A, B,
-                                                           Hp, Hm)
+            gvp, b1p, b2p, gvm = kink_force_terms(kink, npl, nmi, -nu1, nu0, A, B, Hp, Hm)
             _add_normal_variation(f, fdofs, rp, fgrad, gp, fpd2, a1p, a2p, npl, icp, gvp,
                                   b1p, b2p, B)
             _add_normal_variation(f, fdofs, rm, fgrad, gm, fpd2, a1m, a2m, nmi, icm, gvm,
@@ -348,28 +350,16 @@ def clamped_facet_forces(x, bdofs, bgrad, bpd2, bmq, bmw, bnu, bw, bh, bclamp, n
             H = _projected_second_derivative(xs, e, bpd2)
         for q in range(n_fq):
             g = e * n_fq + q
-            a1, a2 = _tangent_gradients(xs, bgrad, g)
-            n, ic = _unit(_cross(a1, a2))
-            t, itt = _unit((tau0 * a1[0] + tau1 * a2[0], tau0 * a1[1] + tau1 * a2[1],
-                            tau0 * a1[2] + tau1 * a2[2]))
-            nxh = _cross(n, nh)
-            th, th_s, th_c = _half_angle(_dot(nxh, t), _dot(n, nh))
+            a1, a2, n, ic = _side_frame(xs, bgrad, g)
+            # the kink against n̂: the interior formulas with n⁻ = n̂ (module docstring)
+            kink = kink_angle(a1, a2, n, nh, tau0, tau1)
+            th = kink[0]
             Mnn = _normal_moment(M, bmq, e, bmw, g, nu0, nu1)
             w = bw[e, q]
             A = w * (-Mnn + pen / bh[e] * th)
             B = -sym * w * th
-            # A g_n + B H, g_n = θ_s (n̂ × t) + θ_c n̂, plus the tangent's A k·δt̃
-            u = _cross(nh, t)
-            gv = (A * (th_s * u[0] + th_c * nh[0]) + B * H[0],
-                  A * (th_s * u[1] + th_c * nh[1]) + B * H[1],
-                  A * (th_s * u[2] + th_c * nh[2]) + B * H[2])
-            at = A * th_s * itt
-            gtt = _dot(nxh, t)
-            k = (at * (nxh[0] - gtt * t[0]), at * (nxh[1] - gtt * t[1]),
-                 at * (nxh[2] - gtt * t[2]))
-            _add_normal_variation(f, bdofs, e, bgrad, g, bpd2, a1, a2, n, ic, gv,
-                                  (tau0 * k[0], tau0 * k[1], tau0 * k[2]),
-                                  (tau1 * k[0], tau1 * k[1], tau1 * k[2]), B)
+            gv, b1, b2, _ = kink_force_terms(kink, n, nh, tau0, tau1, A, B, H, H)
+            _add_normal_variation(f, bdofs, e, bgrad, g, bpd2, a1, a2, n, ic, gv, b1, b2, B)
 
 
 # --- precomputed facet data (numpy, once) -------------------------------------------------------

@@ -77,9 +77,8 @@ from dolfinx import fem
 from . import compat
 from .bending import cell_normal
 from .bending_kernel import (BendingFacets, _cross, _dot, _normal_moment,
-                             _projected_second_derivative, _tangent_gradients, _unit,
-                             node_positions,
-                             interior_kink_angle, interior_kink_force_terms)
+                             _projected_second_derivative, _side_frame, kink_angle,
+                             kink_force_terms, node_positions)
 from .shell import PlyDiscretisation, _assemble_into, reference_second_derivatives
 
 #: λ_max ℓ⁴ ρ_A / D_g of the in-plane bending operator (dense tangent by central differences of
@@ -89,8 +88,11 @@ from .shell import PlyDiscretisation, _assemble_into, reference_second_derivativ
 #: the largest with 20 % margin, 0.6 of the out-of-plane bending.LAMBDA_MAX_H4.
 IN_PLANE_LAMBDA_MAX_H4 = 2.75e3
 
-#: the 'no out-of-plane term' table of :func:`_add_variation`
+#: the empty tables that mean 'no out-of-plane bending term' to the loops below
 NO_PD2 = np.zeros((0, 0))
+NO_MQ = np.zeros((0, 3), dtype=np.int64)
+NO_MW = np.zeros((0, 3))
+NO_M = np.zeros((0, 3))
 
 __all__ = ["yarn_tangent", "yarn_second_derivative", "geodesic_curvature", "yarn_kink_angle",
            "in_plane_bending_energy", "UFLInPlaneBending", "NumbaInPlaneBending",
@@ -295,8 +297,7 @@ def in_plane_cell_forces(x, cell_dofs, grad, pA, wdet, yarnA, yarnD, f):
         p_0, p_1 = _yarn_second_derivatives(xs, c, pA)
         for q in range(n_q):
             g = c * n_q + q
-            a1, a2 = _tangent_gradients(xs, grad, g)
-            n, inv_c = _unit(_cross(a1, a2))
+            a1, a2, n, inv_c = _side_frame(xs, grad, g)
             gn = b1 = b2 = c0 = c1 = zero
             for k in range(ny):
                 A0, A1 = yarnA[k, 0], yarnA[k, 1]
@@ -373,32 +374,10 @@ def yarn_facet_terms(npl, nmi, a1p, a2p, a1m, a2m, pp, pm, nu0, nu1, ih, w, yarn
 def in_plane_facet_forces(x, fdofs, fgrad, fpA, fnu, fw, fh, yarnA, yarnD, alpha, f):
     """Interior-facet terms f_i += ∂/∂v_i of Σ_q w Σ_k D_g,k [−{κ_g}(A·ν)θ_g + (α/2h)(A·ν)²θ_g²]
     (module docstring); arrays as bending_kernel.interior_facet_forces (side rows r = 2e + s,
-    point rows r n_fq + q), fpA (2 n_f, 6, n_yarns). Returns Π_g's facet part."""
-    n_f, n_fq = fw.shape[0], fw.shape[1]
-    energy = 0.0
-    for e in range(n_f):
-        rp = 2 * e
-        rm = rp + 1
-        xp = node_positions(x, fdofs, rp)
-        xm = node_positions(x, fdofs, rm)
-        pp = _yarn_second_derivatives(xp, rp, fpA)
-        pm = _yarn_second_derivatives(xm, rm, fpA)
-        for q in range(n_fq):
-            gp = rp * n_fq + q
-            gm = rm * n_fq + q
-            a1p, a2p = _tangent_gradients(xp, fgrad, gp)
-            a1m, a2m = _tangent_gradients(xm, fgrad, gm)
-            npl, icp = _unit(_cross(a1p, a2p))
-            nmi, icm = _unit(_cross(a1m, a2m))
-            en, gnp, gnm, b1p, b2p, b1m, b2m, c0p, c1p, c0m, c1m = yarn_facet_terms(
-                npl, nmi, a1p, a2p, a1m, a2m, pp, pm, fnu[e, 0], fnu[e, 1], 1.0 / fh[e],
-                fw[e, q], yarnA, yarnD, alpha)
-            energy += en
-            _add_variation(f, fdofs, rp, fgrad, gp, NO_PD2, 0.0, fpA, a1p, a2p, npl, icp, gnp,
-                           b1p, b2p, c0p, c1p)
-            _add_variation(f, fdofs, rm, fgrad, gm, NO_PD2, 0.0, fpA, a1m, a2m, nmi, icm, gnm,
-                           b1m, b2m, c0m, c1m)
-    return energy
+    point rows r n_fq + q), fpA (2 n_f, 6, n_yarns). Returns Π_g's facet part.
+    (:func:`bending_and_in_plane_facet_forces` without the out-of-plane term.)"""
+    return bending_and_in_plane_facet_forces(x, fdofs, fgrad, NO_PD2, NO_MQ, NO_MW, fnu, fw, fh,
+                                             NO_M, alpha, 0.0, 0.0, fpA, yarnA, yarnD, f)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -407,9 +386,11 @@ def bending_and_in_plane_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, 
     """bending_kernel.interior_facet_forces and :func:`in_plane_facet_forces` in one loop over
     the interior facets (same tables, arguments as theirs): the sides' tangents and normals are
     computed once per facet point and both terms go into ``f`` in one pass over each side's
-    nodes. The same sum as the two loops. Returns Π_g's facet part."""
+    nodes. The same sum as the two loops. Returns Π_g's facet part. An empty ``fpd2``
+    (:data:`NO_PD2`): the yarns' terms only."""
     n_f, n_fq = fw.shape[0], fw.shape[1]
     pen = alpha * D_bar
+    bending = fpd2.shape[0] > 0
     zero = (0.0, 0.0, 0.0)
     energy = 0.0
     for e in range(n_f):
@@ -420,7 +401,7 @@ def bending_and_in_plane_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, 
         xp = node_positions(x, fdofs, rp)
         xm = node_positions(x, fdofs, rm)
         Hp = Hm = zero
-        if sym != 0.0:
+        if bending and sym != 0.0:
             Hp = _projected_second_derivative(xp, rp, fpd2)
             Hm = _projected_second_derivative(xm, rm, fpd2)
         pp = _yarn_second_derivatives(xp, rp, fpA)
@@ -428,27 +409,30 @@ def bending_and_in_plane_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, 
         for q in range(n_fq):
             gp = rp * n_fq + q
             gm = rm * n_fq + q
-            a1p, a2p = _tangent_gradients(xp, fgrad, gp)
-            a1m, a2m = _tangent_gradients(xm, fgrad, gm)
-            npl, icp = _unit(_cross(a1p, a2p))
-            nmi, icm = _unit(_cross(a1m, a2m))
+            a1p, a2p, npl, icp = _side_frame(xp, fgrad, gp)
+            a1m, a2m, nmi, icm = _side_frame(xm, fgrad, gm)
             w = fw[e, q]
-            # out-of-plane bending: (−{M_νν} + α D̄/h θ) δθ + B (P:δκ⁺ + P:δκ⁻)
-            kink = interior_kink_angle(a1p, a2p, npl, nmi, -nu1, nu0)
-            Mnn = 0.5 * (_normal_moment(M, fmq, rp, fmw, gp, nu0, nu1)
-                         + _normal_moment(M, fmq, rm, fmw, gm, nu0, nu1))
-            A = w * (-Mnn + pen * ih * kink[0])
-            B = -sym * w * kink[0]
-            hp, k1p, k2p, hm = interior_kink_force_terms(kink, npl, nmi, -nu1, nu0, A, B, Hp, Hm)
             # the yarns' in-plane bending
             en, gnp, gnm, b1p, b2p, b1m, b2m, c0p, c1p, c0m, c1m = yarn_facet_terms(
                 npl, nmi, a1p, a2p, a1m, a2m, pp, pm, nu0, nu1, ih, w, yarnA, yarnD, alpha)
             energy += en
-            _add_variation(f, fdofs, rp, fgrad, gp, fpd2, B, fpA, a1p, a2p, npl, icp,
-                           _axpy(1.0, hp, gnp), _axpy(1.0, k1p, b1p), _axpy(1.0, k2p, b2p),
-                           c0p, c1p)
-            _add_variation(f, fdofs, rm, fgrad, gm, fpd2, B, fpA, a1m, a2m, nmi, icm,
-                           _axpy(1.0, hm, gnm), b1m, b2m, c0m, c1m)
+            B = 0.0
+            if bending:
+                # out-of-plane bending: (−{M_νν} + α D̄/h θ) δθ + B (P:δκ⁺ + P:δκ⁻)
+                kink = kink_angle(a1p, a2p, npl, nmi, -nu1, nu0)
+                Mnn = 0.5 * (_normal_moment(M, fmq, rp, fmw, gp, nu0, nu1)
+                             + _normal_moment(M, fmq, rm, fmw, gm, nu0, nu1))
+                A = w * (-Mnn + pen * ih * kink[0])
+                B = -sym * w * kink[0]
+                hp, k1p, k2p, hm = kink_force_terms(kink, npl, nmi, -nu1, nu0, A, B, Hp, Hm)
+                gnp = _axpy(1.0, hp, gnp)
+                gnm = _axpy(1.0, hm, gnm)
+                b1p = _axpy(1.0, k1p, b1p)
+                b2p = _axpy(1.0, k2p, b2p)
+            _add_variation(f, fdofs, rp, fgrad, gp, fpd2, B, fpA, a1p, a2p, npl, icp, gnp, b1p,
+                           b2p, c0p, c1p)
+            _add_variation(f, fdofs, rm, fgrad, gm, fpd2, B, fpA, a1m, a2m, nmi, icm, gnm, b1m,
+                           b2m, c0m, c1m)
     return energy
 
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .bending_kernel import node_positions
+from .bending_kernel import cell_second_derivatives, node_positions
 from .inplane_bending import yarn_terms
 from .material import STATE_SIZE, STATE_SIZE_BENDING, fibre_frame_update, shell_frame_update
 
@@ -157,21 +157,7 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
         # the cell's node positions, read once (bending_kernel.node_positions)
         xs = node_positions(x, cell_dofs, c)
         # second derivatives of x, constant on the straight cell: H[k, (11, 22, 12)]
-        h00 = h01 = h02 = h10 = h11 = h12 = h20 = h21 = h22 = 0.0
-        for i in range(6):
-            x0, x1, x2 = xs[i]
-            b0 = d2NdX2[c, i, 0]
-            b1 = d2NdX2[c, i, 1]
-            b2 = d2NdX2[c, i, 2]
-            h00 += x0 * b0
-            h01 += x0 * b1
-            h02 += x0 * b2
-            h10 += x1 * b0
-            h11 += x1 * b1
-            h12 += x1 * b2
-            h20 += x2 * b0
-            h21 += x2 * b1
-            h22 += x2 * b2
+        (h00, h10, h20), (h01, h11, h21), (h02, h12, h22) = cell_second_derivatives(xs, d2NdX2, c)
         for q in range(n_q):
             p = c * n_q + q
             f00 = f01 = f10 = f11 = f20 = f21 = 0.0
