@@ -53,7 +53,8 @@ Compiled with fastmath (reassociation and FMA contraction; no NaN/inf tests are 
 ≈ 17 % faster (CPU time, benchmarks/bending_cost.py) and still within 2.1e-13 relative of the
 UFL force on the test meshes. A variant with per-cell inverse Jacobians and reference-cell
 tables instead of per-facet gradient tables (3× less memory) measured 9 % *slower*: the loops
-are bound by arithmetic (sqrt, divisions, atan per facet point), not by memory.
+are bound by arithmetic (sqrt, divisions, atan per facet point), not by memory. Reading each
+side's six node positions once (:func:`node_positions`) instead of at every point: −13 %.
 
 Parallel (as dolfinx assembles): cell term over the owned cells, interior facets over the owned
 facets with two (owned or ghost) cells, clamped facets over the owned tagged facets with one

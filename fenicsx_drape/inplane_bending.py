@@ -60,6 +60,9 @@ owned interior facets, as :mod:`bending_kernel`) differentiates Π_g by hand wit
 
 and δn through h = (g − (g·n) n)/|c| (bending_kernel's module docstring); tests check it
 against dolfinx's assembly of ``ufl.derivative(Π_g)`` to 1e-11 (tests/test_inplane_bending.py).
+On a ply that also has out-of-plane bending the solver runs neither loop: the cell term rides in
+the material pass (kernels.shell_forces) and the facet terms in the bending facet loop
+(:func:`bending_and_in_plane_facet_forces`, the sides' tangents, normals and scatter shared).
 
 Stable step: the operator is D_g ∂⁴_s on the in-plane dofs, measured (IN_PLANE_LAMBDA_MAX_H4) at
 0.5 of the out-of-plane bending operator of the same D (bending.LAMBDA_MAX_H4);
