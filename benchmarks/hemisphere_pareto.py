@@ -225,17 +225,18 @@ def run_on_ranks(n, size, end_time, mass_scaling, tension_scaling):
 def errors(row, ref):
     """Max / RMS |γ − γ_ref| (deg) over all probe points and per meridian; and the max over the
     *stable* points: those where the in-plane stability margin C12 + min N stayed ≥ 0 all run
-    long in the reference and in this run. Where a compressed yarn has lost in-plane stability
-    the shear localises on the lattice (the band of README *Wrinkles*) and has no mesh-converged
-    value to be within 1° of. The reference decides (a coarse run's own margins alone would
-    let it leave out its worst points: the 15 mm lattice is below zero almost everywhere); a
-    reference without the record (cached before it was kept) gives no stable-point error."""
+    long in the reference. Where a compressed yarn has lost in-plane stability the shear
+    localises on the lattice (the band of README *Wrinkles*) and has no mesh-converged value to
+    be within 1° of. The reference alone decides: with the run's own margins too, a coarse run
+    left out its worst points (the 15 mm lattice, unstable at 13–16 of the 22 points, read 0.13°
+    over the 6 left instead of 4.99° over the reference's 19). A reference without the record
+    (cached before it was kept) gives no stable-point error."""
     pts = probe_points()
     d = {n: abs(row["shear_deg"][n] - ref["shear_deg"][n]) for n in pts}
     out = {"shear_error_max_deg": max(d.values()),
            "shear_error_rms_deg": float(np.sqrt(np.mean(np.square(list(d.values())))))}
-    if ref.get("margin_min") and row.get("margin_min"):
-        stable = [n for n in pts if min(row["margin_min"][n], ref["margin_min"][n]) >= 0.0]
+    if ref.get("margin_min"):
+        stable = [n for n in pts if ref["margin_min"][n] >= 0.0]
         out["stable_points"] = stable
         out["shear_error_max_deg_stable"] = max((d[n] for n in stable), default=None)
     for ang in MERIDIANS:
@@ -375,6 +376,9 @@ def main():
     p.add_argument("--quick", action="store_true", help="2 coarse runs against a 10 mm reference")
     p.add_argument("--fresh", action="store_true", help="redo the reference even if cached")
     p.add_argument("--replot", action="store_true", help="only redraw the PNG from the JSON")
+    p.add_argument("--rescore", action="store_true",
+                   help="score the JSON's runs again against the cached reference (no sweep; "
+                        "the 2-rank run is redone)")
     p.add_argument("--reference-mesh", type=float,
                    help="mesh size of the reference (mm; default 5, 3.75 took 3447 s on one core)")
     p.add_argument("--no-ranks", action="store_true", help="no 2-rank run of the best setting")
@@ -410,6 +414,15 @@ def main():
         settings += [(size, 0.2, 1.0, ts) for size in TENSION_SWEEP["mesh_size_mm"]
                      if not args.sizes or size in args.sizes
                      for ts in TENSION_SWEEP["tension_stiffness_scaling"]]
+    if args.rescore:
+        # the runs of the last sweep, as they were measured; only their errors are new
+        last = json.loads((OUT / f"hemisphere_pareto{suffix}.json").read_text())
+        info = dict(last["machine"], rescored=machine())
+        rows = [r for r in last["rows"]]
+        for r in rows:
+            if "failed" not in r:
+                r.update(errors(r, ref))
+        settings = []
     for size, end_time, ms, ts in settings:
         r = run(size, end_time, ms, tension_scaling=ts)
         if "failed" not in r:
@@ -456,7 +469,8 @@ def main():
                   f"{two_ranks['shear_error_max_deg']:.2f}° (stable points "
                   f"{fmt(stable_error(two_ranks))}°), vs 1 rank "
                   f"{two_ranks['max_difference_to_1_rank_deg']:.1e}°", flush=True)
-    info["load_average_end"] = list(os.getloadavg())
+    if not args.rescore:
+        info["load_average_end"] = list(os.getloadavg())
     OUT.mkdir(parents=True, exist_ok=True)
     data = {"machine": info, "scene": str(SCENE.relative_to(ROOT)),
             "error_measure": "final signed shear angle (deg) at material points on the 0° and 45° "
