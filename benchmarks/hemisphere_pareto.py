@@ -418,11 +418,11 @@ def main():
         # the runs of the last sweep, as they were measured; only their errors are new
         last = json.loads((OUT / f"hemisphere_pareto{suffix}.json").read_text())
         info = dict(last["machine"], rescored=machine())
-        rows = [r for r in last["rows"]]
+        rows = last["rows"]
         for r in rows:
             if "failed" not in r:
                 r.update(errors(r, ref))
-        settings = []
+        settings = []                                    # nothing to run
     for size, end_time, ms, ts in settings:
         r = run(size, end_time, ms, tension_scaling=ts)
         if "failed" not in r:

@@ -556,7 +556,7 @@ class NumbaBending:
 
         ``in_plane``: the ply's :class:`inplane_bending.NumbaInPlaneBending` built on these
         interior facets; its facet terms are then added to ``f_b`` in the same facet loop
-        (inplane_bending.bending_and_in_plane_facet_forces) and its ``energy()`` set to their
+        (NumbaInPlaneBending.add_facet_forces_with_bending) and its ``energy()`` set to their
         part of Π_g; its own ``force`` is then not called."""
         p = self.ply
         f = self.f_b.x.array
@@ -572,13 +572,7 @@ class NumbaBending:
             interior_facet_forces(x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M,
                                   self.alpha, self.D_bar, sym, f)
         else:
-            from .inplane_bending import bending_and_in_plane_facet_forces
-            if in_plane.facets is not fi or in_plane.alpha != self.alpha:
-                raise ValueError("in-plane bending fused with the bending facets needs the "
-                                 "same interior facet tables and penalty")
-            in_plane.set_facet_energy(bending_and_in_plane_facet_forces(
-                x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M, self.alpha, self.D_bar, sym,
-                in_plane.fpA, in_plane.yarnA, in_plane.yarnD, f))
+            in_plane.add_facet_forces_with_bending(self, sym, f)
         if self.clamp_of_facet.size:
             for k, nh in enumerate(self.n_hat):
                 self._n_hat[k] = nh.value

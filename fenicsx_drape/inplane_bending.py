@@ -479,28 +479,34 @@ class NumbaInPlaneBending:
         self.f_g = fem.Function(ply.V, name="in_plane_bending_force")
         self._energy = 0.0
 
-    def force(self, cells=True) -> np.ndarray:
-        """The force (owned entries summed over processes); the array. ``cells=False``: the
-        cell term is computed elsewhere (kernels.shell_forces adds it to the bending force in
-        the material pass); only the facet terms, and ``energy()`` then has only their part."""
+    def force(self) -> np.ndarray:
+        """The force (owned entries summed over processes); the array."""
         p = self.ply
         f = self.f_g.x.array
         f[:] = 0.0
         fc = self.facets
-        e = 0.0
-        if cells:
-            e = in_plane_cell_forces(p.x, p.cell_dofs, self.grad_cells, self.pA_cells, p.wdet,
-                                     self.yarnA, self.yarnD, f)
+        e = in_plane_cell_forces(p.x, p.cell_dofs, self.grad_cells, self.pA_cells, p.wdet,
+                                 self.yarnA, self.yarnD, f)
         e += in_plane_facet_forces(p.x, self.fdofs, self.fgrad, self.fpA, fc.nu, fc.w, fc.h,
                                    self.yarnA, self.yarnD, self.alpha, f)
         self._energy = e
         compat.scatter_reverse_add(self.f_g)
         return f
 
-    def set_facet_energy(self, energy: float) -> None:
-        """Π_g's facet part on this rank, when the facet loop ran fused with the bending one
-        (bending_kernel.NumbaBending.force(in_plane=self))."""
-        self._energy = float(energy)
+    def add_facet_forces_with_bending(self, bending, sym: float, f: np.ndarray) -> None:
+        """The interior-facet terms of ``bending`` (the ply's bending_kernel.NumbaBending, on
+        these facet tables) and of this term added to ``f`` in one loop
+        (:func:`bending_and_in_plane_facet_forces`; ``sym`` its symmetrising factor); the cell
+        term is computed elsewhere (kernels.shell_forces, in the material pass), so ``energy()``
+        then has Π_g's facet part only. Called by NumbaBending.force(in_plane=self)."""
+        fi = self.facets
+        if bending.interior is not fi or bending.alpha != self.alpha:
+            raise ValueError("in-plane bending fused with the bending facets needs the same "
+                             "interior facet tables and penalty")
+        dofs, grad, pd2, mq, mw = bending._interior_arrays
+        self._energy = bending_and_in_plane_facet_forces(
+            self.ply.x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, bending._M_all, self.alpha,
+            bending.D_bar, sym, self.fpA, self.yarnA, self.yarnD, f)
 
     def energy(self) -> float:
         return float(self.ply.msh.comm.allreduce(self._energy))
