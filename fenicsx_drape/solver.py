@@ -1176,17 +1176,19 @@ class ContactModel:
         A meshed tool (tools.MeshedTool) gets, with its nodes, their Verlet lists of triangles
         within the same radius (``neighbours``): its gap is then the closest of those, exact for
         every node within 2·offset + 1 mm of the surface under the same skin criterion, instead
-        of a full tree search per node and step. Returns (nodes, triangle lists or None)."""
+        of a full tree search per node and step. Returns (nodes, triangle lists or None, g, n):
+        g (m,) and n (m, 3) the buffers the tool's ``gap_at_nodes`` fills each step, allocated
+        with the list."""
         entry = self.tool_lists[k]
         skin = self.spec.skin
         if entry is not None:
             if self._tool_motion[k] is None:          # once per ply and step
                 self._tool_motion[k] = max_displacement(self.plies[k].ply.x, entry[0],
                                                         self._owned_nodes[k])
-            nodes, p_ref, near = entry[1][i]
+            nodes, p_ref, near, g, n = entry[1][i]
             pos = np.asarray(tool.geometry.position, dtype=float)
             if self._tool_motion[k] + float(np.linalg.norm(pos - p_ref)) <= skin:
-                return nodes, near
+                return nodes, near, g, n
         # build the lists of all the tools on ply k, from its positions now
         t0 = time.perf_counter()
         entry = (self.plies[k].ply.x.copy(), {})
@@ -1198,9 +1200,11 @@ class ContactModel:
                 nodes = tl.geometry.candidates(pts, radius).astype(np.int64)
                 near = (tl.geometry.neighbours(pts[nodes], radius)
                         if hasattr(tl.geometry, "neighbours") else None)
-                entry[1][j] = (nodes, np.asarray(tl.geometry.position, dtype=float).copy(), near)
+                entry[1][j] = (nodes, np.asarray(tl.geometry.position, dtype=float).copy(), near,
+                               np.empty(nodes.size), np.empty((nodes.size, 3)))
         self._tool_search += time.perf_counter() - t0
-        return entry[1][i][0], entry[1][i][2]
+        nodes, _, near, g, n = entry[1][i]
+        return nodes, near, g, n
 
     def _evaluate_pairs_parallel(self, step) -> None:
         """Ply–ply contact on several ranks: this rank's slaves against its Verlet lists, the
@@ -1269,14 +1273,13 @@ class ContactModel:
         for i, (tool, k, tc) in enumerate(self.tool_pairs):
             st = self.plies[k]
             pts = st.ply.x[:st.n3].reshape(-1, 3)
-            nodes, near = self._tool_candidates(i, tool, k, tc, pts)
+            nodes, near, g, n = self._tool_candidates(i, tool, k, tc, pts)
             if nodes.size == 0:
                 tc.stats[:] = 0.0
                 continue
-            g, n, _ = (tool.geometry.gap(pts[nodes]) if near is None
-                       else tool.geometry.gap(pts[nodes], near))
-            tc.evaluate(nodes, g, np.ascontiguousarray(n), st.v, tool.velocity,
-                        st.ply.mass, st.area, self.dt, step, st.f_c, st.pressure)
+            tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
+            tc.evaluate(nodes, g, n, st.v, tool.velocity, st.ply.mass, st.area, self.dt, step,
+                        st.f_c, st.pressure)
             tool.force_on_plies += tc.stats[3:6]
         t1 = time.perf_counter()
         s0 = sum(pair.search_time for pair in self.pairs)

@@ -18,6 +18,9 @@ Conventions (DESIGN §1, §7, §9; mm, N, s, t)
 
   g is the distance of the point itself: a ply of thickness h whose mid-surface is the query
   is in contact when g < h/2 (the contact code subtracts the offset).
+* ``gap_at_nodes(x, nodes, g, n)`` is the solver's per-step form of the same query: the nodes
+  ``nodes`` of a flat position vector x (3N,), read in place, g and n written into buffers the
+  solver keeps with its Verlet lists (no copy, no allocation per step).
 * ``bbox()`` is the axis-aligned box of the tool in its current position; ``candidates(points,
   radius)`` returns the indices of the points that may lie within ``radius`` of the tool
   surface (a superset of {i : |g_i| < radius}), so that only those are passed to ``gap``.
@@ -72,16 +75,28 @@ class ToolMeshError(ValueError):
 
 
 # ============================================================================ profile kernel
-# A profile piece is one row of 13 numbers:
-#   segment: [0, r0, z0, r1, z1, nr, nz, 0, 0, ps_r, ps_z, pe_r, pe_z]  (n: outward normal)
-#   arc:     [1, cr, cz, rho, th0, th1, s, 0, 0, ps_r, ps_z, pe_r, pe_z] (th0 < th1, CCW;
-#            s = +1 if the material is inside the circle, −1 if outside)
+# A profile piece is one row of PROFILE_COLUMNS = 19 numbers:
+#   segment: [0, r0, z0, r1, z1, nr, nz, 1/L², 0, ps_r, ps_z, pe_r, pe_z, 0, 0, 0, 0, 0, 0]
+#            (n: outward normal, L the length)
+#   arc:     [1, cr, cz, rho, th0, th1, s, cos β, 0, ps_r, ps_z, pe_r, pe_z,
+#             m_r, m_z, e0_r, e0_z, e1_r, e1_z]
+#            (th0 < th1, CCW; s = +1 if the material is inside the circle, −1 if outside;
+#            m = (cos, sin) of the mid-angle (th0 + th1)/2, β = (th1 − th0)/2 the half-opening,
+#            e0, e1 the end points at th0, th1)
 # ps/pe: unit pseudo-normals at the start/end point (mean of the normals of the two pieces
 # that meet there; the piece's own normal where it ends on the axis).
+PROFILE_COLUMNS = 19
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _profile_sdf(r, z, P):
-    """Signed distance of (r, z) to the profile P: (g, nr, nz, qr, qz)."""
+    """Signed distance of (r, z) to the profile P: (g, nr, nz, qr, qz).
+
+    Each piece's closest point, the nearest kept. A segment: the projection t = (p − p0)·d/L²
+    clipped to [0, 1]. An arc of centre c, radius ρ, mid-direction m and half-opening β: with
+    v = p − c, the closest point of the full circle is c + ρ v/|v|, on the arc iff the angle
+    between v and m is at most β, i.e. v·m ≥ |v| cos β (exact for β ≤ π, no trigonometric
+    function per point); otherwise the nearer end point.
+    """
     best = np.inf
     bqr = bqz = bnr = bnz = 0.0
     bend = False
@@ -89,7 +104,7 @@ def _profile_sdf(r, z, P):
         if P[k, 0] == _SEG:
             r0, z0, r1, z1 = P[k, 1], P[k, 2], P[k, 3], P[k, 4]
             dr, dz = r1 - r0, z1 - z0
-            t = ((r - r0) * dr + (z - z0) * dz) / (dr * dr + dz * dz)
+            t = ((r - r0) * dr + (z - z0) * dz) * P[k, 7]
             nr, nz = P[k, 5], P[k, 6]
             end = True
             if t <= 0.0:
@@ -102,30 +117,27 @@ def _profile_sdf(r, z, P):
                 end = False
             qr, qz = r0 + t * dr, z0 + t * dz
         else:
-            cr, cz, rho, th0, th1, s = P[k, 1], P[k, 2], P[k, 3], P[k, 4], P[k, 5], P[k, 6]
+            cr, cz, rho, s = P[k, 1], P[k, 2], P[k, 3], P[k, 6]
             vr, vz = r - cr, z - cz
             lv = math.sqrt(vr * vr + vz * vz)
             if lv > 0.0:
-                phi = math.atan2(vz, vr)
+                ur, uz = vr / lv, vz / lv
             else:
-                phi = 0.5 * (th0 + th1)
-            dphi = (phi - th0) % (2.0 * math.pi)
-            if dphi <= th1 - th0:
-                th = th0 + dphi
+                ur, uz = P[k, 13], P[k, 14]          # the centre: every direction is as near
+            if ur * P[k, 13] + uz * P[k, 14] >= P[k, 7]:
                 end = False
-                nr, nz = s * math.cos(th), s * math.sin(th)
+                nr, nz = s * ur, s * uz
+                qr, qz = cr + rho * ur, cz + rho * uz
             else:
                 # nearer end point
-                e0r, e0z = cr + rho * math.cos(th0), cz + rho * math.sin(th0)
-                e1r, e1z = cr + rho * math.cos(th1), cz + rho * math.sin(th1)
+                e0r, e0z, e1r, e1z = P[k, 15], P[k, 16], P[k, 17], P[k, 18]
                 if (r - e0r) ** 2 + (z - e0z) ** 2 <= (r - e1r) ** 2 + (z - e1z) ** 2:
-                    th = th0
+                    qr, qz = e0r, e0z
                     nr, nz = P[k, 9], P[k, 10]
                 else:
-                    th = th1
+                    qr, qz = e1r, e1z
                     nr, nz = P[k, 11], P[k, 12]
                 end = True
-            qr, qz = cr + rho * math.cos(th), cz + rho * math.sin(th)
         d2 = (r - qr) ** 2 + (z - qz) ** 2
         if d2 < best:
             best = d2
@@ -139,20 +151,36 @@ def _profile_sdf(r, z, P):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
+def _axisym_point(px, py, pz, cx, cy, z0, P):
+    """Signed gap, outward normal and closest point of one point (px, py, pz) to the solid of
+    revolution of the profile P (local z from z0) about the vertical axis through (cx, cy):
+    (g, nx, ny, nz, qx, qy, qz)."""
+    dx, dy = px - cx, py - cy
+    r = math.sqrt(dx * dx + dy * dy)
+    if r > 0.0:
+        ex, ey = dx / r, dy / r
+    else:
+        ex, ey = 1.0, 0.0      # on the axis every meridian is as good: take +x
+    g, nr, nz, qr, qz = _profile_sdf(r, pz - z0, P)
+    return g, nr * ex, nr * ey, nz, cx + qr * ex, cy + qr * ey, z0 + qz
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _axisym_gap(X, cx, cy, z0, P, g, n, q):
-    """Signed gap of the points X (n, 3) to the solid of revolution of the profile P (local z
-    measured from z0) about the vertical axis through (cx, cy). Fills g, n, q."""
+    """:func:`_axisym_point` for the points X (n, 3): fills g, n, q."""
     for i in range(X.shape[0]):
-        dx, dy = X[i, 0] - cx, X[i, 1] - cy
-        r = math.sqrt(dx * dx + dy * dy)
-        if r > 0.0:
-            ex, ey = dx / r, dy / r
-        else:
-            ex, ey = 1.0, 0.0      # on the axis every meridian is as good: take +x
-        gi, nr, nz, qr, qz = _profile_sdf(r, X[i, 2] - z0, P)
-        g[i] = gi
-        n[i, 0], n[i, 1], n[i, 2] = nr * ex, nr * ey, nz
-        q[i, 0], q[i, 1], q[i, 2] = cx + qr * ex, cy + qr * ey, z0 + qz
+        g[i], n[i, 0], n[i, 1], n[i, 2], q[i, 0], q[i, 1], q[i, 2] = _axisym_point(
+            X[i, 0], X[i, 1], X[i, 2], cx, cy, z0, P)
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def _axisym_gap_at_nodes(x, nodes, cx, cy, z0, P, g, n):
+    """:func:`_axisym_point` for the nodes ``nodes`` of the flat position vector x (3N,), read
+    in place (no gathered copy): fills g (m,) and n (m, 3)."""
+    for c in range(nodes.shape[0]):
+        i = 3 * nodes[c]
+        g[c], n[c, 0], n[c, 1], n[c, 2], _, _, _ = _axisym_point(
+            x[i], x[i + 1], x[i + 2], cx, cy, z0, P)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -172,18 +200,22 @@ def _profile(pieces):
     counter-clockwise (material on the left) → (P array, (rmin, rmax, zmin, zmax))."""
     rows, ends = [], []
     for p in pieces:
-        row = np.zeros(13)
+        row = np.zeros(PROFILE_COLUMNS)
         if p[0] == "seg":
             (r0, z0), (r1, z1) = p[1], p[2]
             L = math.hypot(r1 - r0, z1 - z0)
             nr, nz = (z1 - z0) / L, -(r1 - r0) / L       # right of the direction = outward
-            row[:7] = (_SEG, r0, z0, r1, z1, nr, nz)
+            row[:8] = (_SEG, r0, z0, r1, z1, nr, nz, 1.0 / (L * L))
             ends.append(((r0, z0), (nr, nz), (r1, z1), (nr, nz)))
         else:
             (cr, cz), rho, th0, th1, s = p[1], p[2], p[3], p[4], p[5]
-            row[:7] = (_ARC, cr, cz, rho, th0, th1, s)
+            if not 0.0 < th1 - th0 <= 2.0 * math.pi:
+                raise ValueError(f"profile arc from {th0} to {th1} rad: needs th0 < th1 <= th0 + 2π")
+            half, mid = 0.5 * (th1 - th0), 0.5 * (th0 + th1)
             a = (cr + rho * math.cos(th0), cz + rho * math.sin(th0))
             b = (cr + rho * math.cos(th1), cz + rho * math.sin(th1))
+            row[:8] = (_ARC, cr, cz, rho, th0, th1, s, math.cos(half))
+            row[13:19] = (math.cos(mid), math.sin(mid), *a, *b)
             ends.append((a, (s * math.cos(th0), s * math.sin(th0)),
                          b, (s * math.cos(th1), s * math.sin(th1))))
         rows.append(row)
@@ -284,6 +316,14 @@ class _AxisymmetricTool:
         g, n, q = np.empty(m), np.empty((m, 3)), np.empty((m, 3))
         _axisym_gap(X, float(self.center[0]), float(self.center[1]), float(self._z_ref), P, g, n, q)
         return g, n, q
+
+    def gap_at_nodes(self, x, nodes, g, n, neighbours=None):
+        """The solver's per-step query: g and n as :meth:`gap` for the nodes ``nodes`` of the
+        flat position vector x (3N,), written into g (m,) and n (m, 3) (no copy of the points,
+        no allocation). ``neighbours``: unused (the meshed tools' Verlet lists)."""
+        P, _ = self._profile_cached()
+        _axisym_gap_at_nodes(x, nodes, float(self.center[0]), float(self.center[1]),
+                             float(self._z_ref), P, g, n)
 
     def bbox(self) -> np.ndarray:
         """Axis-aligned box [[xmin, ymin, zmin], [xmax, ymax, zmax]] in the current position."""
@@ -930,6 +970,13 @@ class MeshedTool:
     def gap(self, points, neighbours=None):
         """(g, n, closest) for the query points (n, 3); see :meth:`query`."""
         return self.query(points, neighbours)[:3]
+
+    def gap_at_nodes(self, x, nodes, g, n, neighbours=None):
+        """g and n of :meth:`gap` for the nodes ``nodes`` of the flat position vector x (3N,),
+        written into g (m,) and n (m, 3) (the analytic tools' per-step query)."""
+        gm, nm, _ = self.query(np.asarray(x).reshape(-1, 3)[nodes], neighbours)[:3]
+        g[:] = gm
+        n[:] = nm
 
 
 def _merge_vertices(V, T):

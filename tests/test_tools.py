@@ -169,6 +169,80 @@ def test_normals_continuous_across_joins():
     np.testing.assert_allclose(g, 2.0, atol=1e-12)
 
 
+def _meridian_polyline(pieces, per_arc=20001):
+    """The profile pieces of a tool sampled as one (r, z) polyline per piece (arcs by angle,
+    ``per_arc`` points: chord sagitta ≤ 1e-8 mm on the 10 mm fillet), for a brute-force
+    distance independent of tools._profile_sdf."""
+    out = []
+    for piece in pieces:
+        if piece[0] == "seg":
+            out.append(np.array([piece[1], piece[2]], dtype=float))
+        else:
+            (cr, cz), rho, th0, th1, _ = piece[1:]
+            t = np.linspace(th0, th1, per_arc)
+            out.append(np.column_stack([cr + rho * np.cos(t), cz + rho * np.sin(t)]))
+    return out
+
+
+def _polyline_distance(P, lines):
+    """Distance of each (r, z) in P (m, 2) to the union of the polylines."""
+    best = np.full(len(P), np.inf)
+    for L in lines:
+        a, b = L[:-1], L[1:]
+        d = b - a
+        t = np.clip(np.einsum("mij,ij->mi", P[:, None, :] - a[None], d) / np.einsum("ij,ij->i", d, d),
+                    0.0, 1.0)
+        q = a[None] + t[..., None] * d[None]
+        best = np.minimum(best, np.linalg.norm(P[:, None, :] - q, axis=2).min(axis=1))
+    return best
+
+
+def test_distance_against_a_sampled_profile():
+    """|g| of every analytic tool equals the brute-force distance to its meridian profile sampled
+    densely (arcs by angle, so points beside, behind and at the centre of each fillet test the
+    arc's angular range), the sign is that of the point's side of the closed meridian polygon
+    (matplotlib-free even-odd test), and ``gap_at_nodes`` (the solver's in-place query) gives
+    the same g and n as ``gap``."""
+    rng = np.random.default_rng(11)
+    tools = [Punch(75.0, 100.0, 3.0, center=(2.0, -1.0)), Die(82.2, 10.0, -1.0),
+             BlankHolder(94.2, 220.0, 5.2, fillet_radius=4.0)]
+    for tool in tools:
+        pieces = tool._local_profile()
+        lines = _meridian_polyline(pieces)
+        (rmin, rmax, zmin, zmax) = tool._profile_cached()[1]
+        # around the whole profile, and concentrated around each arc (centre included)
+        rz = [rng.uniform([0.0, zmin - 15], [rmax + 15, zmax + 15], size=(600, 2))]
+        for piece in pieces:
+            if piece[0] == "arc":
+                (cr, cz), rho = piece[1], piece[2]
+                rz.append(np.array([[cr, cz]]))
+                rz.append(rng.uniform([cr - 2 * rho, cz - 2 * rho], [cr + 2 * rho, cz + 2 * rho],
+                                      size=(400, 2)))
+        rz = np.concatenate(rz)
+        rz = rz[rz[:, 0] > 1e-3]
+        phi = rng.uniform(0, 2 * math.pi, len(rz))
+        c = tool.position
+        X = np.column_stack([c[0] + rz[:, 0] * np.cos(phi), c[1] + rz[:, 0] * np.sin(phi),
+                             c[2] + rz[:, 1]])
+        g, n, _ = tool.gap(X)
+        np.testing.assert_allclose(np.abs(g), _polyline_distance(rz, lines), rtol=0, atol=1e-7)
+        # sign: even-odd crossings of the closed polygon (the punch's closed by the axis)
+        poly = np.concatenate([L[:-1] for L in lines] + [lines[-1][-1:]])
+        inside = np.zeros(len(rz), dtype=bool)
+        for (r0, z0), (r1, z1) in zip(poly, np.roll(poly, -1, axis=0)):
+            cross = (z0 > rz[:, 1]) != (z1 > rz[:, 1])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                r_at = r0 + (rz[:, 1] - z0) * (r1 - r0) / (z1 - z0)
+            inside ^= cross & (rz[:, 0] < r_at)
+        far = np.abs(g) > 1e-6
+        assert np.array_equal(g[far] < 0, inside[far])
+        nodes = rng.permutation(len(X))[: len(X) // 2]
+        gn, nn = np.empty(nodes.size), np.empty((nodes.size, 3))
+        tool.gap_at_nodes(X.reshape(-1), nodes, gn, nn)
+        np.testing.assert_array_equal(gn, g[nodes])
+        np.testing.assert_array_equal(nn, n[nodes])
+
+
 def test_translate_and_positions():
     p = Punch(75.0, 100.0, 10.0)
     p.translate(-30.0)
@@ -362,6 +436,11 @@ def test_meshed_neighbour_lists(meshes):
     np.testing.assert_allclose(nl[ok], n[ok], rtol=0, atol=1e-9)     # sharing an edge: same q
     np.testing.assert_allclose(ql[ok], q[ok], rtol=0, atol=1e-12)
     assert (tl[ok] >= 0).all()
+    # the solver's in-place query over the same lists: the same g and n
+    gn, nn = np.empty(len(X)), np.empty((len(X), 3))
+    m.gap_at_nodes(X.reshape(-1), np.arange(len(X)), gn, nn, nb)
+    np.testing.assert_array_equal(gn, gl)
+    np.testing.assert_array_equal(nn, nl)
     with pytest.raises(ValueError, match="built for"):
         m.query(X[:10], neighbours=nb)
 
