@@ -1167,15 +1167,19 @@ class ContactModel:
 
     def _tool_candidates(self, i, tool, k, tc, pts):
         """The nodes of ply k that tool pair i evaluates: a Verlet list of the nodes within
-        2·offset + 1 mm + skin of the tool's (r, z) box (tools.candidates) at its build. The
-        box distance of a node changes by at most its own motion plus the tool's, so while
+        offset + skin of the tool's (r, z) box (tools.candidates) at its build. The box
+        distance of a node changes by at most its own motion plus the tool's, so while
         (largest node motion of the ply) + (tool motion) since the build ≤ skin, every node
-        within 2·offset + 1 mm now is in the list; beyond, the ply's lists are built again.
-        The forces do not depend on the list (nodes farther than the offset get none).
+        within the offset of the box now, hence every node that can touch the tool (g < offset,
+        and g ≥ the box distance), is in the list; beyond, the ply's lists are built again.
+        The forces do not depend on the list (nodes farther than the offset get none). (A radius
+        of 2·offset + 1 mm + skin, kept from the first per-step culling, also listed the plies
+        one ply away from the die and the holder: half the candidate nodes of the 4-ply demo
+        and none of its contacts.)
 
         A meshed tool (tools.MeshedTool) gets, with its nodes, their Verlet lists of triangles
         within the same radius (``neighbours``): its gap is then the closest of those, exact for
-        every node within 2·offset + 1 mm of the surface under the same skin criterion, instead
+        every node within the offset of the surface under the same skin criterion, instead
         of a full tree search per node and step. Returns (nodes, triangle lists or None, g, n):
         g (m,) and n (m, 3) the buffers the tool's ``gap_at_nodes`` fills each step, allocated
         with the list."""
@@ -1196,7 +1200,7 @@ class ContactModel:
         self._tool_motion[k] = 0.0
         for j, (tl, kj, tcj) in enumerate(self.tool_pairs):
             if kj == k:
-                radius = 2.0 * tcj.offset + 1.0 + skin
+                radius = tcj.offset + skin
                 nodes = tl.geometry.candidates(pts, radius).astype(np.int64)
                 near = (tl.geometry.neighbours(pts[nodes], radius)
                         if hasattr(tl.geometry, "neighbours") else None)
