@@ -547,26 +547,46 @@ def _finish(i, px, py, pz, best, bt, bf, bqx, bqy, bqz, T, tri_edges, fn, en, vn
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
+def _closest_in_list(px, py, pz, j0, j1, idx, V, T):
+    """Closest point of p over the triangles idx[j0:j1]: (d², triangle, feature, q) with
+    triangle −1 when the list is empty."""
+    best = np.inf
+    bt = -1
+    bf = 0
+    bqx = bqy = bqz = 0.0
+    for j in range(j0, j1):
+        t = idx[j]
+        a, b, c = T[t, 0], T[t, 1], T[t, 2]
+        qx, qy, qz, f = _closest_on_triangle(px, py, pz, V[a, 0], V[a, 1], V[a, 2],
+                                             V[b, 0], V[b, 1], V[b, 2],
+                                             V[c, 0], V[c, 1], V[c, 2])
+        d2 = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+        if d2 < best:
+            best, bt, bf, bqx, bqy, bqz = d2, t, f, qx, qy, qz
+    return best, bt, bf, bqx, bqy, bqz
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def _mesh_gap(X, off, idx, V, T, tri_edges, fn, en, vn, g, n, q, tri):
     """Closest point of each X[i] over the triangles idx[off[i]:off[i+1]] (a Verlet list):
     fills g (signed by the pseudo-normal of the closest feature), n, q and tri (the closest
     triangle). A point with no candidate gets g = +inf, n = 0, q = nan, tri = −1."""
     for i in range(X.shape[0]):
         px, py, pz = X[i, 0], X[i, 1], X[i, 2]
-        best = np.inf
-        bt = -1
-        bf = 0
-        bqx = bqy = bqz = 0.0
-        for j in range(off[i], off[i + 1]):
-            t = idx[j]
-            a, b, c = T[t, 0], T[t, 1], T[t, 2]
-            qx, qy, qz, f = _closest_on_triangle(px, py, pz, V[a, 0], V[a, 1], V[a, 2],
-                                                 V[b, 0], V[b, 1], V[b, 2],
-                                                 V[c, 0], V[c, 1], V[c, 2])
-            d2 = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
-            if d2 < best:
-                best, bt, bf, bqx, bqy, bqz = d2, t, f, qx, qy, qz
+        best, bt, bf, bqx, bqy, bqz = _closest_in_list(px, py, pz, off[i], off[i + 1], idx, V, T)
         _finish(i, px, py, pz, best, bt, bf, bqx, bqy, bqz, T, tri_edges, fn, en, vn, g, n, q, tri)
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def _mesh_gap_at_nodes(x, nodes, t0, t1, t2, off, idx, V, T, tri_edges, fn, en, vn, g, n, q,
+                       tri):
+    """:func:`_mesh_gap` for the nodes ``nodes`` of the flat position vector x (3N,), read in
+    place and moved into the mesh's frame by −(t0, t1, t2) (the tool's translation)."""
+    for c in range(nodes.shape[0]):
+        i = 3 * nodes[c]
+        px, py, pz = x[i] - t0, x[i + 1] - t1, x[i + 2] - t2
+        best, bt, bf, bqx, bqy, bqz = _closest_in_list(px, py, pz, off[c], off[c + 1], idx, V, T)
+        _finish(c, px, py, pz, best, bt, bf, bqx, bqy, bqz, T, tri_edges, fn, en, vn, g, n, q, tri)
 
 
 _LEAF = 4
@@ -973,10 +993,24 @@ class MeshedTool:
 
     def gap_at_nodes(self, x, nodes, g, n, neighbours=None):
         """g and n of :meth:`gap` for the nodes ``nodes`` of the flat position vector x (3N,),
-        written into g (m,) and n (m, 3) (the analytic tools' per-step query)."""
-        gm, nm, _ = self.query(np.asarray(x).reshape(-1, 3)[nodes], neighbours)[:3]
-        g[:] = gm
-        n[:] = nm
+        written into g (m,) and n (m, 3): the solver's per-step query over the Verlet lists
+        ``neighbours`` (:meth:`neighbours`, built for these nodes), the positions read in place
+        (closest points and triangles go to scratch arrays kept between calls). Without
+        ``neighbours``: the tree search of :meth:`query`."""
+        if neighbours is None:
+            g[:], n[:] = self.query(np.asarray(x).reshape(-1, 3)[nodes])[:2]
+            return
+        off, idx = neighbours
+        m = nodes.shape[0]
+        if off.shape != (m + 1,):
+            raise ValueError(f"neighbours were built for {off.size - 1} points, not {m}")
+        scratch = getattr(self, "_scratch", None)
+        if scratch is None or scratch[1].shape[0] != m:
+            scratch = self._scratch = (np.empty((m, 3)), np.empty(m, dtype=np.int64))
+        t = self._translation
+        _mesh_gap_at_nodes(x, nodes, float(t[0]), float(t[1]), float(t[2]), off, idx,
+                           self.vertices, self.triangles, self._tri_edges, self._fn, self._en,
+                           self._vn, g, n, *scratch)
 
 
 def _merge_vertices(V, T):
