@@ -184,16 +184,20 @@ def _meridian_polyline(pieces, per_arc=20001):
     return out
 
 
-def _polyline_distance(P, lines):
-    """Distance of each (r, z) in P (m, 2) to the union of the polylines."""
+def _polyline_distance(P, lines, chunk=64):
+    """Distance of each (r, z) in P (m, 2) to the union of the polylines (``chunk`` points at a
+    time: a 20 000-segment arc times all points at once took 1.5 GB)."""
     best = np.full(len(P), np.inf)
     for L in lines:
         a, b = L[:-1], L[1:]
         d = b - a
-        t = np.clip(np.einsum("mij,ij->mi", P[:, None, :] - a[None], d) / np.einsum("ij,ij->i", d, d),
-                    0.0, 1.0)
-        q = a[None] + t[..., None] * d[None]
-        best = np.minimum(best, np.linalg.norm(P[:, None, :] - q, axis=2).min(axis=1))
+        dd = np.einsum("ij,ij->i", d, d)
+        for i in range(0, len(P), chunk):
+            Pc = P[i:i + chunk, None, :]
+            t = np.clip(np.einsum("mij,ij->mi", Pc - a[None], d) / dd, 0.0, 1.0)
+            q = a[None] + t[..., None] * d[None]
+            best[i:i + chunk] = np.minimum(best[i:i + chunk],
+                                           np.linalg.norm(Pc - q, axis=2).min(axis=1))
     return best
 
 
