@@ -995,8 +995,9 @@ class MeshedTool:
         """g and n of :meth:`gap` for the nodes ``nodes`` of the flat position vector x (3N,),
         written into g (m,) and n (m, 3): the solver's per-step query over the Verlet lists
         ``neighbours`` (:meth:`neighbours`, built for these nodes), the positions read in place
-        (closest points and triangles go to scratch arrays kept between calls). Without
-        ``neighbours``: the tree search of :meth:`query`."""
+        (closest points and triangles go to scratch arrays kept between calls, grown to the
+        largest node count asked for: one tool serves several plies). Without ``neighbours``:
+        the tree search of :meth:`query`."""
         if neighbours is None:
             g[:], n[:] = self.query(np.asarray(x).reshape(-1, 3)[nodes])[:2]
             return
@@ -1005,12 +1006,12 @@ class MeshedTool:
         if off.shape != (m + 1,):
             raise ValueError(f"neighbours were built for {off.size - 1} points, not {m}")
         scratch = getattr(self, "_scratch", None)
-        if scratch is None or scratch[1].shape[0] != m:
+        if scratch is None or scratch[1].shape[0] < m:
             scratch = self._scratch = (np.empty((m, 3)), np.empty(m, dtype=np.int64))
         t = self._translation
         _mesh_gap_at_nodes(x, nodes, float(t[0]), float(t[1]), float(t[2]), off, idx,
                            self.vertices, self.triangles, self._tri_edges, self._fn, self._en,
-                           self._vn, g, n, *scratch)
+                           self._vn, g, n, scratch[0][:m], scratch[1][:m])
 
 
 def _merge_vertices(V, T):
