@@ -19,7 +19,7 @@ import numpy as np
 from mpi4py import MPI
 
 from fenicsx_drape import compat
-from fenicsx_drape.kernels import membrane_forces
+from fenicsx_drape.kernels import law_block, membrane_forces
 from fenicsx_drape.run import prepare
 from fenicsx_drape.scene import load_scene
 from fenicsx_drape.shell import UFLMembrane
@@ -47,11 +47,12 @@ def measure(degree, size):
     p = st.ply
     st.internal_force()
     f = p.f_fn.x.array
+    block = law_block()
 
     def kernel():
         f[:] = 0.0
         membrane_forces(p.x, p.cell_dofs, p.dNdX, p.wdet, p.a1, p.a2, st.F_prev, st.state,
-                        st.params, st.c12_data, st.S, st.gamma, f)
+                        st.params, st.c12_data, st.S, st.gamma, f, block)
 
     ufl_m = UFLMembrane(p)
     ufl_m.set_stress(st.S)

@@ -29,7 +29,9 @@ import numpy as np
 
 from .bending_kernel import cell_second_derivatives, node_positions
 from .inplane_bending import yarn_terms
-from .material import STATE_SIZE, STATE_SIZE_BENDING, fibre_frame_update, shell_frame_update
+from .material import (LAW_BLOCK, LAW_ROWS, ROW_C_NEW, ROW_C_PREV, ROW_GAMMA, ROW_KAPPA_NEW,
+                       ROW_KAPPA_PREV, ROW_M, ROW_S, ROW_STATE, STATE_SIZE, STATE_SIZE_BENDING,
+                       update_block)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -50,9 +52,65 @@ def add_membrane_force(f, cell_dofs, dNdX, c, q, w, f00, f01, f10, f11, f20, f21
         f[d + 2] += q20 * gx + q21 * gy
 
 
+#: Rows of the kernels' block buffer after the law's (:data:`material.LAW_BLOCK` layout): the
+#: deformation gradient of each point (f00 f01 f10 f11 f20 f21), and for bending plies the unit
+#: normal, 1/|a₁ × a₂| and, per cell of the block, x,αβ (x,11 x,22 x,12 by component).
+ROW_F = LAW_ROWS
+ROW_NORMAL = ROW_F + 6
+ROW_INV_C = ROW_NORMAL + 3
+ROW_X2 = ROW_INV_C + 1
+BLOCK_ROWS = ROW_X2 + 9
+
+
+def law_block() -> np.ndarray:
+    """The block buffer :func:`membrane_forces` and :func:`shell_forces` work in (made once per
+    ply: the step allocates nothing)."""
+    return np.zeros(BLOCK_ROWS * LAW_BLOCK)
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
+def _deformation_gradient(x, cell_dofs, dNdX, c, q):
+    """F = Σ_i x_i ⊗ ∇φ_i at point q of cell c: (f00, f01, f10, f11, f20, f21)."""
+    f00 = f01 = f10 = f11 = f20 = f21 = 0.0
+    for i in range(dNdX.shape[2]):
+        d = 3 * cell_dofs[c, i]
+        gx = dNdX[c, q, i, 0]
+        gy = dNdX[c, q, i, 1]
+        f00 += x[d] * gx
+        f01 += x[d] * gy
+        f10 += x[d + 1] * gx
+        f11 += x[d + 1] * gy
+        f20 += x[d + 2] * gx
+        f21 += x[d + 2] * gy
+    return f00, f01, f10, f11, f20, f21
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
+def _put_metrics(b, i, F_prev, p, F):
+    """Law inputs of point p in block slot i: C = FᵀF at the previous step (from F_prev[p]) and
+    now (from F); F also into its rows and into F_prev[p] for the next step."""
+    nb = LAW_BLOCK
+    f00, f01, f10, f11, f20, f21 = F
+    p00, p01 = F_prev[p, 0, 0], F_prev[p, 0, 1]
+    p10, p11 = F_prev[p, 1, 0], F_prev[p, 1, 1]
+    p20, p21 = F_prev[p, 2, 0], F_prev[p, 2, 1]
+    b[ROW_C_PREV * nb + i] = p00 * p00 + p10 * p10 + p20 * p20
+    b[(ROW_C_PREV + 1) * nb + i] = p01 * p01 + p11 * p11 + p21 * p21
+    b[(ROW_C_PREV + 2) * nb + i] = p00 * p01 + p10 * p11 + p20 * p21
+    b[ROW_C_NEW * nb + i] = f00 * f00 + f10 * f10 + f20 * f20
+    b[(ROW_C_NEW + 1) * nb + i] = f01 * f01 + f11 * f11 + f21 * f21
+    b[(ROW_C_NEW + 2) * nb + i] = f00 * f01 + f10 * f11 + f20 * f21
+    b[ROW_F * nb + i], b[(ROW_F + 1) * nb + i] = f00, f01
+    b[(ROW_F + 2) * nb + i], b[(ROW_F + 3) * nb + i] = f10, f11
+    b[(ROW_F + 4) * nb + i], b[(ROW_F + 5) * nb + i] = f20, f21
+    F_prev[p, 0, 0], F_prev[p, 0, 1] = f00, f01
+    F_prev[p, 1, 0], F_prev[p, 1, 1] = f10, f11
+    F_prev[p, 2, 0], F_prev[p, 2, 1] = f20, f21
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12_data,
-                    S, gamma, f):
+                    S, gamma, f, block):
     """Update the law at every quadrature point of the owned cells and add the internal force.
 
     x: (3 n_nodes,) current positions (node-major); cell_dofs: (n_cells, n_dofs) node indices;
@@ -60,43 +118,43 @@ def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12
     quadrature weight times |det J|; a1, a2: (2,) reference warp and weft directions;
     F_prev: (n_cells n_q, 3, 2) deformation gradient at the previous step (overwritten with the
     new one); state: (n_cells n_q, 6) fibre-frame components; S: (n_cells n_q, 3) output
-    (S11, S22, S12); gamma: (n_cells n_q,) output shear angle; f: (3 n_nodes,) force, *added to*.
+    (S11, S22, S12); gamma: (n_cells n_q,) output shear angle; f: (3 n_nodes,) force, *added to*;
+    block: :func:`law_block`.
+
+    By blocks of whole cells (at most LAW_BLOCK points): F of each point and the law's inputs
+    into the block, the law over the block (:func:`material.update_block`, vectorised), then S,
+    γ and the state back and the force f_i += w (F S) ∇φ_i.
     """
-    n_cells, n_q, n_dofs = dNdX.shape[0], dNdX.shape[1], dNdX.shape[2]
-    flat = state.reshape(-1)
-    a1x, a1y, a2x, a2y = a1[0], a1[1], a2[0], a2[1]
-    for c in range(n_cells):
-        for q in range(n_q):
-            p = c * n_q + q
-            f00 = f01 = f10 = f11 = f20 = f21 = 0.0
-            for i in range(n_dofs):
-                d = 3 * cell_dofs[c, i]
-                gx = dNdX[c, q, i, 0]
-                gy = dNdX[c, q, i, 1]
-                f00 += x[d] * gx
-                f01 += x[d] * gy
-                f10 += x[d + 1] * gx
-                f11 += x[d + 1] * gy
-                f20 += x[d + 2] * gx
-                f21 += x[d + 2] * gy
-            p00, p01 = F_prev[p, 0, 0], F_prev[p, 0, 1]
-            p10, p11 = F_prev[p, 1, 0], F_prev[p, 1, 1]
-            p20, p21 = F_prev[p, 2, 0], F_prev[p, 2, 1]
-            s11, s22, s12, g = fibre_frame_update(
-                p00 * p00 + p10 * p10 + p20 * p20, p01 * p01 + p11 * p11 + p21 * p21,
-                p00 * p01 + p10 * p11 + p20 * p21,
-                f00 * f00 + f10 * f10 + f20 * f20, f01 * f01 + f11 * f11 + f21 * f21,
-                f00 * f01 + f10 * f11 + f20 * f21,
-                a1x, a1y, a2x, a2y, flat, STATE_SIZE * p, params, c12_data)
-            F_prev[p, 0, 0], F_prev[p, 0, 1] = f00, f01
-            F_prev[p, 1, 0], F_prev[p, 1, 1] = f10, f11
-            F_prev[p, 2, 0], F_prev[p, 2, 1] = f20, f21
-            S[p, 0], S[p, 1], S[p, 2] = s11, s22, s12
-            gamma[p] = g
-            # first Piola resultant P = F S (3x2), weighted
-            w = wdet[c, q]
-            add_membrane_force(f, cell_dofs, dNdX, c, q, w, f00, f01, f10, f11, f20, f21,
-                               s11, s22, s12)
+    n_cells, n_q = dNdX.shape[0], dNdX.shape[1]
+    nb = LAW_BLOCK
+    if n_q > nb:
+        raise ValueError("membrane_forces: more quadrature points per cell than LAW_BLOCK")
+    cells_per_block = nb // n_q
+    for c0 in range(0, n_cells, cells_per_block):
+        c1 = min(c0 + cells_per_block, n_cells)
+        for c in range(c0, c1):
+            for q in range(n_q):
+                p = c * n_q + q
+                i = p - c0 * n_q
+                _put_metrics(block, i, F_prev, p, _deformation_gradient(x, cell_dofs, dNdX, c, q))
+                for j in range(STATE_SIZE):
+                    block[(ROW_STATE + j) * nb + i] = state[p, j]
+        update_block(block, (c1 - c0) * n_q, a1[0], a1[1], a2[0], a2[1], params, c12_data,
+                     0.0, 0.0, 0.0, False)
+        for c in range(c0, c1):
+            for q in range(n_q):
+                p = c * n_q + q
+                i = p - c0 * n_q
+                for j in range(STATE_SIZE):
+                    state[p, j] = block[(ROW_STATE + j) * nb + i]
+                s11, s22, s12 = (block[ROW_S * nb + i], block[(ROW_S + 1) * nb + i],
+                                 block[(ROW_S + 2) * nb + i])
+                S[p, 0], S[p, 1], S[p, 2] = s11, s22, s12
+                gamma[p] = block[ROW_GAMMA * nb + i]
+                r = ROW_F * nb + i
+                add_membrane_force(f, cell_dofs, dNdX, c, q, wdet[c, q], block[r],
+                                   block[r + nb], block[r + 2 * nb], block[r + 3 * nb],
+                                   block[r + 4 * nb], block[r + 5 * nb], s11, s22, s12)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -118,7 +176,7 @@ def deformation_gradients(x, cell_dofs, dNdX, F):
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, state, params,
-                 c12_data, dparams, S, M, gamma, f, fb, bending_cells, yarnA, yarnD):
+                 c12_data, dparams, S, M, gamma, f, fb, bending_cells, yarnA, yarnD, block):
     """Membrane + bending point update and the membrane internal force (bending plies).
 
     As :func:`membrane_forces` (the membrane force is the same sum), plus at each point the
@@ -127,7 +185,7 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
         x,αβ = Σ_i x_i φ_i,αβ  (constant per cell),  n = x,1 × x,2 / |x,1 × x,2|,
         κ_αβ = n · x,αβ          (κ⁰ = 0: flat reference ply),
 
-    the moment update of :func:`material.shell_frame_update` and M_ref written to ``M``
+    the moment update of :func:`material.update_block` (``bending``) and M_ref written to ``M``
     (M11, M22, M12 per reference area) for the UFL bending form (cell + facet terms, assembled
     by the caller). d2NdX2: (n_cells, n_dofs, 3) second derivatives (11, 22, 12) of the basis;
     kappa_prev: (n_points, 3) curvature at the previous step, overwritten with the new one;
@@ -147,70 +205,105 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
     sum) into ``fb``, from the same a_α, n and x,αβ (p = A⊗A : x,αβ), in the same scatter over
     the nodes (its facet terms then ride in the bending facet loop,
     NumbaBending.force(cells=False, in_plane=…)); (0, 2) and (0,) arrays: none.
+
+    By blocks of whole cells as :func:`membrane_forces`; the block also carries n, 1/|a₁ × a₂|
+    and x,αβ from the first pass over its cells to the second.
     """
     n_cells, n_q, n_dofs = dNdX.shape[0], dNdX.shape[1], dNdX.shape[2]
-    flat = state.reshape(-1)
-    a1x, a1y, a2x, a2y = a1[0], a1[1], a2[0], a2[1]
     if n_dofs != 6:
         raise ValueError("shell_forces: bending plies are P2 (6 nodes per cell)")
-    for c in range(n_cells):
-        # the cell's node positions, read once (bending_kernel.node_positions)
-        xs = node_positions(x, cell_dofs, c)
-        # second derivatives of x, constant on the straight cell: H[k, (11, 22, 12)]
-        (h00, h10, h20), (h01, h11, h21), (h02, h12, h22) = cell_second_derivatives(xs, d2NdX2, c)
-        for q in range(n_q):
-            p = c * n_q + q
-            f00 = f01 = f10 = f11 = f20 = f21 = 0.0
-            for i in range(6):
-                x0, x1, x2 = xs[i]
-                gx = dNdX[c, q, i, 0]
-                gy = dNdX[c, q, i, 1]
-                f00 += x0 * gx
-                f01 += x0 * gy
-                f10 += x1 * gx
-                f11 += x1 * gy
-                f20 += x2 * gx
-                f21 += x2 * gy
-            # unit normal n = x,1 × x,2 / |x,1 × x,2| and κ = n · x,αβ
-            nx = f10 * f21 - f20 * f11
-            ny = f20 * f01 - f00 * f21
-            nz = f00 * f11 - f10 * f01
-            nn = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
-            nx *= nn
-            ny *= nn
-            nz *= nn
-            k11 = nx * h00 + ny * h10 + nz * h20
-            k22 = nx * h01 + ny * h11 + nz * h21
-            k12 = nx * h02 + ny * h12 + nz * h22
-            p00, p01 = F_prev[p, 0, 0], F_prev[p, 0, 1]
-            p10, p11 = F_prev[p, 1, 0], F_prev[p, 1, 1]
-            p20, p21 = F_prev[p, 2, 0], F_prev[p, 2, 1]
-            s11, s22, s12, m11, m22, m12, g = shell_frame_update(
-                p00 * p00 + p10 * p10 + p20 * p20, p01 * p01 + p11 * p11 + p21 * p21,
-                p00 * p01 + p10 * p11 + p20 * p21,
-                f00 * f00 + f10 * f10 + f20 * f20, f01 * f01 + f11 * f11 + f21 * f21,
-                f00 * f01 + f10 * f11 + f20 * f21,
-                kappa_prev[p, 0], kappa_prev[p, 1], kappa_prev[p, 2], k11, k22, k12,
-                a1x, a1y, a2x, a2y, flat, STATE_SIZE_BENDING * p, params, c12_data, dparams)
-            F_prev[p, 0, 0], F_prev[p, 0, 1] = f00, f01
-            F_prev[p, 1, 0], F_prev[p, 1, 1] = f10, f11
-            F_prev[p, 2, 0], F_prev[p, 2, 1] = f20, f21
-            kappa_prev[p, 0], kappa_prev[p, 1], kappa_prev[p, 2] = k11, k22, k12
-            S[p, 0], S[p, 1], S[p, 2] = s11, s22, s12
-            M[p, 0], M[p, 1], M[p, 2] = m11, m22, m12
-            gamma[p] = g
-            w = wdet[c, q]
-            add_membrane_force(f, cell_dofs, dNdX, c, q, w, f00, f01, f10, f11, f20, f21,
-                               s11, s22, s12)
-            if bending_cells and yarnA.shape[0] == 0:
-                add_bending_cell_force(fb, cell_dofs, dNdX, d2NdX2, c, q, w * m11, w * m22,
-                                       w * m12, f00, f10, f20, f01, f11, f21, nx, ny, nz, nn,
-                                       h00, h01, h02, h10, h11, h12, h20, h21, h22)
-            elif bending_cells:
-                add_bending_and_in_plane_cell_force(
-                    fb, cell_dofs, dNdX, d2NdX2, c, q, w, w * m11, w * m22, w * m12,
-                    (f00, f10, f20), (f01, f11, f21), (nx, ny, nz), nn,
-                    (h00, h10, h20), (h01, h11, h21), (h02, h12, h22), yarnA, yarnD)
+    nb = LAW_BLOCK
+    if n_q > nb:
+        raise ValueError("shell_forces: more quadrature points per cell than LAW_BLOCK")
+    cells_per_block = nb // n_q
+    for c0 in range(0, n_cells, cells_per_block):
+        c1 = min(c0 + cells_per_block, n_cells)
+        for c in range(c0, c1):
+            # the cell's node positions, read once (bending_kernel.node_positions)
+            xs = node_positions(x, cell_dofs, c)
+            # second derivatives of x, constant on the straight cell: H[k, (11, 22, 12)]
+            (h00, h10, h20), (h01, h11, h21), (h02, h12, h22) = cell_second_derivatives(
+                xs, d2NdX2, c)
+            r = ROW_X2 * nb + c - c0
+            block[r], block[r + nb], block[r + 2 * nb] = h00, h10, h20
+            block[r + 3 * nb], block[r + 4 * nb], block[r + 5 * nb] = h01, h11, h21
+            block[r + 6 * nb], block[r + 7 * nb], block[r + 8 * nb] = h02, h12, h22
+            for q in range(n_q):
+                p = c * n_q + q
+                i = p - c0 * n_q
+                f00 = f01 = f10 = f11 = f20 = f21 = 0.0
+                for k in range(6):
+                    x0, x1, x2 = xs[k]
+                    gx = dNdX[c, q, k, 0]
+                    gy = dNdX[c, q, k, 1]
+                    f00 += x0 * gx
+                    f01 += x0 * gy
+                    f10 += x1 * gx
+                    f11 += x1 * gy
+                    f20 += x2 * gx
+                    f21 += x2 * gy
+                # unit normal n = x,1 × x,2 / |x,1 × x,2| and κ = n · x,αβ
+                nx = f10 * f21 - f20 * f11
+                ny = f20 * f01 - f00 * f21
+                nz = f00 * f11 - f10 * f01
+                nn = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
+                nx *= nn
+                ny *= nn
+                nz *= nn
+                k11 = nx * h00 + ny * h10 + nz * h20
+                k22 = nx * h01 + ny * h11 + nz * h21
+                k12 = nx * h02 + ny * h12 + nz * h22
+                _put_metrics(block, i, F_prev, p, (f00, f01, f10, f11, f20, f21))
+                for j in range(3):
+                    block[(ROW_KAPPA_PREV + j) * nb + i] = kappa_prev[p, j]
+                block[ROW_KAPPA_NEW * nb + i] = k11
+                block[(ROW_KAPPA_NEW + 1) * nb + i] = k22
+                block[(ROW_KAPPA_NEW + 2) * nb + i] = k12
+                kappa_prev[p, 0], kappa_prev[p, 1], kappa_prev[p, 2] = k11, k22, k12
+                for j in range(STATE_SIZE_BENDING):
+                    block[(ROW_STATE + j) * nb + i] = state[p, j]
+                block[ROW_NORMAL * nb + i] = nx
+                block[(ROW_NORMAL + 1) * nb + i] = ny
+                block[(ROW_NORMAL + 2) * nb + i] = nz
+                block[ROW_INV_C * nb + i] = nn
+        update_block(block, (c1 - c0) * n_q, a1[0], a1[1], a2[0], a2[1], params, c12_data,
+                     dparams[0], dparams[1], dparams[2], True)
+        for c in range(c0, c1):
+            r = ROW_X2 * nb + c - c0
+            h00, h10, h20 = block[r], block[r + nb], block[r + 2 * nb]
+            h01, h11, h21 = block[r + 3 * nb], block[r + 4 * nb], block[r + 5 * nb]
+            h02, h12, h22 = block[r + 6 * nb], block[r + 7 * nb], block[r + 8 * nb]
+            for q in range(n_q):
+                p = c * n_q + q
+                i = p - c0 * n_q
+                for j in range(STATE_SIZE_BENDING):
+                    state[p, j] = block[(ROW_STATE + j) * nb + i]
+                s11, s22, s12 = (block[ROW_S * nb + i], block[(ROW_S + 1) * nb + i],
+                                 block[(ROW_S + 2) * nb + i])
+                m11, m22, m12 = (block[ROW_M * nb + i], block[(ROW_M + 1) * nb + i],
+                                 block[(ROW_M + 2) * nb + i])
+                S[p, 0], S[p, 1], S[p, 2] = s11, s22, s12
+                M[p, 0], M[p, 1], M[p, 2] = m11, m22, m12
+                gamma[p] = block[ROW_GAMMA * nb + i]
+                rf = ROW_F * nb + i
+                f00, f01 = block[rf], block[rf + nb]
+                f10, f11 = block[rf + 2 * nb], block[rf + 3 * nb]
+                f20, f21 = block[rf + 4 * nb], block[rf + 5 * nb]
+                nx, ny, nz = (block[ROW_NORMAL * nb + i], block[(ROW_NORMAL + 1) * nb + i],
+                              block[(ROW_NORMAL + 2) * nb + i])
+                nn = block[ROW_INV_C * nb + i]
+                w = wdet[c, q]
+                add_membrane_force(f, cell_dofs, dNdX, c, q, w, f00, f01, f10, f11, f20, f21,
+                                   s11, s22, s12)
+                if bending_cells and yarnA.shape[0] == 0:
+                    add_bending_cell_force(fb, cell_dofs, dNdX, d2NdX2, c, q, w * m11, w * m22,
+                                           w * m12, f00, f10, f20, f01, f11, f21, nx, ny, nz, nn,
+                                           h00, h01, h02, h10, h11, h12, h20, h21, h22)
+                elif bending_cells:
+                    add_bending_and_in_plane_cell_force(
+                        fb, cell_dofs, dNdX, d2NdX2, c, q, w, w * m11, w * m22, w * m12,
+                        (f00, f10, f20), (f01, f11, f21), (nx, ny, nz), nn,
+                        (h00, h10, h20), (h01, h11, h21), (h02, h12, h22), yarnA, yarnD)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)

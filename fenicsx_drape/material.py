@@ -1,7 +1,9 @@
 r"""The objective two-fibre-frame hypoelastic law of woven fabrics (shared/DESIGN.md §3).
 
-Everything here works at one quadrature point on plain floats, compiled by numba, so that the
-cell loops of :mod:`fenicsx_drape.kernels` can inline it (no per-point allocation).
+The point functions work on plain floats, compiled by numba and inlined into
+:func:`update_block`, which advances the law over a block of points held in one flat array
+(:data:`LAW_BLOCK`): the cell loops of :mod:`fenicsx_drape.kernels` gather a block of points,
+run it, and scatter the forces (no per-point allocation; the block's loops vectorise).
 
 Kinematics at a point (DESIGN §2). With the 3x2 deformation gradient F = ∂x/∂X,
 
@@ -35,13 +37,12 @@ Under pure shear with inextensible yarns [N]_g12 = [N]_h12 = ½∫₀^γ C12 dγ
 per reference area is T(γ) = cos γ ∫₀^γ C12 (DESIGN §8).
 
 The same update is used for bending moments M from the curvature increment with D11, D22 (and
-D12) in place of C11, C22 and C12 (:func:`shell_frame_update`, one pass for N and M; the
-membrane-only :func:`fibre_frame_update` is untouched and used when D11 = D22 = D12 = 0).
+D12) in place of C11, C22 and C12 (:func:`update_block` with ``bending``, one pass for N and
+M; without it, for D11 = D22 = D12 = 0, the moments are not touched).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numba
@@ -132,15 +133,48 @@ def c12_value(gamma_abs, kind, data):
     return data[2 * n - 1]
 
 
+# --- the law at one point --------------------------------------------------------------------
+# The functions that return tuples are inlined into their callers by numba itself
+# (inline="always"): left to LLVM, a loop calling them was not vectorised at all (their results
+# pass through memory). Those returning one number or nothing are left to LLVM (numba's own
+# inlining of everything made update_block take minutes to compile).
+
+#: Coefficients P_k of asin(x) = x + x t Σ_k P_k t^k, t = x², |x| ≤ ½: the least-squares fit of
+#: degree 12 to the series of (asin √t − √t)/t^{3/2} on [0, ¼] (Chebyshev-spaced points);
+#: |x| > ½ uses asin x = π/2 − 2 asin √((1 − x)/2). Relative error ≤ 5e-15 on [−1, 1]
+#: (tests/test_material.py). A polynomial, unlike libm's asin, vectorises.
+ASIN_COEFFS = (0.16666666666667643, 0.07499999999885876, 0.044642857285040985,
+               0.03038193621384268, 0.022372426515139373, 0.017347377143775326,
+               0.014036019926389462, 0.010916384634922794, 0.013632685606115151,
+               -0.007546852916231067, 0.05009005877949035, -0.06238862999984403,
+               0.059174173319784064)
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
+def arcsin(x):
+    """asin x for |x| ≤ 1 (:data:`ASIN_COEFFS`)."""
+    a = abs(x)
+    big = a > 0.5
+    z = np.sqrt(0.5 * (1.0 - a)) if big else a
+    t = z * z
+    c = ASIN_COEFFS            # Horner, written out: a loop here would stay a loop
+    p = ((((((((((((c[12] * t + c[11]) * t + c[10]) * t + c[9]) * t + c[8]) * t + c[7]) * t
+                 + c[6]) * t + c[5]) * t + c[4]) * t + c[3]) * t + c[2]) * t + c[1]) * t + c[0])
+    r = z + z * (t * p)
+    if big:
+        r = 0.5 * np.pi - 2.0 * r
+    return r if x >= 0.0 else -r
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def right_stretch(c11, c22, c12):
     """U = √C for a 2x2 SPD C, its inverse and J = det U (closed form, DESIGN §2).
 
     Returns (U11, U22, U12, Ui11, Ui22, Ui12, J).
     """
     det_c = c11 * c22 - c12 * c12
-    s = math.sqrt(det_c)
-    t = math.sqrt(c11 + c22 + 2.0 * s)
+    s = np.sqrt(det_c)
+    t = np.sqrt(c11 + c22 + 2.0 * s)
     u11 = (c11 + s) / t
     u22 = (c22 + s) / t
     u12 = c12 / t
@@ -148,13 +182,7 @@ def right_stretch(c11, c22, c12):
     return u11, u22, u12, u22 / j, u11 / j, -u12 / j, j
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _unit(x, y):
-    n = math.sqrt(x * x + y * y)
-    return x / n, y / n
-
-
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def fibre_directions(u11, u22, u12, a1x, a1y, a2x, a2y):
     """GN components of the current unit fibre vectors f_α = U a_α⁰ / |U a_α⁰|, and the
     fibre stretches λ_α = |U a_α⁰|."""
@@ -162,8 +190,8 @@ def fibre_directions(u11, u22, u12, a1x, a1y, a2x, a2y):
     w1y = u12 * a1x + u22 * a1y
     w2x = u11 * a2x + u12 * a2y
     w2y = u12 * a2x + u22 * a2y
-    l1 = math.sqrt(w1x * w1x + w1y * w1y)
-    l2 = math.sqrt(w2x * w2x + w2y * w2y)
+    l1 = np.sqrt(w1x * w1x + w1y * w1y)
+    l2 = np.sqrt(w2x * w2x + w2y * w2y)
     return w1x / l1, w1y / l1, w2x / l2, w2y / l2, l1, l2
 
 
@@ -171,11 +199,7 @@ def fibre_directions(u11, u22, u12, a1x, a1y, a2x, a2y):
 def shear_angle_from_fibres(f1x, f1y, f2x, f2y):
     """γ = π/2 − acos(f1·f2) = asin(f1·f2) (rad), positive when the yarns close up."""
     c = f1x * f2x + f1y * f2y
-    if c > 1.0:
-        c = 1.0
-    elif c < -1.0:
-        c = -1.0
-    return math.asin(c)
+    return arcsin(min(max(c, -1.0), 1.0))
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -184,7 +208,7 @@ def _frame_components(t11, t22, t12, ex, ey, fx, fy):
     return ex * (t11 * fx + t12 * fy) + ey * (t12 * fx + t22 * fy)
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def _gn_increment(im11, im22, im12, d11, d22, d12):
     """U⁻¹ d U⁻¹ for symmetric 2x2 U⁻¹ and d (GN components of an increment)."""
     a11 = im11 * d11 + im12 * d12
@@ -194,13 +218,14 @@ def _gn_increment(im11, im22, im12, d11, d22, d12):
     return (a11 * im11 + a12 * im12, a21 * im12 + a22 * im22, a11 * im12 + a12 * im22)
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _resultant_ref(state, k, f1x, f1y, f2x, f2y, in11, in22, in12, jn):
-    """J U⁻¹ (T1 [·]_g T1ᵀ + T2 [·]_h T2ᵀ) U⁻¹ from state[k:k+6] and the frames at n+1."""
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
+def _resultant_ref(state, k, s, f1x, f1y, f2x, f2y, in11, in22, in12, jn):
+    """J U⁻¹ (T1 [·]_g T1ᵀ + T2 [·]_h T2ᵀ) U⁻¹ from the frame components state[k + j s],
+    j = 0…5, and the frames at n+1."""
     g2x, g2y = -f1y, f1x
     h1x, h1y = f2y, -f2x
-    ng11, ng22, ng12 = state[k + 0], state[k + 1], state[k + 2]
-    nh11, nh22, nh12 = state[k + 3], state[k + 4], state[k + 5]
+    ng11, ng22, ng12 = state[k], state[k + s], state[k + 2 * s]
+    nh11, nh22, nh12 = state[k + 3 * s], state[k + 4 * s], state[k + 5 * s]
     n11 = (ng11 * f1x * f1x + ng22 * g2x * g2x + 2.0 * ng12 * f1x * g2x
            + nh11 * h1x * h1x + nh22 * f2x * f2x + 2.0 * nh12 * h1x * f2x)
     n22 = (ng11 * f1y * f1y + ng22 * g2y * g2y + 2.0 * ng12 * f1y * g2y
@@ -216,77 +241,181 @@ def _resultant_ref(state, k, f1x, f1y, f2x, f2y, in11, in22, in12, jn):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _frame_increment(state, k, d11, d22, d12, f1x, f1y, f2x, f2y, k11, k22, k12):
-    """Hughes–Winget step of the frame components state[k:k+6] = ([·]_g, [·]_h) from the GN
-    increment d: [d·]_g = (k11 [d]_g11, 0, k12 [d]_g12), [d·]_h = (0, k22 [d]_h22, k12 [d]_h12),
-    g1 = f1, g2 = f1 turned +90°, h2 = f2, h1 = f2 turned −90°."""
+def _frame_increment(state, k, s, d11, d22, d12, f1x, f1y, f2x, f2y, k11, k22, k12):
+    """Hughes–Winget step of the frame components state[k + j s] = ([·]_g, [·]_h), j = 0…5,
+    from the GN increment d: [d·]_g = (k11 [d]_g11, 0, k12 [d]_g12),
+    [d·]_h = (0, k22 [d]_h22, k12 [d]_h12), g1 = f1, g2 = f1 turned +90°, h2 = f2, h1 = f2
+    turned −90°."""
     g2x, g2y = -f1y, f1x
     h1x, h1y = f2y, -f2x
-    state[k + 0] += k11 * _frame_components(d11, d22, d12, f1x, f1y, f1x, f1y)
-    state[k + 2] += k12 * _frame_components(d11, d22, d12, f1x, f1y, g2x, g2y)
-    state[k + 4] += k22 * _frame_components(d11, d22, d12, f2x, f2y, f2x, f2y)
-    state[k + 5] += k12 * _frame_components(d11, d22, d12, h1x, h1y, f2x, f2y)
+    state[k] += k11 * _frame_components(d11, d22, d12, f1x, f1y, f1x, f1y)
+    state[k + 2 * s] += k12 * _frame_components(d11, d22, d12, f1x, f1y, g2x, g2y)
+    state[k + 4 * s] += k22 * _frame_components(d11, d22, d12, f2x, f2y, f2x, f2y)
+    state[k + 5 * s] += k12 * _frame_components(d11, d22, d12, h1x, h1y, f2x, f2y)
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
+def _midpoint_frames(cp11, cp22, cp12, cn11, cn22, cn12, a1x, a1y, a2x, a2y):
+    """The step's midpoint quantities from the metrics C = FᵀF at tₙ (cp) and tₙ₊₁ (cn):
+    U⁻¹_{n+½} with U²_{n+½} = ½(Cₙ + Cₙ₊₁), the GN strain increment
+    dε = U⁻¹_{n+½} ½(Cₙ₊₁ − Cₙ) U⁻¹_{n+½}, the fibre directions f_α and stretches λ_α there.
+
+    Returns ((Ui11, Ui22, Ui12), (dε11, dε22, dε12), (f1x, f1y, f2x, f2y), λ1, λ2).
+    """
+    um11, um22, um12, im11, im22, im12, _ = right_stretch(0.5 * (cp11 + cn11),
+                                                          0.5 * (cp22 + cn22),
+                                                          0.5 * (cp12 + cn12))
+    d = _gn_increment(im11, im22, im12, 0.5 * (cn11 - cp11), 0.5 * (cn22 - cp22),
+                      0.5 * (cn12 - cp12))
+    f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(um11, um22, um12, a1x, a1y, a2x, a2y)
+    return (im11, im22, im12), d, (f1x, f1y, f2x, f2y), l1, l2
+
+
+# --- the law over a block of points ------------------------------------------------------------
+
+#: The law runs over blocks of at most LAW_BLOCK points held in one flat array: quantity r of
+#: point i at ``block[r * LAW_BLOCK + i]`` (one array with constant offsets between its rows,
+#: so that LLVM can tell the loads and stores of a point apart from the others': rows of a 2-D
+#: array, or separate arrays, have run-time distances and were not vectorised). 48 points:
+#: whole cells for 1, 2, 3, 4 and 6 quadrature points per cell, 6.3 kB per 16 rows.
+LAW_BLOCK = 48
+ROW_C_PREV = 0        #: C = FᵀF at tₙ (11, 22, 12)
+ROW_C_NEW = 3         #: C at tₙ₊₁
+ROW_KAPPA_PREV = 6    #: κ at tₙ (bending plies)
+ROW_KAPPA_NEW = 9     #: κ at tₙ₊₁
+ROW_STATE = 12        #: 12 rows: [N]_g, [N]_h, [M]_g, [M]_h (11, 22, 12 each), in and out
+ROW_S = 24            #: out: S per reference area (11, 22, 12)
+ROW_M = 27            #: out: M_ref (bending plies)
+ROW_GAMMA = 30        #: out: γ at tₙ₊₁
+ROW_GAMMA_MID = 31    #: scratch: |γ| at the midpoint
+ROW_C12 = 32          #: scratch: C12(|γ_{n+½}|)
+LAW_ROWS = 33
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cn12,
-                       a1x, a1y, a2x, a2y, state, k, params, c12_data):
-    """Advance the frame components of one point over one step and return S (per ref. area).
+def _c12_rows(b, nb, kind, data):
+    """Row ROW_C12 = C12(row ROW_GAMMA_MID) over the block (:func:`c12_value`); the polynomial
+    with the loop over points innermost, so that each Horner step vectorises."""
+    g, r = ROW_GAMMA_MID * LAW_BLOCK, ROW_C12 * LAW_BLOCK
+    if kind == C12_POLYNOMIAL:
+        for i in range(nb):
+            b[r + i] = 0.0
+        for k in range(data.size - 1, -1, -1):
+            ck = data[k]
+            for i in range(nb):
+                b[r + i] = b[r + i] * b[g + i] + ck
+    else:
+        for i in range(nb):
+            b[r + i] = c12_value(b[g + i], kind, data)
 
-    Arguments: the metric C = FᵀF at the previous step (cp) and at the new step (cn);
-    reference fibre directions a1⁰, a2⁰;
-    ``state[k:k+6]`` = ([N]_g, [N]_h) updated in place; ``params`` = (C11, C22,
-    compression factor, C12 kind); ``c12_data`` as :attr:`FabricLaw.c12_data`.
 
-    Returns (S11, S22, S12, γ at n+1).
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def update_block(b, nb, a1x, a1y, a2x, a2y, params, c12_data, D11, D22, D12, bending):
+    """Advance the law (DESIGN §3) over one step at the first ``nb`` points of block ``b``
+    (layout of :data:`LAW_BLOCK`: C, κ and the state in; the state, S, M and γ out).
+
+    a1⁰, a2⁰ the reference fibre directions; ``params`` = (C11, C22, compression factor cf, C12
+    kind), ``c12_data`` as :attr:`FabricLaw.c12_data`. At each point, from the midpoint
+    quantities of :func:`_midpoint_frames`,
+
+        [dN]_g = (C11 [dε]_g11, 0, C12 [dε]_g12),   [dN]_h = (0, C22 [dε]_h22, C12 [dε]_h12),
+
+    C12 = C12(|γ_{n+½}|), C11 (C22) times cf while the warp (weft) is shorter than in the
+    reference, accumulated on the frame components (Hughes–Winget), then at tₙ₊₁
+
+        S = J U⁻¹ (T1 [N]_g T1ᵀ + T2 [N]_h T2ᵀ) U⁻¹,   γ = asin(f1·f2).
+
+    ``bending``: also the moments, from the curvature increment in GN components at the same
+    midpoint metric, dχ = U⁻¹_{n+½} (κₙ₊₁ − κₙ) U⁻¹_{n+½}, with D11, D22, D12 in place of C11,
+    C22, C12 in the frame components [M]_g, [M]_h (rows ROW_STATE+6…), and M_ref = J U⁻¹ M_e U⁻¹
+    at tₙ₊₁ (rows ROW_M). κ = n·x,αβ is invariant under rigid motions and the frames are GN
+    components, so the update is exactly objective.
+
+    Three passes over the block: |γ_{n+½}|, C12 of it (:func:`_c12_rows`), the update. LLVM
+    vectorises the first and the last across points (the block holds every input and output of
+    a point at constant offsets): the law alone, 26 against 180 ns per point in a loop over
+    points calling the point functions one point at a time (AVX-512 host, one core). The last
+    pass recomputes the midpoint quantities rather than keeping them: cheaper than twelve more
+    rows of loads and stores.
     """
-    kind = int(params[3])
-    # midpoint stretch, fibre frames and strain increment dε = U⁻¹ dE U⁻¹
-    um11, um22, um12, im11, im22, im12, jm = right_stretch(0.5 * (cp11 + cn11), 0.5 * (cp22 + cn22),
-                                                           0.5 * (cp12 + cn12))
-    d11, d22, d12 = _gn_increment(im11, im22, im12, 0.5 * (cn11 - cp11), 0.5 * (cn22 - cp22),
-                                  0.5 * (cn12 - cp12))
-    f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(um11, um22, um12, a1x, a1y, a2x, a2y)
-    c12 = c12_value(abs(shear_angle_from_fibres(f1x, f1y, f2x, f2y)), kind, c12_data)
-    c11_eff = params[0] if l1 >= 1.0 else params[0] * params[2]
-    c22_eff = params[1] if l2 >= 1.0 else params[1] * params[2]
-    _frame_increment(state, k, d11, d22, d12, f1x, f1y, f2x, f2y, c11_eff, c22_eff, c12)
-    # resultant at n+1 with the frames at n+1: S = J U⁻¹ (T1 [N]_g T1ᵀ + T2 [N]_h T2ᵀ) U⁻¹
-    un11, un22, un12, in11, in22, in12, jn = right_stretch(cn11, cn22, cn12)
-    f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(un11, un22, un12, a1x, a1y, a2x, a2y)
-    s11, s22, s12 = _resultant_ref(state, k, f1x, f1y, f2x, f2y, in11, in22, in12, jn)
-    return s11, s22, s12, shear_angle_from_fibres(f1x, f1y, f2x, f2y)
+    nb_ = LAW_BLOCK
+    for i in range(nb):
+        _, _, (f1x, f1y, f2x, f2y), _, _ = _midpoint_frames(
+            b[ROW_C_PREV * nb_ + i], b[(ROW_C_PREV + 1) * nb_ + i], b[(ROW_C_PREV + 2) * nb_ + i],
+            b[ROW_C_NEW * nb_ + i], b[(ROW_C_NEW + 1) * nb_ + i], b[(ROW_C_NEW + 2) * nb_ + i],
+            a1x, a1y, a2x, a2y)
+        b[ROW_GAMMA_MID * nb_ + i] = abs(shear_angle_from_fibres(f1x, f1y, f2x, f2y))
+    _c12_rows(b, nb, int(params[3]), c12_data)
+    C11, C22, cf = params[0], params[1], params[2]
+    for i in range(nb):
+        cn11 = b[ROW_C_NEW * nb_ + i]
+        cn22 = b[(ROW_C_NEW + 1) * nb_ + i]
+        cn12 = b[(ROW_C_NEW + 2) * nb_ + i]
+        (im11, im22, im12), (d11, d22, d12), (f1x, f1y, f2x, f2y), l1, l2 = _midpoint_frames(
+            b[ROW_C_PREV * nb_ + i], b[(ROW_C_PREV + 1) * nb_ + i], b[(ROW_C_PREV + 2) * nb_ + i],
+            cn11, cn22, cn12, a1x, a1y, a2x, a2y)
+        c11_eff = C11 if l1 >= 1.0 else C11 * cf
+        c22_eff = C22 if l2 >= 1.0 else C22 * cf
+        k = ROW_STATE * nb_ + i
+        _frame_increment(b, k, nb_, d11, d22, d12, f1x, f1y, f2x, f2y, c11_eff, c22_eff,
+                         b[ROW_C12 * nb_ + i])
+        if bending:
+            kp, kn = ROW_KAPPA_PREV * nb_ + i, ROW_KAPPA_NEW * nb_ + i
+            x11, x22, x12 = _gn_increment(im11, im22, im12, b[kn] - b[kp],
+                                          b[kn + nb_] - b[kp + nb_],
+                                          b[kn + 2 * nb_] - b[kp + 2 * nb_])
+            _frame_increment(b, k + 6 * nb_, nb_, x11, x22, x12, f1x, f1y, f2x, f2y,
+                             D11, D22, D12)
+        # resultants at n+1 with the frames at n+1
+        un11, un22, un12, in11, in22, in12, jn = right_stretch(cn11, cn22, cn12)
+        f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(un11, un22, un12, a1x, a1y, a2x, a2y)
+        s11, s22, s12 = _resultant_ref(b, k, nb_, f1x, f1y, f2x, f2y, in11, in22, in12, jn)
+        b[ROW_S * nb_ + i] = s11
+        b[(ROW_S + 1) * nb_ + i] = s22
+        b[(ROW_S + 2) * nb_ + i] = s12
+        if bending:
+            m11, m22, m12 = _resultant_ref(b, k + 6 * nb_, nb_, f1x, f1y, f2x, f2y, in11, in22,
+                                           in12, jn)
+            b[ROW_M * nb_ + i] = m11
+            b[(ROW_M + 1) * nb_ + i] = m22
+            b[(ROW_M + 2) * nb_ + i] = m12
+        b[ROW_GAMMA * nb_ + i] = shear_angle_from_fibres(f1x, f1y, f2x, f2y)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def update_points(F_prev, F_new, a1, a2, state, params, c12_data, S_out, gamma_out):
-    """The law over flat arrays of points (the kernel in isolation, used by unit tests).
+    """The membrane law over flat arrays of points (the law in isolation, for unit tests): each
+    point through :func:`update_block` on its own (the fibre directions may differ per point).
 
     F_prev, F_new: (n, 3, 2) deformation gradients at tₙ and tₙ₊₁; a1, a2: (n, 2) reference
     fibre directions; state: (n, 6) frame components, updated in place; S_out: (n, 3) second
     Piola–Kirchhoff resultant (S11, S22, S12) per reference length; gamma_out: (n,) shear
     angle at tₙ₊₁ (rad).
     """
-    n = F_prev.shape[0]
-    flat = state.reshape(-1)
-    for p in range(n):
-        cp11 = cp22 = cp12 = cn11 = cn22 = cn12 = 0.0
+    b = np.zeros(LAW_ROWS * LAW_BLOCK)
+    nb_ = LAW_BLOCK
+    for p in range(F_prev.shape[0]):
+        for j in range(3):
+            b[(ROW_C_PREV + j) * nb_] = 0.0
+            b[(ROW_C_NEW + j) * nb_] = 0.0
         for i in range(3):
             p1, p2 = F_prev[p, i, 0], F_prev[p, i, 1]
             q1, q2 = F_new[p, i, 0], F_new[p, i, 1]
-            cp11 += p1 * p1
-            cp22 += p2 * p2
-            cp12 += p1 * p2
-            cn11 += q1 * q1
-            cn22 += q2 * q2
-            cn12 += q1 * q2
-        s11, s22, s12, g = fibre_frame_update(cp11, cp22, cp12, cn11, cn22, cn12,
-                                              a1[p, 0], a1[p, 1], a2[p, 0], a2[p, 1],
-                                              flat, STATE_SIZE * p, params, c12_data)
-        S_out[p, 0] = s11
-        S_out[p, 1] = s22
-        S_out[p, 2] = s12
-        gamma_out[p] = g
+            b[ROW_C_PREV * nb_] += p1 * p1
+            b[(ROW_C_PREV + 1) * nb_] += p2 * p2
+            b[(ROW_C_PREV + 2) * nb_] += p1 * p2
+            b[ROW_C_NEW * nb_] += q1 * q1
+            b[(ROW_C_NEW + 1) * nb_] += q2 * q2
+            b[(ROW_C_NEW + 2) * nb_] += q1 * q2
+        for j in range(STATE_SIZE):
+            b[(ROW_STATE + j) * nb_] = state[p, j]
+        update_block(b, 1, a1[p, 0], a1[p, 1], a2[p, 0], a2[p, 1], params, c12_data,
+                     0.0, 0.0, 0.0, False)
+        for j in range(STATE_SIZE):
+            state[p, j] = b[(ROW_STATE + j) * nb_]
+        for j in range(3):
+            S_out[p, j] = b[(ROW_S + j) * nb_]
+        gamma_out[p] = b[ROW_GAMMA * nb_]
 
 
 def in_plane_stability_margin(state, gamma, law) -> np.ndarray:
@@ -365,42 +494,3 @@ def shear_angle(F, a1, a2) -> np.ndarray:
 
 #: Per-point state of a ply with bending: [N]_g, [N]_h, [M]_g, [M]_h (11, 22, 12 each).
 STATE_SIZE_BENDING = 12
-
-
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
-def shell_frame_update(cp11, cp22, cp12, cn11, cn22, cn12, kp11, kp22, kp12, kn11, kn22, kn12,
-                       a1x, a1y, a2x, a2y, state, k, params, c12_data, dparams):
-    """Membrane *and* bending update of one point in one pass (DESIGN §3 with M).
-
-    As :func:`fibre_frame_update` (same arithmetic for N, so the membrane part agrees with it
-    to round-off: fastmath lets LLVM contract each caller's loop its own way), plus the curvature increment in GN components at the same midpoint
-    metric, dχ = U⁻¹_{n+½} (κₙ₊₁ − κₙ) U⁻¹_{n+½} with U²_{n+½} = ½(Cₙ + Cₙ₊₁), and
-
-        [dM]_g = (D11 [dχ]_g11, 0, D12 [dχ]_g12),  [dM]_h = (0, D22 [dχ]_h22, D12 [dχ]_h12),
-
-    accumulated in ``state[k+6:k+12]`` (Hughes–Winget on the frame components), then
-    M_ref = J U⁻¹ M_e U⁻¹ at n+1. κ = n·x,αβ is invariant under rigid motions and the frames
-    are GN components, so the update is exactly objective. ``dparams`` = (D11, D22, D12).
-
-    Returns (S11, S22, S12, M11, M22, M12, γ at n+1), S and M per reference area.
-    """
-    kind = int(params[3])
-    um11, um22, um12, im11, im22, im12, jm = right_stretch(0.5 * (cp11 + cn11), 0.5 * (cp22 + cn22),
-                                                           0.5 * (cp12 + cn12))
-    d11, d22, d12 = _gn_increment(im11, im22, im12, 0.5 * (cn11 - cp11), 0.5 * (cn22 - cp22),
-                                  0.5 * (cn12 - cp12))
-    f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(um11, um22, um12, a1x, a1y, a2x, a2y)
-    c12 = c12_value(abs(shear_angle_from_fibres(f1x, f1y, f2x, f2y)), kind, c12_data)
-    c11_eff = params[0] if l1 >= 1.0 else params[0] * params[2]
-    c22_eff = params[1] if l2 >= 1.0 else params[1] * params[2]
-    _frame_increment(state, k, d11, d22, d12, f1x, f1y, f2x, f2y, c11_eff, c22_eff, c12)
-    # curvature increment in GN components, same midpoint frames, moments in state[k+6:k+12]
-    x11, x22, x12 = _gn_increment(im11, im22, im12, kn11 - kp11, kn22 - kp22, kn12 - kp12)
-    _frame_increment(state, k + 6, x11, x22, x12, f1x, f1y, f2x, f2y,
-                     dparams[0], dparams[1], dparams[2])
-    # resultants at n+1 with the frames at n+1
-    un11, un22, un12, in11, in22, in12, jn = right_stretch(cn11, cn22, cn12)
-    f1x, f1y, f2x, f2y, l1, l2 = fibre_directions(un11, un22, un12, a1x, a1y, a2x, a2y)
-    s11, s22, s12 = _resultant_ref(state, k, f1x, f1y, f2x, f2y, in11, in22, in12, jn)
-    m11, m22, m12 = _resultant_ref(state, k + 6, f1x, f1y, f2x, f2y, in11, in22, in12, jn)
-    return s11, s22, s12, m11, m22, m12, shear_angle_from_fibres(f1x, f1y, f2x, f2y)

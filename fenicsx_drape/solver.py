@@ -50,7 +50,7 @@ import numpy as np
 from mpi4py import MPI
 
 from . import compat
-from .kernels import membrane_forces, shell_forces, work_increment
+from .kernels import law_block, membrane_forces, shell_forces, work_increment
 from .material import STATE_SIZE, STATE_SIZE_BENDING, in_plane_stability_margin
 from .bending_kernel import NumbaBending
 from .inplane_bending import NumbaInPlaneBending, UFLInPlaneBending, eigenvalue_bound
@@ -267,6 +267,7 @@ class PlyState:
         self.ufl = UFLMembrane(ply) if assembly == "ufl" else None
         self.params = ply.law.params          # packed once: no allocation in the step
         self.c12_data = ply.law.c12_data
+        self.law_block = law_block()          # the kernels' block of points (kernels.py)
         # bending (DESIGN §4b): only for plies with D11, D22 or D12 > 0; otherwise nothing of it
         # exists and the membrane-only kernel runs unchanged
         self.bending = ply.has_bending
@@ -315,10 +316,11 @@ class PlyState:
                 self.f_bend[:] = 0.0
             shell_forces(p.x, p.cell_dofs, p.dNdX, p.d2NdX2, p.wdet, p.a1, p.a2, self.F_prev,
                          self.kappa, self.state, self.params, self.c12_data, self.dparams,
-                         self.S, self.M, self.gamma, f, self.f_bend, fused, *self.fused_yarns)
+                         self.S, self.M, self.gamma, f, self.f_bend, fused, *self.fused_yarns,
+                         self.law_block)
         else:
             membrane_forces(p.x, p.cell_dofs, p.dNdX, p.wdet, p.a1, p.a2, self.F_prev, self.state,
-                            self.params, self.c12_data, self.S, self.gamma, f)
+                            self.params, self.c12_data, self.S, self.gamma, f, self.law_block)
         if self.ufl is not None:
             self.ufl.set_stress(self.S)
             self.ufl.force(self.f_int)

@@ -13,7 +13,7 @@ import pytest
 from mpi4py import MPI
 
 from fenicsx_drape import bending, compat
-from fenicsx_drape.kernels import cell_curvatures, membrane_forces, shell_forces
+from fenicsx_drape.kernels import cell_curvatures, law_block, membrane_forces, shell_forces
 from fenicsx_drape.material import STATE_SIZE, STATE_SIZE_BENDING, FabricLaw
 from fenicsx_drape.plies import aligned_lattice, unstructured_mesh
 from fenicsx_drape.shell import build_ply
@@ -62,7 +62,7 @@ class Kernel:
         shell_forces(p.x, p.cell_dofs, p.dNdX, p.d2NdX2, p.wdet, p.a1, p.a2, self.F_prev,
                      self.kappa, self.state, p.law.params, p.law.c12_data, p.law.bending_params,
                      self.S, self.M, self.gamma, f, np.zeros_like(f), False,
-                     np.zeros((0, 2)), np.zeros(0))
+                     np.zeros((0, 2)), np.zeros(0), law_block())
         return f
 
 
@@ -107,7 +107,7 @@ def test_membrane_part_unchanged():
         fb = kb.step(x)
         fm = np.zeros_like(x)
         membrane_forces(ply.x, ply.cell_dofs, ply.dNdX, ply.wdet, ply.a1, ply.a2, F_prev, state,
-                        ply.law.params, ply.law.c12_data, S, gam, fm)
+                        ply.law.params, ply.law.c12_data, S, gam, fm, law_block())
     assert np.abs(S).max() > 1.0
     # to round-off, not to the bit: both loops are compiled with fastmath, and LLVM contracts
     # and reorders the two differently shaped loops in its own way

@@ -596,3 +596,17 @@ def test_shear_angle_helper():
     Fp = np.ascontiguousarray(np.broadcast_to(E3, (n, 3, 2)))
     material.update_points(Fp, F, a1, a2, state, law.params, law.c12_data, S, g)
     np.testing.assert_allclose(g, expect, rtol=0, atol=1e-12)
+
+
+def test_arcsin_polynomial():
+    """The kernels' asin (a polynomial, so that the law vectorises) against libm's asin: within
+    5e-15 relative over [−1, 1] (both branches and the switch at ½), odd, exact at 0 and ±1."""
+    x = np.concatenate([np.linspace(-1.0, 1.0, 200001), 0.5 + np.array([-1e-15, 0.0, 1e-15]),
+                        np.geomspace(1e-300, 1e-3, 50)])
+    got = np.array([material.arcsin(v) for v in x])
+    expect = np.arcsin(x)
+    rel = np.abs(got - expect) / np.maximum(np.abs(expect), 1e-300)
+    assert rel.max() <= 5e-15, rel.max()
+    assert np.array_equal(np.array([material.arcsin(-v) for v in x]), -got)
+    assert material.arcsin(0.0) == 0.0
+    assert material.arcsin(1.0) == pytest.approx(math.pi / 2, rel=1e-16, abs=0)

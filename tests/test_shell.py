@@ -10,7 +10,7 @@ import ufl
 from mpi4py import MPI
 
 from fenicsx_drape import compat
-from fenicsx_drape.kernels import deformation_gradients, membrane_forces
+from fenicsx_drape.kernels import deformation_gradients, law_block, membrane_forces
 from fenicsx_drape.material import FabricLaw
 from fenicsx_drape.plies import aligned_lattice, unstructured_mesh
 from fenicsx_drape.shell import UFLMembrane, build_ply, stable_time_step
@@ -54,7 +54,7 @@ def fast_force(ply, steps=3):
         f = ply.f_fn.x.array
         f[:] = 0.0
         membrane_forces(ply.x, ply.cell_dofs, ply.dNdX, ply.wdet, ply.a1, ply.a2, F_prev, state,
-                        ply.law.params, ply.law.c12_data, S, gam, f)
+                        ply.law.params, ply.law.c12_data, S, gam, f, law_block())
     compat.scatter_reverse_add(ply.f_fn)
     return ply.f_fn.x.array.copy(), S
 
@@ -121,7 +121,7 @@ def test_stable_step_bounds_the_global_highest_frequency(degree):
         f = np.zeros_like(X)
         membrane_forces(ply.x, ply.cell_dofs, ply.dNdX, ply.wdet, ply.a1, ply.a2, F_prev,
                         np.zeros((n, 6)), ply.law.params, ply.law.c12_data, np.zeros((n, 3)),
-                        np.zeros(n), f)
+                        np.zeros(n), f, law_block())
         Ku = f / eps
         w = Ku / ply.mass
         lam = float(np.dot(u, w))
