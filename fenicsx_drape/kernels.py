@@ -4,11 +4,19 @@ The UFL form of :mod:`fenicsx_drape.shell` defines the membrane virtual work
 
     δW_int = ∫_{A₀} S : sym(Fᵀ ∇δx) dA₀ = ∫_{A₀} (F S) : ∇δx dA₀ ,
 
-and this module evaluates exactly the same sum (same quadrature rule, same points) in one pass
-over the owned cells, fused with the material update of :mod:`fenicsx_drape.material`:
+and this module evaluates exactly the same sum (same quadrature rule, same points) over the
+owned cells, fused with the material update of :mod:`fenicsx_drape.material`:
 
     F_q = Σ_i x_i ⊗ ∇φ_i(X_q),   S_q = law(F_q^{prev}, F_q, state_q),
     f_i += w_q |J|_q (F_q S_q) ∇φ_i(X_q).
+
+The cells go by blocks of at most material.LAW_BLOCK points: a pass over the block's cells puts
+F and the law's inputs into the block buffer (:func:`law_block`), the law runs over the block in
+vectorised loops (:func:`material.update_block`), and a second pass over the cells adds each
+cell's points into a local force and scatters it once (:func:`scatter_cell_force`). On a ply of
+the 10 mm 4-ply demo (P2, bending, 3 points per cell; minimum of interleaved runs in one
+process): shell_forces 543 ns per cell with the law vectorised, 406 with the local scatter; the
+point-by-point law before had cost ≈ 410 ns per cell alone.
 
 Only owned cells are visited; the caller adds ghost contributions across processes
 (``scatter_reverse``). tests/test_shell.py checks this path against dolfinx assembly of the
@@ -35,31 +43,46 @@ from .material import (LAW_BLOCK, LAW_ROWS, ROW_C_NEW, ROW_C_PREV, ROW_GAMMA, RO
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def add_membrane_force(f, cell_dofs, dNdX, c, q, w, f00, f01, f10, f11, f20, f21, s11, s22, s12):
-    """f_i += w (F S) ∇φ_i for the dofs of cell c at point q (F S: first Piola resultant)."""
+def add_membrane_force(loc, o, dNdX, c, q, w, f00, f01, f10, f11, f20, f21, s11, s22, s12):
+    """loc[o + 3i + k] += (w (F S) ∇φ_i)_k for the nodes i of cell c at point q (F S: first
+    Piola resultant): the cell's local force, scattered by :func:`scatter_cell_force`."""
     q00 = w * (f00 * s11 + f01 * s12)
     q01 = w * (f00 * s12 + f01 * s22)
     q10 = w * (f10 * s11 + f11 * s12)
     q11 = w * (f10 * s12 + f11 * s22)
     q20 = w * (f20 * s11 + f21 * s12)
     q21 = w * (f20 * s12 + f21 * s22)
-    for i in range(cell_dofs.shape[1]):
-        d = 3 * cell_dofs[c, i]
+    for i in range(dNdX.shape[2]):
+        d = o + 3 * i
         gx = dNdX[c, q, i, 0]
         gy = dNdX[c, q, i, 1]
-        f[d] += q00 * gx + q01 * gy
-        f[d + 1] += q10 * gx + q11 * gy
-        f[d + 2] += q20 * gx + q21 * gy
+        loc[d] += q00 * gx + q01 * gy
+        loc[d + 1] += q10 * gx + q11 * gy
+        loc[d + 2] += q20 * gx + q21 * gy
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def scatter_cell_force(f, cell_dofs, c, loc, o):
+    """f[3 dof_i + k] += loc[o + 3i + k] for the nodes of cell c, and the local force zeroed.
+    Accumulating a cell's points locally first and scattering once (fewer indirect loads and
+    read-modify-writes): shell_forces on a ply of the 10 mm 4-ply demo, 3 points per cell,
+    543 → 475 ns per cell (minimum of 15 interleaved runs in one process)."""
+    for i in range(cell_dofs.shape[1]):
+        d = 3 * cell_dofs[c, i]
+        for j in range(3):
+            f[d + j] += loc[o + 3 * i + j]
+            loc[o + 3 * i + j] = 0.0
 
 
 #: Rows of the kernels' block buffer after the law's (:data:`material.LAW_BLOCK` layout): the
 #: deformation gradient of each point (f00 f01 f10 f11 f20 f21), and for bending plies the unit
-#: normal, 1/|a₁ × a₂| and, per cell of the block, x,αβ (x,11 x,22 x,12 by component).
+#: normal, 1/|a₁ × a₂| and, per cell of the block, x,αβ (x,11 x,22 x,12 by component); last,
+#: one row holding the local forces of the cell being scattered (membrane at 0, bending at 18).
 ROW_F = LAW_ROWS
 ROW_NORMAL = ROW_F + 6
 ROW_INV_C = ROW_NORMAL + 3
 ROW_X2 = ROW_INV_C + 1
-BLOCK_ROWS = ROW_X2 + 9
+ROW_LOCAL = ROW_X2 + 9
+BLOCK_ROWS = ROW_LOCAL + 1
 
 
 def law_block() -> np.ndarray:
@@ -130,6 +153,8 @@ def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12
     if n_q > nb:
         raise ValueError("membrane_forces: more quadrature points per cell than LAW_BLOCK")
     cells_per_block = nb // n_q
+    for j in range(nb):
+        block[ROW_LOCAL * nb + j] = 0.0
     for c0 in range(0, n_cells, cells_per_block):
         c1 = min(c0 + cells_per_block, n_cells)
         for c in range(c0, c1):
@@ -152,9 +177,10 @@ def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12
                 S[p, 0], S[p, 1], S[p, 2] = s11, s22, s12
                 gamma[p] = block[ROW_GAMMA * nb + i]
                 r = ROW_F * nb + i
-                add_membrane_force(f, cell_dofs, dNdX, c, q, wdet[c, q], block[r],
+                add_membrane_force(block, ROW_LOCAL * nb, dNdX, c, q, wdet[c, q], block[r],
                                    block[r + nb], block[r + 2 * nb], block[r + 3 * nb],
                                    block[r + 4 * nb], block[r + 5 * nb], s11, s22, s12)
+            scatter_cell_force(f, cell_dofs, c, block, ROW_LOCAL * nb)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -216,6 +242,8 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
     if n_q > nb:
         raise ValueError("shell_forces: more quadrature points per cell than LAW_BLOCK")
     cells_per_block = nb // n_q
+    for j in range(nb):
+        block[ROW_LOCAL * nb + j] = 0.0
     for c0 in range(0, n_cells, cells_per_block):
         c1 = min(c0 + cells_per_block, n_cells)
         for c in range(c0, c1):
@@ -268,6 +296,7 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
                 block[ROW_INV_C * nb + i] = nn
         update_block(block, (c1 - c0) * n_q, a1[0], a1[1], a2[0], a2[1], params, c12_data,
                      dparams[0], dparams[1], dparams[2], True)
+        loc = ROW_LOCAL * nb
         for c in range(c0, c1):
             r = ROW_X2 * nb + c - c0
             h00, h10, h20 = block[r], block[r + nb], block[r + 2 * nb]
@@ -293,54 +322,80 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
                               block[(ROW_NORMAL + 2) * nb + i])
                 nn = block[ROW_INV_C * nb + i]
                 w = wdet[c, q]
-                add_membrane_force(f, cell_dofs, dNdX, c, q, w, f00, f01, f10, f11, f20, f21,
-                                   s11, s22, s12)
                 if bending_cells and yarnA.shape[0] == 0:
-                    add_bending_cell_force(fb, cell_dofs, dNdX, d2NdX2, c, q, w * m11, w * m22,
-                                           w * m12, f00, f10, f20, f01, f11, f21, nx, ny, nz, nn,
-                                           h00, h01, h02, h10, h11, h12, h20, h21, h22)
-                elif bending_cells:
-                    add_bending_and_in_plane_cell_force(
-                        fb, cell_dofs, dNdX, d2NdX2, c, q, w, w * m11, w * m22, w * m12,
-                        (f00, f10, f20), (f01, f11, f21), (nx, ny, nz), nn,
-                        (h00, h10, h20), (h01, h11, h21), (h02, h12, h22), yarnA, yarnD)
+                    add_membrane_and_bending_cell_force(
+                        block, loc, dNdX, d2NdX2, c, q, w, (f00, f01, f10, f11, f20, f21),
+                        (s11, s22, s12), (m11, m22, m12), (nx, ny, nz), nn,
+                        ((h00, h10, h20), (h01, h11, h21), (h02, h12, h22)))
+                else:
+                    add_membrane_force(block, loc, dNdX, c, q, w, f00, f01, f10, f11, f20, f21,
+                                       s11, s22, s12)
+                    if bending_cells:
+                        add_bending_and_in_plane_cell_force(
+                            block, loc + 18, dNdX, d2NdX2, c, q, w, w * m11, w * m22, w * m12,
+                            (f00, f10, f20), (f01, f11, f21), (nx, ny, nz), nn,
+                            (h00, h10, h20), (h01, h11, h21), (h02, h12, h22), yarnA, yarnD)
+            scatter_cell_force(f, cell_dofs, c, block, loc)
+            if bending_cells:
+                scatter_cell_force(fb, cell_dofs, c, block, loc + 18)
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
-def add_bending_cell_force(fb, cell_dofs, dNdX, d2NdX2, c, q, m11, m22, m12, a10, a11, a12,
-                           a20, a21, a22, nx, ny, nz, inv_c, h00, h01, h02, h10, h11, h12, h20,
-                           h21, h22):
-    """The bending cell term at point q of cell c (weighted moments m = w M): with
-    H_M = m11 x,11 + m22 x,22 + 2 m12 x,12 and h = (H_M − (H_M·n) n)/|c|,
-    f_b,i += (a₂ × h) φ_i,1 + (h × a₁) φ_i,2 + (m : ∇∇φ_i) n."""
-    g0 = m11 * h00 + m22 * h01 + 2.0 * m12 * h02
-    g1 = m11 * h10 + m22 * h11 + 2.0 * m12 * h12
-    g2 = m11 * h20 + m22 * h21 + 2.0 * m12 * h22
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
+def add_membrane_and_bending_cell_force(loc, o, dNdX, d2NdX2, c, q, w, F, S, m, n, inv_c, h):
+    """The membrane force (:func:`add_membrane_force`) into loc[o + 3i + k] and the bending cell
+    term into loc[o + 18 + 3i + k] at point q of cell c, in one pass over the nodes and inlined
+    by numba (shell_forces 475 → 406 ns per cell against two passes, as measured in
+    :func:`scatter_cell_force`). With the weighted moments m = w M,
+    H_M = m11 x,11 + m22 x,22 + 2 m12 x,12 and h̃ = (H_M − (H_M·n) n)/|c|:
+
+        f_b,i += (a₂ × h̃) φ_i,1 + (h̃ × a₁) φ_i,2 + (m : ∇∇φ_i) n.
+
+    F = (f00, f01, f10, f11, f20, f21) (a₁ = (f00, f10, f20), a₂ = (f01, f11, f21)); S, m:
+    (11, 22, 12); n the unit normal, inv_c = 1/|a₁ × a₂|; h = (x,11, x,22, x,12), 3-vectors.
+    """
+    f00, f01, f10, f11, f20, f21 = F
+    s11, s22, s12 = S
+    q00 = w * (f00 * s11 + f01 * s12)
+    q01 = w * (f00 * s12 + f01 * s22)
+    q10 = w * (f10 * s11 + f11 * s12)
+    q11 = w * (f10 * s12 + f11 * s22)
+    q20 = w * (f20 * s11 + f21 * s12)
+    q21 = w * (f20 * s12 + f21 * s22)
+    m11, m22, m12 = w * m[0], w * m[1], w * m[2]
+    nx, ny, nz = n
+    x11, x22, x12 = h
+    g0 = m11 * x11[0] + m22 * x22[0] + 2.0 * m12 * x12[0]
+    g1 = m11 * x11[1] + m22 * x22[1] + 2.0 * m12 * x12[1]
+    g2 = m11 * x11[2] + m22 * x22[2] + 2.0 * m12 * x12[2]
     gn = g0 * nx + g1 * ny + g2 * nz
     h0 = (g0 - gn * nx) * inv_c
     h1 = (g1 - gn * ny) * inv_c
     h2 = (g2 - gn * nz) * inv_c
-    # r1 = a₂ × h, r2 = h × a₁
-    r10 = a21 * h2 - a22 * h1
-    r11 = a22 * h0 - a20 * h2
-    r12 = a20 * h1 - a21 * h0
-    r20 = h1 * a12 - h2 * a11
-    r21 = h2 * a10 - h0 * a12
-    r22 = h0 * a11 - h1 * a10
-    for i in range(cell_dofs.shape[1]):
-        d = 3 * cell_dofs[c, i]
+    # r1 = a₂ × h̃, r2 = h̃ × a₁
+    r10 = f11 * h2 - f21 * h1
+    r11 = f21 * h0 - f01 * h2
+    r12 = f01 * h1 - f11 * h0
+    r20 = h1 * f20 - h2 * f10
+    r21 = h2 * f00 - h0 * f20
+    r22 = h0 * f10 - h1 * f00
+    for i in range(dNdX.shape[2]):
+        d = o + 3 * i
         gx = dNdX[c, q, i, 0]
         gy = dNdX[c, q, i, 1]
         pp = m11 * d2NdX2[c, i, 0] + m22 * d2NdX2[c, i, 1] + 2.0 * m12 * d2NdX2[c, i, 2]
-        fb[d] += r10 * gx + r20 * gy + pp * nx
-        fb[d + 1] += r11 * gx + r21 * gy + pp * ny
-        fb[d + 2] += r12 * gx + r22 * gy + pp * nz
+        loc[d] += q00 * gx + q01 * gy
+        loc[d + 1] += q10 * gx + q11 * gy
+        loc[d + 2] += q20 * gx + q21 * gy
+        loc[d + 18] += r10 * gx + r20 * gy + pp * nx
+        loc[d + 19] += r11 * gx + r21 * gy + pp * ny
+        loc[d + 20] += r12 * gx + r22 * gy + pp * nz
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def add_bending_and_in_plane_cell_force(fb, cell_dofs, dNdX, d2NdX2, c, q, w, m11, m22, m12, a1,
+def add_bending_and_in_plane_cell_force(loc, o, dNdX, d2NdX2, c, q, w, m11, m22, m12, a1,
                                         a2, n, inv_c, x11, x22, x12, yarnA, yarnD):
-    """:func:`add_bending_cell_force` plus the in-plane yarn bending cell term at the same point
+    """The bending cell term of :func:`add_membrane_and_bending_cell_force` plus the in-plane
+    yarn bending cell term at the same point
     (inplane_bending: w D_g κ_g δκ_g per yarn, δκ_g = g·δn + b·δe + c·δp, p = A⊗A : x,αβ), both
     in one pass over the nodes: f_b,i += (a₂ × h + b₁) φ_i,1 + (h × a₁ + b₂) φ_i,2
     + (m : ∇∇φ_i) n + Σ_k c_k (A_k⊗A_k : ∇∇φ_i), h = (H_M + Σ_k g_k − (·n) n)/|c|."""
@@ -386,17 +441,17 @@ def add_bending_and_in_plane_cell_force(fb, cell_dofs, dNdX, d2NdX2, c, q, w, m1
     two = yarnA.shape[0] > 1
     A10 = yarnA[1, 0] if two else 0.0
     A11 = yarnA[1, 1] if two else 0.0
-    for i in range(cell_dofs.shape[1]):
-        d = 3 * cell_dofs[c, i]
+    for i in range(dNdX.shape[2]):
+        d = o + 3 * i
         gx = dNdX[c, q, i, 0]
         gy = dNdX[c, q, i, 1]
         d11, d22, d12 = d2NdX2[c, i, 0], d2NdX2[c, i, 1], d2NdX2[c, i, 2]
         pp = m11 * d11 + m22 * d22 + 2.0 * m12 * d12
         q0 = A00 * A00 * d11 + A01 * A01 * d22 + 2.0 * A00 * A01 * d12
         q1 = A10 * A10 * d11 + A11 * A11 * d22 + 2.0 * A10 * A11 * d12
-        fb[d] += r10 * gx + r20 * gy + pp * nx + c0[0] * q0 + c1[0] * q1
-        fb[d + 1] += r11 * gx + r21 * gy + pp * ny + c0[1] * q0 + c1[1] * q1
-        fb[d + 2] += r12 * gx + r22 * gy + pp * nz + c0[2] * q0 + c1[2] * q1
+        loc[d] += r10 * gx + r20 * gy + pp * nx + c0[0] * q0 + c1[0] * q1
+        loc[d + 1] += r11 * gx + r21 * gy + pp * ny + c0[1] * q0 + c1[1] * q1
+        loc[d + 2] += r12 * gx + r22 * gy + pp * nz + c0[2] * q0 + c1[2] * q1
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
