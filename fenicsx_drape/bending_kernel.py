@@ -78,25 +78,28 @@ __all__ = ["NumbaBending", "BendingFacets", "reference_moment_projector", "bendi
 
 
 # --- small 3-vector algebra on tuples (no allocation inside the loops) --------------------------
+# The helpers that return tuples are inlined by numba (inline="always"): left to LLVM their
+# results went through memory, and interior_facet_forces on a 10 mm demo ply took 1127 against
+# 498 ns per cell (minimum of 12 interleaved runs in one process, equal to 6e-16).
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, inline="always")
 def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, inline="always")
 def _dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def _unit(v):
     """(v/|v|, 1/|v|)."""
     i = 1.0 / np.sqrt(_dot(v, v))
     return (v[0] * i, v[1] * i, v[2] * i), i
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, inline="always")
 def node_positions(x, dofs, r):
     """The positions x_i of the six nodes dofs[r] of a P2 cell as six 3-tuples. Read once per
     cell or facet side and indexed by loops of a fixed length, they stay in registers: not read
@@ -109,7 +112,7 @@ def node_positions(x, dofs, r):
             (x[d4], x[d4 + 1], x[d4 + 2]), (x[d5], x[d5 + 1], x[d5 + 2]))
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, inline="always")
 def _tangent_gradients(xs, grad, g):
     """a₁ = Σ_i x_i φ_i,1, a₂ = Σ_i x_i φ_i,2 with xs = :func:`node_positions` (P2) and
     ∇φ_i = grad[g, i]."""
@@ -127,7 +130,7 @@ def _tangent_gradients(xs, grad, g):
     return (a10, a11, a12), (a20, a21, a22)
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, inline="always")
 def _projected_second_derivative(xs, r, pd2):
     """H_P = Σ_i x_i (P : ∇∇φ_i), xs = :func:`node_positions` (P2), the numbers P : ∇∇φ_i in
     pd2[r]."""
@@ -141,7 +144,7 @@ def _projected_second_derivative(xs, r, pd2):
     return (h0, h1, h2)
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, inline="always")
 def _side_frame(xs, grad, g):
     """(a₁, a₂, n, 1/|a₁ × a₂|) at point row g: tangents (:func:`_tangent_gradients`) and the
     unit normal n = a₁ × a₂/|a₁ × a₂|."""
@@ -150,7 +153,7 @@ def _side_frame(xs, grad, g):
     return a1, a2, n, inv_c
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(cache=True, fastmath=True, inline="always")
 def cell_second_derivatives(xs, d2NdX2, c):
     """x,11, x,22, x,12 = Σ_i x_i φ_i,αβ of straight P2 cell c (constant on it), xs =
     :func:`node_positions`, d2NdX2 (n_cells, 6, 3) = (φ,11, φ,22, φ,12)."""
@@ -192,7 +195,7 @@ def _add_normal_variation(f, dofs, r, grad, g, pd2, a1, a2, n, inv_c, gn_, b1, b
         f[d + 2] += r12 * gx + r22 * gy + n2 * p
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def _half_angle(s, c):
     """θ = 2 atan(s/(1 + c)) and its partial derivatives θ_s, θ_c (module docstring)."""
     e = 1.0 + c
@@ -249,7 +252,7 @@ def bending_cell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, M, f):
                 f[d + 2] += r1[2] * gx + r2[2] * gy + pp * n[2]
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def kink_angle(a1p, a2p, npl, nmi, tau0, tau1):
     """The kink angle across an interior facet at one point (module docstring), from the '+'
     side's tangents a₁⁺, a₂⁺, both unit normals and τ = (τ₀, τ₁) (a clamped edge: n⁻ = n̂,
@@ -262,7 +265,7 @@ def kink_angle(a1p, a2p, npl, nmi, tau0, tau1):
     return th, th_s, th_c, t, itt, nxn
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def kink_force_terms(kink, npl, nmi, tau0, tau1, A, B, Hp, Hm):
     """Coefficients of the force of A δθ + B (P:δκ⁺ + P:δκ⁻) at an interior facet point, with
     ``kink`` from :func:`kink_angle`: (ĝ⁺, b₁⁺, b₂⁺, ĝ⁻), ĝ± = A g± + B H± the
