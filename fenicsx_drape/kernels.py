@@ -60,6 +60,7 @@ def add_membrane_force(loc, o, dNdX, c, q, w, f00, f01, f10, f11, f20, f21, s11,
         loc[d + 1] += q10 * gx + q11 * gy
         loc[d + 2] += q20 * gx + q21 * gy
 
+
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def scatter_cell_force(f, cell_dofs, c, loc, o):
     """f[3 dof_i + k] += loc[o + 3i + k] for the nodes of cell c, and the local force zeroed.
@@ -165,7 +166,7 @@ def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12
                 for j in range(STATE_SIZE):
                     block[(ROW_STATE + j) * nb + i] = state[p, j]
         update_block(block, (c1 - c0) * n_q, a1[0], a1[1], a2[0], a2[1], params, c12_data,
-                     0.0, 0.0, 0.0, False)
+                     0.0, 0.0, 0.0)
         for c in range(c0, c1):
             for q in range(n_q):
                 p = c * n_q + q
@@ -295,7 +296,7 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
                 block[(ROW_NORMAL + 2) * nb + i] = nz
                 block[ROW_INV_C * nb + i] = nn
         update_block(block, (c1 - c0) * n_q, a1[0], a1[1], a2[0], a2[1], params, c12_data,
-                     dparams[0], dparams[1], dparams[2], True)
+                     dparams[0], dparams[1], dparams[2])
         loc = ROW_LOCAL * nb
         for c in range(c0, c1):
             r = ROW_X2 * nb + c - c0

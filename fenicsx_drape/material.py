@@ -37,8 +37,8 @@ Under pure shear with inextensible yarns [N]_g12 = [N]_h12 = ½∫₀^γ C12 dγ
 per reference area is T(γ) = cos γ ∫₀^γ C12 (DESIGN §8).
 
 The same update is used for bending moments M from the curvature increment with D11, D22 (and
-D12) in place of C11, C22 and C12 (:func:`update_block` with ``bending``, one pass for N and
-M; without it, for D11 = D22 = D12 = 0, the moments are not touched).
+D12) in place of C11, C22 and C12 (:func:`update_block` when any of them is non-zero, one pass
+for N and M; for D11 = D22 = D12 = 0 the moments are not touched).
 """
 
 from __future__ import annotations
@@ -310,7 +310,7 @@ def _c12_rows(b, nb, kind, data):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def update_block(b, nb, a1x, a1y, a2x, a2y, params, c12_data, D11, D22, D12, bending):
+def update_block(b, nb, a1x, a1y, a2x, a2y, params, c12_data, D11, D22, D12):
     """Advance the law (DESIGN §3) over one step at the first ``nb`` points of block ``b``
     (layout of :data:`LAW_BLOCK`: C, κ and the state in; the state, S, M and γ out).
 
@@ -325,7 +325,8 @@ def update_block(b, nb, a1x, a1y, a2x, a2y, params, c12_data, D11, D22, D12, ben
 
         S = J U⁻¹ (T1 [N]_g T1ᵀ + T2 [N]_h T2ᵀ) U⁻¹,   γ = asin(f1·f2).
 
-    ``bending``: also the moments, from the curvature increment in GN components at the same
+    With any of D11, D22, D12 non-zero (a ply with bending), also the moments, from the
+    curvature increment in GN components at the same
     midpoint metric, dχ = U⁻¹_{n+½} (κₙ₊₁ − κₙ) U⁻¹_{n+½}, with D11, D22, D12 in place of C11,
     C22, C12 in the frame components [M]_g, [M]_h (rows ROW_STATE+6…), and M_ref = J U⁻¹ M_e U⁻¹
     at tₙ₊₁ (rows ROW_M). κ = n·x,αβ is invariant under rigid motions and the frames are GN
@@ -339,6 +340,9 @@ def update_block(b, nb, a1x, a1y, a2x, a2y, params, c12_data, D11, D22, D12, ben
     rows of loads and stores.
     """
     nb_ = LAW_BLOCK
+    # a run-time flag, not an argument: a literal True/False at the call sites made numba
+    # compile the whole function twice (≈ 40 s each); LLVM still vectorises the loops
+    bending = D11 != 0.0 or D22 != 0.0 or D12 != 0.0
     for i in range(nb):
         _, _, (f1x, f1y, f2x, f2y), _, _ = _midpoint_frames(
             b[ROW_C_PREV * nb_ + i], b[(ROW_C_PREV + 1) * nb_ + i], b[(ROW_C_PREV + 2) * nb_ + i],
@@ -394,6 +398,8 @@ def update_points(F_prev, F_new, a1, a2, state, params, c12_data, S_out, gamma_o
     """
     b = np.zeros(LAW_ROWS * LAW_BLOCK)
     nb_ = LAW_BLOCK
+    # one point per block, counted at run time: a literal 1 would be a specialisation of its own
+    one = 1 if F_prev.shape[0] > 0 else 0
     for p in range(F_prev.shape[0]):
         for j in range(3):
             b[(ROW_C_PREV + j) * nb_] = 0.0
@@ -409,8 +415,8 @@ def update_points(F_prev, F_new, a1, a2, state, params, c12_data, S_out, gamma_o
             b[(ROW_C_NEW + 2) * nb_] += q1 * q2
         for j in range(STATE_SIZE):
             b[(ROW_STATE + j) * nb_] = state[p, j]
-        update_block(b, 1, a1[p, 0], a1[p, 1], a2[p, 0], a2[p, 1], params, c12_data,
-                     0.0, 0.0, 0.0, False)
+        update_block(b, one, a1[p, 0], a1[p, 1], a2[p, 0], a2[p, 1], params, c12_data,
+                     0.0, 0.0, 0.0)
         for j in range(STATE_SIZE):
             state[p, j] = b[(ROW_STATE + j) * nb_]
         for j in range(3):
