@@ -69,10 +69,18 @@ def numbers(tree, path=""):
     return {path: tree}
 
 
+def quantity(dataset: str) -> str:
+    """The quantity a dataset of an XDMF HDF5 file holds: a function's path without its frame
+    (Function/displacement/0_0075 → Function/displacement), anything else itself."""
+    return dataset.rsplit("/", 1)[0] if dataset.startswith("Function/") else dataset
+
+
 def assert_same_run(a, b, roundoff=0.0):
     """Two result directories hold the same run: same files, results.json equal apart from
     wall times, every XDMF dataset bitwise equal; with ``roundoff`` > 0, every float within
-    roundoff × the largest magnitude of its top-level entry (results) or dataset (XDMF)."""
+    roundoff × the largest magnitude of its top-level entry (results) or of its quantity over
+    all frames (XDMF: a field that is zero up to noise in the first frames, a displacement of
+    1e-13 mm, is judged on the scale it reaches, not on its noise)."""
     assert sorted(p.name for p in a.iterdir()) == sorted(p.name for p in b.iterdir())
     ra, rb = results(a), results(b)
     if roundoff == 0.0:
@@ -91,11 +99,15 @@ def assert_same_run(a, b, roundoff=0.0):
     assert da.keys() == db.keys() and da
     for f in da:
         assert da[f].keys() == db[f].keys()
+        scale = {}                      # quantity (dataset path less its frame) -> magnitude
+        for n in da[f]:
+            q = quantity(n)
+            scale[q] = max(scale.get(q, 0.0), float(np.abs(da[f][n]).max(initial=0.0)))
         for n in da[f]:
             if roundoff == 0.0:
                 assert np.array_equal(da[f][n], db[f][n]), f"{f}:{n}"
             else:
-                tol = roundoff * float(np.abs(da[f][n]).max(initial=0.0))
+                tol = roundoff * scale[quantity(n)]
                 assert np.allclose(da[f][n], db[f][n], rtol=0.0, atol=tol), f"{f}:{n}"
     for x in a.glob("*.xdmf"):
         assert x.read_text() == (b / x.name).read_text()
