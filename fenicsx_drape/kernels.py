@@ -35,7 +35,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .bending_kernel import cell_second_derivatives, node_positions
+from .bending_kernel import _tangent_gradients, cell_second_derivatives, node_positions
 from .inplane_bending import yarn_terms
 from .material import (LAW_BLOCK, LAW_ROWS, ROW_C_NEW, ROW_C_PREV, ROW_GAMMA, ROW_KAPPA_NEW,
                        ROW_KAPPA_PREV, ROW_M, ROW_S, ROW_STATE, STATE_SIZE, STATE_SIZE_BENDING,
@@ -260,17 +260,8 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
             for q in range(n_q):
                 p = c * n_q + q
                 i = p - c0 * n_q
-                f00 = f01 = f10 = f11 = f20 = f21 = 0.0
-                for k in range(6):
-                    x0, x1, x2 = xs[k]
-                    gx = dNdX[c, q, k, 0]
-                    gy = dNdX[c, q, k, 1]
-                    f00 += x0 * gx
-                    f01 += x0 * gy
-                    f10 += x1 * gx
-                    f11 += x1 * gy
-                    f20 += x2 * gx
-                    f21 += x2 * gy
+                # F = [a₁ a₂] from the node positions (bending_kernel._tangent_gradients)
+                (f00, f10, f20), (f01, f11, f21) = _tangent_gradients(xs, dNdX[c], q)
                 # unit normal n = x,1 × x,2 / |x,1 × x,2| and κ = n · x,αβ
                 nx = f10 * f21 - f20 * f11
                 ny = f20 * f01 - f00 * f21
