@@ -114,7 +114,7 @@ def force_cost(spacing):
                                                  M, f), inner=50)
     t_int = best_of(lambda: interior_facet_forces(p.x, idf, igr, ipd, imq, imw,
                                                   fi.nu, fi.w, fi.h, nb._M_all, nb.alpha,
-                                                  nb.D_bar, 0.5, f), inner=50)
+                                                  nb.D_bar, 0.5, f, nb.facet_block), inner=50)
     t_cl = best_of(lambda: clamped_facet_forces(p.x, bd, bg, bp, bm, bw, fc.nu, fc.w, fc.h,
                                                 nb.clamp_of_facet, nb._n_hat, nb._M_all,
                                                 nb.alpha, nb.D_bar, 1.0, f), inner=50)
@@ -146,7 +146,7 @@ def in_plane_facet_cost(spacing):
 
     def two_loops(f=f_two):
         interior_facet_forces(ply.x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M, nb.alpha,
-                              nb.D_bar, 0.5, f)
+                              nb.D_bar, 0.5, f, nb.facet_block)
         in_plane_facet_forces(ply.x, ipb.fdofs, ipb.fgrad, ipb.fpA, fi.nu, fi.w, fi.h,
                               ipb.yarnA, ipb.yarnD, ipb.alpha, f)
 

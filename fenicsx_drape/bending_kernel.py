@@ -53,8 +53,17 @@ Compiled with fastmath (reassociation and FMA contraction; no NaN/inf tests are 
 ≈ 17 % faster (CPU time, benchmarks/bending_cost.py) and still within 2.1e-13 relative of the
 UFL force on the test meshes. A variant with per-cell inverse Jacobians and reference-cell
 tables instead of per-facet gradient tables (3× less memory) measured 9 % *slower*: the loops
-are bound by arithmetic (sqrt, divisions, atan per facet point), not by memory. Reading each
-side's six node positions once (:func:`node_positions`) instead of at every point: −13 %.
+are bound by arithmetic, not by memory (the same loop over 96 facets, all in cache, costs per
+facet what it costs over a ply's 2640). Reading each side's six node positions once
+(:func:`node_positions`) instead of at every point: −13 %.
+
+The interior facets go by blocks of points (:func:`interior_facet_forces`), as the law does: a
+scalar pass gathers the sides' tangents, H_P and {M_νν}, the kink and all force coefficients
+are computed in one loop over the block's points that LLVM vectorises (θ without libm:
+:func:`_half_angle`), and a last pass adds each side's points into a local force scattered once
+per facet. On the 10 mm 4-ply demo (interleaved runs in one process, median of the per-round
+ratios): 0.86 of the point-by-point loop's time. The vectorised point loop itself is ≈ 6 % of
+the total; the gathers and the scatter are the rest.
 
 Parallel (as dolfinx assembles): cell term over the owned cells, interior facets over the owned
 facets with two (owned or ghost) cells, clamped facets over the owned tagged facets with one
@@ -74,7 +83,7 @@ from .shell import (PlyDiscretisation, _assemble_into, bending_facet_tags, edge_
                     reference_second_derivatives)
 
 __all__ = ["NumbaBending", "BendingFacets", "reference_moment_projector", "bending_cell_forces",
-           "interior_facet_forces", "clamped_facet_forces"]
+           "interior_facet_forces", "clamped_facet_forces", "facet_block"]
 
 
 # --- small 3-vector algebra on tuples (no allocation inside the loops) --------------------------
@@ -173,18 +182,26 @@ def cell_second_derivatives(xs, d2NdX2, c):
     return (h00, h10, h20), (h01, h11, h21), (h02, h12, h22)
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _add_normal_variation(f, dofs, r, grad, g, pd2, a1, a2, n, inv_c, gn_, b1, b2, B):
-    """f_i += (a₂ × h + b₁) φ_i,1 + (h × a₁ + b₂) φ_i,2 + B (P:∇∇φ_i) n for the nodes dofs[r]
-    (∇φ_i = grad[g, i], P:∇∇φ_i = pd2[r, i]), h = (ĝ − (ĝ·n) n)/|c|: the force of
-    ĝ·δn + b₁·δa₁ + b₂·δa₂ + B n·δ(P:∇∇x)."""
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
+def _normal_variation_terms(a1, a2, n, inv_c, gn_, b1, b2, B):
+    """(r₁, r₂, B n) such that f_i += r₁ φ_i,1 + r₂ φ_i,2 + (P:∇∇φ_i) B n is the force of
+    ĝ·δn + b₁·δa₁ + b₂·δa₂ + B n·δ(P:∇∇x): r₁ = a₂ × h + b₁, r₂ = h × a₁ + b₂,
+    h = (ĝ − (ĝ·n) n)/|c| (module docstring)."""
     gn = _dot(gn_, n)
     h = ((gn_[0] - gn * n[0]) * inv_c, (gn_[1] - gn * n[1]) * inv_c, (gn_[2] - gn * n[2]) * inv_c)
     r1 = _cross(a2, h)
     r2 = _cross(h, a1)
-    r10, r11, r12 = r1[0] + b1[0], r1[1] + b1[1], r1[2] + b1[2]
-    r20, r21, r22 = r2[0] + b2[0], r2[1] + b2[1], r2[2] + b2[2]
-    n0, n1, n2 = B * n[0], B * n[1], B * n[2]
+    return ((r1[0] + b1[0], r1[1] + b1[1], r1[2] + b1[2]),
+            (r2[0] + b2[0], r2[1] + b2[1], r2[2] + b2[2]), (B * n[0], B * n[1], B * n[2]))
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def _add_normal_variation(f, dofs, r, grad, g, pd2, a1, a2, n, inv_c, gn_, b1, b2, B):
+    """f_i += r₁ φ_i,1 + r₂ φ_i,2 + B (P:∇∇φ_i) n (:func:`_normal_variation_terms`) for the
+    nodes dofs[r] (∇φ_i = grad[g, i], P:∇∇φ_i = pd2[r, i]): the force of
+    ĝ·δn + b₁·δa₁ + b₂·δa₂ + B n·δ(P:∇∇x)."""
+    (r10, r11, r12), (r20, r21, r22), (n0, n1, n2) = _normal_variation_terms(
+        a1, a2, n, inv_c, gn_, b1, b2, B)
     for i in range(dofs.shape[1]):
         d = 3 * dofs[r, i]
         gx = grad[g, i, 0]
@@ -195,15 +212,33 @@ def _add_normal_variation(f, dofs, r, grad, g, pd2, a1, a2, n, inv_c, gn_, b1, b
         f[d + 2] += r12 * gx + r22 * gy + n2 * p
 
 
+#: Taylor coefficients (−1)ᵏ/(2k + 1), k = 0…11, of atan(y)/y in y²: on |y| ≤ tan(π/16) the
+#: first term left out is below 2e-17 of the sum
+ATAN_TAYLOR = tuple((-1.0) ** k / (2 * k + 1) for k in range(12))
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def _half_angle(s, c):
-    """θ = 2 atan(s/(1 + c)) and its partial derivatives θ_s, θ_c (module docstring)."""
+    """θ = 2 atan(s/(1 + c)) and its partial derivatives θ_s, θ_c (module docstring).
+
+    atan without libm (whose call does not vectorise): with e = 1 + c ≥ 0 and y = tan(θ/2) =
+    s/e, three half-angle steps tan(φ/2) = y/(1 + √(1 + y²)), the first written
+    s/(e + √(e² + s²)) (no overflow as e → 0), give y₃ = tan(θ/16), |y₃| < tan(π/16) for
+    |θ| < π, and θ = 16 atan(y₃) by the Taylor series of :data:`ATAN_TAYLOR`
+    (tests/test_bending_numba.py: within 2e-15 of 2 atan(s/(1 + c)) over (−π, π))."""
     e = 1.0 + c
     den = e * e + s * s
-    return 2.0 * np.arctan(s / e), 2.0 * e / den, -2.0 * s / den
+    y = s / (e + np.sqrt(den))
+    y = y / (1.0 + np.sqrt(1.0 + y * y))
+    y = y / (1.0 + np.sqrt(1.0 + y * y))
+    z = y * y
+    a = ATAN_TAYLOR            # Horner, written out: a loop here would stay a loop
+    p = (((((((((((a[11] * z + a[10]) * z + a[9]) * z + a[8]) * z + a[7]) * z + a[6]) * z
+                + a[5]) * z + a[4]) * z + a[3]) * z + a[2]) * z + a[1]) * z + a[0])
+    return 16.0 * y * p, 2.0 * e / den, -2.0 * s / den
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def _normal_moment(M, mq, r, mw, g, nu0, nu1):
     """M_νν = ν·M·ν of the DG1 facet moment at a facet point: Σ_k mw[g, k] M[mq[r, k]]."""
     m = 0.0
@@ -288,8 +323,105 @@ def kink_force_terms(kink, npl, nmi, tau0, tau1, A, B, Hp, Hm):
     return gvp, (tau0 * k[0], tau0 * k[1], tau0 * k[2]), (tau1 * k[0], tau1 * k[1], tau1 * k[2]), gvm
 
 
+#: Points per block of :func:`interior_facet_forces` (whole facets: FACET_BLOCK // n_fq of them)
+FACET_BLOCK = 48
+#: Rows of its block buffer, quantity r of point j at block[r·FACET_BLOCK + j]. In: the
+#: tangents a₁, a₂ of the '+' and '−' sides, H_P of both sides (0 without the symmetrising
+#: term), {M_νν}, w, α D̄/h_F and τ (two rows). Out: each side's (r₁, r₂, B n) of
+#: :func:`_normal_variation_terms`, 9 rows. Last, the local force of the side being added.
+ROW_A1P, ROW_A2P, ROW_A1M, ROW_A2M, ROW_HP, ROW_HM = 0, 3, 6, 9, 12, 15
+ROW_MNN, ROW_W, ROW_PEN, ROW_TAU = 18, 19, 20, 21
+ROW_PLUS, ROW_MINUS = 23, 32
+ROW_LOCAL = 41                        # a side's local force (18 of the row's entries)
+FACET_ROWS = 42
+
+
+def facet_block() -> np.ndarray:
+    """The block buffer of :func:`interior_facet_forces` (made once: the step allocates
+    nothing)."""
+    return np.zeros(FACET_ROWS * FACET_BLOCK)
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _get3(block, r, j):
+    nb = FACET_BLOCK
+    return (block[r * nb + j], block[(r + 1) * nb + j], block[(r + 2) * nb + j])
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def _put3(block, r, j, v):
+    nb = FACET_BLOCK
+    block[r * nb + j] = v[0]
+    block[(r + 1) * nb + j] = v[1]
+    block[(r + 2) * nb + j] = v[2]
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha, D_bar, sym, f):
+def facet_point_terms(block, n_points, sym):
+    """At each of the block's points j < n_points: both normals, the kink θ
+    (:func:`kink_angle`), A = w(−{M_νν} + α D̄/h_F θ), B = −sym·w θ, the normal-variation
+    vectors (:func:`kink_force_terms`) and each side's (r₁, r₂, B n) into the out rows.
+    Every quantity of a point at a fixed offset of one array, the helpers inlined and θ without
+    libm (:func:`_half_angle`): LLVM vectorises the loop across the points."""
+    nb = FACET_BLOCK
+    for j in range(n_points):
+        a1p = _get3(block, ROW_A1P, j)
+        a2p = _get3(block, ROW_A2P, j)
+        a1m = _get3(block, ROW_A1M, j)
+        a2m = _get3(block, ROW_A2M, j)
+        tau0 = block[ROW_TAU * nb + j]
+        tau1 = block[(ROW_TAU + 1) * nb + j]
+        w = block[ROW_W * nb + j]
+        npl, icp = _unit(_cross(a1p, a2p))
+        nmi, icm = _unit(_cross(a1m, a2m))
+        kink = kink_angle(a1p, a2p, npl, nmi, tau0, tau1)
+        th = kink[0]
+        A = w * (-block[ROW_MNN * nb + j] + block[ROW_PEN * nb + j] * th)
+        B = -sym * w * th
+        gvp, b1p, b2p, gvm = kink_force_terms(kink, npl, nmi, tau0, tau1, A, B,
+                                              _get3(block, ROW_HP, j), _get3(block, ROW_HM, j))
+        r1, r2, bn = _normal_variation_terms(a1p, a2p, npl, icp, gvp, b1p, b2p, B)
+        _put3(block, ROW_PLUS, j, r1)
+        _put3(block, ROW_PLUS + 3, j, r2)
+        _put3(block, ROW_PLUS + 6, j, bn)
+        zero = (0.0, 0.0, 0.0)
+        r1, r2, bn = _normal_variation_terms(a1m, a2m, nmi, icm, gvm, zero, zero, B)
+        _put3(block, ROW_MINUS, j, r1)
+        _put3(block, ROW_MINUS + 3, j, r2)
+        _put3(block, ROW_MINUS + 6, j, bn)
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def _add_side_force(f, dofs, r, grad, pd2, block, j0, n_fq, row):
+    """f_i += Σ_q r₁ φ_i,1 + r₂ φ_i,2 + B (P:∇∇φ_i) n for the six nodes of side row r, the
+    facet's points j0 + q of the block (their (r₁, r₂, B n) at rows row…row + 8): the points
+    summed into the local force (row ROW_LOCAL), then each node's force added once and the
+    local force zeroed."""
+    nb = FACET_BLOCK
+    lo = ROW_LOCAL * nb
+    for q in range(n_fq):
+        j = j0 + q
+        g = r * n_fq + q
+        r10, r11, r12 = _get3(block, row, j)
+        r20, r21, r22 = _get3(block, row + 3, j)
+        n0, n1, n2 = _get3(block, row + 6, j)
+        for i in range(6):
+            gx = grad[g, i, 0]
+            gy = grad[g, i, 1]
+            p = pd2[r, i]
+            block[lo + 3 * i] += r10 * gx + r20 * gy + n0 * p
+            block[lo + 3 * i + 1] += r11 * gx + r21 * gy + n1 * p
+            block[lo + 3 * i + 2] += r12 * gx + r22 * gy + n2 * p
+    for i in range(6):
+        d = 3 * dofs[r, i]
+        for k in range(3):
+            f[d + k] += block[lo + 3 * i + k]
+            block[lo + 3 * i + k] = 0.0
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha, D_bar, sym, f,
+                          block):
     """Interior-facet terms f_i += ∂/∂v_i of Σ_q w [(−{M_νν} + α D̄/h θ) δθ + B (P:δκ⁺ + P:δκ⁻)],
     B = −sym·θ (sym = ½ with the symmetrising term, 0 without), see the module docstring.
 
@@ -297,38 +429,58 @@ def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha
     fdofs (2 n_f, 6) nodes; fgrad (2 n_f n_fq, 6, 2) ∇φ_i; fpd2 (2 n_f, 6) P : ∇∇φ_i;
     fmq (2 n_f, 3) rows of M of the side's cell points; fmw (2 n_f n_fq, 3) DG1 weights of those
     rows at the point; fnu (n_f, 2) ν out of '+'; fw (n_f, n_fq) w_q |F|; fh (n_f,) h_F = |F|;
-    M (n_rows, 3) M_ref including the ghost cells.
+    M (n_rows, 3) M_ref including the ghost cells; block: :func:`facet_block`.
+
+    By blocks of whole facets (at most FACET_BLOCK points): the sides' tangents, H_P and
+    {M_νν} of each point into the block, the kink and force coefficients over the block
+    (:func:`facet_point_terms`, vectorised), then each side's nodes once per facet
+    (:func:`_add_side_force`).
     """
     n_f, n_fq = fw.shape[0], fw.shape[1]
+    nb = FACET_BLOCK
+    if n_fq > nb:
+        raise ValueError("interior_facet_forces: more points per facet than FACET_BLOCK")
+    if block.size < FACET_ROWS * nb or (n_f and fdofs.shape[1] != 6):
+        raise ValueError("interior_facet_forces: needs facet_block() and P2 sides (6 nodes)")
+    per_block = nb // n_fq
     pen = alpha * D_bar
     zero = (0.0, 0.0, 0.0)
-    for e in range(n_f):
-        rp = 2 * e
-        rm = rp + 1
-        nu0, nu1 = fnu[e, 0], fnu[e, 1]
-        xp = node_positions(x, fdofs, rp)
-        xm = node_positions(x, fdofs, rm)
-        Hp = Hm = zero
-        if sym != 0.0:
-            Hp = _projected_second_derivative(xp, rp, fpd2)
-            Hm = _projected_second_derivative(xm, rm, fpd2)
-        for q in range(n_fq):
-            gp = rp * n_fq + q
-            gm = rm * n_fq + q
-            a1p, a2p, npl, icp = _side_frame(xp, fgrad, gp)
-            a1m, a2m, nmi, icm = _side_frame(xm, fgrad, gm)
-            kink = kink_angle(a1p, a2p, npl, nmi, -nu1, nu0)
-            th = kink[0]
-            Mnn = 0.5 * (_normal_moment(M, fmq, rp, fmw, gp, nu0, nu1)
-                         + _normal_moment(M, fmq, rm, fmw, gm, nu0, nu1))
-            w = fw[e, q]
-            A = w * (-Mnn + pen / fh[e] * th)
-            B = -sym * w * th
-            gvp, b1p, b2p, gvm = kink_force_terms(kink, npl, nmi, -nu1, nu0, A, B, Hp, Hm)
-            _add_normal_variation(f, fdofs, rp, fgrad, gp, fpd2, a1p, a2p, npl, icp, gvp,
-                                  b1p, b2p, B)
-            _add_normal_variation(f, fdofs, rm, fgrad, gm, fpd2, a1m, a2m, nmi, icm, gvm,
-                                  zero, zero, B)
+    for e0 in range(0, n_f, per_block):
+        e1 = min(e0 + per_block, n_f)
+        for e in range(e0, e1):
+            rp = 2 * e
+            rm = rp + 1
+            nu0, nu1 = fnu[e, 0], fnu[e, 1]
+            xp = node_positions(x, fdofs, rp)
+            xm = node_positions(x, fdofs, rm)
+            Hp = Hm = zero
+            if sym != 0.0:
+                Hp = _projected_second_derivative(xp, rp, fpd2)
+                Hm = _projected_second_derivative(xm, rm, fpd2)
+            pen_h = pen / fh[e]
+            for q in range(n_fq):
+                j = (e - e0) * n_fq + q
+                gp = rp * n_fq + q
+                gm = rm * n_fq + q
+                a1p, a2p = _tangent_gradients(xp, fgrad, gp)
+                a1m, a2m = _tangent_gradients(xm, fgrad, gm)
+                _put3(block, ROW_A1P, j, a1p)
+                _put3(block, ROW_A2P, j, a2p)
+                _put3(block, ROW_A1M, j, a1m)
+                _put3(block, ROW_A2M, j, a2m)
+                _put3(block, ROW_HP, j, Hp)
+                _put3(block, ROW_HM, j, Hm)
+                block[ROW_MNN * nb + j] = 0.5 * (_normal_moment(M, fmq, rp, fmw, gp, nu0, nu1)
+                                                 + _normal_moment(M, fmq, rm, fmw, gm, nu0, nu1))
+                block[ROW_W * nb + j] = fw[e, q]
+                block[ROW_PEN * nb + j] = pen_h
+                block[ROW_TAU * nb + j] = -nu1
+                block[(ROW_TAU + 1) * nb + j] = nu0
+        facet_point_terms(block, (e1 - e0) * n_fq, sym)
+        for e in range(e0, e1):
+            j0 = (e - e0) * n_fq
+            _add_side_force(f, fdofs, 2 * e, fgrad, fpd2, block, j0, n_fq, ROW_PLUS)
+            _add_side_force(f, fdofs, 2 * e + 1, fgrad, fpd2, block, j0, n_fq, ROW_MINUS)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -536,6 +688,7 @@ class NumbaBending:
                                      xy_all, facet_degree, 1)
         self.clamp_of_facet = np.ascontiguousarray(bk)
         self._interior_arrays = self.interior.kernel_arrays()
+        self.facet_block = facet_block()
         self._clamped_arrays = self.clamped.kernel_arrays()
         self.moment, self.moment_form, f_moment = edge_moment_form(ply, tags, len(moment_edges),
                                                                    facet_degree)
@@ -573,7 +726,7 @@ class NumbaBending:
         sym = 0.5 if self.symmetric else 0.0
         if in_plane is None:
             interior_facet_forces(x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M,
-                                  self.alpha, self.D_bar, sym, f)
+                                  self.alpha, self.D_bar, sym, f, self.facet_block)
         else:
             in_plane.add_facet_forces_with_bending(self, sym, f)
         if self.clamp_of_facet.size:

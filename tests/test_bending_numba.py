@@ -261,3 +261,28 @@ def test_solver_runs_agree():
     assert scale > 1e-3                                   # it has moved
     print(f"solver runs: max |Δx| numba − ufl = {err:.3g} (relative {err / scale:.3g})")
     assert err <= 1e-9 * scale, err / scale
+
+
+def test_kink_half_angle_without_libm():
+    """θ = 2 atan(s/(1 + c)) of the facet loops (half-angle steps and a Taylor series, so that
+    the loop vectorises) against libm's atan: within 2e-15 relative over (−π, π), tiny angles
+    included; odd in s; its derivatives θ_s = 2(1 + c)/((1 + c)² + s²), θ_c = −2s/(…) match
+    central differences of libm's formula."""
+    from fenicsx_drape.bending_kernel import _half_angle
+    th = np.concatenate([np.linspace(-np.pi + 1e-6, np.pi - 1e-6, 20001),
+                         np.geomspace(1e-300, 1e-2, 60), -np.geomspace(1e-12, 3.0, 60)])
+    for scale in (1.0, 0.93):                       # also off the unit circle (s² + c² ≠ 1)
+        s, c = scale * np.sin(th), scale * np.cos(th)
+        got = np.array([_half_angle(a, b) for a, b in zip(s, c)])
+        expect = 2.0 * np.arctan(s / (1.0 + c))
+        rel = np.abs(got[:, 0] - expect) / np.maximum(np.abs(expect), 1e-300)
+        assert rel.max() <= 2e-15, rel.max()
+        assert np.array_equal(np.array([_half_angle(-a, b)[0] for a, b in zip(s, c)]),
+                              -got[:, 0])
+    assert _half_angle(0.0, 1.0)[0] == 0.0
+    h = 1e-6
+    for s, c in ((0.3, 0.9), (-0.8, -0.4), (1e-3, 1.0)):
+        ref = lambda s, c: 2.0 * np.arctan(s / (1.0 + c))
+        _, th_s, th_c = _half_angle(s, c)
+        assert th_s == pytest.approx((ref(s + h, c) - ref(s - h, c)) / (2 * h), rel=1e-8)
+        assert th_c == pytest.approx((ref(s, c + h) - ref(s, c - h)) / (2 * h), rel=1e-8)

@@ -277,7 +277,7 @@ def test_fused_facet_loop_equals_the_bending_and_in_plane_facet_loops():
     for sym in (0.5, 0.0):
         separate = np.zeros(ply.x.size)
         interior_facet_forces(ply.x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M, bend.alpha,
-                              bend.D_bar, sym, separate)
+                              bend.D_bar, sym, separate, bend.facet_block)
         scale_b = np.abs(separate).max()
         e_sep = in_plane_facet_forces(ply.x, ipb.fdofs, ipb.fgrad, ipb.fpA, fi.nu, fi.w, fi.h,
                                       ipb.yarnA, ipb.yarnD, ipb.alpha, separate)
