@@ -63,7 +63,12 @@ are computed in one loop over the block's points that LLVM vectorises (θ withou
 :func:`_half_angle`), and a last pass adds each side's points into a local force scattered once
 per facet. On the 10 mm 4-ply demo (interleaved runs in one process, median of the per-round
 ratios): 0.86 of the point-by-point loop's time. The vectorised point loop itself is ≈ 6 % of
-the total; the gathers and the scatter are the rest.
+the total; the gathers and the scatter are the rest. Moving the tangents and the nodes' forces
+into the vectorised loop too (the side's node positions and per-point gradient tables copied
+into the block) measured 0.85 against 0.81 for this loop in the same runs, and compiled in
+195 s instead of 50: numba's loops over the six nodes are not unrolled before LLVM's
+vectoriser (with a second array for the tables, or with the loops left as loops, nothing was
+vectorised: 1.35× the point-by-point loop); the six nodes had to be written out by hand.
 
 Parallel (as dolfinx assembles): cell term over the owned cells, interior facets over the owned
 facets with two (owned or ghost) cells, clamped facets over the owned tagged facets with one
