@@ -62,13 +62,13 @@ scalar pass gathers the sides' tangents, H_P and {M_νν}, the kink and all forc
 are computed in one loop over the block's points that LLVM vectorises (θ without libm:
 :func:`_half_angle`), and a last pass adds each side's points into a local force scattered once
 per facet. On the 10 mm 4-ply demo (interleaved runs in one process, median of the per-round
-ratios): 0.86 of the point-by-point loop's time. The vectorised point loop itself is ≈ 6 % of
-the total; the gathers and the scatter are the rest. Moving the tangents and the nodes' forces
-into the vectorised loop too (the side's node positions and per-point gradient tables copied
-into the block) measured 0.85 against 0.81 for this loop in the same runs, and compiled in
-195 s instead of 50: numba's loops over the six nodes are not unrolled before LLVM's
-vectoriser (with a second array for the tables, or with the loops left as loops, nothing was
-vectorised: 1.35× the point-by-point loop); the six nodes had to be written out by hand.
+ratios, three runs): 0.81–0.86 of the point-by-point loop's time. The vectorised point loop
+itself is ≈ 6 % of the total; the gathers and the scatter are the rest. Moving the tangents and
+the nodes' forces into the vectorised loop too (the side's node positions and per-point gradient
+tables copied into the block) measured 0.85 against 0.81 for this loop in the same runs, and
+compiled in 195 s instead of 50: numba's loops over the six nodes are not unrolled before
+LLVM's vectoriser (with a second array for the tables, or with the loops left as loops, nothing
+was vectorised: 1.35× the point-by-point loop); the six nodes had to be written out by hand.
 
 Parallel (as dolfinx assembles): cell term over the owned cells, interior facets over the owned
 facets with two (owned or ghost) cells, clamped facets over the owned tagged facets with one
@@ -349,12 +349,14 @@ def facet_block() -> np.ndarray:
 
 @numba.njit(cache=True, fastmath=True, inline="always")
 def _get3(block, r, j):
+    """The 3-vector of point j at rows r, r + 1, r + 2 of a facet block."""
     nb = FACET_BLOCK
     return (block[r * nb + j], block[(r + 1) * nb + j], block[(r + 2) * nb + j])
 
 
 @numba.njit(cache=True, fastmath=True, inline="always")
 def _put3(block, r, j, v):
+    """Store the 3-vector v as point j's rows r, r + 1, r + 2 of a facet block."""
     nb = FACET_BLOCK
     block[r * nb + j] = v[0]
     block[(r + 1) * nb + j] = v[1]
@@ -369,6 +371,7 @@ def facet_point_terms(block, n_points, sym):
     Every quantity of a point at a fixed offset of one array, the helpers inlined and θ without
     libm (:func:`_half_angle`): LLVM vectorises the loop across the points."""
     nb = FACET_BLOCK
+    zero = (0.0, 0.0, 0.0)
     for j in range(n_points):
         a1p = _get3(block, ROW_A1P, j)
         a2p = _get3(block, ROW_A2P, j)
@@ -389,7 +392,6 @@ def facet_point_terms(block, n_points, sym):
         _put3(block, ROW_PLUS, j, r1)
         _put3(block, ROW_PLUS + 3, j, r2)
         _put3(block, ROW_PLUS + 6, j, bn)
-        zero = (0.0, 0.0, 0.0)
         r1, r2, bn = _normal_variation_terms(a1m, a2m, nmi, icm, gvm, zero, zero, B)
         _put3(block, ROW_MINUS, j, r1)
         _put3(block, ROW_MINUS + 3, j, r2)
