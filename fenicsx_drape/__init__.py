@@ -5,3 +5,6 @@ incrementally in two fibre frames) in an explicit central-difference loop on Deb
 """
 
 __version__ = "0.1.0"
+
+# compat first: it fixes numba 0.56's slow inlining (Debian 12) before any kernel compiles
+from . import compat  # noqa: E402,F401

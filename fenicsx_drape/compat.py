@@ -1,13 +1,20 @@
-"""Every dolfinx-version-specific call of fenicsx-drape, and nothing else.
+"""Every dolfinx- and numba-version-specific call of fenicsx-drape, and nothing else.
 
-Debian 12 ships dolfinx 0.5.2, Debian 13 ships dolfinx 0.9.0. The rest of the package calls
-only the functions below (or API that is identical on both versions), so porting to another
-release means editing this one file. The facts used here are recorded, with the pitfalls, in
-shared/FENICSX-NOTES.md; each function says which ones it relies on.
+Debian 12 ships dolfinx 0.5.2 and numba 0.56.4, Debian 13 ships dolfinx 0.9.0 and numba
+0.61.2. The rest of the package calls only the functions below (or API that is identical on
+both versions), so porting to another release means editing this one file. The facts used here
+are recorded, with the pitfalls, in shared/FENICSX-NOTES.md; each function says which ones it
+relies on. The numba part (:func:`fix_numba_inline_copies`) runs when the package is imported,
+before any kernel compiles.
 """
 
 from __future__ import annotations
 
+import copy
+
+import numba
+import numba.core.inline_closurecall
+import numba.core.ir
 import numpy as np
 import basix
 import ufl
@@ -21,6 +28,56 @@ NEW_API: bool = _MAJOR_MINOR >= (0, 9)
 if _MAJOR_MINOR < (0, 5) or (0, 5) < _MAJOR_MINOR < (0, 9):
     raise ImportError(
         f"fenicsx-drape supports dolfinx 0.5.2 (Debian 12) and 0.9.0 (Debian 13), found {DOLFINX_VERSION}")
+
+
+# --- numba -------------------------------------------------------------------------------------
+
+NUMBA_VERSION: tuple = tuple(int(p) for p in numba.__version__.split(".")[:2])
+
+
+class _BlockMemoDeepcopy:
+    """``copy`` as seen by numba < 0.59's inliner, with statements copied once per block.
+
+    numba 0.56–0.58 copy the IR of a function inlined with ``inline="always"`` block by block,
+    then again statement by statement, each statement with a fresh memo: every copy of a
+    statement copies the whole scope of the callee with it, so one inlined call costs
+    (statements × variables) and a kernel built of nested helpers compiles for minutes (numba
+    issue #8989; numba 0.59 copies each block once, PR #8990). Here a statement asked for just
+    after its block was copied is the copy made with the block, which is what numba 0.59's
+    ``copy_ir`` returns; anything else is an ordinary ``copy.deepcopy``.
+    """
+
+    def __init__(self):
+        self._block_memo: dict = {}
+
+    def deepcopy(self, x, memo=None):
+        if memo is None:
+            if isinstance(x, numba.core.ir.Block):
+                self._block_memo = {}
+                return copy.deepcopy(x, self._block_memo)
+            done = self._block_memo.get(id(x))
+            if done is not None:
+                return done
+        return copy.deepcopy(x, memo)
+
+    def __getattr__(self, name):
+        return getattr(copy, name)
+
+
+def fix_numba_inline_copies() -> bool:
+    """Give numba < 0.59 (Debian 12) numba 0.59's single copy of an inlined function's IR
+    (:class:`_BlockMemoDeepcopy`). The compiled code is the same; the 4-ply demo's kernels
+    compile in ≈ 15 s instead of ≈ 160 s (measured on numba 0.56.4, cold cache). Returns True
+    if the fix is in place (False on numba ≥ 0.59, which does not need it)."""
+    icc = numba.core.inline_closurecall
+    if NUMBA_VERSION >= (0, 59):
+        return False
+    if not isinstance(icc.copy, _BlockMemoDeepcopy):
+        icc.copy = _BlockMemoDeepcopy()
+    return True
+
+
+fix_numba_inline_copies()
 
 
 # --- meshes -----------------------------------------------------------------------------------
