@@ -68,7 +68,13 @@ class PlyDiscretisation:
 
     @property
     def x(self) -> np.ndarray:
-        return self.x_fn.x.array
+        """The positions (3 n_nodes,): ``x_fn``'s array, its view made once (dolfinx makes a
+        new one at each ``x_fn.x.array``: 3 µs, and the step reads x ≈ 40 times)."""
+        view = self.__dict__.get("_x_view")
+        if view is None or self.__dict__.get("_x_of") is not self.x_fn:
+            view = self.x_fn.x.array
+            self.__dict__["_x_view"], self.__dict__["_x_of"] = view, self.x_fn
+        return view
 
     @property
     def n_points(self) -> int:

@@ -1193,7 +1193,7 @@ class ContactModel:
                                                         self._owned_nodes[k])
             nodes, p_ref, near, g, n = entry[1][i]
             pos = np.asarray(tool.geometry.position, dtype=float)
-            if self._tool_motion[k] + float(np.linalg.norm(pos - p_ref)) <= skin:
+            if self._tool_motion[k] + math.dist(pos, p_ref) <= skin:
                 return nodes, near, g, n
         # build the lists of all the tools on ply k, from its positions now
         t0 = time.perf_counter()

@@ -1040,7 +1040,10 @@ def _merge_vertices(V, T):
 def smooth_step(tau):
     """τ³(10 − 15τ + 6τ²) for τ clipped to [0, 1] (zero velocity and acceleration at both
     ends; the same ramp as the clamps' "smooth")."""
-    t = np.clip(tau, 0.0, 1.0)
+    if isinstance(tau, float):               # the tools' motion, every step: no numpy
+        t = min(max(tau, 0.0), 1.0)
+    else:
+        t = np.clip(tau, 0.0, 1.0)
     return t ** 3 * (10.0 - 15.0 * t + 6.0 * t ** 2)
 
 
