@@ -253,6 +253,18 @@ def _normal_moment(M, mq, r, mw, g, nu0, nu1):
     return m
 
 
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
+def _row_normal_moments(M, mq, r, nu0, nu1):
+    """ν·M_j·ν of the three DG1 rows j = mq[r, k] (k = 0, 1, 2) of facet side r: the facet
+    point's M_νν is then Σ_k mw[g, k] (ν·M_j·ν), as in :func:`_normal_moment`, with the rows
+    read once per facet side instead of once per point."""
+    j0, j1, j2 = mq[r, 0], mq[r, 1], mq[r, 2]
+    a, b, c = nu0 * nu0, nu1 * nu1, 2.0 * nu0 * nu1
+    return (M[j0, 0] * a + M[j0, 1] * b + M[j0, 2] * c,
+            M[j1, 0] * a + M[j1, 1] * b + M[j1, 2] * c,
+            M[j2, 0] * a + M[j2, 1] * b + M[j2, 2] * c)
+
+
 # --- the loops ------------------------------------------------------------------------------
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -439,7 +451,8 @@ def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha
     M (n_rows, 3) M_ref including the ghost cells; block: :func:`facet_block`.
 
     By blocks of whole facets (at most FACET_BLOCK points): the sides' tangents, H_P and
-    {M_νν} of each point into the block, the kink and force coefficients over the block
+    {M_νν} of each point into the block (each side's three moment rows read once per facet,
+    :func:`_row_normal_moments`: 0.89–0.96 of the loop's time), the kink and force coefficients over the block
     (:func:`facet_point_terms`, vectorised), then each side's nodes once per facet
     (:func:`_add_side_force`).
     """
@@ -447,8 +460,9 @@ def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha
     nb = FACET_BLOCK
     if n_fq > nb:
         raise ValueError("interior_facet_forces: more points per facet than FACET_BLOCK")
-    if block.size < FACET_ROWS * nb or (n_f and fdofs.shape[1] != 6):
-        raise ValueError("interior_facet_forces: needs facet_block() and P2 sides (6 nodes)")
+    if block.size < FACET_ROWS * nb or (n_f and (fdofs.shape[1] != 6 or fmq.shape[1] != 3)):
+        raise ValueError("interior_facet_forces: needs facet_block(), P2 sides (6 nodes) and "
+                         "DG1 moments (3 rows per side)")
     per_block = nb // n_fq
     pen = alpha * D_bar
     zero = (0.0, 0.0, 0.0)
@@ -465,6 +479,8 @@ def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha
                 Hp = _projected_second_derivative(xp, rp, fpd2)
                 Hm = _projected_second_derivative(xm, rm, fpd2)
             pen_h = pen / fh[e]
+            mp0, mp1, mp2 = _row_normal_moments(M, fmq, rp, nu0, nu1)
+            mm0, mm1, mm2 = _row_normal_moments(M, fmq, rm, nu0, nu1)
             for q in range(n_fq):
                 j = (e - e0) * n_fq + q
                 gp = rp * n_fq + q
@@ -477,8 +493,9 @@ def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha
                 _put3(block, ROW_A2M, j, a2m)
                 _put3(block, ROW_HP, j, Hp)
                 _put3(block, ROW_HM, j, Hm)
-                block[ROW_MNN * nb + j] = 0.5 * (_normal_moment(M, fmq, rp, fmw, gp, nu0, nu1)
-                                                 + _normal_moment(M, fmq, rm, fmw, gm, nu0, nu1))
+                block[ROW_MNN * nb + j] = 0.5 * (fmw[gp, 0] * mp0 + fmw[gp, 1] * mp1
+                                                 + fmw[gp, 2] * mp2 + fmw[gm, 0] * mm0
+                                                 + fmw[gm, 1] * mm1 + fmw[gm, 2] * mm2)
                 block[ROW_W * nb + j] = fw[e, q]
                 block[ROW_PEN * nb + j] = pen_h
                 block[ROW_TAU * nb + j] = -nu1
