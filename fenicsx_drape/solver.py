@@ -1110,11 +1110,18 @@ class ContactModel:
             owner[order] = np.repeat(np.arange(self.comm.size), [o.size for o in all_owned])
             g2l = np.full(n_glob, -1, dtype=np.int64)
             g2l[owned] = np.arange(p.n_owned)
+            # dolfinx numbers a rank's owned nodes as one global range, in local order: then
+            # the owned part of a global array is a slice (a copy, not a gather, every step)
+            lo = int(owned[0]) if owned.size else 0
+            if np.array_equal(owned, np.arange(lo, lo + owned.size)):
+                own_nodes, own_e = slice(lo, lo + owned.size), slice(3 * lo, 3 * (lo + owned.size))
+            else:
+                own_nodes, own_e = owned, (3 * owned[:, None] + np.arange(3)).ravel()
             self.glob.append({"l2g": l2g, "n": n_glob, "triangles": tris, "owned_global": owned,
                               "entries": e3, "x": np.zeros(3 * n_glob), "v": np.zeros(3 * n_glob),
                               "f": np.zeros(3 * n_glob), "mass": mass, "area": area,
                               "pressure": np.zeros(n_glob), "owner": owner, "g2l": g2l,
-                              "own_e": (3 * owned[:, None] + np.arange(3)).ravel()})
+                              "own_nodes": own_nodes, "own_e": own_e})
 
     def _own_to_global(self) -> None:
         """Each ply's owned x, v into its global-numbered arrays (once per step), its force
@@ -1225,7 +1232,7 @@ class ContactModel:
                         self.dt, step, ga["f"], gb["f"], ga["pressure"], new)
         for g, st in zip(self.glob, self.plies):
             st.f_c[:st.n3] += g["f"][g["own_e"]]
-            st.pressure[:st.ply.n_owned] += g["pressure"][g["owned_global"]]
+            st.pressure[:st.ply.n_owned] += g["pressure"][g["own_nodes"]]
         for pair, halo in zip(self.pairs, self.halos):
             halo.add_back(self.glob[pair.b]["f"], self.plies[pair.b].f_c)
 
