@@ -7,6 +7,13 @@ file with ``--worker``; the solver wall time and the per-step breakdown (ns per 
 core, results' ``performance``) are read back. Parallel efficiency = t₁ / (2 t₂).
 Writes benchmarks/results/hemisphere_scaling.json and .png. The machine (2 cores) is stated in
 the JSON, with the load average before and after: other jobs on it disturb the numbers.
+
+The speed of this machine (a VM) changes by up to 2× from minute to minute, so
+``--repeats R`` alternates R one-rank and two-rank runs and reports every pair's efficiency and
+their median. Two cores busy are also slower than one: the machine's own ceiling is measured
+by running two one-rank workers at the same time (plain processes, no mpirun, which would bind
+both to core 0): ceiling = t(one alone) / t(two at once), the best efficiency any code could
+show here; the JSON gives the efficiency against it too (``--no-ceiling`` skips it).
 """
 
 import argparse
@@ -50,23 +57,76 @@ def launch(n: int, fraction: float) -> dict:
                                OUT / f"hemisphere_scaling_np{n}.json", cwd=ROOT)
 
 
+def two_at_once(fraction: float) -> list:
+    """Two one-rank workers started together (plain processes, the OS puts them on the two
+    cores): their results, each with ``process_wall_time_s``."""
+    import subprocess
+    import sys
+    import time
+
+    from fenicsx_drape.launch import mpirun_environment
+
+    _, env = mpirun_environment()
+    outs = [OUT / f"hemisphere_scaling_pair{i}.json" for i in range(2)]
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--worker",
+                               "--fraction", str(fraction), "--out", str(o)], env=env, cwd=ROOT)
+             for o in outs]
+    for pr in procs:
+        if pr.wait() != 0:
+            raise RuntimeError(f"hemisphere_scaling: a concurrent one-rank worker failed ({pr.args})")
+    rows = [json.loads(o.read_text()) for o in outs]
+    for r in rows:
+        r["process_wall_time_s"] = time.perf_counter() - t0
+    return rows
+
+
+def median(values):
+    v = sorted(values)
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--fraction", type=float, default=0.25)
+    p.add_argument("--repeats", type=int, default=3,
+                   help="one-rank/two-rank pairs, alternating (the median efficiency is reported)")
+    p.add_argument("--no-ceiling", action="store_true",
+                   help="skip the two one-rank runs at once (the machine's own ceiling)")
     p.add_argument("--worker", action="store_true")
     p.add_argument("--out", default=None)
     args = p.parse_args()
     if args.worker:
         worker(args.fraction, args.out)
         return
+    if args.repeats < 1:
+        p.error("--repeats must be at least 1")
+    OUT.mkdir(parents=True, exist_ok=True)
     load0 = os.getloadavg()
-    runs = [launch(n, args.fraction) for n in (1, 2)]
+    pairs = []
+    for _ in range(args.repeats):
+        pairs.append([launch(n, args.fraction) for n in (1, 2)])
+    effs = [a["solver_wall_time_s"] / (2.0 * b["solver_wall_time_s"]) for a, b in pairs]
+    eff = median(effs)
+    runs = pairs[effs.index(min(effs, key=lambda e: abs(e - eff)))]   # the pair nearest the median
     t1, t2 = runs[0]["solver_wall_time_s"], runs[1]["solver_wall_time_s"]
-    eff = t1 / (2.0 * t2)
     res = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
-                       "load_before": load0, "load_after": os.getloadavg()},
+                       "load_before": load0},
            "scene": "demos/hemisphere.toml", "fraction": args.fraction, "runs": runs,
-           "efficiency_2_ranks": eff}
+           "efficiency_2_ranks": eff, "efficiency_every_pair": effs,
+           "wall_time_every_pair_s": [[a["solver_wall_time_s"], b["solver_wall_time_s"]]
+                                      for a, b in pairs]}
+    ceiling = None
+    if not args.no_ceiling:
+        alone = launch(1, args.fraction)
+        both = two_at_once(args.fraction)
+        t_both = [r["solver_wall_time_s"] for r in both]
+        ceiling = alone["solver_wall_time_s"] / (sum(t_both) / 2.0)
+        res["machine_ceiling"] = {
+            "one_rank_alone_s": alone["solver_wall_time_s"], "two_one_rank_runs_at_once_s": t_both,
+            "ceiling": ceiling, "efficiency_against_the_ceiling": eff / ceiling}
+    res["machine"]["load_after"] = os.getloadavg()
     with open(OUT / "hemisphere_scaling.json", "w") as fh:
         json.dump(res, fh, indent=1)
     import matplotlib
@@ -75,8 +135,13 @@ def main():
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
     ax[0].bar(["1 rank", "2 ranks"], [t1, t2], color=["C0", "C1"])
     ax[0].set_ylabel("solver wall time [s]")
-    ax[0].set_title(f"hemisphere, first {100 * args.fraction:.0f} % of the stroke: "
-                    f"efficiency {100 * eff:.0f} %", fontsize=9)
+    title = (f"hemisphere, first {100 * args.fraction:.0f} % of the stroke: "
+             f"efficiency {100 * eff:.0f} %")
+    if args.repeats > 1:
+        title += f" (median of {args.repeats})"
+    if ceiling is not None:
+        title += f"\nmachine ceiling {100 * ceiling:.0f} % (two 1-rank runs at once)"
+    ax[0].set_title(title, fontsize=8)
     keys = sorted(runs[0]["performance"]["breakdown_ns"])
     for i, r in enumerate(runs):
         b = r["performance"]["breakdown_ns"]
@@ -88,7 +153,11 @@ def main():
     ax[1].legend()
     fig.tight_layout()
     fig.savefig(OUT / "hemisphere_scaling.png", dpi=110)
-    print(f"hemisphere 1 rank {t1:.1f} s, 2 ranks {t2:.1f} s: efficiency {100 * eff:.1f} %")
+    line = (f"hemisphere 1 rank {t1:.1f} s, 2 ranks {t2:.1f} s: efficiency {100 * eff:.1f} %"
+            + (f" (pairs: {', '.join(f'{100 * e:.1f}' for e in effs)} %)" if len(effs) > 1 else ""))
+    if ceiling is not None:
+        line += f"; machine ceiling {100 * ceiling:.1f} %, against it {100 * eff / ceiling:.1f} %"
+    print(line)
 
 
 if __name__ == "__main__":
