@@ -44,7 +44,9 @@ class _BlockMemoDeepcopy:
     (statements × variables) and a kernel built of nested helpers compiles for minutes (numba
     issue #8989; numba 0.59 copies each block once, PR #8990). Here a statement asked for just
     after its block was copied is the copy made with the block, which is what numba 0.59's
-    ``copy_ir`` returns; anything else is an ordinary ``copy.deepcopy``.
+    ``copy_ir`` returns; anything else is an ordinary ``copy.deepcopy``. (numba kept the
+    statement copies until 0.59 for its object-mode fallback, which 0.59 removed; the kernels
+    here are all ``njit``, nopython only.)
     """
 
     def __init__(self):
