@@ -20,6 +20,7 @@ import argparse
 import json
 import os
 import platform
+import statistics
 from pathlib import Path
 
 from fenicsx_drape.launch import run_script_on_ranks
@@ -81,12 +82,6 @@ def two_at_once(fraction: float) -> list:
     return rows
 
 
-def median(values):
-    v = sorted(values)
-    n = len(v)
-    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
-
-
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--fraction", type=float, default=0.25)
@@ -108,7 +103,7 @@ def main():
     for _ in range(args.repeats):
         pairs.append([launch(n, args.fraction) for n in (1, 2)])
     effs = [a["solver_wall_time_s"] / (2.0 * b["solver_wall_time_s"]) for a, b in pairs]
-    eff = median(effs)
+    eff = statistics.median(effs)
     runs = pairs[effs.index(min(effs, key=lambda e: abs(e - eff)))]   # the pair nearest the median
     t1, t2 = runs[0]["solver_wall_time_s"], runs[1]["solver_wall_time_s"]
     res = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),

@@ -452,9 +452,9 @@ def interior_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha
 
     By blocks of whole facets (at most FACET_BLOCK points): the sides' tangents, H_P and
     {M_νν} of each point into the block (each side's three moment rows read once per facet,
-    :func:`_row_normal_moments`: 0.89–0.96 of the loop's time), the kink and force coefficients over the block
-    (:func:`facet_point_terms`, vectorised), then each side's nodes once per facet
-    (:func:`_add_side_force`).
+    :func:`_row_normal_moments`: 0.89–0.96 of the loop's time), the kink and force
+    coefficients over the block (:func:`facet_point_terms`, vectorised), then each side's nodes
+    once per facet (:func:`_add_side_force`).
     """
     n_f, n_fq = fw.shape[0], fw.shape[1]
     nb = FACET_BLOCK

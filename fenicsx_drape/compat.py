@@ -68,7 +68,8 @@ class _BlockMemoDeepcopy:
 
 def fix_numba_inline_copies() -> bool:
     """Give numba < 0.59 (Debian 12) numba 0.59's single copy of an inlined function's IR
-    (:class:`_BlockMemoDeepcopy`). The compiled code is the same; the 4-ply demo's kernels
+    (:class:`_BlockMemoDeepcopy`). The results are the same (the 4-ply demo's state after its
+    first steps bit for bit; the machine code differs in register allocation); its kernels
     compile in ≈ 15 s instead of ≈ 160 s (measured on numba 0.56.4, cold cache). Returns True
     if the fix is in place (False on numba ≥ 0.59, which does not need it)."""
     icc = numba.core.inline_closurecall

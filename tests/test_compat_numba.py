@@ -92,7 +92,7 @@ def _kinks(pts, out):
 @pytest.mark.parametrize("seed", [0, 1])
 def test_nested_inlined_helpers_compute_what_python_computes(seed):
     """A loop over helpers inlined two levels deep (compiled with the fix in place on numba
-    < 0.59) against the same source run by the Python interpreter with numpy."""
+    < 0.59) against the same kink angle and normals computed with numpy's cross products."""
     pts = np.random.default_rng(seed).normal(size=(50, 12))
     out = np.empty((50, 7))
     _kinks(pts, out)
