@@ -719,15 +719,22 @@ class NumbaBending:
         if f_moment is not None:
             self.f_moment = f_moment
         self.f_b = fem.Function(ply.V, name="bending_force")
+        self._f_b = self.f_b.x.array                  # views made once (3 µs each per step)
+        self._M_flat = self.M_q.x.array
 
     def set_moments(self, M: np.ndarray) -> None:
         """Per-point M_ref (n_owned_cells n_q, 3), cell → point order; ghost cells by scatter."""
+        self.store_moments(M)
+        compat.scatter_forward(self.M_q)
+
+    def store_moments(self, M: np.ndarray) -> None:
+        """:meth:`set_moments` without the ghost cells' update: the caller brings ``M_q`` up to
+        date (solver: one halo.ghost_exchange for all plies) before :meth:`add_forces`."""
         self._M_owned = M
         if self._identity:
-            self.M_q.x.array[:3 * self._n_own_rows] = M.reshape(-1)
+            self._M_flat[:3 * self._n_own_rows] = M.reshape(-1)
         else:
             self._M_all[self._qrows] = M
-        compat.scatter_forward(self.M_q)
 
     def force(self, cells=True, in_plane=None) -> np.ndarray:
         """The bending force (owned entries summed over processes, as UFLBending); the array.
@@ -738,8 +745,15 @@ class NumbaBending:
         interior facets; its facet terms are then added to ``f_b`` in the same facet loop
         (NumbaInPlaneBending.add_facet_forces_with_bending) and its ``energy()`` set to their
         part of Π_g; its own ``force`` is then not called."""
+        self.add_forces(cells, in_plane)
+        compat.scatter_reverse_add(self.f_b)
+        return self._f_b
+
+    def add_forces(self, cells=True, in_plane=None) -> None:
+        """:meth:`force` without the sum over processes: this rank's terms in ``f_b`` (ghost
+        entries included); the caller adds the ghosts into their owners afterwards."""
         p = self.ply
-        f = self.f_b.x.array
+        f = self._f_b
         M = self._M_all
         x = p.x
         if cells:
@@ -761,8 +775,6 @@ class NumbaBending:
             clamped_facet_forces(x, dofs, grad, pd2, mq, mw, fc.nu, fc.w, fc.h, self.clamp_of_facet,
                                  self._n_hat, M, self.alpha, self.D_bar,
                                  1.0 if self.symmetric else 0.0, f)
-        compat.scatter_reverse_add(self.f_b)
-        return f
 
     def moment_force(self) -> np.ndarray:
         """External force of the edge moments at their current values (the UFL form)."""

@@ -271,6 +271,17 @@ def num_owned_dofs(V) -> int:
     return V.dofmap.index_map.size_local
 
 
+def ghost_layout(V):
+    """How ``V``'s local array is shared between ranks: (n_owned blocks, block size, global
+    block index of each ghost, owning rank of each ghost, first global index owned here).
+    The array of a Function on V holds bs·(n_owned + n_ghosts) values, owned blocks first.
+    (The same IndexMap attributes on 0.5.2 and 0.9.)"""
+    imap = V.dofmap.index_map
+    return (int(imap.size_local), int(V.dofmap.index_map_bs),
+            np.asarray(imap.ghosts, dtype=np.int64), np.asarray(imap.owners, dtype=np.int64),
+            int(imap.local_range[0]))
+
+
 # --- reference element data (basix) ------------------------------------------------------------
 
 def quadrature_rule(degree: int):

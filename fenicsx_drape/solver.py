@@ -302,11 +302,39 @@ class PlyState:
                 # facet terms in the bending facet loop: it has no loop of its own
                 self.fused_yarns = (self.in_plane.yarnA, self.in_plane.yarnD)
         self.has_edge_loads = bool(moment_edges)
+        self.f_membrane = ply.f_fn.x.array     # view made once (dolfinx makes one per call)
 
     def internal_force(self) -> None:
-        """f_int(xₙ): the law over [tₙ₋₁, tₙ] at every point, then the virtual work."""
+        """f_int(xₙ) of this ply alone, with its own ghost updates: the three phases below
+        with, between them, the updates :meth:`ghost_updates` names (the solver makes those of
+        all plies at once, :meth:`ExplicitSolver.internal_forces`; x must have its ghosts)."""
+        moments, forces = self.ghost_updates()
+        self.cell_forces()
+        for fn in moments:
+            compat.scatter_forward(fn)
+        self.facet_forces()
+        for fn in forces:
+            compat.scatter_reverse_add(fn)
+        self.sum_forces()
+
+    def ghost_updates(self) -> tuple:
+        """(moments, forces): the dolfinx Functions whose ghosts the caller updates between
+        the phases, forward after :meth:`cell_forces` (M_ref of the ghost cells, for the facet
+        terms) and reverse-added after :meth:`facet_forces` (the membrane and bending forces).
+        The UFL variants (the definitions, for tests) assemble with dolfinx, which makes its
+        own updates: their Functions are not listed."""
+        numba_bending = self.bending and isinstance(self.bend, NumbaBending)
+        moments = [self.bend.M_q] if numba_bending else []
+        forces = ([self.ply.f_fn] if self.ufl is None else []) + ([self.bend.f_b]
+                                                                   if numba_bending else [])
+        return moments, forces
+
+    def cell_forces(self) -> None:
+        """Phase 1: the law over [tₙ₋₁, tₙ] at every owned point, the membrane force and (fused)
+        the bending cell term of the owned cells, this rank's sums (ghost entries included);
+        the moments into the bending force's carrier."""
         p = self.ply
-        f = p.f_fn.x.array
+        f = self.f_membrane
         f[:] = 0.0
         if self.bending:
             # the numba bending force takes its cell term from this pass (fused), the facet
@@ -324,19 +352,32 @@ class PlyState:
         if self.ufl is not None:
             self.ufl.set_stress(self.S)
             self.ufl.force(self.f_int)
-        else:
-            compat.scatter_reverse_add(p.f_fn)
-            self.f_int[:] = f
-        fused_in_plane = self.fused_yarns is not self.no_yarns
         if self.bending:
-            self.bend.set_moments(self.M)
-            if fused_in_plane:
-                self.f_int += self.bend.force(cells=False, in_plane=self.in_plane)
-            elif self.fused_bending_cells:
-                self.f_int += self.bend.force(cells=False)
+            if isinstance(self.bend, NumbaBending):
+                self.bend.store_moments(self.M)
             else:
-                self.f_int += self.bend.force()
-        if self.in_plane is not None and not fused_in_plane:
+                self.bend.set_moments(self.M)
+
+    def facet_forces(self) -> None:
+        """Phase 2 (M_ref of the ghost cells known): the bending facet terms, with the fused
+        in-plane yarn terms, into the bending force (this rank's sums)."""
+        if not self.bending:
+            return
+        if not isinstance(self.bend, NumbaBending):
+            self.bend.force()                   # dolfinx assembly, summed over processes
+        elif self.fused_yarns is not self.no_yarns:
+            self.bend.add_forces(cells=False, in_plane=self.in_plane)
+        else:
+            self.bend.add_forces(cells=not self.fused_bending_cells)
+
+    def sum_forces(self) -> None:
+        """Phase 3 (the forces summed over processes): f_int = membrane + bending (+ in-plane
+        yarn bending when it has its own loops)."""
+        if self.ufl is None:
+            self.f_int[:] = self.f_membrane
+        if self.bending:
+            self.f_int += self.f_bend
+        if self.in_plane is not None and self.fused_yarns is self.no_yarns:
             self.f_int += self.in_plane.force()
 
     def external_force(self, moments) -> None:
@@ -393,6 +434,14 @@ class ExplicitSolver:
                                bending_penalty=alpha,
                                bending_assembly=getattr(solver_spec, "bending_assembly", "numba"))
                       for k, p in enumerate(plies)]
+        # the ghost updates of a step, each one message for all plies (halo.ghost_exchange):
+        # positions forward before the kernels, moments forward between the cell and facet
+        # passes, forces reverse-added after them
+        from .halo import ghost_exchange
+        updates = [st.ghost_updates() for st in self.plies]
+        self.ghost_positions = ghost_exchange(comm, [st.ply.x_fn for st in self.plies])
+        self.ghost_moments = ghost_exchange(comm, [fn for m, _ in updates for fn in m])
+        self.ghost_forces = ghost_exchange(comm, [fn for _, f in updates for fn in f])
         self.bending_alpha = alpha
         self.bending_work = 0.0
         self.clamps = clamps
@@ -629,6 +678,20 @@ class ExplicitSolver:
             if st.has_edge_loads:
                 st.external_force([m.value(t) for m in self._moments[k]])
 
+    def internal_forces(self) -> None:
+        """f_int(xₙ) of every ply (PlyState.internal_force), each ghost update once for all
+        plies: x forward, the cell passes, M_ref forward, the facet passes, the forces
+        reverse-added, f_int summed."""
+        self.ghost_positions.forward()
+        for st in self.plies:
+            st.cell_forces()
+        self.ghost_moments.forward()
+        for st in self.plies:
+            st.facet_forces()
+        self.ghost_forces.reverse_add()
+        for st in self.plies:
+            st.sum_forces()
+
     # one step -------------------------------------------------------------------------------
     def advance(self) -> None:
         """tₙ → tₙ₊₁ for every ply (forces at tₙ are already in ``f_int``). After a change of
@@ -665,9 +728,7 @@ class ExplicitSolver:
             contact.move_tools(t_new, dt_x)
         tk = time.perf_counter()
         self._set_loads(t_new)
-        for st in self.plies:
-            compat.scatter_forward(st.ply.x_fn)
-            st.internal_force()
+        self.internal_forces()
         self._external(t_new)
         self.kernel_time += time.perf_counter() - tk
         if contact is not None:
@@ -835,8 +896,7 @@ class ExplicitSolver:
                      f"-> limited by {self.dt_info['limited_by']}")
         if restart is None:
             self._set_loads(self.time)
-            for st in self.plies:
-                st.internal_force()
+            self.internal_forces()
             self._external(self.time)
             if self.contact is not None:
                 self.contact.evaluate()
@@ -1017,7 +1077,8 @@ class ContactModel:
     (``glob``, one per ply), of which a rank fills per step only what its contact evaluation
     reads: its owned nodes (slaves and owned master nodes, copied once per ply and step) and,
     per pair, the master nodes of its Verlet list owned by another rank (``halos``,
-    halo.NodeExchange: x, v from the owners, the forces on them sent back and summed there).
+    halo.NodeExchange: x, v from the owners, the forces on them sent back and summed there;
+    the pairs' exchanges go as one message each way, halo.halo_exchange).
     The rebuild decision is collective (the largest motion of any node, allreduce MAX, so all
     ranks build together, at the steps one rank would); a build allgathers the master ply's
     positions (the search needs all its triangles) and makes the pair's exchange anew.
@@ -1076,6 +1137,7 @@ class ContactModel:
                                          alpha_t=spec.alpha_ply, side=1.0,
                                          damping_ratio=spec.damping_ratio)
         self.halos = [None] * len(self.pairs)
+        self._halo_motion = self._halo_forces = None    # all pairs' halos, made with them
         # tool–ply Verlet lists, per ply: (positions at the build, {tool pair: (nodes, tool
         # position at the build)}); None: build at the next evaluation
         self.tool_lists = [None] * len(plies)
@@ -1151,6 +1213,7 @@ class ContactModel:
                 self.halos[i] = None
             if self.halos[i] is None:         # just built, or restarted from a checkpoint
                 self.halos[i] = self._pair_halo(pair)
+                self._halo_motion = None
             pair.search_time += time.perf_counter() - t0
         return rebuilt
 
@@ -1172,6 +1235,7 @@ class ContactModel:
         """After the pairs' state was replaced (checkpoint restore): make the exchanges anew
         from the restored Verlet lists at the next evaluation, and the tool lists anew."""
         self.halos = [None] * len(self.pairs)
+        self._halo_motion = self._halo_forces = None
         self.tool_lists = [None] * len(self.plies)
 
     def _tool_candidates(self, i, tool, k, tc, pts):
@@ -1224,17 +1288,22 @@ class ContactModel:
         forces on master nodes of other ranks sent back to them."""
         self._own_to_global()
         rebuilt = self._global_rebuild()
-        for pair, halo, new in zip(self.pairs, self.halos, rebuilt):
-            B, gb = self.plies[pair.b], self.glob[pair.b]
-            halo.gather([B.ply.x, B.v], [gb["x"], gb["v"]])
-            ga = self.glob[pair.a]
+        if self._halo_motion is None:       # the pairs' exchanges as one message each way
+            from .halo import halo_exchange
+            masters = [(self.plies[pair.b], self.glob[pair.b]) for pair in self.pairs]
+            self._halo_motion = halo_exchange(self.halos, [[B.ply.x, B.v] for B, _ in masters],
+                                              [[gb["x"], gb["v"]] for _, gb in masters])
+            self._halo_forces = halo_exchange(self.halos, [[B.f_c] for B, _ in masters],
+                                              [[gb["f"]] for _, gb in masters])
+        self._halo_motion.forward()
+        for pair, new in zip(self.pairs, rebuilt):
+            ga, gb = self.glob[pair.a], self.glob[pair.b]
             pair.forces(ga["x"], ga["v"], gb["x"], gb["v"], ga["mass"], gb["mass"], ga["area"],
                         self.dt, step, ga["f"], gb["f"], ga["pressure"], new)
         for g, st in zip(self.glob, self.plies):
             st.f_c[:st.n3] += g["f"][g["own_e"]]
             st.pressure[:st.ply.n_owned] += g["pressure"][g["own_nodes"]]
-        for pair, halo in zip(self.pairs, self.halos):
-            halo.add_back(self.glob[pair.b]["f"], self.plies[pair.b].f_c)
+        self._halo_forces.reverse_add()
 
     def set_time_step(self, dt: float) -> None:
         """A new step: every penalty and stick spring keeps its stiffness k = α m/Δt₀² (Δt₀ the

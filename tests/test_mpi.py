@@ -232,6 +232,67 @@ def test_ply_contact_halo_exchange_equals_the_full_gather(tmp_path):
     assert r["error"] <= 1e-12 * r["scale"], r
 
 
+def _ghost_exchange_main():
+    """One halo.ghost_exchange over a P2 vector space, a degree-2 quadrature space (the moments'
+    carrier) and the P2 space again, against dolfinx's own scatters of copies; prints the
+    largest differences and the sums before and after the reverse update."""
+    from mpi4py import MPI
+    from dolfinx import fem, mesh
+    from fenicsx_drape import compat
+    from fenicsx_drape.halo import ghost_exchange
+
+    comm = MPI.COMM_WORLD
+    msh = mesh.create_unit_square(comm, 9, 7)
+    V, Q = compat.position_space(msh, 2), compat.quadrature_space(msh, 2, 3)
+    mine = [fem.Function(V), fem.Function(Q), fem.Function(V)]
+    ref = [fem.Function(V), fem.Function(Q), fem.Function(V)]
+    rng = np.random.default_rng(17 + comm.rank)
+    for a, b in zip(mine, ref):
+        a.x.array[:] = rng.standard_normal(a.x.array.size)
+        b.x.array[:] = a.x.array
+    n_own = [compat.ghost_layout(fn.function_space)[1] * compat.num_owned_dofs(fn.function_space)
+             for fn in mine]
+    before = comm.allreduce(sum(float(a.x.array.sum()) for a in mine), op=MPI.SUM)
+    exchange = ghost_exchange(comm, mine)
+    exchange.reverse_add()
+    for b in ref:
+        compat.scatter_reverse_add(b)
+    after = comm.allreduce(sum(float(a.x.array[:n].sum()) for a, n in zip(mine, n_own)),
+                           op=MPI.SUM)
+    reverse = max(float(np.abs(a.x.array - b.x.array).max()) for a, b in zip(mine, ref))
+    exchange.forward()
+    for b in ref:
+        compat.scatter_forward(b)
+    forward = max(float(np.abs(a.x.array - b.x.array).max()) for a, b in zip(mine, ref))
+    ghosts = comm.allreduce(sum(a.x.array.size - n for a, n in zip(mine, n_own)), op=MPI.SUM)
+    out = {"reverse": comm.allreduce(reverse, op=MPI.MAX),
+           "forward": comm.allreduce(forward, op=MPI.MAX),
+           "before": before, "after": after, "ghosts": ghosts}
+    if comm.rank == 0:
+        print(json.dumps(out))
+
+
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_ghost_exchange_equals_dolfinx_scatters(ranks):
+    """halo.ghost_exchange (the step's one message per ghost update for all plies) gives
+    dolfinx's scatter_forward and scatter_reverse (add) of each array exactly, on 2 and 3
+    ranks, and the reverse update conserves the global sum (every ghost contribution lands
+    once in its owner)."""
+    from pathlib import Path
+
+    exe, env = mpi_launcher()
+    here = Path(__file__).resolve().parent
+    env["PYTHONPATH"] = ":".join([str(here.parent), str(here), env.get("PYTHONPATH", "")])
+    code = "import test_mpi as t; t._ghost_exchange_main()"
+    p = subprocess.run([exe, "-n", str(ranks), sys.executable, "-c", code], env=env,
+                       capture_output=True, text=True, timeout=600, cwd=str(here.parent))
+    assert p.returncode == 0, p.stdout + p.stderr
+    r = json.loads(p.stdout.strip().splitlines()[-1])
+    assert r["ghosts"] > 0, r
+    assert r["reverse"] == 0.0 and r["forward"] == 0.0, r
+    assert abs(r["after"] - r["before"]) <= 1e-12 * r["ghosts"], r
+
+
 def test_run_script_on_ranks_returns_rank_zeros_json(tmp_path):
     """launch.run_script_on_ranks (the benchmarks' 1- and 2-rank runs): the child runs on the
     asked number of ranks, its rank 0 writes the JSON, the caller gets it with the process time."""
