@@ -85,6 +85,25 @@ def test_cantilever_one_and_two_ranks_agree(tmp_path):
     assert (tmp_path / "np2" / "strip.xdmf").exists()
 
 
+def test_cantilever_ufl_forms_on_two_ranks_equal_the_fast_path_on_one(tmp_path):
+    """The definitions on 2 ranks: membrane and bending forces assembled by dolfinx from the
+    UFL forms (solver.assembly = solver.bending_assembly = "ufl", which make their own ghost
+    updates, outside the solver's one-message exchanges) against the numba kernels on one
+    rank, the warp cantilever over its first 0.01 s."""
+    extra = ["--set", "solver.end_time=0.01", "--set", "output.frames=0",
+             "--set", "solver.progress_interval=0.0"]
+    ufl = ["--set", "solver.assembly=ufl", "--set", "solver.bending_assembly=ufl"]
+    r1 = mpirun(1, "demos/cantilever_warp.toml", tmp_path / "np1", extra)
+    r2 = mpirun(2, "demos/cantilever_warp.toml", tmp_path / "np2", extra + ufl)
+    assert r1["steps"] == r2["steps"] and r2["ranks"] == 2
+    d1 = np.array(r1["probes"]["tip"]["displacement"])
+    d2 = np.array(r2["probes"]["tip"]["displacement"])
+    scale = np.abs(d1).max()
+    assert scale > 0.1                                       # falling (≈ 0.4 mm by 0.01 s)
+    assert np.abs(d1 - d2).max() <= 1e-7 * scale, np.abs(d1 - d2).max() / scale
+    assert r2["energies"]["bending"] == pytest.approx(r1["energies"]["bending"], rel=1e-7)
+
+
 def _short_hemisphere(n_plies):
     """The hemisphere demos, coarse (30 mm cells) and short (8 mm of stroke in 0.01 s). The
     punch's impact on 30 mm cells at this speed breaks the energy balance by more than the
