@@ -173,6 +173,7 @@ def halo_exchange(halos, local_arrays, global_arrays) -> EntryExchange:
             t_counts.append(3 * h.recv_counts)
     return entry_exchange(comm, sources, s_entries, s_counts, targets, t_entries, t_counts)
 
+
 def ghost_exchange(comm, functions) -> EntryExchange:
     """dolfinx's ghost updates of the arrays of ``functions`` (Functions on ``comm``, any
     spaces) as one :class:`EntryExchange`, owned entries as sources and ghost entries as
