@@ -51,15 +51,24 @@ def build_exchange(comm, needed_global, owner, global_to_local) -> NodeExchange:
     needed = needed[owner[needed] != comm.rank]
     recv_global = needed[np.argsort(owner[needed], kind="stable")]
     recv_counts = np.bincount(owner[recv_global], minlength=comm.size).astype(np.int64)
-    send_counts = np.empty(comm.size, dtype=np.int64)
-    comm.Alltoall(recv_counts, send_counts)
-    requested = np.empty(int(send_counts.sum()), dtype=np.int64)
-    comm.Alltoallv([recv_global, (recv_counts, _displacements(recv_counts)), MPI.INT64_T],
-                   [requested, (send_counts, _displacements(send_counts)), MPI.INT64_T])
+    requested, send_counts = _ask_owners(comm, recv_global, recv_counts)
     send_local = global_to_local[requested]
     if (send_local < 0).any():
         raise RuntimeError("halo exchange: a node was requested from a rank that does not own it")
     return NodeExchange(comm, send_local, send_counts, recv_global, recv_counts)
+
+
+def _ask_owners(comm, wanted, counts):
+    """Tell each owner which of its global indices this rank wants: ``wanted`` grouped by
+    owning rank, counts[r] of them owned by rank r. Returns (the indices the other ranks want
+    of this one, grouped by asking rank in increasing order, each group in that rank's order;
+    how many each rank asks). Collective."""
+    asked_counts = np.empty(comm.size, dtype=np.int64)
+    comm.Alltoall(counts, asked_counts)
+    asked = np.empty(int(asked_counts.sum()), dtype=np.int64)
+    comm.Alltoallv([wanted, (counts, _displacements(counts)), MPI.INT64_T],
+                   [asked, (asked_counts, _displacements(asked_counts)), MPI.INT64_T])
+    return asked, asked_counts
 
 
 def _displacements(counts) -> np.ndarray:
@@ -198,12 +207,7 @@ def ghost_exchange(comm, functions) -> EntryExchange:
                                f"{bs * (n_own + ghosts.size)}")
         order = np.argsort(owners, kind="stable")
         g_counts = np.bincount(owners, minlength=size).astype(np.int64)
-        o_counts = np.empty(size, dtype=np.int64)
-        comm.Alltoall(g_counts, o_counts)
-        requested = np.empty(int(o_counts.sum()), dtype=np.int64)
-        comm.Alltoallv([np.ascontiguousarray(ghosts[order]), (g_counts, _displacements(g_counts)),
-                        MPI.INT64_T],
-                       [requested, (o_counts, _displacements(o_counts)), MPI.INT64_T])
+        requested, o_counts = _ask_owners(comm, np.ascontiguousarray(ghosts[order]), g_counts)
         blocks = requested - start
         if blocks.size and (blocks.min() < 0 or blocks.max() >= n_own):
             raise RuntimeError(f"ghost_exchange: {fn.name}: a rank ghosts a block this rank "
