@@ -50,7 +50,7 @@ import numpy as np
 from mpi4py import MPI
 
 from . import compat
-from .kernels import law_block, membrane_forces, shell_forces, work_increment
+from .kernels import add_arrays, law_block, membrane_forces, shell_forces, work_increment
 from .material import STATE_SIZE, STATE_SIZE_BENDING, in_plane_stability_margin
 from .bending_kernel import NumbaBending
 from .inplane_bending import NumbaInPlaneBending, UFLInPlaneBending, eigenvalue_bound
@@ -373,9 +373,11 @@ class PlyState:
     def sum_forces(self) -> None:
         """Phase 3 (the forces summed over processes): f_int = membrane + bending (+ in-plane
         yarn bending when it has its own loops)."""
-        if self.ufl is None:
+        if self.ufl is None and self.bending:
+            add_arrays(self.f_int, self.f_membrane, self.f_bend)
+        elif self.ufl is None:
             self.f_int[:] = self.f_membrane
-        if self.bending:
+        elif self.bending:
             self.f_int += self.f_bend
         if self.in_plane is not None and self.fused_yarns is self.no_yarns:
             self.f_int += self.in_plane.force()
@@ -1079,8 +1081,9 @@ class ContactModel:
     per pair, the master nodes of its Verlet list owned by another rank (``halos``,
     halo.NodeExchange: x, v from the owners, the forces on them sent back and summed there;
     the pairs' exchanges go as one message each way, halo.halo_exchange).
-    The rebuild decision is collective (the largest motion of any node, allreduce MAX, so all
-    ranks build together, at the steps one rank would); a build allgathers the master ply's
+    The rebuild decision is collective (the largest motion of any node, the maximum over the
+    ranks, so all ranks build together, at the steps one rank would; the same message sums the
+    holder's reaction for the next step, ``_global_rebuild``); a build allgathers the master ply's
     positions (the search needs all its triangles) and makes the pair's exchange anew.
     """
 
@@ -1113,8 +1116,10 @@ class ContactModel:
             st.contact_work = 0.0
             st.has_clamps = bool(st.clamped.any())
         self.tool_pairs = []             # (tool, ply index, ToolContact)
-        for tool in tools:
+        self._pair_tool = []             # the index in ``tools`` of each tool pair's tool
+        for j, tool in enumerate(tools):
             for k, st in enumerate(plies):
+                self._pair_tool.append(j)
                 h = thickness[k]
                 mu = tool_friction if tool.friction is None else tool.friction
                 self.tool_pairs.append((tool, k, ToolContact(
@@ -1141,6 +1146,8 @@ class ContactModel:
         # tool–ply Verlet lists, per ply: (positions at the build, {tool pair: (nodes, tool
         # position at the build)}); None: build at the next evaluation
         self.tool_lists = [None] * len(plies)
+        # (contact step, {tool index: Σ_ranks f_z}) from the pairs' collective (_global_rebuild)
+        self._summed_reaction = (-1, {})
         self._owned_nodes = [np.arange(st.ply.n_owned, dtype=np.int64) for st in plies]
         self.search_time = 0.0
         self.contact_time = 0.0
@@ -1197,12 +1204,26 @@ class ContactModel:
     def _global_rebuild(self) -> list[bool]:
         """Per pair: rebuild its Verlet list (and exchange) if any node of its two plies, on
         any rank, moved more than the skin since its last build; sets the pair's motion δ
-        (the same on all ranks). True for the pairs rebuilt."""
+        (the same on all ranks). True for the pairs rebuilt.
+
+        The same message sums the force-driven tools' reactions Σᵣ f_z,r (this step's tool
+        contact, read by the next :meth:`move_tools`): one collective instead of two, each a
+        point where the faster rank waits. An allgather of the vectors [δ of every pair,
+        f_z of every force-driven tool], reduced here: δ = max over ranks, f_z = the sum over
+        ranks in rank order."""
         local = [pair.motion(self.glob[pair.a]["x"], self.glob[pair.b]["x"],
                              self.glob[pair.a]["owned_global"], self.glob[pair.b]["owned_global"])
                  for pair in self.pairs]
-        delta = np.array(local)
-        self.comm.Allreduce(MPI.IN_PLACE, delta, op=MPI.MAX)
+        n = len(local)
+        driven = [j for j, tool in enumerate(self.tools) if tool.motion == "force"]
+        mine = np.array(local + [float(self.tools[j].force_on_plies[2]) for j in driven])
+        every = np.empty((self.comm.size, mine.size))
+        self.comm.Allgather(mine, every)
+        delta = every[:, :n].max(axis=0)
+        summed = every[0, n:].copy()
+        for r in range(1, self.comm.size):
+            summed += every[r, n:]
+        self._summed_reaction = (self.step, dict(zip(driven, summed.tolist())))
         rebuilt = []
         for i, pair in enumerate(self.pairs):
             t0 = time.perf_counter()
@@ -1233,10 +1254,12 @@ class ContactModel:
 
     def forget_halos(self) -> None:
         """After the pairs' state was replaced (checkpoint restore): make the exchanges anew
-        from the restored Verlet lists at the next evaluation, and the tool lists anew."""
+        from the restored Verlet lists at the next evaluation, and the tool lists anew (the
+        next tool motion sums the reactions itself)."""
         self.halos = [None] * len(self.pairs)
         self._halo_motion = self._halo_forces = None
         self.tool_lists = [None] * len(self.plies)
+        self._summed_reaction = (-1, {})
 
     def _tool_candidates(self, i, tool, k, tc, pts):
         """The nodes of ply k that tool pair i evaluates: a Verlet list of the nodes within
@@ -1263,7 +1286,7 @@ class ContactModel:
                 self._tool_motion[k] = max_displacement(self.plies[k].ply.x, entry[0],
                                                         self._owned_nodes[k])
             nodes, p_ref, near, g, n = entry[1][i]
-            pos = np.asarray(tool.geometry.position, dtype=float)
+            pos = self._tool_positions[self._pair_tool[i]]
             if self._tool_motion[k] + math.dist(pos, p_ref) <= skin:
                 return nodes, near, g, n
         # build the lists of all the tools on ply k, from its positions now
@@ -1277,7 +1300,7 @@ class ContactModel:
                 nodes = tl.geometry.candidates(pts, radius).astype(np.int64)
                 near = (tl.geometry.neighbours(pts[nodes], radius)
                         if hasattr(tl.geometry, "neighbours") else None)
-                entry[1][j] = (nodes, np.asarray(tl.geometry.position, dtype=float).copy(), near,
+                entry[1][j] = (nodes, self._tool_positions[self._pair_tool[j]].copy(), near,
                                np.empty(nodes.size), np.empty((nodes.size, 3)))
         self._tool_search += time.perf_counter() - t0
         nodes, _, near, g, n = entry[1][i]
@@ -1322,23 +1345,29 @@ class ContactModel:
     def move_tools(self, t_new: float, dt: float) -> None:
         """Tools to t_{n+1}; their work over the step with the force at tₙ (centred as the
         solver's W_ext: Δₙ = ½Δt(v_{n−½} + v_{n+½}))."""
-        for tool in self.tools:
+        step, summed = self._summed_reaction
+        for j, tool in enumerate(self.tools):
+            if tool.motion == "fixed":
+                continue                    # at rest: its velocity stays 0, it does no work
             old = np.asarray(tool.geometry.position, dtype=float)
             if tool.motion == "prescribed":
                 new = tool.start + tool.prescribed.displacement(t_new)
             elif tool.motion == "force":
-                # reaction of the plies on the holder (global), applied force F downwards
-                r = -self.comm.allreduce(float(tool.force_on_plies[2]), op=MPI.SUM)
+                # reaction of the plies on the holder (global), applied force F downwards;
+                # summed over the ranks with the pairs' motion if this step had that message
+                if step == self.step and j in summed:
+                    r = -summed[j]
+                else:
+                    r = -self.comm.allreduce(float(tool.force_on_plies[2]), op=MPI.SUM)
                 acc = (r - tool.applied_force(t_new - dt)) / tool.mass
                 vz = tool.velocity[2] + dt * acc
                 new = old + np.array([0.0, 0.0, dt * vz])
             else:
-                new = old
+                raise SolverError(f"tool {tool.name}: unknown motion {tool.motion!r}")
             v_new = (new - old) / dt
             tool.work += float(tool.force_on_plies @ (0.5 * dt * (tool.velocity + v_new)))
             tool.velocity = v_new
-            if tool.motion != "fixed":
-                tool.geometry.set_position(new)
+            tool.geometry.set_position(new)
 
     def evaluate(self) -> None:
         """Contact forces at the current positions (x_{n+1}) and velocities (v_{n+½})."""
@@ -1351,6 +1380,7 @@ class ContactModel:
         for tool in self.tools:
             tool.force_on_plies[:] = 0.0
         self._tool_motion = [None] * len(self.plies)     # largest node motion since the build
+        self._tool_positions = [np.asarray(t.geometry.position, dtype=float) for t in self.tools]
         self._tool_search = 0.0
         for i, (tool, k, tc) in enumerate(self.tool_pairs):
             st = self.plies[k]

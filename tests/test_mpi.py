@@ -193,6 +193,12 @@ def _halo_main(n_steps):
     solver.dt_info["steps"] = n_steps
     solver.run()
     c = solver.contact
+    # the force-driven holder's reaction, summed over the ranks in the pairs' collective
+    # (ContactModel._global_rebuild) for the next tool motion, against an allreduce of its parts
+    step_summed, summed = c._summed_reaction
+    driven = [j for j, tool in enumerate(c.tools) if tool.motion == "force"]
+    reaction = [comm.allreduce(float(c.tools[j].force_on_plies[2]), op=MPI.SUM) for j in driven]
+    reaction_error = max(abs(summed.get(j, np.inf) - r) for j, r in zip(driven, reaction))
     names = ("ft", "stamp", "track", "stats", "acc")
     saved = [{n: getattr(p, n).copy() for n in names} for p in c.pairs]
     step = c.step + 1
@@ -230,13 +236,16 @@ def _halo_main(n_steps):
     builds = [p.n_builds for p in c.pairs]
     if comm.rank == 0:
         print(json.dumps({"error": err, "scale": scale, "active": active, "halo": halo,
-                          "builds": builds}))
+                          "builds": builds, "driven": len(driven), "reaction": reaction,
+                          "reaction_error": reaction_error,
+                          "reaction_is_this_steps": step_summed == step - 1}))
 
 
 def test_ply_contact_halo_exchange_equals_the_full_gather(tmp_path):
     """The sparse exchange of the parallel ply–ply contact (x, v of the master nodes of this
     rank's Verlet lists from their owners, forces back) gives the forces of the full allgather
-    from the same state, to round-off, with master nodes actually crossing the partition."""
+    from the same state, to round-off, with master nodes actually crossing the partition; the
+    holder's reaction summed in the same collective is the allreduce of its parts."""
     from pathlib import Path
 
     exe, env = mpi_launcher()
@@ -249,6 +258,9 @@ def test_ply_contact_halo_exchange_equals_the_full_gather(tmp_path):
     r = json.loads(p.stdout.strip().splitlines()[-1])
     assert r["active"] > 0 and r["halo"] > 0 and min(r["builds"]) > 1, r
     assert r["error"] <= 1e-12 * r["scale"], r
+    # the holder presses the stack: its summed reaction is that of this step, exactly the sum
+    assert r["driven"] == 1 and abs(r["reaction"][0]) > 0.0 and r["reaction_is_this_steps"], r
+    assert r["reaction_error"] == 0.0, r
 
 
 def _ghost_exchange_main():
