@@ -12,8 +12,18 @@ The speed of this machine (a VM) changes by up to 2× from minute to minute, so
 ``--repeats R`` alternates R one-rank and two-rank runs and reports every pair's efficiency and
 their median. Two cores busy are also slower than one: the machine's own ceiling is measured
 by running two one-rank workers at the same time (plain processes, no mpirun, which would bind
-both to core 0): ceiling = t(one alone) / t(two at once), the best efficiency any code could
-show here; the JSON gives the efficiency against it too (``--no-ceiling`` skips it).
+both to core 0): ceiling = t(one alone) / t(two at once), the throughput two busy cores keep;
+the JSON gives the efficiency against it too (``--no-ceiling`` skips it).
+
+That ceiling leaves out what a parallel explicit solver cannot avoid: every step ends with an
+exchange, so each step lasts as long as the slower rank's. On this VM the speed of each core
+changes by ~15–20 % (coefficient of variation) from one millisecond-long step to the next, the
+two cores independently (measured with a fixed numba loop on each core, 2026-12-20), and the
+slower of two such cores is slower than either on average. The **lock-step ceiling** measures
+it with the solver's own work: ``mpirun -n 2`` of the one-rank run, each rank solving the whole
+scene alone (on MPI.COMM_SELF) and the two meeting at a barrier after every step. A code that
+divided the work exactly in two, with one exchange per step and no other cost, would show
+t(one alone) / t(lock step) here.
 """
 
 import argparse
@@ -29,14 +39,29 @@ ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "results"
 
 
-def worker(fraction: float, out: str) -> None:
-    """One run on MPI.COMM_WORLD: the first ``fraction`` of the demo's steps."""
+class _Barrier:
+    """A solver step hook (ExplicitSolver.run): all ranks of ``comm`` meet after every step."""
+
+    def __init__(self, comm):
+        self.comm = comm
+
+    def start(self, solver):
+        self.comm.Barrier()
+
+    def __call__(self, solver, sampled):
+        self.comm.Barrier()
+
+
+def worker(fraction: float, out: str, lockstep: bool = False) -> None:
+    """One run on MPI.COMM_WORLD: the first ``fraction`` of the demo's steps. ``lockstep``:
+    every rank runs the whole scene alone (MPI.COMM_SELF), all ranks meeting after each step."""
     from mpi4py import MPI
 
     from fenicsx_drape.run import prepare
     from fenicsx_drape.scene import load_scene
 
-    comm = MPI.COMM_WORLD
+    world = MPI.COMM_WORLD
+    comm = MPI.COMM_SELF if lockstep else world
     # the run is cut by its step count, so the step is kept fixed (the demo lowers it first
     # at t = 0.113 s, after the part measured here)
     scene = load_scene(ROOT / "demos" / "hemisphere.toml",
@@ -45,17 +70,18 @@ def worker(fraction: float, out: str) -> None:
     solver = prepare(scene, comm, log=lambda *a, **k: None)
     total = solver.dt_info["steps"]
     solver.dt_info["steps"] = int(round(fraction * total))
-    r = solver.run()
-    if comm.rank == 0:
+    r = solver.run(step_hook=_Barrier(world) if lockstep else None)
+    if world.rank == 0:
         with open(out, "w") as fh:
-            json.dump({"ranks": comm.size, "steps": r.steps, "of": total,
+            json.dump({"ranks": world.size, "lockstep": lockstep, "steps": r.steps, "of": total,
                        "solver_wall_time_s": r.wall_time, "performance": r.performance,
                        "energies": r.energies}, fh, indent=1, default=float)
 
 
-def launch(n: int, fraction: float) -> dict:
-    return run_script_on_ranks(n, __file__, ["--worker", "--fraction", fraction],
-                               OUT / f"hemisphere_scaling_np{n}.json", cwd=ROOT)
+def launch(n: int, fraction: float, lockstep: bool = False) -> dict:
+    extra, name = (["--lockstep"], "lockstep") if lockstep else ([], f"np{n}")
+    return run_script_on_ranks(n, __file__, ["--worker", "--fraction", fraction, *extra],
+                               OUT / f"hemisphere_scaling_{name}.json", cwd=ROOT)
 
 
 def two_at_once(fraction: float) -> list:
@@ -90,10 +116,11 @@ def main():
     p.add_argument("--no-ceiling", action="store_true",
                    help="skip the two one-rank runs at once (the machine's own ceiling)")
     p.add_argument("--worker", action="store_true")
+    p.add_argument("--lockstep", action="store_true", help="(worker) the lock-step ceiling run")
     p.add_argument("--out", default=None)
     args = p.parse_args()
     if args.worker:
-        worker(args.fraction, args.out)
+        worker(args.fraction, args.out, args.lockstep)
         return
     if args.repeats < 1:
         p.error("--repeats must be at least 1")
@@ -121,6 +148,12 @@ def main():
         res["machine_ceiling"] = {
             "one_rank_alone_s": alone["solver_wall_time_s"], "two_one_rank_runs_at_once_s": t_both,
             "ceiling": ceiling, "efficiency_against_the_ceiling": eff / ceiling}
+        locked = launch(2, args.fraction, lockstep=True)
+        lock_ceiling = alone["solver_wall_time_s"] / locked["solver_wall_time_s"]
+        res["lockstep_ceiling"] = {
+            "one_rank_alone_s": alone["solver_wall_time_s"],
+            "two_whole_runs_in_lock_step_s": locked["solver_wall_time_s"],
+            "ceiling": lock_ceiling, "efficiency_against_the_ceiling": eff / lock_ceiling}
     res["machine"]["load_after"] = os.getloadavg()
     with open(OUT / "hemisphere_scaling.json", "w") as fh:
         json.dump(res, fh, indent=1)
@@ -135,7 +168,8 @@ def main():
     if args.repeats > 1:
         title += f" (median of {args.repeats})"
     if ceiling is not None:
-        title += f"\nmachine ceiling {100 * ceiling:.0f} % (two 1-rank runs at once)"
+        title += (f"\nceilings: {100 * ceiling:.0f} % (two 1-rank runs at once), "
+                  f"{100 * lock_ceiling:.0f} % (the same in lock step)")
     ax[0].set_title(title, fontsize=8)
     keys = sorted(runs[0]["performance"]["breakdown_ns"])
     for i, r in enumerate(runs):
@@ -151,7 +185,9 @@ def main():
     line = (f"hemisphere 1 rank {t1:.1f} s, 2 ranks {t2:.1f} s: efficiency {100 * eff:.1f} %"
             + (f" (pairs: {', '.join(f'{100 * e:.1f}' for e in effs)} %)" if len(effs) > 1 else ""))
     if ceiling is not None:
-        line += f"; machine ceiling {100 * ceiling:.1f} %, against it {100 * eff / ceiling:.1f} %"
+        line += (f"; machine ceiling {100 * ceiling:.1f} %, against it {100 * eff / ceiling:.1f} %"
+                 f"; lock-step ceiling {100 * lock_ceiling:.1f} %, against it "
+                 f"{100 * eff / lock_ceiling:.1f} %")
     print(line)
 
 
