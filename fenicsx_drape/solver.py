@@ -232,6 +232,49 @@ def central_difference_step(x, v, v_old, f_int, f_ext, inv_mass, dt, damping, n3
         x[i] += dt_x * v[i]
 
 
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def free_ply_step(x, v, v_old, f_int, f_ext, f_c, f_bend, inv_mass, mass, dt, damping, n3, dt_x,
+                  with_contact, with_bending, acc):
+    """One pass over the owned entries of a ply without clamped entries doing, per entry i,
+    what :func:`central_difference_step`, :func:`accumulate_energy` and the bending and contact
+    :func:`kernels.work_increment` do in four (each reading v_old and v again):
+
+        f = f_ext + f_c (with contact),   v_old ← v,   v ← (a v + Δt m⁻¹ (f − f_int)) b,
+        x ← x + Δt_x v,   Δ = ½Δt (v_old + v),
+        W_int += f_int·Δ,  W_ext += f_ext·Δ,  W_damp += c m ½(v_old + v)·Δ   (into acc),
+
+    a = 1 − ½cΔt, b = 1/(1 + ½cΔt). Returns the bending work f_bend·Δ and the contact work
+    f_c·Δ of the step (0 for what the ply does not have). Positions and velocities are those of
+    the four loops; the sums equal theirs to round-off (a different order of the additions)."""
+    a = 1.0 - 0.5 * damping * dt
+    b = 1.0 / (1.0 + 0.5 * damping * dt)
+    w_int = 0.0
+    w_ext = 0.0
+    w_damp = 0.0
+    w_bend = 0.0
+    w_c = 0.0
+    for i in range(n3):
+        vo = v[i]
+        fe = f_ext[i]
+        f = fe + f_c[i] if with_contact else fe
+        vn = (a * vo + dt * inv_mass[i] * (f - f_int[i])) * b
+        v_old[i] = vo
+        v[i] = vn
+        x[i] += dt_x * vn
+        d = 0.5 * dt * (vo + vn)
+        w_int += f_int[i] * d
+        w_ext += fe * d
+        w_damp += damping * mass[i] * 0.5 * (vo + vn) * d
+        if with_bending:
+            w_bend += f_bend[i] * d
+        if with_contact:
+            w_c += f_c[i] * d
+    acc[0] += w_int
+    acc[1] += w_ext
+    acc[2] += w_damp
+    return w_bend, w_c
+
+
 # --- per-ply state ---------------------------------------------------------------------------
 
 def _with_in_plane(critical: float, lam_g: float) -> float:
@@ -453,6 +496,9 @@ class ExplicitSolver:
         for c in clamps:
             st = self.plies[c.ply]
             st.clamped[c.entries] = True
+        # a ply no clamp holds is stepped by one fused pass (free_ply_step; the same on all ranks)
+        for k, st in enumerate(self.plies):
+            st.free = not any(c.ply == k for c in self.clamps)
         self.energy_acc = np.zeros(3)
         # dead loads (weights, force-controlled tools) times the thinnest ply: the energy
         # below which a balance error means nothing (check_energy)
@@ -706,22 +752,36 @@ class ExplicitSolver:
         self.last_velocity_step = dt
         t_new = self.time + dt_x
         contact = self.contact
+        damping = self.spec.damping
         for st in self.plies:
-            p = st.ply
-            x = p.x
+            if st.free:
+                # no clamped entry: the update and the energy increments in one pass
+                f_c = st.f_c if contact is not None else st.f_ext
+                f_bend = st.f_bend if st.bending else st.f_ext
+                w_bend, w_c = free_ply_step(st.ply.x, st.v, st.v_old, st.f_int, st.f_ext, f_c,
+                                            f_bend, st.inv_mass, st.ply.mass, dt, damping, st.n3,
+                                            dt_x, contact is not None, st.bending,
+                                            self.energy_acc)
+                if st.bending:
+                    self.bending_work += w_bend
+                if contact is not None:
+                    st.contact_work += w_c
+                continue
             f = st.f_ext
             if contact is not None:
                 np.add(st.f_ext, st.f_c, out=st.f_tot)
                 f = st.f_tot
-            central_difference_step(x, st.v, st.v_old, st.f_int, f, st.inv_mass, dt,
-                                    self.spec.damping, st.n3, dt_x)
+            central_difference_step(st.ply.x, st.v, st.v_old, st.f_int, f, st.inv_mass, dt,
+                                    damping, st.n3, dt_x)
         for c in self.clamps:
             st = self.plies[c.ply]
             x = st.ply.x
             c.apply(t_new, x, st.v, dt_x)
         for st in self.plies:
+            if st.free:
+                continue
             accumulate_energy(st.f_int, st.f_ext, st.ply.mass, st.v_old, st.v, st.clamped,
-                              self.spec.damping, dt, st.n3, self.energy_acc)
+                              damping, dt, st.n3, self.energy_acc)
             if st.bending:
                 self.bending_work += work_increment(st.f_bend, st.v_old, st.v, dt, st.n3)
             if contact is not None:

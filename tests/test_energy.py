@@ -120,3 +120,46 @@ def test_free_fall_across_a_step_change():
     vz = st.v.reshape(-1, 3)[:st.ply.n_owned, 2]
     t_mid = solver.time - 0.5 * solver.dt
     assert np.allclose(vz, -G * (t_mid + 0.5 * dt0), rtol=1e-9, atol=0)
+
+
+@pytest.mark.parametrize("with_contact,with_bending", [(False, False), (True, False),
+                                                       (False, True), (True, True)])
+def test_fused_free_ply_step_equals_the_separate_loops(with_contact, with_bending):
+    """solver.free_ply_step (a ply no clamp holds: the update and the energy increments in one
+    pass) against the loops it replaces: central_difference_step with f = f_ext + f_c, then
+    accumulate_energy and the bending and contact work_increment. Positions and velocities to
+    1 ulp-level, the energy increments to 1e-13 of their scale, the ghost entries untouched."""
+    from fenicsx_drape.kernels import work_increment
+    from fenicsx_drape.solver import accumulate_energy, central_difference_step, free_ply_step
+
+    rng = np.random.default_rng(5)
+    n, n3 = 3 * 401, 3 * 380                       # 21 ghost nodes after the owned ones
+    x, v, f_int, f_ext, f_c, f_bend = (rng.standard_normal(n) for _ in range(6))
+    mass = rng.uniform(0.5, 2.0, n)
+    dt, dt_x, damping = 1e-3, 1.1e-3, 40.0
+    ref = [x.copy(), v.copy(), np.zeros(n)]
+    acc_ref = np.zeros(3)
+    f = f_ext + f_c if with_contact else f_ext
+    central_difference_step(ref[0], ref[1], ref[2], f_int, f, 1.0 / mass, dt, damping, n3, dt_x)
+    accumulate_energy(f_int, f_ext, mass, ref[2], ref[1], np.zeros(n, dtype=np.bool_), damping,
+                      dt, n3, acc_ref)
+    w_ref = (work_increment(f_bend, ref[2], ref[1], dt, n3) if with_bending else 0.0,
+             work_increment(f_c, ref[2], ref[1], dt, n3) if with_contact else 0.0)
+    mine = [x.copy(), v.copy(), np.full(n, 7.0)]
+    acc = np.zeros(3)
+    w = free_ply_step(mine[0], mine[1], mine[2], f_int, f_ext, f_c, f_bend, 1.0 / mass, mass, dt,
+                      damping, n3, dt_x, with_contact, with_bending, acc)
+    for a, b in zip(mine, ref):
+        np.testing.assert_allclose(a[:n3], b[:n3], rtol=1e-14, atol=1e-16)
+    np.testing.assert_array_equal(mine[0][n3:], x[n3:])
+    np.testing.assert_array_equal(mine[1][n3:], v[n3:])
+    assert (mine[2][n3:] == 7.0).all()
+    # each sum against the sum of its terms' magnitudes (the round-off of a reordering)
+    v_mid = 0.5 * (ref[2][:n3] + ref[1][:n3])
+    d = dt * v_mid
+    terms = [f_int[:n3] * d, f_ext[:n3] * d, damping * mass[:n3] * v_mid * d, f_bend[:n3] * d,
+             f_c[:n3] * d]
+    scale = [float(np.abs(t).sum()) for t in terms]
+    for got, want, s in zip([*acc, *w], [*acc_ref, *w_ref], scale):
+        assert abs(got - want) <= 1e-13 * s, (got, want, s)
+    assert (w[0] != 0.0) == with_bending and (w[1] != 0.0) == with_contact
