@@ -17,9 +17,10 @@ the JSON gives the efficiency against it too (``--no-ceiling`` skips it).
 
 That ceiling leaves out what a parallel explicit solver cannot avoid: every step ends with an
 exchange, so each step lasts as long as the slower rank's. On this VM the speed of each core
-changes by ~15–20 % (coefficient of variation) from one millisecond-long step to the next, the
-two cores independently (measured with a fixed numba loop on each core, 2026-12-20), and the
-slower of two such cores is slower than either on average. The **lock-step ceiling** measures
+changes by 14–36 % (coefficient of variation) from one millisecond-long step to the next, the
+two cores independently (a fixed numba loop pinned to each core, and the solver's cell passes
+on a fixed state, 2026-12-20), and the slower of two such cores is slower than either on
+average. The **lock-step ceiling** measures
 it with the solver's own work: ``mpirun -n 2`` of the one-rank run, each rank solving the whole
 scene alone (on MPI.COMM_SELF) and the two meeting at a barrier after every step. A code that
 divided the work exactly in two, with one exchange per step and no other cost, would show
