@@ -137,7 +137,7 @@ FASTMATH = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
 
 # --- the law -------------------------------------------------------------------------------------
 
-@numba.njit(cache=True, fastmath=FASTMATH)
+@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
 def _penalty_friction(gap, nx, ny, nz, vx, vy, vz, k, kt, mu, c_damp, dt, ft, i, stamp, step):
     """Force on the node (fx, fy, fz), normal force f_n, friction and damping dissipation of
     this evaluation and the stored energy, for a penetrating pair (gap < 0); updates ft[i]."""
@@ -187,7 +187,7 @@ def _penalty_friction(gap, nx, ny, nz, vx, vy, vz, k, kt, mu, c_damp, dt, ft, i,
 
 # --- tool–ply ----------------------------------------------------------------------------------
 
-@numba.njit(cache=True, fastmath=FASTMATH)
+@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
 def _tally(stats, acc, g, fx, fy, fz, energy, d_fric, d_damp):
     """One active contact (gap g < 0, force f on the node) into the call's ``stats`` (zeroed
     at the start of each kernel call) and the accumulated dissipation ``acc``."""
@@ -294,7 +294,7 @@ class ToolContact:
 
 # --- ply–ply: geometry ----------------------------------------------------------------------------
 
-@numba.njit(cache=True, fastmath=FASTMATH)
+@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
 def _projection(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """(inside, wa, wb, wc): barycentric weights of p's projection on the plane of abc and
     whether it falls inside the triangle (then it is the closest point)."""
@@ -313,7 +313,7 @@ def _projection(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     return inside, 1.0 - l1 - l2, l1, l2
 
 
-@numba.njit(cache=True, fastmath=FASTMATH)
+@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
 def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Barycentric weights (wa, wb, wc) of the closest point of triangle abc to p: the
     projection when it falls inside (the common, branch-predictable case), else Ericson's
@@ -494,7 +494,7 @@ def max_displacement(x, x_ref, nodes):
     return math.sqrt(m)
 
 
-@numba.njit(cache=True, fastmath=FASTMATH)
+@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
 def _point_triangle_d2(x_a, a, x_b, tri, t):
     i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
     px, py, pz = x_a[3 * a], x_a[3 * a + 1], x_a[3 * a + 2]

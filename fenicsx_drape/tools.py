@@ -87,7 +87,7 @@ class ToolMeshError(ValueError):
 # that meet there; the piece's own normal where it ends on the axis).
 PROFILE_COLUMNS = 19
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def _profile_sdf(r, z, P):
     """Signed distance of (r, z) to the profile P: (g, nr, nz, qr, qz).
 
@@ -150,7 +150,7 @@ def _profile_sdf(r, z, P):
     return g, bnr, bnz, bqr, bqz
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def _axisym_point(px, py, pz, cx, cy, z0, P):
     """Signed gap, outward normal and closest point of one point (px, py, pz) to the solid of
     revolution of the profile P (local z from z0) about the vertical axis through (cx, cy):
@@ -469,7 +469,7 @@ class BlankHolder(_AxisymmetricTool):
 
 # ============================================================================ meshed tools
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def closest_barycentric(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Closest point of triangle abc to p as barycentric weights (wa, wb, wc) and its feature:
     0 face, 1/2/3 vertex a/b/c, 4/5/6 edge ab/bc/ca (Ericson, Real-Time Collision Detection
