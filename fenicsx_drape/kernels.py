@@ -480,12 +480,3 @@ def work_increment(f, v_old, v_new, dt, n3):
     for i in range(n3):
         w += f[i] * 0.5 * dt * (v_old[i] + v_new[i])
     return w
-
-
-@numba.njit(cache=True)
-def add_arrays(out, a, b):
-    """out = a + b entry by entry, in one pass (f_int = f_membrane + f_bending: numpy's copy
-    then ``+=`` read and wrote f_int twice). The same single addition per entry, so the same
-    result to the bit."""
-    for i in range(out.size):
-        out[i] = a[i] + b[i]

@@ -50,7 +50,7 @@ import numpy as np
 from mpi4py import MPI
 
 from . import compat
-from .kernels import add_arrays, law_block, membrane_forces, shell_forces, work_increment
+from .kernels import law_block, membrane_forces, shell_forces, work_increment
 from .material import STATE_SIZE, STATE_SIZE_BENDING, in_plane_stability_margin
 from .bending_kernel import NumbaBending
 from .inplane_bending import NumbaInPlaneBending, UFLInPlaneBending, eigenvalue_bound
@@ -417,7 +417,7 @@ class PlyState:
         """Phase 3 (the forces summed over processes): f_int = membrane + bending (+ in-plane
         yarn bending when it has its own loops)."""
         if self.ufl is None and self.bending:
-            add_arrays(self.f_int, self.f_membrane, self.f_bend)
+            np.add(self.f_membrane, self.f_bend, out=self.f_int)      # one pass over f_int
         elif self.ufl is None:
             self.f_int[:] = self.f_membrane
         elif self.bending:
