@@ -1208,6 +1208,7 @@ class ContactModel:
         self.tool_lists = [None] * len(plies)
         # (contact step, {tool index: Σ_ranks f_z}) from the pairs' collective (_global_rebuild)
         self._summed_reaction = (-1, {})
+        self._force_driven = [j for j, tool in enumerate(tools) if tool.motion == "force"]
         self._owned_nodes = [np.arange(st.ply.n_owned, dtype=np.int64) for st in plies]
         self.search_time = 0.0
         self.contact_time = 0.0
@@ -1275,7 +1276,7 @@ class ContactModel:
                              self.glob[pair.a]["owned_global"], self.glob[pair.b]["owned_global"])
                  for pair in self.pairs]
         n = len(local)
-        driven = [j for j, tool in enumerate(self.tools) if tool.motion == "force"]
+        driven = self._force_driven
         mine = np.array(local + [float(self.tools[j].force_on_plies[2]) for j in driven])
         every = np.empty((self.comm.size, mine.size))
         self.comm.Allgather(mine, every)
@@ -1415,7 +1416,7 @@ class ContactModel:
             elif tool.motion == "force":
                 # reaction of the plies on the holder (global), applied force F downwards;
                 # summed over the ranks with the pairs' motion if this step had that message
-                if step == self.step and j in summed:
+                if step == self.step:
                     r = -summed[j]
                 else:
                     r = -self.comm.allreduce(float(tool.force_on_plies[2]), op=MPI.SUM)
