@@ -6,5 +6,6 @@ incrementally in two fibre frames) in an explicit central-difference loop on Deb
 
 __version__ = "0.1.0"
 
-# compat first: it fixes numba 0.56's slow inlining (Debian 12) before any kernel compiles
+# compat first: before any kernel compiles it fixes numba 0.56's slow inlining (Debian 12) and
+# locks numba's cache saves (concurrent compiles of one function must not share a cache file)
 from . import compat  # noqa: E402,F401

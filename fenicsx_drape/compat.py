@@ -4,15 +4,19 @@ Debian 12 ships dolfinx 0.5.2 and numba 0.56.4, Debian 13 ships dolfinx 0.9.0 an
 0.61.2. The rest of the package calls only the functions below (or API that is identical on
 both versions), so porting to another release means editing this one file. The facts used here
 are recorded, with the pitfalls, in shared/FENICSX-NOTES.md; each function says which ones it
-relies on. The numba part (:func:`fix_numba_inline_copies`) runs when the package is imported,
-before any kernel compiles.
+relies on. The numba part (:func:`fix_numba_inline_copies`, :func:`lock_numba_cache_saves`)
+runs when the package is imported, before any kernel compiles.
 """
 
 from __future__ import annotations
 
 import copy
+import fcntl
+import itertools
+import os
 
 import numba
+import numba.core.caching
 import numba.core.inline_closurecall
 import numba.core.ir
 import numpy as np
@@ -81,6 +85,57 @@ def fix_numba_inline_copies() -> bool:
 
 
 fix_numba_inline_copies()
+
+
+def _locked_cache_save(self, key, data):
+    """numba's ``IndexDataCacheFile.save`` with the cache directory locked (``fcntl.flock``)
+    from reading the index to writing it, and the data file written before the index names it.
+
+    numba (0.56 and 0.61 alike) saves an overload by reading the function's index, taking the
+    first data file name ``<function>.<i>.nbc`` not in it, writing the index, then the data.
+    Two processes that compile the same function for two signatures at once (two pytest-xdist
+    workers, two MPI ranks on a cold cache) both read the empty index and both take ``.1.nbc``:
+    the last index written lists one signature and the last data written may hold the other's
+    machine code. A later process that loads that entry runs code compiled for other argument
+    types (numba issue #4807): wrong results or a crash, in whichever kernel calls it. Under
+    the lock each saver sees the entries of the savers before it, so every signature gets a
+    file of its own; a reader never sees an index entry whose data is not yet written.
+    Where the lock file cannot be made (a read-only cache directory), numba's own order."""
+    try:
+        fd = os.open(os.path.join(self._cache_path, "fenicsx-drape-numba-cache.lock"),
+                     os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError:
+        return _NUMBA_CACHE_SAVE(self, key, data)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        overloads = self._load_index()
+        data_name = overloads.get(key)
+        if data_name is None:
+            taken = set(overloads.values())
+            data_name = next(name for name in map(self._data_name, itertools.count(1))
+                             if name not in taken)
+            self._save_data(data_name, data)
+            overloads[key] = data_name
+            self._save_index(overloads)
+        else:                    # the same signature again: its file replaced (atomically)
+            self._save_data(data_name, data)
+    finally:
+        os.close(fd)             # releases the lock
+
+
+# numba's own save (kept on the function, so that importing this module again finds it)
+_NUMBA_CACHE_SAVE = getattr(numba.core.caching.IndexDataCacheFile.save, "numba_save",
+                            numba.core.caching.IndexDataCacheFile.save)
+_locked_cache_save.numba_save = _NUMBA_CACHE_SAVE
+
+
+def lock_numba_cache_saves() -> None:
+    """Install :func:`_locked_cache_save` as numba's cache save (once; the package does it on
+    import, before any kernel compiles)."""
+    numba.core.caching.IndexDataCacheFile.save = _locked_cache_save
+
+
+lock_numba_cache_saves()
 
 
 # --- meshes -----------------------------------------------------------------------------------

@@ -1,10 +1,18 @@
-"""compat.fix_numba_inline_copies: numba < 0.59's inliner with each block's IR copied once.
+"""compat's two numba fixes.
 
-The fix hands numba 0.56 (Debian 12) the copy that numba 0.59 makes; it must still be a deep
-copy (the inliner renames and relabels the copy in place, the original must not change) and
-kernels built of nested ``inline="always"`` helpers must compute what their Python source
-computes.
+- fix_numba_inline_copies: numba < 0.59's inliner with each block's IR copied once. The fix
+  hands numba 0.56 (Debian 12) the copy that numba 0.59 makes; it must still be a deep copy (the
+  inliner renames and relabels the copy in place, the original must not change) and kernels
+  built of nested ``inline="always"`` helpers must compute what their Python source computes.
+- lock_numba_cache_saves: two processes that save one function's cache entries for two
+  signatures at the same time must leave an index that gives each signature its own code.
 """
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
 
 import numba
 import numpy as np
@@ -104,3 +112,105 @@ def test_nested_inlined_helpers_compute_what_python_computes(seed):
         m /= np.linalg.norm(m)
         ref[j] = [np.arctan2(np.linalg.norm(np.cross(n, m)), n @ m), *n, *m]
     assert np.allclose(out, ref, rtol=1e-12, atol=1e-14)
+
+
+# --- numba's cache saved by two processes at once --------------------------------------------
+
+_RACE_MODULE = """
+import numba
+
+@numba.njit(cache=True)
+def weighted_sum(a):
+    s = a[0]
+    for i in range(1, a.shape[0]):
+        s += (i + 1) * a[i]
+    return s
+"""
+
+# One saver: compiles weighted_sum for int32 or float64 arrays and saves it to the cache, after
+# making sure the other saver has entered numba's save too. At the index read inside the save
+# it marks "loaded" and waits until the other saver has also read its index, or has been in
+# the save for 1 s without reading it (it is waiting for the lock). Without a lock both read
+# the index before either writes: the race numba leaves open.
+_SAVER = """
+import os, sys, time
+mod_dir, kind, locked, me, other = sys.argv[1:6]
+sys.path.insert(0, mod_dir)
+import numpy as np
+import numba.core.caching as caching
+if locked == "1":
+    import fenicsx_drape.compat                         # installs the locked save
+save, load_index = caching.IndexDataCacheFile.save, caching.IndexDataCacheFile._load_index
+saving = [False]
+
+def marked_save(self, key, data):
+    open(me + ".saving", "w").close()
+    t0 = time.time()
+    while not os.path.exists(other + ".saving") and time.time() - t0 < 60:
+        time.sleep(0.005)
+    saving[0] = True
+    try:
+        return save(self, key, data)
+    finally:
+        saving[0] = False
+
+def marked_load_index(self):
+    out = load_index(self)
+    if saving[0]:
+        open(me + ".loaded", "w").close()
+        t0 = time.time()
+        while not os.path.exists(other + ".loaded") and time.time() - t0 < 1.0:
+            time.sleep(0.005)
+    return out
+
+caching.IndexDataCacheFile.save = marked_save
+caching.IndexDataCacheFile._load_index = marked_load_index
+import race_module
+a = np.arange(1, 6, dtype=np.int32) if kind == "int32" else np.linspace(0.5, 2.5, 5)
+print(race_module.weighted_sum(a))
+"""
+
+_READER = """
+import json, sys
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+import race_module
+f = race_module.weighted_sum
+out = {"int32": int(f(np.arange(1, 6, dtype=np.int32))),
+       "float64": float(f(np.linspace(0.5, 2.5, 5)))}
+out["hits"] = sum(f.stats.cache_hits.values())
+print(json.dumps(out))
+"""
+
+
+def _save_concurrently(tmp_path, locked: bool) -> dict:
+    """Two savers at once (int32 and float64), then a fresh process that loads both."""
+    mod_dir = tmp_path / ("locked" if locked else "numba")
+    mod_dir.mkdir()
+    (mod_dir / "race_module.py").write_text(textwrap.dedent(_RACE_MODULE))
+    env = dict(os.environ, NUMBA_CACHE_DIR="")
+    env.pop("NUMBA_CACHE_DIR")
+    marks = [str(mod_dir / "int32"), str(mod_dir / "float64")]
+    savers = [subprocess.Popen([sys.executable, "-c", _SAVER, str(mod_dir), kind,
+                                "1" if locked else "0", me, other], env=env,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+              for kind, me, other in (("int32", marks[0], marks[1]),
+                                      ("float64", marks[1], marks[0]))]
+    for p in savers:
+        out, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    r = subprocess.run([sys.executable, "-c", _READER, str(mod_dir)], env=env,
+                       capture_output=True, text=True, timeout=300)
+    return json.loads(r.stdout) if r.returncode == 0 else {"crashed": r.returncode}
+
+
+def test_concurrent_cache_saves_give_each_signature_its_own_entry(tmp_path):
+    """weighted_sum(a) = a₀ + Σᵢ (i+1) aᵢ: 1 + 2·2 + 3·3 + 4·4 + 5·5 = 55 for a = 1…5 and
+    0.5 + 2·1 + 3·1.5 + 4·2 + 5·2.5 = 27.5 for a = 0.5…2.5. With the lock, both compiled in two
+    processes at once, a third process loads both from the cache and gets both right. Without
+    it (numba's own save under the same interleaving) the third process does not: one
+    signature's entry is lost or holds the other's code."""
+    assert numba.core.caching.IndexDataCacheFile.save is compat._locked_cache_save
+    good = {"int32": 55, "float64": 27.5, "hits": 2}
+    assert _save_concurrently(tmp_path, locked=True) == good
+    assert _save_concurrently(tmp_path, locked=False) != good
