@@ -1322,7 +1322,7 @@ class ContactModel:
         self.tool_lists = [None] * len(self.plies)
         self._summed_reaction = (-1, {})
 
-    def _tool_candidates(self, i, tool, k, tc, pts):
+    def _tool_candidates(self, i, k):
         """The nodes of ply k that tool pair i evaluates: a Verlet list of the nodes within
         offset + skin of the tool's (r, z) box (tools.candidates) at its build. The box
         distance of a node changes by at most its own motion plus the tool's, so while
@@ -1339,7 +1339,8 @@ class ContactModel:
         every node within the offset of the surface under the same skin criterion, instead
         of a full tree search per node and step. Returns (nodes, triangle lists or None, g, n):
         g (m,) and n (m, 3) the buffers the tool's ``gap_at_nodes`` fills each step, allocated
-        with the list."""
+        with the list. (The tool positions are tuples of floats, the build's among them: the
+        distance between two is one ``math.dist`` of Python floats.)"""
         entry = self.tool_lists[k]
         skin = self.spec.skin
         if entry is not None:
@@ -1352,7 +1353,9 @@ class ContactModel:
                 return nodes, near, g, n
         # build the lists of all the tools on ply k, from its positions now
         t0 = time.perf_counter()
-        entry = (self.plies[k].ply.x.copy(), {})
+        st = self.plies[k]
+        pts = st.ply.x[:st.n3].reshape(-1, 3)
+        entry = (st.ply.x.copy(), {})
         self.tool_lists[k] = entry
         self._tool_motion[k] = 0.0
         for j, (tl, kj, tcj) in enumerate(self.tool_pairs):
@@ -1361,7 +1364,7 @@ class ContactModel:
                 nodes = tl.geometry.candidates(pts, radius).astype(np.int64)
                 near = (tl.geometry.neighbours(pts[nodes], radius)
                         if hasattr(tl.geometry, "neighbours") else None)
-                entry[1][j] = (nodes, self._tool_positions[self._pair_tool[j]].copy(), near,
+                entry[1][j] = (nodes, self._tool_positions[self._pair_tool[j]], near,
                                np.empty(nodes.size), np.empty((nodes.size, 3)))
         self._tool_search += time.perf_counter() - t0
         nodes, _, near, g, n = entry[1][i]
@@ -1418,6 +1421,8 @@ class ContactModel:
                 # summed over the ranks with the pairs' motion if this step had that message
                 if step == self.step:
                     r = -summed[j]
+                elif self.comm.size == 1:
+                    r = -float(tool.force_on_plies[2])
                 else:
                     r = -self.comm.allreduce(float(tool.force_on_plies[2]), op=MPI.SUM)
                 acc = (r - tool.applied_force(t_new - dt)) / tool.mass
@@ -1441,15 +1446,15 @@ class ContactModel:
         for tool in self.tools:
             tool.force_on_plies[:] = 0.0
         self._tool_motion = [None] * len(self.plies)     # largest node motion since the build
-        self._tool_positions = [np.asarray(t.geometry.position, dtype=float) for t in self.tools]
+        self._tool_positions = [tuple(np.asarray(t.geometry.position, dtype=float).tolist())
+                                for t in self.tools]
         self._tool_search = 0.0
         for i, (tool, k, tc) in enumerate(self.tool_pairs):
-            st = self.plies[k]
-            pts = st.ply.x[:st.n3].reshape(-1, 3)
-            nodes, near, g, n = self._tool_candidates(i, tool, k, tc, pts)
+            nodes, near, g, n = self._tool_candidates(i, k)
             if nodes.size == 0:
                 tc.stats[:] = 0.0
                 continue
+            st = self.plies[k]
             tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
             tc.evaluate(nodes, g, n, st.v, tool.velocity, st.ply.mass, st.area, self.dt, step,
                         st.f_c, st.pressure)
