@@ -294,6 +294,14 @@ class _AxisymmetricTool:
 
     def set_position(self, p):
         """Move the reference point to p: a height (scalar) or a 3-vector."""
+        if isinstance(p, np.ndarray) and p.shape == (3,) and p.dtype == np.float64:
+            # the solver's call, every step: translate(p − position) in Python floats (the
+            # same IEEE operations as the numpy path below, without its five small arrays)
+            px, py, pz = p.tolist()
+            cx, cy = float(self.center[0]), float(self.center[1])
+            self.center = (cx + (px - cx), cy + (py - cy))
+            self._z_ref = self._z_ref + (pz - self._z_ref)
+            return
         a = np.asarray(p, dtype=float)
         if a.ndim == 0:
             self.translate(float(a) - self._z_ref)
