@@ -109,14 +109,14 @@ def force_cost(spacing):
     fi = nb.interior
     fc = nb.clamped
     bd, bg, bp, bm, bw = nb._clamped_arrays
-    idf, igr, ipd, imq, imw = nb._interior_arrays
+    idf, igr, ipd, imq, imw = nb.interior_facet_arrays
     t_cell = best_of(lambda: bending_cell_forces(p.x, p.cell_dofs, p.dNdX, nb.d2_owned, p.wdet,
                                                  M, f), inner=50)
     t_int = best_of(lambda: interior_facet_forces(p.x, idf, igr, ipd, imq, imw,
-                                                  fi.nu, fi.w, fi.h, nb._M_all, nb.alpha,
+                                                  fi.nu, fi.w, fi.h, nb.point_moments, nb.alpha,
                                                   nb.D_bar, 0.5, f, nb.facet_block), inner=50)
     t_cl = best_of(lambda: clamped_facet_forces(p.x, bd, bg, bp, bm, bw, fc.nu, fc.w, fc.h,
-                                                nb.clamp_of_facet, nb._n_hat, nb._M_all,
+                                                nb.clamp_of_facet, nb._n_hat, nb.point_moments,
                                                 nb.alpha, nb.D_bar, 1.0, f), inner=50)
     ns = 1e9 / nc
     return {"spacing_mm": spacing, "cells": nc, "interior_facets": int(fi.facets.size),
@@ -137,11 +137,11 @@ def in_plane_facet_cost(spacing):
     nb = NumbaBending(ply, (), ())
     ipb = NumbaInPlaneBending(ply, alpha=nb.alpha, interior_facets=nb.interior)
     nc = ply.wdet.shape[0]
-    M = nb._M_all
+    M = nb.point_moments
     M[:, 0] = 0.1 + 0.05 * np.sin(np.arange(M.shape[0]) * 0.01)
     M[:, 1], M[:, 2] = 0.02, 0.01
     fi = nb.interior
-    dofs, grad, pd2, mq, mw = nb._interior_arrays
+    dofs, grad, pd2, mq, mw = nb.interior_facet_arrays
     f_two, f_one = np.zeros(ply.x.size), np.zeros(ply.x.size)
 
     def two_loops(f=f_two):

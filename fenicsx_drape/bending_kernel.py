@@ -722,6 +722,19 @@ class NumbaBending:
         self._f_b = self.f_b.x.array                  # views made once (3 µs each per step)
         self._M_flat = self.M_q.x.array
 
+    @property
+    def interior_facet_arrays(self):
+        """The interior facets' kernel tables (dofs, grad, pd2, mq, mw) of
+        :meth:`BendingFacets.kernel_arrays`, made once: what a loop fused with the bending
+        facets (inplane_bending.bending_and_in_plane_facet_forces) reads."""
+        return self._interior_arrays
+
+    @property
+    def point_moments(self) -> np.ndarray:
+        """M_ref at every quadrature point of the local cells, owned and ghost, (n, 3): a view
+        of ``M_q``, up to date on the ghosts once ``M_q`` has been scattered forward."""
+        return self._M_all
+
     def set_moments(self, M: np.ndarray) -> None:
         """Per-point M_ref (n_owned_cells n_q, 3), cell → point order; ghost cells by scatter."""
         self.store_moments(M)

@@ -503,10 +503,10 @@ class NumbaInPlaneBending:
         if bending.interior is not fi or bending.alpha != self.alpha:
             raise ValueError("in-plane bending fused with the bending facets needs the same "
                              "interior facet tables and penalty")
-        dofs, grad, pd2, mq, mw = bending._interior_arrays
+        dofs, grad, pd2, mq, mw = bending.interior_facet_arrays
         self._energy = bending_and_in_plane_facet_forces(
-            self.ply.x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, bending._M_all, self.alpha,
-            bending.D_bar, sym, self.fpA, self.yarnA, self.yarnD, f)
+            self.ply.x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, bending.point_moments,
+            self.alpha, bending.D_bar, sym, self.fpA, self.yarnA, self.yarnD, f)
 
     def energy(self) -> float:
         return float(self.ply.msh.comm.allreduce(self._energy))

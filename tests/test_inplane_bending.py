@@ -270,10 +270,10 @@ def test_fused_facet_loop_equals_the_bending_and_in_plane_facet_loops():
     ipb = NumbaInPlaneBending(ply, interior_facets=bend.interior)
     ply.x[:] = rough(ply.X.reshape(-1, 3), 5).ravel()
     rng = np.random.default_rng(0)
-    M = bend._M_all
+    M = bend.point_moments
     M[:] = rng.uniform(-0.5, 0.5, M.shape)
     fi = bend.interior
-    dofs, grad, pd2, mq, mw = bend._interior_arrays
+    dofs, grad, pd2, mq, mw = bend.interior_facet_arrays
     for sym in (0.5, 0.0):
         separate = np.zeros(ply.x.size)
         interior_facet_forces(ply.x, dofs, grad, pd2, mq, mw, fi.nu, fi.w, fi.h, M, bend.alpha,
