@@ -660,6 +660,11 @@ class NumbaBending:
 
     ``n_hat``: one fem.Constant per clamp (the prescribed unit normal, set by the solver through
     ``.value``); read into a (n_clamps, 3) array at each :meth:`force`.
+
+    ``f_clamp`` (None without clamped edges): the clamped-edge terms alone, also contained in
+    ``f_b``: the force through which a slope clamp acts on the ply, so that the solver can count
+    its work as the clamp's (external) instead of the ply's internal work. Its ghosts are
+    reverse-added by the caller, like ``f_b`` (listed by the solver's ghost exchange).
     """
 
     def __init__(self, ply: PlyDiscretisation, clamp_edges=(), moment_edges=(), alpha=8.0,
@@ -721,6 +726,9 @@ class NumbaBending:
         self.f_b = fem.Function(ply.V, name="bending_force")
         self._f_b = self.f_b.x.array                  # views made once (3 µs each per step)
         self._M_flat = self.M_q.x.array
+        # the clamps' count is the same on every rank (their local facets may be none)
+        self.f_clamp = fem.Function(ply.V, name="slope_clamp_force") if clamp_edges else None
+        self._f_clamp = self.f_clamp.x.array if clamp_edges else None
 
     @property
     def interior_facet_arrays(self):
@@ -760,6 +768,8 @@ class NumbaBending:
         part of Π_g; its own ``force`` is then not called."""
         self.add_forces(cells, in_plane)
         compat.scatter_reverse_add(self.f_b)
+        if self.f_clamp is not None:
+            compat.scatter_reverse_add(self.f_clamp)
         return self._f_b
 
     def add_forces(self, cells=True, in_plane=None) -> None:
@@ -780,14 +790,19 @@ class NumbaBending:
                                   self.alpha, self.D_bar, sym, f, self.facet_block)
         else:
             in_plane.add_facet_forces_with_bending(self, sym, f)
-        if self.clamp_of_facet.size:
-            for k, nh in enumerate(self.n_hat):
-                self._n_hat[k] = nh.value
-            fc = self.clamped
-            dofs, grad, pd2, mq, mw = self._clamped_arrays
-            clamped_facet_forces(x, dofs, grad, pd2, mq, mw, fc.nu, fc.w, fc.h, self.clamp_of_facet,
-                                 self._n_hat, M, self.alpha, self.D_bar,
-                                 1.0 if self.symmetric else 0.0, f)
+        if self._f_clamp is not None:
+            # the clamped-edge terms into their own array, then into f_b
+            fcl = self._f_clamp
+            fcl[:] = 0.0
+            if self.clamp_of_facet.size:
+                for k, nh in enumerate(self.n_hat):
+                    self._n_hat[k] = nh.value
+                fc = self.clamped
+                dofs, grad, pd2, mq, mw = self._clamped_arrays
+                clamped_facet_forces(x, dofs, grad, pd2, mq, mw, fc.nu, fc.w, fc.h,
+                                     self.clamp_of_facet, self._n_hat, M, self.alpha, self.D_bar,
+                                     1.0 if self.symmetric else 0.0, fcl)
+                f += fcl
 
     def moment_force(self) -> np.ndarray:
         """External force of the edge moments at their current values (the UFL form)."""

@@ -129,6 +129,7 @@ def collect_state(solver) -> dict:
     s = {"solver/step": np.int64(solver.step), "solver/time": np.float64(solver.time),
          "solver/energy_acc": solver.energy_acc,
          "solver/bending_work": np.float64(solver.bending_work),
+         "solver/slope_clamp_work": np.float64(solver.slope_clamp_work),
          "solver/energy_scale": np.float64(getattr(solver, "_energy_scale", 0.0))}
     for k, st in enumerate(solver.plies):
         s[f"ply{k}/x"] = st.ply.x
@@ -180,6 +181,8 @@ def restore_state(solver, state: dict) -> None:
     solver.time = float(state.pop("solver/time"))
     solver.energy_acc[:] = state.pop("solver/energy_acc")
     solver.bending_work = float(state.pop("solver/bending_work"))
+    # (checkpoints written before the slope clamps' work was kept: none had been counted)
+    solver.slope_clamp_work = float(state.pop("solver/slope_clamp_work", 0.0))
     solver._energy_scale = float(state.pop("solver/energy_scale"))
     for k, st in enumerate(solver.plies):
         st.ply.x[:] = state.pop(f"ply{k}/x")

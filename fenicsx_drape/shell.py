@@ -260,7 +260,9 @@ class UFLBending:
     ``clamp_edges``: list of facet index arrays (local, boundary facets whose nodes are all in
     the clamp), one per clamp; ``moment_edges``: list of facet arrays of edge-moment loads, whose
     external virtual work is δW_m = m ∫ δφ ds₀ (see :func:`edge_rotation_variation`; the value
-    of m is a Constant per load in ``self.moment``, set by the solver).
+    of m is a Constant per load in ``self.moment``, set by the solver). ``f_clamp`` (None
+    without clamped edges): the clamped-edge terms alone, also contained in ``f_b``, the force
+    through which the slope clamps act (the solver counts its work as the clamps').
 
     Cost: a dolfinx assembly of the cell, dS and ds forms per step, ≈ 2–4 µs per cell
     (benchmarks/bending_cost.py). The solver's default is the same force from the numba loops of
@@ -299,6 +301,7 @@ class UFLBending:
             form += -0.5 * (Ml_p + Ml_m) * th * dS
         tags = bending_facet_tags(msh, clamp_edges, moment_edges)
         self.n_hat = []
+        clamp_terms = []
         if tags is not None:
             mdf = {"quadrature_degree": facet_degree}
             h = ufl.FacetArea(msh)
@@ -309,15 +312,23 @@ class UFLBending:
                 th = B.clamp_kink_angle(x, nh)
                 dth = ufl.derivative(th, x, v)
                 Mnn = B._nn(self.facet_moment.fn, nu)
-                form += (-Mnn + self.alpha * self.D_bar / h * th) * dth * ds
+                clamp_terms.append((-Mnn + self.alpha * self.D_bar / h * th) * dth * ds)
                 if self.symmetric:
-                    form += -B._nn(reference_moment(dkappa, law, ply.a1, ply.a2), nu) * th * ds
+                    clamp_terms.append(
+                        -B._nn(reference_moment(dkappa, law, ply.a1, ply.a2), nu) * th * ds)
+        for term in clamp_terms:
+            form += term
         self.moment, self.moment_form, f_moment = edge_moment_form(ply, tags, len(moment_edges),
                                                                    facet_degree)
         if f_moment is not None:
             self.f_moment = f_moment
         self.form = fem.form(form)
         self.f_b = fem.Function(ply.V, name="bending_force")
+        # the clamped-edge terms alone (also in f_b): the force of the slope clamps on the ply
+        self.f_clamp = None
+        if clamp_terms:
+            self.clamp_form = fem.form(sum(clamp_terms[1:], clamp_terms[0]))
+            self.f_clamp = fem.Function(ply.V, name="slope_clamp_force")
 
     def set_moments(self, M: np.ndarray) -> None:
         """Write per-point M_ref (n_cells n_q, 3), cell → point order, into both carriers."""
@@ -327,7 +338,10 @@ class UFLBending:
         self.facet_moment.set(M)
 
     def force(self) -> np.ndarray:
-        """Assemble the bending force (owned entries summed over processes); returns the array."""
+        """Assemble the bending force (owned entries summed over processes); returns the array.
+        With clamped edges their terms alone are assembled into ``f_clamp`` too."""
+        if self.f_clamp is not None:
+            _assemble_into(self.f_clamp, self.clamp_form)
         return _assemble_into(self.f_b, self.form)
 
     def moment_force(self) -> np.ndarray:

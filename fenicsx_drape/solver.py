@@ -315,6 +315,7 @@ class PlyState:
         # exists and the membrane-only kernel runs unchanged
         self.bending = ply.has_bending
         self.bend = None
+        self.f_clamp = None
         if self.bending:
             self.state = np.zeros((npts, STATE_SIZE_BENDING))
             self.kappa = np.zeros((npts, 3))   # κ at the last update (flat reference: 0)
@@ -324,6 +325,8 @@ class PlyState:
             bending_class = {"numba": NumbaBending, "ufl": UFLBending}[bending_assembly]
             self.bend = bending_class(ply, clamp_edges, moment_edges, alpha=bending_penalty)
             self.f_bend = self.bend.f_b.x.array
+            # the slope clamps' share of f_bend (their work is the clamps', ExplicitSolver.energies)
+            self.f_clamp = None if self.bend.f_clamp is None else self.bend.f_clamp.x.array
             self.fused_bending_cells = (bending_assembly == "numba"
                                         and np.array_equal(self.bend.d2_owned, ply.d2NdX2))
         else:
@@ -370,6 +373,8 @@ class PlyState:
         moments = [self.bend.M_q] if numba_bending else []
         forces = ([self.ply.f_fn] if self.ufl is None else []) + ([self.bend.f_b]
                                                                    if numba_bending else [])
+        if numba_bending and self.bend.f_clamp is not None:
+            forces.append(self.bend.f_clamp)
         return moments, forces
 
     def cell_forces(self) -> None:
@@ -489,6 +494,7 @@ class ExplicitSolver:
         self.ghost_forces = ghost_exchange(comm, [fn for _, f in updates for fn in f])
         self.bending_alpha = alpha
         self.bending_work = 0.0
+        self.slope_clamp_work = 0.0        # Σ f_clamp·Δ: minus the slope clamps' work on the plies
         self.clamps = clamps
         self.spec = solver_spec
         self.probes = probes or {}
@@ -784,6 +790,9 @@ class ExplicitSolver:
                               damping, dt, st.n3, self.energy_acc)
             if st.bending:
                 self.bending_work += work_increment(st.f_bend, st.v_old, st.v, dt, st.n3)
+                if st.f_clamp is not None:
+                    self.slope_clamp_work += work_increment(st.f_clamp, st.v_old, st.v, dt,
+                                                            st.n3)
             if contact is not None:
                 st.contact_work += work_increment(st.f_c, st.v_old, st.v, dt, st.n3)
         if contact is not None:
@@ -815,9 +824,17 @@ class ExplicitSolver:
         return {n: total[i].tolist() for i, n in enumerate(names)}
 
     def energies(self) -> dict:
+        """The work and energy sums (rank-collective). A slope clamp acts through the
+        clamped-edge terms of the bending force, f_int ∋ f_clamp: their work W_sc = −Σ f_clamp·Δ
+        is the clamp's, as a position clamp's reaction work is, so it is moved from the internal
+        to the external work (``slope_clamps``); the balance W_ext − W_int is the same."""
         k = sum(0.5 * float(np.dot(st.ply.mass[:st.n3], st.v[:st.n3] ** 2)) for st in self.plies)
         w_int, w_ext, w_damp = self.comm.allreduce(self.energy_acc, op=MPI.SUM)
         k = self.comm.allreduce(k, op=MPI.SUM)
+        slope_clamped = any(st.f_clamp is not None for st in self.plies)
+        w_sc = self.comm.allreduce(self.slope_clamp_work, op=MPI.SUM) if slope_clamped else 0.0
+        w_int -= w_sc
+        w_ext -= w_sc
         scale = max(abs(w_ext), abs(w_int) + k + abs(w_damp), 1e-300)
         out = {"external": w_ext, "internal": w_int, "kinetic": k, "damping": w_damp,
                "friction": 0.0, "balance_error": (w_ext - w_int - k - w_damp) / scale}
@@ -833,9 +850,11 @@ class ExplicitSolver:
                         "balance_error": (ext - w_int - k - dissip - c["energy"]) / scale})
         if any(st.bending for st in self.plies):
             # the internal work split by the force that did it (hypoelastic: work, not ½M:κ)
-            w_b = self.comm.allreduce(self.bending_work, op=MPI.SUM)
+            w_b = self.comm.allreduce(self.bending_work, op=MPI.SUM) - w_sc
             out["bending"] = w_b
             out["membrane"] = w_int - w_b
+        if slope_clamped:
+            out["slope_clamps"] = -w_sc
         return out
 
     def check_health(self) -> None:

@@ -107,7 +107,7 @@ def both_forces(ply, seed, clamps, symmetric, comm, normals=None):
     nb.set_moments(M)
     ub.set_moments(M)
     n3 = 3 * ply.n_owned
-    return nb.force()[:n3].copy(), ub.force()[:n3].copy(), nb
+    return nb.force()[:n3].copy(), ub.force()[:n3].copy(), nb, ub
 
 
 def rel_error(a, b, comm):
@@ -126,12 +126,17 @@ def test_numba_force_equals_ufl(kind, symmetric, clamped):
     comm = MPI.COMM_WORLD
     ply = make_ply(kind, comm)
     for seed in (1, 2):
-        fn, fu, nb = both_forces(ply, seed, CLAMPS if clamped else [], symmetric, comm)
+        fn, fu, nb, ub = both_forces(ply, seed, CLAMPS if clamped else [], symmetric, comm)
         err, scale = rel_error(fn, fu, comm)
         assert scale > 1.0                                # a real force
         assert err <= TOL, err
         n_cl = comm.allreduce(int(nb.clamp_of_facet.size), op=MPI.SUM)
         assert (n_cl > 0) == clamped
+        assert (nb.f_clamp is not None) == clamped and (ub.f_clamp is not None) == clamped
+        if clamped:                       # the clamped-edge terms alone, on both paths
+            n3 = 3 * ply.n_owned
+            err_c, scale_c = rel_error(nb.f_clamp.x.array[:n3], ub.f_clamp.x.array[:n3], comm)
+            assert scale_c > 0.0 and err_c <= TOL, err_c
 
 
 def test_clamp_terms_alone_equal_ufl():
@@ -154,6 +159,11 @@ def test_clamp_terms_alone_equal_ufl():
         n3 = 3 * ply.n_owned
         err, scale = rel_error(nb.force()[:n3], ub.force()[:n3], comm)
         assert scale > 1.0 and err <= TOL, err
+        # the clamped-edge terms alone (the slope clamps' force, whose work the solver counts
+        # as the clamps'): here they are the whole force, so f_clamp equals f_b on both paths
+        err_c, scale_c = rel_error(nb.f_clamp.x.array[:n3], ub.f_clamp.x.array[:n3], comm)
+        assert scale_c > 1.0 and err_c <= TOL, err_c
+        assert rel_error(ub.f_clamp.x.array[:n3], ub.f_b.x.array[:n3], comm)[0] <= TOL
 
 
 def test_rigid_motion_gives_no_penalty_force():
@@ -191,7 +201,7 @@ def _mpi_main(out):
     for kind in ("aligned", "unstructured"):
         ply = make_ply(kind, comm)
         for symmetric in (True, False):
-            fn, fu, _ = both_forces(ply, 3, CLAMPS, symmetric, comm)
+            fn, fu, _, _ = both_forces(ply, 3, CLAMPS, symmetric, comm)
             err, _ = rel_error(fn, fu, comm)
             worst = max(worst, err)
             X = ply.X.reshape(-1, 3)[:ply.n_owned, :2]

@@ -37,10 +37,8 @@ from fenicsx_drape.model import boundary_facets_in, build_clamps, build_plies, b
 from fenicsx_drape.scene import load_scene
 from fenicsx_drape.solver import Clamp, ExplicitSolver, ramp_value, rotation_matrix
 
-# the work done through a rotating clamp normal (the slope drive) is not yet counted in the
-# energy balance, so the balance monitor (solver.max_energy_error) is switched off here
 COMMON = ["output.frames=0", "solver.progress_interval=0", "material.G1151.D12=10.0",
-          "material.G1151.C12=[10.0]", "solver.max_energy_error=1e30"]
+          "material.G1151.C12=[10.0]"]
 
 
 class SlopeClamp(Clamp):
@@ -82,20 +80,37 @@ def roll(*extra):
     tip_x = np.array(r.probes["tip"]["position"])
     root_x = np.array(r.probes["root"]["position"])
     M11 = np.concatenate(comm.allgather(solver.plies[0].M[:, 0]))
-    return np.linalg.norm(tip_x - root_x) / L, M11 / m
+    return np.linalg.norm(tip_x - root_x) / L, M11 / m, solver.energies()
+
+
+def check_energies(e):
+    """The strip at rest as a full circle, κ11 = 2π/L uniform: its internal work is the strain
+    energy ½ D11 κ11² L W = 2π² D11 W / L (linear in κ, so the incremental work ∫ M dκ is that),
+    and the bending share carries it. The rotating slope clamp at the tip did most of that work
+    and of what the damping took (the root clamp, when it turns, the rest): it is external
+    (``slope_clamps``), not internal, as a position clamp's reaction work is (before that, W_int
+    read −3 N·mm here: minus the damping)."""
+    L, W, D = 100.0, 10.0, 10.5
+    U = 2.0 * np.pi ** 2 * D * W / L
+    assert abs(e["internal"] - U) < 5e-3 * U
+    assert abs(e["bending"] - U) < 1e-2 * U
+    assert e["kinetic"] < 1e-6 * U
+    assert e["slope_clamps"] > 0.5 * U           # the tip's drive did most of the work
 
 
 def test_full_circle():
-    gap, M = roll()
+    gap, M, e = roll()
     assert gap < 1e-3
     assert abs(M.mean() - 1.0) < 5e-3 and M.min() > 0.98 and M.max() < 1.02
+    check_energies(e)
 
 
 def test_full_circle_rotated():
-    gap, M = roll("clamp.clamp.rotation={axis = [1.0, 2.0, 3.0], angle = 120.0}",
-                  "clamp.clamp.rotation.center=[0.0, 5.0]")
+    gap, M, e = roll("clamp.clamp.rotation={axis = [1.0, 2.0, 3.0], angle = 120.0}",
+                     "clamp.clamp.rotation.center=[0.0, 5.0]")
     assert gap < 1e-3
     assert abs(M.mean() - 1.0) < 5e-3 and M.min() > 0.98 and M.max() < 1.02
+    check_energies(e)
 
 
 def follower_gap(*extra):
