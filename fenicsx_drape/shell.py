@@ -301,7 +301,7 @@ class UFLBending:
             form += -0.5 * (Ml_p + Ml_m) * th * dS
         tags = bending_facet_tags(msh, clamp_edges, moment_edges)
         self.n_hat = []
-        clamp_terms = []
+        clamp = None                     # the clamped-edge terms, a form of their own (f_clamp)
         if tags is not None:
             mdf = {"quadrature_degree": facet_degree}
             h = ufl.FacetArea(msh)
@@ -312,22 +312,19 @@ class UFLBending:
                 th = B.clamp_kink_angle(x, nh)
                 dth = ufl.derivative(th, x, v)
                 Mnn = B._nn(self.facet_moment.fn, nu)
-                clamp_terms.append((-Mnn + self.alpha * self.D_bar / h * th) * dth * ds)
+                term = (-Mnn + self.alpha * self.D_bar / h * th) * dth * ds
                 if self.symmetric:
-                    clamp_terms.append(
-                        -B._nn(reference_moment(dkappa, law, ply.a1, ply.a2), nu) * th * ds)
-        for term in clamp_terms:
-            form += term
+                    term += -B._nn(reference_moment(dkappa, law, ply.a1, ply.a2), nu) * th * ds
+                clamp = term if clamp is None else clamp + term
         self.moment, self.moment_form, f_moment = edge_moment_form(ply, tags, len(moment_edges),
                                                                    facet_degree)
         if f_moment is not None:
             self.f_moment = f_moment
-        self.form = fem.form(form)
+        self.form = fem.form(form)        # all but the clamped edges
         self.f_b = fem.Function(ply.V, name="bending_force")
-        # the clamped-edge terms alone (also in f_b): the force of the slope clamps on the ply
         self.f_clamp = None
-        if clamp_terms:
-            self.clamp_form = fem.form(sum(clamp_terms[1:], clamp_terms[0]))
+        if clamp is not None:
+            self.clamp_form = fem.form(clamp)
             self.f_clamp = fem.Function(ply.V, name="slope_clamp_force")
 
     def set_moments(self, M: np.ndarray) -> None:
@@ -339,10 +336,11 @@ class UFLBending:
 
     def force(self) -> np.ndarray:
         """Assemble the bending force (owned entries summed over processes); returns the array.
-        With clamped edges their terms alone are assembled into ``f_clamp`` too."""
+        With clamped edges their terms are assembled into ``f_clamp`` and added to ``f_b``."""
+        f = _assemble_into(self.f_b, self.form)
         if self.f_clamp is not None:
-            _assemble_into(self.f_clamp, self.clamp_form)
-        return _assemble_into(self.f_b, self.form)
+            f += _assemble_into(self.f_clamp, self.clamp_form)
+        return f
 
     def moment_force(self) -> np.ndarray:
         """External force of the edge moments at their current values (zeros if none)."""

@@ -293,20 +293,17 @@ class _AxisymmetricTool:
         return np.array([self.center[0], self.center[1], self._z_ref])
 
     def set_position(self, p):
-        """Move the reference point to p: a height (scalar) or a 3-vector."""
-        if isinstance(p, np.ndarray) and p.shape == (3,) and p.dtype == np.float64:
-            # the solver's call, every step: translate(p − position) in Python floats (the
-            # same IEEE operations as the numpy path below, without its five small arrays)
-            px, py, pz = p.tolist()
-            cx, cy = float(self.center[0]), float(self.center[1])
-            self.center = (cx + (px - cx), cy + (py - cy))
-            self._z_ref = self._z_ref + (pz - self._z_ref)
-            return
+        """Move the reference point to p: a height (scalar) or a 3-vector. The vector case is
+        translate(p − position) in Python floats (the same IEEE operations, without numpy's
+        small arrays: the solver calls it every step)."""
         a = np.asarray(p, dtype=float)
         if a.ndim == 0:
             self.translate(float(a) - self._z_ref)
-        else:
-            self.translate(_translation(a) - self.position)
+            return
+        px, py, pz = _translation(a).tolist()
+        cx, cy = float(self.center[0]), float(self.center[1])
+        self.center = (cx + (px - cx), cy + (py - cy))
+        self._z_ref = self._z_ref + (pz - self._z_ref)
 
     def translate(self, d):
         """Rigid translation by d: a scalar dz or a 3-vector (x, y move the axis)."""
