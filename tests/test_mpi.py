@@ -139,9 +139,28 @@ def test_every_other_demo_one_and_two_ranks_agree(tmp_path, scene, extra):
     Measured: 1 ply 3e-7 mm against a sensitivity of 3e-3 mm. The 4-ply stack: 0.049 mm
     against 0.005 mm on dolfinx 0.5, 0.022 mm against 1e-5 mm on 0.9 — so for the stack the
     comparison is at engineering tolerance (0.2 % of the positions, 2 % of the energies)."""
+    _agree_with_one_rank(tmp_path, scene, extra, 2)
+
+
+@pytest.mark.parametrize("scene,extra", [
+    ("demos/bias_extension.toml", SHORT + ["--set", "ply.0.mesh.degree=2", "--set", "ply.0.mesh.size=5.0"]),
+    ("demos/hemisphere.toml", _short_hemisphere(4)),
+], ids=["bias-P2", "hemisphere-4ply"])
+def test_three_ranks_agree(tmp_path, scene, extra):
+    """A laptop has more than two cores: on 3 ranks (oversubscribed here) the partition has an
+    odd number of parts, its boundaries cross the plies off their symmetry axes, and one rank's
+    ply–ply contact reads master nodes owned by either of the two others. The same comparison
+    as on 2 ranks (:func:`test_every_other_demo_one_and_two_ranks_agree`). Measured: the 4-ply
+    stack 0.016 mm (4 ranks: 0.044 mm) against a tolerance of 0.11 mm, energies within 0.5 %."""
+    _agree_with_one_rank(tmp_path, scene, extra, 3)
+
+
+def _agree_with_one_rank(tmp_path, scene, extra, ranks):
+    """Probe positions and energies of ``scene`` on ``ranks`` ranks against 1 rank, within the
+    tolerances of :func:`test_every_other_demo_one_and_two_ranks_agree`."""
     r1 = mpirun(1, scene, tmp_path / "np1", extra)
-    r2 = mpirun(2, scene, tmp_path / "np2", extra)
-    assert r1["ranks"] == 1 and r2["ranks"] == 2 and r1["steps"] == r2["steps"]
+    r2 = mpirun(ranks, scene, tmp_path / f"np{ranks}", extra)
+    assert r1["ranks"] == 1 and r2["ranks"] == ranks and r1["steps"] == r2["steps"]
     names = sorted(r1["probes"])
 
     def positions(r):
@@ -168,7 +187,7 @@ def test_every_other_demo_one_and_two_ranks_agree(tmp_path, scene, extra):
             tol_p, tol_e = max(tol_p, 2e-3 * scale), max(tol_e, 2e-2)
         print(f"{scene}: holder force {force:.4g} N; sensitivity to 1e-10: {sens:.3g} mm, "
               f"energies {e_sens:.2g}")
-    print(f"{scene}: max probe difference 1 vs 2 ranks {err:.3g} mm ({err / scale:.2g} "
+    print(f"{scene}: max probe difference 1 vs {ranks} ranks {err:.3g} mm ({err / scale:.2g} "
           f"relative), tolerance {tol_p:.3g} mm")
     assert err <= tol_p
     for key in ("external", "internal", "kinetic"):
