@@ -26,6 +26,13 @@ Why not the follower edge moment ([[edge_moment]] in demos/rollup.toml) and why 
   D12 = 10 N·mm the roll-up is stable and closes. (Whether the continuum strip with this law
   really buckles or it is the Kirchhoff–Love curvature n·x,αβ with the incomplete IP terms is
   not settled: mesh-independent, so it is not a mesh artefact.)
+- it is not the lateral–torsional buckling of a beam bent about its weak axis either, whose
+  critical moment (π/L)√(EI_in-plane · GJ), GJ ∝ D12 W, would vanish with D12 and would match
+  the onsets above (≈ 4√D12 N·mm against m W = 6.6 N·mm at tension scaling 0.001: D12 = 2
+  unstable late, 10 stable): that moment grows as √C11, yet with the membrane ten times stiffer
+  (tension scaling 0.01) D12 = 0.5 diverges at the same t = 0.167 s (2026-12-24; at 0.001 it
+  ends with the tip 0.99 L from the root and M11/m between −1.8 and 2.0). The in-plane
+  stiffness takes no part: a mode the membrane follows without strain, held by D12 alone.
 """
 
 import numpy as np
