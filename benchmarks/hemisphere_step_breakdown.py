@@ -47,6 +47,7 @@ import numba
 import numpy as np
 
 from fenicsx_drape import compat
+from fenicsx_drape.kernels import law_block
 from fenicsx_drape.material import (LAW_BLOCK, ROW_C_NEW, ROW_C_PREV, ROW_KAPPA_NEW,
                                     ROW_KAPPA_PREV, ROW_STATE, update_block)
 
@@ -66,8 +67,6 @@ def law_passes(block, n_blocks, a1x, a1y, a2x, a2y, params, c12_data, D11, D22, 
 def law_block_of(st):
     """A law block filled from the ply's first LAW_BLOCK points: C = FᵀF at the last step (and
     the same C advanced by a small stretch), κ and the state."""
-    from fenicsx_drape.kernels import law_block
-
     b = law_block()
     nb = LAW_BLOCK
     F = st.F_prev[:nb]                                     # (nb, 3, 2)
@@ -114,11 +113,11 @@ def main():
     from fenicsx_drape.scene import load_scene
 
     comm = MPI.COMM_SELF
-    scene = load_scene(ROOT / "demos" / "hemisphere.toml",
-                       ["output.frames=0", "solver.progress_interval=0.0",
-                        "solver.adaptive_time_step=false"])
-    frames_demo = load_scene(ROOT / "demos" / "hemisphere.toml").output.frames
-    fields = load_scene(ROOT / "demos" / "hemisphere.toml").output.fields
+    path = ROOT / "demos" / "hemisphere.toml"
+    demo_output = load_scene(path).output                   # the demo's frames and fields
+    frames_demo, fields = demo_output.frames, demo_output.fields
+    scene = load_scene(path, ["output.frames=0", "solver.progress_interval=0.0",
+                              "solver.adaptive_time_step=false"])
     solver = prepare(scene, comm, log=lambda *a, **k: None)
     total = solver.dt_info["steps"]
     solver.dt_info["steps"] = int(round(args.fraction * total))
