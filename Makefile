@@ -49,6 +49,9 @@ $(RUN_TARGETS): export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM ?= 1
 $(RUN_TARGETS): export OMPI_MCA_rmaps_base_oversubscribe ?= 1
 $(RUN_TARGETS): export PRTE_MCA_rmaps_default_mapping_policy ?= :oversubscribe
 $(RUN_TARGETS): export OMPI_MCA_btl ?= $(shell ompi_info --version 2>/dev/null | grep -q 'Open MPI v[0-4]\.' && echo self,vader || echo self,sm)
+# singleton: a process that calls MPI_Init without mpirun (the CLI of `make demo`, each pytest
+#      worker) forks no `orted` daemon on Open MPI 4 (Open MPI 5 forks none and ignores this).
+$(RUN_TARGETS): export OMPI_MCA_ess_singleton_isolated ?= 1
 # subprocesses that call `python3`/`python` (e.g. `mpirun -n 2 python3 …`) get the venv too
 $(RUN_TARGETS): export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 

@@ -1,0 +1,66 @@
+"""The environment tests/conftest.py gives the suite's processes.
+
+- A process that dies of a signal says where. PETSc's signal handler, installed when dolfinx
+  initialises petsc4py, turns a SIGSEGV into a silent MPI_Abort (exit 59) inside pytest's
+  capture, so that a crashed pytest-xdist worker leaves only "node down: Not properly
+  terminated". With PETSC_OPTIONS=-no_signal_handler and PYTHONFAULTHANDLER=1 a subprocess
+  that imports dolfinx (and with it PETSc) and then reads address 0 must die of SIGSEGV with
+  the Python stack of the faulting line on stderr; the control, PETSc's handler on, must be
+  PETSc's abort.
+- An MPI process started without mpirun forks no daemon (Open MPI 4's `orted`; Open MPI 5
+  starts none anyway).
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+_CRASH = textwrap.dedent("""
+    import ctypes
+    import dolfinx
+    from petsc4py import PETSc
+    assert PETSc.Sys.isInitialized()
+    def read_address_zero():
+        return ctypes.string_at(0)
+    read_address_zero()
+""")
+
+_CHILDREN = textwrap.dedent("""
+    import os, subprocess
+    from mpi4py import MPI
+    assert MPI.COMM_WORLD.size == 1 and MPI.COMM_WORLD.allreduce(2.0) == 2.0
+    rows = subprocess.run(["ps", "-o", "ppid=,args=", "-e"], capture_output=True,
+                          text=True).stdout.splitlines()
+    print([r.split(None, 1)[1] for r in rows
+           if int(r.split()[0]) == os.getpid() and not r.split(None, 1)[1].startswith("ps ")])
+""")
+
+
+def _run(code, env):
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, env=env)
+
+
+def test_segfault_in_a_test_process_prints_the_python_stack():
+    assert "-no_signal_handler" in os.environ.get("PETSC_OPTIONS", "")
+    p = _run(_CRASH, dict(os.environ))
+    assert p.returncode == -signal.SIGSEGV, (p.returncode, p.stderr)
+    assert "Fatal Python error: Segmentation fault" in p.stderr, p.stderr
+    assert "read_address_zero" in p.stderr, p.stderr
+
+
+def test_without_the_setting_petsc_aborts_silently():
+    """The control: the same crash with PETSc's handler on is PETSc's MPI_Abort (exit 59), its
+    message and no Python stack, which is all a crashed worker could say before."""
+    p = _run(_CRASH, dict(os.environ, PETSC_OPTIONS=""))
+    assert p.returncode == 59, (p.returncode, p.stderr)
+    assert "Caught signal number 11 SEGV" in p.stderr, p.stderr
+    assert "read_address_zero" not in p.stderr, p.stderr
+
+
+def test_a_process_without_mpirun_starts_no_mpi_daemon():
+    p = _run(_CHILDREN, dict(os.environ))
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "[]", p.stdout
