@@ -18,7 +18,8 @@ import sys
 import textwrap
 
 _CRASH = textwrap.dedent("""
-    import ctypes
+    import ctypes, resource
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))     # the deliberate crash leaves no core
     import dolfinx
     from petsc4py import PETSc
     assert PETSc.Sys.isInitialized()
@@ -38,29 +39,30 @@ _CHILDREN = textwrap.dedent("""
 """)
 
 
-def _run(code, env):
+def _run(code, env, cwd):
+    """``code`` in a fresh interpreter in ``cwd``."""
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120, env=env)
+                          timeout=120, env=env, cwd=cwd)
 
 
-def test_segfault_in_a_test_process_prints_the_python_stack():
+def test_segfault_in_a_test_process_prints_the_python_stack(tmp_path):
     assert "-no_signal_handler" in os.environ.get("PETSC_OPTIONS", "")
-    p = _run(_CRASH, dict(os.environ))
+    p = _run(_CRASH, dict(os.environ), tmp_path)
     assert p.returncode == -signal.SIGSEGV, (p.returncode, p.stderr)
     assert "Fatal Python error: Segmentation fault" in p.stderr, p.stderr
     assert "read_address_zero" in p.stderr, p.stderr
 
 
-def test_without_the_setting_petsc_aborts_silently():
+def test_without_the_setting_petsc_aborts_silently(tmp_path):
     """The control: the same crash with PETSc's handler on is PETSc's MPI_Abort (exit 59), its
     message and no Python stack, which is all a crashed worker could say before."""
-    p = _run(_CRASH, dict(os.environ, PETSC_OPTIONS=""))
+    p = _run(_CRASH, dict(os.environ, PETSC_OPTIONS=""), tmp_path)
     assert p.returncode == 59, (p.returncode, p.stderr)
     assert "Caught signal number 11 SEGV" in p.stderr, p.stderr
     assert "read_address_zero" not in p.stderr, p.stderr
 
 
-def test_a_process_without_mpirun_starts_no_mpi_daemon():
-    p = _run(_CHILDREN, dict(os.environ))
+def test_a_process_without_mpirun_starts_no_mpi_daemon(tmp_path):
+    p = _run(_CHILDREN, dict(os.environ), tmp_path)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == "[]", p.stdout
