@@ -1,5 +1,5 @@
 """Test configuration: run from the project root, import tests/references.py by name, and set
-the environment of the suite's processes (tests/test_suite_environment.py checks both settings).
+the environment of the suite's processes (tests/test_suite_environment.py checks the three).
 
 - PETSC_OPTIONS=-no_signal_handler, PYTHONFAULTHANDLER=1: a process that dies of a signal
   (SIGSEGV, SIGBUS, SIGFPE) in a pytest-xdist worker shows up as "node down: Not properly

@@ -34,8 +34,8 @@ _CHILDREN = textwrap.dedent("""
     assert MPI.COMM_WORLD.size == 1 and MPI.COMM_WORLD.allreduce(2.0) == 2.0
     rows = subprocess.run(["ps", "-o", "ppid=,args=", "-e"], capture_output=True,
                           text=True).stdout.splitlines()
-    print([r.split(None, 1)[1] for r in rows
-           if int(r.split()[0]) == os.getpid() and not r.split(None, 1)[1].startswith("ps ")])
+    rows = [r.split(None, 1) for r in rows]
+    print([args for ppid, args in rows if int(ppid) == os.getpid() and not args.startswith("ps ")])
 """)
 
 
