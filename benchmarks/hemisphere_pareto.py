@@ -82,10 +82,10 @@ sys.path.insert(0, str(ROOT))
 
 from fenicsx_drape import compat  # noqa: E402
 from fenicsx_drape.run import prepare  # noqa: E402
-from fenicsx_drape.material import in_plane_stability_margin, shear_angle  # noqa: E402
-from fenicsx_drape.model import cells_containing, shape_functions_at  # noqa: E402
+from fenicsx_drape.physics.material import in_plane_stability_margin, shear_angle  # noqa: E402
+from fenicsx_drape.model.build import cells_containing, shape_functions_at  # noqa: E402
 from fenicsx_drape.scene import load_scene  # noqa: E402
-from fenicsx_drape.solver import SolverError  # noqa: E402
+from fenicsx_drape.errors import SolverError  # noqa: E402
 
 SCENE = ROOT / "demos" / "hemisphere_1ply.toml"
 OUT = ROOT / "benchmarks" / "results"

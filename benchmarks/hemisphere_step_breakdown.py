@@ -47,8 +47,8 @@ import numba
 import numpy as np
 
 from fenicsx_drape import compat
-from fenicsx_drape.kernels import law_block
-from fenicsx_drape.material import (LAW_BLOCK, ROW_C_NEW, ROW_C_PREV, ROW_KAPPA_NEW,
+from fenicsx_drape.physics.kernels import law_block
+from fenicsx_drape.physics.material import (LAW_BLOCK, ROW_C_NEW, ROW_C_PREV, ROW_KAPPA_NEW,
                                     ROW_KAPPA_PREV, ROW_STATE, update_block)
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -108,7 +108,7 @@ def main():
 
     from mpi4py import MPI
 
-    from fenicsx_drape.output import FrameWriter
+    from fenicsx_drape.output.frames import FrameWriter
     from fenicsx_drape.run import prepare
     from fenicsx_drape.scene import load_scene
 

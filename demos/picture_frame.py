@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 from references import picture_frame_affine, rotation_3d  # noqa: E402
 
-from fenicsx_drape.output import FrameWriter, commit_staging, staging_directory  # noqa: E402
+from fenicsx_drape.output.frames import FrameWriter, commit_staging, staging_directory  # noqa: E402
 from fenicsx_drape.run import prepare  # noqa: E402
 from fenicsx_drape.scene import load_scene  # noqa: E402
 

@@ -55,7 +55,7 @@ def _parser():
 
 
 def _post(args, log) -> int:
-    from .postprocess import ResultError, postprocess
+    from fenicsx_drape.postprocess import ResultError, postprocess
     try:
         postprocess(args.result_dir, out_dir=args.output, wrinkle_radius=args.wrinkle_radius,
                     wrinkle_threshold=args.wrinkle_threshold, log=log)
@@ -78,13 +78,13 @@ def main(argv=None) -> int:
 
     if args.command == "post":
         return _post(args, log) if rank0 else 0
-    from .checkpoint import RunInterrupted
-    from .scene import SceneError, load_scene
-    from .solver import SolverError
+    from fenicsx_drape.output.checkpoint import RunInterrupted
+    from fenicsx_drape.scene import SceneError, load_scene
+    from fenicsx_drape.errors import SolverError
     try:
         scene = load_scene(args.scene, args.overrides)
         if args.command == "check":
-            from .run import prepare
+            from fenicsx_drape.run import prepare
             solver = prepare(scene, comm, log)
             info = solver.dt_info
             cells = sum(comm.allreduce(st.ply.cell_dofs.shape[0]) for st in solver.plies)
@@ -93,7 +93,7 @@ def main(argv=None) -> int:
                 f"{len(solver.contact.tools) if solver.contact else 0} tool(s); time step "
                 f"{info['time_step']:.4g} s ({info['steps']} steps, critical {info['critical']:.4g} s)")
             return 0
-        from .run import run_scene
+        from fenicsx_drape.run import run_scene
         run_scene(scene, output=args.output, comm=comm, log=log, restart=args.restart,
                   stop_at=args.stop_at)
         return 0

@@ -195,8 +195,7 @@ def ghost_exchange(comm, functions) -> EntryExchange:
     Collective: every rank calls it with its Functions in the same order. Each owner learns
     which of its blocks every other rank ghosts, in that rank's order (ghosts sorted by
     owner), so both sides of a message list the same entries in the same order."""
-    from . import compat
-
+    from fenicsx_drape import compat
     size = comm.size
     arrays, owned_e, ghost_e, owned_n, ghost_n = [], [], [], [], []
     for fn in functions:

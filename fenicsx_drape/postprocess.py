@@ -121,7 +121,7 @@ def _find_scene(result_dir: Path, results: dict):
     for c in cands:
         if c.is_file():
             try:
-                from .scene import load_scene
+                from fenicsx_drape.scene import load_scene
                 return load_scene(c), str(c)
             except Exception:       # a scene that no longer validates: post-process without it
                 return None, str(c)
@@ -133,7 +133,7 @@ def _tooling(results, scene):
     has = isinstance(results.get("tooling"), dict)
     if not has and (scene is None or scene.tooling is None):
         return None
-    from .tools import HemisphereTooling
+    from fenicsx_drape.tools import HemisphereTooling
     if has:
         return HemisphereTooling(**results["tooling"])
     t = scene.tooling

@@ -23,12 +23,15 @@ import shutil
 
 from mpi4py import MPI
 
-from . import checkpoint, compat
-from .model import (build_clamps, build_edge_moments, build_plies, build_probes, build_tools,
+from fenicsx_drape.output import checkpoint
+
+from fenicsx_drape import compat
+from fenicsx_drape.model.build import (build_clamps, build_edge_moments, build_plies, build_probes, build_tools,
                     check_tool_clearance)
-from .output import FrameWriter, commit_staging, discard_staging, staging_directory, write_json_atomic
-from .scene import Scene, load_scene
-from .solver import ExplicitSolver, SolverError
+from fenicsx_drape.output.frames import FrameWriter, commit_staging, discard_staging, staging_directory, write_json_atomic
+from fenicsx_drape.scene import Scene, load_scene
+from fenicsx_drape.errors import SolverError
+from fenicsx_drape.solver.loop import ExplicitSolver
 
 
 def prepare(scene: Scene, comm=MPI.COMM_WORLD, log=print, n_frames=0,

@@ -458,7 +458,7 @@ def _check_overlaps(plies, materials, file) -> None:
 
 
 def _tooling(raw, plies, materials, file) -> ToolingSpec:
-    from .tools import HemisphereTooling
+    from fenicsx_drape.tools import HemisphereTooling
 
     t = _Table(raw, "tooling", file)
     kind = _choice(t, "kind", ("hemisphere",), "hemisphere")
@@ -562,7 +562,7 @@ def _tools(raw, tooling, file) -> list:
 
 
 def _contact(raw, file) -> ContactSpec:
-    from .contact import penalty_bound
+    from fenicsx_drape.physics.contact import penalty_bound
 
     t = _Table(raw if raw is not None else {}, "contact", file)
     c = ContactSpec(ply_friction=t.get("ply_friction", float, 0.2, nonneg=True),

@@ -772,7 +772,7 @@ def read_surface_mesh(path):
 
 
 def _read_with_gmsh(path):                            # pragma: no cover (meshio fallback)
-    from .plies import gmsh_session
+    from fenicsx_drape.model.plies import gmsh_session
 
     try:
         with gmsh_session() as gmsh:

@@ -179,7 +179,7 @@ def build_tooling(params: HemisphereTooling | None = None, out_dir="results/tool
     fillet at size 2); ``coarse_size`` (default max(4 size, 20)) at the die's and holder's outer
     rims; ``which``: a subset of the tools to mesh. Returns {"punch": path, "die": path,
     "holder": path, "params": path}."""
-    from fenicsx_drape.plies import gmsh_session
+    from fenicsx_drape.model.plies import gmsh_session
 
     p = params or HemisphereTooling()
     size = float(size)

@@ -12,12 +12,14 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from fenicsx_drape import bending, compat
-from fenicsx_drape.kernels import cell_curvatures, law_block, membrane_forces, shell_forces
-from fenicsx_drape.material import STATE_SIZE, STATE_SIZE_BENDING, FabricLaw
-from fenicsx_drape.plies import aligned_lattice, unstructured_mesh
-from fenicsx_drape.shell import build_ply
-from fenicsx_drape.solver import rotation_matrix
+from fenicsx_drape.physics import bending
+
+from fenicsx_drape import compat
+from fenicsx_drape.physics.kernels import cell_curvatures, law_block, membrane_forces, shell_forces
+from fenicsx_drape.physics.material import STATE_SIZE, STATE_SIZE_BENDING, FabricLaw
+from fenicsx_drape.model.plies import aligned_lattice, unstructured_mesh
+from fenicsx_drape.physics.shell import build_ply
+from fenicsx_drape.physics.loads import rotation_matrix
 
 LAW = FabricLaw(C11=1e4, C22=8e3, c12_coeffs=np.array([0.088, -0.83, 2.92, -4.01, 2.03]),
                 D11=10.5, D22=4.3, D12=1.3)

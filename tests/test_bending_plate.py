@@ -13,8 +13,12 @@ import pytest
 import ufl
 from dolfinx import fem
 
-from fenicsx_drape import bending, compat, plies
-from fenicsx_drape.solver import rotation_matrix
+from fenicsx_drape.physics import bending
+
+from fenicsx_drape import compat
+
+from fenicsx_drape.model import plies
+from fenicsx_drape.physics.loads import rotation_matrix
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from references import clamped_plate_centre_coefficient  # noqa: E402

@@ -177,7 +177,7 @@ def test_sigterm_writes_a_checkpoint_and_the_restart_finishes_the_run(tmp_path):
 
 
 def test_interrupt_exit_codes():
-    from fenicsx_drape.checkpoint import RunInterrupted
+    from fenicsx_drape.output.checkpoint import RunInterrupted
 
     assert RunInterrupted(signal.SIGINT, "c.h5", 3).exit_code == 130
     assert RunInterrupted(signal.SIGTERM, "c.h5", 3).exit_code == 143

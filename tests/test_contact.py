@@ -16,7 +16,7 @@ import numba
 import numpy as np
 import pytest
 
-from fenicsx_drape import contact
+from fenicsx_drape.physics import contact
 
 G = 9810.0                 # mm/s²
 M = 4.0e-9                 # t: one node of a 2.5 mm G1151 lattice

@@ -7,7 +7,7 @@ import pytest
 from fenicsx_drape.cli import main
 from fenicsx_drape.run import prepare
 from fenicsx_drape.scene import load_scene
-from fenicsx_drape.solver import SolverError
+from fenicsx_drape.errors import SolverError
 
 QUIET = ["--set", "solver.progress_interval=0.0", "--set", "output.frames=1", "-q"]
 

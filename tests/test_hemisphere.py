@@ -277,7 +277,7 @@ def test_contact_penalty_sweep_on_a_pressed_stack(tmp_path, monkeypatch, factor,
     stiffest contact mode is beyond ωΔt = 2 and the run blows up — the bound is what keeps the
     step, not a margin taken for comfort."""
     from fenicsx_drape import contact as C
-    from fenicsx_drape.solver import SolverError
+    from fenicsx_drape.errors import SolverError
 
     s = 0.7
     bound = 4.0 * (1.0 - s * s)

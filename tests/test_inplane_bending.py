@@ -1,4 +1,4 @@
-"""In-plane (geodesic) yarn bending, fenicsx_drape.inplane_bending: the numba force equals
+"""In-plane (geodesic) yarn bending, fenicsx_drape.physics.inplane_bending: the numba force equals
 dolfinx's assembly of ufl.derivative of the UFL energy; the energy of a sinusoidal in-plane
 mode converges to the closed form ½ D_g ∫ (w'')² at O(h²); the force is objective; the
 operator's largest eigenvalue stays under the step's bound; the scene key is checked.
@@ -11,13 +11,13 @@ import pytest
 from mpi4py import MPI
 from scipy.integrate import dblquad
 
-from fenicsx_drape.inplane_bending import (IN_PLANE_LAMBDA_MAX_H4, NumbaInPlaneBending,
+from fenicsx_drape.physics.inplane_bending import (IN_PLANE_LAMBDA_MAX_H4, NumbaInPlaneBending,
                                            UFLInPlaneBending, eigenvalue_bound)
-from fenicsx_drape.material import FabricLaw
-from fenicsx_drape.plies import aligned_lattice, unstructured_mesh
+from fenicsx_drape.physics.material import FabricLaw
+from fenicsx_drape.model.plies import aligned_lattice, unstructured_mesh
 from fenicsx_drape.scene import SceneError, validate
-from fenicsx_drape.shell import build_ply, shortest_edge
-from fenicsx_drape.solver import rotation_matrix
+from fenicsx_drape.physics.shell import build_ply, shortest_edge
+from fenicsx_drape.physics.loads import rotation_matrix
 from test_bending_numba import deformed
 
 LAW = FabricLaw(C11=1e4, C22=8e3, c12_coeffs=np.array([0.088, -0.83, 2.92, -4.01, 2.03]),
@@ -262,8 +262,8 @@ def test_fused_facet_loop_equals_the_bending_and_in_plane_facet_loops():
     both terms) adds the same force as bending_kernel.interior_facet_forces followed by
     in_plane_facet_forces, and returns the same facet energy, with and without the
     symmetrising term, on a rough deformed ply carrying moments."""
-    from fenicsx_drape.bending_kernel import NumbaBending, interior_facet_forces
-    from fenicsx_drape.inplane_bending import (bending_and_in_plane_facet_forces,
+    from fenicsx_drape.physics.bending_kernel import NumbaBending, interior_facet_forces
+    from fenicsx_drape.physics.inplane_bending import (bending_and_in_plane_facet_forces,
                                                in_plane_facet_forces)
     ply = make_ply("unstructured", 20.0)
     bend = NumbaBending(ply)

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from scipy import linalg
 
-from fenicsx_drape import material
+from fenicsx_drape.physics import material
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import references as ref  # noqa: E402

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fenicsx_drape.cli import main
-from fenicsx_drape.plies import aligned_lattice, read_mesh_file, triangle_areas
+from fenicsx_drape.model.plies import aligned_lattice, read_mesh_file, triangle_areas
 
 SCENE = """
 [material.m]

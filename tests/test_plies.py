@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from fenicsx_drape import plies
+from fenicsx_drape.model import plies
 
 
 def check_mesh(points, cells, size, origin):

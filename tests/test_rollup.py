@@ -40,9 +40,10 @@ import pytest
 from mpi4py import MPI
 
 from references import rollup_tip
-from fenicsx_drape.model import boundary_facets_in, build_clamps, build_plies, build_probes
+from fenicsx_drape.model.build import boundary_facets_in, build_clamps, build_plies, build_probes
 from fenicsx_drape.scene import load_scene
-from fenicsx_drape.solver import Clamp, ExplicitSolver, ramp_value, rotation_matrix
+from fenicsx_drape.physics.loads import Clamp, ramp_value, rotation_matrix
+from fenicsx_drape.solver.loop import ExplicitSolver
 
 COMMON = ["output.frames=0", "solver.progress_interval=0", "material.G1151.D12=10.0",
           "material.G1151.C12=[10.0]"]

@@ -1,7 +1,7 @@
 r"""Hand-written numba loops for the bending internal force (DESIGN §4b): the fast path of
-:class:`fenicsx_drape.shell.UFLBending`, which stays the definition.
+:class:`fenicsx_drape.physics.shell.UFLBending`, which stays the definition.
 
-The virtual work assembled (the forms of :mod:`fenicsx_drape.bending` plus the symmetrising
+The virtual work assembled (the forms of :mod:`fenicsx_drape.physics.bending` plus the symmetrising
 term of UFLBending), with v the virtual displacement:
 
     δW_b = Σ_T ∫_T M_ref : δκ dA₀                                                   (cell)
@@ -83,8 +83,8 @@ import numba
 import numpy as np
 from dolfinx import fem
 
-from . import compat
-from .shell import (PlyDiscretisation, _assemble_into, bending_facet_tags, edge_moment_form,
+from fenicsx_drape import compat
+from fenicsx_drape.physics.shell import (PlyDiscretisation, _assemble_into, bending_facet_tags, edge_moment_form,
                     reference_second_derivatives)
 
 __all__ = ["NumbaBending", "BendingFacets", "reference_moment_projector", "bending_cell_forces",

@@ -60,8 +60,7 @@ import ufl
 from dolfinx import fem
 from dolfinx import mesh as dmesh
 
-from . import compat
-
+from fenicsx_drape import compat
 __all__ = ["cell_normal", "curvature", "moment_tensor", "kink_angle", "clamp_kink_angle",
            "bending_virtual_work", "facet_moment_space", "FacetMoment", "facet_tags",
            "edge_bending_stiffness", "linear_bending_stiffness", "plate_deflection",
@@ -292,8 +291,8 @@ def linear_bending_stiffness(x_fn, D=1.0, nu_p=0.0, alpha=8.0, clamped=None, h_F
 
 def _build_flat_ply(points, cells, comm=None):
     from mpi4py import MPI
-    from .material import FabricLaw
-    from .shell import build_ply
+    from fenicsx_drape.physics.material import FabricLaw
+    from fenicsx_drape.physics.shell import build_ply
     comm = MPI.COMM_SELF if comm is None else comm
     return build_ply("bending", comm, points, cells, 2, FabricLaw(C11=1.0, C22=1.0), 1.0, 0.0)
 

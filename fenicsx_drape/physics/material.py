@@ -2,7 +2,7 @@ r"""The objective two-fibre-frame hypoelastic law of woven fabrics (shared/DESIG
 
 The point functions work on plain floats, compiled by numba and inlined into
 :func:`update_block`, which advances the law over a block of points held in one flat array
-(:data:`LAW_BLOCK`): the cell loops of :mod:`fenicsx_drape.kernels` gather a block of points,
+(:data:`LAW_BLOCK`): the cell loops of :mod:`fenicsx_drape.physics.kernels` gather a block of points,
 run it, and scatter the forces (no per-point allocation; the block's loops vectorise).
 
 Kinematics at a point (DESIGN §2). With the 3x2 deformation gradient F = ∂x/∂X,
@@ -76,7 +76,7 @@ class FabricLaw:
     D22: float = 0.0
     D12: float = 0.0
     #: in-plane (geodesic) bending stiffness of the warp and weft yarns, N·mm per unit width
-    #: (the second-gradient term of :mod:`fenicsx_drape.inplane_bending`; 0: none)
+    #: (the second-gradient term of :mod:`fenicsx_drape.physics.inplane_bending`; 0: none)
     in_plane_bending_warp: float = 0.0
     in_plane_bending_weft: float = 0.0
 

@@ -17,10 +17,10 @@ from __future__ import annotations
 import numpy as np
 from mpi4py import MPI
 
+from fenicsx_drape.errors import SolverError
+
 
 def _error(msg):
-    from .solver import SolverError
-
     return SolverError(msg)
 
 

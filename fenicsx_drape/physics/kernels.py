@@ -1,11 +1,11 @@
 r"""Hand-written numba cell loops: the fast path of the internal virtual work.
 
-The UFL form of :mod:`fenicsx_drape.shell` defines the membrane virtual work
+The UFL form of :mod:`fenicsx_drape.physics.shell` defines the membrane virtual work
 
     δW_int = ∫_{A₀} S : sym(Fᵀ ∇δx) dA₀ = ∫_{A₀} (F S) : ∇δx dA₀ ,
 
 and this module evaluates exactly the same sum (same quadrature rule, same points) over the
-owned cells, fused with the material update of :mod:`fenicsx_drape.material`:
+owned cells, fused with the material update of :mod:`fenicsx_drape.physics.material`:
 
     F_q = Σ_i x_i ⊗ ∇φ_i(X_q),   S_q = law(F_q^{prev}, F_q, state_q),
     f_i += w_q |J|_q (F_q S_q) ∇φ_i(X_q).
@@ -22,7 +22,7 @@ Only owned cells are visited; the caller adds ghost contributions across process
 (``scatter_reverse``). tests/test_shell.py checks this path against dolfinx assembly of the
 UFL form to 1e-12.
 
-These loops and the law of :mod:`fenicsx_drape.material` are compiled with fastmath, as the
+These loops and the law of :mod:`fenicsx_drape.physics.material` are compiled with fastmath, as the
 bending loops are (reassociation, FMA contraction, no NaN/inf semantics inside: the solver's
 health checks test x and S after the pass): shell_forces on the 10 mm P2 ply of
 demos/hemisphere_1ply.toml, A/B in one process on a quiet machine, 514 → 458 ns per cell
@@ -35,9 +35,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .bending_kernel import _tangent_gradients, cell_second_derivatives, node_positions
-from .inplane_bending import yarn_terms
-from .material import (LAW_BLOCK, LAW_ROWS, ROW_C_NEW, ROW_C_PREV, ROW_GAMMA, ROW_KAPPA_NEW,
+from fenicsx_drape.physics.bending_kernel import _tangent_gradients, cell_second_derivatives, node_positions
+from fenicsx_drape.physics.inplane_bending import yarn_terms
+from fenicsx_drape.physics.material import (LAW_BLOCK, LAW_ROWS, ROW_C_NEW, ROW_C_PREV, ROW_GAMMA, ROW_KAPPA_NEW,
                        ROW_KAPPA_PREV, ROW_M, ROW_S, ROW_STATE, STATE_SIZE, STATE_SIZE_BENDING,
                        update_block)
 

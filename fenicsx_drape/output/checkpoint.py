@@ -281,8 +281,8 @@ def write(path, comm, solver, scene_id: str, frames=(), frame_times=(), history=
     replaced only by a complete one)."""
     import h5py
 
-    from . import compat
-    from .output import _json_default
+    from fenicsx_drape import compat
+    from fenicsx_drape.output.frames import _json_default
 
     path = Path(path)
     state = collect_state(solver) if state is None else state

@@ -8,7 +8,7 @@ form
 
 with the second Piola–Kirchhoff resultant S in a quadrature space filled by the material
 kernel. The quadrature rule has the element's degree (P1: one point, P2: three points; FENICSX-
-NOTES pitfall 3) and is the same rule used by the fast path of :mod:`fenicsx_drape.kernels`.
+NOTES pitfall 3) and is the same rule used by the fast path of :mod:`fenicsx_drape.physics.kernels`.
 
 Lumped mass (DESIGN §6): HRZ, i.e. per cell the diagonal of the consistent mass matrix scaled to
 the cell's mass ρ_A A_e, which is the row sum for P1 and keeps every P2 node positive.
@@ -23,8 +23,8 @@ import numpy as np
 import ufl
 from dolfinx import fem
 
-from . import compat
-from .material import STATE_SIZE, FabricLaw, right_stretch_tensors
+from fenicsx_drape import compat
+from fenicsx_drape.physics.material import STATE_SIZE, FabricLaw, right_stretch_tensors
 
 
 @dataclass
@@ -63,7 +63,7 @@ class PlyDiscretisation:
 
     @property
     def has_in_plane_bending(self) -> bool:
-        """In-plane yarn bending (:mod:`fenicsx_drape.inplane_bending`) exists."""
+        """In-plane yarn bending (:mod:`fenicsx_drape.physics.inplane_bending`) exists."""
         return self.law.has_in_plane_bending
 
     @property
@@ -238,7 +238,7 @@ class UFLMembrane:
 
 class UFLBending:
     """Bending internal force of a P2 ply, assembled by dolfinx from the forms of
-    :mod:`fenicsx_drape.bending` with M_ref from the kernel.
+    :mod:`fenicsx_drape.physics.bending` with M_ref from the kernel.
 
     δW_b = ∫ M_ref : δκ dA₀ − ∫_F {M_νν} δθ ds₀ + ∫_F (α D̄/h_F) θ δθ ds₀ on interior edges,
     plus the same two terms on every clamped edge against the clamp's prescribed unit normal
@@ -266,7 +266,7 @@ class UFLBending:
 
     Cost: a dolfinx assembly of the cell, dS and ds forms per step, ≈ 2–4 µs per cell
     (benchmarks/bending_cost.py). The solver's default is the same force from the numba loops of
-    :class:`fenicsx_drape.bending_kernel.NumbaBending` (equal to ≤ 1e-11 relative,
+    :class:`fenicsx_drape.physics.bending_kernel.NumbaBending` (equal to ≤ 1e-11 relative,
     tests/test_bending_numba.py, ≈ 4–7× faster); this class stays the definition, selected by
     ``solver.bending_assembly = "ufl"``.
     """
@@ -412,7 +412,7 @@ def edge_rotation_variation(x, v):
     δW_m = ∫ m δφ ds₀, exactly the work-conjugate of a follower moment about the edge; for a
     strip bent in its plane φ is the total slope angle and W = m φ L_edge (conservative).
     """
-    from .bending import cell_normal
+    from fenicsx_drape.physics.bending import cell_normal
     msh = x.function_space.mesh
     nu = ufl.FacetNormal(msh)
     tau = ufl.as_vector([-nu[1], nu[0]])

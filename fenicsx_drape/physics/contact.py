@@ -99,7 +99,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from .tools import closest_barycentric
+from fenicsx_drape.tools import closest_barycentric
 
 #: indices into ``stats`` (overwritten by every kernel call)
 STAT_ACTIVE, STAT_MAX_PENETRATION, STAT_ENERGY, STAT_FX, STAT_FY, STAT_FZ = range(6)

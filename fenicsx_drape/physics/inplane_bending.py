@@ -77,12 +77,12 @@ import numpy as np
 import ufl
 from dolfinx import fem
 
-from . import compat
-from .bending import cell_normal
-from .bending_kernel import (BendingFacets, _cross, _dot, _normal_moment,
+from fenicsx_drape import compat
+from fenicsx_drape.physics.bending import cell_normal
+from fenicsx_drape.physics.bending_kernel import (BendingFacets, _cross, _dot, _normal_moment,
                              _projected_second_derivative, _side_frame, kink_angle,
                              kink_force_terms, node_positions)
-from .shell import PlyDiscretisation, _assemble_into, reference_second_derivatives
+from fenicsx_drape.physics.shell import PlyDiscretisation, _assemble_into, reference_second_derivatives
 
 #: λ_max ℓ⁴ ρ_A / D_g of the in-plane bending operator (dense tangent by central differences of
 #: the force at the flat ply, free edges, HRZ mass, α = 8, the same D_g for both yarns, ℓ the
@@ -516,7 +516,7 @@ def eigenvalue_bound(ply: PlyDiscretisation, comm, alpha=8.0) -> float:
     """λ_g = IN_PLANE_LAMBDA_MAX_H4 (α/8) max D_g / (ρ_A ℓ_min⁴): the bound of the in-plane
     bending operator's largest eigenvalue (K w = λ M w with the HRZ-lumped mass), ℓ_min the
     shortest cell edge, ρ_A after mass scaling; 0 without in-plane bending."""
-    from .shell import shortest_edge
+    from fenicsx_drape.physics.shell import shortest_edge
     law = ply.law
     Dg = max(law.in_plane_bending_warp, law.in_plane_bending_weft)
     if Dg <= 0.0:

@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 from dolfinx import fem, io
 
-from . import compat
-from .kernels import deformation_gradients
-from .material import fibre_frame_resultants, in_plane_stability_margin
+from fenicsx_drape import compat
+from fenicsx_drape.physics.kernels import deformation_gradients
+from fenicsx_drape.physics.material import fibre_frame_resultants, in_plane_stability_margin
 
 
 def staging_directory(final_dir: Path, comm) -> Path:

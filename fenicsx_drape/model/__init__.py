@@ -1,0 +1,1 @@
+"""Scene → model: meshes of the plies, clamps, probes, tools and the terms of each ply."""

@@ -1,0 +1,1 @@
+"""What a run writes: XDMF frames, results.json, checkpoints."""

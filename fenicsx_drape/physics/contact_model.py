@@ -1,0 +1,434 @@
+r"""Contact in the step loop: rigid tools moved to t_{n+1} and the contact forces of every
+tool–ply and neighbouring ply–ply pair at (x_{n+1}, v_{n+½}), in parallel too (the kernels are
+:mod:`fenicsx_drape.physics.contact`)."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from mpi4py import MPI
+
+from fenicsx_drape.errors import SolverError
+from fenicsx_drape.physics.contact import max_displacement
+from fenicsx_drape.physics.loads import ramp_value
+
+
+@dataclass
+class Tool:
+    """A rigid tool in the step loop: ``geometry`` has gap/candidates/translate/position
+    (tools.py); ``motion`` "fixed", "prescribed" (``prescribed``: a PrescribedMotion from
+    ``start``) or "force" (rigid body z̈ = (R_z − F(t))/mass, R_z the plies' reaction)."""
+
+    name: str
+    geometry: object
+    motion: str = "fixed"
+    prescribed: object = None
+    force: float = 0.0            # N, downwards (motion = "force")
+    force_ramp_time: float = 0.0
+    mass: float = 0.0             # t (motion = "force"; 0: automatic)
+    friction: float | None = None  # Coulomb coefficient with the plies (None: the solver's)
+    start: np.ndarray = None
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))   # over the last step
+    force_on_plies: np.ndarray = field(default_factory=lambda: np.zeros(3))  # local, last eval
+    work: float = 0.0             # Σ (force on plies)·Δ(tool position), local
+
+    def __post_init__(self):
+        self.start = np.array(self.geometry.position, dtype=float)
+
+    def applied_force(self, t: float) -> float:
+        if self.force_ramp_time > 0.0:
+            return self.force * ramp_value("smooth", t, self.force_ramp_time)
+        return self.force
+
+    def displacement(self) -> np.ndarray:
+        return np.asarray(self.geometry.position, dtype=float) - self.start
+
+
+class ContactModel:
+    """Tool–ply contact for every (tool, ply) and ply–ply contact between neighbouring plies.
+
+    Forces are evaluated at x_{n+1} with v_{n+½} (``evaluate``) into ``f_c`` of each ply and
+    enter the next velocity update like f_ext. Only owned nodes are contact nodes; forces on
+    ghost nodes of the master ply of a pair are reverse-scattered.
+
+    Ply–ply in parallel (``parallel_pairs``): the pairs work on arrays in global node numbers
+    (``glob``, one per ply), of which a rank fills per step only what its contact evaluation
+    reads: its owned nodes (slaves and owned master nodes, copied once per ply and step) and,
+    per pair, the master nodes of its Verlet list owned by another rank (``halos``,
+    halo.NodeExchange: x, v from the owners, the forces on them sent back and summed there;
+    the pairs' exchanges go as one message each way, halo.halo_exchange).
+    The rebuild decision is collective (the largest motion of any node, the maximum over the
+    ranks, so all ranks build together, at the steps one rank would; the same message sums the
+    holder's reaction for the next step, ``_global_rebuild``); a build allgathers the master ply's
+    positions (the search needs all its triangles) and makes the pair's exchange anew.
+    """
+
+    def __init__(self, comm, plies, tools, spec, tool_friction, safety, thickness):
+        from fenicsx_drape.physics.contact import ToolContact, neighbour_pairs, penalty_bound, surface_triangles
+
+        self.comm = comm
+        self.plies = plies               # PlyState list
+        self.tools = tools
+        self.spec = spec
+        bound = penalty_bound(safety)
+        # the most springs one node carries (contact.py): one ply, die and holder at once
+        # (2 α_tool); a stack, one tool plus slave and master of the pairs (α_tool + 4 α_ply)
+        ply_pairs = spec.ply_contact and len(plies) > 1
+        need = spec.alpha_tool + 4 * spec.alpha_ply if ply_pairs else 2 * spec.alpha_tool
+        if need > bound:
+            raise SolverError(f"contact penalties (α_tool + 4 α_ply with ply-ply contact, 2 α_tool "
+                              f"without) = {need:.3g} exceed "
+                              f"4(1 − s²) = {bound:.3g} at solver.time_step_safety = {safety}: "
+                              f"they would lower the stable step; reduce [contact] alpha_tool / "
+                              f"alpha_ply or the safety")
+        self.alpha_sum = need
+        for st in plies:
+            p = st.ply
+            n = p.x.size // 3
+            st.f_c = np.zeros(p.x.size)
+            st.f_tot = np.zeros(p.x.size)
+            st.pressure = np.zeros(n)
+            st.area = p.mass[0::3] / (p.areal_density * p.mass_scaling)
+            st.contact_work = 0.0
+            st.has_clamps = bool(st.clamped.any())
+        self.tool_pairs = []             # (tool, ply index, ToolContact)
+        self._pair_tool = []             # the index in ``tools`` of each tool pair's tool
+        for j, tool in enumerate(tools):
+            for k, st in enumerate(plies):
+                self._pair_tool.append(j)
+                h = thickness[k]
+                mu = tool_friction if tool.friction is None else tool.friction
+                self.tool_pairs.append((tool, k, ToolContact(
+                    st.ply.x.size // 3, mu, 0.5 * h, spec.alpha_tool, spec.alpha_tool,
+                    spec.damping_ratio)))
+        self.pairs = []
+        self.parallel_pairs = comm.size > 1
+        if spec.ply_contact and len(plies) > 1:
+            z = [st.ply.X[2] for st in plies]
+            thick = list(thickness)
+            if not self.parallel_pairs:
+                slaves = [np.arange(st.ply.n_owned) for st in plies]
+                tris = [surface_triangles(st.ply.cell_dofs) for st in plies]
+            else:
+                self._setup_global(plies)
+                slaves = [g["owned_global"] for g in self.glob]
+                tris = [g["triangles"] for g in self.glob]
+            self.pairs = neighbour_pairs(z, thick, slaves, tris, mu=spec.ply_friction,
+                                         skin=spec.skin, alpha_n=spec.alpha_ply,
+                                         alpha_t=spec.alpha_ply, side=1.0,
+                                         damping_ratio=spec.damping_ratio)
+        self.halos = [None] * len(self.pairs)
+        self._halo_motion = self._halo_forces = None    # all pairs' halos, made with them
+        # tool–ply Verlet lists, per ply: (positions at the build, {tool pair: (nodes, tool
+        # position at the build)}); None: build at the next evaluation
+        self.tool_lists = [None] * len(plies)
+        # (contact step, {tool index: Σ_ranks f_z}) from the pairs' collective (_global_rebuild)
+        self._summed_reaction = (-1, {})
+        self._force_driven = [j for j, tool in enumerate(tools) if tool.motion == "force"]
+        self._owned_nodes = [np.arange(st.ply.n_owned, dtype=np.int64) for st in plies]
+        self.search_time = 0.0
+        self.contact_time = 0.0
+        self.step = 0
+
+    # parallel ply–ply: global arrays ------------------------------------------------------------
+    def _setup_global(self, plies):
+        from fenicsx_drape.physics.contact import surface_triangles
+
+        self.glob = []
+        for st in plies:
+            p = st.ply
+            imap = p.V.dofmap.index_map
+            n_local = p.x.size // 3
+            l2g = np.asarray(imap.local_to_global(np.arange(n_local, dtype=np.int32)),
+                             dtype=np.int64)
+            n_glob = int(imap.size_global)
+            tris = l2g[surface_triangles(p.cell_dofs)]
+            tris = np.concatenate(self.comm.allgather(tris)).reshape(-1, 3)
+            owned = l2g[:p.n_owned]
+            all_owned = self.comm.allgather(owned)
+            order = np.concatenate(all_owned)
+            mass = np.zeros(3 * n_glob)
+            e3 = (3 * order[:, None] + np.arange(3)).ravel()
+            mass[e3] = np.concatenate(self.comm.allgather(p.mass[:3 * p.n_owned]))
+            area = np.zeros(n_glob)
+            area[order] = np.concatenate(self.comm.allgather(st.area[:p.n_owned]))
+            owner = np.empty(n_glob, dtype=np.int64)
+            owner[order] = np.repeat(np.arange(self.comm.size), [o.size for o in all_owned])
+            g2l = np.full(n_glob, -1, dtype=np.int64)
+            g2l[owned] = np.arange(p.n_owned)
+            # dolfinx numbers a rank's owned nodes as one global range, in local order: then
+            # the owned part of a global array is a slice (a copy, not a gather, every step)
+            lo = int(owned[0]) if owned.size else 0
+            if np.array_equal(owned, np.arange(lo, lo + owned.size)):
+                own_nodes, own_e = slice(lo, lo + owned.size), slice(3 * lo, 3 * (lo + owned.size))
+            else:
+                own_nodes, own_e = owned, (3 * owned[:, None] + np.arange(3)).ravel()
+            self.glob.append({"l2g": l2g, "n": n_glob, "triangles": tris, "owned_global": owned,
+                              "entries": e3, "x": np.zeros(3 * n_glob), "v": np.zeros(3 * n_glob),
+                              "f": np.zeros(3 * n_glob), "mass": mass, "area": area,
+                              "pressure": np.zeros(n_glob), "owner": owner, "g2l": g2l,
+                              "own_nodes": own_nodes, "own_e": own_e})
+
+    def _own_to_global(self) -> None:
+        """Each ply's owned x, v into its global-numbered arrays (once per step), its force
+        and pressure arrays zeroed."""
+        for g, st in zip(self.glob, self.plies):
+            g["x"][g["own_e"]] = st.ply.x[:st.n3]
+            g["v"][g["own_e"]] = st.v[:st.n3]
+            g["f"][:] = 0.0
+            g["pressure"][:] = 0.0
+
+    def _global_rebuild(self) -> list[bool]:
+        """Per pair: rebuild its Verlet list (and exchange) if any node of its two plies, on
+        any rank, moved more than the skin since its last build; sets the pair's motion δ
+        (the same on all ranks). True for the pairs rebuilt.
+
+        The same message sums the force-driven tools' reactions Σᵣ f_z,r (this step's tool
+        contact, read by the next :meth:`move_tools`): one collective instead of two, each a
+        point where the faster rank waits. An allgather of the vectors [δ of every pair,
+        f_z of every force-driven tool], reduced here: δ = max over ranks, f_z = the sum over
+        ranks in rank order."""
+        local = [pair.motion(self.glob[pair.a]["x"], self.glob[pair.b]["x"],
+                             self.glob[pair.a]["owned_global"], self.glob[pair.b]["owned_global"])
+                 for pair in self.pairs]
+        n = len(local)
+        driven = self._force_driven
+        mine = np.array(local + [float(self.tools[j].force_on_plies[2]) for j in driven])
+        every = np.empty((self.comm.size, mine.size))
+        self.comm.Allgather(mine, every)
+        delta = every[:, :n].max(axis=0)
+        summed = every[0, n:].copy()
+        for r in range(1, self.comm.size):
+            summed += every[r, n:]
+        self._summed_reaction = (self.step, dict(zip(driven, summed.tolist())))
+        rebuilt = []
+        for i, pair in enumerate(self.pairs):
+            t0 = time.perf_counter()
+            pair.delta = float(delta[i])
+            rebuilt.append(pair.delta > pair.skin)
+            if rebuilt[-1]:
+                self._rebuild_pair(pair)
+                self.halos[i] = None
+            if self.halos[i] is None:         # just built, or restarted from a checkpoint
+                self.halos[i] = self._pair_halo(pair)
+                self._halo_motion = None
+            pair.search_time += time.perf_counter() - t0
+        return rebuilt
+
+    def _rebuild_pair(self, pair) -> None:
+        """The Verlet list of ``pair`` with all of ply B's positions (allgathered)."""
+        gb, B = self.glob[pair.b], self.plies[pair.b]
+        gb["x"][gb["entries"]] = np.concatenate(self.comm.allgather(B.ply.x[:B.n3]))
+        pair.rebuild(self.glob[pair.a]["x"], gb["x"])
+
+    def _pair_halo(self, pair):
+        """The exchange of the master nodes this rank's part of ``pair`` reads (its Verlet
+        list's triangles and tracked ones) that another rank owns."""
+        from fenicsx_drape.halo import build_exchange
+
+        gb = self.glob[pair.b]
+        return build_exchange(self.comm, pair.master_nodes_read(), gb["owner"], gb["g2l"])
+
+    def forget_halos(self) -> None:
+        """After the pairs' state was replaced (checkpoint restore): make the exchanges anew
+        from the restored Verlet lists at the next evaluation, and the tool lists anew (the
+        next tool motion sums the reactions itself)."""
+        self.halos = [None] * len(self.pairs)
+        self._halo_motion = self._halo_forces = None
+        self.tool_lists = [None] * len(self.plies)
+        self._summed_reaction = (-1, {})
+
+    def _tool_candidates(self, i, k):
+        """The nodes of ply k that tool pair i evaluates: a Verlet list of the nodes within
+        offset + skin of the tool's (r, z) box (tools.candidates) at its build. The box
+        distance of a node changes by at most its own motion plus the tool's, so while
+        (largest node motion of the ply) + (tool motion) since the build ≤ skin, every node
+        within the offset of the box now, hence every node that can touch the tool (g < offset,
+        and g ≥ the box distance), is in the list; beyond, the ply's lists are built again.
+        The forces do not depend on the list (nodes farther than the offset get none). (A radius
+        of 2·offset + 1 mm + skin, kept from the first per-step culling, also listed the plies
+        one ply away from the die and the holder: half the candidate nodes of the 4-ply demo
+        and none of its contacts.)
+
+        A meshed tool (tools.MeshedTool) gets, with its nodes, their Verlet lists of triangles
+        within the same radius (``neighbours``): its gap is then the closest of those, exact for
+        every node within the offset of the surface under the same skin criterion, instead
+        of a full tree search per node and step. Returns (nodes, triangle lists or None, g, n):
+        g (m,) and n (m, 3) the buffers the tool's ``gap_at_nodes`` fills each step, allocated
+        with the list. (The tool positions are tuples of floats, the build's among them: the
+        distance between two is one ``math.dist`` of Python floats.)"""
+        entry = self.tool_lists[k]
+        skin = self.spec.skin
+        if entry is not None:
+            if self._tool_motion[k] is None:          # once per ply and step
+                self._tool_motion[k] = max_displacement(self.plies[k].ply.x, entry[0],
+                                                        self._owned_nodes[k])
+            nodes, p_ref, near, g, n = entry[1][i]
+            pos = self._tool_positions[self._pair_tool[i]]
+            if self._tool_motion[k] + math.dist(pos, p_ref) <= skin:
+                return nodes, near, g, n
+        # build the lists of all the tools on ply k, from its positions now
+        t0 = time.perf_counter()
+        st = self.plies[k]
+        pts = st.ply.x[:st.n3].reshape(-1, 3)
+        entry = (st.ply.x.copy(), {})
+        self.tool_lists[k] = entry
+        self._tool_motion[k] = 0.0
+        for j, (tl, kj, tcj) in enumerate(self.tool_pairs):
+            if kj == k:
+                radius = tcj.offset + skin
+                nodes = tl.geometry.candidates(pts, radius).astype(np.int64)
+                near = (tl.geometry.neighbours(pts[nodes], radius)
+                        if hasattr(tl.geometry, "neighbours") else None)
+                entry[1][j] = (nodes, self._tool_positions[self._pair_tool[j]], near,
+                               np.empty(nodes.size), np.empty((nodes.size, 3)))
+        self._tool_search += time.perf_counter() - t0
+        nodes, _, near, g, n = entry[1][i]
+        return nodes, near, g, n
+
+    def _evaluate_pairs_parallel(self, step) -> None:
+        """Ply–ply contact on several ranks: this rank's slaves against its Verlet lists, the
+        forces on master nodes of other ranks sent back to them."""
+        self._own_to_global()
+        rebuilt = self._global_rebuild()
+        if self._halo_motion is None:       # the pairs' exchanges as one message each way
+            from fenicsx_drape.halo import halo_exchange
+            masters = [(self.plies[pair.b], self.glob[pair.b]) for pair in self.pairs]
+            self._halo_motion = halo_exchange(self.halos, [[B.ply.x, B.v] for B, _ in masters],
+                                              [[gb["x"], gb["v"]] for _, gb in masters])
+            self._halo_forces = halo_exchange(self.halos, [[B.f_c] for B, _ in masters],
+                                              [[gb["f"]] for _, gb in masters])
+        self._halo_motion.forward()
+        for pair, new in zip(self.pairs, rebuilt):
+            ga, gb = self.glob[pair.a], self.glob[pair.b]
+            pair.forces(ga["x"], ga["v"], gb["x"], gb["v"], ga["mass"], gb["mass"], ga["area"],
+                        self.dt, step, ga["f"], gb["f"], ga["pressure"], new)
+        for g, st in zip(self.glob, self.plies):
+            st.f_c[:st.n3] += g["f"][g["own_e"]]
+            st.pressure[:st.ply.n_owned] += g["pressure"][g["own_nodes"]]
+        self._halo_forces.reverse_add()
+
+    def set_time_step(self, dt: float) -> None:
+        """A new step: every penalty and stick spring keeps its stiffness k = α m/Δt₀² (Δt₀ the
+        step the springs were sized for), i.e. α ← α (Δt/Δt₀)², so the stored contact energy
+        does not jump and the springs stay within the stable step."""
+        self.dt = dt
+        scale = (dt / self.penalty_time_step) ** 2
+        for _, _, tc in self.tool_pairs:
+            tc.alpha_n = self.spec.alpha_tool * scale
+            tc.alpha_t = self.spec.alpha_tool * scale
+        for pair in self.pairs:
+            pair.alpha_n = self.spec.alpha_ply * scale
+            pair.alpha_t = self.spec.alpha_ply * scale
+
+    # tools ---------------------------------------------------------------------------------------
+    def move_tools(self, t_new: float, dt: float) -> None:
+        """Tools to t_{n+1}; their work over the step with the force at tₙ (centred as the
+        solver's W_ext: Δₙ = ½Δt(v_{n−½} + v_{n+½}))."""
+        step, summed = self._summed_reaction
+        for j, tool in enumerate(self.tools):
+            if tool.motion == "fixed":
+                continue                    # at rest: its velocity stays 0, it does no work
+            old = np.asarray(tool.geometry.position, dtype=float)
+            if tool.motion == "prescribed":
+                new = tool.start + tool.prescribed.displacement(t_new)
+            elif tool.motion == "force":
+                # reaction of the plies on the holder (global), applied force F downwards;
+                # summed over the ranks with the pairs' motion if this step had that message
+                if step == self.step:
+                    r = -summed[j]
+                elif self.comm.size == 1:
+                    r = -float(tool.force_on_plies[2])
+                else:
+                    r = -self.comm.allreduce(float(tool.force_on_plies[2]), op=MPI.SUM)
+                acc = (r - tool.applied_force(t_new - dt)) / tool.mass
+                vz = tool.velocity[2] + dt * acc
+                new = old + np.array([0.0, 0.0, dt * vz])
+            else:
+                raise SolverError(f"tool {tool.name}: unknown motion {tool.motion!r}")
+            v_new = (new - old) / dt
+            tool.work += float(tool.force_on_plies @ (0.5 * dt * (tool.velocity + v_new)))
+            tool.velocity = v_new
+            tool.geometry.set_position(new)
+
+    def evaluate(self) -> None:
+        """Contact forces at the current positions (x_{n+1}) and velocities (v_{n+½})."""
+        t0 = time.perf_counter()
+        self.step += 1
+        step = self.step
+        for st in self.plies:
+            st.f_c[:] = 0.0
+            st.pressure[:] = 0.0
+        for tool in self.tools:
+            tool.force_on_plies[:] = 0.0
+        self._tool_motion = [None] * len(self.plies)     # largest node motion since the build
+        self._tool_positions = [tuple(np.asarray(t.geometry.position, dtype=float).tolist())
+                                for t in self.tools]
+        self._tool_search = 0.0
+        for i, (tool, k, tc) in enumerate(self.tool_pairs):
+            nodes, near, g, n = self._tool_candidates(i, k)
+            if nodes.size == 0:
+                tc.stats[:] = 0.0
+                continue
+            st = self.plies[k]
+            tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
+            tc.evaluate(nodes, g, n, st.v, tool.velocity, st.ply.mass, st.area, self.dt, step,
+                        st.f_c, st.pressure)
+            tool.force_on_plies += tc.stats[3:6]
+        t1 = time.perf_counter()
+        s0 = sum(pair.search_time for pair in self.pairs)
+        if not self.parallel_pairs:
+            for pair in self.pairs:
+                A, B = self.plies[pair.a], self.plies[pair.b]
+                pair.evaluate(A.ply.x, A.v, B.ply.x, B.v, A.ply.mass, B.ply.mass, A.area,
+                              self.dt, step, A.f_c, B.f_c, A.pressure)
+        elif self.pairs:
+            self._evaluate_pairs_parallel(step)
+        search = sum(pair.search_time for pair in self.pairs) - s0 + self._tool_search
+        for st in self.plies:
+            if st.has_clamps:
+                st.f_c[st.clamped] = 0.0
+        self.search_time += search
+        self.contact_time += time.perf_counter() - t0 - search
+
+    # statistics ----------------------------------------------------------------------------------
+    def summary(self) -> dict:
+        """Global: active nodes, max penetration, stored energy, friction/damping dissipation,
+        tool forces (on the tools) and positions."""
+        loc = np.zeros(4)
+        pen = 0.0
+        tool_f = np.zeros((len(self.tools), 3))
+        tool_w = np.zeros(len(self.tools))
+        for tool, k, tc in self.tool_pairs:
+            loc += [tc.stats[0], tc.stats[2], tc.acc[0], tc.acc[1]]
+            pen = max(pen, tc.stats[1])
+        ply_loc = np.zeros(4)
+        for pair in self.pairs:
+            ply_loc += [pair.stats[0], pair.stats[2], pair.acc[0], pair.acc[1]]
+        for i, tool in enumerate(self.tools):
+            tool_f[i] = -tool.force_on_plies
+            tool_w[i] = tool.work
+        loc = self.comm.allreduce(loc, op=MPI.SUM)
+        # every rank evaluates its own (owned) slaves: the sums over ranks are disjoint
+        ply_loc = self.comm.allreduce(ply_loc, op=MPI.SUM)
+        pen = self.comm.allreduce(pen, op=MPI.MAX)
+        pen_ply = self.comm.allreduce(max([p.stats[1] for p in self.pairs], default=0.0),
+                                      op=MPI.MAX)
+        tool_f = self.comm.allreduce(tool_f, op=MPI.SUM)
+        tool_w = self.comm.allreduce(tool_w, op=MPI.SUM)
+        return {"active_tool_nodes": int(loc[0]), "active_ply_nodes": int(ply_loc[0]),
+                "max_penetration_tool": float(pen), "max_penetration_ply": float(pen_ply),
+                "max_penetration": float(max(pen, pen_ply)),
+                "energy": float(loc[1] + ply_loc[1]),
+                "friction": float(loc[2] + ply_loc[2]),
+                "friction_tool": float(loc[2]), "friction_ply": float(ply_loc[2]),
+                "contact_damping": float(loc[3] + ply_loc[3]),
+                "tool_work": float(tool_w.sum()),
+                "tools": {tool.name: {"force": tool_f[i].tolist(),
+                                      "position": np.asarray(tool.geometry.position).tolist(),
+                                      "displacement": tool.displacement().tolist(),
+                                      "work": float(tool_w[i])}
+                          for i, tool in enumerate(self.tools)}}

@@ -1,0 +1,142 @@
+r"""Prescribed motions and loads of a ply: clamps (node sets moved by a ramped translation,
+rotation or in-plane affine map) and follower edge moments m(t) = s(t) m.
+
+The ramp s(t) ∈ [0, 1] is a smooth step τ³(10 − 15τ + 6τ²), linear τ or a jump, τ = t/T.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+
+# --- clamps ------------------------------------------------------------------------------------
+
+def ramp_value(kind: str, t: float, T: float) -> float:
+    """s(t) in [0, 1]: smooth step τ³(10 − 15τ + 6τ²) (zero velocity and acceleration at both
+    ends), linear τ, or 1 ('none'), with τ = t/T clipped to [0, 1]."""
+    if kind == "none":
+        return 1.0
+    tau = min(max(t / T, 0.0), 1.0)
+    if kind == "linear":
+        return tau
+    return tau ** 3 * (10.0 - 15.0 * tau + 6.0 * tau ** 2)
+
+
+def rotation_matrix(axis, angle_rad: float) -> np.ndarray:
+    """Rodrigues' rotation Q = I + sin φ K + (1 − cos φ) K² about the unit ``axis``."""
+    k = np.asarray(axis, dtype=float)
+    k = k / np.linalg.norm(k)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(angle_rad) * K + (1 - math.cos(angle_rad)) * (K @ K)
+
+
+def affine_at(A: np.ndarray, s: float, path: str) -> np.ndarray:
+    """The in-plane map after a fraction s of the ramp (3x3, z untouched).
+
+    'linear': I + s(A − I), i.e. displacements interpolated linearly. 'pinned_frame': each
+    column a_j = A e_j turns from e_j to its final direction at a length ramped linearly from 1
+    to |a_j|, so the sides of a pin-jointed frame (|a_j| = 1) keep their length all the way
+    (picture frame: the yarns are never compressed on the way).
+    """
+    if path == "linear":
+        return np.eye(3) + s * (A - np.eye(3))
+    M = np.eye(3)
+    for j in range(2):
+        phi0 = 0.0 if j == 0 else 0.5 * math.pi
+        phi1 = math.atan2(A[1, j], A[0, j])
+        phi1 += 2 * math.pi * round((phi0 - phi1) / (2 * math.pi))
+        length = 1.0 + s * (math.hypot(A[0, j], A[1, j]) - 1.0)
+        phi = phi0 + s * (phi1 - phi0)
+        M[0, j], M[1, j] = length * math.cos(phi), length * math.sin(phi)
+    return M
+
+
+@dataclass
+class Clamp:
+    """A node set of one ply with a prescribed motion (see :class:`scene.ClampSpec`)."""
+
+    name: str
+    ply: int                      # index into the solver's plies
+    nodes: np.ndarray             # local node indices (owned and ghost)
+    owned: np.ndarray             # mask of ``nodes`` owned by this rank
+    X: np.ndarray                 # (n, 3) reference positions of the nodes
+    center: np.ndarray            # (3,)
+    A: np.ndarray                 # (3, 3) in-plane affine map embedded in 3D
+    displacement: np.ndarray      # (3,)
+    rotation_axis: np.ndarray
+    rotation_angle: float         # rad
+    ramp: str
+    ramp_time: float
+    affine_path: str = "linear"
+    facets: np.ndarray | None = None   # local boundary facets whose nodes are all clamped
+    slope: bool = True                 # bending plies: prescribe the edge tangent (normal n̂(t))
+    entries: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        self.entries = (3 * self.nodes[:, None] + np.arange(3)[None, :]).ravel()
+
+    def map_at(self, t: float):
+        """(M, s u) of x̂(t) = c + M (X − c) + s u, M = Q(sθ)(I + s(A − I))."""
+        s = ramp_value(self.ramp, t, self.ramp_time)
+        M = affine_at(self.A, s, self.affine_path)
+        if self.rotation_angle:
+            M = rotation_matrix(self.rotation_axis, s * self.rotation_angle) @ M
+        return M, s * self.displacement
+
+    def positions(self, t: float) -> np.ndarray:
+        """x̂(t) = c + Q(sθ)(I + s(A − I))(X − c) + s u, shape (n, 3)."""
+        M, su = self.map_at(t)
+        return self.center + (self.X - self.center) @ M.T + su
+
+    def apply(self, t: float, x: np.ndarray, v: np.ndarray, dt: float) -> None:
+        """Move the clamped entries of x to x̂(t) and set v = (x̂ − x_old)/Δt (x_old = x − Δt v
+        before the move), in place: no per-step arrays (the step loop calls it every step)."""
+        if not hasattr(self, "_Xc"):
+            self._Xc = np.ascontiguousarray(self.X - self.center)
+        M, su = self.map_at(t)
+        _apply_clamp(x, v, self.nodes, self._Xc, self.center, M, su, dt)
+
+    def normal(self, t: float) -> np.ndarray:
+        """Prescribed unit normal n̂(t) of a clamped edge: the clamp's rotation applied to e_z
+        (the in-plane affine part keeps the plane, det A > 0 keeps its orientation)."""
+        e_z = np.array([0.0, 0.0, 1.0])
+        if not self.rotation_angle:
+            return e_z
+        s = ramp_value(self.ramp, t, self.ramp_time)
+        return rotation_matrix(self.rotation_axis, s * self.rotation_angle) @ e_z
+
+    def translation(self, t: float) -> list:
+        """The translation part s(t)·u of the prescribed motion (force–displacement curves)."""
+        return (ramp_value(self.ramp, t, self.ramp_time) * self.displacement).tolist()
+
+
+@numba.njit(cache=True, fastmath=True)
+def _apply_clamp(x, v, nodes, Xc, center, M, su, dt):
+    """x̂_i = c + M Xc_i + s u for the clamped nodes; v_i = (x̂_i − (x_i − Δt v_i))/Δt."""
+    for k in range(nodes.shape[0]):
+        d = 3 * nodes[k]
+        for r in range(3):
+            xn = center[r] + M[r, 0] * Xc[k, 0] + M[r, 1] * Xc[k, 1] + M[r, 2] * Xc[k, 2] + su[r]
+            v[d + r] = (xn - (x[d + r] - dt * v[d + r])) / dt
+            x[d + r] = xn
+
+
+@dataclass
+class EdgeMoment:
+    """A moment per unit reference length m(t) = s(t)·m on boundary edges of a ply (a follower
+    moment about the edge tangent; positive rolls the edge towards the ply's +normal side;
+    see :func:`shell.edge_rotation_variation`)."""
+
+    name: str
+    ply: int
+    facets: np.ndarray
+    moment: float                 # N·mm/mm
+    ramp: str
+    ramp_time: float
+
+    def value(self, t: float) -> float:
+        return ramp_value(self.ramp, t, self.ramp_time) * self.moment

@@ -1,0 +1,1 @@
+"""The time loop: explicit central differences, the stable step, health checks."""
