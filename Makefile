@@ -33,7 +33,7 @@ PYTEST_JOBS   ?= 2
 # with python3-dolfinx-real. python3-wheel: setuptools < 70 (bookworm) needs it for editable installs.
 DEB_PKGS := python3-dolfinx-real python3-gmsh python3-numba python3-numpy python3-scipy python3-h5py \
             python3-pytest python3-matplotlib python3-venv python3-pip python3-setuptools python3-wheel \
-            python3-meshio python3-pytest-xdist openmpi-bin
+            python3-meshio python3-pytest-xdist openmpi-bin calculix-ccx
 
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
