@@ -1,0 +1,140 @@
+r"""What contributes to a ply's forces: the interface every force term implements.
+
+A ply's state (:class:`fenicsx_drape.solver.state.PlyState`) is its positions x, velocities v,
+lumped masses and three force arrays, each the sum of the terms that add to it:
+
+    f_int  internal: membrane, out-of-plane bending, in-plane yarn bending, ...   (INTERNAL)
+    f_ext  external: gravity, edge moments                                         (EXTERNAL)
+    f_c    contact: tools and neighbouring plies                                   (CONTACT)
+
+and the explicit step (docs/method.md §6) advances
+m (v_{n+½} − v_{n−½})/Δt = f_ext + f_c − f_int − c m v̄. A new physics is a new module with one
+class that has the attributes and methods of :class:`ForceTerm`, and one line where the model
+builds the ply's terms (``fenicsx_drape.model.build``); the time loop does not know which
+physics it runs.
+
+The forces at xₙ are made in phases, each phase for every ply before the next, so that every
+ghost update is one message for all plies (``fenicsx_drape.halo.ghost_exchange``):
+
+1. the positions' ghosts are scattered forward;
+2. ``cell_pass()`` of every term: the owned cells' contributions into the term's own force
+   array, ghost entries included (this rank's sums), and whatever the facet pass needs;
+3. the Functions of every term's ``ghosts_forward`` are scattered forward (e.g. the moments of
+   the ghost cells, which the facets between two ranks need);
+4. ``facet_pass()`` of every term: the facet contributions, into the same array;
+5. the Functions of every term's ``ghosts_reverse`` are reverse-added (the ghost entries'
+   sums into their owners);
+6. ``force()`` of every term: its force, summed over processes (a dolfinx assembly that makes
+   its own ghost updates does it in a pass and lists nothing); the ply sums these arrays into
+   the one named by ``adds_to`` (:func:`sum_forces`, the order of the terms' list).
+
+Fusion. Passes may be fused inside a term or between terms that say so: a term whose cell term
+is computed in another term's pass (the P2 bending cell term in the material pass of the
+membrane, the in-plane yarn bending in the bending facet loop) does not repeat it, and a term
+whose whole force lands in another term's array returns None from ``force()``.
+
+Stable step. ``stable_time_step(comm, deformed)`` is the term's own critical central-difference
+step on its ply, (seconds, "what limits it"), at the flat reference (``deformed`` False) or in
+the configuration of the last force evaluation; None: no bound of its own (loads). A term whose
+operator acts on the same dofs as another's adds its largest eigenvalue to that term's instead
+(``eigenvalue(comm, deformed)`` and ``adds_eigenvalue_to`` = that term's name):
+Δt = 2/√(λ₁ + λ₂), λ_max(K₁ + K₂) ≤ λ₁ + λ₂ (:func:`combined_time_step`).
+
+Work and energy. The integrator adds W += f·Δₙ, Δₙ = ½Δt(v_{n−½} + v_{n+½}), for each force
+array; a term with a ``work`` label has its own share f_term·Δₙ reported under that name in the
+energy balance (the bending share of the internal work, for instance). ``energy()`` is the
+energy a term stores (a conservative term's potential, summed over ranks) or None (the
+fibre-frame law is hypoelastic: its energy is its work).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+#: the force arrays of a ply a term can add to (PlyState.f_int, f_ext, f_c)
+INTERNAL = "internal"
+EXTERNAL = "external"
+CONTACT = "contact"
+
+
+@runtime_checkable
+class ForceTerm(Protocol):
+    """One contribution to a ply's forces (module docstring)."""
+
+    name: str                 # e.g. "membrane", "bending": logs, stable-step reports, balance
+    adds_to: str              # INTERNAL, EXTERNAL or CONTACT
+    ghosts_forward: tuple     # dolfinx Functions scattered forward between the passes
+    ghosts_reverse: tuple     # dolfinx Functions reverse-added after the facet pass
+    work: str | None          # label of its own work Σ f·Δ in the balance, or None
+
+    def cell_pass(self) -> None:
+        """This rank's cell contributions (owned cells; ghost entries of the array included)."""
+
+    def facet_pass(self) -> None:
+        """This rank's facet contributions (after ``ghosts_forward`` were scattered)."""
+
+    def force(self) -> np.ndarray | None:
+        """The term's force, summed over processes (after ``ghosts_reverse`` were added);
+        None when it is in another term's array (fused)."""
+
+    def stable_time_step(self, comm, deformed: bool = False) -> tuple[float, str] | None:
+        """(critical step, what limits it) of this term on its ply, or None."""
+
+    def energy(self) -> float | None:
+        """Stored energy (summed over ranks), or None."""
+
+
+class Term:
+    """Defaults of :class:`ForceTerm` for a term that has only some of it: no passes, no
+    ghosts, no force of its own, no stable-step bound, no stored energy, its work counted in
+    its array's total only. A term overrides what it has."""
+
+    name = "term"
+    adds_to = INTERNAL
+    ghosts_forward: tuple = ()
+    ghosts_reverse: tuple = ()
+    work: str | None = None
+    adds_eigenvalue_to: str | None = None
+
+    def cell_pass(self) -> None:
+        return None
+
+    def facet_pass(self) -> None:
+        return None
+
+    def force(self) -> np.ndarray | None:
+        return None
+
+    def stable_time_step(self, comm, deformed: bool = False) -> tuple[float, str] | None:
+        return None
+
+    def eigenvalue(self, comm, deformed: bool = False) -> float:
+        """λ added to the term named ``adds_eigenvalue_to`` (0: nothing)."""
+        return 0.0
+
+    def energy(self) -> float | None:
+        return None
+
+
+def sum_forces(out: np.ndarray, forces) -> None:
+    """out ← Σ forces, in the order given, without a pass for the first: out = f₀, or
+    out = f₀ + f₁ in one pass (np.add), then out += f₂, … ; zeros for none."""
+    forces = [f for f in forces if f is not None]
+    if not forces:
+        out[:] = 0.0
+    elif len(forces) == 1:
+        out[:] = forces[0]
+    else:
+        np.add(forces[0], forces[1], out=out)
+        for f in forces[2:]:
+            out += f
+
+
+def combined_time_step(critical: float, eigenvalue: float) -> float:
+    """Δt = 2/√(λ + λ_add), λ = (2/Δt_crit)²: a term's critical step with the largest
+    eigenvalue λ_add of another operator on the same dofs added (λ_max(K + K') ≤ λ + λ')."""
+    lam = (2.0 / critical) ** 2 if np.isfinite(critical) else 0.0
+    return 2.0 / math.sqrt(lam + eigenvalue)
