@@ -18,7 +18,7 @@ solver in code): on these aligned lattices most meridian points lie on a cell ed
 where the gradient jumps between cells, and model.Probe takes one cell by a fixed rule. The
 shear is odd about the 0° meridian (γ = 0 there for a mirror-symmetric forming), so a one-sided
 cell value is of order h·∂γ/∂y and would measure the cell size, not the accuracy; the mean of
-the cells on both sides does not. (postprocess.sample_ray samples meridians in the *current*
+the cells on both sides does not. (post.metrics.sample_ray samples meridians in the *current*
 configuration from the XDMF cell fields instead: that needs frames on disk and compares
 different material points between meshes.) The error is also taken over the *stable* points
 only: those where the in-plane stability margin C12(|γ|) + min(N_warp, N_weft) of their cells

@@ -77,7 +77,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from fenicsx_drape import postprocess as pp  # noqa: E402
+from fenicsx_drape.post import report  # noqa: E402
 
 parser = argparse.ArgumentParser(description="hemisphere forming of a 4-ply stack, with post-processing")
 parser.add_argument("--post-only", metavar="RESULT_DIR", default=None,
@@ -123,7 +123,7 @@ if not rank0:
 
 # ## Post-processing
 #
-# `fenicsx_drape.postprocess` reads the result directory with h5py (no dolfinx needed) and
+# `fenicsx_drape.post` reads the result directory with h5py (no dolfinx needed) and
 # takes the last frame. The shapes are shown in the current configuration x = X + u projected
 # on the xy plane, where the tool circles (punch radius, die opening, fillet edge) are drawn:
 #
@@ -149,7 +149,7 @@ if not rank0:
 #   shape; fix ρ in mm (`--wrinkle-radius`) when comparing meshes.
 
 post_dir = Path(args.post_dir) if args.post_dir else result_dir / "post"
-summary = pp.postprocess(result_dir, out_dir=post_dir, wrinkle_radius=args.wrinkle_radius)
+summary = report.postprocess(result_dir, out_dir=post_dir, wrinkle_radius=args.wrinkle_radius)
 
 # ## Reading the numbers
 #

@@ -8,7 +8,7 @@
 
 ``post`` reads a finished result directory (results.json + ply XDMF/HDF5) and writes PNGs
 (shear maps, draw-in, punch force, meridians, wrinkles) and postprocess.json into
-RESULT_DIR/post (fenicsx_drape/postprocess.py); serial, no dolfinx needed.
+RESULT_DIR/post (fenicsx_drape/post/); serial, no dolfinx needed.
 
 Exit codes: 0 done, 2 bad scene or input (also: a checkpoint that does not fit the run),
 3 the run failed (unstable, diverged, a health limit; the last good state is in DIR.failed/),
@@ -31,7 +31,7 @@ def _parser():
     for name, helptext in (("run", "run a scene and write its results"),
                            ("check", "validate a scene, mesh it and report the time step")):
         s = sub.add_parser(name, help=helptext)
-        s.add_argument("scene", help="scene file (TOML, shared/DESIGN.md §10)")
+        s.add_argument("scene", help="scene file (TOML, docs/scene-format.md)")
         s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                        help="override a scene key by its dotted path, e.g. solver.end_time=0.01")
         if name == "run":
@@ -55,7 +55,8 @@ def _parser():
 
 
 def _post(args, log) -> int:
-    from fenicsx_drape.postprocess import ResultError, postprocess
+    from fenicsx_drape.post.reading import ResultError
+    from fenicsx_drape.post.report import postprocess
     try:
         postprocess(args.result_dir, out_dir=args.output, wrinkle_radius=args.wrinkle_radius,
                     wrinkle_threshold=args.wrinkle_threshold, log=log)

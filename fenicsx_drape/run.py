@@ -28,7 +28,8 @@ from fenicsx_drape.output import checkpoint
 from fenicsx_drape import compat
 from fenicsx_drape.model.build import (build_clamps, build_edge_moments, build_plies, build_probes, build_tools,
                     check_tool_clearance)
-from fenicsx_drape.output.frames import FrameWriter, commit_staging, discard_staging, staging_directory, write_json_atomic
+from fenicsx_drape.output.frames import FrameWriter, commit_staging, discard_staging, staging_directory
+from fenicsx_drape.output.jsonfile import write_json_atomic
 from fenicsx_drape.scene import Scene, load_scene
 from fenicsx_drape.errors import SolverError
 from fenicsx_drape.solver.loop import ExplicitSolver

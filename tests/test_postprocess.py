@@ -1,7 +1,7 @@
-"""Post-processing (fenicsx_drape/postprocess.py) against closed-form references on synthetic data.
+"""Post-processing (fenicsx_drape/post/) against closed-form references on synthetic data.
 
 No solver run: structured triangulations of known surfaces and fields, plus a hand-written
-result directory in output.py's layout (XDMF + HDF5 + results.json) for the reader, the PNGs and
+result directory in a run's layout (XDMF + HDF5 + results.json) for the reader, the PNGs and
 the ``fenicsx-drape post`` command. Each check states its reference and tolerance.
 """
 
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from fenicsx_drape import cli
-from fenicsx_drape import postprocess as pp
+from fenicsx_drape.post import metrics, plots, reading, report
 
 
 def grid(n, h, center=True):
@@ -50,7 +50,7 @@ def test_wrinkle_sphere_cap_is_smooth():
     p2, cells = grid(40, h)
     z = np.sqrt(R**2 - (p2**2).sum(axis=1))
     x = np.column_stack([p2, z]) @ rotation().T
-    w = pp.wrinkle_indicator(x, cells)
+    w = metrics.wrinkle_indicator(x, cells)
     rho = w["radius"]
     assert rho == pytest.approx(4 * h, rel=0.05)     # nearest-node distance on the cap ≥ h
     assert w["max_amplitude"] < rho**4 / (8 * R**3)
@@ -65,11 +65,11 @@ def test_wrinkle_pure_quadratic_is_zero():
     p2, cells = grid(40, 2.5)
     x2, y2 = p2.T
     z = 0.004 * x2**2 - 0.006 * x2 * y2 + 0.002 * y2**2
-    w = pp.wrinkle_indicator(np.column_stack([p2, z]), cells)
+    w = metrics.wrinkle_indicator(np.column_stack([p2, z]), cells)
     inside = interior(p2, w["radius"]) & (np.hypot(x2, y2) < 20.0)
     assert np.abs(w["deviation"][inside]).max() < 1e-3
     # an exactly planar sheet, rotated: zero to round-off
-    w = pp.wrinkle_indicator(np.column_stack([p2, 0 * z]) @ rotation().T, cells)
+    w = metrics.wrinkle_indicator(np.column_stack([p2, 0 * z]) @ rotation().T, cells)
     assert w["max_amplitude"] < 1e-9
 
 
@@ -84,7 +84,7 @@ def test_wrinkle_short_sinusoid_reports_its_amplitude(lam_over_rho, gain):
     lam = lam_over_rho * rho
     p2, cells = grid(48, h)
     z = A * np.cos(2 * np.pi * p2[:, 0] / lam)
-    w = pp.wrinkle_indicator(np.column_stack([p2, z]) @ rotation().T, cells, radius=rho)
+    w = metrics.wrinkle_indicator(np.column_stack([p2, z]) @ rotation().T, cells, radius=rho)
     inside = interior(p2, rho)
     amp = np.abs(w["deviation"][inside]).max()
     assert gain[0] * A <= amp <= gain[1] * A
@@ -99,7 +99,7 @@ def test_wrinkle_long_sinusoid_is_shape():
     rho = 4 * h
     p2, cells = grid(48, h)
     z = A * np.cos(2 * np.pi * p2[:, 0] / (5 * rho))
-    w = pp.wrinkle_indicator(np.column_stack([p2, z]), cells, radius=rho)
+    w = metrics.wrinkle_indicator(np.column_stack([p2, z]), cells, radius=rho)
     assert np.abs(w["deviation"][interior(p2, rho)]).max() < 0.05 * A
 
 
@@ -112,12 +112,12 @@ def test_wrinkle_tool_reference():
     r2 = (p2**2).sum(axis=1)
     z = 0.8 * np.exp(-r2 / (2 * 2.5**2)) - 0.05
     x = np.column_stack([p2, z])
-    w = pp.wrinkle_indicator(x, cells, tool_distance=lambda q: q[:, 2])
+    w = metrics.wrinkle_indicator(x, cells, tool_distance=lambda q: q[:, 2])
     far = r2 > 30.0**2
     assert np.all(w["on_tool"][far]) and np.abs(w["deviation"][far]).max() == 0.0
     assert 0.3 < w["max_amplitude"] <= 0.75 + 1e-9
     assert np.hypot(*w["max_position"][:2]) < 3.0
-    plain = pp.wrinkle_indicator(x, cells)
+    plain = metrics.wrinkle_indicator(x, cells)
     assert w["max_amplitude"] <= plain["max_amplitude"] + 1e-12
 
 
@@ -132,7 +132,7 @@ def test_flange_waves_of_a_cosine_flange(n_waves, lift):
                          np.zeros(r.size)])
     a = 0.8
     w = lift + a * (1.0 + np.cos(n_waves * th.ravel() + 0.3))
-    out = pp.flange_waves(x, w, [100.0, 120.0], width=2.0, n_bins=144)
+    out = metrics.flange_waves(x, w, [100.0, 120.0], width=2.0, n_bins=144)
     for ring in out["rings"]:
         assert ring["crests"] == n_waves
         # sector means of a cosine: a·sinc(n/N) at a crest centred in its sector, down to
@@ -140,7 +140,7 @@ def test_flange_waves_of_a_cosine_flange(n_waves, lift):
         top = a * np.sinc(n_waves / 144)
         assert 0.99 * top * np.cos(np.pi * n_waves / 144) <= ring["amplitude"] <= 1.01 * top
         assert ring["mean"] == pytest.approx(lift + a, abs=0.01 * a)
-    flat = pp.flange_waves(x, np.full(r.size, lift), [100.0, 120.0], width=2.0)
+    flat = metrics.flange_waves(x, np.full(r.size, lift), [100.0, 120.0], width=2.0)
     assert flat["max_amplitude"] == pytest.approx(0.0, abs=1e-12) and flat["max_crests"] == 0
 
 
@@ -153,7 +153,7 @@ def test_draw_in_uniform_shrink(s):
     u = np.zeros_like(X)
     u[:, :2] = (s - 1.0) * p2
     u[:, 2] = -20.0                                  # vertical motion does not count
-    d = pp.draw_in(X, u, cells, center=(0.0, 0.0))
+    d = metrics.draw_in(X, u, cells, center=(0.0, 0.0))
     for name, v in d["points"].items():
         ref = 150.0 * (1 - s) * (math.sqrt(2) if name.startswith("corner") else 1.0)
         assert v["draw_in"] == pytest.approx(ref, rel=1e-12), name
@@ -179,12 +179,12 @@ def test_boundary_loop_of_p2_cells():
             mids.append(edges[key])
         c6.append([*c, *mids])
     c6 = np.array(c6)
-    loop = pp.boundary_loop(c6)
+    loop = metrics.boundary_loop(c6)
     assert len(loop) == 16
-    tri, parent = pp.linear_triangles(c6)
+    tri, parent = metrics.linear_triangles(c6)
     assert tri.shape == (4 * len(cells), 3) and np.all(np.bincount(parent) == 4)
     P = np.array(pts)
-    assert pp.nodal_areas(np.column_stack([P, 0 * P[:, 0]]), c6).sum() == pytest.approx(4.0)
+    assert metrics.nodal_areas(np.column_stack([P, 0 * P[:, 0]]), c6).sum() == pytest.approx(4.0)
 
 
 # --- meridians ------------------------------------------------------------------------------
@@ -201,7 +201,7 @@ def test_meridian_sampling_closed_form():
     x = np.column_stack([q, (q**2).sum(axis=1) / (2 * k)])
     f = 3 + 0.2 * x[:, 0] - 0.1 * x[:, 1]
     for phi in (0.0, 45.0):
-        m = pp.sample_ray(x, cells, f, phi, r_max=70.0, n=141)
+        m = metrics.sample_ray(x, cells, f, phi, r_max=70.0, n=141)
         r = m["r"]
         assert r[-1] == pytest.approx(70.0)        # the ray stays inside the ply
         e = np.array([math.cos(math.radians(phi)), math.sin(math.radians(phi))])
@@ -212,10 +212,10 @@ def test_meridian_sampling_closed_form():
     # a cell field (DG0): the value of the containing cell, within |∇f| × cell size
     tri = x[cells][:, :, :2].mean(axis=1)
     fc = 3 + 0.2 * tri[:, 0] - 0.1 * tri[:, 1]
-    m = pp.sample_ray(x, cells, fc, 0.0, r_max=70.0)
+    m = metrics.sample_ray(x, cells, fc, 0.0, r_max=70.0)
     assert np.allclose(m["value"], 3 + 0.2 * m["r"], atol=0.23 * 4.0)
     # beyond the ply the ray is cut
-    m = pp.sample_ray(x, cells, f, 0.0, r_max=400.0)
+    m = metrics.sample_ray(x, cells, f, 0.0, r_max=400.0)
     edge = 0.8 * 100 / math.cos(math.radians(20))      # the rotated square's side on the x axis
     assert edge - 2.0 < m["r"][-1] <= edge
 
@@ -240,25 +240,25 @@ def is_png(path):
 
 def test_png_writers(tmp_path):
     plies = [synthetic_ply("a"), synthetic_ply("b", 0.95)]
-    assert is_png(pp.plot_shear_maps(plies, tmp_path / "shear.png"))
-    d = [pp.draw_in(p["X"], p["u"], p["cells"]) for p in plies]
-    assert is_png(pp.plot_draw_in(plies, d, tmp_path / "draw_in.png"))
-    w = [pp.wrinkle_indicator(p["x"], p["cells"]) for p in plies]
-    assert is_png(pp.plot_wrinkles(plies, w, tmp_path / "wrinkles.png"))
+    assert is_png(plots.plot_shear_maps(plies, tmp_path / "shear.png"))
+    d = [metrics.draw_in(p["X"], p["u"], p["cells"]) for p in plies]
+    assert is_png(plots.plot_draw_in(plies, d, tmp_path / "draw_in.png"))
+    w = [metrics.wrinkle_indicator(p["x"], p["cells"]) for p in plies]
+    assert is_png(plots.plot_wrinkles(plies, w, tmp_path / "wrinkles.png"))
     results = {"scene": "t", "tool_forces": {"punch": {"displacement": [[0, 0, -z] for z in range(5)],
                                                        "force": [[0, 0, 10.0 * z] for z in range(5)]}}}
-    assert is_png(pp.plot_punch_force(results, tmp_path / "punch.png"))
-    mer = {p["name"]: {f"{a:g}": pp.sample_ray(p["x"], p["cells"], p["cell"]["shear_angle"], a)
-                       for a in pp.MERIDIAN_ANGLES} for p in plies}
-    assert is_png(pp.plot_meridians(mer, tmp_path / "meridians.png"))
+    assert is_png(plots.plot_punch_force(results, tmp_path / "punch.png"))
+    mer = {p["name"]: {f"{a:g}": metrics.sample_ray(p["x"], p["cells"], p["cell"]["shear_angle"], a)
+                       for a in metrics.MERIDIAN_ANGLES} for p in plies}
+    assert is_png(plots.plot_meridians(mer, tmp_path / "meridians.png"))
     with pytest.raises(FileNotFoundError, match="does not exist"):
-        pp.plot_shear_maps(plies, tmp_path / "missing" / "shear.png")
-    with pytest.raises(pp.ResultError, match="tool_forces"):
-        pp.plot_punch_force({}, tmp_path / "none.png")
+        plots.plot_shear_maps(plies, tmp_path / "missing" / "shear.png")
+    with pytest.raises(reading.ResultError, match="tool_forces"):
+        plots.plot_punch_force({}, tmp_path / "none.png")
 
 
 def write_result(directory, plies, results_extra=None):
-    """A result directory in output.py's layout: ply XDMF (mesh XY, temporal collections of
+    """A result directory in a run's layout: ply XDMF (mesh XY, temporal collections of
     displacement (Node) and shear_angle (Cell)) + HDF5, and results.json."""
     directory.mkdir(parents=True, exist_ok=True)
     times = [0.0, 1.0]
@@ -297,7 +297,7 @@ def write_result(directory, plies, results_extra=None):
 def test_result_directory_and_cli(tmp_path, capsys):
     plies = [synthetic_ply("ply0"), synthetic_ply("ply1", 0.95)]
     d = write_result(tmp_path / "res", plies)
-    res = pp.load_result(d)
+    res = reading.load_result(d)
     assert [p["name"] for p in res["plies"]] == ["ply0", "ply1"] and res["plies"][0]["time"] == 1.0
     assert np.allclose(res["plies"][0]["x"], plies[0]["x"])
     assert np.allclose(res["plies"][1]["cell"]["shear_angle"], plies[1]["cell"]["shear_angle"])
@@ -355,7 +355,7 @@ def test_run_checks():
          "history": {"time": [0.1, 0.15, 0.3, 0.4], "energies": [
              {"kinetic": 1.0, "internal": 0.0}, {"kinetic": 1.0, "internal": 1.0},
              {"kinetic": 1.0, "internal": 10.0}, {"kinetic": 0.1, "internal": 10.0}]}}
-    c = pp.run_checks(r, thickness=1.3)
+    c = report.run_checks(r, thickness=1.3)
     assert not c["energy_balance_error"]["ok"] and c["kinetic_over_internal_max"]["ok"]
     assert c["penetration_over_thickness"]["value"] == pytest.approx(0.05 / 1.3)
     k = c["kinetic_over_internal_history"]
@@ -371,7 +371,7 @@ def test_mirror_symmetry():
     cen = p2[cells].mean(axis=1)
     k = 30.0 / 150.0**2
     for axis in (0.0, 90.0):
-        s = pp.mirror_symmetry(x, cells, k * cen[:, 0] * cen[:, 1], axis, r_max=100.0)
+        s = metrics.mirror_symmetry(x, cells, k * cen[:, 0] * cen[:, 1], axis, r_max=100.0)
         assert s["nodes"] > 250 and s["max"] < 2 * k * 10.0**2
-        s = pp.mirror_symmetry(x, cells, np.full(len(cells), 3.0), axis, r_max=100.0)
+        s = metrics.mirror_symmetry(x, cells, np.full(len(cells), 3.0), axis, r_max=100.0)
         assert s["max"] == pytest.approx(6.0) and s["mean"] == pytest.approx(6.0)

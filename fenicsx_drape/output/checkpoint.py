@@ -282,7 +282,7 @@ def write(path, comm, solver, scene_id: str, frames=(), frame_times=(), history=
     import h5py
 
     from fenicsx_drape import compat
-    from fenicsx_drape.output.frames import _json_default
+    from fenicsx_drape.output.jsonfile import json_default as _json_default
 
     path = Path(path)
     state = collect_state(solver) if state is None else state

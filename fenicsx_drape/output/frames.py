@@ -25,7 +25,6 @@ XDMF fields (per frame, on the flat reference mesh; in ParaView apply *Warp By V
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 from pathlib import Path
@@ -71,26 +70,6 @@ def discard_staging(stage: Path, comm) -> None:
     comm.barrier()
     if comm.rank == 0:
         shutil.rmtree(stage, ignore_errors=True)
-
-
-def write_json_atomic(path: Path, data: dict) -> None:
-    """Write JSON to ``path`` via a temporary file and ``os.replace`` (never half-written)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as fh:
-        json.dump(data, fh, indent=1, default=_json_default)
-        fh.write("\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 class FrameWriter:
