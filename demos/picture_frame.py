@@ -1,91 +1,176 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:light
+#     text_representation:
+#       extension: .py
+#       format_name: light
+#       format_version: '1.5'
+#   kernelspec:
+#     display_name: Python 3 (ipykernel)
+#     language: python
+#     name: python3
+# ---
+
 # # Picture frame: uniform shear of a woven ply
 #
-# In the picture-frame test a square of fabric with its yarns along the frame's sides is held
-# in a frame of four rigid bars pinned at the corners; pulling the frame along a diagonal turns
-# the square into a rhombus and shears the fabric uniformly. With inextensible yarns the frame
-# angle γ = 90° − 2θ is the fabric's shear angle everywhere (DESIGN §8), so the test checks the
-# kinematics of the solver and the objectivity of the law: nothing may depend on where in the
-# ply, or how the whole frame is oriented in space.
+# This demo checks the kinematics of the explicit solver and the objectivity of the material
+# law on the simplest forming test there is. It shows how to:
 #
-# Run: `.venv/bin/python demos/picture_frame.py` (about a minute). It writes
-# results/picture_frame_demo/ with the XDMF series, results.json and a PNG of the shear map.
+# - run a scene with `fenicsx_drape.run.run_scene`, with overrides of its keys,
+# - read the result directory back (reference mesh, displacement and cell fields of the last
+#   frame) with the post-processing reader,
+# - compare positions and shear angles with the exact map.
+#
+# ## The test
+#
+# In the picture-frame test a square of fabric, its yarns along the sides, is held in a frame
+# of four rigid bars pinned at the corners. Pulling the frame along a diagonal turns the square
+# into a rhombus and shears the fabric *uniformly*: with inextensible yarns the frame angle is
+# the shear angle $\gamma$ of the fabric everywhere (docs/verification.md). Nothing may depend
+# on where in the ply a point is, or on how the whole frame is oriented in space.
 #
 # ## The pinned-frame map
 #
-# The boundary nodes follow x = c + A(s)(X − c). With the yarns along x and y, the frame at
-# shear angle γ maps the fibre directions to the unit vectors (cos γ/2, sin γ/2) and
-# (sin γ/2, cos γ/2), so A = [[cos γ/2, sin γ/2], [sin γ/2, cos γ/2]] (tests/references.py,
-# `picture_frame_affine`). During the ramp the scene uses `path = "pinned_frame"`: each side of
-# the frame turns at constant length, as a real pin-jointed frame does. (A linear interpolation
-# of A would shorten the yarns on the way, and a membrane without bending stiffness buckles
-# under the slightest compression.)
+# The boundary nodes follow $x = c + A(s)\,(X - c)$, $c$ the centre of the square and $s(t)$
+# a smooth ramp from 0 to 1. With the yarns along $x$ and $y$, the frame at shear angle
+# $\gamma$ maps the two fibre directions to the unit vectors $(\cos\frac{\gamma}{2},
+# \sin\frac{\gamma}{2})$ and $(\sin\frac{\gamma}{2}, \cos\frac{\gamma}{2})$:
+#
+# $$
+# A = \begin{pmatrix} \cos\frac{\gamma}{2} & \sin\frac{\gamma}{2} \\
+#     \sin\frac{\gamma}{2} & \cos\frac{\gamma}{2} \end{pmatrix},
+# \qquad |A e_1| = |A e_2| = 1, \qquad A e_1 \cdot A e_2 = \sin\gamma .
+# $$
+#
+# The scene demos/picture_frame.toml gives $A$ for $\gamma = 35°$ (key `clamp.frame.affine`)
+# with `path = "pinned_frame"`: during the ramp each side of the frame turns at constant
+# length, as a real pin-jointed frame does. (A linear interpolation of $A$ would shorten the
+# yarns on the way, and a membrane without bending stiffness buckles under the slightest
+# compression.) The frame is then held while mass-proportional damping settles the interior,
+# so the exact answer at the end is the homogeneous map itself, inside as on the boundary.
+#
+# ## Running it
+#
+# ```
+# .venv/bin/python demos/picture_frame.py                # about a minute
+# mpirun -n 2 .venv/bin/python demos/picture_frame.py   # the same on 2 ranks
+# .venv/bin/python demos/picture_frame.py --quick       # coarser lattice, a few seconds
+# ```
+#
+# It writes results/picture_frame_demo/ (or `--output DIR`): one result directory per run
+# (results.json, XDMF series) and picture_frame.png.
 
+# +
+import argparse
+import os
 import sys
+import tempfile
 from pathlib import Path
 
+import matplotlib
+
+matplotlib.use("Agg")  # files only, no windows
+import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.tri import Triangulation
+from mpi4py import MPI
+from scipy.spatial.transform import Rotation
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests"))
-from references import picture_frame_affine, rotation_3d  # noqa: E402
+from fenicsx_drape.post.reading import load_result
+from fenicsx_drape.run import run_scene
+from fenicsx_drape.scene import load_scene
 
-from fenicsx_drape.output.frames import FrameWriter, commit_staging, staging_directory  # noqa: E402
-from fenicsx_drape.run import prepare  # noqa: E402
-from fenicsx_drape.scene import load_scene  # noqa: E402
+HERE = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()  # a notebook runs in demos/
+parser = argparse.ArgumentParser(description="picture-frame test: uniform shear of a woven ply")
+parser.add_argument("--quick", action="store_true", default=os.environ.get("DRAPE_DEMO_QUICK") == "1",
+                    help="coarse lattice (also DRAPE_DEMO_QUICK=1): checks that the demo runs")
+parser.add_argument("--output", "-o", default=None, help="output directory")
+args = parser.parse_args([] if "ipykernel" in sys.modules else None)
+comm = MPI.COMM_WORLD
+# -
 
-out = ROOT / "results" / "picture_frame_demo"
-gamma = np.radians(35.0)
-A = picture_frame_affine(gamma)
-print("frame map A =", A.round(6).tolist())
+# In quick mode the lattice is twice as coarse (5 mm instead of 2.5 mm). The map is
+# homogeneous, so the answer is the same on any lattice.
+
+if args.output:
+    out = Path(args.output)
+elif args.quick:
+    out = Path(comm.bcast(tempfile.mkdtemp(prefix="picture_frame_demo_") if comm.rank == 0 else None))
+else:
+    out = HERE.parent / "results" / "picture_frame_demo"
+scene_file = HERE / "picture_frame.toml"
+quick = ["ply.0.mesh.size=5.0"] if args.quick else []
+
+# ## The frame map, read from the scene
+#
+# The shear angle follows from $A e_1 \cdot A e_2 = \sin\gamma$, the centre $c$ from the
+# clamp:
+
+scene = load_scene(scene_file)
+frame = scene.clamps[0]
+A = np.asarray(frame.affine_matrix)
+gamma = np.arcsin(A[:, 0] @ A[:, 1])
+c = np.array([*frame.center, 0.0])
+if comm.rank == 0:
+    print(f"frame map A = {A.round(6).tolist()}, shear angle γ = {np.degrees(gamma):.4f}°")
 
 # ## Two runs: the frame as it is, and turned in space
 #
-# The second run composes the frame map with a rigid rotation of 70° about the axis (1, 2, 3),
-# applied progressively with the same ramp: the ply is sheared and lifted out of its plane at
-# once. The shear angle must not change.
+# The second run composes the frame map with a rigid rotation $Q$ of 70° about the axis
+# $(1, 2, 3)$ through $c$, applied progressively with the same ramp: the ply is sheared and
+# lifted out of its plane at once, $x = c + Q(s\theta)\,A(s)\,(X - c)$. An objective law
+# gives the same shear angle.
 
 runs = {"plane": [], "rotated": ["clamp.frame.rotation.axis=[1.0, 2.0, 3.0]",
                                  "clamp.frame.rotation.angle=70.0"]}
-maps = {}
 for name, sets in runs.items():
-    scene = load_scene(ROOT / "demos" / "picture_frame.toml", sets + ["solver.progress_interval=30"])
-    solver = prepare(scene, n_frames=scene.output.frames)
-    stage = staging_directory(out / name, solver.comm)
-    writer = FrameWriter(solver.comm, solver, stage, scene.output.fields)
-    solver.run(writer)
-    writer.close()
-    commit_staging(stage, out / name, solver.comm)
-    st = solver.plies[0]
-    nc, nq = st.ply.wdet.shape
-    g = np.degrees(np.abs(st.gamma.reshape(nc, nq).mean(axis=1)))
-    print(f"{name}: shear angle min {g.min():.4f}°, max {g.max():.4f}°, frame 35°")
-    # ## Positions against the exact homogeneous map
-    Q = np.eye(3) if name == "plane" else rotation_3d((1.0, 2.0, 3.0), np.radians(70.0))
-    A3 = np.eye(3)
-    A3[:2, :2] = A
-    c = np.array([25.0, 25.0, 0.0])
-    X = st.ply.X.reshape(-1, 3)
-    exact = c + (X - c) @ (Q @ A3).T
-    print(f"{name}: max |x − x_exact| = {np.abs(st.ply.x.reshape(-1, 3) - exact).max():.2e} mm")
-    # the first three dofs of a cell are its vertices (P1 and P2): triangles of the deformed ply
-    maps[name] = (((st.ply.x.reshape(-1, 3) - c) @ Q + c)[:, :2], st.ply.cell_dofs[:, :3], g)
+    run_scene(scene_file, overrides=quick + sets + ["solver.progress_interval=30"], output=out / name)
+
+# ## Positions and shear angle against the exact homogeneous map
+#
+# The reader gives, per ply, the reference nodes $X$, the current positions $x = X + u$ and the
+# cell fields of the last frame (shear angle in degrees). The exact final position of every
+# node is $c + Q A (X - c)$, with $A$ extended by $e_3 \mapsto e_3$. For the plot, the rotated
+# ply is turned back by $Q^{T}$ into the frame's own plane.
+
+maps = {}
+errors = {}
+if comm.rank == 0:
+    for name in runs:
+        ply = load_result(out / name)["plies"][0]
+        r = load_scene(scene_file, runs[name]).clamps[0]
+        Q = Rotation.from_rotvec(np.radians(r.rotation_angle) * np.asarray(r.rotation_axis)
+                                 / np.linalg.norm(r.rotation_axis)).as_matrix()
+        A3 = np.eye(3)
+        A3[:2, :2] = A
+        exact = c + (ply["X"] - c) @ (Q @ A3).T
+        g = np.abs(ply["cell"]["shear_angle"])
+        errors[name] = {"position_mm": float(np.abs(ply["x"] - exact).max()),
+                        "shear_deg": float(np.abs(g - np.degrees(gamma)).max())}
+        print(f"{name}: shear angle in [{g.min():.4f}°, {g.max():.4f}°] (exact "
+              f"{np.degrees(gamma):.4f}°), max |x − x_exact| = {errors[name]['position_mm']:.2e} mm")
+        maps[name] = (((ply["x"] - c) @ Q + c)[:, :2], ply["cells"][:, :3], g)
 
 # ## The shear map
 #
-# Cell-wise shear angle on the deformed ply (for the rotated run, seen in the frame's own plane).
+# Cell-wise shear angle on the deformed ply, on a colour scale of ±0.2° around the exact
+# 35°: a uniform colour is the exact answer.
 
-import matplotlib  # noqa: E402
+if comm.rank == 0:
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4.4))
+    g0 = np.degrees(gamma)
+    for a, (name, (xy, triangles, g)) in zip(ax, maps.items()):
+        pc = a.tripcolor(Triangulation(xy[:, 0], xy[:, 1], triangles), facecolors=g,
+                         vmin=g0 - 0.2, vmax=g0 + 0.2, cmap="coolwarm")
+        a.set_aspect("equal")
+        a.set_title(f"{name}: γ in [{g.min():.3f}°, {g.max():.3f}°]")
+    fig.colorbar(pc, ax=ax, label="shear angle [°]")
+    fig.savefig(out / "picture_frame.png", dpi=110)
+    print(f"written {out / 'picture_frame.png'}")
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.tri import Triangulation  # noqa: E402
-
-fig, ax = plt.subplots(1, 2, figsize=(10, 4.4))
-for a, (name, (xdef, triangles, g)) in zip(ax, maps.items()):
-    tri = Triangulation(xdef[:, 0], xdef[:, 1], triangles)
-    pc = a.tripcolor(tri, facecolors=g, vmin=34.8, vmax=35.2, cmap="coolwarm")
-    a.set_aspect("equal")
-    a.set_title(f"{name}: γ in [{g.min():.3f}°, {g.max():.3f}°]")
-fig.colorbar(pc, ax=ax, label="shear angle [°]")
-fig.savefig(out / "picture_frame.png", dpi=110)
-print(f"written {out / 'picture_frame.png'}")
+# In the plane the run ends on the homogeneous map to round-off (largest position error
+# $2 \cdot 10^{-11}$ mm, every cell at 35.0000°). Turned in space, the shear angle stays
+# within 0.003° of 35° and the positions within 0.01 mm of $c + QA(X - c)$ on the 2.5 mm
+# lattice (measured; the quick 5 mm lattice gives the same to 0.002°): the law does not see
+# the rigid rotation.
