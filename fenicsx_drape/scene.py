@@ -18,6 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from fenicsx_drape.physics.contact.penalty import (ALPHA_PLY, ALPHA_TOOL, PLY_FRICTION, SKIN,
+                                                   penalty_bound)
+
 
 class SceneError(ValueError):
     """A scene that cannot be run: the message names the file and the offending key."""
@@ -207,13 +210,13 @@ class ToolSpec:
 
 @dataclass
 class ContactSpec:
-    """[contact]: penalty factors k = α m/Δt² (contact.py: α_tool = 0.25, α_ply = 0.1),
+    """[contact]: penalty factors k = α m/Δt² (defaults: physics/contact/penalty.py),
     ply–ply Coulomb friction, Verlet skin (mm), optional normal damping ratio."""
 
-    ply_friction: float = 0.2
-    alpha_tool: float = 0.25
-    alpha_ply: float = 0.1
-    skin: float = 0.25
+    ply_friction: float = PLY_FRICTION
+    alpha_tool: float = ALPHA_TOOL
+    alpha_ply: float = ALPHA_PLY
+    skin: float = SKIN
     damping_ratio: float = 0.0
     ply_contact: bool = True           # false: no ply–ply contact even with several plies
     max_penetration: float = 0.0       # penetration / ply thickness that stops the run (0: off)
@@ -458,7 +461,7 @@ def _check_overlaps(plies, materials, file) -> None:
 
 
 def _tooling(raw, plies, materials, file) -> ToolingSpec:
-    from fenicsx_drape.tools import HemisphereTooling
+    from fenicsx_drape.tools.hemisphere import HemisphereTooling
 
     t = _Table(raw, "tooling", file)
     kind = _choice(t, "kind", ("hemisphere",), "hemisphere")
@@ -562,13 +565,11 @@ def _tools(raw, tooling, file) -> list:
 
 
 def _contact(raw, file) -> ContactSpec:
-    from fenicsx_drape.physics.contact import penalty_bound
-
     t = _Table(raw if raw is not None else {}, "contact", file)
-    c = ContactSpec(ply_friction=t.get("ply_friction", float, 0.2, nonneg=True),
-                    alpha_tool=t.get("alpha_tool", float, 0.25, positive=True),
-                    alpha_ply=t.get("alpha_ply", float, 0.1, positive=True),
-                    skin=t.get("skin", float, 0.25, positive=True),
+    c = ContactSpec(ply_friction=t.get("ply_friction", float, PLY_FRICTION, nonneg=True),
+                    alpha_tool=t.get("alpha_tool", float, ALPHA_TOOL, positive=True),
+                    alpha_ply=t.get("alpha_ply", float, ALPHA_PLY, positive=True),
+                    skin=t.get("skin", float, SKIN, positive=True),
                     damping_ratio=t.get("damping_ratio", float, 0.0, nonneg=True),
                     ply_contact=t.get("ply_contact", bool, True),
                     max_penetration=t.get("max_penetration", float, 0.0, nonneg=True))

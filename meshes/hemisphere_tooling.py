@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Parametric gmsh tooling of the hemisphere forming scene (DESIGN §7, §9): punch, die, holder.
+"""Parametric gmsh tooling of the hemisphere forming scene (docs/method.md §7): punch, die, holder.
 
     .venv/bin/python meshes/hemisphere_tooling.py --out results/tooling [--size 4] [--punch-radius …]
 
@@ -13,10 +13,11 @@ included) into ``--out``.
 Layout (z up, mm): die top at z = die_top (0), the stack of n_plies × ply_thickness on it, the
 blank holder's bottom on the stack top, the punch tip punch_gap above the stack top, its
 hemispherical head pointing down; the punch is pushed down (−z) by ``stroke`` through the
-holder and die openings. The solids are those of :class:`fenicsx_drape.tools.HemisphereTooling`
-(same dimensions, same defaults), so ``analytic_tools(params)`` — exact signed distances, the
-default for the scene — and the meshes describe the same tools; the meshes are the optional
-closest-point path (``fenicsx_drape.tools.MeshedTool``), written in the tools' initial positions.
+holder and die openings. The solids are those of
+:class:`fenicsx_drape.tools.hemisphere.HemisphereTooling` (same dimensions, same defaults), so
+``analytic_tools(params)`` — exact signed distances, the default for the scene — and the
+meshes describe the same tools; the meshes are the optional closest-point path
+(``fenicsx_drape.tools.meshed.MeshedTool``), written in the tools' initial positions.
 
 Defaults: punch radius 75 (the 75 mm stroke draws a full hemisphere), shank 100; die opening
 radius = 75 + 4 × 1.3 (stack) + 2 (clearance) = 82.2, fillet 10, thickness 100, outer radius
@@ -39,10 +40,12 @@ from pathlib import Path
 import numpy as np
 
 try:
-    from fenicsx_drape.tools import HemisphereTooling, MeshedTool
+    from fenicsx_drape.tools.hemisphere import HemisphereTooling
+    from fenicsx_drape.tools.meshed import MeshedTool
 except ImportError:  # run from a checkout without the editable install
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-    from fenicsx_drape.tools import HemisphereTooling, MeshedTool
+    from fenicsx_drape.tools.hemisphere import HemisphereTooling
+    from fenicsx_drape.tools.meshed import MeshedTool
 
 __all__ = ["HemisphereTooling", "analytic_tools", "build_tooling", "meshed_tools", "main"]
 

@@ -1,4 +1,4 @@
-r"""Unit tests of the penalty contact kernels (fenicsx_drape/contact.py) in isolation.
+r"""Unit tests of the penalty contact kernels (fenicsx_drape/physics/contact/) in isolation.
 
 Each check is against an expectation derived here, not from the module's helpers: static
 equilibrium k·p = m g, the Coulomb limit μ m g and μ N × slip distance, the central-difference
@@ -16,7 +16,13 @@ import numba
 import numpy as np
 import pytest
 
-from fenicsx_drape.physics import contact
+from fenicsx_drape.physics.contact.law import (ACC_FRICTION, N_ACC, N_STATS, STAT_ACTIVE,
+                                               STAT_ENERGY, STAT_FX, STAT_FY, STAT_FZ,
+                                               STAT_MAX_PENETRATION)
+from fenicsx_drape.physics.contact.penalty import ALPHA_TOOL, penalty_bound
+from fenicsx_drape.physics.contact.ply_contact import (ContactPair, closest_weights,
+                                                       neighbour_pairs, surface_triangles)
+from fenicsx_drape.physics.contact.tool_contact import ToolContact, tool_contact
 
 G = 9810.0                 # mm/s²
 M = 4.0e-9                 # t: one node of a 2.5 mm G1151 lattice
@@ -44,8 +50,8 @@ def _point_on_plane(n_steps, x, v, m, f_ext, ramp, dt, damping, normal, origin, 
     f = np.zeros(3)
     fext = np.zeros(3)
     pressure = np.zeros(1)
-    stats = np.zeros(contact.N_STATS)
-    acc = np.zeros(contact.N_ACC)
+    stats = np.zeros(N_STATS)
+    acc = np.zeros(N_ACC)
     v_old = np.zeros(3)
     works = np.zeros(2)
     a = 1.0 - 0.5 * damping * dt
@@ -53,7 +59,7 @@ def _point_on_plane(n_steps, x, v, m, f_ext, ramp, dt, damping, normal, origin, 
     # forces at t0
     gap[0] = (x[0] - origin[0]) * normal[0] + (x[1] - origin[1]) * normal[1] + \
         (x[2] - origin[2]) * normal[2]
-    contact.tool_contact(nodes, gap, nrm, v, vtool, mass, area, dt, offset, alpha_n, alpha_t,
+    tool_contact(nodes, gap, nrm, v, vtool, mass, area, dt, offset, alpha_n, alpha_t,
                          mu, zeta, ft, stamp, np.int64(0), f, pressure, stats, acc)
     for s in range(n_steps):
         t = s * dt
@@ -72,14 +78,14 @@ def _point_on_plane(n_steps, x, v, m, f_ext, ramp, dt, damping, normal, origin, 
         pressure[0] = 0.0
         gap[0] = (x[0] - origin[0]) * normal[0] + (x[1] - origin[1]) * normal[1] + \
             (x[2] - origin[2]) * normal[2]
-        contact.tool_contact(nodes, gap, nrm, v, vtool, mass, area, dt, offset, alpha_n,
+        tool_contact(nodes, gap, nrm, v, vtool, mass, area, dt, offset, alpha_n,
                              alpha_t, mu, zeta, ft, stamp, s + 1, f, pressure, stats, acc)
         out[s, 0] = t + dt
         out[s, 1] = gap[0] - offset
         out[s, 2] = 1.0 if acc[0] > d_before else 0.0
         out[s, 3] = f[0] * normal[0] + f[1] * normal[1] + f[2] * normal[2]
         out[s, 4] = acc[0]
-        out[s, 5] = stats[contact.STAT_ENERGY]
+        out[s, 5] = stats[STAT_ENERGY]
     return works, stats, acc
 
 
@@ -113,11 +119,11 @@ def test_rest_penetration_is_mg_over_k(damping, zeta):
     p_expected = M * G / k
     p = -out[-1, 1]
     assert p == pytest.approx(p_expected, rel=1e-2)
-    assert stats[contact.STAT_MAX_PENETRATION] == pytest.approx(p_expected, rel=1e-2)
-    assert stats[contact.STAT_FZ] == pytest.approx(M * G, rel=1e-2)
-    assert stats[contact.STAT_ACTIVE] == 1
-    assert abs(stats[contact.STAT_FX]) + abs(stats[contact.STAT_FY]) < 1e-12 * M * G
-    print(f"p k/(m g) = {p / p_expected:.6f}, F_z/(m g) = {stats[contact.STAT_FZ] / (M * G):.6f}")
+    assert stats[STAT_MAX_PENETRATION] == pytest.approx(p_expected, rel=1e-2)
+    assert stats[STAT_FZ] == pytest.approx(M * G, rel=1e-2)
+    assert stats[STAT_ACTIVE] == 1
+    assert abs(stats[STAT_FX]) + abs(stats[STAT_FY]) < 1e-12 * M * G
+    print(f"p k/(m g) = {p / p_expected:.6f}, F_z/(m g) = {stats[STAT_FZ] / (M * G):.6f}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -158,7 +164,7 @@ def test_block_sticks_then_slips_at_coulomb_limit(Q):
     assert np.all(slip[first + 1:])                # ramp keeps growing: it keeps sliding
     # dissipation from the onset on, against μ N × the distance slid since x(first) (the
     # stick spring's elastic part, < μ p = 8e-9 mm, is negligible next to the 5e-3 mm slide)
-    D_slide = acc[contact.ACC_FRICTION] - out[first - 1, 4]
+    D_slide = acc[ACC_FRICTION] - out[first - 1, 4]
     x_first, *_ = run_point(first, x0, -M * G * n, ramp=rate * e_t, normal=n, alpha_n=alpha,
                             alpha_t=alpha, mu=mu)
     slide = float((x - x_first) @ e_t)
@@ -173,7 +179,7 @@ def test_block_sticks_then_slips_at_coulomb_limit(Q):
     K = 0.5 * M * float(v @ v)
     assert W_ext + W_c == pytest.approx(K, rel=1e-9)
     E0 = 0.5 * k * (M * G / k) ** 2
-    D = acc[contact.ACC_FRICTION]
+    D = acc[ACC_FRICTION]
     residual = -W_c - (out[-1, 5] - E0 + D)
     assert abs(residual) < 1e-3 * D
     assert residual == pytest.approx(-0.5 * DT * limit * float(v @ e_t), rel=2e-2)
@@ -186,8 +192,8 @@ def test_stick_state_per_node_and_reset_after_separation():
     """Two candidate nodes, one in contact: pressure = f_n/area only there; its tangential
     spring f_t = −k_t Δu (stick) is forgotten after one evaluation out of contact."""
     dt, m, area = DT, M, np.array([2.0, 3.0])
-    tc = contact.ToolContact(2, mu=0.5, offset=OFFSET)
-    k = contact.ALPHA_TOOL * m / dt ** 2
+    tc = ToolContact(2, mu=0.5, offset=OFFSET)
+    k = ALPHA_TOOL * m / dt ** 2
     nodes = np.array([0, 1])
     normal = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
     v = np.zeros(6)
@@ -233,8 +239,8 @@ def _membrane_node(n_steps, dt, k_m, m, alpha, z0, v0, mu):
     area = np.ones(1)
     f = np.zeros(3)
     pressure = np.zeros(1)
-    stats = np.zeros(contact.N_STATS)
-    acc = np.zeros(contact.N_ACC)
+    stats = np.zeros(N_STATS)
+    acc = np.zeros(N_ACC)
     ft = np.zeros((1, 3))
     stamp = np.full(1, -2, dtype=np.int64)
     k = alpha * m / dt ** 2
@@ -247,14 +253,14 @@ def _membrane_node(n_steps, dt, k_m, m, alpha, z0, v0, mu):
     for s in range(n_steps):
         f[:] = 0.0
         gap[0] = x[2]
-        contact.tool_contact(nodes, gap, nrm, v, vtool, mass, area, dt, 0.0, alpha, alpha, mu,
+        tool_contact(nodes, gap, nrm, v, vtool, mass, area, dt, 0.0, alpha, alpha, mu,
                              0.0, ft, stamp, s, f, pressure, stats, acc)
         el = 0.0
         for i in range(3):
             v[i] += dt / m * (f[i] - k_m * (x[i] - anchor[i]))
             el += 0.5 * k_m * (x[i] - anchor[i]) ** 2 + 0.5 * m * v[i] ** 2
             x[i] += dt * v[i]
-        e[s] = el + stats[contact.STAT_ENERGY] - e_eq
+        e[s] = el + stats[STAT_ENERGY] - e_eq
     return e
 
 
@@ -262,8 +268,8 @@ SAFETY = 0.9
 
 
 @pytest.mark.parametrize("alpha_factor, stable", [
-    (contact.ALPHA_TOOL / contact.penalty_bound(SAFETY), True),     # the default α = 0.25
-    (0.99, True), (1.05, False), (10.0 / contact.penalty_bound(SAFETY), False)],
+    (ALPHA_TOOL / penalty_bound(SAFETY), True),     # the default α = 0.25
+    (0.99, True), (1.05, False), (10.0 / penalty_bound(SAFETY), False)],
     ids=["alpha=0.25", "0.99*alpha_max", "1.05*alpha_max", "alpha=10"])
 def test_penalty_bound_keeps_the_membrane_step(alpha_factor, stable):
     """Δt = s·2/ω_m (membrane node at its stable step with safety s = 0.9); k = α m/Δt².
@@ -272,7 +278,7 @@ def test_penalty_bound_keeps_the_membrane_step(alpha_factor, stable):
     m, k_m = 1.0, 1.0
     dt = SAFETY * 2.0 / math.sqrt(k_m / m)
     alpha_max = 4.0 * (1.0 - SAFETY ** 2)
-    assert contact.penalty_bound(SAFETY) == pytest.approx(alpha_max)
+    assert penalty_bound(SAFETY) == pytest.approx(alpha_max)
     alpha = alpha_factor * alpha_max
     v0 = np.array([1e-6, 0.0, 1e-6])              # tiny: stays in (linear) contact
     e = _membrane_node(100_000, dt, k_m, m, alpha, -1.0, v0, 1e3)
@@ -341,7 +347,7 @@ def test_closest_point_on_triangle_matches_brute_force():
     ref = brute_distance(P, T)
     for i in range(P.shape[0]):
         for t in range(T.shape[0]):
-            w = contact._closest_on_triangle(*P[i], *T[t, 0], *T[t, 1], *T[t, 2])
+            w = closest_weights(*P[i], *T[t, 0], *T[t, 1], *T[t, 2])
             assert min(w) >= 0.0 and sum(w) == pytest.approx(1.0)
             c = w[0] * T[t, 0] + w[1] * T[t, 1] + w[2] * T[t, 2]
             assert np.linalg.norm(P[i] - c) == pytest.approx(ref[i, t], rel=1e-10, abs=1e-12)
@@ -369,7 +375,7 @@ def test_single_triangle_reaction_uses_barycentric_weights():
     p, h = 1e-4, 0.65
     xa = np.array([[0.5, 0.3, 2 * h - p]])
     m_a, m_b, dt, alpha = 2e-9, 3e-9, 1e-6, 0.1
-    pair = contact.ContactPair(a=1, b=0, slaves=[0], triangles=tri, offset=2 * h)
+    pair = ContactPair(a=1, b=0, slaves=[0], triangles=tri, offset=2 * h)
     d = _pair_arrays(xa, xb, m_a, m_b)
     d["v_a"][:] = [1.0, -0.5, 0.0]                 # tangential, tiny slip increment: stick
     pair.update(d["x_a"], d["x_b"])
@@ -385,7 +391,7 @@ def test_single_triangle_reaction_uses_barycentric_weights():
     assert pair.n_active == 1 and pair.max_penetration == pytest.approx(p, rel=1e-9)
     # beyond the triangle's edge by more than lateral_tol (= offset): no contact
     d2 = _pair_arrays(np.array([[-1.1 * 2 * h, 0.3, 2 * h - p]]), xb, m_a, m_b)
-    pair2 = contact.ContactPair(a=1, b=0, slaves=[0], triangles=tri, offset=2 * h)
+    pair2 = ContactPair(a=1, b=0, slaves=[0], triangles=tri, offset=2 * h)
     pair2.update(d2["x_a"], d2["x_b"])
     _evaluate(pair2, d2, dt, 0)
     assert pair2.n_active == 0 and not d2["f_a"].any()
@@ -406,7 +412,7 @@ def test_node_meeting_a_free_edge_conserves_energy(height):
     m_a, m_b, dt, v0 = 2e-9, 1e-6, 1e-6, 2e4
     d = _pair_arrays(x0, xb, m_a, m_b)
     d["v_a"][:] = [v0, 0.0, 0.0]
-    pair = contact.ContactPair(a=1, b=0, slaves=[0], triangles=tb, offset=offset, mu=0.0,
+    pair = ContactPair(a=1, b=0, slaves=[0], triangles=tb, offset=offset, mu=0.0,
                                side=1.0, skin=0.05)
     e0 = 0.5 * m_a * v0 ** 2
     worst, touched = 0.0, 0
@@ -419,7 +425,7 @@ def test_node_meeting_a_free_edge_conserves_energy(height):
         v_half = d["v_a"].copy()
         d["v_a"] += dt * d["f_a"] / d["mass_a"]
         k_avg = 0.25 * m_a * (v_half @ v_half + d["v_a"] @ d["v_a"])
-        worst = max(worst, abs(k_avg + pair.stats[contact.STAT_ENERGY] - e0))
+        worst = max(worst, abs(k_avg + pair.stats[STAT_ENERGY] - e0))
         d["x_a"] += dt * d["v_a"]
     assert touched > 5, "the node must reach the edge"
     assert d["v_a"][0] < 0.0 or d["x_a"][0] > 0.0        # turned back, or over the edge
@@ -446,7 +452,7 @@ def test_ply_pair_momentum_and_friction():
     na, nb = xa.shape[0], xb.shape[0]
     v_rel0 = 50.0
     d["v_a"].reshape(-1, 3)[:] = [v_rel0, 0.0, 0.0]
-    pair = contact.ContactPair(a=1, b=0, slaves=np.arange(na), triangles=tb, offset=2 * h,
+    pair = ContactPair(a=1, b=0, slaves=np.arange(na), triangles=tb, offset=2 * h,
                                mu=mu, skin=0.01, damping_ratio=1.0)
     dt = 1e-6
     f_ext_a = np.zeros(3 * na)
@@ -498,7 +504,7 @@ def test_verlet_list_is_complete_and_rebuilt_only_beyond_skin():
     xa, _ = grid_patch(10, 0.8, (0.7, -0.4), 23.0, 0.0)
     xa[:, 2] = wave(xa[:, 0], xa[:, 1]) + 2 * h * rng.uniform(0.3, 1.8, xa.shape[0])
     skin = 0.2
-    pair = contact.ContactPair(a=1, b=0, slaves=np.arange(xa.shape[0]), triangles=tb,
+    pair = ContactPair(a=1, b=0, slaves=np.arange(xa.shape[0]), triangles=tb,
                                offset=2 * h, skin=skin)
     x_a, x_b = xa.ravel().copy(), xb.ravel().copy()
     assert pair.needs_rebuild(x_a, x_b)
@@ -538,8 +544,8 @@ def test_verlet_list_is_complete_and_rebuilt_only_beyond_skin():
 
 def test_one_ply_makes_no_pair_and_stacks_pair_neighbours():
     tri = np.array([[0, 1, 2]])
-    assert contact.neighbour_pairs([0.0], [1.3], [np.arange(3)], [tri]) == []
-    pairs = contact.neighbour_pairs([2.6, 0.0, 1.3], [1.3, 1.0, 1.2], [np.arange(3)] * 3,
+    assert neighbour_pairs([0.0], [1.3], [np.arange(3)], [tri]) == []
+    pairs = neighbour_pairs([2.6, 0.0, 1.3], [1.3, 1.0, 1.2], [np.arange(3)] * 3,
                                     [tri] * 3)
     assert [(p.a, p.b) for p in pairs] == [(2, 1), (0, 2)]
     assert [p.offset for p in pairs] == pytest.approx([1.1, 1.25])
@@ -550,7 +556,7 @@ def test_p2_cells_split_into_four_oriented_triangles():
     X = np.array([[0.0, 0.0], [3.0, 0.5], [0.5, 2.0]])
     mid = np.array([(X[1] + X[2]) / 2, (X[0] + X[2]) / 2, (X[0] + X[1]) / 2])
     pts = np.vstack([X, mid])
-    sub = contact.surface_triangles(np.arange(6)[None, :])
+    sub = surface_triangles(np.arange(6)[None, :])
     def area(t):                      # signed area: z of the cross product of two edges
         (ax, ay), (bx, by) = pts[t[1]] - pts[t[0]], pts[t[2]] - pts[t[0]]
         return 0.5 * (ax * by - ay * bx)

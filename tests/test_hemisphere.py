@@ -276,7 +276,7 @@ def test_contact_penalty_sweep_on_a_pressed_stack(tmp_path, monkeypatch, factor,
     penetration stays below 5 % of the ply; at 3x the bound (the scene check bypassed) the
     stiffest contact mode is beyond ωΔt = 2 and the run blows up — the bound is what keeps the
     step, not a margin taken for comfort."""
-    from fenicsx_drape import contact as C
+    from fenicsx_drape.physics.contact import model as C
     from fenicsx_drape.errors import SolverError
 
     s = 0.7

@@ -1,4 +1,4 @@
-"""Rigid tools given as surface mesh files in a scene ([[tool]], tools.MeshedTool).
+"""Rigid tools given as surface mesh files in a scene ([[tool]], tools.meshed.MeshedTool).
 
 A ply on an inclined plane is the closed form of Coulomb friction: the plane (a meshed square,
 here horizontal, with gravity tilted by θ) holds the ply while tan θ ≤ μ, and beyond it the ply
@@ -14,7 +14,7 @@ import pytest
 
 from fenicsx_drape.run import run_scene
 from fenicsx_drape.scene import SceneError, load_scene
-from fenicsx_drape.tools import STEEL_DENSITY
+from fenicsx_drape.tools.motion import STEEL_DENSITY
 
 G = 9810.0                        # mm/s²
 H = 1.3                           # mm, ply thickness
@@ -232,7 +232,7 @@ def test_tool_verlet_lists_give_the_full_search_result(tmp_path, monkeypatch):
     """The step loop gives a meshed tool's nodes Verlet lists of triangles
     (MeshedTool.neighbours, rebuilt beyond the skin); a short meshed-tooling forming run is the
     same as with the full tree search for every node and step (monkeypatched away)."""
-    from fenicsx_drape.tools import MeshedTool
+    from fenicsx_drape.tools.meshed import MeshedTool
 
     args = ["--set", "ply.0.mesh.size=30.0", "--set", "solver.end_time=0.01",
             "--set", "tooling.punch_stroke=5.0", "--set", 'tooling.representation="mesh"',

@@ -1,4 +1,4 @@
-"""Rigid tools (fenicsx_drape/tools.py, meshes/hemisphere_tooling.py): exact signed distances
+"""Rigid tools (fenicsx_drape/tools/, meshes/hemisphere_tooling.py): exact signed distances
 against hand-computed cases, meshed tools against the analytic ones, culling, bad meshes."""
 
 import importlib.util
@@ -9,8 +9,10 @@ import os
 import numpy as np
 import pytest
 
-from fenicsx_drape.tools import (BlankHolder, Die, HemisphereTooling, MeshedTool, PrescribedMotion,
-                                 Punch, ToolMeshError)
+from fenicsx_drape.tools.analytic import BlankHolder, Die, Punch
+from fenicsx_drape.tools.hemisphere import HemisphereTooling
+from fenicsx_drape.tools.meshed import MeshedTool, ToolMeshError
+from fenicsx_drape.tools.motion import PrescribedMotion
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 S = math.sqrt(0.5)
@@ -172,7 +174,7 @@ def test_normals_continuous_across_joins():
 def _meridian_polyline(pieces, per_arc=20001):
     """The profile pieces of a tool sampled as one (r, z) polyline per piece (arcs by angle,
     ``per_arc`` points: chord sagitta ≤ 1e-8 mm on the 10 mm fillet), for a brute-force
-    distance independent of tools._profile_sdf."""
+    distance independent of the tools' own profile kernel."""
     out = []
     for piece in pieces:
         if piece[0] == "seg":

@@ -228,7 +228,7 @@ def build_probes(scene: Scene, plies, comm) -> dict:
 
 def hemisphere_tooling(scene: Scene):
     """The :class:`tools.HemisphereTooling` of a scene's [tooling] (kind = "hemisphere")."""
-    from fenicsx_drape.tools import HemisphereTooling
+    from fenicsx_drape.tools.hemisphere import HemisphereTooling
 
     t = scene.tooling
     h = scene.materials[scene.plies[0].material].thickness
@@ -240,8 +240,8 @@ def build_tools(scene: Scene, comm, out_dir=None, log=print) -> list:
     """The solver's tools (punch: prescribed stroke; die: fixed; holder: gap or force) for a
     scene's [tooling], as exact primitives or (representation = "mesh") gmsh surfaces meshed
     by meshes/hemisphere_tooling.py on rank 0 and read by every rank."""
-    from fenicsx_drape.physics.contact_model import Tool
-    from fenicsx_drape.tools import PrescribedMotion
+    from fenicsx_drape.tools.motion import Tool
+    from fenicsx_drape.tools.motion import PrescribedMotion
 
     t = scene.tooling
     if t is None:
@@ -253,7 +253,7 @@ def build_tools(scene: Scene, comm, out_dir=None, log=print) -> list:
         import importlib.util
         from pathlib import Path
 
-        from fenicsx_drape.tools import MeshedTool
+        from fenicsx_drape.tools.meshed import MeshedTool
 
         script = Path(__file__).resolve().parent.parent / "meshes" / "hemisphere_tooling.py"
         base = Path(out_dir or scene.output.directory)
@@ -287,8 +287,8 @@ def mesh_file_tools(scene: Scene) -> list:
     rank (:class:`tools.MeshedTool`, checked for orientation and closedness), placed at its
     ``translation``, with its motion and friction (not given: None, the solver's tool friction,
     i.e. [tooling] tool_friction or 0.2)."""
-    from fenicsx_drape.physics.contact_model import Tool
-    from fenicsx_drape.tools import STEEL_DENSITY, MeshedTool, PrescribedMotion, ToolMeshError
+    from fenicsx_drape.tools.motion import STEEL_DENSITY, PrescribedMotion, Tool
+    from fenicsx_drape.tools.meshed import MeshedTool, ToolMeshError
 
     out = []
     for ts in scene.tools:

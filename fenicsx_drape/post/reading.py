@@ -19,7 +19,7 @@ import h5py
 import numpy as np
 
 from fenicsx_drape.scene import load_scene
-from fenicsx_drape.tools import HemisphereTooling
+from fenicsx_drape.tools.hemisphere import HemisphereTooling
 
 
 class ResultError(ValueError):

@@ -55,7 +55,7 @@ from fenicsx_drape.physics.material import STATE_SIZE, STATE_SIZE_BENDING, in_pl
 from fenicsx_drape.physics.bending_kernel import NumbaBending
 from fenicsx_drape.physics.inplane_bending import NumbaInPlaneBending, UFLInPlaneBending, eigenvalue_bound
 from fenicsx_drape.errors import SolverError
-from fenicsx_drape.physics.contact_model import ContactModel
+from fenicsx_drape.physics.contact.model import ContactModel
 from fenicsx_drape.solver.health import check_monitors
 from fenicsx_drape.physics.shell import (PlyDiscretisation, UFLBending, UFLMembrane, bending_stable_time_step,
                     bending_step_factor, stable_time_step)

@@ -1,50 +1,23 @@
 r"""Contact in the step loop: rigid tools moved to t_{n+1} and the contact forces of every
-tool–ply and neighbouring ply–ply pair at (x_{n+1}, v_{n+½}), in parallel too (the kernels are
-:mod:`fenicsx_drape.physics.contact`)."""
+tool–ply and neighbouring ply–ply pair at (x_{n+1}, v_{n+½}), in parallel too (the kernels:
+:mod:`fenicsx_drape.physics.contact.tool_contact`,
+:mod:`fenicsx_drape.physics.contact.ply_contact`; the tools and their motion:
+:mod:`fenicsx_drape.tools`)."""
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 from mpi4py import MPI
 
 from fenicsx_drape.errors import SolverError
-from fenicsx_drape.physics.contact import max_displacement
-from fenicsx_drape.physics.loads import ramp_value
-
-
-@dataclass
-class Tool:
-    """A rigid tool in the step loop: ``geometry`` has gap/candidates/translate/position
-    (tools.py); ``motion`` "fixed", "prescribed" (``prescribed``: a PrescribedMotion from
-    ``start``) or "force" (rigid body z̈ = (R_z − F(t))/mass, R_z the plies' reaction)."""
-
-    name: str
-    geometry: object
-    motion: str = "fixed"
-    prescribed: object = None
-    force: float = 0.0            # N, downwards (motion = "force")
-    force_ramp_time: float = 0.0
-    mass: float = 0.0             # t (motion = "force"; 0: automatic)
-    friction: float | None = None  # Coulomb coefficient with the plies (None: the solver's)
-    start: np.ndarray = None
-    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))   # over the last step
-    force_on_plies: np.ndarray = field(default_factory=lambda: np.zeros(3))  # local, last eval
-    work: float = 0.0             # Σ (force on plies)·Δ(tool position), local
-
-    def __post_init__(self):
-        self.start = np.array(self.geometry.position, dtype=float)
-
-    def applied_force(self, t: float) -> float:
-        if self.force_ramp_time > 0.0:
-            return self.force * ramp_value("smooth", t, self.force_ramp_time)
-        return self.force
-
-    def displacement(self) -> np.ndarray:
-        return np.asarray(self.geometry.position, dtype=float) - self.start
+from fenicsx_drape.halo import build_exchange, halo_exchange
+from fenicsx_drape.physics.contact.penalty import penalty_bound
+from fenicsx_drape.physics.contact.ply_contact import (max_displacement, neighbour_pairs,
+                                                       surface_triangles)
+from fenicsx_drape.physics.contact.tool_contact import ToolContact
 
 
 class ContactModel:
@@ -67,14 +40,12 @@ class ContactModel:
     """
 
     def __init__(self, comm, plies, tools, spec, tool_friction, safety, thickness):
-        from fenicsx_drape.physics.contact import ToolContact, neighbour_pairs, penalty_bound, surface_triangles
-
         self.comm = comm
         self.plies = plies               # PlyState list
         self.tools = tools
         self.spec = spec
         bound = penalty_bound(safety)
-        # the most springs one node carries (contact.py): one ply, die and holder at once
+        # the most springs one node carries (contact.penalty): one ply, die and holder at once
         # (2 α_tool); a stack, one tool plus slave and master of the pairs (α_tool + 4 α_ply)
         ply_pairs = spec.ply_contact and len(plies) > 1
         need = spec.alpha_tool + 4 * spec.alpha_ply if ply_pairs else 2 * spec.alpha_tool
@@ -135,8 +106,6 @@ class ContactModel:
 
     # parallel ply–ply: global arrays ------------------------------------------------------------
     def _setup_global(self, plies):
-        from fenicsx_drape.physics.contact import surface_triangles
-
         self.glob = []
         for st in plies:
             p = st.ply
@@ -227,8 +196,6 @@ class ContactModel:
     def _pair_halo(self, pair):
         """The exchange of the master nodes this rank's part of ``pair`` reads (its Verlet
         list's triangles and tracked ones) that another rank owns."""
-        from fenicsx_drape.halo import build_exchange
-
         gb = self.glob[pair.b]
         return build_exchange(self.comm, pair.master_nodes_read(), gb["owner"], gb["g2l"])
 
@@ -243,7 +210,7 @@ class ContactModel:
 
     def _tool_candidates(self, i, k):
         """The nodes of ply k that tool pair i evaluates: a Verlet list of the nodes within
-        offset + skin of the tool's (r, z) box (tools.candidates) at its build. The box
+        offset + skin of the tool's (r, z) box (the tool's ``candidates``) at its build. The box
         distance of a node changes by at most its own motion plus the tool's, so while
         (largest node motion of the ply) + (tool motion) since the build ≤ skin, every node
         within the offset of the box now, hence every node that can touch the tool (g < offset,
@@ -253,10 +220,10 @@ class ContactModel:
         one ply away from the die and the holder: half the candidate nodes of the 4-ply demo
         and none of its contacts.)
 
-        A meshed tool (tools.MeshedTool) gets, with its nodes, their Verlet lists of triangles
-        within the same radius (``neighbours``): its gap is then the closest of those, exact for
-        every node within the offset of the surface under the same skin criterion, instead
-        of a full tree search per node and step. Returns (nodes, triangle lists or None, g, n):
+        A meshed tool (tools.meshed.MeshedTool) gets, with its nodes, their Verlet lists of
+        triangles within the same radius (``neighbours``): its gap is then the closest of those,
+        exact for every node within the offset of the surface under the same skin criterion,
+        instead of a full tree search per node and step. Returns (nodes, triangle lists or None, g, n):
         g (m,) and n (m, 3) the buffers the tool's ``gap_at_nodes`` fills each step, allocated
         with the list. (The tool positions are tuples of floats, the build's among them: the
         distance between two is one ``math.dist`` of Python floats.)"""
@@ -295,7 +262,6 @@ class ContactModel:
         self._own_to_global()
         rebuilt = self._global_rebuild()
         if self._halo_motion is None:       # the pairs' exchanges as one message each way
-            from fenicsx_drape.halo import halo_exchange
             masters = [(self.plies[pair.b], self.glob[pair.b]) for pair in self.pairs]
             self._halo_motion = halo_exchange(self.halos, [[B.ply.x, B.v] for B, _ in masters],
                                               [[gb["x"], gb["v"]] for _, gb in masters])

@@ -1,93 +1,16 @@
-r"""Penalty contact with regularised Coulomb friction (shared/DESIGN.md §7; issue 4, item 3).
+r"""Ply–ply contact: the nodes of one ply against the triangles of its neighbour in the stack
+(:func:`ply_contact`, state and Verlet-list search in :class:`ContactPair`; conventions:
+:mod:`fenicsx_drape.physics.contact`).
 
-Solver-agnostic numba kernels over the solver's flat arrays: positions ``x`` and velocities
-``v`` node-major, 3 entries per node (entries ``3i, 3i+1, 3i+2`` of node ``i``), lumped mass
-per entry ``mass`` (the mass the integrator divides by, i.e. *after* mass scaling). Every
-kernel *adds* the contact force acting on the ply nodes into ``f``: it enters the velocity
-update like f_ext, v += Δt m⁻¹ (f_ext − f_int + f). (DESIGN §6 writes "− f_contact": with this
-module's sign the solver adds ``f``.) Nothing is allocated in the kernels.
-
-Two interactions
-----------------
-* Tool–ply, node to rigid surface (:func:`tool_contact`, state in :class:`ToolContact`): the
-  tool's proximity culling gives the candidate nodes and ``gap(points) -> (g, n, closest)``
-  their signed distance g (> 0 outside) and outward unit normal n; the kernel uses the gap
-  g − offset, offset = half the ply thickness.
-* Ply–ply, node to surface (:func:`ply_contact`, state in :class:`ContactPair`): the nodes of
-  ply A against the current (flat) triangles of ply B, gap = |x_a − c| − (h_a + h_b)/2 with
-  c the closest point of the chosen triangle (the closest triangle among the Verlet
-  candidates; B's free edges rounded, see :func:`ply_contact`), weights w = barycentric
-  coordinates of c. The force F on the A node and −w_j F
-  on the triangle's nodes: action = reaction, total momentum is conserved to round-off.
-  P2 plies are handled through their 4-triangle subdivision (:func:`surface_triangles`).
-  :func:`neighbour_pairs` makes one pair per neighbouring couple of plies in the stack and
-  **returns an empty list for a single ply: the solver then has no ply–ply work at all**.
-
-The law (both interactions; :func:`_penalty_friction`)
-------------------------------------------------------
-penetration p = max(0, −gap); normal force f_n = k p (+ optional viscous part −c v_n, with
-c = 2ζ√(k m), never adhesive: f_n ≥ 0); tangential: a per-pair spring of stiffness k_t with
-elastic predictor and return mapping,
-
-    f_t* = R(f_tₙ₋₁) − k_t Δu_t,   Δu_t = Δt (v_rel − (v_rel·n) n),
-    |f_t*| ≤ μ f_n: stick, f_t = f_t*;   else slip, f_t = μ f_n f_t*/|f_t*|,
-    slip increment Δs = (|f_t*| − μ f_n)/k_t, friction dissipation D += μ f_n Δs,
-
-with R the rotation of the stored force into the current tangent plane (magnitude kept). The
-stored force is per node–tool (or node–pair) and is reset when the pair was not in contact at
-the previous evaluation (``stamp[i] == step − 1``; ``step`` must grow by exactly 1 between
-evaluations). v_rel is the velocity of the node relative to the tool (or to the triangle
-point, Σ w_j v_j): in the solver v_{n+½} at positions x_{n+1}, so Δu_t is the relative
-displacement since the last evaluation.
-
-The penalty bound (k must not lower the membrane time step)
------------------------------------------------------------
-Central differences are stable for ω_max Δt ≤ 2. The solver runs at Δt = s·2/ω_m (safety s,
-ω_m the highest membrane/bending frequency). A contact spring k on a node of lumped mass m
-adds k e eᵀ to the stiffness; for a lumped (diagonal) mass λ_max(M⁻¹(K + k e eᵀ)) ≤ ω_m² + k/m,
-so with k = α m/Δt²
-
-    (ω_max Δt)² ≤ (ω_m Δt)² + α = 4 s² + α ≤ 4   ⇔   α ≤ α_max = 4 (1 − s²)
-
-(:func:`penalty_bound`; s = 0.9: α_max = 0.76). The effective safety becomes
-√(s² + α/4) (:func:`effective_safety`): α = 0.25 → 0.934, α = 0.1 → 0.914 at s = 0.9, i.e. the
-step is not lowered and a margin of 3× (α = 0.25) to 7.6× (α = 0.1) in k remains. The same
-bound holds for k_t (normal and tangential springs act on orthogonal directions, so the
-node's 3×3 block has eigenvalues k and k_t, not their sum). Defaults: tools α = 0.25; ply–ply
-k = α/(Δt² (1/m_a + 1/m_B)) with m_B the smallest nodal mass of ply B and α = 0.1
-(``ContactPair.local_penalty``: m_B the smallest among each slave's Verlet candidates, stiffer
-away from B's free-edge corners; off by default — on the 4-ply hemisphere with the old
-gap-controlled holder it took the penetration only from 0.72 to 0.52 mm; a k that follows the
-contact point, e.g. through its barycentric weights, is non-conservative): the rank-one pair term
-k(1/m_a + Σw_j²/m_j) ≤ α/Δt²; Gershgorin over several pairs sharing a node gives
-at most 2α per pair role, and a node of a middle ply can be slave in one pair, master in the
-next and touch a tool: 0.25 + 2·0.1 + 2·0.1 = 0.65 < 0.76 for meshes of similar size; a
-master ply much coarser than its slave carries more barycentric weight per node, scale α down
-by (h_slave/h_master)²). tests/test_contact.py checks the bound: stable at 0.99 α_max, unstable
-at 1.05 α_max.
-
-Penetration scale: p = pressure·Δt²/(α ρ_A): G1151 (ρ_A = 6.3e-10 t/mm²) at Δt = 0.8 µs and
-α = 0.25 gives 1e-5 mm per kPa — far below 5 % of the 1.3 mm ply. Over a tool fillet of radius
-R a ply under tension T (N/mm) is pressed with p = T/R; at larger steps (stiffness scaling) the
-penetration grows with Δt²: with Δt = s Δt_c and α ≤ 4(1 − s²) it scales as s²/(1 − s²), so a
-lower safety s buys stiffness cheaply (s = 0.7 instead of 0.9: 4.4× stiffer for 29 % more
-steps), which is what demos/hemisphere.toml does.
-
-Energy bookkeeping
-------------------
-The kernels report per call ``stats`` = [active nodes, max penetration, stored energy
-(Σ ½ k p² + |f_t|²/(2k_t)), Σ f_x, Σ f_y, Σ f_z (force on the ply nodes; the tool's reaction is
-minus this)] and accumulate ``acc`` = [friction dissipation Σ μ f_n Δs, contact damping
-dissipation]. With the solver's work convention (force at tₙ times Δₙ = ½Δt(v_{n−½} + v_{n+½}))
-the contact work on the plies W_c = Σ f·Δₙ satisfies W_c = W_tool − ΔE_contact − D_friction −
-D_contact_damping, W_tool = Σ_tools (Σ f)·Δx_tool the work the moving tools do (tool
-displacement over the same Δₙ), up to a boundary term ≈ ½ Δt f·(v_end − v_start) from the
-half-step stagger (the kernel's increment is x_{n+1} − x_n, the solver's Δₙ is centred on tₙ):
-it does not accumulate (measured −3.75e-4 = −1.5 Δt/T of D on a 4000-step accelerating slide,
-exactly that term), so
-
-    W_ext (gravity, clamps, tools) = U_int + K + E_contact + D_friction + D_damping
-                                     (+ D_contact_damping).
+Node to surface: the nodes of ply A against the current (flat) triangles of ply B,
+gap = |x_a − c| − (h_a + h_b)/2 with c the closest point of the chosen triangle (the closest
+triangle among the Verlet candidates; B's free edges rounded, see :func:`ply_contact`),
+weights w = barycentric coordinates of c. The force F on the A node and −w_j F on the
+triangle's nodes: action = reaction, total momentum is conserved to round-off. The law is
+:func:`fenicsx_drape.physics.contact.law.penalty_friction`. P2 plies are handled through
+their 4-triangle subdivision (:func:`surface_triangles`). :func:`neighbour_pairs` makes one
+pair per neighbouring couple of plies in the stack and **returns an empty list for a single
+ply: the solver then has no ply–ply work at all**.
 """
 
 from __future__ import annotations
@@ -99,203 +22,14 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from fenicsx_drape.tools import closest_barycentric
+from fenicsx_drape.physics.contact.law import (ACC_FRICTION, FASTMATH, N_ACC, N_STATS, STAT_ACTIVE,
+                                               STAT_MAX_PENETRATION, penalty_friction, tally)
+from fenicsx_drape.physics.contact.penalty import ALPHA_PLY, PLY_FRICTION, SKIN
+from fenicsx_drape.physics.geometry import closest_barycentric
 
-#: indices into ``stats`` (overwritten by every kernel call)
-STAT_ACTIVE, STAT_MAX_PENETRATION, STAT_ENERGY, STAT_FX, STAT_FY, STAT_FZ = range(6)
-N_STATS = 6
-#: indices into ``acc`` (accumulated over calls)
-ACC_FRICTION, ACC_DAMPING = range(2)
-N_ACC = 2
-
-ALPHA_TOOL = 0.25
-ALPHA_PLY = 0.1
-
-
-def penalty_bound(safety: float) -> float:
-    """α_max = 4(1 − s²): the largest α in k = α m/Δt² that keeps a node whose other stiffness
-    is already at Δt = s·Δt_crit stable under central differences."""
-    return 4.0 * (1.0 - safety * safety)
-
-
-def effective_safety(safety: float, alpha: float) -> float:
-    """ω_max Δt / 2 with the contact spring added: √(s² + α/4) (< 1 means stable)."""
-    return math.sqrt(safety * safety + 0.25 * alpha)
-
-
-def penalty_stiffness(mass: float, dt: float, alpha: float = ALPHA_TOOL) -> float:
-    """k = α m / Δt² (N/mm) for a node of lumped mass m."""
-    return alpha * mass / (dt * dt)
-
-
-#: fastmath for the contact loops without reassociation: with it, a loop compiled in this process
-#: and the same loop loaded from numba's cache gave results differing in the last bits (a
-#: checkpoint restart was no longer bitwise the uninterrupted run); contraction, no-NaN/inf and
-#: approximate functions keep every result reproducible.
-FASTMATH = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
-
-
-# --- the law -------------------------------------------------------------------------------------
 
 @numba.njit(cache=True, fastmath=FASTMATH, inline="always")
-def _penalty_friction(gap, nx, ny, nz, vx, vy, vz, k, kt, mu, c_damp, dt, ft, i, stamp, step):
-    """Force on the node (fx, fy, fz), normal force f_n, friction and damping dissipation of
-    this evaluation and the stored energy, for a penetrating pair (gap < 0); updates ft[i]."""
-    pen = -gap
-    vn = vx * nx + vy * ny + vz * nz
-    fn_el = k * pen
-    fn = fn_el - c_damp * vn
-    if fn < 0.0:
-        fn = 0.0
-    d_damp = (fn - fn_el) * (-vn) * dt
-    # stored tangential force, reset for a new contact, rotated into the current tangent plane
-    if stamp[i] != step - 1:
-        ft[i, 0] = 0.0
-        ft[i, 1] = 0.0
-        ft[i, 2] = 0.0
-    stamp[i] = step
-    ox, oy, oz = ft[i, 0], ft[i, 1], ft[i, 2]
-    o2 = ox * ox + oy * oy + oz * oz
-    on = ox * nx + oy * ny + oz * nz
-    px, py, pz = ox - on * nx, oy - on * ny, oz - on * nz
-    if on * on > 1e-24 * o2:                      # the tangent plane turned: keep |f_t|
-        p2 = px * px + py * py + pz * pz
-        if p2 > 0.0:
-            sc = math.sqrt(o2 / p2)
-            px *= sc
-            py *= sc
-            pz *= sc
-    # elastic predictor
-    kdt = kt * dt
-    tx = px - kdt * (vx - vn * nx)
-    ty = py - kdt * (vy - vn * ny)
-    tz = pz - kdt * (vz - vn * nz)
-    tn = math.sqrt(tx * tx + ty * ty + tz * tz)
-    lim = mu * fn
-    d_fric = 0.0
-    inv_kt = 1.0 / kt
-    if tn > lim:                                  # slip: return to the Coulomb cone
-        sc = lim / tn
-        d_fric = lim * (tn - lim) * inv_kt
-        tx *= sc
-        ty *= sc
-        tz *= sc
-    ft[i, 0], ft[i, 1], ft[i, 2] = tx, ty, tz
-    energy = 0.5 * k * pen * pen + 0.5 * (tx * tx + ty * ty + tz * tz) * inv_kt
-    return fn * nx + tx, fn * ny + ty, fn * nz + tz, fn, d_fric, d_damp, energy
-
-
-# --- tool–ply ----------------------------------------------------------------------------------
-
-@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
-def _tally(stats, acc, g, fx, fy, fz, energy, d_fric, d_damp):
-    """One active contact (gap g < 0, force f on the node) into the call's ``stats`` (zeroed
-    at the start of each kernel call) and the accumulated dissipation ``acc``."""
-    stats[STAT_ACTIVE] += 1.0
-    if -g > stats[STAT_MAX_PENETRATION]:
-        stats[STAT_MAX_PENETRATION] = -g
-    stats[STAT_ENERGY] += energy
-    stats[STAT_FX] += fx
-    stats[STAT_FY] += fy
-    stats[STAT_FZ] += fz
-    acc[ACC_FRICTION] += d_fric
-    acc[ACC_DAMPING] += d_damp
-
-
-@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def tool_contact(nodes, gap, normal, v, v_tool, mass, area, dt, offset, alpha_n, alpha_t, mu,
-                 damping_ratio, ft, stamp, step, f, pressure, stats, acc):
-    """Node-to-rigid-surface penalty contact with regularised Coulomb friction.
-
-    nodes (m,) int: candidate nodes (owned, from the tool's culling); gap (m,): the tool's
-    signed distance g of those nodes (> 0 outside, the kernel subtracts ``offset`` = h/2);
-    normal (m, 3): outward unit normal n; v (3N,): node velocities (v_{n+½}); v_tool (m, 3) or
-    (1, 3): tool velocity at the contact points (one row: a translating tool); mass (3N,):
-    lumped mass per entry; area (N,): nodal area (for the pressure); k = alpha_n m/Δt²,
-    k_t = alpha_t m/Δt²; damping_ratio ζ: optional normal viscous damping 2ζ√(k m).
-    State: ft (N, 3) stored tangential force, stamp (N,) int64 last step in contact (init −2).
-    Output: f (3N,) += force on the nodes; pressure (N,) += f_n/area; stats (6,) overwritten;
-    acc (2,) += [friction, damping dissipation].
-    """
-    stats[:] = 0.0
-    inv_dt2 = 1.0 / (dt * dt)
-    one_row = v_tool.shape[0] == 1
-    for c in range(nodes.shape[0]):
-        i = nodes[c]
-        g = gap[c] - offset
-        if g >= 0.0:
-            continue
-        m = mass[3 * i]
-        k = alpha_n * m * inv_dt2
-        kt = alpha_t * m * inv_dt2
-        r = 0 if one_row else c
-        vx = v[3 * i] - v_tool[r, 0]
-        vy = v[3 * i + 1] - v_tool[r, 1]
-        vz = v[3 * i + 2] - v_tool[r, 2]
-        c_d = 2.0 * damping_ratio * math.sqrt(k * m) if damping_ratio > 0.0 else 0.0
-        fx, fy, fz, fn, df, dd, e = _penalty_friction(
-            g, normal[c, 0], normal[c, 1], normal[c, 2], vx, vy, vz, k, kt, mu, c_d, dt, ft, i,
-            stamp, step)
-        f[3 * i] += fx
-        f[3 * i + 1] += fy
-        f[3 * i + 2] += fz
-        pressure[i] += fn / area[i]
-        _tally(stats, acc, g, fx, fy, fz, e, df, dd)
-
-
-@dataclass
-class ToolContact:
-    """State of one tool's contact with one ply (the per node–tool stick springs).
-
-    ``evaluate`` wraps :func:`tool_contact`; ``stats``/``acc`` as documented there. Create one
-    per (tool, ply); ``n_nodes`` = local nodes of the ply (owned + ghosts; only owned nodes
-    should be candidates)."""
-
-    n_nodes: int
-    mu: float
-    offset: float                       # half the ply thickness
-    alpha_n: float = ALPHA_TOOL
-    alpha_t: float = ALPHA_TOOL
-    damping_ratio: float = 0.0
-    ft: np.ndarray = field(init=False, repr=False)
-    stamp: np.ndarray = field(init=False, repr=False)
-    stats: np.ndarray = field(init=False, repr=False)
-    acc: np.ndarray = field(init=False, repr=False)
-
-    def __post_init__(self):
-        self.ft = np.zeros((self.n_nodes, 3))
-        self.stamp = np.full(self.n_nodes, -2, dtype=np.int64)
-        self.stats = np.zeros(N_STATS)
-        self.acc = np.zeros(N_ACC)
-
-    def evaluate(self, nodes, gap, normal, v, v_tool, mass, area, dt, step, f, pressure):
-        v_tool = np.asarray(v_tool, dtype=float).reshape(-1, 3)
-        tool_contact(nodes, gap, normal, v, v_tool, mass, area, dt, self.offset, self.alpha_n,
-                     self.alpha_t, self.mu, self.damping_ratio, self.ft, self.stamp, step, f,
-                     pressure, self.stats, self.acc)
-
-    @property
-    def n_active(self) -> int:
-        return int(self.stats[STAT_ACTIVE])
-
-    @property
-    def max_penetration(self) -> float:
-        return float(self.stats[STAT_MAX_PENETRATION])
-
-    @property
-    def friction_dissipation(self) -> float:
-        return float(self.acc[ACC_FRICTION])
-
-    @property
-    def tool_force(self) -> np.ndarray:
-        """The reaction on the tool (minus the force on the ply), last evaluation."""
-        return -self.stats[STAT_FX:STAT_FZ + 1].copy()
-
-
-# --- ply–ply: geometry ----------------------------------------------------------------------------
-
-@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
-def _projection(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+def triangle_projection(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """(inside, wa, wb, wc): barycentric weights of p's projection on the plane of abc and
     whether it falls inside the triangle (then it is the closest point)."""
     e1x, e1y, e1z = bx - ax, by - ay, bz - az
@@ -314,11 +48,11 @@ def _projection(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, inline="always")
-def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+def closest_weights(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Barycentric weights (wa, wb, wc) of the closest point of triangle abc to p: the
     projection when it falls inside (the common, branch-predictable case), else Ericson's
     Voronoi-region walk (Real-Time Collision Detection, §5.1.5)."""
-    inside, w0, w1, w2 = _projection(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
+    inside, w0, w1, w2 = triangle_projection(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
     if inside:
         return w0, w1, w2
     w0, w1, w2, _ = closest_barycentric(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
@@ -365,9 +99,10 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
         t = track[s]
         if t >= 0:
             i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
-            inside, u0, u1, u2 = _projection(px, py, pz, x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
-                                             x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
-                                             x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
+            inside, u0, u1, u2 = triangle_projection(px, py, pz,
+                                                     x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
+                                                     x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
+                                                     x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
             if inside:
                 best = t
                 w0, w1, w2 = u0, u1, u2
@@ -377,9 +112,9 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
                 break
             t = cand_tri[c]
             i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
-            u0, u1, u2 = _closest_on_triangle(px, py, pz, x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
-                                              x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
-                                              x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
+            u0, u1, u2 = closest_weights(px, py, pz, x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
+                                         x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
+                                         x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
             qx = u0 * x_b[i0] + u1 * x_b[i1] + u2 * x_b[i2] - px
             qy = u0 * x_b[i0 + 1] + u1 * x_b[i1 + 1] + u2 * x_b[i2 + 1] - py
             qz = u0 * x_b[i0 + 2] + u1 * x_b[i1 + 2] + u2 * x_b[i2 + 2] - pz
@@ -448,7 +183,7 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
         vx = v_a[3 * a] - (w0 * v_b[i0] + w1 * v_b[i1] + w2 * v_b[i2])
         vy = v_a[3 * a + 1] - (w0 * v_b[i0 + 1] + w1 * v_b[i1 + 1] + w2 * v_b[i2 + 1])
         vz = v_a[3 * a + 2] - (w0 * v_b[i0 + 2] + w1 * v_b[i1 + 2] + w2 * v_b[i2 + 2])
-        fx, fy, fz, fn, df, dd, e = _penalty_friction(
+        fx, fy, fz, fn, df, dd, e = penalty_friction(
             g, nx, ny, nz, vx, vy, vz, k, kt, mu, c_d, dt, ft, s, stamp, step)
         f_a[3 * a] += fx
         f_a[3 * a + 1] += fy
@@ -463,7 +198,7 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
         f_b[i2 + 1] -= w2 * fy
         f_b[i2 + 2] -= w2 * fz
         pressure_a[a] += fn / area_a[a]
-        _tally(stats, acc, g, fx, fy, fz, e, df, dd)
+        tally(stats, acc, g, fx, fy, fz, e, df, dd)
 
 
 @numba.njit(cache=True, fastmath=FASTMATH)
@@ -483,6 +218,8 @@ def _candidate_min_mass(cand_ptr, cand_tri, tri, mass_b, n_slaves):
 
 @numba.njit(cache=True, fastmath=FASTMATH)
 def max_displacement(x, x_ref, nodes):
+    """max_i |x_i − x_ref,i| over the nodes ``nodes`` of two flat position vectors (3N,): the
+    largest motion since the Verlet lists were built (the skin test)."""
     m = 0.0
     for i in nodes:
         dx = x[3 * i] - x_ref[3 * i]
@@ -498,9 +235,9 @@ def max_displacement(x, x_ref, nodes):
 def _point_triangle_d2(x_a, a, x_b, tri, t):
     i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
     px, py, pz = x_a[3 * a], x_a[3 * a + 1], x_a[3 * a + 2]
-    u0, u1, u2 = _closest_on_triangle(px, py, pz, x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
-                                      x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
-                                      x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
+    u0, u1, u2 = closest_weights(px, py, pz, x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
+                                 x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
+                                 x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
     qx = u0 * x_b[i0] + u1 * x_b[i1] + u2 * x_b[i2] - px
     qy = u0 * x_b[i0 + 1] + u1 * x_b[i1 + 1] + u2 * x_b[i2 + 1] - py
     qz = u0 * x_b[i0 + 2] + u1 * x_b[i1 + 2] + u2 * x_b[i2 + 2] - pz
@@ -541,11 +278,6 @@ def _filter_candidates(slaves, near, n_tri, tri, x_a, x_b, r_list, ptr):
                     out[k] = t
                     c += 1
     return out, dist
-
-
-@numba.njit(cache=True, fastmath=FASTMATH)
-def max_displacement2(x_a, x_a_ref, nodes_a, x_b, x_b_ref, nodes_b):
-    return max(max_displacement(x_a, x_a_ref, nodes_a), max_displacement(x_b, x_b_ref, nodes_b))
 
 
 def surface_triangles(cell_dofs: np.ndarray) -> np.ndarray:
@@ -598,8 +330,8 @@ class ContactPair:
     slaves: np.ndarray                  # node indices of ply A (owned ones)
     triangles: np.ndarray               # (n_t, 3) node indices of ply B
     offset: float                       # (h_a + h_b)/2
-    mu: float = 0.2
-    skin: float = 0.25                  # mm: the largest motion of any node between builds
+    mu: float = PLY_FRICTION
+    skin: float = SKIN                  # mm: the largest motion of any node between builds
     lateral_tol: float | None = None    # None: offset
     side: float = 0.0
     alpha_n: float = ALPHA_PLY
@@ -653,10 +385,12 @@ class ContactPair:
     def motion(self, x_a: np.ndarray, x_b: np.ndarray, nodes_a, nodes_b) -> float:
         """The largest motion of the nodes ``nodes_a`` of ply A and ``nodes_b`` of ply B since
         the last build (inf before the first). In parallel each rank measures the nodes it
-        owns and the ranks take the maximum (solver.ContactModel), so all rebuild together."""
+        owns and the ranks take the maximum (contact.model.ContactModel), so all rebuild
+        together."""
         if self.x_a_ref is None:
             return math.inf
-        return max_displacement2(x_a, self.x_a_ref, nodes_a, x_b, self.x_b_ref, nodes_b)
+        return max(max_displacement(x_a, self.x_a_ref, nodes_a),
+                   max_displacement(x_b, self.x_b_ref, nodes_b))
 
     def rebuild(self, x_a: np.ndarray, x_b: np.ndarray) -> None:
         from scipy.spatial import cKDTree
@@ -765,7 +499,7 @@ class ContactPair:
         return float(self.acc[ACC_FRICTION])
 
 
-def neighbour_pairs(z, thickness, slaves, triangles, mu=0.2, **kw) -> list[ContactPair]:
+def neighbour_pairs(z, thickness, slaves, triangles, mu=PLY_FRICTION, **kw) -> list[ContactPair]:
     """One :class:`ContactPair` per neighbouring couple of plies of a stack.
 
     z, thickness: per ply (the initial heights order the stack); slaves[k]: the (owned) node
