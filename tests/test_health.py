@@ -80,9 +80,12 @@ def test_round_off_energies_of_an_untouched_ply_are_not_judged():
 # --- issue 6: kinetic/internal energy ratio and contact penetration -----------------------------
 
 # the coarse single-ply hemisphere of tests/test_checkpoint.py: 436 steps, punch 5 mm in 10 ms
-# (K/U ≈ 1.8 at the end, max penetration 0.049 mm = 0.038 of the 1.3 mm ply)
+# from touching the stack (punch_gap 0: its smooth ramp starts at rest on the ply, instead of
+# hitting it at speed after 1 mm of free travel, which the energy monitor rightly flags);
+# K/U ≈ 1.9 at the end, max penetration 0.011 mm = 0.008 of the 1.3 mm ply, energy balance
+# within 0.02 % past the start-up window
 HEMI = ["ply.0.mesh.size=30.0", "solver.end_time=0.01", "tooling.punch_stroke=5.0",
-        "output.frames=0", "solver.max_energy_error=100.0", "solver.progress_interval=0.0"]
+        "tooling.punch_gap=0.0", "output.frames=0", "solver.progress_interval=0.0"]
 
 
 def test_kinetic_ratio_stops_the_run():
@@ -96,11 +99,11 @@ def test_kinetic_ratio_stops_the_run():
 
 
 def test_penetration_stops_the_run_naming_ply_and_tool():
-    scene = load_scene("demos/hemisphere_1ply.toml", HEMI + ["contact.max_penetration=0.01"])
+    scene = load_scene("demos/hemisphere_1ply.toml", HEMI + ["contact.max_penetration=0.005"])
     solver = prepare(scene, log=lambda *a, **k: None)
     with pytest.raises(SolverError, match=r"contact penetration [\d.e-]+ mm = [\d.e-]+ of the ply "
                                           r"thickness, ply 'ply0' into tool '\w+', at step \d+ "
-                                          r".*contact.max_penetration = 0.01"):
+                                          r".*contact.max_penetration = 0.005"):
         solver.run()
     assert solver.step < solver.dt_info["steps"]
 
