@@ -147,7 +147,9 @@ class Hinges:
         (the mesh's) is a *virtual* node: a prescribed point (the clamp's continuation of the
         first segment), index − n_nodes into the virtual points.
     family (n,): WARP or WEFT.   ell (n,): reference Voronoi length ℓ = ½(|E₀| + |E₁|) (a
-    clamp hinge: ½|E₁|, half of it).   area (n,): reference area A of the centre node.
+    clamp hinge: ½|E₁|, half of it).   area (n,): the reference area A = ℓ w the hinge stands
+    for, w = ½ |(X_q − X_p)·a⊥| the width of yarn between the middles of the gaps to the
+    neighbouring lines (half a gap on the ply's side), a⊥ the in-plane normal to the yarn.
     """
 
     nodes: np.ndarray
@@ -201,13 +203,18 @@ def cross_chords(points, cells, lines: YarnLines, other: YarnLines, centres) -> 
     return np.stack([p, q], axis=1)
 
 
-def yarn_hinges(points, cells, warp: YarnLines, weft: YarnLines, areas=None) -> Hinges:
+def hinge_width(points, pq, lines: YarnLines) -> np.ndarray:
+    """w = ½ |(X_q − X_p)·a⊥| of each cross chord (p, q) (the :class:`Hinges` docstring)."""
+    a = lines.direction
+    d = points[pq[:, 1]] - points[pq[:, 0]]
+    return 0.5 * np.abs(d[:, 0] * (-a[1]) + d[:, 1] * a[0])
+
+
+def yarn_hinges(points, cells, warp: YarnLines, weft: YarnLines) -> Hinges:
     """The interior hinges of every warp and weft line: node k of a line (0 < k < n − 1) with
     its neighbours k − 1, k + 1; ℓ = ½(|X_k − X_{k−1}| + |X_{k+1} − X_k|). The ends of a
     line carry no hinge (a free yarn end is moment-free)."""
     points = np.asarray(points, dtype=float)[:, :2]
-    if areas is None:
-        areas = nodal_areas(points, cells)
     parts = []
     for lines, other in ((warp, weft), (weft, warp)):
         rows = []
@@ -223,11 +230,11 @@ def yarn_hinges(points, cells, warp: YarnLines, weft: YarnLines, areas=None) -> 
                      + np.linalg.norm(points[abc[:, 2]] - points[abc[:, 1]], axis=1))
         parts.append(Hinges(np.concatenate([abc, pq], axis=1).astype(np.int64),
                             np.full(len(abc), lines.family, dtype=np.int64), ell,
-                            areas[abc[:, 1]].astype(float)))
+                            ell * hinge_width(points, pq, lines)))
     return Hinges.concatenate(parts)
 
 
-def end_hinges(points, cells, warp: YarnLines, weft: YarnLines, clamped, areas=None):
+def end_hinges(points, cells, warp: YarnLines, weft: YarnLines, clamped):
     """Hinges at the clamped ends of the lines, and the reference positions of their virtual
     nodes.
 
@@ -241,9 +248,7 @@ def end_hinges(points, cells, warp: YarnLines, weft: YarnLines, clamped, areas=N
     points = np.asarray(points, dtype=float)[:, :2]
     n = len(points)
     clamped = np.asarray(clamped, dtype=bool)
-    if areas is None:
-        areas = nodal_areas(points, cells)
-    rows, fam, ell, area, virtual = [], [], [], [], []
+    rows, fam, ell, virtual = [], [], [], []
     centres = {WARP: [], WEFT: []}
     for lines in (warp, weft):
         for k in range(lines.n_lines):
@@ -256,18 +261,20 @@ def end_hinges(points, cells, warp: YarnLines, weft: YarnLines, clamped, areas=N
                 rows.append((v, end, inner) if first else (inner, end, v))
                 fam.append(lines.family)
                 ell.append(0.5 * np.linalg.norm(points[inner] - points[end]))
-                area.append(areas[end])
                 centres[lines.family].append(len(rows) - 1)
     if not rows:
         return Hinges.concatenate([]), np.zeros((0, 2))
     rows = np.asarray(rows, dtype=np.int64)
     pq = np.zeros((len(rows), 2), dtype=np.int64)
+    width = np.zeros(len(rows))
     for lines, other in ((warp, weft), (weft, warp)):
         idx = np.asarray(centres[lines.family], dtype=np.int64)
         if idx.size:
             pq[idx] = cross_chords(points, cells, lines, other, rows[idx, 1])
+            width[idx] = hinge_width(points, pq[idx], lines)
+    ell = np.asarray(ell)
     return (Hinges(np.concatenate([rows, pq], axis=1), np.asarray(fam, dtype=np.int64),
-                   np.asarray(ell), np.asarray(area)), np.asarray(virtual))
+                   ell, ell * width), np.asarray(virtual))
 
 
 def line_ends(lines: YarnLines) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

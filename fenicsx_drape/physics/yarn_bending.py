@@ -1,0 +1,343 @@
+r"""Rotation-free yarn bending on the fibre-aligned P1 lattice (docs/method.md §4c).
+
+On the aligned lattice every warp and weft yarn is a chain of lattice edges
+(:mod:`fenicsx_drape.model.yarn_lines`), so the yarn curvatures κ11 (warp) and κ22 (weft) of
+the fibre-frame law follow from node triplets along each line, with no rotation dofs and no
+facet integral (Hamila & Boisse's neighbouring-element curvature for 3-node textile elements).
+
+Hinge. A hinge is a node c of a line with its neighbours a (behind) and b (ahead) and a cross
+chord w = x_q − x_p along the other yarn family through c (:class:`~fenicsx_drape.model.
+yarn_lines.Hinges`). With the current positions,
+
+    e₀ = x_c − x_a,   e₁ = x_b − x_c,   u = x_b − x_a,   ê = u/|u|,
+    w⊥ = w − (ê·w) ê,   m̂ = w⊥/|w⊥|,   b = s m̂       (s = −1 warp, +1 weft),
+    K = e₀ × e₁,   β = K·b,   γ = e₀·e₁,   φ = atan2(β, γ),   κ = φ/ℓ,
+
+ℓ the reference Voronoi length ½(|E₀| + |E₁|). b is the unit in-plane vector normal to the yarn
+(t × n for the ply normal n = a1 × a2 at the reference), so φ is the turning angle of the yarn
+*out of* the ply surface, positive when it turns towards +n (the sign of the seed's
+κ_αα = n·x,αα); a yarn curving within the surface (geodesic curvature) has K ∥ n ⟂ b and no
+φ. Properties of this measure:
+
+* objective: built from differences, dot and cross products only, so invariant under any
+  rigid motion (a proper rotation Q: K → QK, b → Qb, β and γ unchanged);
+* exact turning: for a yarn bent in its normal plane, φ is exactly the angle between the two
+  segments, so a chain of equal hinges φ = κℓ is a regular polygon: an end moment m gives
+  M = m at every hinge, κ = m/D, and the segment directions are those of the circle R = D/m at
+  the segment midpoints (the roll-up closes exactly at m = 2πD/L);
+* along a smooth curve with equal segments, φ/ℓ = κ(s_c) + O(ℓ²).
+
+Moments (the seed's Eqs. 8–12 on a line): the increments in the fibre frame are scalars along
+the yarn, dM = D dκ (D = D11 on warp hinges, D22 on weft hinges, D12 = 0: no twist), summed
+Hughes–Winget, M_{n+1} = M_n + D(κ_{n+1} − κ_n), the hinge storing M and κ_n. The yarn
+stretch (≈ 1e-8 at C11 = 1e4 N/mm) is neglected in dχ = U⁻¹ dκ U⁻¹ (curvature per reference
+length).
+
+Work and force. The bending work of the ply is W = Σ_h A_h M_h κ_h = Σ_h c_h M_h φ_h with
+A_h = ℓ_h c_h the reference area a hinge stands for, c_h the width of yarn between the middles
+of the gaps to the neighbouring parallel lines (:class:`~fenicsx_drape.model.yarn_lines.Hinges`;
+on a uniform lattice Σ_h A_h over one family is the ply's area less the half cells at the
+free yarn ends); the internal force is its exact
+variation with M held, f_i = Σ_h c_h M_h ∂φ_h/∂x_i:
+
+    dφ = r(γ dβ − β dγ),   r = 1/(β² + γ²),   dγ = e₁·de₀ + e₀·de₁,
+    dβ = (e₁ × b)·de₀ + (b × e₀)·de₁ + K·db,
+    K·db = G_w·dw + G_u·du,   g = s K⊥/|w⊥|,  K⊥ = K − (K·m̂) m̂,  Pg = g − (ê·g) ê,
+    G_w = Pg,   G_u = −[(ê·w) Pg + (g·ê) w⊥]/|u|,
+
+so with A₀ = r(γ e₁ × b − β e₁), A₁ = r(γ b × e₀ − β e₀), A_u = rγ G_u, A_w = rγ G_w:
+
+    ∂φ/∂x_a = −A₀ − A_u,  ∂φ/∂x_c = A₀ − A₁,  ∂φ/∂x_b = A₁ + A_u,  ∂φ/∂x_q = −∂φ/∂x_p = A_w.
+
+(K⊥ = 0 for a yarn bent in its normal plane: the orientation's variation then drops out.)
+
+Ends and clamps. A line's end nodes carry no hinge: a free yarn end is moment-free. A clamped
+end (slope = "clamped") gets a hinge whose outer node is a virtual point, the clamp's image of
+the reference continuation 2X₀ − X₁ of the first segment, so the clamp prescribes the first
+segment's direction; its length is half a Voronoi length (½|E₀|): the hinge stands for the
+half segment between the clamp and the first free node, twice an interior hinge's stiffness,
+which makes the clamped cantilever converge O(h²) (with a full length it is O(h)).
+
+Edge moment. A follower moment m per unit reference length about a boundary edge, positive
+rolling the edge towards +n, does the virtual work m w δθ on each line ending at the edge,
+δθ = (e × δe)·b_out/|e|² the rotation of the end segment e = x_end − x_inner about
+b_out = σ b (σ = +1 where the line leaves the ply along +a, −1 where it enters), w the width
+of yarn the line end stands for: f_end = −f_inner = m w (b_out × e)/|e|².
+
+Stable step. Linearised about the flat state a hinge is a spring k_h = c_h D_h/ℓ_h on
+φ ≈ g_h·y (g = (1/|E₀|, −1/|E₀| − 1/|E₁|, 1/|E₁|) on the normal displacements of a, c, b), so
+λ_max ≤ max_i (1/m_i) Σ_h k_h |g_hi| Σ_j |g_hj| (Gershgorin), = 16 D/(ρ_A ℓ⁴) on a uniform
+chain, and Δt ≤ 2/√λ_max.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from fenicsx_drape.model.yarn_lines import WARP, Hinges
+
+#: the sign s of b = s m̂ for each family (b = t × n with n = a1 × a2)
+FAMILY_SIGN = np.array([-1.0, 1.0])
+
+
+# --------------------------------------------------------------------------- the definition
+
+def positions(x, xv, idx):
+    """x (n, 3) and virtual points xv (n_v, 3) at node indices idx (≥ n: virtual)."""
+    n = len(x)
+    idx = np.asarray(idx)
+    out = np.empty(idx.shape + (3,))
+    real = idx < n
+    out[real] = x[idx[real]]
+    out[~real] = xv[idx[~real] - n]
+    return out
+
+
+def turning_angle(xa, xc, xb, xp, xq, s):
+    """φ of every hinge (module docstring), arrays (n, 3) of positions, s (n,)."""
+    e0, e1, u, w = xc - xa, xb - xc, xb - xa, xq - xp
+    e_hat = u / np.linalg.norm(u, axis=1)[:, None]
+    w_perp = w - np.sum(e_hat * w, axis=1)[:, None] * e_hat
+    b = s[:, None] * w_perp / np.linalg.norm(w_perp, axis=1)[:, None]
+    K = np.cross(e0, e1)
+    return np.arctan2(np.sum(K * b, axis=1), np.sum(e0 * e1, axis=1))
+
+
+def turning_angle_gradient(xa, xc, xb, xp, xq, s):
+    """(φ, ∂φ/∂x_a, ∂φ/∂x_c, ∂φ/∂x_b, ∂φ/∂x_p, ∂φ/∂x_q), the gradients (n, 3) each, from the
+    equations of the module docstring."""
+    e0, e1, u, w = xc - xa, xb - xc, xb - xa, xq - xp
+    dot = lambda p, q: np.sum(p * q, axis=1)[:, None]   # noqa: E731
+    nu = np.linalg.norm(u, axis=1)[:, None]
+    e_hat = u / nu
+    w_perp = w - dot(e_hat, w) * e_hat
+    nw = np.linalg.norm(w_perp, axis=1)[:, None]
+    m = w_perp / nw
+    b = s[:, None] * m
+    K = np.cross(e0, e1)
+    beta, gamma = dot(K, b), dot(e0, e1)
+    phi = np.arctan2(beta, gamma)[:, 0]
+    r = 1.0 / (beta ** 2 + gamma ** 2)
+    A0 = r * (gamma * np.cross(e1, b) - beta * e1)
+    A1 = r * (gamma * np.cross(b, e0) - beta * e0)
+    K_perp = K - dot(K, m) * m
+    g = s[:, None] * K_perp / nw
+    Pg = g - dot(e_hat, g) * e_hat
+    Au = -r * gamma * (dot(e_hat, w) * Pg + dot(g, e_hat) * w_perp) / nu
+    Aw = r * gamma * Pg
+    return phi, -A0 - Au, A0 - A1, A1 + Au, -Aw, Aw
+
+
+@dataclass
+class HingeData:
+    """A ply's hinges as the kernels take them (this rank's hinges, local node numbers).
+
+    nodes (n, 5) int64 (a, c, b, p, q), entries ≥ n_nodes virtual; sign (n,) = s of the family;
+    inv_ell (n,) = 1/ℓ; width (n,) = c = A/ℓ; D (n,) the bending stiffness (N·mm)."""
+
+    nodes: np.ndarray
+    sign: np.ndarray
+    inv_ell: np.ndarray
+    width: np.ndarray
+    D: np.ndarray
+
+    @classmethod
+    def from_hinges(cls, h: Hinges, D11: float, D22: float) -> "HingeData":
+        D = np.where(h.family == WARP, D11, D22).astype(float)
+        return cls(np.ascontiguousarray(h.nodes, dtype=np.int64),
+                   FAMILY_SIGN[h.family].astype(float), 1.0 / h.ell, h.area / h.ell, D)
+
+    def __len__(self):
+        return len(self.sign)
+
+
+def bending_step_numpy(x, xv, hd: HingeData, M, kappa):
+    """The definition: one step of the hinges at positions x (n, 3) (virtual points xv):
+    κ = φ/ℓ, M ← M + D(κ − κ_prev), κ_prev ← κ, and the internal force f (n, 3),
+    f_i = Σ_h c_h M_h ∂φ_h/∂x_i (virtual nodes get none). Updates M and kappa in place.
+    Returns (f, work increment Σ_h A_h ½(M_old + M_new)(κ − κ_prev))."""
+    x = np.asarray(x, dtype=float).reshape(-1, 3)
+    n = len(x)
+    P = [positions(x, xv, hd.nodes[:, k]) for k in range(5)]
+    phi, *grads = turning_angle_gradient(*P, hd.sign)
+    k_new = phi * hd.inv_ell
+    M_old = M.copy()
+    M += hd.D * (k_new - kappa)
+    area = hd.width / hd.inv_ell
+    dW = float(np.sum(area * 0.5 * (M_old + M) * (k_new - kappa)))
+    kappa[:] = k_new
+    f = np.zeros((n + len(xv), 3))
+    F = hd.width * M
+    for k, grad in zip((0, 1, 2, 3, 4), grads):
+        np.add.at(f, hd.nodes[:, k], F[:, None] * grad)
+    return f[:n], dW
+
+
+# --------------------------------------------------------------------------- the fast path
+
+@numba.njit(cache=True, inline="always")
+def _load(x, xv, n, i, out):
+    if i < n:
+        out[0], out[1], out[2] = x[3 * i], x[3 * i + 1], x[3 * i + 2]
+    else:
+        j = i - n
+        out[0], out[1], out[2] = xv[3 * j], xv[3 * j + 1], xv[3 * j + 2]
+
+
+@numba.njit(cache=True, inline="always")
+def _add(f, n, i, c, v0, v1, v2):
+    if i < n:
+        f[3 * i] += c * v0
+        f[3 * i + 1] += c * v1
+        f[3 * i + 2] += c * v2
+
+
+@numba.njit(cache=True, error_model="numpy")
+def bending_pass(x, xv, n, nodes, sign, inv_ell, width, D, M, kappa, f, acc):
+    """One pass over the hinges: the curvature, the moment update and the force of
+    :func:`bending_step_numpy`, added into f (3 n,); acc[0] += the work increment. x (3 n,),
+    xv (3 n_v,) flat; no allocation but a scratch of 15 numbers."""
+    p = np.empty((5, 3))
+    dW = 0.0
+    for h in range(len(sign)):
+        for k in range(5):
+            _load(x, xv, n, nodes[h, k], p[k])
+        e0x, e0y, e0z = p[1, 0] - p[0, 0], p[1, 1] - p[0, 1], p[1, 2] - p[0, 2]
+        e1x, e1y, e1z = p[2, 0] - p[1, 0], p[2, 1] - p[1, 1], p[2, 2] - p[1, 2]
+        ux, uy, uz = e0x + e1x, e0y + e1y, e0z + e1z
+        wx, wy, wz = p[4, 0] - p[3, 0], p[4, 1] - p[3, 1], p[4, 2] - p[3, 2]
+        nu = math.sqrt(ux * ux + uy * uy + uz * uz)
+        ex, ey, ez = ux / nu, uy / nu, uz / nu
+        ew = ex * wx + ey * wy + ez * wz
+        vx, vy, vz = wx - ew * ex, wy - ew * ey, wz - ew * ez          # w⊥
+        nw = math.sqrt(vx * vx + vy * vy + vz * vz)
+        mx, my, mz = vx / nw, vy / nw, vz / nw
+        s = sign[h]
+        bx, by, bz = s * mx, s * my, s * mz
+        Kx = e0y * e1z - e0z * e1y
+        Ky = e0z * e1x - e0x * e1z
+        Kz = e0x * e1y - e0y * e1x
+        beta = Kx * bx + Ky * by + Kz * bz
+        gamma = e0x * e1x + e0y * e1y + e0z * e1z
+        phi = math.atan2(beta, gamma)
+        k_new = phi * inv_ell[h]
+        m_old = M[h]
+        m_new = m_old + D[h] * (k_new - kappa[h])
+        dW += width[h] / inv_ell[h] * 0.5 * (m_old + m_new) * (k_new - kappa[h])
+        M[h] = m_new
+        kappa[h] = k_new
+        F = width[h] * m_new
+        if F == 0.0:
+            continue
+        r = 1.0 / (beta * beta + gamma * gamma)
+        # A0 = r(γ e1 × b − β e1), A1 = r(γ b × e0 − β e0)
+        a0x = r * (gamma * (e1y * bz - e1z * by) - beta * e1x)
+        a0y = r * (gamma * (e1z * bx - e1x * bz) - beta * e1y)
+        a0z = r * (gamma * (e1x * by - e1y * bx) - beta * e1z)
+        a1x = r * (gamma * (by * e0z - bz * e0y) - beta * e0x)
+        a1y = r * (gamma * (bz * e0x - bx * e0z) - beta * e0y)
+        a1z = r * (gamma * (bx * e0y - by * e0x) - beta * e0z)
+        Km = Kx * mx + Ky * my + Kz * mz
+        gs = s / nw
+        gx, gy, gz = gs * (Kx - Km * mx), gs * (Ky - Km * my), gs * (Kz - Km * mz)
+        eg = ex * gx + ey * gy + ez * gz
+        px, py, pz = gx - eg * ex, gy - eg * ey, gz - eg * ez          # Pg
+        cu = -r * gamma / nu
+        aux = cu * (ew * px + eg * vx)
+        auy = cu * (ew * py + eg * vy)
+        auz = cu * (ew * pz + eg * vz)
+        rg = r * gamma
+        awx, awy, awz = rg * px, rg * py, rg * pz
+        _add(f, n, nodes[h, 0], F, -a0x - aux, -a0y - auy, -a0z - auz)
+        _add(f, n, nodes[h, 1], F, a0x - a1x, a0y - a1y, a0z - a1z)
+        _add(f, n, nodes[h, 2], F, a1x + aux, a1y + auy, a1z + auz)
+        _add(f, n, nodes[h, 3], F, -awx, -awy, -awz)
+        _add(f, n, nodes[h, 4], F, awx, awy, awz)
+    acc[0] += dW
+
+
+# --------------------------------------------------------------------------- edge moment
+
+@numba.njit(cache=True, error_model="numpy")
+def edge_moment_pass(x, ends, sign, width, moment, f):
+    """The follower edge moment (module docstring) added into f (3 n,): ends (n_e, 4) =
+    (inner, end, p, q), sign (n_e, 2) = (s of the family, σ), width (n_e,), moment m (N·mm/mm)."""
+    for k in range(len(width)):
+        i, j, ip, iq = ends[k, 0], ends[k, 1], ends[k, 2], ends[k, 3]
+        s, sig = sign[k, 0], sign[k, 1]
+        exx = x[3 * j] - x[3 * i]
+        exy = x[3 * j + 1] - x[3 * i + 1]
+        exz = x[3 * j + 2] - x[3 * i + 2]
+        ne2 = exx * exx + exy * exy + exz * exz
+        ne = math.sqrt(ne2)
+        tx, ty, tz = sig * exx / ne, sig * exy / ne, sig * exz / ne   # along +a
+        wx = x[3 * iq] - x[3 * ip]
+        wy = x[3 * iq + 1] - x[3 * ip + 1]
+        wz = x[3 * iq + 2] - x[3 * ip + 2]
+        tw = tx * wx + ty * wy + tz * wz
+        vx, vy, vz = wx - tw * tx, wy - tw * ty, wz - tw * tz
+        nv = math.sqrt(vx * vx + vy * vy + vz * vz)
+        c = sig * s / nv                                              # b_out = σ s w⊥/|w⊥|
+        bx, by, bz = c * vx, c * vy, c * vz
+        F = moment * width[k] / ne2
+        fx, fy, fz = F * (by * exz - bz * exy), F * (bz * exx - bx * exz), F * (bx * exy - by * exx)
+        f[3 * j] += fx
+        f[3 * j + 1] += fy
+        f[3 * j + 2] += fz
+        f[3 * i] -= fx
+        f[3 * i + 1] -= fy
+        f[3 * i + 2] -= fz
+
+
+def edge_moment_numpy(x, ends, sign, width, moment):
+    """The definition of :func:`edge_moment_pass`: f (n, 3)."""
+    x = np.asarray(x, dtype=float).reshape(-1, 3)
+    inner, end, p, q = (ends[:, k] for k in range(4))
+    s, sig = sign[:, 0], sign[:, 1]
+    e = x[end] - x[inner]
+    t = sig[:, None] * e / np.linalg.norm(e, axis=1)[:, None]
+    w = x[q] - x[p]
+    w_perp = w - np.sum(t * w, axis=1)[:, None] * t
+    b_out = (sig * s)[:, None] * w_perp / np.linalg.norm(w_perp, axis=1)[:, None]
+    fe = (moment * width / np.sum(e * e, axis=1))[:, None] * np.cross(b_out, e)
+    f = np.zeros_like(x)
+    np.add.at(f, end, fe)
+    np.add.at(f, inner, -fe)
+    return f
+
+
+# --------------------------------------------------------------------------- stable step
+
+def chain_eigenvalue_bound(X, hd: HingeData, mass, n_nodes, fixed=None) -> float:
+    """Gershgorin bound of λ_max(m⁻¹K) of the hinges linearised about the reference X (n, 3)
+    (module docstring); mass (n,) lumped nodal masses; the rows of the ``fixed`` nodes (a
+    mask, the clamped ones) and the virtual nodes are left out. On a uniform lattice it is
+    16 (D11/ℓ₁⁴ + D22/ℓ₂⁴)/ρ_A in the interior and 25 % more next to a clamp (the clamp
+    hinge's double stiffness), more where the lumped mass of a node is less than its hinges'
+    share of area (the corners of a "one_way" lattice)."""
+    X = np.asarray(X, dtype=float).reshape(-1, 3)
+    if len(hd) == 0:
+        return 0.0
+    nodes = hd.nodes
+    row = np.zeros(max(n_nodes, int(nodes[:, :3].max()) + 1))
+    Xa = X[np.minimum(nodes[:, 0], n_nodes - 1)]
+    Xc = X[nodes[:, 1]]
+    Xb = X[np.minimum(nodes[:, 2], n_nodes - 1)]
+    # virtual nodes: the reflected continuation, |E| equal to the real segment's
+    L0 = np.where(nodes[:, 0] < n_nodes, np.linalg.norm(Xc - Xa, axis=1),
+                  np.linalg.norm(Xb - Xc, axis=1))
+    L1 = np.where(nodes[:, 2] < n_nodes, np.linalg.norm(Xb - Xc, axis=1),
+                  np.linalg.norm(Xc - Xa, axis=1))
+    g = np.stack([1.0 / L0, -1.0 / L0 - 1.0 / L1, 1.0 / L1], axis=1)
+    k = hd.width * hd.D * hd.inv_ell
+    total = np.abs(g).sum(axis=1)
+    for j in range(3):
+        np.add.at(row, nodes[:, j], k * np.abs(g[:, j]) * total)
+    row = row[:n_nodes] / np.asarray(mass, dtype=float)
+    if fixed is not None:
+        row[np.asarray(fixed, dtype=bool)] = 0.0
+    return float(np.max(row))
