@@ -4,6 +4,7 @@
                              [--stop-at STEP]
     fenicsx-drape check SCENE.toml [--set key=value ...]
     fenicsx-drape post RESULT_DIR [--output DIR] [--wrinkle-radius MM] [--wrinkle-threshold MM]
+    fenicsx-drape export RESULT_DIR --format F [--output DIR]
     mpirun -n 2 fenicsx-drape run SCENE.toml
 
 ``post`` reads a finished result directory (results.json + ply XDMF/HDF5) and writes PNGs
@@ -51,7 +52,27 @@ def _parser():
     s.add_argument("--wrinkle-threshold", type=float, default=0.5, metavar="MM",
                    help="amplitude above which the wrinkled area is counted (default 0.5 mm)")
     s.add_argument("--quiet", "-q", action="store_true", help="no summary line")
+    s = sub.add_parser("export", help="draped fibre orientations of the last frame for a "
+                                      "structural solver (docs/export.md)")
+    s.add_argument("result_dir", help="directory with results.json and the ply XDMF files")
+    s.add_argument("--format", "-f", required=True, dest="file_format",
+                   choices=("abaqus", "calculix", "lsdyna", "radioss", "nastran", "vtu", "xdmf"))
+    s.add_argument("--output", "-o", default=None, help="output directory (default RESULT_DIR/export)")
+    s.add_argument("--quiet", "-q", action="store_true", help="no list of written files")
     return p
+
+
+def _export(args, log) -> int:
+    from fenicsx_drape.export.formats import export_result
+    from fenicsx_drape.post.reading import ResultError
+    try:
+        paths = export_result(args.result_dir, args.file_format, output=args.output)
+    except (ResultError, OSError, ValueError) as exc:
+        print(f"fenicsx-drape: error: {exc}", file=sys.stderr)
+        return 2
+    for path in paths:
+        log(f"wrote {path}")
+    return 0
 
 
 def _post(args, log) -> int:
@@ -79,6 +100,8 @@ def main(argv=None) -> int:
 
     if args.command == "post":
         return _post(args, log) if rank0 else 0
+    if args.command == "export":
+        return _export(args, log) if rank0 else 0
     from fenicsx_drape.output.checkpoint import RunInterrupted
     from fenicsx_drape.scene import SceneError, load_scene
     from fenicsx_drape.errors import SolverError
