@@ -1,0 +1,455 @@
+"""Export of draped orientations (docs/export.md): the directions against the solver's own shear
+angle, every written file read back (meshio where it reads the format, otherwise a reader written
+here from the format's definition) to the same angles within 1e-6°, and the CLI verb.
+
+The result is a short run of two plies pulled at 45° and 30° (one P1 ply, one P2 bending ply
+lifted out of plane), made once per session.
+"""
+
+from __future__ import annotations
+
+import meshio
+import numpy as np
+import pytest
+
+from fenicsx_drape.cli import main
+from fenicsx_drape.export.formats import FORMATS, export_result, write_format
+from fenicsx_drape.export.orientations import load_orientations
+from fenicsx_drape.post.reading import load_result
+from fenicsx_drape.run import run_scene
+
+ANGLE_TOL = 1e-6     # degrees
+
+SCENE = """
+[scene]
+name = "export_two_ply"
+
+[material.fabric]
+areal_density = 6.3e-10
+thickness = 1.3
+C11 = 10000.0
+C22 = 10000.0
+C12 = [0.088, -0.83, 2.92, -4.01, 2.03]
+
+[material.stiff]
+areal_density = 6.3e-10
+thickness = 1.0
+C11 = 10000.0
+C22 = 10000.0
+C12 = [0.088, -0.83, 2.92, -4.01, 2.03]
+D11 = 0.05
+D22 = 0.02
+
+[[ply]]
+name = "bias45"
+material = "fabric"
+size = [60.0, 20.0]
+warp_angle = 45.0
+mesh = { kind = "aligned", size = 4.0, degree = 1 }
+
+[[ply]]
+name = "bias30"
+material = "stiff"
+size = [60.0, 20.0]
+z = 1.3
+warp_angle = 30.0
+mesh = { kind = "aligned", size = 5.0, degree = 2 }
+
+[[clamp]]
+name = "fixed45"
+ply = "bias45"
+box = { xmin = -1.0, xmax = 0.01 }
+displacement = [0.0, 0.0, 0.0]
+
+[[clamp]]
+name = "moving45"
+ply = "bias45"
+box = { xmin = 59.99, xmax = 61.0 }
+displacement = [10.0, 0.0, 0.0]
+ramp = "smooth"
+
+[[clamp]]
+name = "fixed30"
+ply = "bias30"
+box = { xmin = -1.0, xmax = 0.01 }
+displacement = [0.0, 0.0, 0.0]
+
+[[clamp]]
+name = "moving30"
+ply = "bias30"
+box = { xmin = 59.99, xmax = 61.0 }
+displacement = [10.0, 0.0, 5.0]
+ramp = "smooth"
+
+[solver]
+end_time = 0.02
+time_step_safety = 0.9
+tension_stiffness_scaling = 0.001
+
+[output]
+directory = "unused"
+frames = 2
+fields = ["displacement", "shear_angle"]
+"""
+
+
+@pytest.fixture(scope="session")
+def result_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("export_run")
+    scene = d / "two_ply.toml"
+    scene.write_text(SCENE)
+    run_scene(str(scene), output=d / "result", log=lambda *a, **k: None)
+    return d / "result"
+
+
+@pytest.fixture(scope="session")
+def drape(result_dir):
+    return load_orientations(result_dir)
+
+
+# ------------------------------------------------------------------ independent geometry
+
+def frame(points, tri):
+    """First-edge frame of triangles, computed here from the nodes read back."""
+    a, b, c = points[tri[:, 0]], points[tri[:, 1]], points[tri[:, 2]]
+    e1 = (b - a) / np.linalg.norm(b - a, axis=1)[:, None]
+    n = np.cross(b - a, c - a)
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    return e1, np.cross(n, e1), n
+
+
+def angle_of(d, e1, e2):
+    return np.degrees(np.arctan2(np.einsum("ij,ij->i", d, e2), np.einsum("ij,ij->i", d, e1)))
+
+
+def line_diff(a, b):
+    """Difference of two line angles (degrees) modulo 180°, in [−90°, 90°)."""
+    return np.mod(np.asarray(a) - np.asarray(b) + 90.0, 180.0) - 90.0
+
+
+def all_points(drape):
+    return np.concatenate([p.points for p in drape.plies])
+
+
+def all_cells(drape):
+    out, off = [], 0
+    for p in drape.plies:
+        out.append(p.triangles + off)
+        off += p.points.shape[0]
+    return np.concatenate(out)
+
+
+def all_of(drape, name):
+    return np.concatenate([getattr(p, name) for p in drape.plies])
+
+
+# ------------------------------------------------------------------ the orientations
+
+def test_directions_give_the_solvers_shear_angle(result_dir, drape):
+    """On the P1 ply F is constant per cell: asin(f1·f2) from the exported directions is the
+    solver's own cell shear angle, computed at its quadrature points."""
+    res = load_result(result_dir)
+    ply = drape.plies[0]
+    solver_gamma = res["plies"][0]["cell"]["shear_angle"][ply.parent]
+    assert np.abs(ply.shear_angle - solver_gamma).max() < 1e-8
+    assert np.abs(ply.shear_angle).max() > 10.0          # a sheared state, not the flat one
+    for p in drape.plies:
+        assert np.allclose(np.linalg.norm(p.warp, axis=1), 1.0)
+        assert np.abs(np.einsum("ij,ij->i", p.warp, p.normal)).max() < 1e-12   # tangent
+        assert np.abs(np.einsum("ij,ij->i", p.weft, p.normal)).max() < 1e-12
+        # volume of each element: t A = t0 A0
+        x = p.points[p.triangles]
+        area = 0.5 * np.linalg.norm(np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), axis=1)
+        res_ply = next(q for q in res["plies"] if q["name"] == p.name)
+        X = res_ply["X"][p.triangles]
+        area0 = 0.5 * np.linalg.norm(np.cross(X[:, 1] - X[:, 0], X[:, 2] - X[:, 0]), axis=1)
+        assert np.allclose(p.thickness * area, p.nominal_thickness * area0, rtol=1e-12)
+    assert drape.plies[1].points[:, 2].max() > 2.0       # the second ply left its plane
+
+
+# ------------------------------------------------------------------ Abaqus / CalculiX
+
+def inp_blocks(path):
+    """Keyword blocks of an .inp file: [(keyword, {param: value}, [data lines])]."""
+    blocks = []
+    for line in path.read_text().splitlines():
+        if line.startswith("**") or not line.strip():
+            continue
+        if line.startswith("*"):
+            head = [s.strip() for s in line[1:].split(",")]
+            params = {}
+            for s in head[1:]:
+                k, _, v = s.partition("=")
+                params[k.strip().upper()] = v.strip()
+            blocks.append((head[0].upper(), params, []))
+        else:
+            blocks[-1][2].append([s.strip() for s in line.split(",")])
+    return blocks
+
+
+def read_inp(path):
+    """Nodes, elements and per element and layer the local 1 axis and the thickness."""
+    nodes, elems, orient, dist, sections = {}, {}, {}, {}, []
+    for kw, params, data in inp_blocks(path):
+        if kw == "NODE":
+            nodes.update({int(r[0]): np.array([float(v) for v in r[1:4]]) for r in data})
+        elif kw == "ELEMENT":
+            elems.update({int(r[0]): [int(v) for v in r[1:]] for r in data})
+        elif kw == "DISTRIBUTION":
+            dist[params["NAME"]] = {int(r[0]): np.array([float(v) for v in r[1:]])
+                                    for r in data if r[0]}
+        elif kw == "ORIENTATION":
+            first = data[0]
+            orient[params["NAME"]] = (first[0] if len(first) == 1
+                                      else np.array([float(v) for v in first]))
+        elif kw == "SHELL SECTION":
+            sections.append((params, data))
+    layers = {}         # element → [(a vector, layer thickness), ...]
+    elsets = {}
+    for kw, params, data in inp_blocks(path):
+        if kw == "ELSET":
+            elsets[params["ELSET"]] = [int(r[0]) for r in data]
+        elif kw == "ELEMENT":
+            elsets.setdefault(params["ELSET"], []).extend(int(r[0]) for r in data)
+    for params, data in sections:
+        thick = dist.get(params.get("SHELL THICKNESS"))
+        for e in elsets[params["ELSET"]]:
+            rows = []
+            scale = 1.0
+            if thick is not None:
+                nominal = sum(float(r[0]) for r in data)
+                scale = thick[e][0] / nominal
+            for r in data:
+                o = orient[r[3]]
+                a = dist[o][e][:3] if isinstance(o, str) else o[:3]
+                rows.append((a, float(r[0]) * scale))
+            layers[e] = rows
+    return nodes, elems, layers
+
+
+@pytest.mark.parametrize("dialect", ["abaqus", "calculix"])
+def test_inp_round_trip(drape, tmp_path, dialect):
+    path, = write_format(drape, dialect, tmp_path)
+    nodes, elems, layers = read_inp(path)
+    ids = sorted(elems)
+    pts = np.array([nodes[i] for i in sorted(nodes)])
+    index = {i: k for k, i in enumerate(sorted(nodes))}
+    conn = np.array([[index[n] for n in elems[e]] for e in ids])
+    tri = conn[:, :3]
+    assert np.allclose(pts[tri], all_points(drape)[all_cells(drape)], atol=1e-12)
+    if dialect == "calculix":        # S6: mid-side nodes at the edge mid-points
+        for k, (i, j) in zip((3, 4, 5), ((0, 1), (1, 2), (2, 0))):
+            assert np.allclose(pts[conn[:, k]], 0.5 * (pts[tri[:, i]] + pts[tri[:, j]]), atol=1e-12)
+    e1, e2, _ = frame(pts, tri)
+    warp = np.array([layers[e][0][0] for e in ids])
+    weft = np.array([layers[e][1][0] for e in ids])
+    for read, true in ((warp, all_of(drape, "warp")), (weft, all_of(drape, "weft"))):
+        err = line_diff(angle_of(read, e1, e2), angle_of(true, e1, e2))
+        assert np.abs(err).max() < ANGLE_TOL
+    half = np.array([[layers[e][0][1], layers[e][1][1]] for e in ids])
+    assert np.allclose(half, 0.5 * all_of(drape, "thickness")[:, None], rtol=1e-12)
+    if dialect == "abaqus":          # meshio reads the S3 deck
+        m = meshio.read(path, file_format="abaqus")
+        assert np.allclose(m.points, all_points(drape), atol=1e-12)
+        assert np.array_equal(np.concatenate([c.data for c in m.cells]), all_cells(drape))
+
+
+# ------------------------------------------------------------------ LS-DYNA
+
+def fields(line, widths):
+    out, pos = [], 0
+    for w in widths:
+        out.append(line[pos:pos + w].strip())
+        pos += w
+    return out
+
+
+def read_keyword(path):
+    """*NODE (I8, 3E16) and *ELEMENT_SHELL_COMPOSITE (10 I8; MID, THICK, B, _ ×2 in 10 columns)."""
+    nodes, elems, block = {}, [], None
+    lines = [l for l in path.read_text().splitlines() if not l.startswith("$")]
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        if line.startswith("*"):
+            block = line.strip().upper()
+            i += 1
+            continue
+        if block == "*NODE":
+            f = fields(line, [8, 16, 16, 16])
+            nodes[int(f[0])] = np.array([float(v) for v in f[1:]])
+        elif block == "*ELEMENT_SHELL_COMPOSITE":
+            f = fields(line, [8] * 6)
+            g = fields(lines[i + 1], [10] * 7)
+            elems.append((int(f[0]), int(f[1]), [int(v) for v in f[2:6]],
+                          float(g[1]), float(g[2]), float(g[5]), float(g[6])))
+            i += 1
+        i += 1
+    return nodes, elems
+
+
+def test_lsdyna_round_trip(drape, tmp_path):
+    path, = write_format(drape, "lsdyna", tmp_path)
+    nodes, elems = read_keyword(path)
+    pts = np.array([nodes[i] for i in sorted(nodes)])
+    assert np.allclose(pts, all_points(drape), rtol=1e-12, atol=1e-12)
+    conn = np.array([e[2] for e in elems]) - 1
+    assert np.array_equal(conn[:, 3], conn[:, 2])          # triangles: N4 = N3
+    tri = conn[:, :3]
+    assert np.array_equal(tri, all_cells(drape))
+    e1, e2, _ = frame(pts, tri)
+    b1 = np.array([e[4] for e in elems])
+    b2 = np.array([e[6] for e in elems])
+    assert np.abs(line_diff(b1, angle_of(all_of(drape, "warp"), e1, e2))).max() < ANGLE_TOL
+    assert np.abs(line_diff(b2, angle_of(all_of(drape, "weft"), e1, e2))).max() < ANGLE_TOL
+    t = np.array([[e[3], e[5]] for e in elems])
+    assert np.allclose(t, 0.5 * all_of(drape, "thickness")[:, None], rtol=1e-6)
+
+
+# ------------------------------------------------------------------ NASTRAN
+
+def read_bulk(path):
+    """Bulk data cards in small (8-column) or large (16-column, '*' continuation) fields."""
+    cards, cur = [], None
+    for line in path.read_text().splitlines():
+        if line.startswith("$") or line.startswith(("BEGIN", "ENDDATA")) or not line.strip():
+            continue
+        if line.startswith("*"):
+            cur[1].extend(fields(line[8:].ljust(64), [16] * 4))
+            continue
+        name = line[:8].strip()
+        if name.endswith("*"):
+            cur = (name[:-1], fields(line[8:].ljust(64), [16] * 4))
+        else:
+            cur = (name, fields(line[8:].ljust(64), [8] * 8))
+        cards.append(cur)
+    return cards
+
+
+def test_nastran_round_trip(drape, tmp_path):
+    path, = write_format(drape, "nastran", tmp_path)
+    cards = read_bulk(path)
+    grids = {int(f[0]): np.array([float(v) for v in f[2:5]]) for n, f in cards if n == "GRID"}
+    tria = [f for n, f in cards if n == "CTRIA3"]
+    pcomp = {int(f[0]): f for n, f in cards if n == "PCOMP"}
+    pts = np.array([grids[i] for i in sorted(grids)])
+    assert np.allclose(pts, all_points(drape), rtol=1e-12, atol=1e-12)
+    tri = np.array([[int(v) for v in f[2:5]] for f in tria]) - 1
+    assert np.array_equal(tri, all_cells(drape))
+    theta = np.array([float(f[5]) for f in tria])
+    assert all("." in f[5] for f in tria)                   # THETA, not an MCID
+    layers = [pcomp[int(f[1])] for f in tria]
+    t1 = np.array([float(p[8 + 1]) for p in layers])
+    th1 = np.array([float(p[8 + 2]) for p in layers])
+    th2 = np.array([float(p[12 + 2]) for p in layers])
+    e1, e2, _ = frame(pts, tri)
+    assert np.abs(line_diff(theta + th1, angle_of(all_of(drape, "warp"), e1, e2))).max() < ANGLE_TOL
+    assert np.abs(line_diff(theta + th2, angle_of(all_of(drape, "weft"), e1, e2))).max() < ANGLE_TOL
+    # the weft layer's angle from the warp is 90° − γ
+    assert np.abs(th2 - (90.0 - all_of(drape, "shear_angle"))).max() < ANGLE_TOL
+    assert np.allclose(t1, 0.5 * all_of(drape, "thickness"), rtol=1e-12)
+    m = meshio.read(path, file_format="nastran")      # meshio reads the GRID* nodes
+    assert np.allclose(m.points, all_points(drape), rtol=1e-12, atol=1e-12)
+
+
+# ------------------------------------------------------------------ OpenRadioss
+
+def read_radioss(path):
+    """/NODE, /SH3N, /PLY (Δφ) and /DRAPE slices (thinning, θ) of the include file."""
+    nodes, elems, plies, drapes = {}, {}, {}, {}
+    block, lines = None, path.read_text().splitlines()
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        if line.startswith("#"):
+            i += 1
+            continue
+        if line.startswith("/"):
+            block = line.strip().split("/")[1:]
+            if block[0] in ("PLY", "DRAPE", "PART", "GRSH3N"):
+                i += 1                                      # title line
+            data_row = 0
+            i += 1
+            continue
+        if block[0] == "NODE":
+            f = fields(line, [10, 20, 20, 20])
+            nodes[int(f[0])] = np.array([float(v) for v in f[1:]])
+        elif block[0] == "SH3N":
+            f = fields(line, [10] * 4)
+            elems[int(f[0])] = [int(v) for v in f[1:]]
+        elif block[0] == "PLY":
+            if data_row == 0:
+                f = fields(line, [10, 20, 20, 10, 10, 10])
+                plies[int(block[1])] = {"t": float(f[1]), "phi": float(f[2])}
+            else:
+                plies[int(block[1])]["drape"] = int(fields(line, [10])[0])
+            data_row += 1
+        elif block[0] == "DRAPE":
+            f = fields(line, [10, 10, 20, 20, 10, 10])
+            g = fields(lines[i + 1], [10, 10, 20, 20, 10, 10])
+            assert f[0] == "SH3N" and g[0] == "" and g[1] == ""
+            drapes.setdefault(int(block[1]), {})[int(f[1])] = (
+                float(f[2]), float(f[3]), float(g[2]), float(g[3]))
+            i += 1
+        i += 1
+    return nodes, elems, plies, drapes
+
+
+def test_radioss_round_trip(drape, tmp_path):
+    path, = write_format(drape, "radioss", tmp_path)
+    nodes, elems, plies, drapes = read_radioss(path)
+    pts = np.array([nodes[i] for i in sorted(nodes)])
+    assert np.allclose(pts, all_points(drape), rtol=1e-12, atol=1e-12)
+    for k, ply in enumerate(drape.plies, start=1):
+        ids = sorted(drapes[plies[k]["drape"]])
+        tri = np.array([elems[e] for e in ids]) - 1
+        off = sum(p.points.shape[0] for p in drape.plies[:k - 1])
+        assert np.array_equal(tri - off, ply.triangles)
+        # the reference direction: V = x projected on each element, angle about its normal
+        _, _, n = frame(pts, tri)
+        p = np.array([1.0, 0.0, 0.0]) - n[:, [0]] * n
+        p /= np.linalg.norm(p, axis=1)[:, None]
+        q = np.cross(n, p)
+        d = np.array([drapes[plies[k]["drape"]][e] for e in ids])
+        phi = plies[k]["phi"]
+        assert phi == pytest.approx(ply.warp_angle)
+        assert plies[k]["t"] == pytest.approx(ply.nominal_thickness)
+        assert np.abs(line_diff(phi + d[:, 1], angle_of(ply.warp, p, q))).max() < ANGLE_TOL
+        assert np.abs(line_diff(phi + d[:, 3], angle_of(ply.weft, p, q))).max() < ANGLE_TOL
+        assert np.allclose(d[:, 0], ply.thinning, rtol=1e-12) and np.allclose(d[:, 2], ply.thinning, rtol=1e-12)
+
+
+# ------------------------------------------------------------------ VTU / XDMF (meshio)
+
+@pytest.mark.parametrize("fmt", ["vtu", "xdmf"])
+def test_meshio_round_trip(drape, tmp_path, fmt):
+    paths = write_format(drape, fmt, tmp_path)
+    assert len(paths) == len(drape.plies)
+    for path, ply in zip(paths, drape.plies):
+        m = meshio.read(path)
+        assert np.allclose(m.points, ply.points, atol=0, rtol=1e-15)
+        tri = m.cells_dict["triangle"]
+        assert np.array_equal(tri, ply.triangles)
+        c = {k: v[0] for k, v in m.cell_data.items()}
+        e1, e2, _ = frame(m.points, tri)
+        for name, d in (("warp", ply.warp), ("weft", ply.weft)):
+            assert np.allclose(c[f"{name}_direction"], d, atol=1e-15)
+            assert np.abs(line_diff(c[f"{name}_angle_edge"], angle_of(d, e1, e2))).max() < ANGLE_TOL
+        assert np.allclose(c["shear_angle"], ply.shear_angle, atol=1e-12)
+        assert np.allclose(c["thickness"], ply.thickness, rtol=1e-15)
+
+
+# ------------------------------------------------------------------ CLI
+
+def test_cli_export(result_dir, tmp_path):
+    for fmt in FORMATS:
+        assert main(["export", str(result_dir), "--format", fmt, "-o", str(tmp_path / fmt), "-q"]) == 0
+        assert any((tmp_path / fmt).iterdir())
+    assert main(["export", str(tmp_path / "missing"), "--format", "nastran", "-q"]) == 2
+    with pytest.raises(SystemExit):
+        main(["export", str(result_dir), "--format", "stl"])
+
+
+def test_default_directory(result_dir):
+    paths = export_result(result_dir, "lsdyna")
+    assert paths == [result_dir / "export" / "export_two_ply.k"] and paths[0].is_file()
