@@ -28,6 +28,7 @@ from fenicsx_drape.output import checkpoint
 from fenicsx_drape import compat
 from fenicsx_drape.model.build import (build_clamps, build_edge_moments, build_plies, build_probes, build_tools,
                     check_tool_clearance)
+from fenicsx_drape.model.placement import place_plies
 from fenicsx_drape.output.frames import FrameWriter, commit_staging, discard_staging, staging_directory
 from fenicsx_drape.output.jsonfile import write_json_atomic
 from fenicsx_drape.scene import Scene, load_scene
@@ -38,6 +39,7 @@ from fenicsx_drape.solver.loop import ExplicitSolver
 def prepare(scene: Scene, comm=MPI.COMM_WORLD, log=print, n_frames=0,
             out_dir=None) -> ExplicitSolver:
     """Mesh, distribute and set up the solver for a scene (no output, no stepping)."""
+    scene = place_plies(scene)
     plies = build_plies(scene, comm, log)
     clamps = build_clamps(scene, plies, comm)
     probes = build_probes(scene, plies, comm)

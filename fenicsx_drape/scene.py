@@ -415,7 +415,9 @@ def validate(data: dict, file: str = "scene") -> Scene:
 
     solver = _solver(data.get("solver"), file)
     tooling = _tooling(data["tooling"], plies, materials, file) if "tooling" in data else None
-    _check_overlaps(plies, materials, file)        # after [tooling] placed the stack
+    if tooling is None or not tooling.place_plies:
+        # (a stack placed by [tooling] has its plies one thickness apart: model/placement.py)
+        _check_overlaps(plies, materials, file)
     tools = _tools(data.get("tool", []), tooling, file)
     contact = (_contact(data.get("contact"), file)
                if ("contact" in data or tooling or tools) else None)
@@ -493,13 +495,10 @@ def _tooling(raw, plies, materials, file) -> ToolingSpec:
                                holder_gap=holder.gap, **dims)
     except ValueError as exc:
         raise t.err(", ".join(sorted(dims)) or "kind", str(exc)) from None
-    if place:
-        # the stack on the die in the order of [[ply]]: ply k at z = die_top + offset + (k + ½) h
-        for k, p in enumerate(plies):
-            p.z = ht.ply_z(k)
-    else:
+    if not place:
         # plies placed by hand (ply.z): none may start inside a tool (die below, holder and
-        # punch tip above); the tolerance admits plies exactly touching a tool
+        # punch tip above); the tolerance admits plies exactly touching a tool. (Placed plies
+        # lie on the die: fenicsx_drape/model/placement.py.)
         tol = 1e-6 * max(1.0, ht.stack_thickness)
         for p in plies:
             hp = materials[p.material].thickness

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
+from fenicsx_drape.model.placement import ply_heights
 from fenicsx_drape.run import prepare, run_scene
 from fenicsx_drape.scene import SceneError, validate
 from mpi_launch import mpi_launcher
@@ -90,7 +91,7 @@ def test_scene_keys_validated():
     with pytest.raises(SceneError, match="die_opening_radius"):
         validate(bad, "x.toml")
     s = validate(copy.deepcopy(d), "x.toml")
-    assert s.plies[0].z == pytest.approx(0.65)          # placed on the die
+    assert ply_heights(s) == pytest.approx([0.65])      # placed on the die
     assert s.contact.ply_friction == 0.2 and s.tooling.holder.mode == "force"
 
 

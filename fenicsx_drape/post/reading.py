@@ -19,6 +19,7 @@ import h5py
 import numpy as np
 
 from fenicsx_drape.scene import load_scene
+from fenicsx_drape.model.placement import hemisphere_tooling, ply_heights
 from fenicsx_drape.tools.hemisphere import HemisphereTooling
 
 
@@ -94,10 +95,7 @@ def _tooling(results, scene):
         return None
     if has:
         return HemisphereTooling(**results["tooling"])
-    t = scene.tooling
-    h = scene.materials[scene.plies[0].material].thickness
-    return HemisphereTooling(stroke=t.punch_stroke, n_plies=len(scene.plies), ply_thickness=h,
-                             holder_gap=t.holder.gap, **t.dimensions)
+    return hemisphere_tooling(scene)
 
 
 def load_result(result_dir, frame: int = -1) -> dict:
@@ -124,7 +122,7 @@ def load_result(result_dir, frame: int = -1) -> dict:
         raise ResultError(f"{d}: results.json lists no XDMF outputs (run with output.frames > 0)")
     scene, scene_file = _find_scene(d, results)
     tooling = _tooling(results, scene)
-    zs = {p.name: p.z for p in scene.plies} if scene is not None else {}
+    zs = dict(zip((p.name for p in scene.plies), ply_heights(scene))) if scene is not None else {}
     warp = {p.name: p.warp_angle for p in scene.plies} if scene is not None else {}
     thick = ({p.name: scene.materials[p.material].thickness for p in scene.plies}
              if scene is not None else {})
