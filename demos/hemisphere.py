@@ -1,3 +1,17 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:light
+#     text_representation:
+#       extension: .py
+#       format_name: light
+#       format_version: '1.5'
+#   kernelspec:
+#     display_name: Python 3 (ipykernel)
+#     language: python
+#     name: python3
+# ---
+
 # # Hemisphere forming of a 4-ply woven stack
 #
 # The hemisphere test is the standard benchmark of composite draping: a flat stack of woven
@@ -5,80 +19,49 @@
 # blank holder presses its rim. A woven fabric hardly stretches along its yarns, so it takes
 # the doubly curved shape by *in-plane shear* (the warp and weft turn towards each other, the
 # "trellising" of a pin-jointed net) and by *sliding in* from the rim (draw-in). Where shear
-# costs more than bending, it buckles out of plane instead: wrinkles. This demo runs the
-# four-ply quasi-isotropic case of shared/DESIGN.md §9 and reads the three results that decide
-# whether a preform is acceptable: the shear-angle map of each ply, the draw-in of its edges
-# and the wrinkles; the punch force curve is the global check.
+# costs more than bending, it buckles out of plane instead: wrinkles.
 #
-# Run it with
+# This demo runs the four-ply quasi-isotropic case (docs/verification.md, *Hemisphere
+# forming*) and reads the three results that decide whether a preform is acceptable: the
+# shear-angle map of each ply, the draw-in of its edges and the wrinkles; the punch force
+# curve is the global check. It shows how to:
 #
-#     .venv/bin/python demos/hemisphere.py                     # run + post-process (12+ min)
-#     .venv/bin/python demos/hemisphere.py --post-only results/hemisphere
-#     .venv/bin/python demos/hemisphere.py --mesh-size 5        # → results/hemisphere_5mm
+# - read a scene and change it through `key=value` overrides (mesh size, stroke),
+# - run it with `run_scene`, in parallel under `mpirun`,
+# - post-process the result directory (`fenicsx_drape.post`) and read the numbers.
 #
-# `--set key=value` passes any scene override (shared/DESIGN.md §10) to the run. The plots and
-# postprocess.json land in RESULT_DIR/post/ (the same as `fenicsx-drape post RESULT_DIR`), or
-# in `--post-dir DIR`.
+# ## Running it
 #
-# ## The scene
+# ```
+# .venv/bin/python demos/hemisphere.py                       # run + post-process (12+ min)
+# mpirun -n 2 .venv/bin/python demos/hemisphere.py          # the same on 2 ranks
+# .venv/bin/python demos/hemisphere.py --post-only results/hemisphere
+# .venv/bin/python demos/hemisphere.py --mesh-size 5         # → results/hemisphere_5mm
+# .venv/bin/python demos/hemisphere.py --quick               # 30 mm lattices, 20 mm stroke
+# ```
 #
-# demos/hemisphere.toml holds the whole setup; every tool dimension is a key of [tooling]
-# (fenicsx_drape/tools.py, `HemisphereTooling`), z up, mm:
-#
-# * **punch**: a hemisphere of radius R = 75 mm on a cylindrical shank, starting 1 mm above
-#   the stack and moved 75 mm down with a smooth step in time (zero speed and acceleration at
-#   both ends), so that at the end it has drawn a full hemisphere;
-# * **die**: a plane at z = 0 with a circular opening of radius R + stack thickness + 2 mm
-#   = 75 + 4 × 1.3 + 2 = 82.2 mm, rounded by a toroidal fillet of radius 10 mm (the fabric
-#   slides over it into the opening);
-# * **blank holder**: an annulus from 94.2 mm (opening + fillet + 2 mm) to 220 mm with a 5 mm
-#   rounded inner edge, resting on the stack top, force-controlled: a rigid 20 kg body pushed
-#   down by a prescribed 100 N (DESIGN §9) and free to rise when the flange thickens or
-#   wrinkles (it rises about 5 mm here). A gap-controlled holder (`holder = {mode = "gap"}`,
-#   held fixed on the stack) is the other option; it pinches the stack at its nominal
-#   thickness, so its force is whatever the contact penalty makes of that pinch.
-#
-# The tools are rigid solids with exact signed distance g(x) and outward normal (spheres,
-# cylinders, planes, tori are solids of revolution: g is the 2-D distance to the meridian
-# profile); a tool given as a gmsh surface mesh goes through an exact closest-triangle search.
-#
-# ## Contact
-#
-# A node of a ply of thickness h touches a tool when g < h/2. The contact force is a penalty
-# f_n = k (h/2 − g) with k = α m_node/Δt², so the penalty never lowers the explicit time step
-# as long as the α a node carries sum to at most 4(1 − s²), s the time-step safety (the
-# scene states its α and s); tangentially, regularised Coulomb friction (μ = 0.2 on the tools):
-# an elastic stick predictor, returned to the cone |f_t| ≤ μ f_n when it slips. Neighbouring
-# plies touch each other node-to-surface with the gap offset (h_a + h_b)/2 and μ = 0.2; their
-# search (cKDTree) is refreshed only when a node has moved more than a skin distance. The run
-# reports the largest penetration, the active contact nodes and the friction dissipation.
-#
-# ## The plies
-#
-# Four G1151 plies, 300 × 300 mm, 1.3 mm thick, [0/45/90/−45] from the die up. Each ply is
-# meshed on its own fibre-aligned lattice (DESIGN §5): every triangle has two legs along
-# warp and weft, which avoids the shear locking of unaligned triangles; so the ±45° plies have
-# rotated lattices and the ply meshes do not match, which the node-to-surface contact allows.
-# The default mesh is coarse (10 mm, P2); the full resolution is 2.5 mm (`--mesh-size 2.5`).
-#
-# ## Speed-ups of a quasi-static process
-#
-# Forming takes seconds; an explicit step is ~6 µs. The stroke is done in a fraction of a second
-# (the scene's end_time; smooth ramp) and the yarn tension stiffness is scaled by 0.01 (the
-# tension wave would otherwise set a 10× smaller step; yarn strains stay ~1 %). Both are only
-# valid if inertia stays negligible: the run reports the largest kinetic/internal energy ratio
-# over the second half of the stroke.
+# `--set key=value` passes any scene override (docs/scene-format.md §10) to the run. The
+# plots and postprocess.json land in RESULT_DIR/post/ (the same as
+# `fenicsx-drape post RESULT_DIR`), or in `--post-dir DIR`.
 
+# +
 import argparse
 import json
+import os
 import sys
+import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+import matplotlib
 
-from fenicsx_drape.post import report  # noqa: E402
+matplotlib.use("Agg")  # files only, no windows
+from mpi4py import MPI
 
+from fenicsx_drape.post import report
+from fenicsx_drape.run import run_scene
+from fenicsx_drape.scene import load_scene
+
+HERE = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()  # a notebook runs in demos/
 parser = argparse.ArgumentParser(description="hemisphere forming of a 4-ply stack, with post-processing")
 parser.add_argument("--post-only", metavar="RESULT_DIR", default=None,
                     help="do not run: post-process an existing result directory")
@@ -91,86 +74,152 @@ parser.add_argument("--post-dir", default=None, metavar="DIR",
                     help="where the plots and postprocess.json go (default RESULT_DIR/post)")
 parser.add_argument("--wrinkle-radius", type=float, default=None, metavar="MM",
                     help="fit radius of the wrinkle indicator (default 4 mesh steps)")
-args = parser.parse_args()
-scene = ROOT / "demos" / "hemisphere.toml"
+parser.add_argument("--quick", action="store_true", default=os.environ.get("DRAPE_DEMO_QUICK") == "1",
+                    help="30 mm lattices and a 20 mm stroke (also DRAPE_DEMO_QUICK=1): checks that the demo runs")
+args = parser.parse_args([] if "ipykernel" in sys.modules else None)
+comm = MPI.COMM_WORLD
+scene_file = HERE / "hemisphere.toml"
+# -
+
+# ## The scene
+#
+# demos/hemisphere.toml holds the whole setup; every tool dimension is a key of `[tooling]`
+# (`HemisphereTooling` in `fenicsx_drape.tools`), $z$ up, mm:
+#
+# * **punch**: a hemisphere of radius $R$ on a cylindrical shank, starting 1 mm above the
+#   stack and moved down by the stroke with a smooth step in time (zero speed and acceleration
+#   at both ends), so that at the end it has drawn a full hemisphere;
+# * **die**: a plane at $z = 0$ with a circular opening of radius $R$ + stack thickness +
+#   clearance, rounded by a toroidal fillet (the fabric slides over it into the opening);
+# * **blank holder**: an annulus from the opening + fillet + 2 mm outwards, with a rounded
+#   inner edge, resting on the stack top, force-controlled: a rigid body pushed down by a
+#   prescribed force and free to rise when the flange thickens or wrinkles. A gap-controlled
+#   holder (`holder = {mode = "gap"}`, held fixed on the stack) is the other option; it
+#   pinches the stack at its nominal thickness, so its force is whatever the contact penalty
+#   makes of that pinch.
+#
+# The tools are rigid solids with an exact signed distance $g(x)$ and outward normal (spheres,
+# cylinders, planes and tori are solids of revolution: $g$ is the 2-D distance to the
+# meridian profile); a tool given as a gmsh surface mesh goes through an exact
+# closest-triangle search. The values, as the scene gives them:
+
+scene = load_scene(scene_file)
+t = scene.tooling
+if comm.rank == 0:
+    print("tooling:", json.dumps(t.dimensions), f"stroke {t.punch_stroke} mm,",
+          f"holder {t.holder.mode} {t.holder.force} N, friction {t.tool_friction}")
+    for p in scene.plies:
+        m = scene.materials[p.material]
+        print(f"{p.name}: {p.material}, {p.size[0]:g} x {p.size[1]:g} mm, h = {m.thickness} mm, "
+              f"warp at {p.warp_angle:g}°, {p.mesh.kind} lattice {p.mesh.size:g} mm")
+    print(f"end time {scene.solver.end_time} s, tension stiffness x {scene.solver.tension_stiffness_scaling}, "
+          f"time-step safety {scene.solver.time_step_safety}")
+
+# ## Contact
+#
+# A node of a ply of thickness $h$ touches a tool when $g < h/2$. The contact force is a
+# penalty $f_n = k\,(h/2 - g)$ with $k = \alpha\, m_\mathrm{node}/\Delta t^2$, so the penalty
+# never lowers the explicit time step as long as the $\alpha$ a node carries sum to at most
+# $4(1 - s^2)$, $s$ the time-step safety (the scene states its $\alpha$ and $s$;
+# docs/method.md §7). Tangentially, regularised Coulomb friction: an elastic stick predictor,
+# returned to the cone $|f_t| \le \mu f_n$ when it slips. Neighbouring plies touch each other
+# node-to-surface with the gap offset $(h_a + h_b)/2$; their search is refreshed only when a
+# node has moved more than a skin distance. The run reports the largest penetration, the
+# active contact nodes and the friction dissipation.
+#
+# ## The plies
+#
+# Four G1151 plies, [0/45/90/−45] from the die up. Each ply is meshed on its own
+# fibre-aligned lattice (docs/method.md §5): every triangle has two legs along warp and weft,
+# which avoids the shear locking of unaligned triangles; so the ±45° plies have rotated
+# lattices and the ply meshes do not match, which the node-to-surface contact allows. The
+# default mesh is coarse (10 mm, P2); the full resolution is 2.5 mm (`--mesh-size 2.5`).
+#
+# ## Speed-ups of a quasi-static process
+#
+# Forming takes seconds; an explicit step is a few µs. The stroke is done in a fraction of a
+# second (the scene's end time; smooth ramp) and the yarn tension stiffness is scaled down
+# (the tension wave would otherwise set a much smaller step; yarn strains stay around 1 %;
+# docs/method.md §6). Both are only valid if inertia stays negligible: the run reports the
+# largest kinetic/internal energy ratio over the second half of the stroke.
+#
+# In quick mode every ply is on a 30 mm lattice and the punch goes 20 mm down at the same
+# speed as in the full stroke (the end time shortened in proportion): a run of seconds that
+# goes through every line below, but far from a forming result (the kinetic energy is then
+# not small against the little internal energy of so short a stroke).
+
+overrides = list(args.overrides)
+if args.quick:
+    quick_stroke = 20.0
+    overrides += [f"ply.{k}.mesh.size=30.0" for k in range(len(scene.plies))]
+    overrides += [f"tooling.punch_stroke={quick_stroke}",
+                  f"solver.end_time={scene.solver.end_time * quick_stroke / t.punch_stroke!r}"]
+if args.mesh_size is not None:
+    overrides += [f"ply.{k}.mesh.size={args.mesh_size}" for k in range(len(scene.plies))]
+if args.post_only:
+    result_dir = Path(args.post_only)
+elif args.output:
+    result_dir = Path(args.output)
+elif args.quick:
+    result_dir = Path(comm.bcast(tempfile.mkdtemp(prefix="hemisphere_demo_") if comm.rank == 0 else None))
+elif args.mesh_size is not None:
+    result_dir = HERE.parent / "results" / f"hemisphere_{args.mesh_size:g}mm"
+else:
+    result_dir = HERE.parent / "results" / "hemisphere"
 
 # ## Running
 #
-# `run_scene` validates the scene, meshes the plies, places them on the die (ply k at
-# z = (k + ½) h), builds the tools and the contact, runs the explicit loop and writes
-# results.json (energies, contact report, tool forces, probes) and one XDMF series per ply
-# (displacement, shear angle, fibre directions, contact pressure). Under `mpirun` every rank
-# runs its share; the post-processing below is serial (rank 0).
+# `run_scene` validates the scene, meshes the plies, places them on the die (ply $k$ at
+# $z = (k + \frac{1}{2})h$), builds the tools and the contact, runs the explicit loop and
+# writes results.json (energies, contact report, tool forces, probes) and one XDMF series per
+# ply (displacement, shear angle, fibre directions, contact pressure). Under `mpirun` every
+# rank runs its share; the post-processing below is serial (rank 0).
 
-if args.post_only:
-    result_dir = Path(args.post_only)
-    rank0 = True
-else:
-    from mpi4py import MPI
-
-    from fenicsx_drape.run import run_scene
-
-    overrides = list(args.overrides)
-    result_dir = ROOT / "results" / "hemisphere"
-    if args.mesh_size is not None:
-        overrides += [f"ply.{k}.mesh.size={args.mesh_size}" for k in range(4)]
-        result_dir = ROOT / "results" / f"hemisphere_{args.mesh_size:g}mm"
-    result_dir = Path(args.output) if args.output else result_dir
-    results = run_scene(scene, overrides=overrides, output=result_dir)
-    rank0 = MPI.COMM_WORLD.rank == 0
-if not rank0:
+if not args.post_only:
+    results = run_scene(scene_file, overrides=overrides, output=result_dir)
+if comm.rank != 0:
     sys.exit(0)
 
 # ## Post-processing
 #
-# `fenicsx_drape.post` reads the result directory with h5py (no dolfinx needed) and
-# takes the last frame. The shapes are shown in the current configuration x = X + u projected
-# on the xy plane, where the tool circles (punch radius, die opening, fillet edge) are drawn:
+# `fenicsx_drape.post` reads the result directory with h5py (no dolfinx needed) and takes
+# the last frame. The shapes are shown in the current configuration $x = X + u$ projected on
+# the $xy$ plane, where the tool circles (punch radius, die opening, fillet edge) are drawn:
 #
-# * **shear maps** (shear_maps.png): shear angle γ of every cell, one column per ply, seen from
-#   the top and from the bottom (mirrored), on one symmetric colour scale. A 0/90 ply shears
-#   most along the ±45° directions of the dome, a ±45 ply along 0° and 90°; swapping warp and
-#   weft (0 ↔ 90, 45 ↔ −45) flips the sign of γ.
+# * **shear maps** (shear_maps.png): shear angle $\gamma$ of every cell, one column per ply,
+#   seen from the top and from the bottom (mirrored), on one symmetric colour scale. A 0/90
+#   ply shears most along the ±45° directions of the dome, a ±45 ply along 0° and 90°;
+#   swapping warp and weft (0 ↔ 90, 45 ↔ −45) flips the sign of $\gamma$.
 # * **draw-in** (draw_in.png): reference and final outline; at the corners and edge
-#   mid-points d = −u·e_r, e_r the radial direction from the punch axis (d > 0: inwards).
-# * **punch force** (punch_force.png): the z reaction of the fabric on the punch against the
-#   stroke, from results.json tool_forces.
-# * **meridians** (meridians.png): γ sampled along the rays at 0° and 45° from the pole in
-#   the projected current shape, against the arc length along the surface.
-# * **symmetry**: mirroring a ply about one of its yarn axes maps its yarn net onto itself
-#   with γ reversed, so a forming symmetric about that axis has γ(M p) = −γ(p); postprocess.json
-#   gives e_sym = |γ(p) + γ(M p)| over the dome (r ≤ die opening). A single 0/90 ply must be
-#   symmetric (issue: within 0.5°); in the [0/45/90/−45] stack the mirror swaps the +45 and
-#   −45 plies, which sit at different levels, so the stack is not exactly symmetric.
+#   mid-points $d = -u \cdot e_r$, $e_r$ the radial direction from the punch axis ($d > 0$:
+#   inwards).
+# * **punch force** (punch_force.png): the $z$ reaction of the fabric on the punch against
+#   the stroke, from results.json `tool_forces`.
+# * **meridians** (meridians.png): $\gamma$ sampled along the rays at 0° and 45° from the
+#   pole in the projected current shape, against the arc length along the surface.
+# * **symmetry**: mirroring a ply about one of its yarn axes $M$ maps its yarn net onto
+#   itself with $\gamma$ reversed, so a forming symmetric about that axis has
+#   $\gamma(Mp) = -\gamma(p)$; postprocess.json gives $e_\mathrm{sym} = |\gamma(p) +
+#   \gamma(Mp)|$ over the dome ($r \le$ die opening). A single 0/90 ply must be symmetric; in
+#   the [0/45/90/−45] stack the mirror swaps the +45 and −45 plies, which sit at different
+#   levels, so the stack is not exactly symmetric.
 # * **wrinkles** (wrinkles.png): the out-of-plane deviation of each node from a local
-#   quadratic least-squares fit over a radius ρ (default 4 mesh steps), or from the tool
-#   surface (offset by the plies in between) where the ply lies closer to it.
-#   The indicator sees undulations of wavelength λ ≲ ρ at full amplitude and treats λ ≳ 4ρ as
-#   shape; fix ρ in mm (`--wrinkle-radius`) when comparing meshes.
+#   quadratic least-squares fit over a radius $\rho$ (default 4 mesh steps), or from the tool
+#   surface (offset by the plies in between) where the ply lies closer to it. The indicator
+#   sees undulations of wavelength $\lambda \lesssim \rho$ at full amplitude and treats
+#   $\lambda \gtrsim 4\rho$ as shape; fix $\rho$ in mm (`--wrinkle-radius`) when comparing
+#   meshes.
 
 post_dir = Path(args.post_dir) if args.post_dir else result_dir / "post"
 summary = report.postprocess(result_dir, out_dir=post_dir, wrinkle_radius=args.wrinkle_radius)
 
 # ## Reading the numbers
 #
-# postprocess.json holds all of them; the lines below are the ones the issue asks for, and the
-# run-quality checks (energy balance within 1 %, kinetic energy below 5 % of the internal one,
-# penetration below 5 % of the ply thickness) read from results.json. On the
-# coarse mesh (10 mm) the largest wrinkle values sit on the die-fillet ring, where the 90° fold
-# over a 10 mm fillet is one mesh step wide and a quadratic over ρ = 40 mm cannot follow it:
-# they shrink with ρ (a shape error of the fit, not a wave), so wrinkling must be judged on a
-# finer mesh with a fixed ρ. The flange rings (`flange_waves`: the rise of each ply above the
-# flat blank on rings under the holder) say directly how far the light holder let the flange
-# buckle.
-#
-# One more limit of the coarse answer: where the drawn-in flange compresses a yarn beyond the
-# shear stiffness (C12 + N < 0) it turns in plane, and the first-gradient law has no length to
-# set how wide that band is, so the flange-corner shear there depends on the lattice. The
-# material key `in_plane_bending` (N·mm, the yarns' in-plane bending stiffness, a
-# second-gradient term) gives that band a width of the material: run this scene with
-# `--set material.G1151.in_plane_bending=10` to see its effect (README, *Wrinkles*; the
-# single-ply lattices then agree within 0.36° up to r = 80 mm).
+# postprocess.json holds all of them; the lines below are the ones a preform is judged by,
+# and the run-quality checks (energy balance within 1 %, kinetic energy below 5 % of the
+# internal one, penetration below 5 % of the ply thickness) read from results.json.
 
+# +
 print(f"{'ply':6s} {'max |γ| [°]':>11s} {'draw-in mid / corner [mm]':>27s} {'wrinkle [mm] at r [mm]':>24s}"
       f" {'mirror e_sym p95 [°]':>21s}")
 for name, p in summary["plies"].items():
@@ -193,3 +242,26 @@ if "energies" in summary:
 for name, c in summary.get("checks", {}).items():
     print(f"check {name}: {c['value']:.4g} (limit {c['limit']:g}) {'ok' if c['ok'] else 'NOT MET'}")
 print(f"plots and postprocess.json in {post_dir}")
+# -
+
+# On the default 10 mm lattices every ply shears to about 47° at most, along the diagonals of
+# its own yarn net; the edge middles of the 0° and 90° plies draw in by 36 mm and their corners
+# by 7.5 mm (the ±45° plies about 10 and 36 mm, the other way round), the punch force peaks
+# near 196 N, and the run
+# meets its three quality targets (energy balance 0.96 %, kinetic/internal 4.2 % over the second
+# half, penetration 4.2 % of the ply). There is no closed form to compare with; the checks
+# above and the symmetry of a single ply (`demos/hemisphere_1ply.toml`, mirror symmetric to
+# round-off) stand in for one.
+#
+# Two limits of the coarse answer. The largest wrinkle values sit on the die-fillet ring,
+# where the 90° fold over the 10 mm fillet is one mesh step wide and a quadratic over
+# $\rho$ = 40 mm cannot follow it: they shrink with $\rho$ (a shape error of the fit, not a
+# wave), so wrinkling must be judged on a finer mesh with a fixed $\rho$; the flange rings
+# (`flange_waves`: the rise of each ply above the flat blank on rings under the holder) say
+# directly how far the light holder let the flange buckle. And where the drawn-in flange
+# compresses a yarn beyond the shear stiffness ($C_{12} + N < 0$) it turns in plane, and the
+# first-gradient law has no length to set how wide that band is, so the flange-corner shear
+# there depends on the lattice. The material key `in_plane_bending` (N·mm, the yarns'
+# in-plane bending stiffness, a second-gradient term, docs/method.md §4d) gives that band a
+# width of the material: run this scene with `--set material.G1151.in_plane_bending=10` to
+# see its effect (the single-ply lattices then agree within 0.36° up to $r$ = 80 mm).
