@@ -365,19 +365,67 @@ def _working_points(tool, n, rng):
     return X[keep]
 
 
-#: measured max |g_mesh − g_exact| (mm) on the working points, gmsh 4.8 / 4.13 (the larger);
-#: asserted with a 30 % margin. The chordal error is ≈ size²/(8ρ): ρ = 75 mm on the punch,
-#: 10 mm on the die fillet, which dominates the die.
-MEASURED = {("punch", 4.0): 0.048, ("punch", 2.0): 0.012,
-            ("die", 4.0): 0.304, ("die", 2.0): 0.069, ("die", 1.0): 0.0174}
+def _surface_pieces(tool, P):
+    """(on, radius): on[i, k] whether point i lies on the smooth piece k of the surface of the
+    punch or die ``tool`` (within 1e-6 mm), radius[k] the smallest radius of curvature of
+    piece k (inf for a plane)."""
+    r = np.hypot(P[:, 0] - tool.center[0], P[:, 1] - tool.center[1])
+    tol = 1e-6
+    if isinstance(tool, Punch):
+        R, L = tool.radius, tool.shank_length
+        z = P[:, 2] - tool.z_tip
+        on = [np.abs(np.hypot(r, z - R) - R) < tol,                     # head (sphere)
+              np.abs(r - R) < tol,                                     # shank (cylinder)
+              np.abs(z - R - L) < tol]                                 # top (plane)
+        return np.column_stack(on), np.array([R, R, np.inf])
+    Ro, rf, Rout, T = tool.opening_radius, tool.fillet_radius, tool.outer_radius, tool.thickness
+    z = P[:, 2] - tool.z_top
+    on = [np.abs(z) < tol, np.abs(z + T) < tol,                            # top, bottom
+          np.abs(np.hypot(r - Ro - rf, z + rf) - rf) < tol,               # fillet (torus)
+          np.abs(r - Ro) < tol, np.abs(r - Rout) < tol]                   # wall, outer side
+    return np.column_stack(on), np.array([np.inf, np.inf, rf, Ro, Rout])
+
+
+def _chordal_bound(tool, mesh):
+    """(largest distance, largest normal angle in degrees) between the working surfaces of
+    ``tool`` and the triangles of ``mesh``, from closed forms: a triangle whose vertices lie on
+    a surface of curvature radius ≥ ρ, with circumradius R_c (R_c = abc/(4·area)), is within
+    the sagitta ρ − √(ρ² − R_c²) ≈ R_c²/(2ρ) of it (for a sphere the triangle's plane cuts it
+    in the circumcircle; for chords of length ``size`` the bound is size²/(8ρ)) and its normal
+    within asin(R_c/ρ) of the surface's over it. A triangle on one piece takes that piece's ρ
+    (a plane: 0 and 0°), one spanning pieces the smallest ρ among them. The die's outer side and
+    bottom (not working surfaces, left out of the working points) are left out here too."""
+    V, T = mesh.vertices, mesh.triangles
+    on, radius = _surface_pieces(tool, V)
+    assert on.any(axis=1).all()                                # every vertex on the surface
+    a, b, c = V[T[:, 0]], V[T[:, 1]], V[T[:, 2]]
+    la, lb, lc = (np.linalg.norm(b - c, axis=1), np.linalg.norm(c - a, axis=1),
+                  np.linalg.norm(a - b, axis=1))
+    Rc = la * lb * lc / (2.0 * np.linalg.norm(np.cross(b - a, c - a), axis=1))
+    common = on[T[:, 0]] & on[T[:, 1]] & on[T[:, 2]]
+    touched = on[T[:, 0]] | on[T[:, 1]] | on[T[:, 2]]
+    rho = np.where(common.any(axis=1), np.where(common, radius, np.inf).min(axis=1),
+                   np.where(touched, radius, np.inf).min(axis=1))
+    if not isinstance(tool, Punch):
+        r = np.hypot(V[:, 0] - tool.center[0], V[:, 1] - tool.center[1])
+        working = (r < tool.outer_radius - 1.0) & (V[:, 2] > tool.z_top - tool.thickness + 1.0)
+        rho[~working[T].all(axis=1)] = np.inf
+    curved = np.isfinite(rho)
+    assert (Rc[curved] < rho[curved]).all()
+    sagitta = rho[curved] - np.sqrt(rho[curved] ** 2 - Rc[curved] ** 2)
+    return sagitta.max(), np.degrees(np.arcsin(Rc[curved] / rho[curved]).max())
 
 
 def test_meshed_vs_analytic(meshes):
+    """A meshed punch and die against the exact ones on points around their working surfaces:
+    |g_mesh − g_exact| and the distance of the meshed closest point to the exact surface are
+    at most the largest distance between the two surfaces (|d(x, A) − d(x, B)| ≤ that
+    distance), here the chordal bound of :func:`_chordal_bound` from the meshes' own
+    triangles; the normals outside within asin(R_c/ρ); and the error converges at second
+    order in the mesh size (the bound ~ size²)."""
     rng = np.random.default_rng(7)
     punch, die, _ = SMALL.tools()
-    # normals at size 2 (outside points): measured 0.9° (punch), 6.3° (die fillet ≈ size/ρ)
-    for name, tool, sizes, max_deg in (("punch", punch, (4.0, 2.0), 1.5),
-                                       ("die", die, (4.0, 2.0, 1.0), 8.0)):
+    for name, tool, sizes in (("punch", punch, (4.0, 2.0)), ("die", die, (4.0, 2.0, 1.0))):
         X = _working_points(tool, 150000, rng)
         assert X.shape[0] > 5000
         ga, na, _ = tool.gap(X)
@@ -385,18 +433,18 @@ def test_meshed_vs_analytic(meshes):
         for size in sizes:
             m = MeshedTool.from_file(meshes[size][name])
             assert m.closed and m.components == 1
+            bound, max_deg = _chordal_bound(tool, m)
             gm, nm, qm = m.gap(X)
             err = np.abs(gm - ga).max()
             errors.append(err)
-            assert err < 1.3 * MEASURED[name, size], (name, size, err)
-            # the meshed closest point is on the tool within the chordal error
-            assert np.abs(tool.gap(qm)[0]).max() < 1.3 * MEASURED[name, size]
-            if size == 2.0:
-                out = ga > 0.2
-                ang = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", na[out], nm[out]), -1, 1)))
-                assert ang.max() < max_deg, (name, ang.max())
+            assert err <= bound, (name, size, err, bound)
+            # the meshed closest point is on the tool within the same bound
+            assert np.abs(tool.gap(qm)[0]).max() <= bound, (name, size, bound)
+            out = ga > 0.2
+            ang = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", na[out], nm[out]), -1, 1)))
+            assert ang.max() <= max_deg, (name, size, ang.max(), max_deg)
         order = np.log(np.array(errors[:-1]) / errors[1:]) / np.log(2.0)
-        assert order.min() > 1.7, (name, errors, order)       # chordal error ~ size²/(8ρ)
+        assert order.min() > 1.7, (name, errors, order)       # chordal error ~ size²
 
 
 def test_meshed_sign_and_translation(meshes):
