@@ -8,6 +8,10 @@ lifted out of plane), made once per session.
 
 from __future__ import annotations
 
+import re
+import shutil
+import subprocess
+
 import meshio
 import numpy as np
 import pytest
@@ -453,3 +457,111 @@ def test_cli_export(result_dir, tmp_path):
 def test_default_directory(result_dir):
     paths = export_result(result_dir, "lsdyna")
     assert paths == [result_dir / "export" / "export_two_ply.k"] and paths[0].is_file()
+
+
+# ------------------------------------------------------------------ CalculiX: a plate's stiffness
+
+E1, E2, NU12, G12 = 40000.0, 4000.0, 0.25, 1500.0      # MPa, a unidirectional yarn material
+
+
+def closed_form_modulus(theta_deg):
+    """Uniaxial modulus of an orthotropic lamina loaded at θ from its axis 1:
+    1/E(θ) = cos⁴θ/E1 + (1/G12 − 2ν12/E1) sin²θ cos²θ + sin⁴θ/E2."""
+    c, s = np.cos(np.radians(theta_deg)), np.sin(np.radians(theta_deg))
+    return 1.0 / (c**4 / E1 + (1.0 / G12 - 2.0 * NU12 / E1) * s**2 * c**2 + s**4 / E2)
+
+
+def plate_deck(orientation_block, orientation_name, load_angle_deg, thickness,
+               length=200.0, width=10.0, nx=40, ny=2, stretch=0.01):
+    """A flat S6 plate, its long side along the load direction c = (cos α, sin α, 0), one
+    composite layer with the exported orientation; u_c = 0 on one short edge and u_c = δ on
+    the other (nodal systems along c by *TRANSFORM), u_z = 0, one corner fixed across.
+
+    Away from the ends this is the uniaxial stress state of a homogeneous plate. At the ends
+    CalculiX constrains the shell node, not every node of the solid it expands the shell into,
+    and the state differs there; the difference decays along the plate over a length of the
+    order of its width (measured: the modulus 3e-5 low at L/W = 10, 1e-7 at L/W = 20), so the
+    plate is 20 widths long and the strain is measured between x = L/4 and 3L/4. The
+    transverse shear moduli G13 = G23 do not enter the membrane stiffness (set high)."""
+    a = np.radians(load_angle_deg)
+    c, b = np.array([np.cos(a), np.sin(a), 0.0]), np.array([-np.sin(a), np.cos(a), 0.0])
+    # corner and mid-side nodes on a (2 nx + 1) × (2 ny + 1) grid of local coordinates
+    ids = np.arange((2 * nx + 1) * (2 * ny + 1)).reshape(2 * nx + 1, 2 * ny + 1) + 1
+    lines = ["*HEADING", "plate with an exported orientation", "*NODE, NSET=NALL"]
+    for i in range(2 * nx + 1):
+        for j in range(2 * ny + 1):
+            x = (i * length / (2 * nx)) * c + (j * width / (2 * ny)) * b
+            lines.append(f"{ids[i, j]}, {x[0]:.15g}, {x[1]:.15g}, {x[2]:.15g}")
+    lines.append("*ELEMENT, TYPE=S6, ELSET=PLATE")
+    e = 0
+    for i in range(0, 2 * nx, 2):
+        for j in range(0, 2 * ny, 2):
+            for tri in (((i, j), (i + 2, j), (i + 2, j + 2), (i + 1, j), (i + 2, j + 1), (i + 1, j + 1)),
+                        ((i, j), (i + 2, j + 2), (i, j + 2), (i + 1, j + 1), (i + 1, j + 2), (i, j + 1))):
+                e += 1
+                lines.append(f"{e}, " + ", ".join(str(ids[p]) for p in tri))
+    g_transverse = 10.0 * E1
+    probes = (ids[nx // 2, ny], ids[3 * nx // 2, ny])             # x = L/4 and 3L/4
+    lines += ["*NSET, NSET=LEFT", ", ".join(str(i) for i in ids[0]),
+              "*NSET, NSET=RIGHT", ", ".join(str(i) for i in ids[-1]),
+              "*NSET, NSET=CORNER", str(ids[0, 0]),
+              "*NSET, NSET=PROBES", ", ".join(str(i) for i in probes),
+              "*MATERIAL, NAME=YARN", "*ELASTIC, TYPE=ENGINEERING CONSTANTS",
+              f"{E1}, {E2}, {E2}, {NU12}, 0., 0., {G12}, {g_transverse},", f"{g_transverse}, 0.",
+              *orientation_block,
+              "*SHELL SECTION, ELSET=PLATE, COMPOSITE", f"{thickness:.15g}, , YARN, {orientation_name}",
+              "*TRANSFORM, NSET=NALL, TYPE=R", ", ".join(f"{v:.15g}" for v in (*c, *b)),
+              "*STEP", "*STATIC", "*BOUNDARY", "LEFT, 1, 1, 0.", f"RIGHT, 1, 1, {stretch * length:.15g}",
+              "CORNER, 2, 2, 0.", "NALL, 3, 3, 0.",
+              "*NODE PRINT, NSET=RIGHT, TOTALS=ONLY, GLOBAL=YES", "RF",
+              "*NODE PRINT, NSET=PROBES, GLOBAL=YES", "U", "*END STEP"]
+    return "\n".join(lines) + "\n", c, probes, length / 2.0, width
+
+
+def run_ccx(tmp_path, name, deck):
+    """Run CalculiX on a deck; the total reaction force of set RIGHT and the nodal
+    displacements printed (global axes)."""
+    (tmp_path / f"{name}.inp").write_text(deck)
+    proc = subprocess.run(["ccx", name], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and "*ERROR" not in proc.stdout, proc.stdout[-3000:]
+    dat = (tmp_path / f"{name}.dat").read_text()
+    m = re.search(r"total force \(fx,fy,fz\) for set RIGHT.*\n\s*\n\s*(\S+)\s+(\S+)\s+(\S+)", dat)
+    assert m, dat
+    block = dat[dat.index("displacements (vx,vy,vz) for set PROBES"):].splitlines()[2:]
+    u = {}
+    for line in block:
+        f = line.split()
+        if len(f) != 4:
+            break
+        u[int(f[0])] = np.array([float(v) for v in f[1:]])
+    return np.array([float(v) for v in m.groups()]), u
+
+
+def test_calculix_plate_stiffness_from_export(drape, tmp_path):
+    """A CalculiX run of a plate whose orientation is an exported *ORIENTATION of the most
+    sheared element: loaded along that element's warp its modulus is E1; loaded along x (the
+    draped warp at θ from x) it is the closed-form E(θ). (Measured: within 8e-7 of both.)"""
+    if shutil.which("ccx") is None:
+        pytest.skip("CalculiX (Debian package calculix-ccx) is not installed")
+    path, = write_format(drape, "calculix", tmp_path)
+    ply = drape.plies[0]
+    eid = int(np.argmax(np.abs(ply.shear_angle))) + 1           # ids of the first ply: 1..m
+    name = f"{ply.name.upper()}_WARP_{eid}"
+    block = next((kw, p, d) for kw, p, d in inp_blocks(path)
+                 if kw == "ORIENTATION" and p["NAME"] == name)
+    text = path.read_text().splitlines()
+    k = text.index(f"*ORIENTATION, NAME={name}")
+    orientation_block = text[k:k + 2]
+    a = np.array([float(v) for v in block[2][0][:3]])
+    theta_warp = np.degrees(np.arctan2(a[1], a[0]))
+    assert abs(theta_warp - 45.0) > 5.0                           # the draped angle, not 45°
+    t = 1.3
+    for load_angle, theta in ((theta_warp, 0.0), (0.0, theta_warp)):
+        deck, c, probes, gauge, width = plate_deck(orientation_block, name, load_angle, t)
+        force, u = run_ccx(tmp_path, f"plate_{theta:.0f}", deck)
+        strain = (u[probes[1]] - u[probes[0]]) @ c / gauge
+        stress = (force @ c) / (width * t)
+        assert np.linalg.norm(force - (force @ c) * c) < 1e-6 * np.linalg.norm(force)   # uniaxial
+        # 1e-5: the .dat file has 7 digits, the end effects at the gauge are ~1e-7
+        assert stress / strain == pytest.approx(closed_form_modulus(theta), rel=1e-5)
+    assert closed_form_modulus(theta_warp) < 0.5 * E1               # the angle matters
