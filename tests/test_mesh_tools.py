@@ -237,7 +237,7 @@ def test_tool_verlet_lists_give_the_full_search_result(tmp_path, monkeypatch):
     args = ["--set", "ply.0.mesh.size=30.0", "--set", "solver.end_time=0.01",
             "--set", "tooling.punch_stroke=5.0", "--set", 'tooling.representation="mesh"',
             "--set", "tooling.mesh_size=8.0", "--set", "output.frames=0",
-            "--set", "solver.max_energy_error=100.0"]   # the punch has just touched: W ~ 0
+            "--set", "tooling.punch_gap=0.0"]   # from rest on the ply: no impact (test_health.py)
     scene = load_scene("demos/hemisphere_1ply.toml", [a for a in args if a != "--set"])
     fast = run_scene(scene, output=tmp_path / "lists", log=lambda *a, **k: None)
     monkeypatch.delattr(MeshedTool, "neighbours")
