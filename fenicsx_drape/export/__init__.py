@@ -9,6 +9,7 @@ solver's own convention:
 - radioss.py: OpenRadioss starter blocks (``/SH3N``, ``/PLY``, ``/DRAPE`` slices);
 - nastran.py: NASTRAN bulk data (``CTRIA3`` with THETA, ``PCOMP``);
 - vtu.py: VTU / XDMF with per-ply cell fields (meshio);
+- cards.py: the fixed-width fields of the card formats;
 - formats.py: the registry of these and :func:`formats.export_result`, the Python entry point
   behind ``fenicsx-drape export RESULT_DIR --format F``.
 
