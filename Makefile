@@ -2,10 +2,12 @@
 #
 #   make deps        install the Debian packages below with apt (only the missing ones)
 #   make venv        .venv on Debian's /usr/bin/python3 (--system-site-packages) + editable install
-#   make test        fast test suite               make test-slow   only the tests marked `slow`
+#   make test        fast test suite, with every demos/*.py script run in its --quick mode
+#                    (tests/test_demos.py)         make test-slow   only the tests marked `slow`
 #   make demo        run $(DEMO) (default: the 4-ply hemisphere, coarse 10 mm, ~10 min on one
 #                    core) into $(DEMO_OUT), then `fenicsx-drape post` for scenes with tools
-#                    (shear maps, draw-in, punch force, meridians, wrinkles in $(DEMO_OUT)/post)
+#                    (shear maps, draw-in, punch force, meridians, wrinkles in $(DEMO_OUT)/post);
+#                    DEMO=demos/NAME.py runs that literate demo script in full instead
 #   make bench       run every benchmarks/*.py
 #   make hemisphere-figures   post-process $(HEMISPHERE_RESULT) and copy the README's two PNGs
 #   make clean
@@ -99,9 +101,13 @@ test-slow: venv
 	$(VPY) -m pytest -q -m slow $(PYTEST_ARGS)
 
 demo: venv
-	@[ -f "$(DEMO)" ] || { echo "demo: scene $(DEMO) not found" >&2; exit 1; }
+	@[ -f "$(DEMO)" ] || { echo "demo: $(DEMO) not found" >&2; exit 1; }
+ifeq ($(suffix $(DEMO)),.py)
+	$(VPY) $(DEMO) --output $(DEMO_OUT)
+else
 	$(VENV)/bin/fenicsx-drape run $(DEMO) --output $(DEMO_OUT)
 	@if grep -q '^\[tooling\]' "$(DEMO)"; then $(VENV)/bin/fenicsx-drape post $(DEMO_OUT); fi
+endif
 
 bench: venv
 	@shopt -s nullglob; files=(benchmarks/*.py); failed=""; \
