@@ -1,4 +1,4 @@
-"""Scene files (TOML, shared/DESIGN.md §10) → validated dataclasses.
+"""Scene files (TOML, docs/scene-format.md) → validated dataclasses.
 
 One scene file describes one run, in mm, N, s, t. Unknown keys are errors; every error names
 the file, the table and the key. The scene is parsed once here and passed on as data.
@@ -6,11 +6,16 @@ the file, the table and the key. The scene is parsed once here and passed on as 
 ``--set a.b=value`` overrides any key by its dotted path before validation. Arrays of tables are
 addressed by index or by their ``name``: ``ply.0.warp_angle=45`` or ``ply.ply0.warp_angle=45``;
 the value is read as a TOML value (``1e-3``, ``[1, 2]``, ``"smooth"``), or as a string.
+
+Every default of a key is written once, in the dataclasses below; the validation reads it from
+there (:func:`spec_default`). Where the plies start (the stack on the die) is the model's
+(fenicsx_drape/model/placement.py), not the scene's.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -20,6 +25,7 @@ import numpy as np
 
 from fenicsx_drape.physics.contact.penalty import (ALPHA_PLY, ALPHA_TOOL, PLY_FRICTION, SKIN,
                                                    penalty_bound)
+from fenicsx_drape.tools.hemisphere import HemisphereTooling
 
 
 class SceneError(ValueError):
@@ -120,13 +126,13 @@ class SolverSpec:
     assembly: str = "fast"         # "fast" (numba cell loops) or "ufl" (dolfinx assembly)
     history_points: int = 200      # samples of reactions/probes/energies over the run
     progress_interval: float = 5.0  # seconds of wall time between progress lines (0: off)
-    bending_penalty: float = 8.0   # α of the interior-penalty edge terms (DESIGN §4b)
-    # bending force: "numba" (hand-written loops, bending_kernel.py) or "ufl" (dolfinx assembly
-    # of the forms, the definition; same force to round-off)
+    bending_penalty: float = 8.0   # α of the interior-penalty edge terms (docs/method.md §4b)
+    # bending force: "numba" (hand-written cell loops) or "ufl" (dolfinx assembly of the forms,
+    # the definition; same force to round-off)
     bending_assembly: str = "numba"
-    # multiplies C11 and C22 of every material (tension-stiffness scaling, DESIGN §6): a stated
-    # speed-up for problems governed by bending and shear (static cantilevers), whose effect is
-    # measured by tests/test_cantilever.py (independence of the tip from C11, C22)
+    # multiplies C11 and C22 of every material (tension-stiffness scaling, docs/method.md §6): a
+    # stated speed-up for problems governed by bending and shear (static cantilevers), whose
+    # effect is measured by tests/test_cantilever.py (independence of the tip from C11, C22)
     tension_stiffness_scaling: float = 1.0
     # run health (checked at every history sample; a breach stops the run, naming it):
     max_fibre_strain: float = 0.2      # |λ − 1| of warp or weft at any point
@@ -143,7 +149,7 @@ class SolverSpec:
 
 @dataclass
 class OutputSpec:
-    directory: str = "results"
+    directory: str = "results"     # the scene's default: results/<scene name>
     frames: int = 20
     fields: tuple = ("displacement", "shear_angle", "fibre_directions", "N")
     checkpoint_every: int = 0      # steps between checkpoints DIR/checkpoint.h5 (0: none)
@@ -166,7 +172,7 @@ class HolderSpec:
 
 @dataclass
 class ToolingSpec:
-    """[tooling]: rigid tools (DESIGN §7, §9). kind = "hemisphere": ``dimensions`` are the
+    """[tooling]: rigid tools (docs/method.md §7). kind = "hemisphere": ``dimensions`` are the
     keyword arguments of :class:`tools.HemisphereTooling` (only the ones given; n_plies and
     ply_thickness come from the plies)."""
 
@@ -174,12 +180,13 @@ class ToolingSpec:
     representation: str = "analytic"   # "analytic" (exact primitives) or "mesh" (gmsh surfaces)
     mesh_size: float = 4.0             # mm, representation = "mesh"
     dimensions: dict = field(default_factory=dict)
-    punch_stroke: float = 75.0         # mm, downwards
+    punch_stroke: float = HemisphereTooling.stroke     # mm, downwards
     punch_time: float = 0.0            # s over which the stroke is applied (0: solver.end_time)
     punch_ramp: str = "smooth"
     holder: HolderSpec = field(default_factory=HolderSpec)
     tool_friction: float = 0.2
-    place_plies: bool = True           # set each ply's z to the stack position (order of [[ply]])
+    place_plies: bool = True           # each ply at its stack position (order of [[ply]];
+    #                                    model/placement.py), not at its z
 
 
 @dataclass
@@ -242,12 +249,8 @@ class Scene:
 
 OUTPUT_FIELDS = ("displacement", "position", "shear_angle", "fibre_directions", "N",
                  "fibre_strain", "curvature", "M", "contact_pressure", "in_plane_stability_margin")
-#: [tooling] keys of kind = "hemisphere" passed on to tools.HemisphereTooling (mm), with the
-#: defaults of that class: punch_radius 75, punch_shank 100, clearance 2 (die opening = punch
-#: radius + stack thickness + clearance unless die_opening_radius is given), die_fillet_radius
-#: 10, die_outer_radius 230, die_thickness 100, die_top 0, holder_inner_radius (default die
-#: opening + fillet + 2), holder_outer_radius 220, holder_thickness 20, stack_offset 0,
-#: punch_gap 1 (punch tip above the stack top).
+#: [tooling] keys of kind = "hemisphere" passed on to :class:`HemisphereTooling` (mm), with the
+#: defaults of that class (fenicsx_drape/tools/hemisphere.py).
 HEMISPHERE_DIMENSIONS = ("punch_radius", "punch_shank", "clearance", "die_opening_radius",
                          "die_fillet_radius", "die_outer_radius", "die_thickness", "die_top",
                          "holder_inner_radius", "holder_outer_radius", "holder_thickness",
@@ -357,6 +360,14 @@ class _Table:
                 raise self.err(key, f"expected a table, got {v!r}")
         return v
 
+    def field(self, cls, key, kind, attr=None, **checks):
+        """:meth:`get` with the default of the field ``attr`` (default: ``key``) of ``cls``."""
+        return self.get(key, kind, spec_default(cls, attr or key), **checks)
+
+    def choice(self, cls, key, choices, attr=None):
+        """:func:`_choice` with the default of the field ``attr`` (default: ``key``) of ``cls``."""
+        return _choice(self, key, choices, spec_default(cls, attr or key))
+
     def vector(self, key, n, default=...):
         v = self.get(key, list, default) if key in self.data or default is ... else default
         self.used.add(key)
@@ -372,6 +383,24 @@ class _Table:
         unknown = sorted(set(self.data) - self.used)
         if unknown:
             raise SceneError(f"{self.file}: [{self.where}] unknown key(s): {', '.join(unknown)}")
+
+
+def spec_default(cls, attr: str):
+    """The default of the field ``attr`` of the dataclass ``cls`` (the one place it is written)."""
+    f = next(f for f in dataclasses.fields(cls) if f.name == attr)
+    return f.default_factory() if f.default is dataclasses.MISSING else f.default
+
+
+def _box(t: _Table, where: str):
+    """A ``box = {xmin, xmax, ymin, ymax}`` table of reference coordinates (a missing bound:
+    unbounded on that side)."""
+    b = _Table(t.get("box", dict), where, t.file)
+    box = {k: b.get(k, float, default) for k, default in
+           (("xmin", -math.inf), ("xmax", math.inf), ("ymin", -math.inf), ("ymax", math.inf))}
+    b.finish()
+    if box["xmin"] > box["xmax"] or box["ymin"] > box["ymax"]:
+        raise t.err("box", f"empty box {box}")
+    return box
 
 
 def _choice(table: _Table, key, choices, default):
@@ -422,16 +451,17 @@ def validate(data: dict, file: str = "scene") -> Scene:
     contact = (_contact(data.get("contact"), file)
                if ("contact" in data or tooling or tools) else None)
     out = _Table(data.get("output", {}), "output", file)
-    fields = out.get("fields", list, list(OutputSpec.fields))
+    fields = out.get("fields", list, list(spec_default(OutputSpec, "fields")))
     bad = [f for f in fields if f not in OUTPUT_FIELDS]
     if bad:
         raise out.err("fields", f"unknown field(s) {bad}; known: {', '.join(OUTPUT_FIELDS)}")
-    output = OutputSpec(directory=out.get("directory", str, f"results/{name}"),
-                        frames=out.get("frames", int, 20),
+    output = OutputSpec(directory=out.get("directory", str,
+                                          f"{spec_default(OutputSpec, 'directory')}/{name}"),
+                        frames=out.field(OutputSpec, "frames", int),
                         fields=tuple(fields),
-                        checkpoint_every=out.get("checkpoint_every", int, 0),
-                        checkpoint_interval=out.get("checkpoint_interval", float, 0.0,
-                                                    nonneg=True))
+                        checkpoint_every=out.field(OutputSpec, "checkpoint_every", int),
+                        checkpoint_interval=out.field(OutputSpec, "checkpoint_interval", float,
+                                                      nonneg=True))
     if output.frames < 0:
         raise out.err("frames", f"must be >= 0, got {output.frames}")
     if output.checkpoint_every < 0:
@@ -463,28 +493,26 @@ def _check_overlaps(plies, materials, file) -> None:
 
 
 def _tooling(raw, plies, materials, file) -> ToolingSpec:
-    from fenicsx_drape.tools.hemisphere import HemisphereTooling
-
     t = _Table(raw, "tooling", file)
-    kind = _choice(t, "kind", ("hemisphere",), "hemisphere")
-    rep = _choice(t, "representation", ("analytic", "mesh"), "analytic")
-    mesh_size = t.get("mesh_size", float, 4.0, positive=True)
+    kind = t.choice(ToolingSpec, "kind", ("hemisphere",))
+    rep = t.choice(ToolingSpec, "representation", ("analytic", "mesh"))
+    mesh_size = t.field(ToolingSpec, "mesh_size", float, positive=True)
     dims = {}
     for key in HEMISPHERE_DIMENSIONS:
         if key in t.data:
             dims[key] = t.get(key, float)
         t.used.add(key)
-    stroke = t.get("punch_stroke", float, 75.0, nonneg=True)
-    punch_time = t.get("punch_time", float, 0.0, nonneg=True)
-    ramp = _choice(t, "punch_ramp", RAMPS, "smooth")
-    mu = t.get("tool_friction", float, 0.2, nonneg=True)
-    place = t.get("place_plies", bool, True)
+    stroke = t.field(ToolingSpec, "punch_stroke", float, nonneg=True)
+    punch_time = t.field(ToolingSpec, "punch_time", float, nonneg=True)
+    ramp = t.choice(ToolingSpec, "punch_ramp", RAMPS)
+    mu = t.field(ToolingSpec, "tool_friction", float, nonneg=True)
+    place = t.field(ToolingSpec, "place_plies", bool)
     h = _Table(t.get("holder", dict, {}), "tooling.holder", file)
-    holder = HolderSpec(mode=_choice(h, "mode", ("gap", "force"), "gap"),
-                        force=h.get("force", float, 100.0, nonneg=True),
-                        gap=h.get("gap", float, 0.0, nonneg=True),
-                        mass=h.get("mass", float, 0.0, nonneg=True),
-                        ramp_time=h.get("ramp_time", float, 0.0, nonneg=True))
+    holder = HolderSpec(mode=h.choice(HolderSpec, "mode", ("gap", "force")),
+                        force=h.field(HolderSpec, "force", float, nonneg=True),
+                        gap=h.field(HolderSpec, "gap", float, nonneg=True),
+                        mass=h.field(HolderSpec, "mass", float, nonneg=True),
+                        ramp_time=h.field(HolderSpec, "ramp_time", float, nonneg=True))
     h.finish()
     t.finish()
     thick = {materials[p.material].thickness for p in plies}
@@ -540,18 +568,19 @@ def _tools(raw, tooling, file) -> list:
         resolved = Path(file).parent / path
         if not resolved.is_file():
             raise t.err("file", f"tool mesh file not found: {resolved}")
-        motion = _choice(t, "motion", TOOL_MOTIONS, "fixed")
-        spec = ToolSpec(name=name, path=str(resolved), flip=t.get("flip", bool, False),
-                        translation=t.vector("translation", 3, (0.0, 0.0, 0.0)), motion=motion,
-                        friction=t.get("friction", float, None, nonneg=True))
+        motion = t.choice(ToolSpec, "motion", TOOL_MOTIONS)
+        spec = ToolSpec(name=name, path=str(resolved), flip=t.field(ToolSpec, "flip", bool),
+                        translation=t.vector("translation", 3,
+                                             spec_default(ToolSpec, "translation")),
+                        motion=motion, friction=t.field(ToolSpec, "friction", float, nonneg=True))
         if motion == "prescribed":
             spec.displacement = t.vector("displacement", 3)
-            spec.ramp = _choice(t, "ramp", RAMPS, "smooth")
-            spec.time = t.get("time", float, 0.0, nonneg=True)
+            spec.ramp = t.choice(ToolSpec, "ramp", RAMPS)
+            spec.time = t.field(ToolSpec, "time", float, nonneg=True)
         if motion == "force":
             spec.force = t.get("force", float, nonneg=True)
-            spec.mass = t.get("mass", float, 0.0, nonneg=True)
-            spec.ramp_time = t.get("ramp_time", float, 0.0, nonneg=True)
+            spec.mass = t.field(ToolSpec, "mass", float, nonneg=True)
+            spec.ramp_time = t.field(ToolSpec, "ramp_time", float, nonneg=True)
         for key, needs in (("displacement", "prescribed"), ("ramp", "prescribed"),
                            ("time", "prescribed"), ("force", "force"), ("mass", "force"),
                            ("ramp_time", "force")):
@@ -565,13 +594,13 @@ def _tools(raw, tooling, file) -> list:
 
 def _contact(raw, file) -> ContactSpec:
     t = _Table(raw if raw is not None else {}, "contact", file)
-    c = ContactSpec(ply_friction=t.get("ply_friction", float, PLY_FRICTION, nonneg=True),
-                    alpha_tool=t.get("alpha_tool", float, ALPHA_TOOL, positive=True),
-                    alpha_ply=t.get("alpha_ply", float, ALPHA_PLY, positive=True),
-                    skin=t.get("skin", float, SKIN, positive=True),
-                    damping_ratio=t.get("damping_ratio", float, 0.0, nonneg=True),
-                    ply_contact=t.get("ply_contact", bool, True),
-                    max_penetration=t.get("max_penetration", float, 0.0, nonneg=True))
+    c = ContactSpec(ply_friction=t.field(ContactSpec, "ply_friction", float, nonneg=True),
+                    alpha_tool=t.field(ContactSpec, "alpha_tool", float, positive=True),
+                    alpha_ply=t.field(ContactSpec, "alpha_ply", float, positive=True),
+                    skin=t.field(ContactSpec, "skin", float, positive=True),
+                    damping_ratio=t.field(ContactSpec, "damping_ratio", float, nonneg=True),
+                    ply_contact=t.field(ContactSpec, "ply_contact", bool),
+                    max_penetration=t.field(ContactSpec, "max_penetration", float, nonneg=True))
     for key in ("alpha_tool", "alpha_ply"):
         if getattr(c, key) >= penalty_bound(0.0):
             raise t.err(key, f"must be < {penalty_bound(0.0):g} (k = α m/Δt² must not lower the "
@@ -628,10 +657,10 @@ def _materials(raw, file) -> dict:
             g_bad = np.degrees(gam[np.argmin(vals)])
             raise t.err("C12", f"shear stiffness must stay > 0 for |γ| in [0, 60°]; it is "
                                 f"{np.min(vals):.4g} N/mm at γ = {g_bad:.1f}°")
-        D11 = t.get("D11", float, 0.0, nonneg=True)
-        D22 = t.get("D22", float, 0.0, nonneg=True)
-        D12 = t.get("D12", float, 0.0, nonneg=True)
-        cf = t.get("compression_factor", float, 1.0, positive=True)
+        D11 = t.field(MaterialSpec, "D11", float, nonneg=True)
+        D22 = t.field(MaterialSpec, "D22", float, nonneg=True)
+        D12 = t.field(MaterialSpec, "D12", float, nonneg=True)
+        cf = t.field(MaterialSpec, "compression_factor", float, positive=True)
         if cf > 1.0:
             raise t.err("compression_factor", f"must be in (0, 1], got {cf}")
         dg = _in_plane_bending(t)
@@ -643,7 +672,7 @@ def _materials(raw, file) -> dict:
 def _in_plane_bending(t) -> tuple:
     """``in_plane_bending``: D_g of both yarns (a number) or [warp, weft], N·mm, ≥ 0."""
     t.used.add("in_plane_bending")
-    raw = t.data.get("in_plane_bending", 0.0)
+    raw = t.data.get("in_plane_bending", list(spec_default(MaterialSpec, "in_plane_bending")))
     vals = raw if isinstance(raw, list) else [raw, raw]
     if (len(vals) != 2 or any(isinstance(v, bool) or not isinstance(v, (int, float))
                               for v in vals)):
@@ -672,24 +701,24 @@ def _plies(raw, materials, file) -> list:
         size = t.vector("size", 2)
         if min(size) <= 0:
             raise t.err("size", f"must be positive, got {list(size)}")
-        origin = t.vector("origin", 2, (0.0, 0.0))
-        z = t.get("z", float, 0.0)
-        warp = t.get("warp_angle", float, 0.0)
+        origin = t.vector("origin", 2, spec_default(PlySpec, "origin"))
+        z = t.field(PlySpec, "z", float)
+        warp = t.field(PlySpec, "warp_angle", float)
         m = _Table(t.get("mesh", dict, {}), f"ply '{name}'.mesh", file)
-        kind = _choice(m, "kind", ("aligned", "unstructured", "file"), "aligned")
-        msize = m.get("size", float, 2.5, positive=True)
+        kind = m.choice(MeshSpec, "kind", ("aligned", "unstructured", "file"))
+        msize = m.field(MeshSpec, "size", float, positive=True)
         mspec = materials[mat]
         bending = (mspec.D11 > 0.0 or mspec.D22 > 0.0 or mspec.D12 > 0.0
                    or max(mspec.in_plane_bending) > 0.0)
-        # default: P2 where bending needs it (DESIGN §4), P1 for membrane-only plies
-        degree = m.get("degree", int, 2 if bending else 1)
+        # default: P2 where bending needs it (docs/method.md §4), P1 for membrane-only plies
+        degree = m.get("degree", int, 2 if bending else spec_default(MeshSpec, "degree"))
         if degree not in (1, 2):
             raise m.err("degree", f"must be 1 or 2, got {degree}")
         if bending and degree != 2:
             raise m.err("degree", f"material {mat!r} has bending stiffness (D11, D22, D12 or "
                                   f"in_plane_bending): "
                                   f"bending needs degree 2 (P2 C0 interior penalty), got {degree}")
-        diagonals = _choice(m, "diagonals", ("one_way", "centre"), "one_way")
+        diagonals = m.choice(MeshSpec, "diagonals", ("one_way", "centre"))
         mpath = None
         if kind == "file":
             mpath = m.get("path", str)
@@ -719,19 +748,13 @@ def _clamps(raw, ply_names, file) -> list:
         ply = t.get("ply", str, next(iter(ply_names)) if len(ply_names) == 1 else ...)
         if ply not in ply_names:
             raise t.err("ply", f"unknown ply {ply!r} (defined: {', '.join(sorted(ply_names))})")
-        box = None
-        if "box" in t.data:
-            b = _Table(t.get("box", dict), f"clamp '{name}'.box", file)
-            box = {k: b.get(k, float, default) for k, default in
-                   (("xmin", -math.inf), ("xmax", math.inf), ("ymin", -math.inf), ("ymax", math.inf))}
-            b.finish()
-            if box["xmin"] > box["xmax"] or box["ymin"] > box["ymax"]:
-                raise t.err("box", f"empty box {box}")
-        boundary = t.get("boundary", bool, False)
+        box = _box(t, f"clamp '{name}'.box") if "box" in t.data else spec_default(ClampSpec, "box")
+        boundary = t.field(ClampSpec, "boundary", bool)
         if box is None and not boundary:
             raise t.err("box", "a clamp needs a node set: box = {xmin, xmax, ymin, ymax} or boundary = true")
-        disp = t.vector("displacement", 3, (0.0, 0.0, 0.0))
-        A, center, path = None, (0.0, 0.0), "linear"
+        disp = t.vector("displacement", 3, spec_default(ClampSpec, "displacement"))
+        A = spec_default(ClampSpec, "affine_matrix")
+        center, path = spec_default(ClampSpec, "center"), spec_default(ClampSpec, "affine_path")
         if "affine" in t.data:
             a = _Table(t.get("affine", dict), f"clamp '{name}'.affine", file)
             mat = a.get("matrix", list)
@@ -743,10 +766,10 @@ def _clamps(raw, ply_names, file) -> list:
                 raise a.err("matrix", f"expected [[a11, a12], [a21, a22]], got {mat!r}")
             if np.linalg.det(A) <= 0:
                 raise a.err("matrix", f"must have a positive determinant (det = {np.linalg.det(A):.4g})")
-            center = a.vector("center", 2, (0.0, 0.0))
-            path = _choice(a, "path", AFFINE_PATHS, "linear")
+            center = a.vector("center", 2, spec_default(ClampSpec, "center"))
+            path = a.choice(ClampSpec, "path", AFFINE_PATHS, attr="affine_path")
             a.finish()
-        axis, angle = (0.0, 0.0, 1.0), 0.0
+        axis, angle = spec_default(ClampSpec, "rotation_axis"), spec_default(ClampSpec, "rotation_angle")
         if "rotation" in t.data:
             r = _Table(t.get("rotation", dict), f"clamp '{name}'.rotation", file)
             axis = r.vector("axis", 3)
@@ -758,9 +781,9 @@ def _clamps(raw, ply_names, file) -> list:
                     raise r.err("center", "must equal affine.center when both are given")
                 center = r.vector("center", 2)
             r.finish()
-        ramp = _choice(t, "ramp", RAMPS, "smooth")
-        ramp_time = t.get("ramp_time", float, None, positive=True)
-        slope = _choice(t, "slope", ("clamped", "free"), "clamped")
+        ramp = t.choice(ClampSpec, "ramp", RAMPS)
+        ramp_time = t.field(ClampSpec, "ramp_time", float, positive=True)
+        slope = t.choice(ClampSpec, "slope", ("clamped", "free"))
         t.finish()
         out.append(ClampSpec(name, ply, box, boundary, disp, A, center, path, axis, angle, ramp,
                              ramp_time, slope))
@@ -785,15 +808,10 @@ def _edge_moments(raw, plies, materials, file) -> list:
         if not (m.D11 > 0.0 or m.D22 > 0.0 or m.D12 > 0.0):
             raise t.err("ply", f"ply {ply!r} has no bending stiffness: an edge moment needs D11, "
                                f"D22 or D12 > 0")
-        b = _Table(t.get("box", dict), f"edge_moment '{name}'.box", file)
-        box = {k: b.get(k, float, default) for k, default in
-               (("xmin", -math.inf), ("xmax", math.inf), ("ymin", -math.inf), ("ymax", math.inf))}
-        b.finish()
-        if box["xmin"] > box["xmax"] or box["ymin"] > box["ymax"]:
-            raise t.err("box", f"empty box {box}")
+        box = _box(t, f"edge_moment '{name}'.box")
         moment = t.get("moment", float)
-        ramp = _choice(t, "ramp", RAMPS, "smooth")
-        ramp_time = t.get("ramp_time", float, None, positive=True)
+        ramp = t.choice(EdgeMomentSpec, "ramp", RAMPS)
+        ramp_time = t.field(EdgeMomentSpec, "ramp_time", float, positive=True)
         t.finish()
         out.append(EdgeMomentSpec(name, ply, box, moment, ramp, ramp_time))
     return out
@@ -829,22 +847,23 @@ def _solver(raw, file) -> SolverSpec:
     t = _Table(raw, "solver", file)
     s = SolverSpec(
         end_time=t.get("end_time", float, positive=True),
-        time_step_safety=t.get("time_step_safety", float, 0.9, positive=True),
-        time_step=t.get("time_step", float, 0.0, nonneg=True),
-        mass_scaling=t.get("mass_scaling", float, 1.0, positive=True),
-        damping=t.get("damping", float, 0.0, nonneg=True),
-        assembly=_choice(t, "assembly", ("fast", "ufl"), "fast"),
-        history_points=t.get("history_points", int, 200, positive=True),
-        progress_interval=t.get("progress_interval", float, 5.0, nonneg=True),
-        bending_penalty=t.get("bending_penalty", float, 8.0, positive=True),
-        bending_assembly=_choice(t, "bending_assembly", ("numba", "ufl"), "numba"),
-        tension_stiffness_scaling=t.get("tension_stiffness_scaling", float, 1.0, positive=True),
-        max_fibre_strain=t.get("max_fibre_strain", float, 0.2, positive=True),
-        min_area_ratio=t.get("min_area_ratio", float, 0.02, nonneg=True),
-        max_energy_error=t.get("max_energy_error", float, 0.1, positive=True),
-        max_kinetic_ratio=t.get("max_kinetic_ratio", float, 0.0, nonneg=True),
-        adaptive_time_step=t.get("adaptive_time_step", bool, True),
-        min_time_step_ratio=t.get("min_time_step_ratio", float, 0.2, positive=True),
+        time_step_safety=t.field(SolverSpec, "time_step_safety", float, positive=True),
+        time_step=t.field(SolverSpec, "time_step", float, nonneg=True),
+        mass_scaling=t.field(SolverSpec, "mass_scaling", float, positive=True),
+        damping=t.field(SolverSpec, "damping", float, nonneg=True),
+        assembly=t.choice(SolverSpec, "assembly", ("fast", "ufl")),
+        history_points=t.field(SolverSpec, "history_points", int, positive=True),
+        progress_interval=t.field(SolverSpec, "progress_interval", float, nonneg=True),
+        bending_penalty=t.field(SolverSpec, "bending_penalty", float, positive=True),
+        bending_assembly=t.choice(SolverSpec, "bending_assembly", ("numba", "ufl")),
+        tension_stiffness_scaling=t.field(SolverSpec, "tension_stiffness_scaling", float,
+                                          positive=True),
+        max_fibre_strain=t.field(SolverSpec, "max_fibre_strain", float, positive=True),
+        min_area_ratio=t.field(SolverSpec, "min_area_ratio", float, nonneg=True),
+        max_energy_error=t.field(SolverSpec, "max_energy_error", float, positive=True),
+        max_kinetic_ratio=t.field(SolverSpec, "max_kinetic_ratio", float, nonneg=True),
+        adaptive_time_step=t.field(SolverSpec, "adaptive_time_step", bool),
+        min_time_step_ratio=t.field(SolverSpec, "min_time_step_ratio", float, positive=True),
     )
     if s.min_time_step_ratio >= 1.0:
         raise t.err("min_time_step_ratio", f"must be in (0, 1), got {s.min_time_step_ratio}")
