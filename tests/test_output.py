@@ -266,7 +266,7 @@ def test_rerun_replaces_results(tmp_path):
 
 
 def test_post_reads_a_real_run(bias_run, tmp_path):
-    # fenicsx-drape post on files written by dolfinx (postprocess.py reads them with h5py):
+    # fenicsx-drape post on files written by dolfinx (fenicsx_drape/post/ reads them with h5py):
     # the final shear field and displacement agree with the HDF5 arrays, the PNGs appear, no
     # punch curve for a run without tools
     out = tmp_path / "post"
