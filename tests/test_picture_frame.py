@@ -1,6 +1,14 @@
-"""Picture frame (DESIGN §8): the boundary of a 0/90 ply follows the pinned-frame map, the
-interior must shear uniformly to the frame angle γ (every point within 0.2°), and the same must
-hold when the frame map is composed with a large rigid 3D rotation.
+"""Picture frame (docs/verification.md): the boundary of a 0/90 ply follows the pinned-frame
+map, the interior must shear uniformly to the frame angle γ (every point within 0.2°), and the
+same must hold when the frame map is composed with a large rigid 3D rotation.
+
+The frame's force is the closed form of the energy method (tests/references.py
+picture_frame_force): a frame of side L pulled by d along its diagonal, cos θ = (√2 L + d)/(2L),
+γ = 90° − 2θ, so dd = L sin θ dγ, and F dd = L² T(γ) dγ with the shear torque per reference
+area T(γ) = cos γ ∫₀^γ C12: F = L T(γ)/sin θ, F_s = F/(2 cos θ) = L ∫₀^γ C12. The run's F
+is measured from its nodal forces at rest at the end of the hold: the clamp's reactions
+R_i = f_int,i on the frame nodes, through the frame mechanism's virtual displacement
+δx_i = Q A'(γ)(X_i − c) δγ (virtual work Σ R_i·δx_i = F δd).
 
 The frame map and the rotation come from tests/references.py, not from the package.
 """
@@ -9,12 +17,31 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from references import picture_frame_affine, rotation_3d
+from references import (c12_polynomial, picture_frame_affine, picture_frame_angles,
+                        picture_frame_displacement, picture_frame_force, rotation_3d)
 from fenicsx_drape.run import prepare
 from fenicsx_drape.scene import load_scene
 
 GAMMA = np.radians(35.0)
 L = 30.0
+
+
+def frame_force(solver, gamma, Q=np.eye(3)):
+    """F of the frame from the run: Σ R_i·∂x_i/∂γ over the clamped frame nodes divided by
+    dd/dγ = L sin θ, with R_i = f_int,i − f_ext,i (at rest: no inertia) and
+    ∂x_i/∂γ = Q A'(γ)(X_i − c) (A' by central difference of picture_frame_affine)."""
+    st = solver.plies[0]
+    (clamp,) = solver.clamps
+    h = 1e-6
+    dA = np.zeros((3, 3))
+    dA[:2, :2] = (picture_frame_affine(gamma + h) - picture_frame_affine(gamma - h)) / (2 * h)
+    nodes = clamp.nodes[clamp.owned]
+    X = st.ply.X.reshape(-1, 3)[nodes]
+    c = np.array([L / 2, L / 2, 0.0])
+    R = (st.f_int - st.f_ext).reshape(-1, 3)[nodes]
+    dW = MPI.COMM_WORLD.allreduce(float(np.sum(R * ((X - c) @ (Q @ dA).T))), op=MPI.SUM)
+    theta, _ = picture_frame_angles(picture_frame_displacement(gamma, L), L)
+    return dW / (L * np.sin(theta))
 
 
 def frame_scene(degree, rotation=None, gamma=GAMMA):
@@ -56,6 +83,15 @@ def test_uniform_shear_equals_frame_angle(degree, rotation):
     assert dev < 2e-3 * L
     # yarns stay inextensible: the frame keeps their lengths, so should the interior
     assert comm.allreduce(np.abs(st.state[:, [0, 4]]).max(), op=MPI.MAX) < 1e-3 * 1000.0
+    # the frame force against the energy method's closed form, within 0.1 % (measured: 1e-5
+    # unrotated, 2e-4 rotated by 70°, of F = 0.836 N, F_s = 0.471 N): the law integrated in
+    # steps over the ramp, against ∫ C12 in closed form
+    F = frame_force(solver, GAMMA, Q)
+    F_ref, Fs_ref = picture_frame_force(picture_frame_displacement(GAMMA, L), L,
+                                        c12_polynomial(scene.materials["G1151"].C12_polynomial))
+    print(f"frame force {F:.6g} N, closed form {F_ref:.6g} N ({F / F_ref - 1:.2g}; "
+          f"F_s = {Fs_ref:.4g} N)")
+    assert F == pytest.approx(F_ref, rel=1e-3)
 
 
 def test_locking_range_with_a_steep_c12_table():
@@ -64,7 +100,8 @@ def test_locking_range_with_a_steep_c12_table():
     The run must stay stable on its automatic step (the stable-step estimate takes the largest
     C12 over 0-60°), shear uniformly to the frame angle, and store the shear energy of the
     reference, W = L² ∫₀^γ T(g) dg with T(γ) = cos γ ∫₀^γ C12 (tests/references.py), at the
-    end of the hold; the energy balance closes."""
+    end of the hold; the energy balance closes; and the frame force is the closed form
+    F = L T(γ)/sin θ within 0.1 % (measured: 830.3 N, 1.5e-7 off)."""
     from references import c12_table, shear_energy
 
     gamma = np.radians(58.0)
@@ -85,3 +122,7 @@ def test_locking_range_with_a_steep_c12_table():
     assert np.isfinite(e["internal"]) and abs(e["balance_error"]) < 1e-9
     assert worst < 0.3
     assert e["internal"] == pytest.approx(W_ref, rel=0.02)
+    F = frame_force(solver, gamma)
+    F_ref, _ = picture_frame_force(picture_frame_displacement(gamma, L), L, c12_table(table))
+    print(f"58° frame force {F:.6g} N, closed form {F_ref:.6g} N ({F / F_ref - 1:.2g})")
+    assert F == pytest.approx(F_ref, rel=1e-3)
