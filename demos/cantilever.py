@@ -6,6 +6,7 @@
 #       extension: .py
 #       format_name: light
 #       format_version: '1.5'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -177,7 +178,6 @@ def run(direction, L, mesh_size):
 # $D = \rho_A g (l_{41.5}/2)^3$. In quick mode two overhangs per direction on a coarser
 # lattice (12.5 mm instead of 10 mm, P2).
 
-# +
 mesh = 12.5 if args.quick else 10.0
 factors = (0.96, 1.04) if args.quick else (0.94, 0.98, 1.02, 1.06)
 summary, runs = {}, {}
@@ -207,7 +207,6 @@ for direction in scenes:
 if comm.rank == 0:
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
-# -
 
 # ## The answer: midlines against the elastica
 
