@@ -6,6 +6,7 @@
 #       extension: .py
 #       format_name: light
 #       format_version: '1.5'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
@@ -219,7 +220,6 @@ summary = report.postprocess(result_dir, out_dir=post_dir, wrinkle_radius=args.w
 # and the run-quality checks (energy balance within 1 %, kinetic energy below 5 % of the
 # internal one, penetration below 5 % of the ply thickness) read from results.json.
 
-# +
 print(f"{'ply':6s} {'max |γ| [°]':>11s} {'draw-in mid / corner [mm]':>27s} {'wrinkle [mm] at r [mm]':>24s}"
       f" {'mirror e_sym p95 [°]':>21s}")
 for name, p in summary["plies"].items():
@@ -242,7 +242,6 @@ if "energies" in summary:
 for name, c in summary.get("checks", {}).items():
     print(f"check {name}: {c['value']:.4g} (limit {c['limit']:g}) {'ok' if c['ok'] else 'NOT MET'}")
 print(f"plots and postprocess.json in {post_dir}")
-# -
 
 # On the default 10 mm lattices every ply shears to about 47° at most, along the diagonals of
 # its own yarn net; the edge middles of the 0° and 90° plies draw in by 36 mm and their corners
