@@ -6,6 +6,7 @@
 #       extension: .py
 #       format_name: light
 #       format_version: '1.5'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3 (ipykernel)
 #     language: python
