@@ -344,7 +344,6 @@ class ContactModel:
             tc.evaluate(nodes, g, n, st.v, tool.velocity, st.ply.mass, st.area, self.dt, step,
                         st.f_c, st.pressure)
             tool.force_on_plies += tc.stats[3:6]
-        t1 = time.perf_counter()
         s0 = sum(pair.search_time for pair in self.pairs)
         if not self.parallel_pairs:
             for pair in self.pairs:
