@@ -107,6 +107,13 @@ def one_ply_over_punch(size=200.0, h=10.0, stroke=12.0, end_time=0.012, diagonal
 
 
 def test_single_ply_shear_map_fourfold_symmetry(tmp_path):
+    """The discrete problem is exactly 4-fold symmetric (centred lattice, axisymmetric tools,
+    0/90 yarns with C11 = C22): a cell and its images differ by round-off only, the order in
+    which their sums run, grown through the step loop and the stick/slip and contact switches.
+    Measured: 1e-10° against a largest shear of 4.7° (2e-11 of it); tolerance 1e-6 of the
+    largest shear, room for a growth 5e4 times larger (another mesh numbering, another dolfinx)
+    and far below a real asymmetry: the one-way diagonal lattice, mirror-symmetric about x = y
+    only, is 2.5° off under the 90° rotation (its x = y mirror: 5e-12°)."""
     size, h = 200.0, 10.0
     # diagonals = "centre": the 0/90 lattice centred on the punch axis has the 4-fold symmetry
     # (one-way diagonals only have the mirror symmetry about x = y)
@@ -126,7 +133,7 @@ def test_single_ply_shear_map_fourfold_symmetry(tmp_path):
     a = np.abs(sq)
     assert a.max() > 2.0, "the punch must shear the ply"
     for other in (np.rot90(a), a[::-1, :], a[:, ::-1], a.T):
-        assert np.abs(a - other).max() < 0.5
+        assert np.abs(a - other).max() < 1e-6 * a.max(), np.abs(a - other).max()
     assert res.contact["max_penetration"] < 0.05 * 1.3
 
 
