@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from fenicsx_drape.model.plies import aligned_lattice
-from fenicsx_drape.model.yarn_lines import (Hinges, end_hinges, line_ends, nodal_areas,
-                                            yarn_hinges, yarn_lines)
+from fenicsx_drape.model.yarn_lines import (Hinges, end_hinges, line_ends, mesh_edges,
+                                            nodal_areas, yarn_hinges, yarn_lines)
 from fenicsx_drape.physics.yarn_bending import (FAMILY_SIGN, HingeData, bending_pass,
                                                 bending_step_numpy, chain_eigenvalue_bound,
                                                 edge_moment_numpy, edge_moment_pass,
@@ -224,3 +224,256 @@ def test_edge_moment_numba_equals_the_definition_and_is_a_rotation_couple():
     assert np.abs(f.reshape(-1, 3) - f_ref).max() <= 1e-13 * np.abs(f_ref).max()
     # a couple: no net force; its moment about the inner node is m·w·b_out
     assert np.abs(f_ref.sum(axis=0)).max() < 1e-12 * np.abs(f_ref).max()
+
+
+# --------------------------------------------------------------------------- the term
+
+def test_term_conforms_and_runs_the_kernel():
+    """YarnBending is a ForceTerm; its pass is the kernel's, its clamp hinges follow the clamp."""
+    from fenicsx_drape.physics.loads import Clamp
+    from fenicsx_drape.physics.term import ForceTerm
+    from fenicsx_drape.physics.yarn_bending import YarnBending
+
+    points, cells, x, xv, hd = lattice_state(angle=0.0, diagonals="one_way", seed=4)
+
+    class Ply:
+        pass
+
+    ply = Ply()
+    ply.x = x.ravel().copy()
+    ply.X = np.column_stack([points, np.zeros(len(points))]).ravel()
+    ply.mass = np.repeat(6.3e-10 * nodal_areas(points, cells), 3)
+    term = YarnBending(ply, hd, virtual=xv, virtual_clamps=())
+    assert isinstance(term, ForceTerm)
+    term.cell_pass()
+    f_ref, _ = bending_step_numpy(x, xv, hd, np.zeros(len(hd)), np.zeros(len(hd)))
+    assert np.abs(term.force().reshape(-1, 3) - f_ref).max() <= 1e-12 * np.abs(f_ref).max()
+    dt, what = term.stable_time_step(None)
+    assert 0.0 < dt < math.inf and "bending" in what
+    # a clamp turning its edge by 30° about y moves the virtual nodes rigidly about its centre
+    V = xv.copy()
+    clamp = Clamp(name="c", ply=0, nodes=np.zeros(0, np.int64), owned=np.zeros(0, bool),
+                  X=np.zeros((0, 3)), center=np.zeros(3), A=np.eye(3), displacement=np.zeros(3),
+                  rotation_axis=np.array([0.0, 1.0, 0.0]), rotation_angle=math.radians(30.0),
+                  ramp="none", ramp_time=1.0)
+    term = YarnBending(ply, hd, virtual=V, virtual_clamps=[(clamp, np.arange(len(V)))])
+    term.prescribe(0.5)
+    Q = rotation([0.0, 1.0, 0.0], math.radians(30.0))
+    assert np.allclose(term.xv.reshape(-1, 3), V @ Q.T)
+
+
+# --------------------------------------------------------------------------- verification
+
+import numba  # noqa: E402
+
+
+@numba.njit(cache=True)
+def relax(x, v, mass, fixed, springs, k_spring, L0, g_force, damping, dt, steps,
+          xv, nodes, sign, inv_ell, width, D, M, kappa, f, acc, moment_ends, moment_sign,
+          moment_width, moment, ramp_steps):
+    """Damped central differences on a strip: yarn-stretch springs k = C A_e/|E|² on the
+    warp and weft edges (the real C, no scaling), the yarn bending pass, gravity and a ramped
+    follower end moment; mass-proportional damping c. ``fixed`` (3 n,) marks the entries
+    held. Returns the last step's max |v|."""
+    n = len(mass)
+    vmax = 0.0
+    for step in range(steps):
+        f[:] = 0.0
+        bending_pass(x, xv, n, nodes, sign, inv_ell, width, D, M, kappa, f, acc)
+        for e in range(len(k_spring)):
+            i, j = springs[e, 0], springs[e, 1]
+            dx = x[3 * j] - x[3 * i]
+            dy = x[3 * j + 1] - x[3 * i + 1]
+            dz = x[3 * j + 2] - x[3 * i + 2]
+            le = math.sqrt(dx * dx + dy * dy + dz * dz)
+            T = k_spring[e] * (le - L0[e]) / le
+            f[3 * i] -= T * dx
+            f[3 * i + 1] -= T * dy
+            f[3 * i + 2] -= T * dz
+            f[3 * j] += T * dx
+            f[3 * j + 1] += T * dy
+            f[3 * j + 2] += T * dz
+        # external: −f_int + gravity + moment (the edge moment pass adds +f_ext; negate f_int)
+        for k in range(3 * n):
+            f[k] = -f[k] + g_force[k]
+        if len(moment_width):
+            s = min(1.0, step / ramp_steps) if ramp_steps > 0 else 1.0
+            s = s * s * (3.0 - 2.0 * s)
+            edge_moment_pass(x, moment_ends, moment_sign, moment_width, s * moment, f)
+        vmax = 0.0
+        a = 1.0 - 0.5 * damping * dt
+        b = 1.0 / (1.0 + 0.5 * damping * dt)
+        for i in range(n):
+            for r in range(3):
+                k = 3 * i + r
+                if fixed[k]:
+                    continue
+                v[k] = (a * v[k] + dt * f[k] / mass[i]) * b
+                x[k] += dt * v[k]
+                if abs(v[k]) > vmax:
+                    vmax = abs(v[k])
+    return vmax
+
+
+def strip(L, s, angle, D, clamp=True):
+    """A strip L × s (one lattice cell wide) along x, its yarn family along x bending with D
+    (D11 for warp, D22 for weft: the other is zero), clamped at x = 0."""
+    points, cells = aligned_lattice((L, s), (0.0, 0.0), angle, s, "one_way")
+    warp, weft = yarn_lines(points, cells, angle)
+    clamped = points[:, 0] < 1e-9
+    parts = [yarn_hinges(points, cells, warp, weft)]
+    V = np.zeros((0, 2))
+    if clamp:
+        hc, V = end_hinges(points, cells, warp, weft, clamped)
+        parts.append(hc)
+    h = Hinges.concatenate(parts)
+    along = warp if angle == 0.0 else weft
+    D11, D22 = (D, 0.0) if along is warp else (0.0, D)
+    hd = HingeData.from_hinges(h, D11, D22)
+    keep = hd.D > 0
+    hd = HingeData(np.ascontiguousarray(hd.nodes[keep]), hd.sign[keep], hd.inv_ell[keep],
+                   hd.width[keep], hd.D[keep])
+    # yarn springs: every warp and weft edge, A_e = |E| × its width (half a cell on the sides)
+    springs, area = [], []
+    for lines in (warp, weft):
+        for k in range(lines.n_lines):
+            ln = lines.line(k)
+            for i, j in zip(ln[:-1], ln[1:]):
+                springs.append((i, j))
+        # width of each edge: the cross gap of the strip (s/2 per line) or tributary length
+    n_yarn = len(springs)
+    # the cell diagonals: a strip one cell wide with pin-jointed cells and no twist stiffness
+    # (D12 = 0, weft lines of two nodes carry no hinge) is a mechanism; the diagonal keeps each
+    # cell a rigid rectangle in its plane, which a cylindrical bend leaves unchanged
+    yarn = {tuple(sorted(e)) for e in springs}
+    springs += [e for e in map(tuple, mesh_edges(cells)) if e not in yarn]
+    springs = np.asarray(springs, dtype=np.int64)
+    E = points[springs[:, 1]] - points[springs[:, 0]]
+    L0 = np.linalg.norm(E, axis=1)
+    across = np.abs(E[:, 1]) > np.abs(E[:, 0])
+    areas = nodal_areas(points, cells)
+    # along the strip: half the strip width per line; across: the nodes' lengths along x;
+    # diagonals: the strip width
+    w = np.where(across, 0.5 * (areas[springs[:, 0]] + areas[springs[:, 1]]) / (0.5 * s),
+                 0.5 * s)
+    w[n_yarn:] = s
+    return points, cells, along, hd, V, springs, L0, w
+
+
+def run_strip(L, s, angle, D, rho, C, g=0.0, moment=0.0, T=1.0, damping=26.0, planar=False):
+    points, cells, along, hd, V, springs, L0, w = strip(L, s, angle, D)
+    n = len(points)
+    # the strip's mass per node: ρ_A × half the strip width × the node's length along x (the
+    # P1 row sum of a "one_way" lattice puts s²/3 and s²/6 at opposite corners: a load that
+    # twists a strip one cell wide)
+    xs = np.unique(points[:, 0])
+    lx = np.interp(points[:, 0], xs, 0.5 * (np.diff(xs, prepend=xs[0]) + np.diff(xs, append=xs[-1])))
+    mass = rho * 0.5 * s * lx
+    fixed = points[:, 0] < 1e-9
+    k_spring = C * w / L0
+    lam = (np.bincount(springs.ravel(), np.repeat(4.0 * k_spring, 2), minlength=n) / mass).max()
+    lam += chain_eigenvalue_bound(np.column_stack([points, np.zeros(n)]), hd, mass, n, fixed)
+    dt = 0.9 * 2.0 / math.sqrt(lam)
+    steps = int(math.ceil(T / dt))
+    x = np.column_stack([points, np.zeros(n)]).ravel()
+    v = np.zeros_like(x)
+    gf = np.zeros_like(x)
+    gf[2::3] = -g * mass
+    gf[2::3][fixed] = 0.0
+    xv = np.column_stack([V, np.zeros(len(V))]).ravel()
+    ends = np.zeros((0, 4), np.int64)
+    esign = np.zeros((0, 2))
+    ewidth = np.zeros(0)
+    if moment:
+        end, inner, sig = line_ends(along)
+        far = points[end, 0] > L - 1e-9
+        end, inner, sig = end[far], inner[far], sig[far]
+        ends = np.stack([inner, end, end, end], axis=1)
+        # cross chord: the edge across the strip at the end (the other line's end node)
+        other = np.array([end[1], end[0]]) if len(end) == 2 else end
+        ends[:, 2] = np.where(points[other, 1] < points[end, 1], other, end)
+        ends[:, 3] = np.where(points[other, 1] < points[end, 1], end, other)
+        esign = np.stack([np.full(len(end), FAMILY_SIGN[along.family]), sig], axis=1)
+        ewidth = np.full(len(end), 0.5 * s)
+    M, kappa, f, acc = np.zeros(len(hd)), np.zeros(len(hd)), np.zeros_like(x), np.zeros(1)
+    held = np.repeat(fixed, 3)
+    if planar:
+        held[1::3] = True
+    vmax = relax(x, v, mass, held, springs, k_spring, L0, gf, damping, dt, steps, xv,
+                 hd.nodes, hd.sign, hd.inv_ell, hd.width, hd.D, M, kappa, f, acc, ends, esign,
+                 ewidth, moment, int(0.3 * steps))
+    x = x.reshape(-1, 3)
+    tip = points[:, 0] > L - 1e-9
+    stretch = np.linalg.norm(x[springs[:, 1]] - x[springs[:, 0]], axis=1) - L0
+    membrane = float(np.sum(0.5 * k_spring * stretch ** 2))
+    bending = float(np.sum(0.5 * hd.width / hd.inv_ell * M * kappa))
+    return x[tip].mean(axis=0), membrane, bending, vmax, steps, dt
+
+
+def heavy_elastica(L, q_over_D):
+    """Tip (x, z) of the heavy elastica EI θ'' = −q(L − s) cos θ, θ(0) = 0, θ'(L) = 0 (θ the
+    slope downwards), solved by collocation."""
+    from scipy.integrate import solve_bvp, quad
+
+    def rhs(s, y):
+        return np.vstack([y[1], -q_over_D * (L - s) * np.cos(y[0])])
+
+    def bc(ya, yb):
+        return np.array([ya[0], yb[1]])
+
+    s = np.linspace(0.0, L, 401)
+    guess = np.vstack([0.5 * q_over_D * L ** 3 / 6 * (1 - (1 - s / L) ** 3) / L ** 2 * 3,
+                       np.zeros_like(s)])
+    sol = solve_bvp(rhs, bc, s, guess, tol=1e-10, max_nodes=100000)
+    assert sol.success
+    x_tip = quad(lambda t: math.cos(sol.sol(t)[0]), 0.0, L, epsabs=1e-12, limit=200)[0]
+    z_tip = -quad(lambda t: math.sin(sol.sol(t)[0]), 0.0, L, epsabs=1e-12, limit=200)[0]
+    return x_tip, z_tip
+
+
+RHO, G, D22, C, L_CANT = 6.3e-10, 9810.0, 4.3, 1e4, 150.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("angle", [0.0, 90.0])
+def test_heavy_elastica_cantilever(angle):
+    """A G1151 strip (D = 4.3 N·mm, ρ_A = 6.3e-10 t/mm², L = 150 mm, C = 1e4 N/mm unscaled)
+    along the warp (0°) or the weft (90°), clamped, damped to rest under its own weight: the
+    tip deflection within 0.5 % of the heavy elastica at 5 mm, converging O(h²) over
+    20/10/5 mm, the yarn-stretch energy below 0.1 % of the bending energy."""
+    x_ref, z_ref = heavy_elastica(L_CANT, RHO * G / D22)
+    errs = []
+    for s in (20.0, 10.0, 5.0):
+        tip, membrane, bending, vmax, steps, dt = run_strip(L_CANT, s, angle, D22, RHO, C, g=G,
+                                                            T=1.2)
+        err = abs(tip[2] - z_ref) / abs(z_ref)
+        errs.append(err)
+        print(f"h = {s:g} mm: tip z {tip[2]:.4f} (elastica {z_ref:.4f}), error {100 * err:.3f} %, "
+              f"membrane/bending {membrane / bending:.2e}, |v|max {vmax:.2e} mm/s, "
+              f"{steps} steps of {dt * 1e6:.2f} µs")
+        assert vmax < 1e-3 * abs(z_ref)
+        assert membrane < 1e-3 * bending
+    rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    print("orders", rates)
+    assert errs[-1] < 5e-3
+    assert np.all(rates > 1.7)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("turns", [0.5, 1.0])
+def test_end_moment_rollup(turns):
+    """An end moment m = turns·2πD/L on a clamped strip (L = 50 mm, 2.5 mm lattice, no
+    gravity): the tip at (R sin(L/R), R(1 − cos(L/R))), R = D/m, within 0.1 % of L (at one
+    turn, the strip closes its circle). Every node's y is held: with D12 = 0 nothing resists
+    the lateral–torsional mode of a strongly bent strip (tests/test_rollup.py's docstring;
+    measured here too: it grows from a tenth of a turn), and the closed form is the x–z
+    roll-up."""
+    L, s, D = 50.0, 2.5, D22
+    m = turns * 2 * math.pi * D / L
+    R = D / m
+    tip, _, _, vmax, steps, dt = run_strip(L, s, 0.0, D, RHO, C, moment=m, T=0.4,
+                                           damping=2 * 116.0, planar=True)
+    ref = np.array([R * math.sin(L / R), R * (1 - math.cos(L / R))])
+    err = np.linalg.norm(tip[[0, 2]] - ref) / L
+    print(f"turns {turns}: tip {tip[[0, 2]]}, exact {ref}, error {err:.2e} L, {steps} steps")
+    assert err < 1e-3

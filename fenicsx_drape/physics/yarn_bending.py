@@ -77,8 +77,10 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from mpi4py import MPI
 
 from fenicsx_drape.model.yarn_lines import WARP, Hinges
+from fenicsx_drape.physics.term import EXTERNAL, INTERNAL, Term
 
 #: the sign s of b = s m̂ for each family (b = t × n with n = a1 × a2)
 FAMILY_SIGN = np.array([-1.0, 1.0])
@@ -180,15 +182,6 @@ def bending_step_numpy(x, xv, hd: HingeData, M, kappa):
 # --------------------------------------------------------------------------- the fast path
 
 @numba.njit(cache=True, inline="always")
-def _load(x, xv, n, i, out):
-    if i < n:
-        out[0], out[1], out[2] = x[3 * i], x[3 * i + 1], x[3 * i + 2]
-    else:
-        j = i - n
-        out[0], out[1], out[2] = xv[3 * j], xv[3 * j + 1], xv[3 * j + 2]
-
-
-@numba.njit(cache=True, inline="always")
 def _add(f, n, i, c, v0, v1, v2):
     if i < n:
         f[3 * i] += c * v0
@@ -196,20 +189,33 @@ def _add(f, n, i, c, v0, v1, v2):
         f[3 * i + 2] += c * v2
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def bending_pass(x, xv, n, nodes, sign, inv_ell, width, D, M, kappa, f, acc):
     """One pass over the hinges: the curvature, the moment update and the force of
     :func:`bending_step_numpy`, added into f (3 n,); acc[0] += the work increment. x (3 n,),
-    xv (3 n_v,) flat; no allocation but a scratch of 15 numbers."""
-    p = np.empty((5, 3))
+    xv (3 n_v,) flat (virtual nodes only as a, b; p, q are mesh nodes); no allocation."""
     dW = 0.0
     for h in range(len(sign)):
-        for k in range(5):
-            _load(x, xv, n, nodes[h, k], p[k])
-        e0x, e0y, e0z = p[1, 0] - p[0, 0], p[1, 1] - p[0, 1], p[1, 2] - p[0, 2]
-        e1x, e1y, e1z = p[2, 0] - p[1, 0], p[2, 1] - p[1, 1], p[2, 2] - p[1, 2]
+        ia, ic, ib = nodes[h, 0], nodes[h, 1], nodes[h, 2]
+        iq, ip = 3 * nodes[h, 4], 3 * nodes[h, 3]
+        c3 = 3 * ic
+        xcx, xcy, xcz = x[c3], x[c3 + 1], x[c3 + 2]
+        if ia < n:
+            a3 = 3 * ia
+            xax, xay, xaz = x[a3], x[a3 + 1], x[a3 + 2]
+        else:
+            a3 = 3 * (ia - n)
+            xax, xay, xaz = xv[a3], xv[a3 + 1], xv[a3 + 2]
+        if ib < n:
+            b3 = 3 * ib
+            xbx, xby, xbz = x[b3], x[b3 + 1], x[b3 + 2]
+        else:
+            b3 = 3 * (ib - n)
+            xbx, xby, xbz = xv[b3], xv[b3 + 1], xv[b3 + 2]
+        e0x, e0y, e0z = xcx - xax, xcy - xay, xcz - xaz
+        e1x, e1y, e1z = xbx - xcx, xby - xcy, xbz - xcz
         ux, uy, uz = e0x + e1x, e0y + e1y, e0z + e1z
-        wx, wy, wz = p[4, 0] - p[3, 0], p[4, 1] - p[3, 1], p[4, 2] - p[3, 2]
+        wx, wy, wz = x[iq] - x[ip], x[iq + 1] - x[ip + 1], x[iq + 2] - x[ip + 2]
         nu = math.sqrt(ux * ux + uy * uy + uz * uz)
         ex, ey, ez = ux / nu, uy / nu, uz / nu
         ew = ex * wx + ey * wy + ez * wz
@@ -341,3 +347,105 @@ def chain_eigenvalue_bound(X, hd: HingeData, mass, n_nodes, fixed=None) -> float
     if fixed is not None:
         row[np.asarray(fixed, dtype=bool)] = 0.0
     return float(np.max(row))
+
+
+# --------------------------------------------------------------------------- the terms
+
+class YarnBending(Term):
+    """The yarn bending of one P1 ply as a force term (:mod:`fenicsx_drape.physics.term`).
+
+    ``ply`` is anything with the flat positions ``x`` (3 n_local,) (owned nodes first, then
+    ghosts; :class:`~fenicsx_drape.physics.shell.PlyDiscretisation`), ``hinges`` this rank's
+    hinges in local numbering (those whose centre node it owns; their other nodes owned or
+    ghosts), ``virtual`` the reference positions (n_v, 3) of their virtual nodes and
+    ``virtual_clamps`` [(clamp, indices into virtual)], the clamps that move them
+    (:meth:`prescribe`). ``force_fn``: the dolfinx Function whose array is the force (its
+    ghost entries reverse-added by the step, ``ghosts_reverse``); None: a plain array (one
+    process). State: M and κ per hinge (:meth:`state`), the work Σ A ½(Mₙ + Mₙ₊₁)Δκ.
+    """
+
+    name = "yarn_bending"
+    adds_to = INTERNAL
+    work = "bending"
+
+    def __init__(self, ply, hinges: HingeData, virtual=None, virtual_clamps=(), force_fn=None,
+                 n_local=None):
+        self.ply = ply
+        self.hinges = hinges
+        n = len(ply.x) // 3 if n_local is None else n_local
+        self.n_nodes = n
+        self.virtual_reference = (np.zeros((0, 3)) if virtual is None
+                                  else np.asarray(virtual, dtype=float).reshape(-1, 3))
+        self.xv = self.virtual_reference.ravel().copy()
+        self.virtual_clamps = list(virtual_clamps)
+        self.force_fn = force_fn
+        self.f = force_fn.x.array if force_fn is not None else np.zeros(3 * n)
+        self.ghosts_reverse = (force_fn,) if force_fn is not None else ()
+        self.M = np.zeros(len(hinges))
+        self.kappa = np.zeros(len(hinges))
+        self.acc = np.zeros(1)
+
+    def prescribe(self, t: float) -> None:
+        """Move the virtual nodes with their clamps: x_v = c + M(t)(X_v − c) + s(t) u."""
+        xv = self.xv.reshape(-1, 3)
+        for clamp, idx in self.virtual_clamps:
+            Mt, su = clamp.map_at(t)
+            xv[idx] = clamp.center + (self.virtual_reference[idx] - clamp.center) @ Mt.T + su
+
+    def cell_pass(self) -> None:
+        self.f[:] = 0.0
+        h = self.hinges
+        bending_pass(self.ply.x, self.xv, self.n_nodes, h.nodes, h.sign, h.inv_ell, h.width,
+                     h.D, self.M, self.kappa, self.f, self.acc)
+
+    def force(self) -> np.ndarray:
+        return self.f
+
+    def eigenvalue(self, comm, deformed: bool = False, mass=None, fixed=None) -> float:
+        """Gershgorin bound of the hinges' λ_max at the reference (:func:`chain_eigenvalue_bound`),
+        the largest over the ranks."""
+        mass = self.ply.mass[0::3] if mass is None else mass
+        lam = chain_eigenvalue_bound(self.ply.X, self.hinges, mass[:self.n_nodes], self.n_nodes,
+                                     fixed)
+        return comm.allreduce(lam, op=MPI.MAX) if comm is not None else lam
+
+    def stable_time_step(self, comm, deformed: bool = False, mass=None, fixed=None):
+        lam = self.eigenvalue(comm, deformed, mass, fixed)
+        return (2.0 / math.sqrt(lam) if lam > 0.0 else math.inf), "yarn bending (hinge chains)"
+
+    def energy(self) -> float:
+        """Σ_h A_h ∫ M dκ over this rank's hinges (= Σ ½ A D κ² for constant D), summed over
+        processes by the caller's communicator if given at construction (one process here)."""
+        return float(self.acc[0])
+
+    def state(self) -> dict:
+        return {"M": self.M, "kappa": self.kappa, "work": self.acc}
+
+
+class YarnEdgeMoment(Term):
+    """The follower edge moment on the line ends of a P1 ply (module docstring), an external
+    force: ends (n_e, 4) (inner, end, p, q) local, sign (n_e, 2) (s, σ), width (n_e,) mm, and
+    the moment m(t) set by :meth:`set_moment` (N·mm/mm)."""
+
+    name = "edge_moment"
+    adds_to = EXTERNAL
+
+    def __init__(self, ply, ends, sign, width, force_fn=None):
+        self.ply = ply
+        self.ends = np.ascontiguousarray(ends, dtype=np.int64)
+        self.sign = np.ascontiguousarray(sign, dtype=float)
+        self.width = np.ascontiguousarray(width, dtype=float)
+        self.force_fn = force_fn
+        self.f = force_fn.x.array if force_fn is not None else np.zeros(len(ply.x))
+        self.ghosts_reverse = (force_fn,) if force_fn is not None else ()
+        self.moment = 0.0
+
+    def set_moment(self, m: float) -> None:
+        self.moment = float(m)
+
+    def cell_pass(self) -> None:
+        self.f[:] = 0.0
+        edge_moment_pass(self.ply.x, self.ends, self.sign, self.width, self.moment, self.f)
+
+    def force(self) -> np.ndarray:
+        return self.f
