@@ -35,7 +35,10 @@ PYTEST_JOBS   ?= 2
 # with python3-dolfinx-real. python3-wheel: setuptools < 70 (bookworm) needs it for editable installs.
 DEB_PKGS := python3-dolfinx-real python3-gmsh python3-numba python3-numpy python3-scipy python3-h5py \
             python3-pytest python3-matplotlib python3-venv python3-pip python3-setuptools python3-wheel \
-            python3-meshio python3-pytest-xdist openmpi-bin calculix-ccx
+            python3-meshio python3-pytest-xdist openmpi-bin
+# Installed where the release has them, skipped (with a note) where not: CalculiX (the export
+# round trip through a real structural solver; Debian 13 has no calculix-ccx, its test skips).
+DEB_OPTIONAL := calculix-ccx
 
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
@@ -61,13 +64,20 @@ $(RUN_TARGETS): export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
 deps:
 	@command -v dpkg-query >/dev/null || { echo "deps: needs Debian 12/13 (dpkg/apt)" >&2; exit 1; }
-	@missing=""; \
-	for p in $(DEB_PKGS); do \
-	  dpkg-query -W -f='$${Status}' "$$p" 2>/dev/null | grep -q 'install ok installed' || missing="$$missing $$p"; \
+	@installed() { dpkg-query -W -f='$${Status}' "$$1" 2>/dev/null | grep -q 'install ok installed'; }; \
+	available() { apt-cache policy "$$1" 2>/dev/null | grep -q 'Candidate: [0-9]'; }; \
+	missing=""; optional=""; \
+	for p in $(DEB_PKGS); do installed "$$p" || missing="$$missing $$p"; done; \
+	for p in $(DEB_OPTIONAL); do installed "$$p" || optional="$$optional $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get update -q; \
+	fi; \
+	for p in $$optional; do \
+	  if available "$$p"; then missing="$$missing $$p"; \
+	  else echo "deps: $$p is not in this release's archive: what needs it is skipped"; fi; \
 	done; \
 	if [ -n "$$missing" ]; then \
 	  echo "deps: installing:$$missing"; \
-	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get update -q; \
 	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $$missing; \
 	else \
 	  echo "deps: all $(words $(DEB_PKGS)) Debian packages present"; \
