@@ -34,7 +34,7 @@ OUT = ROOT / "benchmarks" / "results"
 sys.path.insert(0, str(ROOT / "tests"))
 
 from fenicsx_drape import compat  # noqa: E402
-from fenicsx_drape.physics.bending_kernel import (NumbaBending, bending_cell_forces,  # noqa: E402
+from fenicsx_drape.physics.bending import (NumbaBending, UFLBending, bending_cell_forces,  # noqa: E402
                                           clamped_facet_forces, interior_facet_forces)
 from fenicsx_drape.physics.inplane_bending import (NumbaInPlaneBending,  # noqa: E402
                                            bending_and_in_plane_facet_forces,
@@ -42,7 +42,7 @@ from fenicsx_drape.physics.inplane_bending import (NumbaInPlaneBending,  # noqa:
 from fenicsx_drape.physics.material import FabricLaw  # noqa: E402
 from fenicsx_drape.model.build import boundary_facets_in  # noqa: E402
 from fenicsx_drape.model.plies import aligned_lattice  # noqa: E402
-from fenicsx_drape.physics.shell import UFLBending, build_ply  # noqa: E402
+from fenicsx_drape.model.discretisation import build_ply  # noqa: E402
 
 LAW = FabricLaw(C11=1e4, C22=1e4, c12_coeffs=np.array([0.088, -0.83, 2.92, -4.01, 2.03]),
                 D11=10.5, D22=4.3, D12=0.0)

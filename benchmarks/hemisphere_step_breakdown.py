@@ -47,7 +47,7 @@ import numba
 import numpy as np
 
 from fenicsx_drape import compat
-from fenicsx_drape.physics.kernels import law_block
+from fenicsx_drape.physics.membrane import law_block
 from fenicsx_drape.physics.material import (LAW_BLOCK, ROW_C_NEW, ROW_C_PREV, ROW_KAPPA_NEW,
                                     ROW_KAPPA_PREV, ROW_STATE, update_block)
 

@@ -19,10 +19,9 @@ import numpy as np
 from mpi4py import MPI
 
 from fenicsx_drape import compat
-from fenicsx_drape.physics.kernels import law_block, membrane_forces
+from fenicsx_drape.physics.membrane import UFLMembrane, law_block, membrane_forces
 from fenicsx_drape.run import prepare
 from fenicsx_drape.scene import load_scene
-from fenicsx_drape.physics.shell import UFLMembrane
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "results"

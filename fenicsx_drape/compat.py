@@ -383,13 +383,6 @@ def scatter_forward(u) -> None:
     u.x.scatter_forward()
 
 
-def petsc_vector(u):
-    """The PETSc vector sharing memory with a Function's local array."""
-    if NEW_API:
-        return u.x.petsc_vec
-    return u.vector
-
-
 def write_xdmf_function(xdmf: io.XDMFFile, u, t: float) -> None:
     """Write a P1 or DG0 function to an open XDMF file (same call on both versions)."""
     xdmf.write_function(u, t)

@@ -15,10 +15,10 @@ from mpi4py import MPI
 from fenicsx_drape.physics import bending
 
 from fenicsx_drape import compat
-from fenicsx_drape.physics.kernels import cell_curvatures, law_block, membrane_forces, shell_forces
+from fenicsx_drape.physics.membrane import cell_curvatures, law_block, membrane_forces, shell_forces
 from fenicsx_drape.physics.material import STATE_SIZE, STATE_SIZE_BENDING, FabricLaw
 from fenicsx_drape.model.plies import aligned_lattice, unstructured_mesh
-from fenicsx_drape.physics.shell import build_ply
+from fenicsx_drape.model.discretisation import build_ply
 from fenicsx_drape.physics.loads import rotation_matrix
 
 LAW = FabricLaw(C11=1e4, C22=8e3, c12_coeffs=np.array([0.088, -0.83, 2.92, -4.01, 2.03]),

@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from fenicsx_drape.physics.bending_kernel import NumbaBending
+from fenicsx_drape.physics.bending import NumbaBending, UFLBending
 from fenicsx_drape.physics.material import FabricLaw
 from fenicsx_drape.model.build import boundary_facets_in
 from fenicsx_drape.model.plies import aligned_lattice, unstructured_mesh
-from fenicsx_drape.physics.shell import UFLBending, build_ply
+from fenicsx_drape.model.discretisation import build_ply
 from fenicsx_drape.physics.loads import rotation_matrix
 from mpi_launch import mpi_launcher
 
@@ -278,7 +278,7 @@ def test_kink_half_angle_without_libm():
     the loop vectorises) against libm's atan: within 2e-15 relative over (−π, π), tiny angles
     included; odd in s; its derivatives θ_s = 2(1 + c)/((1 + c)² + s²), θ_c = −2s/(…) match
     central differences of libm's formula."""
-    from fenicsx_drape.physics.bending_kernel import _half_angle
+    from fenicsx_drape.physics.geometry import half_angle as _half_angle
     th = np.concatenate([np.linspace(-np.pi + 1e-6, np.pi - 1e-6, 20001),
                          np.geomspace(1e-300, 1e-2, 60), -np.geomspace(1e-12, 3.0, 60)])
     for scale in (1.0, 0.93):                       # also off the unit circle (s² + c² ≠ 1)

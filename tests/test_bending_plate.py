@@ -21,6 +21,7 @@ from fenicsx_drape.model import plies
 from fenicsx_drape.physics.loads import rotation_matrix
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from plate import flat_ply, plate_deflection  # noqa: E402
 from references import clamped_plate_centre_coefficient  # noqa: E402
 
 
@@ -35,7 +36,7 @@ def test_clamped_plate_unstructured(plate_reference):
     """Incomplete C0-IP, α = 8, h_F = edge length, gmsh frontal-Delaunay h = 1/16: measured
     −4.6e-3 (−1.7e-2 at 1/8, −1.2e-3 at 1/32: O(h²))."""
     p, c = plies.unstructured_mesh((1.0, 1.0), (0.0, 0.0), 1.0 / 16)
-    w, info = bending.plate_deflection(p, c)
+    w, info = plate_deflection(p, c)
     err = (w - plate_reference) / plate_reference
     assert abs(err) < 1e-2, f"centre deflection error {err:+.3e}"
     # the incomplete form is non-symmetric (a few %), by design
@@ -47,7 +48,7 @@ def test_clamped_plate_lattice_rate(plate_reference):
     errs = []
     for n in (8, 16, 32):
         p, c = plies.aligned_lattice((1.0, 1.0), (0.0, 0.0), 0.0, 1.0 / n)
-        w, _ = bending.plate_deflection(p, c)
+        w, _ = plate_deflection(p, c)
         errs.append((w - plate_reference) / plate_reference)
     rates = [math.log2(abs(errs[k] / errs[k + 1])) for k in range(2)]
     assert abs(errs[-1]) < 1e-2, errs
@@ -56,7 +57,7 @@ def test_clamped_plate_lattice_rate(plate_reference):
 
 def _strip(h, L=2.0, W=0.5):
     p, c = plies.unstructured_mesh((L, W), (0.0, 0.0), h)
-    return bending._build_flat_ply(p, c)
+    return flat_ply(p, c)
 
 
 def _cell_curvature(x, msh):
@@ -72,7 +73,7 @@ def test_fold_kink_angle_sign():
     phi = math.radians(100.0)
     W = 0.5
     p, c = plies.aligned_lattice((1.0, W), (0.0, 0.0), 0.0, 0.125)
-    ply = bending._build_flat_ply(p, c)
+    ply = flat_ply(p, c)
 
     def fold(X):
         s = np.maximum(X[0] - 0.5, 0.0)
@@ -150,7 +151,7 @@ def test_cylinder_curvature_and_rigid_rotation():
 def test_facet_moment_fill():
     """DG1 facet moment reproduces the quadrature values at the quadrature points; DG0 the mean."""
     p, c = plies.aligned_lattice((1.0, 1.0), (0.0, 0.0), 0.0, 0.25)
-    ply = bending._build_flat_ply(p, c)
+    ply = flat_ply(p, c)
     nc = compat.num_owned_cells(ply.msh)
     M = np.random.default_rng(2).standard_normal((nc * 3, 3))
     pts, _ = compat.quadrature_rule(2)

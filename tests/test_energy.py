@@ -129,8 +129,8 @@ def test_fused_free_ply_step_equals_the_separate_loops(with_contact, with_bendin
     pass) against the loops it replaces: central_difference_step with f = f_ext + f_c, then
     accumulate_energy and the bending and contact work_increment. Positions and velocities to
     1 ulp-level, the energy increments to 1e-13 of their scale, the ghost entries untouched."""
-    from fenicsx_drape.physics.kernels import work_increment
-    from fenicsx_drape.solver.loop import accumulate_energy, central_difference_step, free_ply_step
+    from fenicsx_drape.solver.integrator import (accumulate_energy, central_difference_step,
+                                                 free_ply_step, work_increment)
 
     rng = np.random.default_rng(5)
     n, n3 = 3 * 401, 3 * 380                       # 21 ghost nodes after the owned ones

@@ -16,7 +16,7 @@ from fenicsx_drape.physics.inplane_bending import (IN_PLANE_LAMBDA_MAX_H4, Numba
 from fenicsx_drape.physics.material import FabricLaw
 from fenicsx_drape.model.plies import aligned_lattice, unstructured_mesh
 from fenicsx_drape.scene import SceneError, validate
-from fenicsx_drape.physics.shell import build_ply, shortest_edge
+from fenicsx_drape.model.discretisation import build_ply, shortest_edge
 from fenicsx_drape.physics.loads import rotation_matrix
 from test_bending_numba import deformed
 
@@ -262,7 +262,7 @@ def test_fused_facet_loop_equals_the_bending_and_in_plane_facet_loops():
     both terms) adds the same force as bending_kernel.interior_facet_forces followed by
     in_plane_facet_forces, and returns the same facet energy, with and without the
     symmetrising term, on a rough deformed ply carrying moments."""
-    from fenicsx_drape.physics.bending_kernel import NumbaBending, interior_facet_forces
+    from fenicsx_drape.physics.bending import NumbaBending, interior_facet_forces
     from fenicsx_drape.physics.inplane_bending import (bending_and_in_plane_facet_forces,
                                                in_plane_facet_forces)
     ply = make_ply("unstructured", 20.0)

@@ -10,10 +10,11 @@ import ufl
 from mpi4py import MPI
 
 from fenicsx_drape import compat
-from fenicsx_drape.physics.kernels import deformation_gradients, law_block, membrane_forces
+from fenicsx_drape.physics.membrane import (UFLMembrane, deformation_gradients, law_block,
+                                            membrane_forces, stable_time_step)
 from fenicsx_drape.physics.material import FabricLaw
 from fenicsx_drape.model.plies import aligned_lattice, unstructured_mesh
-from fenicsx_drape.physics.shell import UFLMembrane, build_ply, stable_time_step
+from fenicsx_drape.model.discretisation import build_ply
 
 G1151 = FabricLaw(C11=1e4, C22=1e4, c12_coeffs=np.array([0.088, -0.83, 2.92, -4.01, 2.03]))
 RHO = 6.3e-10

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from fenicsx_drape.physics.kernels import deformation_gradients
+from fenicsx_drape.physics.membrane import deformation_gradients
 from fenicsx_drape.run import prepare
 from fenicsx_drape.scene import validate
 

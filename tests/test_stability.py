@@ -22,7 +22,7 @@ from mpi4py import MPI
 from fenicsx_drape.run import prepare
 from fenicsx_drape.scene import validate
 from fenicsx_drape.physics.material import in_plane_stability_margin
-from fenicsx_drape.physics.shell import membrane_element_stiffness
+from fenicsx_drape.physics.membrane import membrane_element_stiffness
 
 MATERIAL = {"areal_density": 6.3e-10, "thickness": 1.3, "C11": 10000.0, "C22": 10000.0,
             "C12": [0.088, -0.83, 2.92, -4.01, 2.03], "D11": 0.0, "D22": 0.0}
@@ -237,7 +237,7 @@ def test_deformed_element_stiffness_and_its_factored_eigenvalue(warp):
     stretched; and the stable step, which takes the eigenvalue of the smaller G M⁻½ (G M⁻½)ᵀ,
     against the largest eigenvalue of M⁻½ K_e M⁻½ itself."""
     from fenicsx_drape import compat
-    from fenicsx_drape.physics.shell import stable_time_step
+    from fenicsx_drape.physics.membrane import stable_time_step
 
     solver = sheared_bending_ply("centre", warp)
     st = solver.plies[0]

@@ -1,7 +1,7 @@
 """From a validated :class:`~fenicsx_drape.scene.Scene` to the objects of the step loop.
 
-Meshes every ply on rank 0 (fibre-aligned lattice by default, DESIGN §5), distributes it,
-selects the clamps' node sets and locates the probes.
+Meshes every ply on rank 0 (fibre-aligned lattice by default, docs/method.md §5), distributes
+it, selects the clamps' node sets, locates the probes and builds each ply's force terms.
 """
 
 from __future__ import annotations
@@ -15,8 +15,12 @@ from fenicsx_drape.physics.material import C12_POLYNOMIAL, C12_TABLE, FabricLaw,
 from fenicsx_drape.model.plies import (aligned_lattice, fibre_alignment, mesh_quality, read_mesh_file,
                     unstructured_mesh)
 from fenicsx_drape.scene import MaterialSpec, Scene, SceneError
-from fenicsx_drape.physics.shell import build_ply
-from fenicsx_drape.physics.loads import Clamp, EdgeMoment
+from fenicsx_drape.model.discretisation import build_ply
+from fenicsx_drape.model.placement import hemisphere_tooling
+from fenicsx_drape.physics.bending import BendingTerm
+from fenicsx_drape.physics.inplane_bending import InPlaneBendingTerm
+from fenicsx_drape.physics.loads import Clamp, EdgeMoment, EdgeMomentTerm, GravityTerm
+from fenicsx_drape.physics.membrane import MembraneTerm
 
 
 def fabric_law(m: MaterialSpec, tension_scaling: float = 1.0) -> FabricLaw:
@@ -48,12 +52,12 @@ def ply_mesh(spec, log=print):
         frac = fibre_alignment(points, cells, spec.warp_angle)
         if frac < 0.99:
             log(f"warning: ply '{spec.name}': mesh file {spec.mesh.path} is {100 * frac:.0f} % "
-                f"fibre-aligned: expect membrane shear locking (DESIGN §5)")
+                f"fibre-aligned: expect membrane shear locking (docs/method.md §5)")
     else:
         points, cells = unstructured_mesh(spec.size, spec.origin, spec.mesh.size)
         frac = fibre_alignment(points, cells, spec.warp_angle)
         log(f"warning: ply '{spec.name}' uses an unstructured mesh ({100 * frac:.0f} % of the "
-            f"triangles fibre-aligned): expect membrane shear locking (DESIGN §5)")
+            f"triangles fibre-aligned): expect membrane shear locking (docs/method.md §5)")
     check_mesh(spec.name, points, cells)
     return points, cells
 
@@ -226,16 +230,6 @@ def build_probes(scene: Scene, plies, comm) -> dict:
             for p in scene.probes}
 
 
-def hemisphere_tooling(scene: Scene):
-    """The :class:`tools.HemisphereTooling` of a scene's [tooling] (kind = "hemisphere")."""
-    from fenicsx_drape.tools.hemisphere import HemisphereTooling
-
-    t = scene.tooling
-    h = scene.materials[scene.plies[0].material].thickness
-    return HemisphereTooling(stroke=t.punch_stroke, n_plies=len(scene.plies), ply_thickness=h,
-                             holder_gap=t.holder.gap, **t.dimensions)
-
-
 def build_tools(scene: Scene, comm, out_dir=None, log=print) -> list:
     """The solver's tools (punch: prescribed stroke; die: fixed; holder: gap or force) for a
     scene's [tooling], as exact primitives or (representation = "mesh") gmsh surfaces meshed
@@ -255,7 +249,7 @@ def build_tools(scene: Scene, comm, out_dir=None, log=print) -> list:
 
         from fenicsx_drape.tools.meshed import MeshedTool
 
-        script = Path(__file__).resolve().parent.parent / "meshes" / "hemisphere_tooling.py"
+        script = Path(__file__).resolve().parents[2] / "meshes" / "hemisphere_tooling.py"
         base = Path(out_dir or scene.output.directory)
         directory = base.parent / f"{base.name}_tooling"   # outside the run's staged directory
         paths = None
@@ -346,3 +340,29 @@ def check_tool_clearance(scene: Scene, plies, tools, comm) -> None:
                     f"at X = [{', '.join(f'{c:g}' for c in worst[1])}] its surface is "
                     f"{worst[0] * h:.3g} mm into it ({100 * worst[0]:.0f} % of the ply "
                     f"thickness {h:g} mm; move the tool (translation) or the ply (ply.z))")
+
+
+def ply_terms(state, solver_spec, gravity, slope_clamps=(), moments=()) -> list:
+    """The force terms of one ply (physics/term.py), in the order their passes run: the
+    membrane (with the law), out-of-plane bending (plies with D11, D22 or D12 > 0; its cell
+    term fused into the membrane pass), in-plane yarn bending (fused into both where it can),
+    gravity and the edge moments. A new term is one more line here.
+
+    ``slope_clamps``: the ply's clamps that hold the slope of their edges (bending plies);
+    ``moments``: its :class:`loads.EdgeMoment` loads."""
+    ply = state.ply
+    alpha = getattr(solver_spec, "bending_penalty", 8.0)
+    assembly = getattr(solver_spec, "bending_assembly", "numba")
+    membrane = MembraneTerm(state, solver_spec.assembly)
+    terms = [membrane]
+    bending = None
+    if ply.has_bending:
+        bending = BendingTerm(state, slope_clamps, [m.facets for m in moments], alpha, assembly)
+        membrane.bending = bending
+        terms.append(bending)
+    if ply.has_in_plane_bending:
+        terms.append(InPlaneBendingTerm(state, alpha, assembly, membrane, bending))
+    terms.append(GravityTerm(ply, gravity))
+    if moments:
+        terms.append(EdgeMomentTerm(bending, moments))
+    return terms

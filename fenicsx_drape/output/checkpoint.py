@@ -11,7 +11,7 @@ holding everything the step loop keeps between two steps, so that a restarted ru
 - ``/frames``: attribute ``times`` of the XDMF frames written so far;
 - ``/rank_<r>/state/<key>``: the rank's local arrays (owned and ghost entries) and scalars:
   positions, velocities v and v_old, forces, the law's state at the quadrature points (F_prev,
-  resultants, frame components, κ, M ... : every array of :class:`solver.PlyState`), the tools
+  resultants, frame components, κ, M ... : every array of :class:`solver.state.PlyState` and of its force terms), the tools
   (position, velocity, force, work), the contact springs (stick forces, stamps, tracked
   triangles, statistics and dissipation), the ply–ply Verlet lists (kept rather than rebuilt:
   a rebuild at another step would change the candidate order and the last bits; the parallel
@@ -23,8 +23,8 @@ holding everything the step loop keeps between two steps, so that a restarted ru
   (a different partition is refused).
 
 The solver's state is collected generically (every ndarray and number attribute of the
-per-ply, tool and contact objects, see :func:`collect_state`), so state added by new kernels is
-checkpointed without changes here.
+per-ply, force-term, tool and contact objects, see :func:`collect_state`), so state added by a
+new term is checkpointed without changes here.
 
 Restarting on a different number of ranks is refused (:class:`CheckpointError`), as is a
 restart with a different scene (the hash covers every scene key except output.directory,
@@ -113,6 +113,8 @@ def _objects(solver):
     out = []
     for k, st in enumerate(solver.plies):
         out.append((f"ply{k}", st, False))
+        for term in st.terms:                       # the terms' own arrays (loads, tables)
+            out.append((f"ply{k}:{term.name}", term, False))
     c = solver.contact
     if c is not None:
         for i, tool in enumerate(c.tools):
@@ -128,9 +130,9 @@ def collect_state(solver) -> dict:
     """Name → array (references, not copies) of the solver's local state between two steps."""
     s = {"solver/step": np.int64(solver.step), "solver/time": np.float64(solver.time),
          "solver/energy_acc": solver.energy_acc,
-         "solver/bending_work": np.float64(solver.bending_work),
-         "solver/slope_clamp_work": np.float64(solver.slope_clamp_work),
          "solver/energy_scale": np.float64(getattr(solver, "_energy_scale", 0.0))}
+    for label, w in solver.work.items():
+        s[f"solver/work/{label}"] = np.float64(w)
     for k, st in enumerate(solver.plies):
         s[f"ply{k}/x"] = st.ply.x
     for prefix, obj, _ in _objects(solver):
@@ -180,9 +182,8 @@ def restore_state(solver, state: dict) -> None:
     solver.step = int(state.pop("solver/step"))
     solver.time = float(state.pop("solver/time"))
     solver.energy_acc[:] = state.pop("solver/energy_acc")
-    solver.bending_work = float(state.pop("solver/bending_work"))
-    # (checkpoints written before the slope clamps' work was kept: none had been counted)
-    solver.slope_clamp_work = float(state.pop("solver/slope_clamp_work", 0.0))
+    for label in solver.work:
+        solver.work[label] = float(state.pop(f"solver/work/{label}"))
     solver._energy_scale = float(state.pop("solver/energy_scale"))
     for k, st in enumerate(solver.plies):
         st.ply.x[:] = state.pop(f"ply{k}/x")

@@ -33,7 +33,7 @@ import numpy as np
 from dolfinx import fem, io
 
 from fenicsx_drape import compat
-from fenicsx_drape.physics.kernels import deformation_gradients
+from fenicsx_drape.physics.membrane import deformation_gradients
 from fenicsx_drape.physics.material import fibre_frame_resultants, in_plane_stability_margin
 
 

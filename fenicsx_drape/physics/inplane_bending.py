@@ -46,11 +46,11 @@ edge length, D_g = D_g,warp or D_g,weft (N·mm, per unit width, as D11/D22). The
 is f = ∂Π_g/∂x (UFL: ``ufl.derivative``): conservative, symmetric, zero under any rigid motion.
 Free and clamped edges get no facet term (the clamp does not hold the yarn's in-plane
 direction). Quadrature: the cell term on the degree-2 rule of the plies, the facets on the
-degree-2 interval rule (the rules of :mod:`bending_kernel`, so the two paths agree to
+degree-2 interval rule (the rules of :mod:`bending`, so the two paths agree to
 round-off).
 
 The fast path :class:`NumbaInPlaneBending` (cell loop over the owned cells, facet loop over the
-owned interior facets, as :mod:`bending_kernel`) differentiates Π_g by hand with
+owned interior facets, as :mod:`bending`) differentiates Π_g by hand with
 
     δκ_g = g·δn + b·δe + c·δp,   g = (e × p)/|e|³,   b = (p × n)/|e|³ − 3 κ_g e/|e|²,
            c = (n × e)/|e|³,     δe = A₁ δx,1 + A₂ δx,2,   δp = Σ_i v_i (A⊗A : ∇∇φ_i),
@@ -58,10 +58,10 @@ owned interior facets, as :mod:`bending_kernel`) differentiates Π_g by hand wit
            G_n = (ē × d)/(|n̄||ē|²) − θ_g n̄/|n̄|²,   G_e = (d × n̄)/(|n̄||ē|²) − 2 θ_g ē/|ē|²,
            G_d = (n̄ × ē)/(|n̄||ē|²),
 
-and δn through h = (g − (g·n) n)/|c| (bending_kernel's module docstring); tests check it
+and δn through h = (g − (g·n) n)/|c| (bending's module docstring); tests check it
 against dolfinx's assembly of ``ufl.derivative(Π_g)`` to 1e-11 (tests/test_inplane_bending.py).
 On a ply that also has out-of-plane bending the solver runs neither loop: the cell term rides in
-the material pass (kernels.shell_forces) and the facet terms in the bending facet loop
+the material pass (membrane.shell_forces) and the facet terms in the bending facet loop
 (:func:`bending_and_in_plane_facet_forces`, the sides' tangents, normals and scatter shared).
 
 Stable step: the operator is D_g ∂⁴_s on the in-plane dofs, measured (IN_PLANE_LAMBDA_MAX_H4) at
@@ -78,11 +78,13 @@ import ufl
 from dolfinx import fem
 
 from fenicsx_drape import compat
-from fenicsx_drape.physics.bending import cell_normal
-from fenicsx_drape.physics.bending_kernel import (BendingFacets, _cross, _dot, _normal_moment,
-                             _projected_second_derivative, _side_frame, kink_angle,
-                             kink_force_terms, node_positions)
-from fenicsx_drape.physics.shell import PlyDiscretisation, _assemble_into, reference_second_derivatives
+from fenicsx_drape.model.discretisation import (PlyDiscretisation, reference_second_derivatives,
+                                                shortest_edge)
+from fenicsx_drape.physics.bending import (BendingFacets, bending_step_factor, cell_normal,
+                                           kink_force_terms, normal_moment, point_kink_angle)
+from fenicsx_drape.physics.geometry import (cross, dot, node_positions, projected_second_derivative,
+                                            side_frame)
+from fenicsx_drape.physics.term import INTERNAL, Term, assemble_into
 
 #: λ_max ℓ⁴ ρ_A / D_g of the in-plane bending operator (dense tangent by central differences of
 #: the force at the flat ply, free edges, HRZ mass, α = 8, the same D_g for both yarns, ℓ the
@@ -96,6 +98,8 @@ NO_PD2 = np.zeros((0, 0))
 NO_MQ = np.zeros((0, 3), dtype=np.int64)
 NO_MW = np.zeros((0, 3))
 NO_M = np.zeros((0, 3))
+#: the yarn tables (A, D_g) that mean 'no in-plane yarn cell term' to membrane.shell_forces
+NO_YARNS = (np.zeros((0, 2)), np.zeros(0))
 
 __all__ = ["yarn_tangent", "yarn_second_derivative", "geodesic_curvature", "yarn_kink_angle",
            "in_plane_bending_energy", "UFLInPlaneBending", "NumbaInPlaneBending",
@@ -185,7 +189,7 @@ class UFLInPlaneBending:
 
     def force(self) -> np.ndarray:
         """The force (owned entries summed over processes); the array."""
-        return _assemble_into(self.f_g, self.form)
+        return assemble_into(self.f_g, self.form)
 
     def energy(self) -> float:
         return float(self.ply.msh.comm.allreduce(fem.assemble_scalar(self.energy_form)))
@@ -207,12 +211,12 @@ def yarn_terms(n, a1, a2, A0, A1, p):
     """e = A₀ a₁ + A₁ a₂, κ_g and the coefficients g, b, c of δκ_g = g·δn + b·δe + c·δp
     (module docstring) at a point with normal n."""
     e = (A0 * a1[0] + A1 * a2[0], A0 * a1[1] + A1 * a2[1], A0 * a1[2] + A1 * a2[2])
-    ie2 = 1.0 / _dot(e, e)
+    ie2 = 1.0 / dot(e, e)
     ie3 = ie2 * np.sqrt(ie2)
-    nxe = _cross(n, e)
-    kap = _dot(nxe, p) * ie3
-    exp_ = _cross(e, p)
-    pxn = _cross(p, n)
+    nxe = cross(n, e)
+    kap = dot(nxe, p) * ie3
+    exp_ = cross(e, p)
+    pxn = cross(p, n)
     gk = (exp_[0] * ie3, exp_[1] * ie3, exp_[2] * ie3)
     bk = (pxn[0] * ie3 - 3.0 * kap * e[0] * ie2, pxn[1] * ie3 - 3.0 * kap * e[1] * ie2,
           pxn[2] * ie3 - 3.0 * kap * e[2] * ie2)
@@ -247,10 +251,10 @@ def _add_variation(f, dofs, r, grad, g, pd2, B, pA, a1, a2, n, inv_c, gn_, b1, b
     + c₁ (A₁⊗A₁:∇∇φ_i), h = (ĝ − (ĝ·n)n)/|c| (the yarns' and the out-of-plane bending's terms
     summed: one pass over the nodes). pd2 (rows, 6) P:∇∇φ_i, or an empty (0, 0) array: no
     out-of-plane term (B unused)."""
-    gn = _dot(gn_, n)
+    gn = dot(gn_, n)
     h = ((gn_[0] - gn * n[0]) * inv_c, (gn_[1] - gn * n[1]) * inv_c, (gn_[2] - gn * n[2]) * inv_c)
-    r1 = _cross(a2, h)
-    r2 = _cross(h, a1)
+    r1 = cross(a2, h)
+    r2 = cross(h, a1)
     r10, r11, r12 = r1[0] + b1[0], r1[1] + b1[1], r1[2] + b1[2]
     r20, r21, r22 = r2[0] + b2[0], r2[1] + b2[1], r2[2] + b2[2]
     two = pA.shape[2] > 1
@@ -300,7 +304,7 @@ def in_plane_cell_forces(x, cell_dofs, grad, pA, wdet, yarnA, yarnD, f):
         p_0, p_1 = _yarn_second_derivatives(xs, c, pA)
         for q in range(n_q):
             g = c * n_q + q
-            a1, a2, n, inv_c = _side_frame(xs, grad, g)
+            a1, a2, n, inv_c = side_frame(xs, grad, g)
             gn = b1 = b2 = c0 = c1 = zero
             for k in range(ny):
                 A0, A1 = yarnA[k, 0], yarnA[k, 1]
@@ -327,7 +331,7 @@ def yarn_facet_terms(npl, nmi, a1p, a2p, a1m, a2m, pp, pm, nu0, nu1, ih, w, yarn
     :func:`_add_variation` takes them (module docstring: δθ_g through G_n, G_e, G_d)."""
     zero = (0.0, 0.0, 0.0)
     nb = (npl[0] + nmi[0], npl[1] + nmi[1], npl[2] + nmi[2])
-    inb2 = 1.0 / _dot(nb, nb)
+    inb2 = 1.0 / dot(nb, nb)
     inb = np.sqrt(inb2)
     gnp = gnm = b1p = b2p = b1m = b2m = c0p = c1p = c0m = c1m = zero
     energy = 0.0
@@ -338,12 +342,12 @@ def yarn_facet_terms(npl, nmi, a1p, a2p, a1m, a2m, pp, pm, nu0, nu1, ih, w, yarn
         em, km, gkm, bkm, ckm = yarn_terms(nmi, a1m, a2m, A0, A1, pm[0] if k == 0 else pm[1])
         eb = (0.5 * (ep[0] + em[0]), 0.5 * (ep[1] + em[1]), 0.5 * (ep[2] + em[2]))
         dv = (ep[0] - em[0], ep[1] - em[1], ep[2] - em[2])
-        ieb2 = 1.0 / _dot(eb, eb)
+        ieb2 = 1.0 / dot(eb, eb)
         sc = inb * ieb2
-        m = _cross(nb, eb)
-        th = _dot(m, dv) * sc
-        exd = _cross(eb, dv)
-        dxn = _cross(dv, nb)
+        m = cross(nb, eb)
+        th = dot(m, dv) * sc
+        exd = cross(eb, dv)
+        dxn = cross(dv, nb)
         Gn = (exd[0] * sc - th * nb[0] * inb2, exd[1] * sc - th * nb[1] * inb2,
               exd[2] * sc - th * nb[2] * inb2)
         Ge = (dxn[0] * sc - 2.0 * th * eb[0] * ieb2, dxn[1] * sc - 2.0 * th * eb[1] * ieb2,
@@ -376,7 +380,7 @@ def yarn_facet_terms(npl, nmi, a1p, a2p, a1m, a2m, pp, pm, nu0, nu1, ih, w, yarn
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def in_plane_facet_forces(x, fdofs, fgrad, fpA, fnu, fw, fh, yarnA, yarnD, alpha, f):
     """Interior-facet terms f_i += ∂/∂v_i of Σ_q w Σ_k D_g,k [−{κ_g}(A·ν)θ_g + (α/2h)(A·ν)²θ_g²]
-    (module docstring); arrays as bending_kernel.interior_facet_forces (side rows r = 2e + s,
+    (module docstring); arrays as bending.interior_facet_forces (side rows r = 2e + s,
     point rows r n_fq + q), fpA (2 n_f, 6, n_yarns). Returns Π_g's facet part.
     (:func:`bending_and_in_plane_facet_forces` without the out-of-plane term.)"""
     return bending_and_in_plane_facet_forces(x, fdofs, fgrad, NO_PD2, NO_MQ, NO_MW, fnu, fw, fh,
@@ -386,7 +390,7 @@ def in_plane_facet_forces(x, fdofs, fgrad, fpA, fnu, fw, fh, yarnA, yarnD, alpha
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def bending_and_in_plane_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, fh, M, alpha,
                                       D_bar, sym, fpA, yarnA, yarnD, f):
-    """bending_kernel.interior_facet_forces and :func:`in_plane_facet_forces` in one loop over
+    """bending.interior_facet_forces and :func:`in_plane_facet_forces` in one loop over
     the interior facets (same tables, arguments as theirs): the sides' tangents and normals are
     computed once per facet point and both terms go into ``f`` in one pass over each side's
     nodes. The same sum as the two loops. Returns Π_g's facet part. An empty ``fpd2``
@@ -405,15 +409,15 @@ def bending_and_in_plane_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, 
         xm = node_positions(x, fdofs, rm)
         Hp = Hm = zero
         if bending and sym != 0.0:
-            Hp = _projected_second_derivative(xp, rp, fpd2)
-            Hm = _projected_second_derivative(xm, rm, fpd2)
+            Hp = projected_second_derivative(xp, rp, fpd2)
+            Hm = projected_second_derivative(xm, rm, fpd2)
         pp = _yarn_second_derivatives(xp, rp, fpA)
         pm = _yarn_second_derivatives(xm, rm, fpA)
         for q in range(n_fq):
             gp = rp * n_fq + q
             gm = rm * n_fq + q
-            a1p, a2p, npl, icp = _side_frame(xp, fgrad, gp)
-            a1m, a2m, nmi, icm = _side_frame(xm, fgrad, gm)
+            a1p, a2p, npl, icp = side_frame(xp, fgrad, gp)
+            a1m, a2m, nmi, icm = side_frame(xm, fgrad, gm)
             w = fw[e, q]
             # the yarns' in-plane bending
             en, gnp, gnm, b1p, b2p, b1m, b2m, c0p, c1p, c0m, c1m = yarn_facet_terms(
@@ -422,9 +426,9 @@ def bending_and_in_plane_facet_forces(x, fdofs, fgrad, fpd2, fmq, fmw, fnu, fw, 
             B = 0.0
             if bending:
                 # out-of-plane bending: (−{M_νν} + α D̄/h θ) δθ + B (P:δκ⁺ + P:δκ⁻)
-                kink = kink_angle(a1p, a2p, npl, nmi, -nu1, nu0)
-                Mnn = 0.5 * (_normal_moment(M, fmq, rp, fmw, gp, nu0, nu1)
-                             + _normal_moment(M, fmq, rm, fmw, gm, nu0, nu1))
+                kink = point_kink_angle(a1p, a2p, npl, nmi, -nu1, nu0)
+                Mnn = 0.5 * (normal_moment(M, fmq, rp, fmw, gp, nu0, nu1)
+                             + normal_moment(M, fmq, rm, fmw, gm, nu0, nu1))
                 A = w * (-Mnn + pen * ih * kink[0])
                 B = -sym * w * kink[0]
                 hp, k1p, k2p, hm = kink_force_terms(kink, npl, nmi, -nu1, nu0, A, B, Hp, Hm)
@@ -443,7 +447,7 @@ class NumbaInPlaneBending:
     """f = ∂Π_g/∂x of a P2 ply by the numba loops above (same attributes as
     :class:`UFLInPlaneBending`: ``f_g``, ``force``, ``energy``). ``energy()`` is Π_g at the
     positions of the last :meth:`force` (summed over ranks). ``interior_facets``: the
-    :class:`bending_kernel.BendingFacets` of the ply's interior facets at ``facet_degree``
+    :class:`bending.BendingFacets` of the ply's interior facets at ``facet_degree``
     (NumbaBending.interior), to share instead of building them again."""
 
     def __init__(self, ply: PlyDiscretisation, alpha=8.0, facet_degree=2, interior_facets=None):
@@ -494,10 +498,10 @@ class NumbaInPlaneBending:
         return f
 
     def add_facet_forces_with_bending(self, bending, sym: float, f: np.ndarray) -> None:
-        """The interior-facet terms of ``bending`` (the ply's bending_kernel.NumbaBending, on
+        """The interior-facet terms of ``bending`` (the ply's bending.NumbaBending, on
         these facet tables) and of this term added to ``f`` in one loop
         (:func:`bending_and_in_plane_facet_forces`; ``sym`` its symmetrising factor); the cell
-        term is computed elsewhere (kernels.shell_forces, in the material pass), so ``energy()``
+        term is computed elsewhere (membrane.shell_forces, in the material pass), so ``energy()``
         then has Π_g's facet part only. Called by NumbaBending.force(in_plane=self)."""
         fi = self.facets
         if bending.interior is not fi or bending.alpha != self.alpha:
@@ -516,7 +520,6 @@ def eigenvalue_bound(ply: PlyDiscretisation, comm, alpha=8.0) -> float:
     """λ_g = IN_PLANE_LAMBDA_MAX_H4 (α/8) max D_g / (ρ_A ℓ_min⁴): the bound of the in-plane
     bending operator's largest eigenvalue (K w = λ M w with the HRZ-lumped mass), ℓ_min the
     shortest cell edge, ρ_A after mass scaling; 0 without in-plane bending."""
-    from fenicsx_drape.physics.shell import shortest_edge
     law = ply.law
     Dg = max(law.in_plane_bending_warp, law.in_plane_bending_weft)
     if Dg <= 0.0:
@@ -524,3 +527,66 @@ def eigenvalue_bound(ply: PlyDiscretisation, comm, alpha=8.0) -> float:
     l_min = shortest_edge(ply, comm)
     return (IN_PLANE_LAMBDA_MAX_H4 * (alpha / 8.0) * Dg
             / (ply.areal_density * ply.mass_scaling * l_min ** 4))
+
+
+# --- the term -----------------------------------------------------------------------------------
+
+class InPlaneBendingTerm(Term):
+    """The in-plane yarn bending force f = ∂Π_g/∂x of a P2 ply (module docstring; a term of
+    :mod:`fenicsx_drape.physics.term`): :class:`NumbaInPlaneBending` or, with
+    ``assembly = "ufl"``, the definition :class:`UFLInPlaneBending`.
+
+    Fused (numba, on a ply whose bending term's cell term is in the membrane pass): its cell
+    term rides in the membrane term's pass (``membrane.yarns``) and its facet terms in the
+    bending facet loop (``bending.in_plane``), on the bending term's facet tables; it has no
+    loop of its own and ``force()`` is None. Otherwise its own loops, in ``force()`` (summed
+    over processes there).
+
+    Stable step: its operator acts on the membrane's dofs, so its largest eigenvalue
+    (:func:`eigenvalue_bound`; divided by the square of bending.bending_step_factor once
+    deformed, as the bending bound follows the thinned cells) adds to the membrane term's
+    (``adds_eigenvalue_to``).
+    """
+
+    name = "in-plane bending"
+    adds_to = INTERNAL
+    adds_eigenvalue_to = "membrane"
+
+    def __init__(self, state, alpha=8.0, assembly="numba", membrane=None, bending=None):
+        self.state = state
+        ply = state.ply
+        self.alpha = float(alpha)
+        if assembly == "numba":
+            shared = bending.bend.interior if bending is not None else None
+            self.in_plane = NumbaInPlaneBending(ply, alpha=alpha, interior_facets=shared)
+        else:
+            self.in_plane = UFLInPlaneBending(ply, alpha=alpha)
+        self.fused = False
+        self.membrane, self.bending = membrane, bending
+        if bending is not None and bending.fused_cells and assembly == "numba":
+            self.fuse(True)
+        if membrane is not None:
+            membrane.same_dofs.append(self)
+        self.reference_eigenvalue = -1.0       # < 0: not yet computed
+
+    def fuse(self, on: bool) -> None:
+        """Ride in the membrane pass and the bending facet loop (``on``) or run its own loops."""
+        self.fused = bool(on)
+        yarns = (self.in_plane.yarnA, self.in_plane.yarnD)
+        self.membrane.yarns = yarns if on else NO_YARNS
+        self.bending.in_plane = self.in_plane if on else None
+
+    def force(self):
+        return None if self.fused else self.in_plane.force()
+
+    def eigenvalue(self, comm, deformed: bool = False) -> float:
+        if self.reference_eigenvalue < 0.0:
+            self.reference_eigenvalue = eigenvalue_bound(self.state.ply, comm, self.alpha)
+        lam = self.reference_eigenvalue
+        if deformed and lam > 0.0:
+            f = bending_step_factor(self.state.ply, comm)[0]
+            return lam / f ** 2
+        return lam
+
+    def energy(self) -> float:
+        return self.in_plane.energy()

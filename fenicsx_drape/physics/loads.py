@@ -1,5 +1,6 @@
 r"""Prescribed motions and loads of a ply: clamps (node sets moved by a ramped translation,
-rotation or in-plane affine map) and follower edge moments m(t) = s(t) m.
+rotation or in-plane affine map) and follower edge moments m(t) = s(t) m; the load terms
+(physics/term.py) of gravity and the edge moments.
 
 The ramp s(t) ∈ [0, 1] is a smooth step τ³(10 − 15τ + 6τ²), linear τ or a jump, τ = t/T.
 """
@@ -11,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numba
 import numpy as np
+
+from fenicsx_drape.physics.term import EXTERNAL, Term
 
 
 # --- clamps ------------------------------------------------------------------------------------
@@ -129,7 +132,7 @@ def _apply_clamp(x, v, nodes, Xc, center, M, su, dt):
 class EdgeMoment:
     """A moment per unit reference length m(t) = s(t)·m on boundary edges of a ply (a follower
     moment about the edge tangent; positive rolls the edge towards the ply's +normal side;
-    see :func:`shell.edge_rotation_variation`)."""
+    see :func:`bending.edge_rotation_variation`)."""
 
     name: str
     ply: int
@@ -140,3 +143,42 @@ class EdgeMoment:
 
     def value(self, t: float) -> float:
         return ramp_value(self.ramp, t, self.ramp_time) * self.moment
+
+
+# --- load terms (physics/term.py) --------------------------------------------------------------
+
+class GravityTerm(Term):
+    """The weight of a ply, f = m_phys g per entry: the lumped mass before mass scaling (gravity
+    acts on the physical mass, not the scaled one). A dead load: constant in time."""
+
+    name = "gravity"
+    adds_to = EXTERNAL
+    time_dependent = False
+
+    def __init__(self, ply, gravity):
+        g = np.zeros(3) if gravity is None else np.asarray(gravity, dtype=float)
+        self.f_gravity = (ply.mass.reshape(-1, 3) / ply.mass_scaling * g).ravel()
+
+    def force(self) -> np.ndarray:
+        return self.f_gravity
+
+
+class EdgeMomentTerm(Term):
+    """The edge-moment loads of a ply, δW_m = Σ_j m_j(t) ∫_{Γ_j} δφ ds₀ (follower moments,
+    bending.edge_rotation_variation): their form is the bending term's (same facet tags), the
+    values m_j(t) = s(t) m_j of ``moments`` (:class:`EdgeMoment`) set at each time."""
+
+    name = "edge moments"
+    adds_to = EXTERNAL
+    time_dependent = True
+
+    def __init__(self, bending, moments):
+        self.bending = bending
+        self.moments = list(moments)
+
+    def set_time(self, t: float) -> None:
+        for c, m in zip(self.bending.bend.moment, self.moments):
+            c.value = m.value(t)
+
+    def force(self) -> np.ndarray:
+        return self.bending.bend.moment_force()

@@ -40,9 +40,13 @@ operator acts on the same dofs as another's adds its largest eigenvalue to that 
 (``eigenvalue(comm, deformed)`` and ``adds_eigenvalue_to`` = that term's name):
 Δt = 2/√(λ₁ + λ₂), λ_max(K₁ + K₂) ≤ λ₁ + λ₂ (:func:`combined_time_step`).
 
+Time. ``set_time(t)`` gives a term its time-dependent data at t before the forces at t are
+made (a clamp's prescribed normal, a load's value); an external term whose force changes with
+t alone says so (``time_dependent``), the others' external force is made once.
+
 Work and energy. The integrator adds W += f·Δₙ, Δₙ = ½Δt(v_{n−½} + v_{n+½}), for each force
-array; a term with a ``work`` label has its own share f_term·Δₙ reported under that name in the
-energy balance (the bending share of the internal work, for instance). ``energy()`` is the
+array; a term's ``works``, (label, force) pairs, are shares of that work the energy balance
+reports under their labels (the bending share of the internal work, for instance). ``energy()`` is the
 energy a term stores (a conservative term's potential, summed over ranks) or None (the
 fibre-frame law is hypoelastic: its energy is its work).
 """
@@ -53,6 +57,9 @@ import math
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from dolfinx import fem
+
+from fenicsx_drape import compat
 
 #: the force arrays of a ply a term can add to (PlyState.f_int, f_ext, f_c)
 INTERNAL = "internal"
@@ -68,7 +75,10 @@ class ForceTerm(Protocol):
     adds_to: str              # INTERNAL, EXTERNAL or CONTACT
     ghosts_forward: tuple     # dolfinx Functions scattered forward between the passes
     ghosts_reverse: tuple     # dolfinx Functions reverse-added after the facet pass
-    work: str | None          # label of its own work Σ f·Δ in the balance, or None
+    works: list               # (label, force array): its shares of the work in the balance
+
+    def set_time(self, t: float) -> None:
+        """Time-dependent data at t (before the forces at t)."""
 
     def cell_pass(self) -> None:
         """This rank's cell contributions (owned cells; ghost entries of the array included)."""
@@ -96,8 +106,13 @@ class Term:
     adds_to = INTERNAL
     ghosts_forward: tuple = ()
     ghosts_reverse: tuple = ()
-    work: str | None = None
+    works = ()
     adds_eigenvalue_to: str | None = None
+    time_dependent = False            # an external term whose force changes with t alone
+
+    def set_time(self, t: float) -> None:
+        """Time-dependent data of the term at t (prescribed normals, load values)."""
+        return None
 
     def cell_pass(self) -> None:
         return None
@@ -138,3 +153,13 @@ def combined_time_step(critical: float, eigenvalue: float) -> float:
     eigenvalue λ_add of another operator on the same dofs added (λ_max(K + K') ≤ λ + λ')."""
     lam = (2.0 / critical) ** 2 if np.isfinite(critical) else 0.0
     return 2.0 / math.sqrt(lam + eigenvalue)
+
+
+def assemble_into(fn, form) -> np.ndarray:
+    """fn ← the assembled vector of a term's UFL ``form`` (owned entries summed over
+    processes); its array."""
+    f = fn.x.array
+    f[:] = 0.0
+    fem.assemble_vector(f, form)
+    compat.scatter_reverse_add(fn)
+    return f

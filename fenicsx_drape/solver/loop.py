@@ -45,265 +45,26 @@ import math
 import time
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from mpi4py import MPI
 
 from fenicsx_drape import compat
-from fenicsx_drape.physics.kernels import law_block, membrane_forces, shell_forces, work_increment
-from fenicsx_drape.physics.material import STATE_SIZE, STATE_SIZE_BENDING, in_plane_stability_margin
-from fenicsx_drape.physics.bending_kernel import NumbaBending
-from fenicsx_drape.physics.inplane_bending import NumbaInPlaneBending, UFLInPlaneBending, eigenvalue_bound
 from fenicsx_drape.errors import SolverError
+from fenicsx_drape.halo import ghost_exchange
+from fenicsx_drape.model.build import ply_terms
 from fenicsx_drape.physics.contact.model import ContactModel
+from fenicsx_drape.physics.material import in_plane_stability_margin
 from fenicsx_drape.solver.health import check_monitors
-from fenicsx_drape.physics.shell import (PlyDiscretisation, UFLBending, UFLMembrane, bending_stable_time_step,
-                    bending_step_factor, stable_time_step)
+from fenicsx_drape.solver.integrator import (accumulate_energy, central_difference_step, free_ply_step,
+                                             work_increment)
+from fenicsx_drape.solver.state import PlyState
+from fenicsx_drape.solver.time_step import current_stable_time_step, reference_time_step
 
 
 # yarn strain whose strain energy over the plies is the least energy the balance check judges
 # against (ExplicitSolver.check_energy)
 MICROSTRAIN = 1e-6
 
-
-
-# --- energy bookkeeping (fused, no allocation) --------------------------------------------------
-
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
-def accumulate_energy(f_int, f_ext, mass, v_old, v_new, clamped, damping, dt, n3, acc):
-    """Add this step's increments to acc = [W_int, W_ext, W_damping] (owned entries)."""
-    w_int = 0.0
-    w_ext = 0.0
-    w_damp = 0.0
-    for i in range(n3):
-        d = 0.5 * dt * (v_old[i] + v_new[i])
-        w_int += f_int[i] * d
-        if clamped[i]:
-            w_ext += (mass[i] * (v_new[i] - v_old[i]) / dt + f_int[i]) * d
-        else:
-            w_ext += f_ext[i] * d
-            w_damp += damping * mass[i] * 0.5 * (v_old[i] + v_new[i]) * d
-    acc[0] += w_int
-    acc[1] += w_ext
-    acc[2] += w_damp
-
-
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
-def central_difference_step(x, v, v_old, f_int, f_ext, inv_mass, dt, damping, n3, dt_x):
-    """v_old ← v; advance v and x of the owned entries by one damped central-difference step:
-    the velocity over ``dt`` = tₙ₊½ − tₙ₋½, the position over ``dt_x`` = tₙ₊₁ − tₙ (the two
-    differ at the one step where the step size changes: dt = ½(Δt_old + Δt_new))."""
-    a = 1.0 - 0.5 * damping * dt
-    b = 1.0 / (1.0 + 0.5 * damping * dt)
-    for i in range(n3):
-        v_old[i] = v[i]
-        v[i] = (a * v[i] + dt * inv_mass[i] * (f_ext[i] - f_int[i])) * b
-        x[i] += dt_x * v[i]
-
-
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
-def free_ply_step(x, v, v_old, f_int, f_ext, f_c, f_bend, inv_mass, mass, dt, damping, n3, dt_x,
-                  with_contact, with_bending, acc):
-    """One pass over the owned entries of a ply without clamped entries doing, per entry i,
-    what :func:`central_difference_step`, :func:`accumulate_energy` and the bending and contact
-    :func:`kernels.work_increment` do in four (each reading v_old and v again):
-
-        f = f_ext + f_c (with contact),   v_old ← v,   v ← (a v + Δt m⁻¹ (f − f_int)) b,
-        x ← x + Δt_x v,   Δ = ½Δt (v_old + v),
-        W_int += f_int·Δ,  W_ext += f_ext·Δ,  W_damp += c m ½(v_old + v)·Δ   (into acc),
-
-    a = 1 − ½cΔt, b = 1/(1 + ½cΔt). Returns the bending work f_bend·Δ and the contact work
-    f_c·Δ of the step (0 for what the ply does not have). Positions and velocities are those of
-    the four loops; the sums equal theirs to round-off (a different order of the additions)."""
-    a = 1.0 - 0.5 * damping * dt
-    b = 1.0 / (1.0 + 0.5 * damping * dt)
-    w_int = 0.0
-    w_ext = 0.0
-    w_damp = 0.0
-    w_bend = 0.0
-    w_c = 0.0
-    for i in range(n3):
-        vo = v[i]
-        fe = f_ext[i]
-        f = fe + f_c[i] if with_contact else fe
-        vn = (a * vo + dt * inv_mass[i] * (f - f_int[i])) * b
-        v_old[i] = vo
-        v[i] = vn
-        x[i] += dt_x * vn
-        d = 0.5 * dt * (vo + vn)
-        w_int += f_int[i] * d
-        w_ext += fe * d
-        w_damp += damping * mass[i] * 0.5 * (vo + vn) * d
-        if with_bending:
-            w_bend += f_bend[i] * d
-        if with_contact:
-            w_c += f_c[i] * d
-    acc[0] += w_int
-    acc[1] += w_ext
-    acc[2] += w_damp
-    return w_bend, w_c
-
-
-# --- per-ply state ---------------------------------------------------------------------------
-
-def _with_in_plane(critical: float, lam_g: float) -> float:
-    """Δt = 2/√(λ_m + λ_g), λ_m = (2/Δt_m)²: the membrane step with the in-plane bending bound
-    added (both act on the in-plane dofs; λ_max(K_m + K_g) ≤ λ_m + λ_g)."""
-    lam_m = (2.0 / critical) ** 2 if np.isfinite(critical) else 0.0
-    return 2.0 / math.sqrt(lam_m + lam_g)
-
-
-class PlyState:
-    """Velocities, forces and the law's state of one ply (everything a checkpoint needs)."""
-
-    def __init__(self, ply: PlyDiscretisation, gravity, assembly: str, clamp_edges=(),
-                 moment_edges=(), bending_penalty=8.0, bending_assembly="numba"):
-        self.ply = ply
-        n = ply.x.size
-        self.n3 = 3 * ply.n_owned
-        self.v = np.zeros(n)
-        self.v_old = np.zeros(n)
-        self.f_int = np.zeros(n)
-        self.inv_mass = 1.0 / ply.mass
-        g = np.zeros(3) if gravity is None else np.asarray(gravity, dtype=float)
-        # gravity acts on the physical mass, not the scaled one
-        self.f_ext = (ply.mass.reshape(-1, 3) / ply.mass_scaling * g).ravel()
-        self.f_gravity = self.f_ext.copy()
-        self.clamped = np.zeros(n, dtype=np.bool_)
-        npts = ply.n_points
-        self.F_prev = np.zeros((npts, 3, 2))
-        self.F_prev[:, 0, 0] = 1.0
-        self.F_prev[:, 1, 1] = 1.0
-        self.S = np.zeros((npts, 3))
-        self.gamma = np.zeros(npts)
-        self.ufl = UFLMembrane(ply) if assembly == "ufl" else None
-        self.params = ply.law.params          # packed once: no allocation in the step
-        self.c12_data = ply.law.c12_data
-        self.law_block = law_block()          # the kernels' block of points (kernels.py)
-        # bending (DESIGN §4b): only for plies with D11, D22 or D12 > 0; otherwise nothing of it
-        # exists and the membrane-only kernel runs unchanged
-        self.bending = ply.has_bending
-        self.bend = None
-        self.f_clamp = None
-        if self.bending:
-            self.state = np.zeros((npts, STATE_SIZE_BENDING))
-            self.kappa = np.zeros((npts, 3))   # κ at the last update (flat reference: 0)
-            self.M = np.zeros((npts, 3))
-            self.dparams = ply.law.bending_params
-            # the same forces either way (tests/test_bending_numba.py); "ufl" is the definition
-            bending_class = {"numba": NumbaBending, "ufl": UFLBending}[bending_assembly]
-            self.bend = bending_class(ply, clamp_edges, moment_edges, alpha=bending_penalty)
-            self.f_bend = self.bend.f_b.x.array
-            # the slope clamps' share of f_bend (their work is the clamps', ExplicitSolver.energies)
-            self.f_clamp = None if self.bend.f_clamp is None else self.bend.f_clamp.x.array
-            self.fused_bending_cells = (bending_assembly == "numba"
-                                        and np.array_equal(self.bend.d2_owned, ply.d2NdX2))
-        else:
-            self.state = np.zeros((npts, STATE_SIZE))
-        # in-plane yarn bending (inplane_bending.py): only for plies whose material has it
-        self.in_plane = None
-        self.no_yarns = (np.zeros((0, 2)), np.zeros(0))
-        self.fused_yarns = self.no_yarns
-        if ply.has_in_plane_bending:
-            if bending_assembly == "numba":
-                # the facet tables of the bending force serve it too (same facets and rule)
-                shared = self.bend.interior if self.bending else None
-                self.in_plane = NumbaInPlaneBending(ply, alpha=bending_penalty,
-                                                    interior_facets=shared)
-            else:
-                self.in_plane = UFLInPlaneBending(ply, alpha=bending_penalty)
-            if self.bending and self.fused_bending_cells and bending_assembly == "numba":
-                # its cell term rides in the material pass with the bending cell term, its
-                # facet terms in the bending facet loop: it has no loop of its own
-                self.fused_yarns = (self.in_plane.yarnA, self.in_plane.yarnD)
-        self.has_edge_loads = bool(moment_edges)
-        self.f_membrane = ply.f_fn.x.array     # view made once (dolfinx makes one per call)
-
-    def internal_force(self) -> None:
-        """f_int(xₙ) of this ply alone, with its own ghost updates: the three phases below
-        with, between them, the updates :meth:`ghost_updates` names (the solver makes those of
-        all plies at once, :meth:`ExplicitSolver.internal_forces`; x must have its ghosts)."""
-        moments, forces = self.ghost_updates()
-        self.cell_forces()
-        for fn in moments:
-            compat.scatter_forward(fn)
-        self.facet_forces()
-        for fn in forces:
-            compat.scatter_reverse_add(fn)
-        self.sum_forces()
-
-    def ghost_updates(self) -> tuple:
-        """(moments, forces): the dolfinx Functions whose ghosts the caller updates between
-        the phases, forward after :meth:`cell_forces` (M_ref of the ghost cells, for the facet
-        terms) and reverse-added after :meth:`facet_forces` (the membrane and bending forces).
-        The UFL variants (the definitions, for tests) assemble with dolfinx, which makes its
-        own updates: their Functions are not listed."""
-        numba_bending = self.bending and isinstance(self.bend, NumbaBending)
-        moments = [self.bend.M_q] if numba_bending else []
-        forces = ([self.ply.f_fn] if self.ufl is None else []) + ([self.bend.f_b]
-                                                                   if numba_bending else [])
-        if numba_bending and self.bend.f_clamp is not None:
-            forces.append(self.bend.f_clamp)
-        return moments, forces
-
-    def cell_forces(self) -> None:
-        """Phase 1: the law over [tₙ₋₁, tₙ] at every owned point, the membrane force and (fused)
-        the bending cell term of the owned cells, this rank's sums (ghost entries included);
-        the moments into the bending force's carrier."""
-        p = self.ply
-        f = self.f_membrane
-        f[:] = 0.0
-        if self.bending:
-            # the numba bending force takes its cell term from this pass (fused), the facet
-            # terms after it; the UFL one assembles everything itself
-            fused = self.fused_bending_cells
-            if fused:
-                self.f_bend[:] = 0.0
-            shell_forces(p.x, p.cell_dofs, p.dNdX, p.d2NdX2, p.wdet, p.a1, p.a2, self.F_prev,
-                         self.kappa, self.state, self.params, self.c12_data, self.dparams,
-                         self.S, self.M, self.gamma, f, self.f_bend, fused, *self.fused_yarns,
-                         self.law_block)
-        else:
-            membrane_forces(p.x, p.cell_dofs, p.dNdX, p.wdet, p.a1, p.a2, self.F_prev, self.state,
-                            self.params, self.c12_data, self.S, self.gamma, f, self.law_block)
-        if self.ufl is not None:
-            self.ufl.set_stress(self.S)
-            self.ufl.force(self.f_int)
-        if self.bending:
-            if isinstance(self.bend, NumbaBending):
-                self.bend.store_moments(self.M)
-            else:
-                self.bend.set_moments(self.M)
-
-    def facet_forces(self) -> None:
-        """Phase 2 (M_ref of the ghost cells known): the bending facet terms, with the fused
-        in-plane yarn terms, into the bending force (this rank's sums)."""
-        if not self.bending:
-            return
-        if not isinstance(self.bend, NumbaBending):
-            self.bend.force()                   # dolfinx assembly, summed over processes
-        elif self.fused_yarns is not self.no_yarns:
-            self.bend.add_forces(cells=False, in_plane=self.in_plane)
-        else:
-            self.bend.add_forces(cells=not self.fused_bending_cells)
-
-    def sum_forces(self) -> None:
-        """Phase 3 (the forces summed over processes): f_int = membrane + bending (+ in-plane
-        yarn bending when it has its own loops)."""
-        if self.ufl is None and self.bending:
-            np.add(self.f_membrane, self.f_bend, out=self.f_int)      # one pass over f_int
-        elif self.ufl is None:
-            self.f_int[:] = self.f_membrane
-        elif self.bending:
-            self.f_int += self.f_bend
-        if self.in_plane is not None and self.fused_yarns is self.no_yarns:
-            self.f_int += self.in_plane.force()
-
-    def external_force(self, moments) -> None:
-        """f_ext(xₙ, tₙ) = gravity + edge moments (``moments``: the values m(tₙ), one per load)."""
-        for c, m in zip(self.bend.moment, moments):
-            c.value = m
-        np.add(self.f_gravity, self.bend.moment_force(), out=self.f_ext)
 
 
 # --- the solver ------------------------------------------------------------------------------
@@ -346,24 +107,20 @@ class ExplicitSolver:
             if not plies[m.ply].has_bending:
                 raise SolverError(f"edge moment '{m.name}': ply '{plies[m.ply].name}' has no "
                                   f"bending stiffness (D11 = D22 = D12 = 0)")
-        alpha = getattr(solver_spec, "bending_penalty", 8.0)
-        self.plies = [PlyState(p, gravity, solver_spec.assembly,
-                               clamp_edges=[c.facets for c in self._slope_clamps[k]],
-                               moment_edges=[m.facets for m in self._moments[k]],
-                               bending_penalty=alpha,
-                               bending_assembly=getattr(solver_spec, "bending_assembly", "numba"))
-                      for k, p in enumerate(plies)]
+        self.plies = [PlyState(p) for p in plies]
+        for k, st in enumerate(self.plies):
+            st.set_terms(ply_terms(st, solver_spec, gravity, self._slope_clamps[k],
+                                   self._moments[k]))
         # the ghost updates of a step, each one message for all plies (halo.ghost_exchange):
-        # positions forward before the kernels, moments forward between the cell and facet
-        # passes, forces reverse-added after them
-        from fenicsx_drape.halo import ghost_exchange
+        # positions forward before the cell passes, the terms' fields forward between the cell
+        # and facet passes (moments), their forces reverse-added after them
         updates = [st.ghost_updates() for st in self.plies]
         self.ghost_positions = ghost_exchange(comm, [st.ply.x_fn for st in self.plies])
-        self.ghost_moments = ghost_exchange(comm, [fn for m, _ in updates for fn in m])
+        self.ghost_fields = ghost_exchange(comm, [fn for m, _ in updates for fn in m])
         self.ghost_forces = ghost_exchange(comm, [fn for _, f in updates for fn in f])
-        self.bending_alpha = alpha
-        self.bending_work = 0.0
-        self.slope_clamp_work = 0.0        # Σ f_clamp·Δ: minus the slope clamps' work on the plies
+        # Σ f·Δ of the terms' shares of the internal work (PlyState.works): the bending force's
+        # and the slope clamps' (minus their work on the plies)
+        self.work = {"bending": 0.0, "slope_clamps": 0.0}
         self.clamps = clamps
         self.spec = solver_spec
         self.probes = probes or {}
@@ -377,7 +134,8 @@ class ExplicitSolver:
         self.energy_acc = np.zeros(3)
         # dead loads (weights, force-controlled tools) times the thinnest ply: the energy
         # below which a balance error means nothing (check_energy)
-        weight = comm.allreduce(sum(float(np.linalg.norm(st.f_gravity[:st.n3].reshape(-1, 3),
+        # (the dead loads are f_ext before any time-dependent load acts)
+        weight = comm.allreduce(sum(float(np.linalg.norm(st.f_ext[:st.n3].reshape(-1, 3),
                                                          axis=1).sum()) for st in self.plies),
                                 op=MPI.SUM)
         pushed = sum(abs(t.force) for t in (tools or []) if t.motion == "force")
@@ -419,75 +177,12 @@ class ExplicitSolver:
 
     # time step ------------------------------------------------------------------------------
     def _time_step(self) -> dict:
-        """Stable step = min over plies of the membrane (element eigenvalues) and, for bending
-        plies, the bending estimate (shell.bending_stable_time_step); says which one limits."""
-        infos = [stable_time_step(s.ply, self.comm) for s in self.plies]
-        binfo = [bending_stable_time_step(s.ply, self.comm, self.bending_alpha) if s.bending
-                 else None for s in self.plies]
-        # in-plane yarn bending acts on the membrane's dofs: its λ adds to the membrane's
-        self._in_plane_lambda = [eigenvalue_bound(s.ply, self.comm, self.bending_alpha)
-                                 for s in self.plies]
-        for k, lam in enumerate(self._in_plane_lambda):
-            if lam > 0.0:
-                infos[k]["critical"] = _with_in_plane(infos[k]["critical"], lam)
-        cands = []
-        for k, st in enumerate(self.plies):
-            what = ("membrane + in-plane bending" if self._in_plane_lambda[k] > 0.0
-                    else "membrane")
-            cands.append((infos[k]["critical"], f"{what} (ply '{st.ply.name}')", k))
-            if binfo[k] is not None:
-                cands.append((binfo[k]["critical"], f"bending (ply '{st.ply.name}')", k))
-        crit, limited_by, k = min(cands, key=lambda c: c[0])
-        safety = self.spec.time_step_safety
-        if self.spec.time_step > 0.0:
-            if self.spec.time_step > crit:
-                raise SolverError(
-                    f"solver.time_step = {self.spec.time_step:.4g} s is above the stable step "
-                    f"{crit:.4g} s ({limited_by}); use time_step = 0 "
-                    f"for the automatic step {safety * crit:.4g} s")
-            dt = self.spec.time_step
-        else:
-            dt = safety * crit
-        n_steps = max(1, int(math.ceil(self.spec.end_time / dt - 1e-9)))
-        m_crit = min(i["critical"] for i in infos)
-        b_crit = [b["critical"] for b in binfo if b is not None]
-        self._bending_reference = [b["critical"] if b is not None else None for b in binfo]
-        return {"time_step": self.spec.end_time / n_steps, "steps": n_steps, "critical": crit,
-                "limited_by": limited_by, "membrane_critical": m_crit,
-                "bending_critical": min(b_crit) if b_crit else None,
-                "wave_speed_estimate": infos[k]["wave_speed_estimate"],
-                "min_altitude": infos[k]["min_altitude"], "safety": safety,
-                "initial_time_step": self.spec.end_time / n_steps, "initial_steps": n_steps,
-                "changes": []}
+        """The step at the reference and what limits it (time_step.reference_time_step)."""
+        return reference_time_step(self.plies, self.comm, self.spec)
 
     def current_stable_time_step(self) -> tuple:
-        """(critical step, what limits it) of the current configuration, min over the plies of
-
-        - the membrane bound of the deformed cells (shell.stable_time_step with the
-          deformation gradient F of the last force evaluation), and
-        - the bending estimate of the reference scaled by the thinning h/h₀ of the cells'
-          shortest altitude (shell.bending_step_factor).
-
-        Shear thins the cells across the yarns, and the bending frequency follows (measured in
-        tests/test_stability.py): at 47° of shear the step is half the flat one, below the step
-        a 0.9 safety had chosen there (the divergences of the stiff wrinkle scene).
-        """
-        cands = []
-        for k, st in enumerate(self.plies):
-            m = stable_time_step(st.ply, self.comm, st.F_prev)["critical"]
-            lam_g = self._in_plane_lambda[k]
-            if lam_g > 0.0 or self._bending_reference[k] is not None:
-                f, r, at = bending_step_factor(st.ply, self.comm)
-            if lam_g > 0.0:
-                # the in-plane bending bound follows the thinned cells as bending does
-                m = _with_in_plane(m, lam_g / f ** 2)
-            cands.append((m, f"membrane{' + in-plane bending' if lam_g > 0.0 else ''} "
-                             f"(ply '{st.ply.name}')"))
-            if self._bending_reference[k] is not None:
-                cands.append((self._bending_reference[k] * f,
-                              f"bending (ply '{st.ply.name}', cells thinned to h/h0 = {r:.3f} "
-                              f"near X = ({at[0]:.1f}, {at[1]:.1f}) mm)"))
-        return min(cands, key=lambda c: c[0])
+        """(critical step, what limits it) now (time_step.current_stable_time_step)."""
+        return current_stable_time_step(self.plies, self.comm)
 
     def step_limit(self) -> float:
         """The largest Δt/Δt_crit the run lets the current configuration reach before it lowers
@@ -589,26 +284,23 @@ class ExplicitSolver:
             self.contact.set_time_step(dt)
 
     def _set_loads(self, t: float) -> None:
-        """Time-dependent data of the bending forms at t: clamp normals n̂(t), edge moments."""
-        for k, st in enumerate(self.plies):
-            if not st.bending:
-                continue
-            for c, nh in zip(self._slope_clamps[k], st.bend.n_hat):
-                nh.value[:] = c.normal(t)
+        """Every term's time-dependent data at t (clamp normals n̂(t), edge-moment values)."""
+        for st in self.plies:
+            st.set_time(t)
 
     def _external(self, t: float) -> None:
-        for k, st in enumerate(self.plies):
-            if st.has_edge_loads:
-                st.external_force([m.value(t) for m in self._moments[k]])
+        """f_ext at t of the plies whose loads vary (after :meth:`_set_loads` at t)."""
+        for st in self.plies:
+            st.external_force()
 
     def internal_forces(self) -> None:
         """f_int(xₙ) of every ply (PlyState.internal_force), each ghost update once for all
-        plies: x forward, the cell passes, M_ref forward, the facet passes, the forces
-        reverse-added, f_int summed."""
+        plies: x forward, the terms' cell passes, their fields forward, their facet passes,
+        their forces reverse-added, f_int summed."""
         self.ghost_positions.forward()
         for st in self.plies:
             st.cell_forces()
-        self.ghost_moments.forward()
+        self.ghost_fields.forward()
         for st in self.plies:
             st.facet_forces()
         self.ghost_forces.reverse_add()
@@ -630,15 +322,18 @@ class ExplicitSolver:
         damping = self.spec.damping
         for st in self.plies:
             if st.free:
-                # no clamped entry: the update and the energy increments in one pass
+                # no clamped entry: the update and the energy increments in one pass (with the
+                # work of the first of the terms' shares, the others after it)
                 f_c = st.f_c if contact is not None else st.f_ext
-                f_bend = st.f_bend if st.bending else st.f_ext
-                w_bend, w_c = free_ply_step(st.ply.x, st.v, st.v_old, st.f_int, st.f_ext, f_c,
-                                            f_bend, st.inv_mass, st.ply.mass, dt, damping, st.n3,
-                                            dt_x, contact is not None, st.bending,
+                label, f_w = st.works[0] if st.works else (None, st.f_ext)
+                w_term, w_c = free_ply_step(st.ply.x, st.v, st.v_old, st.f_int, st.f_ext, f_c,
+                                            f_w, st.inv_mass, st.ply.mass, dt, damping, st.n3,
+                                            dt_x, contact is not None, label is not None,
                                             self.energy_acc)
-                if st.bending:
-                    self.bending_work += w_bend
+                if label is not None:
+                    self.work[label] += w_term
+                for label, f_w in st.works[1:]:
+                    self.work[label] += work_increment(f_w, st.v_old, st.v, dt, st.n3)
                 if contact is not None:
                     st.contact_work += w_c
                 continue
@@ -657,11 +352,8 @@ class ExplicitSolver:
                 continue
             accumulate_energy(st.f_int, st.f_ext, st.ply.mass, st.v_old, st.v, st.clamped,
                               damping, dt, st.n3, self.energy_acc)
-            if st.bending:
-                self.bending_work += work_increment(st.f_bend, st.v_old, st.v, dt, st.n3)
-                if st.f_clamp is not None:
-                    self.slope_clamp_work += work_increment(st.f_clamp, st.v_old, st.v, dt,
-                                                            st.n3)
+            for label, f_w in st.works:
+                self.work[label] += work_increment(f_w, st.v_old, st.v, dt, st.n3)
             if contact is not None:
                 st.contact_work += work_increment(st.f_c, st.v_old, st.v, dt, st.n3)
         if contact is not None:
@@ -700,8 +392,9 @@ class ExplicitSolver:
         k = sum(0.5 * float(np.dot(st.ply.mass[:st.n3], st.v[:st.n3] ** 2)) for st in self.plies)
         w_int, w_ext, w_damp = self.comm.allreduce(self.energy_acc, op=MPI.SUM)
         k = self.comm.allreduce(k, op=MPI.SUM)
-        slope_clamped = any(st.f_clamp is not None for st in self.plies)
-        w_sc = self.comm.allreduce(self.slope_clamp_work, op=MPI.SUM) if slope_clamped else 0.0
+        shares = {label for st in self.plies for label, _ in st.works}
+        slope_clamped = "slope_clamps" in shares
+        w_sc = self.comm.allreduce(self.work["slope_clamps"], op=MPI.SUM) if slope_clamped else 0.0
         w_int -= w_sc
         w_ext -= w_sc
         scale = max(abs(w_ext), abs(w_int) + k + abs(w_damp), 1e-300)
@@ -717,9 +410,9 @@ class ExplicitSolver:
                         "contact": w_c, "contact_energy": c["energy"],
                         "friction": c["friction"], "contact_damping": c["contact_damping"],
                         "balance_error": (ext - w_int - k - dissip - c["energy"]) / scale})
-        if any(st.bending for st in self.plies):
+        if "bending" in shares:
             # the internal work split by the force that did it (hypoelastic: work, not ½M:κ)
-            w_b = self.comm.allreduce(self.bending_work, op=MPI.SUM) - w_sc
+            w_b = self.comm.allreduce(self.work["bending"], op=MPI.SUM) - w_sc
             out["bending"] = w_b
             out["membrane"] = w_int - w_b
         if slope_clamped:

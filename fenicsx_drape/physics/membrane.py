@@ -1,10 +1,10 @@
-r"""Hand-written numba cell loops: the fast path of the internal virtual work.
+r"""The membrane term of a ply: the internal virtual work of the fibre-frame law's resultant S.
 
-The UFL form of :mod:`fenicsx_drape.physics.shell` defines the membrane virtual work
+The UFL form (:func:`membrane_virtual_work`, the definition) is the membrane virtual work
 
     δW_int = ∫_{A₀} S : sym(Fᵀ ∇δx) dA₀ = ∫_{A₀} (F S) : ∇δx dA₀ ,
 
-and this module evaluates exactly the same sum (same quadrature rule, same points) over the
+and the hand-written numba cell loops below evaluate exactly the same sum (same quadrature rule, same points) over the
 owned cells, fused with the material update of :mod:`fenicsx_drape.physics.material`:
 
     F_q = Σ_i x_i ⊗ ∇φ_i(X_q),   S_q = law(F_q^{prev}, F_q, state_q),
@@ -28,18 +28,30 @@ health checks test x and S after the pass): shell_forces on the 10 mm P2 ply of
 demos/hemisphere_1ply.toml, A/B in one process on a quiet machine, 514 → 458 ns per cell
 (−11 %; 511 with only reassociation, contraction, reciprocals and signed zeros: the gain is in
 the no-NaN/inf and approximate-function flags); the force moves by 8e-13 of its largest entry.
+
+Stable step (docs/method.md §6): the element eigenvalue bound of the in-plane stiffness over the
+lumped mass, at the reference or in the deformed configuration (:func:`stable_time_step`).
 """
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
 
-from fenicsx_drape.physics.bending_kernel import _tangent_gradients, cell_second_derivatives, node_positions
-from fenicsx_drape.physics.inplane_bending import yarn_terms
-from fenicsx_drape.physics.material import (LAW_BLOCK, LAW_ROWS, ROW_C_NEW, ROW_C_PREV, ROW_GAMMA, ROW_KAPPA_NEW,
-                       ROW_KAPPA_PREV, ROW_M, ROW_S, ROW_STATE, STATE_SIZE, STATE_SIZE_BENDING,
-                       update_block)
+from fenicsx_drape import compat
+from fenicsx_drape.model.discretisation import PlyDiscretisation, hrz_shares, triangle_shape
+from fenicsx_drape.physics.geometry import cell_second_derivatives, node_positions, tangent_gradients
+from fenicsx_drape.physics.inplane_bending import NO_YARNS, yarn_terms
+from fenicsx_drape.physics.material import (LAW_BLOCK, LAW_ROWS, ROW_C_NEW, ROW_C_PREV, ROW_GAMMA,
+                                            ROW_KAPPA_NEW, ROW_KAPPA_PREV, ROW_M, ROW_S, ROW_STATE,
+                                            STATE_SIZE, STATE_SIZE_BENDING, FabricLaw,
+                                            right_stretch_tensors, update_block)
+from fenicsx_drape.physics.term import INTERNAL, Term, assemble_into, combined_time_step
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -74,7 +86,7 @@ def scatter_cell_force(f, cell_dofs, c, loc, o):
             loc[o + 3 * i + j] = 0.0
 
 
-#: Rows of the kernels' block buffer after the law's (:data:`material.LAW_BLOCK` layout): the
+#: Rows of the membrane pass's block buffer after the law's (:data:`material.LAW_BLOCK` layout): the
 #: deformation gradient of each point (f00 f01 f10 f11 f20 f21), and for bending plies the unit
 #: normal, 1/|a₁ × a₂| and, per cell of the block, x,αβ (x,11 x,22 x,12 by component); last,
 #: one row holding the local forces of the cell being scattered (membrane at 0, bending at 18).
@@ -207,7 +219,7 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
     """Membrane + bending point update and the membrane internal force (bending plies).
 
     As :func:`membrane_forces` (the membrane force is the same sum), plus at each point the
-    convected curvature of the straight P2 cell (DESIGN §4b)
+    convected curvature of the straight P2 cell (docs/method.md §4b)
 
         x,αβ = Σ_i x_i φ_i,αβ  (constant per cell),  n = x,1 × x,2 / |x,1 × x,2|,
         κ_αβ = n · x,αβ          (κ⁰ = 0: flat reference ply),
@@ -224,7 +236,7 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
         f_b,i += w |J| [(a₂ × h) φ_i,1 + (h × a₁) φ_i,2 + (M : ∇∇φ_i) n],
         h = (H_M − (H_M·n) n)/|a₁ × a₂|,   H_M = Σ_j x_j (M : ∇∇φ_j)
 
-    (bending_kernel.bending_cell_forces, the same sum; its second pass over the cells is then
+    (bending.bending_cell_forces, the same sum; its second pass over the cells is then
     not made: NumbaBending.force(cells=False) adds the facet terms).
 
     ``yarnA`` (n_yarns, 2), ``yarnD`` (n_yarns,): with ``bending_cells`` and n_yarns > 0 also
@@ -248,7 +260,7 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
     for c0 in range(0, n_cells, cells_per_block):
         c1 = min(c0 + cells_per_block, n_cells)
         for c in range(c0, c1):
-            # the cell's node positions, read once (bending_kernel.node_positions)
+            # the cell's node positions, read once (geometry.node_positions)
             xs = node_positions(x, cell_dofs, c)
             # second derivatives of x, constant on the straight cell: H[k, (11, 22, 12)]
             (h00, h10, h20), (h01, h11, h21), (h02, h12, h22) = cell_second_derivatives(
@@ -260,8 +272,8 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
             for q in range(n_q):
                 p = c * n_q + q
                 i = p - c0 * n_q
-                # F = [a₁ a₂] from the node positions (bending_kernel._tangent_gradients)
-                (f00, f10, f20), (f01, f11, f21) = _tangent_gradients(xs, dNdX[c], q)
+                # F = [a₁ a₂] from the node positions (geometry.tangent_gradients)
+                (f00, f10, f20), (f01, f11, f21) = tangent_gradients(xs, dNdX[c], q)
                 # unit normal n = x,1 × x,2 / |x,1 × x,2| and κ = n · x,αβ
                 nx = f10 * f21 - f20 * f11
                 ny = f20 * f01 - f00 * f21
@@ -473,10 +485,228 @@ def cell_curvatures(x, cell_dofs, dNdX, d2NdX2, kappa):
                 kappa[c * n_q + q, j] = (nx * h[0, j] + ny * h[1, j] + nz * h[2, j]) / nn
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
-def work_increment(f, v_old, v_new, dt, n3):
-    """Σ f·½Δt(v_old + v_new) over the owned entries (the bending share of W_int)."""
-    w = 0.0
-    for i in range(n3):
-        w += f[i] * 0.5 * dt * (v_old[i] + v_new[i])
-    return w
+# --- the UFL definition of the membrane virtual work ------------------------------------------
+
+def membrane_virtual_work(x, S_q, v, degree: int):
+    """δW_int = ∫ (F S) : ∇δx dA₀ with S = [[S11, S12], [S12, S22]] from the quadrature
+    coefficient ``S_q`` = (S11, S22, S12)."""
+    F = ufl.grad(x)
+    S = ufl.as_matrix([[S_q[0], S_q[2]], [S_q[2], S_q[1]]])
+    dx = ufl.dx(metadata={"quadrature_degree": degree, "quadrature_rule": "default"})
+    return ufl.inner(ufl.dot(F, S), ufl.grad(v)) * dx
+
+
+class UFLMembrane:
+    """The membrane internal force assembled by dolfinx from the UFL form (the definition).
+
+    Used by the tests to check the fast path, and available as ``solver.assembly = "ufl"``.
+    """
+
+    def __init__(self, ply: PlyDiscretisation):
+        self.ply = ply
+        self.Q = compat.quadrature_space(ply.msh, ply.degree, 3)
+        self.S_q = fem.Function(self.Q)
+        v = ufl.TestFunction(ply.V)
+        self.form = fem.form(membrane_virtual_work(ply.x_fn, self.S_q, v, ply.degree))
+        n_cells = ply.cell_dofs.shape[0]
+        self.qdofs = compat.cell_dofs(self.Q)[:n_cells]
+
+    def set_stress(self, S: np.ndarray) -> None:
+        """Write per-point S (n_cells n_q, 3), cell → point order, into the quadrature space."""
+        n_q = self.ply.quad_points.shape[0]
+        arr = self.S_q.x.array.reshape(-1, 3)
+        arr[self.qdofs.reshape(-1)] = S.reshape(-1, n_q, 3).reshape(-1, 3)
+        compat.scatter_forward(self.S_q)
+
+    def force(self, out: np.ndarray) -> None:
+        """Assemble f_int (local, owned entries summed over processes) into ``out``."""
+        out[:] = assemble_into(self.ply.f_fn, self.form)
+
+# --- stable time step ------------------------------------------------------------------------
+
+def membrane_stiffness_voigt(law: FabricLaw, a1, a2) -> np.ndarray:
+    """In-plane tangent at the reference, Voigt (11, 22, 2·12) in X axes.
+
+    In the fibre basis (γ = 0) N11 = C11 ε11, N22 = C22 ε22, N12 = C12 γ12, so
+    D_f = diag(C11, C22, max C12 over 0..60°); rotated to X axes by the fibre angle.
+    """
+    c12_max = float(np.max(law.c12(np.linspace(0.0, np.pi / 3, 61))))
+    Df = np.diag([law.C11, law.C22, max(c12_max, 0.0)])
+    c, s = a1[0], a1[1]
+    # strain transformation ε_f = T ε_X (engineering shear)
+    T = np.array([[c * c, s * s, c * s],
+                  [s * s, c * c, -c * s],
+                  [-2 * c * s, 2 * c * s, c * c - s * s]])
+    return T.T @ Df @ T
+
+
+def membrane_element_stiffness(ply: PlyDiscretisation, F=None) -> np.ndarray:
+    """In-plane stiffness of every owned cell, K_e = Σ_q w_q|J| Bᵀ D B with B the
+    strain–displacement matrix (ε11, ε22, 2ε12) of the in-plane dofs, ordered (u_x, u_y) per
+    node: (n_cells, 2 n_dofs, 2 n_dofs); K_e = G_eᵀ G_e with G_e of
+    :func:`membrane_element_factor`."""
+    G = membrane_element_factor(ply, F)
+    return np.matmul(G.transpose(0, 2, 1), G)
+
+
+def membrane_element_factor(ply: PlyDiscretisation, F=None) -> np.ndarray:
+    """G_e (n_cells, 3 n_q, 2 n_dofs) with K_e = G_eᵀ G_e (:func:`membrane_element_stiffness`):
+    the rows √(w_q|J|) L_qᵀ B_q of every point, D_q = L_q L_qᵀ. Its n_q·3 rows are fewer than
+    the 2 n_dofs columns (9 against 12 for P2), and the nonzero eigenvalues of GᵀG and G Gᵀ
+    are the same, so the stable step takes the smaller matrix (:func:`stable_time_step`).
+
+    At the reference (``F`` None) D is :func:`membrane_stiffness_voigt`. With the deformation
+    gradient ``F`` (n_points, 3, 2) of a deformed ply, the stiffness of the current
+    configuration in the tangent frame R of the polar decomposition F = R U: gradients
+    ∇ₓφ = U⁻¹∇_Xφ, areas J dA₀ (J = det U), and the yarns along their current directions
+    ã = U a⁰/|U a⁰|, so that
+
+        D = C11 t₁t₁ᵀ + C22 t₂t₂ᵀ + C12 s sᵀ,   t = (ã_x², ã_y², ã_x ã_y),
+        s = (2ã₁ₓã₂ₓ, 2ã₁ᵧã₂ᵧ, ã₁ₓã₂ᵧ + ã₁ᵧã₂ₓ)
+
+    (C12 the largest over 0..60°), which at F = I is the same D. A sheared cell is thinner
+    across the yarns, and this is what the step has to follow (:func:`stable_time_step`).
+    """
+    g = ply.dNdX                                       # (nc, nq, nd, 2)
+    nc, nq, nd, _ = g.shape
+    law = ply.law
+    w = ply.wdet
+    if F is None:
+        lam, Q = np.linalg.eigh(membrane_stiffness_voigt(law, ply.a1, ply.a2))
+        Lt = np.broadcast_to((Q * np.sqrt(np.maximum(lam, 0.0))).T, (nc, nq, 3, 3))
+    else:
+        F = np.asarray(F).reshape(nc, nq, 3, 2)
+        # U = √(FᵀF) in closed form, U⁻¹, det U
+        U, U_inv, det_u = right_stretch_tensors(np.matmul(F.transpose(0, 1, 3, 2), F),
+                                                floor=1e-300)
+        g = np.matmul(g, U_inv)
+        w = w * det_u
+        t1 = np.matmul(U, ply.a1)
+        t2 = np.matmul(U, ply.a2)
+        t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
+        t2 /= np.linalg.norm(t2, axis=-1, keepdims=True)
+        c12_max = max(float(np.max(law.c12(np.linspace(0.0, np.pi / 3, 61)))), 0.0)
+
+        def voigt(a):
+            return np.stack([a[..., 0] ** 2, a[..., 1] ** 2, a[..., 0] * a[..., 1]], axis=-1)
+
+        sh = np.stack([2 * t1[..., 0] * t2[..., 0], 2 * t1[..., 1] * t2[..., 1],
+                       t1[..., 0] * t2[..., 1] + t1[..., 1] * t2[..., 0]], axis=-1)
+        # D = L Lᵀ with the columns of L = √C11 t₁, √C22 t₂, √C12 s (Voigt vectors)
+        Lt = np.stack([math.sqrt(law.C11) * voigt(t1), math.sqrt(law.C22) * voigt(t2),
+                       math.sqrt(c12_max) * sh], axis=-2)
+    B = np.zeros((nc, nq, 3, 2 * nd))
+    B[:, :, 0, 0::2] = g[..., 0]
+    B[:, :, 1, 1::2] = g[..., 1]
+    B[:, :, 2, 0::2] = g[..., 1]
+    B[:, :, 2, 1::2] = g[..., 0]
+    G = np.matmul(Lt, B) * np.sqrt(w)[:, :, None, None]
+    return G.reshape(nc, nq * 3, 2 * nd)
+
+
+def stable_time_step(ply: PlyDiscretisation, comm, F=None) -> dict:
+    """Critical central-difference step of the membrane from element eigenvalues.
+
+    Each cell's in-plane stiffness K_e = Σ_q w_q|J| Bᵀ D B and lumped mass M_e bound the global
+    highest frequency: ω_max² ≤ max_e λ_max(M_e^{-½} K_e M_e^{-½}), so Δt_crit = 2/ω_max is safe
+    (the out-of-plane direction of a flat, unstressed membrane has no stiffness). With ``F``
+    (the current deformation gradient at the points) the same bound for the current
+    configuration (:func:`membrane_element_stiffness`; the masses do not change). Also returns
+    the wave-speed estimate min ℓ_e / c, c = √(max(C11, C22)/ρ_A) of docs/method.md §6, for the log.
+    """
+    nc = ply.dNdX.shape[0]
+    lam_max = 0.0
+    min_alt = np.inf
+    if nc:
+        G = membrane_element_factor(ply, F)
+        # each cell's own HRZ masses (its share of the assembled nodal masses)
+        share = hrz_shares(ply.degree)
+        area = ply.wdet.sum(axis=1)
+        me = ply.mass_scaling * ply.areal_density * area[:, None] * share[None, :]
+        minv = 1.0 / np.sqrt(np.repeat(me, 2, axis=1))
+        # λ_max(M⁻½ GᵀG M⁻½) = λ_max(H Hᵀ), H = G M⁻½: 9x9 for P2 instead of 12x12
+        H = G * minv[:, None, :]
+        lam_max = float(np.max(np.linalg.eigvalsh(np.matmul(H, H.transpose(0, 2, 1)))[:, -1]))
+        nodes = compat.geometry_cell_nodes(ply.msh)[:nc]
+        min_alt = float(triangle_shape(ply.msh.geometry.x[nodes])[0].min())
+    lam_max = comm.allreduce(lam_max, op=MPI.MAX)
+    min_alt = comm.allreduce(min_alt, op=MPI.MIN)
+    c = np.sqrt(max(ply.law.C11, ply.law.C22) / (ply.areal_density * ply.mass_scaling))
+    return {"critical": 2.0 / np.sqrt(lam_max) if lam_max > 0 else np.inf,
+            "wave_speed_estimate": min_alt / c, "min_altitude": min_alt, "wave_speed": c}
+
+
+
+# --- the term -----------------------------------------------------------------------------------
+
+
+class MembraneTerm(Term):
+    """The membrane force f_i = ∫ (F S) ∇φ_i dA₀ of a ply (:mod:`fenicsx_drape.physics.term`),
+    with the fibre-frame law updated at every point in the same cell pass.
+
+    The law's state lives in the ply's state (F_prev, S, γ, the frame components; for bending
+    plies κ and M too), which this pass advances over [tₙ₋₁, tₙ]. On a bending ply the pass is
+    :func:`shell_forces`: the law gives the moments M too, and the cell term of the bending
+    term fused with it (``bending``, its array zeroed and filled here) and, fused with that, the
+    in-plane yarn cell term (``yarns``: (A, D_g) of the yarns, :data:`NO_YARNS` for none).
+
+    ``assembly = "ufl"``: the force assembled by dolfinx from :func:`membrane_virtual_work` (the
+    definition; it makes its own ghost updates). Stable step: :func:`stable_time_step`, with the
+    largest eigenvalue of the terms in ``same_dofs`` (in-plane bending) added.
+    """
+
+    name = "membrane"
+    adds_to = INTERNAL
+
+    def __init__(self, state, assembly: str = "numba"):
+        self.state = state
+        ply = state.ply
+        self.ufl = UFLMembrane(ply) if assembly == "ufl" else None
+        self.f = ply.f_fn.x.array               # view made once (dolfinx makes one per call)
+        self.ghosts_reverse = (ply.f_fn,) if self.ufl is None else ()
+        self.bending = None                     # the bending term fused into this pass
+        self.yarns = NO_YARNS
+        self.same_dofs = []                     # terms whose eigenvalue adds to this one's
+        self.step_details = {}
+
+    def cell_pass(self) -> None:
+        """The law over [tₙ₋₁, tₙ] at every owned point and the membrane force of the owned
+        cells (this rank's sums, ghost entries included); with bending, M and the fused cell
+        terms."""
+        st = self.state
+        p = st.ply
+        f = self.f
+        f[:] = 0.0
+        if st.bending:
+            b = self.bending
+            fused = b.fused_cells
+            if fused:
+                b.f[:] = 0.0
+            shell_forces(p.x, p.cell_dofs, p.dNdX, p.d2NdX2, p.wdet, p.a1, p.a2, st.F_prev,
+                         st.kappa, st.state, st.params, st.c12_data, st.dparams, st.S, st.M,
+                         st.gamma, f, b.f, fused, *self.yarns, st.law_block)
+        else:
+            membrane_forces(p.x, p.cell_dofs, p.dNdX, p.wdet, p.a1, p.a2, st.F_prev, st.state,
+                            st.params, st.c12_data, st.S, st.gamma, f, st.law_block)
+        if self.ufl is not None:
+            self.ufl.set_stress(st.S)
+            self.ufl.force(f)
+
+    def force(self) -> np.ndarray:
+        return self.f
+
+    def stable_time_step(self, comm, deformed: bool = False) -> tuple:
+        """The element bound of :func:`stable_time_step` (in the configuration of the last
+        pass when ``deformed``), the eigenvalues of ``same_dofs`` added
+        (term.combined_time_step); ``step_details`` keeps the wave-speed estimate."""
+        ply = self.state.ply
+        info = stable_time_step(ply, comm, self.state.F_prev if deformed else None)
+        self.step_details = info
+        crit = info["critical"]
+        what = [self.name]
+        for t in self.same_dofs:
+            lam = t.eigenvalue(comm, deformed)
+            if lam > 0.0:
+                crit = combined_time_step(crit, lam)
+                what.append(t.name)
+        return crit, f"{' + '.join(what)} (ply '{ply.name}')"

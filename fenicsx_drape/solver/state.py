@@ -1,0 +1,142 @@
+"""The state of one ply between two steps, and the sums of its force terms.
+
+Everything a checkpoint needs: positions (the discretisation's ``x``), velocities at the two
+half steps, the lumped masses, the force arrays f_int, f_ext (and f_c with contact, added by
+the contact model), the law's state at the quadrature points (F_prev, S, γ, the fibre-frame
+components; κ and M for bending plies) and the ply's force terms
+(:mod:`fenicsx_drape.physics.term`), which the model builds (``model.build.ply_terms``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fenicsx_drape import compat
+from fenicsx_drape.model.discretisation import PlyDiscretisation
+from fenicsx_drape.physics.inplane_bending import NO_YARNS
+from fenicsx_drape.physics.material import STATE_SIZE, STATE_SIZE_BENDING
+from fenicsx_drape.physics.membrane import law_block
+from fenicsx_drape.physics.term import EXTERNAL, INTERNAL, sum_forces
+
+
+class PlyState:
+    """Velocities, forces, the law's state and the force terms of one ply."""
+
+    def __init__(self, ply: PlyDiscretisation):
+        self.ply = ply
+        n = ply.x.size
+        self.n3 = 3 * ply.n_owned
+        self.v = np.zeros(n)
+        self.v_old = np.zeros(n)
+        self.f_int = np.zeros(n)
+        self.f_ext = np.zeros(n)
+        self.inv_mass = 1.0 / ply.mass
+        self.clamped = np.zeros(n, dtype=np.bool_)
+        npts = ply.n_points
+        self.F_prev = np.zeros((npts, 3, 2))
+        self.F_prev[:, 0, 0] = 1.0
+        self.F_prev[:, 1, 1] = 1.0
+        self.S = np.zeros((npts, 3))
+        self.gamma = np.zeros(npts)
+        self.params = ply.law.params          # packed once: no allocation in the step
+        self.c12_data = ply.law.c12_data
+        self.law_block = law_block()          # the membrane pass's block of points
+        # bending (docs/method.md §4b): only for plies with D11, D22 or D12 > 0; otherwise
+        # nothing of it exists and the membrane-only pass runs unchanged
+        self.bending = ply.has_bending
+        if self.bending:
+            self.state = np.zeros((npts, STATE_SIZE_BENDING))
+            self.kappa = np.zeros((npts, 3))   # κ at the last update (flat reference: 0)
+            self.M = np.zeros((npts, 3))
+            self.dparams = ply.law.bending_params
+        else:
+            self.state = np.zeros((npts, STATE_SIZE))
+        self.terms = []
+
+    def set_terms(self, terms) -> None:
+        """The ply's force terms, in the order of their passes; f_ext ← the constant external
+        forces (the time-dependent ones are added at each time, :meth:`external_force`)."""
+        self.terms = list(terms)
+        self.internal = [t for t in self.terms if t.adds_to == INTERNAL]
+        self.external = [t for t in self.terms if t.adds_to == EXTERNAL]
+        self.loads_vary = any(t.time_dependent for t in self.external)
+        sum_forces(self.f_ext, [t.force() for t in self.external if not t.time_dependent])
+        self.works = [w for t in self.terms for w in t.works]
+
+    def term(self, name: str):
+        """The term called ``name``, or None."""
+        return next((t for t in self.terms if t.name == name), None)
+
+    # the forces ---------------------------------------------------------------------------------
+    def ghost_updates(self) -> tuple:
+        """(forward, reverse): the Functions whose ghosts the caller updates between the
+        phases, forward after :meth:`cell_forces` and reverse-added after :meth:`facet_forces`
+        (the solver makes those of all plies at once)."""
+        return ([fn for t in self.terms for fn in t.ghosts_forward],
+                [fn for t in self.terms for fn in t.ghosts_reverse])
+
+    def internal_force(self) -> None:
+        """f_int(xₙ) of this ply alone, with its own ghost updates (x must have its ghosts)."""
+        forward, reverse = self.ghost_updates()
+        self.cell_forces()
+        for fn in forward:
+            compat.scatter_forward(fn)
+        self.facet_forces()
+        for fn in reverse:
+            compat.scatter_reverse_add(fn)
+        self.sum_forces()
+
+    def set_time(self, t: float) -> None:
+        for term in self.terms:
+            term.set_time(t)
+
+    def cell_forces(self) -> None:
+        for term in self.terms:
+            term.cell_pass()
+
+    def facet_forces(self) -> None:
+        for term in self.terms:
+            term.facet_pass()
+
+    def sum_forces(self) -> None:
+        """f_int = Σ the internal terms' forces (summed over processes)."""
+        sum_forces(self.f_int, [t.force() for t in self.internal])
+
+    def external_force(self) -> None:
+        """f_ext at the time of the last :meth:`set_time`, when a load varies in time."""
+        if self.loads_vary:
+            sum_forces(self.f_ext, [t.force() for t in self.external])
+
+    # the terms as the tests and benchmarks look at them -----------------------------------------
+    @property
+    def bend(self):
+        """The bending term's force assembler (NumbaBending or UFLBending), or None."""
+        b = self.term("bending")
+        return None if b is None else b.bend
+
+    @property
+    def f_bend(self):
+        return self.term("bending").f
+
+    @property
+    def fused_bending_cells(self) -> bool:
+        b = self.term("bending")
+        return b is not None and b.fused_cells
+
+    @property
+    def in_plane(self):
+        """The in-plane bending term's force assembler, or None."""
+        g = self.term("in-plane bending")
+        return None if g is None else g.in_plane
+
+    no_yarns = NO_YARNS
+
+    @property
+    def fused_yarns(self) -> tuple:
+        """The yarn tables the membrane pass computes the in-plane cell term for
+        (:data:`no_yarns`: none); set to :data:`no_yarns` to give in-plane bending its own loops."""
+        return self.term("membrane").yarns
+
+    @fused_yarns.setter
+    def fused_yarns(self, yarns) -> None:
+        self.term("in-plane bending").fuse(yarns is not NO_YARNS)
