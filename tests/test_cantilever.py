@@ -129,13 +129,53 @@ def test_bending_scene_keys():
     assert s.plies[0].mesh.degree == 1 and s.solver.tension_stiffness_scaling == 1.0
 
 
+def exact_critical_step(solver):
+    """2/ω_max of the ply's assembled internal force linearised about its flat reference (the
+    law's state reset before every evaluation, so f is the tangent's force), on the dofs no
+    clamp holds, with the lumped mass M: ω_max² = λ_max(M^{-½} K M^{-½}) by Lanczos (eigsh)
+    on K v from central differences of the solver's own force, the reference against which
+    the step estimate (element eigenvalues, bending.bending_time_step) is a bound."""
+    import scipy.sparse.linalg as spla
+
+    st = solver.plies[0]
+    names = [n for n in ("F_prev", "S", "state", "gamma", "kappa", "M") if hasattr(st, n)]
+    frozen = {n: getattr(st, n).copy() for n in names}
+    x0 = st.ply.x.copy()
+    free = ~st.clamped
+    s = 1.0 / np.sqrt(st.ply.mass[free])
+    eps = 1e-7
+
+    def force(x):
+        for n in names:
+            getattr(st, n)[:] = frozen[n]
+        st.ply.x[:] = x
+        st.internal_force()
+        return st.f_int.copy()
+
+    def matvec(v):
+        u = np.zeros_like(x0)
+        u[free] = s * np.ravel(v)
+        return s * ((force(x0 + eps * u) - force(x0 - eps * u)) / (2 * eps))[free]
+
+    n = int(free.sum())
+    A = spla.LinearOperator((n, n), matvec=matvec, dtype=float)
+    lam = spla.eigsh(A, k=1, which="LA", tol=1e-8, return_eigenvectors=False)[0]
+    force(x0)
+    return 2.0 / np.sqrt(lam)
+
+
 @pytest.mark.parametrize("alpha", [4.0, 16.0, 32.0])
 def test_bending_penalty_sweep(tmp_dir, alpha):
     """Bending penalty sweep (issue 6): the interior-penalty factor α of the edge terms (scene
     default 8) changes the bending stiffness of the edges only, so the warp cantilever's tip must
-    stay on the heavy elastica (within 0.5 % as at α = 8) for α = 4 … 32, and the automatic
-    step must follow the bending estimate Δt_b ∝ 1/√α (bending.bending_time_step) so that the
-    stiffer penalty runs stably."""
+    stay on the heavy elastica (within 0.5 % as at α = 8) for α = 4 … 32; and the automatic
+    step must stay a bound of the stable step as the stiffer penalty raises the highest
+    frequency: at or below 2/ω_max of the assembled operator (:func:`exact_critical_step`),
+    and not wastefully low (≥ 0.5 of it). Measured, exact / estimate: α = 4 29.2 / 26.8 µs
+    (the membrane's mode on top), α = 32 14.5 / 11.4 µs."""
+    from mpi4py import MPI
+    from fenicsx_drape.run import prepare
+
     r8, scene = cantilever("demos/cantilever_warp.toml", tmp_dir)
     r, _ = cantilever("demos/cantilever_warp.toml", tmp_dir, f"solver.bending_penalty={alpha}")
     ref, L = reference(scene)
@@ -143,7 +183,14 @@ def test_bending_penalty_sweep(tmp_dir, alpha):
     err = (d - ref["delta_over_L"]) / ref["delta_over_L"]
     print(f"α = {alpha:g}: tip error {err:+.2e}, steps {r['steps']} (α = 8: {r8['steps']})")
     assert abs(err) < 5e-3
-    b8 = r8["time_step_info"]["bending_critical"]
-    b = r["time_step_info"]["bending_critical"]
-    assert b == pytest.approx(b8 * np.sqrt(8.0 / alpha), rel=1e-6)
     assert abs(r["energies"]["balance_error"]) < 1e-9
+    solver = prepare(load_scene("demos/cantilever_warp.toml",
+                                QUIET + [f"solver.bending_penalty={alpha}"]),
+                     MPI.COMM_SELF, log=lambda *a, **k: None)
+    exact = exact_critical_step(solver)
+    estimate = solver.dt_info["critical"]
+    print(f"α = {alpha:g}: critical step {exact:.4g} s, estimate {estimate:.4g} s "
+          f"({solver.dt_info['limited_by']})")
+    assert estimate <= exact * (1 + 1e-6)
+    assert estimate >= 0.5 * exact
+    assert r["time_step"] <= exact
