@@ -105,12 +105,13 @@ def test_cantilever_ufl_forms_on_two_ranks_equal_the_fast_path_on_one(tmp_path):
 
 
 def _short_hemisphere(n_plies):
-    """The hemisphere demos, coarse (30 mm cells) and short (8 mm of stroke in 0.01 s). The
-    punch's impact on 30 mm cells at this speed breaks the energy balance by more than the
-    monitor's 10 % for a few steps (the half-step contact term ½Δt f·Δv of contact.py is large
-    on such heavy nodes): the monitor is relaxed here, the comparison is of 1 vs 2 ranks."""
-    sets = ["solver.end_time=0.01", "tooling.punch_stroke=8.0", "output.frames=2",
-            "solver.progress_interval=0.0", "solver.max_energy_error=100.0"]
+    """The hemisphere demos, coarse (30 mm cells) and short (8 mm of stroke in 0.01 s), the
+    punch starting on the stack (punch_gap 0). From the demos' 1 mm gap it would hit the
+    heavy 30 mm cells at speed: the single ply's balance is then off by 16 % at the first
+    sample of the impact (the penalty springs' energy against the tool work over one or two
+    steps of contact), and the energy monitor stops the run, as it should."""
+    sets = ["solver.end_time=0.01", "tooling.punch_stroke=8.0", "tooling.punch_gap=0.0",
+            "output.frames=2", "solver.progress_interval=0.0"]
     sets += [f"ply.{k}.mesh.size=30.0" for k in range(n_plies)]
     return [a for s in sets for a in ("--set", s)]
 
@@ -130,15 +131,17 @@ def test_every_other_demo_one_and_two_ranks_agree(tmp_path, scene, extra):
 
     Contact scenes: the summation order of nodal and holder forces differs across ranks
     (round-off), and every stick/slip switch and impact that the difference flips amplifies
-    it. The short, coarse, fast 4-ply run is *chaotic* at that level: changing the holder force
-    by 1e-12 relative on one rank moves its probes by ~1e-3 mm. So for contact scenes "the same
-    answer" is measured against that sensitivity: a serial run with the punch stroke perturbed
-    by 1e-10 relative (a seed of the size of the accumulated round-off) sets the scale, and
-    the 2-rank run must be no farther from the 1-rank one than 30x that (or 1e-8 of the size,
-    whichever is larger): a 2-rank run seeds differences at every step, the perturbed run once.
-    Measured: 1 ply 3e-7 mm against a sensitivity of 3e-3 mm. The 4-ply stack: 0.049 mm
-    against 0.005 mm on dolfinx 0.5, 0.022 mm against 1e-5 mm on 0.9 — so for the stack the
-    comparison is at engineering tolerance (0.2 % of the positions, 2 % of the energies)."""
+    it. With the punch starting on the stack (no impact) a single ply is not sensitive: a
+    serial run with the stroke perturbed by 1e-10 relative moves its probes by 1.2e-9 mm,
+    and 1 and 2 ranks agree to 3e-13 mm (6e-15 of the size; with the wrinkle scene's in-plane
+    bending 5e-13 mm), so single plies are held to the 1e-8 contract. (From the demos' 1 mm
+    gap the punch hit the plies at speed: sensitivity 3e-3 mm, ranks 3e-7 mm apart.) The 4-ply
+    stack stays *chaotic* at that level (ply–ply contact of four plies under a force-driven
+    holder): the same 1e-10 seed moves its probes by 1.2e-4 mm once, a run on 2 ranks seeds
+    differences at every step and ends 0.025 mm (4.5e-4 of the size) away, on 3 ranks 0.053 mm
+    (9.4e-4), the energies 0.4 % and 1.2 % (measured on dolfinx 0.5; before, from the 1 mm
+    gap: 0.049 mm on 0.5, 0.022 mm on 0.9). So for the stack the comparison is at engineering
+    tolerance, about twice the largest of those: 0.2 % of the positions, 2 % of the energies."""
     _agree_with_one_rank(tmp_path, scene, extra, 2)
 
 
@@ -151,7 +154,7 @@ def test_three_ranks_agree(tmp_path, scene, extra):
     odd number of parts, its boundaries cross the plies off their symmetry axes, and one rank's
     ply–ply contact reads master nodes owned by either of the two others. The same comparison
     as on 2 ranks (:func:`test_every_other_demo_one_and_two_ranks_agree`). Measured: the 4-ply
-    stack 0.016 mm (4 ranks: 0.044 mm) against a tolerance of 0.11 mm, energies within 0.5 %."""
+    stack 0.053 mm against a tolerance of 0.11 mm, energies within 1.2 %."""
     _agree_with_one_rank(tmp_path, scene, extra, 3)
 
 
@@ -172,21 +175,11 @@ def _agree_with_one_rank(tmp_path, scene, extra, ranks):
     scale = np.abs(p1).max()
     err = np.abs(p1 - p2).max()
     tol_p, tol_e = 1e-8 * scale, 1e-6
-    if r1.get("contact"):
-        force = r1["contact"]["tools"]["holder"]["final"]["force"][2]
-        rp = mpirun(1, scene, tmp_path / "np1-perturbed",
-                    extra + ["--set", f"tooling.punch_stroke={8.0 * (1 + 1e-10)!r}"])
-        sens = np.abs(p1 - positions(rp)).max()
-        e_sens = max(abs(rp["energies"][k] - r1["energies"][k]) / abs(r1["energies"][k])
-                     for k in ("external", "internal", "kinetic"))
-        tol_p, tol_e = max(tol_p, 30.0 * sens), max(tol_e, 30.0 * e_sens)
-        if len(r1["plies"]) > 1:
-            # the stack is chaotic at any seed (the serial sensitivity itself varies 100x
-            # between dolfinx 0.5 and 0.9): engineering agreement, 0.2 % of the probe positions
-            # (0.1 mm on an 8 mm stroke) and 2 % of the energies
-            tol_p, tol_e = max(tol_p, 2e-3 * scale), max(tol_e, 2e-2)
-        print(f"{scene}: holder force {force:.4g} N; sensitivity to 1e-10: {sens:.3g} mm, "
-              f"energies {e_sens:.2g}")
+    if len(r1["plies"]) > 1 and r1.get("contact"):
+        # the stack is chaotic at any seed (see test_every_other_demo_one_and_two_ranks_agree):
+        # engineering agreement, 0.2 % of the probe positions (0.1 mm on an 8 mm stroke) and
+        # 2 % of the energies
+        tol_p, tol_e = 2e-3 * scale, 2e-2
     print(f"{scene}: max probe difference 1 vs {ranks} ranks {err:.3g} mm ({err / scale:.2g} "
           f"relative), tolerance {tol_p:.3g} mm")
     assert err <= tol_p
