@@ -109,9 +109,10 @@ def test_penetration_stops_the_run_naming_ply_and_tool():
 
 
 def test_monitors_off_by_default_and_quiet_below_their_limits():
-    """Defaults (0: off) and generous limits leave the run alone."""
+    """Defaults (0: off) leave the run alone, and so do limits just above what the run reaches
+    (K/U at most 2.05 past the first 10 %, penetration 0.008 of the ply)."""
     scene = load_scene("demos/hemisphere_1ply.toml",
-                       HEMI + ["solver.max_kinetic_ratio=1e6", "contact.max_penetration=0.5"])
+                       HEMI + ["solver.max_kinetic_ratio=2.5", "contact.max_penetration=0.012"])
     assert load_scene("demos/hemisphere_1ply.toml").solver.max_kinetic_ratio == 0.0
     assert load_scene("demos/hemisphere_1ply.toml").contact.max_penetration == 0.0
     solver = prepare(scene, log=lambda *a, **k: None)
