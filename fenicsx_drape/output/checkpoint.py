@@ -130,7 +130,7 @@ def collect_state(solver) -> dict:
     """Name → array (references, not copies) of the solver's local state between two steps."""
     s = {"solver/step": np.int64(solver.step), "solver/time": np.float64(solver.time),
          "solver/energy_acc": solver.energy_acc,
-         "solver/energy_scale": np.float64(getattr(solver, "_energy_scale", 0.0))}
+         "solver/energy_scale": np.float64(solver.energy_scale)}
     for label, w in solver.work.items():
         s[f"solver/work/{label}"] = np.float64(w)
     for k, st in enumerate(solver.plies):
@@ -184,7 +184,7 @@ def restore_state(solver, state: dict) -> None:
     solver.energy_acc[:] = state.pop("solver/energy_acc")
     for label in solver.work:
         solver.work[label] = float(state.pop(f"solver/work/{label}"))
-    solver._energy_scale = float(state.pop("solver/energy_scale"))
+    solver.energy_scale = float(state.pop("solver/energy_scale"))
     for k, st in enumerate(solver.plies):
         st.ply.x[:] = state.pop(f"ply{k}/x")
     objs = {prefix: (obj, resizable) for prefix, obj, resizable in _objects(solver)}

@@ -1,11 +1,11 @@
-r"""The objective two-fibre-frame hypoelastic law of woven fabrics (shared/DESIGN.md §3).
+r"""The objective two-fibre-frame hypoelastic law of woven fabrics (docs/method.md §3).
 
 The point functions work on plain floats, compiled by numba and inlined into
 :func:`update_block`, which advances the law over a block of points held in one flat array
-(:data:`LAW_BLOCK`): the cell loops of :mod:`fenicsx_drape.physics.kernels` gather a block of points,
+(:data:`LAW_BLOCK`): the cell loops of :mod:`fenicsx_drape.physics.membrane` gather a block of points,
 run it, and scatter the forces (no per-point allocation; the block's loops vectorise).
 
-Kinematics at a point (DESIGN §2). With the 3x2 deformation gradient F = ∂x/∂X,
+Kinematics at a point (docs/method.md §2). With the 3x2 deformation gradient F = ∂x/∂X,
 
     C = FᵀF,   U = √C = (C + √detC·I) / √(trC + 2√detC),   J = det U,
 
@@ -15,7 +15,7 @@ are
     dε = U⁻¹_{n+½} (Eₙ₊₁ − Eₙ) U⁻¹_{n+½},   E = ½(C − I),   U_{n+½} = √(½(Cₙ + Cₙ₊₁)).
 
 The midpoint metric is the mean of the two metrics rather than the metric of the midpoint
-configuration x_{n+½} = ½(xₙ + xₙ₊₁) of DESIGN §2: both are second-order accurate, but only the
+configuration x_{n+½} = ½(xₙ + xₙ₊₁) of docs/method.md §2: both are second-order accurate, but only the
 former is unchanged when each configuration is rotated by a *different* rigid rotation, so the
 update is exactly objective for any rotation increment, not only for small ones.
 
@@ -34,7 +34,7 @@ resultant and its work conjugate per reference area are
 The shear angle is γ = π/2 − acos(f1·f2) = asin(f1·f2), from the *current* fibre vectors.
 
 Under pure shear with inextensible yarns [N]_g12 = [N]_h12 = ½∫₀^γ C12 dγ' and the shear torque
-per reference area is T(γ) = cos γ ∫₀^γ C12 (DESIGN §8).
+per reference area is T(γ) = cos γ ∫₀^γ C12 (docs/verification.md).
 
 The same update is used for bending moments M from the curvature increment with D11, D22 (and
 D12) in place of C11, C22 and C12 (:func:`update_block` when any of them is non-zero, one pass
@@ -168,7 +168,7 @@ def arcsin(x):
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def right_stretch(c11, c22, c12):
-    """U = √C for a 2x2 SPD C, its inverse and J = det U (closed form, DESIGN §2).
+    """U = √C for a 2x2 SPD C, its inverse and J = det U (closed form, docs/method.md §2).
 
     Returns (U11, U22, U12, Ui11, Ui22, Ui12, J).
     """
@@ -311,7 +311,7 @@ def _c12_rows(b, nb, kind, data):
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def update_block(b, nb, a1x, a1y, a2x, a2y, params, c12_data, D11, D22, D12):
-    """Advance the law (DESIGN §3) over one step at the first ``nb`` points of block ``b``
+    """Advance the law (docs/method.md §3) over one step at the first ``nb`` points of block ``b``
     (layout of :data:`LAW_BLOCK`: C, κ and the state in; the state, S, M and γ out).
 
     a1⁰, a2⁰ the reference fibre directions; ``params`` = (C11, C22, compression factor cf, C12
@@ -496,7 +496,7 @@ def shear_angle(F, a1, a2) -> np.ndarray:
     return np.arcsin(np.clip(c, -1.0, 1.0))
 
 
-# --- bending: moments from the curvature increment (DESIGN §3, §4b) -----------------------------
+# --- bending: moments from the curvature increment (docs/method.md §3, §4b) -----------------------------
 
 #: Per-point state of a ply with bending: [N]_g, [N]_h, [M]_g, [M]_h (11, 22, 12 each).
 STATE_SIZE_BENDING = 12

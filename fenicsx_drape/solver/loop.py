@@ -1,4 +1,4 @@
-r"""The explicit central-difference loop (shared/DESIGN.md §6).
+r"""The explicit central-difference loop (docs/method.md §6).
 
 With lumped mass m, internal force f_int(xₙ) from the fibre-frame law, external force f_ext
 (gravity) and mass-proportional damping c,
@@ -48,13 +48,12 @@ from dataclasses import dataclass
 import numpy as np
 from mpi4py import MPI
 
-from fenicsx_drape import compat
 from fenicsx_drape.errors import SolverError
 from fenicsx_drape.halo import ghost_exchange
 from fenicsx_drape.model.build import ply_terms
 from fenicsx_drape.physics.contact.model import ContactModel
-from fenicsx_drape.physics.material import in_plane_stability_margin
-from fenicsx_drape.solver.health import check_monitors
+from fenicsx_drape.solver.health import (check_energy, check_health, check_monitors,
+                                         in_plane_stability_report)
 from fenicsx_drape.solver.integrator import (accumulate_energy, central_difference_step, free_ply_step,
                                              work_increment)
 from fenicsx_drape.solver.state import PlyState
@@ -145,6 +144,7 @@ class ExplicitSolver:
         microstrain = comm.allreduce(sum(0.5 * min(st.ply.law.C11, st.ply.law.C22)
                                          * MICROSTRAIN ** 2 * float(st.ply.wdet.sum())
                                          for st in self.plies), op=MPI.SUM)
+        self.energy_scale = 0.0              # the largest energy seen so far (check_energy)
         self.energy_floor = (weight + pushed) * (min(thickness) if thickness else 0.0) + microstrain
         self.time = 0.0
         self.step = 0
@@ -215,7 +215,7 @@ class ExplicitSolver:
                 f"= {self.spec.min_time_step_ratio:g} of the first step {self.dt_info['initial_time_step']:.4g} s: "
                 f"cells are collapsing there (a fold or a crushed region), which a smaller step "
                 f"does not cure; check the scene (holder force, bending stiffness, mesh)"
-                f"{self.in_plane_stability_report()}")
+                f"{in_plane_stability_report(self)}")
         remaining = self.spec.end_time - self.time
         n = max(1, int(math.ceil(remaining / (s * crit) - 1e-9)))
         self.set_time_step(remaining / n, self.step + n)
@@ -228,50 +228,8 @@ class ExplicitSolver:
         return True
 
     def in_plane_stability_report(self) -> str:
-        """A sentence for the divergence messages when some yarn is compressed beyond the
-        in-plane stability limit (margin C12(|γ|) + N_yarn < 0, material.in_plane_stability_margin):
-        where the margin is least (ply, place, the yarn's N, C12 there) and on how many points
-        of that ply it is negative; "" when every point is within the limit."""
-        worst, counts = None, {}
-        for st in self.plies:
-            m = in_plane_stability_margin(st.state, st.gamma, st.ply.law)
-            counts[st.ply.name] = (int(np.count_nonzero(m < 0.0)), int(m.size))
-            if m.size == 0:
-                continue
-            k = int(np.argmin(m))
-            if worst is None or m[k] < worst[0]:
-                yarn = "warp" if st.state[k, 0] <= st.state[k, 4] else "weft"
-                worst = (float(m[k]), st.ply.name, k // st.ply.dNdX.shape[1], yarn,
-                         float(min(st.state[k, 0], st.state[k, 4])), float(np.degrees(abs(st.gamma[k]))))
-        found = [f for f in self.comm.allgather(None if worst is None else
-                                                worst + (self._cell_centre(worst[1], worst[2]),))
-                 if f is not None]
-        totals = {}
-        for c in self.comm.allgather(counts):
-            for name, (neg, n) in c.items():
-                a, b = totals.get(name, (0, 0))
-                totals[name] = (a + neg, b + n)
-        if not found:
-            return ""
-        margin, ply, _, yarn, N, gamma, where = min(found, key=lambda f: f[0])
-        if margin >= 0.0:
-            return ""
-        neg, n = totals[ply]
-        law = next(st.ply.law for st in self.plies if st.ply.name == ply)
-        Dg = max(law.in_plane_bending_warp, law.in_plane_bending_weft)
-        if Dg > 0.0:
-            # with in-plane yarn bending, waves shorter than 2π √(D_g/|C12 + N|) stay stable
-            cure = (f"with in_plane_bending = {Dg:g} N·mm only in-plane waves longer than "
-                    f"2π√(D_g/|C12 + N|) = {2.0 * np.pi * np.sqrt(Dg / -margin):.3g} mm can grow")
-        else:
-            cure = ("a yarn compressed beyond C12 turns in plane and, with no in-plane yarn "
-                    "bending (material in_plane_bending), the cells shear into a band one cell "
-                    "wide")
-        return (f"; in-plane stability is lost in ply '{ply}': near X = ({where[0]:.1f}, "
-                f"{where[1]:.1f}) mm its {yarn} carries N = {N:.3g} N/mm against the shear "
-                f"stiffness C12({gamma:.0f}°) = {margin - N:.3g} N/mm (C12 + N < 0 at "
-                f"{100.0 * neg / max(n, 1):.1f} % of the ply's points): {cure} (README, "
-                f"Wrinkles)")
+        """health.in_plane_stability_report."""
+        return in_plane_stability_report(self)
 
     def set_time_step(self, dt: float, steps: int) -> None:
         """Continue with step ``dt`` for a run of ``steps`` steps in all (the next step's velocity
@@ -420,79 +378,13 @@ class ExplicitSolver:
         return out
 
     def check_health(self) -> None:
-        """Stop the run when it can no longer be trusted: non-finite positions or resultants,
-        a collapsed element (area ratio J below ``solver.min_area_ratio``) or a yarn stretched or
-        compressed beyond ``solver.max_fibre_strain``. The message names the quantity, the
-        step, the ply and the place (reference coordinates of the worst cell)."""
-        spec = self.spec
-        worst = None                     # (kind, value, ply, x, y) of the first breach here
-        for st in self.plies:
-            p = st.ply
-            finite = np.all(np.isfinite(p.x[:st.n3])) and np.all(np.isfinite(st.S))
-            if st.bending:
-                finite = finite and np.all(np.isfinite(st.M))
-            if not finite:
-                worst = ("non-finite positions or stresses", float("nan"), p.name, None)
-                break
-            if st.F_prev.shape[0] == 0:
-                continue
-            F = st.F_prev
-            C = np.einsum("pia,pib->pab", F, F)
-            J = np.sqrt(np.maximum(C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2, 0.0))
-            lam = np.stack([np.sqrt(np.einsum("a,pab,b->p", a, C, a)) for a in (p.a1, p.a2)], axis=1)
-            strain = np.abs(lam - 1.0).max(axis=1)
-            nq = p.wdet.shape[1]
-            if J.min() < spec.min_area_ratio:
-                k = int(np.argmin(J))
-                worst = (f"collapsed element: area ratio J = {J[k]:.3g} < solver.min_area_ratio = "
-                         f"{spec.min_area_ratio:g}", J[k], p.name, k // nq)
-                break
-            if strain.max() > spec.max_fibre_strain:
-                k = int(np.argmax(strain))
-                worst = (f"fibre strain {strain[k]:.3g} beyond solver.max_fibre_strain = "
-                         f"{spec.max_fibre_strain:g}", strain[k], p.name, k // nq)
-                break
-        found = self.comm.allgather(None if worst is None else
-                                    (worst[0], worst[2], self._cell_centre(worst[2], worst[3])))
-        for f in found:
-            if f is not None:
-                what, ply, where = f
-                at = f" near X = ({where[0]:.1f}, {where[1]:.1f}) mm" if where is not None else ""
-                raise SolverError(f"the run diverged at step {self.step} (t = {self.time:.6g} s): "
-                                  f"{what} in ply '{ply}'{at}; reduce solver.time_step_safety "
-                                  f"or check the scene")
-
-    def _cell_centre(self, ply_name, cell):
-        """Reference centroid of a local cell of a ply (for messages)."""
-        if cell is None:
-            return None
-        for st in self.plies:
-            if st.ply.name == ply_name:
-                nodes = compat.geometry_cell_nodes(st.ply.msh)[cell]
-                return st.ply.msh.geometry.x[nodes, :2].mean(axis=0).tolist()
-        return None
+        """health.check_health."""
+        check_health(self)
 
     def check_energy(self, e: dict) -> None:
-        """Stop when the energy balance is off by more than ``solver.max_energy_error`` of the
-        largest energy seen so far (external work, or kinetic + internal + damping), and at
-        least of ``energy_floor``, the dead loads (weights, force-controlled tools) times the
-        thinnest ply plus the strain energy of a yarn strain of 1e-6 (MICROSTRAIN) over every
-        ply: a ply resting on a tool under its weight has only the energy of its contact
-        springs' oscillation, ~W Δt²/α·W ≪ W h, and an untouched ply without gravity only
-        round-off (1e-18 N·mm); the relative error of either says nothing.
-        Not checked in the first 10 % of the run, where all energies are near zero and contact
-        or clamps just start to act."""
-        scale = max(abs(e["external"]), e["kinetic"] + abs(e["internal"]) + abs(e["damping"]))
-        self._energy_scale = max(getattr(self, "_energy_scale", 0.0), scale, self.energy_floor)
-        if self.step < 0.1 * self.dt_info["steps"] or self._energy_scale <= 0.0:
-            return
-        error = e["balance_error"] * scale / self._energy_scale
-        if abs(error) > self.spec.max_energy_error:
-            raise SolverError(f"energy balance error {100 * error:.2f} % at step {self.step} "
-                              f"(t = {self.time:.6g} s) exceeds solver.max_energy_error = "
-                              f"{100 * self.spec.max_energy_error:g} %: the run is not to be trusted")
+        """health.check_energy."""
+        check_energy(self, e)
 
-    # checkpoint/restart (checkpoint.py) ------------------------------------------------------
     def resume(self, state: dict, history: dict, meta=None) -> dict:
         """Continue from a checkpoint: the state between two steps (every array of the plies,
         tools and contact; :func:`checkpoint.restore_state`) and the history so far; the
