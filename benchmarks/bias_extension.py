@@ -5,7 +5,7 @@ demos/bias_extension.toml is pulled 25 mm; recorded:
 - force error: max |F/F_ref − 1| over 3° ≤ γ_A ≤ 30°, F_ref the three-zone energy method
   (tests/references.py);
 - centre-shear error: max |γ_centre − γ_centre,fine| over the same window against the finest
-  P2 run (the mesh-converged reference: the exact centre shear is not γ_A, DESIGN §8);
+  P2 run (the mesh-converged reference: the exact centre shear is not γ_A, docs/verification.md);
 - wall time of the solver (1 rank).
 
 Writes benchmarks/results/bias_extension.json and .png (a Pareto plot). Long: ~20 minutes.

@@ -2,7 +2,7 @@
 
 For demos/cantilever_warp.toml and demos/cantilever_weft.toml (L = 150 mm, clamped at X = 0,
 damped to static equilibrium), each mesh (fibre-aligned lattice and unstructured gmsh, P2 with
-the C0 interior-penalty bending of DESIGN §4b) records
+the C0 interior-penalty bending of docs/method.md §4b) records
 - tip error: |δ/δ_ref − 1|, δ the tip deflection, δ_ref the heavy elastica
   (tests/references.py, solved with scipy);
 - wall time of the run (1 rank), steps and the limiting stable step.

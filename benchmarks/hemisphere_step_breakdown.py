@@ -12,7 +12,7 @@ scaling benchmark: the punch is in the stack, every contact active), one rank:
   contact), less any list rebuild that fell in the timed steps (the search is counted apart);
 - ``material law``: :func:`material.update_block` alone over as many blocks of 48 points as the
   plies have (each ply's own law and fibre directions, a block filled from its first points'
-  C, κ and state; no gathering, no forces): the constitutive update of DESIGN §3,
+  C, κ and state; no gathering, no forces): the constitutive update of docs/method.md §3,
   objective frames and Hughes–Winget for N and M;
 - ``cell kinematics + forces``: the cell pass (:meth:`PlyState.cell_forces`) minus the law:
   F = [x,1 x,2], n, κ = n·x,αβ at each point, the membrane and bending cell terms of

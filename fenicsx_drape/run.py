@@ -3,7 +3,7 @@
     from fenicsx_drape.run import run_scene
     results = run_scene("demos/bias_extension.toml", overrides=["solver.end_time=0.05"])
 
-Returns the results.json dictionary (DESIGN §10) on every rank.
+Returns the results.json dictionary (docs/scene-format.md) on every rank.
 
 Checkpoints (checkpoint.py): every ``output.checkpoint_every`` steps, every
 ``output.checkpoint_interval`` seconds of wall time and on SIGINT/SIGTERM

@@ -1,8 +1,8 @@
 """Independent closed-form and ODE references for the fenicsx-drape verification tests.
 
 Nothing here imports ``fenicsx_drape``: these are the numbers the solver is compared against
-(DESIGN.md §3 and §8). Plain numpy/scipy functions; angles in radians unless a name says
-``_deg``; units as in DESIGN §1 (mm, N, s, t).
+(docs/method.md §3, docs/verification.md). Plain numpy/scipy functions; angles in radians unless a name says
+``_deg``; units as in docs/method.md §1 (mm, N, s, t).
 
 Contents
 --------
@@ -35,7 +35,7 @@ __all__ = [
 ]
 
 # --------------------------------------------------------------------------------------------
-# 1. Shear law under pure shear (DESIGN §3)
+# 1. Shear law under pure shear (docs/method.md §3)
 # --------------------------------------------------------------------------------------------
 
 
@@ -133,7 +133,7 @@ def _as_c12(c12):
 
 
 # --------------------------------------------------------------------------------------------
-# 2. Bias extension: three-zone energy method (DESIGN §8)
+# 2. Bias extension: three-zone energy method (docs/verification.md)
 # --------------------------------------------------------------------------------------------
 
 
@@ -206,7 +206,7 @@ def bias_extension_selfcheck(d, H, W, c12, h=None):
 
 
 # --------------------------------------------------------------------------------------------
-# 3. Picture frame (DESIGN §8)
+# 3. Picture frame (docs/verification.md)
 # --------------------------------------------------------------------------------------------
 
 
@@ -269,7 +269,7 @@ def picture_frame_force(d, L_frame, c12):
 
         F = L T(γ) / sin θ,     F_s = F / (2 cos θ) = L T(γ) / cos γ = L ∫₀^γ C12,
 
-    where F_s is the normalised shear force of DESIGN §8. Returns (F, F_s) [N].
+    where F_s is the normalised shear force (docs/verification.md). Returns (F, F_s) [N].
     """
     c12 = _as_c12(c12)
     theta, gamma = picture_frame_angles(d, L_frame)
@@ -290,10 +290,10 @@ def rotation_3d(axis, angle):
 
 
 # --------------------------------------------------------------------------------------------
-# 4. Heavy elastica (cantilever under its own weight, DESIGN §8)
+# 4. Heavy elastica (cantilever under its own weight, docs/verification.md)
 # --------------------------------------------------------------------------------------------
 
-#: κ = qL³/EI → tip deflection δ/L (DESIGN §8)
+#: κ = qL³/EI → tip deflection δ/L (docs/verification.md)
 ELASTICA_TABLE = {1.0: 0.12347, 2.0: 0.23851, 4.0: 0.42516, 8.0: 0.64063,
                   10.0: 0.70020, 20.0: 0.82988}
 

@@ -1,4 +1,4 @@
-"""Bending in the numba kernel (DESIGN §3, §4b): curvature, moment law, objectivity.
+"""Bending in the numba kernel (docs/method.md §3, §4b): curvature, moment law, objectivity.
 
 - κ = n·x,αβ from the kernel equals the UFL `bending.curvature(x)` evaluated by dolfinx
   (compat.eval_expression) to round-off (1e-10), P2, aligned and unstructured meshes;

@@ -1,4 +1,4 @@
-"""Bending forms (fenicsx_drape/bending.py, DESIGN §4b): clamped plate, kink angle, objectivity.
+"""Bending forms (fenicsx_drape/physics/bending.py, docs/method.md §4b): clamped plate, kink angle, objectivity.
 
 The reference coefficient is computed independently (tests/references.py, Ritz solution).
 Serial; about 15 s warm, most of it FFCx compilation when the JIT cache is cold.

@@ -1,4 +1,4 @@
-"""Bias extension of a 150 x 50 mm ±45° specimen against the three-zone energy method (DESIGN §8).
+"""Bias extension of a 150 x 50 mm ±45° specimen against the three-zone energy method (docs/verification.md).
 
 Reference (tests/references.py, independent of the package): F·dd = A_A T(γ_A) dγ_A + A_B
 T(γ_A/2) dγ_A/2 with T(γ) = cos γ ∫₀^γ C12 for the G1151 polynomial. Asserted:
@@ -7,7 +7,7 @@ T(γ_A/2) dγ_A/2 with T(γ) = cos γ ∫₀^γ C12 for the G1151 polynomial. As
 - halving C12 halves the force within 2 % (no membrane locking on the aligned lattice);
 - the clamped zones C stay unsheared (< 1°) and the yarns inextensible (strain < 1e-3);
 - the centre shear lies below γ_A and above 0.7 γ_A: a first-gradient membrane lets the free
-  yarns curve, so the exact centre shear is below the three-zone value (DESIGN §8); it is
+  yarns curve, so the exact centre shear is below the three-zone value (docs/verification.md); it is
   reported, not forced to γ_A.
 
 The quasi-static force is taken as the mean of the two clamps' reactions, which cancels the

@@ -1,4 +1,4 @@
-"""Cantilever strips of G1151 under their own weight against the heavy elastica (DESIGN §8).
+"""Cantilever strips of G1151 under their own weight against the heavy elastica (docs/verification.md).
 
 demos/cantilever_warp.toml (D11 = 10.5 N·mm) and demos/cantilever_weft.toml (D22 = 4.3 N·mm):
 L = 150 mm, clamped in position and slope at X = 0, damped to static equilibrium (dynamic

@@ -2,7 +2,7 @@ r"""Unit tests of the fibre-frame hypoelastic kernel (fenicsx_drape/material.py)
 
 Everything is driven through ``material.update_points`` on flat arrays of points and compared
 with closed forms computed here (numpy/scipy and tests/references.py), never with the kernel's
-own helpers. DESIGN.md §2–3 define the law. No dolfinx.
+own helpers. docs/method.md §2–3 define the law. No dolfinx.
 
 Conventions: F is 3x2 (reference plane → space), ``E3 = [[1,0],[0,1],[0,0]]`` the undeformed
 state, state = ([N]_g11, [N]_g22, [N]_g12, [N]_h11, [N]_h22, [N]_h12) per point, S = (S11, S22,
@@ -112,7 +112,7 @@ def stretch_2x2(F):
 
 
 def S_from_N(F, N):
-    """Closed form S = J U⁻¹ N U⁻¹ (DESIGN §3.5), U from scipy."""
+    """Closed form S = J U⁻¹ N U⁻¹ (docs/method.md §3, step 5), U from scipy."""
     U, J = stretch_2x2(F)
     Ui = np.linalg.inv(U)
     return J * Ui @ N @ Ui
@@ -137,7 +137,7 @@ def test_objectivity_rotated_path(rotation):
     ``constant``: one large rotation Q for the whole path. ``per_step``: a different, large,
     rotation at every step. The per_step case needs a midpoint stretch built from the metrics
     (U_{n+½} = √(½(Cₙ + Cₙ₊₁)), material.py since 2863d02): the metric of the midpoint
-    configuration ½(Qₙ Fₙ + Qₙ₊₁ Fₙ₊₁) of DESIGN §2–3 depends on Qₙᵀ Qₙ₊₁ and fails this test
+    configuration ½(Qₙ Fₙ + Qₙ₊₁ Fₙ₊₁) of docs/method.md §2–3 depends on Qₙᵀ Qₙ₊₁ and fails this test
     by O(1) for large rotation increments (O(δ·|ΔF|) for an increment δ).
     """
     rng = np.random.default_rng(20241)

@@ -1,4 +1,4 @@
-"""Same answer on 1 and 2 MPI ranks (DESIGN §6): probe values to 1e-8 relative, reactions to 1e-6.
+"""Same answer on 1 and 2 MPI ranks (docs/method.md §6): probe values to 1e-8 relative, reactions to 1e-6.
 
 The runs go through the command line in subprocesses (``mpirun -n 2``), as a user would run them.
 """

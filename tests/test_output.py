@@ -1,7 +1,7 @@
 """Results of a run (fenicsx_drape/output.py, run.py, cli.py): results.json, XDMF/HDF5, progress.
 
 One tiny bias-extension run (~430 steps, 2 frames, 0.05 mm pull) is shared by the module; the
-checks read its results.json (every key of DESIGN §10), its XDMF (XML, time steps, fields) and
+checks read its results.json (every key of docs/scene-format.md), its XDMF (XML, time steps, fields) and
 the HDF5 arrays behind it (h5py; meshio too if it is installed).
 """
 
@@ -102,7 +102,7 @@ def test_results_json_keys(bias_run):
     assert finite(perf["ns_per_element_step"]) and perf["ns_per_element_step"] > 0
     assert perf["elements"] == 2352            # 150 x 50 mm at 2.5 mm, ±45° aligned lattice
     b = perf["breakdown_ns"]
-    # DESIGN §10 names kernel, assembly, contact_search, contact, output; the fused fast path
+    # docs/scene-format.md names kernel, assembly, contact_search, contact, output; the fused fast path
     # reports kernel and assembly together as kernel_and_assembly
     assert {"contact_search", "contact", "output"} <= set(b)
     assert "kernel" in b or "kernel_and_assembly" in b

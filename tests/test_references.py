@@ -39,7 +39,7 @@ def test_bias_extension_gamma():
     # γ_A = 90° at d = (√2 − 1) L0
     assert ref.bias_extension_gamma_A((math.sqrt(2) - 1) * 100.0, 150.0, 50.0) \
         == pytest.approx(math.pi / 2)
-    # DESIGN §8 values for 150×50 mm
+    # docs/verification.md values for 150×50 mm
     assert math.degrees(ref.bias_extension_gamma_A(10.0, 150.0, 50.0)) == pytest.approx(12.1, abs=0.05)
     assert math.degrees(ref.bias_extension_gamma_A(20.0, 150.0, 50.0)) == pytest.approx(26.1, abs=0.05)
     # analytic dγ/dd against a central difference

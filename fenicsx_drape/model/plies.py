@@ -6,7 +6,7 @@ rank and distributes them). Every function returns or takes
     points : (N, 2) float64  reference coordinates (mm) of the nodes
     cells  : (M, 3) int64    node indices of the triangles, counter-clockwise (positive area)
 
-Why aligned lattices (DESIGN.md §5): with C11/C22 >> C12, a P1/P2 triangle whose edges do
+Why aligned lattices (docs/method.md §5): with C11/C22 >> C12, a P1/P2 triangle whose edges do
 not follow the yarns locks in in-plane shear, whereas a lattice whose two edge families are
 the warp and the weft is a pin-jointed net that shears freely. `aligned_lattice` builds such
 a lattice for a rectangular ply; `fibre_alignment` measures how far a mesh is from it.
