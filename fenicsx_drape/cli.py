@@ -5,6 +5,8 @@
     fenicsx-drape check SCENE.toml [--set key=value ...]
     fenicsx-drape post RESULT_DIR [--output DIR] [--wrinkle-radius MM] [--wrinkle-threshold MM]
     fenicsx-drape export RESULT_DIR --format F [--output DIR]
+    fenicsx-drape fit shear --bias-extension CSV --length H --width W [--degree N | --table]
+    fenicsx-drape fit bending --peirce CSV | --profile CSV --areal-density RHO
     mpirun -n 2 fenicsx-drape run SCENE.toml
 
 ``post`` reads a finished result directory (results.json + ply XDMF/HDF5) and writes PNGs
@@ -24,6 +26,8 @@ import shlex
 import sys
 
 from mpi4py import MPI
+
+from fenicsx_drape.fit.arguments import add_fit_parser
 
 
 def _parser():
@@ -59,6 +63,7 @@ def _parser():
                    choices=("abaqus", "calculix", "lsdyna", "radioss", "nastran", "vtu", "xdmf"))
     s.add_argument("--output", "-o", default=None, help="output directory (default RESULT_DIR/export)")
     s.add_argument("--quiet", "-q", action="store_true", help="no list of written files")
+    add_fit_parser(sub)
     return p
 
 
@@ -73,6 +78,11 @@ def _export(args, log) -> int:
     for path in paths:
         log(f"wrote {path}")
     return 0
+
+
+def _fit(args, log) -> int:
+    from fenicsx_drape.fit.command import fit_main
+    return fit_main(args, log)
 
 
 def _post(args, log) -> int:
@@ -102,6 +112,8 @@ def main(argv=None) -> int:
         return _post(args, log) if rank0 else 0
     if args.command == "export":
         return _export(args, log) if rank0 else 0
+    if args.command == "fit":
+        return _fit(args, log) if rank0 else 0
     from fenicsx_drape.output.checkpoint import RunInterrupted
     from fenicsx_drape.scene import SceneError, load_scene
     from fenicsx_drape.errors import SolverError

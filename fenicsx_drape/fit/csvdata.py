@@ -39,7 +39,7 @@ class DataTable:
 
     def number(self, name, unit=None, positive=False, nonneg=False) -> np.ndarray:
         """Column ``name`` as floats, finite, optionally > 0 or ≥ 0; its unit, if the header
-        gives one, must be ``unit``."""
+        gives one, must be ``unit`` (a string, or a tuple of accepted spellings)."""
         j = self._index(name, unit)
         out = np.empty(len(self.rows))
         for k, (line, cells) in enumerate(self.rows):
@@ -81,8 +81,10 @@ class DataTable:
             raise self.err(self.header_line, f"no column {name!r} in the header "
                                              f"({', '.join(self.header)})")
         given = self.units[name]
-        if unit is not None and given and given != unit:
-            raise self.err(self.header_line, f"column {name!r} is in [{given}], expected [{unit}]")
+        accepted = (unit,) if isinstance(unit, str) else unit
+        if accepted is not None and given and given not in accepted:
+            raise self.err(self.header_line, f"column {name!r} is in [{given}], expected "
+                                             f"[{accepted[0]}]")
         return self.header.index(name)
 
 
