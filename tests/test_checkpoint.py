@@ -147,21 +147,22 @@ def test_restart_of_another_scene_is_refused(tmp_path, capsys):
 
 def test_sigterm_writes_a_checkpoint_and_the_restart_finishes_the_run(tmp_path):
     """SIGTERM in the middle of a run: exit 143, a checkpoint and no half-written output; the
-    restart gives the uninterrupted run's result.
+    restart gives the uninterrupted run's result bit for bit.
 
-    To round-off (1e-13 of each quantity's scale), not bitwise as the --stop-at restarts
-    above and the two-rank SIGTERM below: in three full-suite runs on a loaded machine
-    (Debian 12 and 13) this restart differed from the uninterrupted run in the last bits of
-    quantities that are zero up to noise (a probe's 1e-11 mm off-axis displacement, a flat
-    ply's 1e-28 N·mm bending work), while alone, under load, from a subprocess and at every
-    step from 1 to 72 (--stop-at) it was bitwise; the cause is not found."""
+    All three runs compared (uninterrupted, interrupted, restarted) are processes of their own
+    that load the kernels from numba's cache, which a first run in this process has filled: a
+    kernel compiled in a process and the same kernel loaded from the cache can differ in the
+    last bit (numba names its functions with a process-local counter, so which helpers are
+    inlined the same way depends on who compiled them), and a run in this process on a cold
+    cache would not be comparable bit for bit with one in a subprocess."""
     args = [*HEMI, "--set", "solver.end_time=0.03"]          # 1308 steps, a few seconds
     full, part = tmp_path / "full", tmp_path / "part"
-    assert main(["run", *args, "--output", str(full), *QUIET]) == 0
-    cmd = [sys.executable, "-m", "fenicsx_drape.cli", "run", *args, "--output", str(part),
-           "--set", "solver.progress_interval=0.2"]          # progress lines: the loop is running
-    p = subprocess.Popen(cmd, env=dict(os.environ), stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
+    assert main(["run", *args, "--output", str(tmp_path / "warm-up"), *QUIET]) == 0
+    cli = [sys.executable, "-m", "fenicsx_drape.cli", "run", *args]
+    subprocess.run([*cli, "--output", str(full), *QUIET], check=True, env=dict(os.environ))
+    p = subprocess.Popen([*cli, "--output", str(part), "--set", "solver.progress_interval=0.2"],
+                         env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)                      # progress lines: the loop is running
     for line in p.stdout:
         if line.startswith("step "):
             p.send_signal(signal.SIGTERM)
@@ -172,9 +173,9 @@ def test_sigterm_writes_a_checkpoint_and_the_restart_finishes_the_run(tmp_path):
     assert sorted(x.name for x in part.iterdir()) == ["checkpoint.h5"]
     with h5py.File(part / "checkpoint.h5", "r") as f:
         assert 0 < f.attrs["step"] < f.attrs["steps"]
-    assert main(["run", *args, "--output", str(part), "--restart", str(part / "checkpoint.h5"),
-                 *QUIET]) == 0
-    assert_same_run(full, part, roundoff=1e-13)
+    subprocess.run([*cli, "--output", str(part), "--restart", str(part / "checkpoint.h5"), *QUIET],
+                   check=True, env=dict(os.environ))
+    assert_same_run(full, part)
 
 
 def test_interrupt_exit_codes():
