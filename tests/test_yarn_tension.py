@@ -270,7 +270,6 @@ def test_net_under_biaxial_load():
     mass, clamped = np.repeat(m, 3), np.zeros(3 * n, dtype=bool)
     f_ext = np.zeros((n, 3))
     for ch in chains:
-        a, b = ch.segment_ends()
         for k in range(ch.n_lines):
             first, last = ch.offsets[k], ch.offsets[k + 1] - 1
             s_first, s_last = first - k, last - k - 1
@@ -283,7 +282,7 @@ def test_net_under_biaxial_load():
     x, v = X.ravel().copy(), np.zeros(3 * n)
     for _ in range(200):
         leapfrog_step(tension, x, v, mass, clamped, f_ext.ravel(), dt, damping=0.2 / dt)
-    for family, C in ((WARP, law.C11), (WEFT, law.C22)):
+    for family in (WARP, WEFT):
         np.testing.assert_allclose(tension.tension(family), N0, rtol=1e-9)
     centre = X.mean(axis=0)
     strain = np.array([N0 / law.C11, N0 / law.C22, 0.0])
@@ -299,7 +298,6 @@ def stretched_net(n_cells, s, eps0):
     law = FabricLaw(C11=C_YARN, C22=C_YARN)
     L = n_cells * s
     X, chains, m = lattice_net((L, L), s, law)
-    n = len(X)
     edge = (np.isclose(X[:, 0], 0) | np.isclose(X[:, 0], L) | np.isclose(X[:, 1], 0)
             | np.isclose(X[:, 1], L))
     clamped = np.repeat(edge, 3)
@@ -316,7 +314,7 @@ def test_string_mode_of_stretched_net_decays_as_backward_euler():
     n = len(X)
     mass = np.repeat(m, 3)
     dt = STEP_FACTOR * explicit_tension_time_step(chains, m)
-    k = C_YARN * s / s
+    k = C_YARN * s / s                                   # C w / ℓ, interior lines: w = ℓ = s
     omega2 = 8.0 * k * eps0 * s * np.sin(np.pi / (2 * n_cells)) ** 2 / (m[0] * (1 + eps0) * s)
     tension = ImplicitYarnTension(chains, n, tol=1e-14, max_sweeps=200)
     U_rest = tension.energy(x0)

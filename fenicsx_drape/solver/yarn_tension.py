@@ -63,6 +63,10 @@ W_T = f_T·(x − xₙ)), the stored energy U_T = Σ ½ k_j C_j².
 
 Serial: the lines are whole on the calling process (no MPI here; yarn lines that cross
 partitions are the parallel part of the issue).
+
+It lives in solver/, not physics/: it is no force term of :mod:`fenicsx_drape.physics.term`
+(no force at xₙ for the loop to sum) but a correction of the step's positions and velocities,
+part of the time integration beside :mod:`fenicsx_drape.solver.integrator`.
 """
 
 from __future__ import annotations
