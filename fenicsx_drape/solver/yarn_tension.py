@@ -232,8 +232,9 @@ def add_constraint_impulse(x, offsets, nodes, lam, q, G):
 def effective_inverse_mass(mass, clamped, G, wt):
     """wt[i] (3 × 3, row-major) ← W̃_i = (M̃_i restricted to the free entries)⁻¹, zero on the
     clamped entries, M̃_i = diag(m_{3i}, m_{3i+1}, m_{3i+2}) + G_i."""
+    A = np.empty((3, 3))
+    inv = np.empty((3, 3))
     for i in range(G.shape[0]):
-        A = np.empty((3, 3))
         A[0, 0] = mass[3 * i] + G[i, 0]
         A[1, 1] = mass[3 * i + 1] + G[i, 1]
         A[2, 2] = mass[3 * i + 2] + G[i, 2]
@@ -250,7 +251,6 @@ def effective_inverse_mass(mass, clamped, G, wt):
         c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
         c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
         det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
-        inv = np.empty((3, 3))
         inv[0, 0] = c00 / det
         inv[1, 0] = c01 / det
         inv[2, 0] = c02 / det
