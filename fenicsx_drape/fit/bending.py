@@ -29,7 +29,7 @@ GRAVITY = 9810.0
 #: direction → scene key
 STIFFNESS_KEY = {"warp": "D11", "weft": "D22"}
 #: κ range of the profile fit (very stiff to very limp strips)
-KAPPA_RANGE = (1e-2, 500.0)
+KAPPA_RANGE = (1e-2, 300.0)
 
 
 @dataclass
@@ -93,12 +93,12 @@ def profile_kappa(x, z, L):
         s = heavy_elastica(math.exp(logk), n=801)
         return float(np.mean(distances_to_curve(x, z, L * s.x, L * s.z) ** 2))
     lo, hi = math.log(KAPPA_RANGE[0]), math.log(KAPPA_RANGE[1])
-    scan = np.linspace(lo, hi, 25)
+    scan = np.linspace(lo, hi, 11)
     costs = [cost(v) for v in scan]
     i = int(np.argmin(costs))
     a, b = scan[max(i - 1, 0)], scan[min(i + 1, scan.size - 1)]
     res = optimize.minimize_scalar(cost, bounds=(a, b), method="bounded",
-                                   options={"xatol": 1e-10})
+                                   options={"xatol": 1e-8})
     k = math.exp(res.x)
     if not KAPPA_RANGE[0] * 1.01 < k < KAPPA_RANGE[1] / 1.01:
         raise ValueError(f"the profile fits no elastica with κ in {KAPPA_RANGE} (best κ = "

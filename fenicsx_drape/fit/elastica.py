@@ -5,8 +5,13 @@ Per unit width, weight q = ρ_A g and bending stiffness D; with t = s/L and κ =
     θ'' = −κ (1 − t) cos θ,   θ(0) = 0,  θ'(1) = 0,   ξ' = cos θ,  ζ' = −sin θ,
 
 θ the slope below the horizontal, (ξ, ζ) = (x, z)/L with z upward (the strip hangs at z ≤ 0).
-Solved by shooting from the free end: θ(1) = β, θ'(1) = 0, integrated to t = 0 (DOP853), β the
-root of θ(0; β) = 0 in (0, π/2) (θ ≡ π/2 solves the equation, θ(0; 0) < 0: a bracket).
+Solved by shooting from the clamp: θ(0) = 0, θ'(0) = m, integrated towards t = 1 (DOP853).
+The hanging strip has θ > 0 on (0, 1] and θ'(1) = 0; miss(m) = θ'(1) increases with m (a
+larger clamp curvature lowers cos θ, hence the load's curvature). Far too small an m bends the
+strip back up through θ = 0 (the integration stops there, and beyond θ = −π/2 the load would
+turn): miss = −1 then. miss(κ/2) = κ ∫₀¹ (1 − t)(1 − cos θ) dt ≥ 0, so m is the root of miss in
+(0, κ/2] (brentq; miss is smooth about the root). (Shooting from the free end instead is ill-conditioned for κ ≳ 50:
+the tip angle lies within 10⁻² of π/2, where θ ≡ π/2 is itself a solution.)
 
 Peirce's cantilever test reads the overhang l at which the chord from the clamp to the tip
 lies at 41.5° below the horizontal; the elastica reaches that chord angle at
@@ -47,9 +52,28 @@ def _rhs(kappa):
     return f
 
 
-def _shoot(kappa, beta, t_eval=None):
-    return integrate.solve_ivp(_rhs(kappa), (1.0, 0.0), [beta, 0.0, 0.0, 0.0], method="DOP853",
-                               rtol=1e-12, atol=1e-13, t_eval=t_eval)
+def _bends_back_up(t, y):
+    return y[0]
+
+
+_bends_back_up.terminal = True
+_bends_back_up.direction = -1
+
+
+def _shoot(kappa, m, t_eval=None):
+    return integrate.solve_ivp(_rhs(kappa), (0.0, 1.0), [0.0, m, 0.0, 0.0], method="DOP853",
+                               rtol=1e-11, atol=1e-12, t_eval=t_eval,
+                               events=None if t_eval is not None else _bends_back_up)
+
+
+def _miss(kappa, m):
+    """θ'(1), or −1 when θ returns through 0 before t = 1."""
+    if m <= 0.0:
+        return -1.0
+    sol = _shoot(kappa, m)
+    if sol.t_events[0].size:
+        return -1.0
+    return float(sol.y[1, -1])
 
 
 def heavy_elastica(kappa, n=401) -> ElasticaShape:
@@ -60,11 +84,10 @@ def heavy_elastica(kappa, n=401) -> ElasticaShape:
     t = np.linspace(0.0, 1.0, n)
     if kappa == 0.0:
         return ElasticaShape(0.0, t, np.zeros(n), t.copy(), np.zeros(n))
-    beta = optimize.brentq(lambda b: _shoot(kappa, b).y[0, -1], 0.0, math.pi / 2,
-                           xtol=1e-14, rtol=1e-14)
-    sol = _shoot(kappa, beta, t_eval=t[::-1])
-    y = sol.y[:, ::-1]
-    return ElasticaShape(kappa, t, y[0], y[2] - y[2, 0], y[3] - y[3, 0])
+    m = optimize.brentq(lambda mm: _miss(kappa, mm), 0.0, 0.5 * kappa,
+                        xtol=1e-14 * kappa, rtol=1e-14)
+    y = _shoot(kappa, m, t_eval=t).y
+    return ElasticaShape(kappa, t, y[0], y[2], y[3])
 
 
 def chord_angle(kappa) -> float:
@@ -77,5 +100,5 @@ def kappa_at_chord_angle(angle_deg=41.5) -> float:
     """κ at which the chord clamp → tip lies ``angle_deg`` below the horizontal (brentq)."""
     if not 0.0 < angle_deg < 80.0:
         raise ValueError(f"chord angle must lie in (0°, 80°), got {angle_deg:g}°")
-    return optimize.brentq(lambda k: chord_angle(k) - angle_deg, 1e-3, 2e3, xtol=1e-12,
+    return optimize.brentq(lambda k: chord_angle(k) - angle_deg, 1e-3, 200.0, xtol=1e-12,
                            rtol=1e-13)
