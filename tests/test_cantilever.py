@@ -114,13 +114,13 @@ def test_mesh_convergence(tmp_dir, direction, kind, h):
 
 
 def test_bending_scene_keys():
-    """Bending scene keys: P2 is the default for a bending ply, P1 is refused; an edge moment
+    """Bending scene keys: P2 is the default for a bending ply, P1 off the aligned lattice is refused; an edge moment
     needs a bending ply; clamp.slope is 'clamped' or 'free'."""
     from fenicsx_drape.scene import SceneError
     s = load_scene("demos/cantilever_warp.toml", ["ply.0.mesh={kind = \"aligned\", size = 10.0}"])
     assert s.plies[0].mesh.degree == 2 and s.clamps[0].slope == "clamped"
-    with pytest.raises(SceneError, match="bending needs degree 2"):
-        load_scene("demos/cantilever_warp.toml", ["ply.0.mesh.degree=1"])
+    with pytest.raises(SceneError, match="needs mesh.kind"):
+        load_scene("demos/cantilever_warp.toml", ["ply.0.mesh={kind = \"unstructured\", size = 10.0, degree = 1}"])
     with pytest.raises(SceneError, match="slope"):
         load_scene("demos/cantilever_warp.toml", ["clamp.0.slope=\"hinged\""])
     with pytest.raises(SceneError, match="no bending stiffness"):

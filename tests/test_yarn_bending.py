@@ -40,9 +40,10 @@ def lattice_state(angle=30.0, diagonals="centre", seed=0):
 
 def numba_step(x, xv, hd, M, kappa):
     f = np.zeros(x.size)
+    fh = np.zeros(xv.size)
     acc = np.zeros(1)
     bending_pass(x.ravel(), xv.ravel(), len(x), hd.nodes, hd.sign, hd.inv_ell, hd.width, hd.D,
-                 M, kappa, f, acc)
+                 M, kappa, f, fh, acc)
     return f.reshape(-1, 3), acc[0]
 
 
@@ -220,7 +221,7 @@ def test_edge_moment_numba_equals_the_definition_and_is_a_rotation_couple():
     width = np.linspace(1.0, 2.0, len(end))
     f_ref = edge_moment_numpy(x, ends, sign, width, 0.7)
     f = np.zeros(x.size)
-    edge_moment_pass(x.ravel(), ends, sign, width, 0.7, f)
+    edge_moment_pass(x.ravel(), np.zeros(0), len(x), ends, sign, width, 0.7, f, np.zeros(0))
     assert np.abs(f.reshape(-1, 3) - f_ref).max() <= 1e-13 * np.abs(f_ref).max()
     # a couple: no net force; its moment about the inner node is m·w·b_out
     assert np.abs(f_ref.sum(axis=0)).max() < 1e-12 * np.abs(f_ref).max()
@@ -276,10 +277,11 @@ def relax(x, v, mass, fixed, springs, k_spring, L0, g_force, damping, dt, steps,
     follower end moment; mass-proportional damping c. ``fixed`` (3 n,) marks the entries
     held. Returns the last step's max |v|."""
     n = len(mass)
+    fh = np.zeros(xv.size)
     vmax = 0.0
     for step in range(steps):
         f[:] = 0.0
-        bending_pass(x, xv, n, nodes, sign, inv_ell, width, D, M, kappa, f, acc)
+        bending_pass(x, xv, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc)
         for e in range(len(k_spring)):
             i, j = springs[e, 0], springs[e, 1]
             dx = x[3 * j] - x[3 * i]
@@ -299,7 +301,7 @@ def relax(x, v, mass, fixed, springs, k_spring, L0, g_force, damping, dt, steps,
         if len(moment_width):
             s = min(1.0, step / ramp_steps) if ramp_steps > 0 else 1.0
             s = s * s * (3.0 - 2.0 * s)
-            edge_moment_pass(x, moment_ends, moment_sign, moment_width, s * moment, f)
+            edge_moment_pass(x, xv, n, moment_ends, moment_sign, moment_width, s * moment, f, fh)
         vmax = 0.0
         a = 1.0 - 0.5 * damping * dt
         b = 1.0 / (1.0 + 0.5 * damping * dt)

@@ -21,6 +21,8 @@ from fenicsx_drape.physics.bending import BendingTerm
 from fenicsx_drape.physics.inplane_bending import InPlaneBendingTerm
 from fenicsx_drape.physics.loads import Clamp, EdgeMoment, EdgeMomentTerm, GravityTerm
 from fenicsx_drape.physics.membrane import MembraneTerm
+from fenicsx_drape.physics.yarn_bending import YarnBending, YarnEdgeMoment
+from fenicsx_drape.model.yarn_layout import NodeSet, yarn_layout
 
 
 def fabric_law(m: MaterialSpec, tension_scaling: float = 1.0) -> FabricLaw:
@@ -81,10 +83,28 @@ def build_plies(scene: Scene, comm, log=print):
         else:
             points, cells = np.zeros((0, 2)), np.zeros((0, 3), dtype=np.int64)
         law = fabric_law(mat, scene.solver.tension_stiffness_scaling)
-        plies.append(build_ply(spec.name, comm, points, cells, spec.mesh.degree, law,
-                               mat.areal_density, spec.warp_angle, spec.z,
-                               scene.solver.mass_scaling))
+        ply = build_ply(spec.name, comm, points, cells, spec.mesh.degree, law,
+                        mat.areal_density, spec.warp_angle, spec.z, scene.solver.mass_scaling)
+        if ply.degree == 1 and ply.has_bending:
+            ply.yarns = ply_yarn_layout(scene, spec, ply, comm, points, cells)
+        plies.append(ply)
     return plies
+
+
+def ply_yarn_layout(scene: Scene, spec, ply, comm, points, cells):
+    """The yarn hinges of a P1 bending ply (model/yarn_layout.py), with the line ends its
+    clamps and edge moments select (the same boxes as :func:`build_clamps` and
+    :func:`build_edge_moments`)."""
+    clamps = [NodeSet(c.name, c.box, c.boundary, c.slope == "clamped")
+              for c in scene.clamps if c.ply == spec.name]
+    moments = [NodeSet(e.name, e.box) for e in scene.edge_moments if e.ply == spec.name]
+    law = ply.law
+    try:
+        return yarn_layout(comm, points, cells, ply.X.reshape(-1, 3)[:, :2], ply.n_owned,
+                           spec.warp_angle, law.D11, law.D22, spec.z,
+                           ply.areal_density * ply.mass_scaling, clamps, moments)
+    except ValueError as exc:
+        raise SceneError(f"ply '{spec.name}': degree 1 with bending: {exc}") from None
 
 
 def _box_marker(box, tol=1e-9):
@@ -351,6 +371,8 @@ def ply_terms(state, solver_spec, gravity, slope_clamps=(), moments=()) -> list:
     ``slope_clamps``: the ply's clamps that hold the slope of their edges (bending plies);
     ``moments``: its :class:`loads.EdgeMoment` loads."""
     ply = state.ply
+    if ply.degree == 1 and ply.has_bending:
+        return p1_ply_terms(state, solver_spec, gravity, slope_clamps, moments)
     alpha = getattr(solver_spec, "bending_penalty", 8.0)
     assembly = getattr(solver_spec, "bending_assembly", "numba")
     membrane = MembraneTerm(state, solver_spec.assembly)
@@ -365,4 +387,28 @@ def ply_terms(state, solver_spec, gravity, slope_clamps=(), moments=()) -> list:
     terms.append(GravityTerm(ply, gravity))
     if moments:
         terms.append(EdgeMomentTerm(bending, moments))
+    return terms
+
+
+def p1_ply_terms(state, solver_spec, gravity, slope_clamps=(), moments=()) -> list:
+    """The force terms of a P1 ply with bending: the membrane, the rotation-free yarn bending
+    of its yarn lines (physics/yarn_bending.py; the virtual nodes of its slope clamps' line
+    ends move with those clamps), gravity and the edge moments on its line ends."""
+    ply = state.ply
+    y = ply.yarns
+    if y is None:
+        raise ValueError(f"ply '{ply.name}': degree 1 with bending needs its yarn hinges "
+                         f"(model.build.ply_yarn_layout)")
+    by_name = {c.name: c for c in slope_clamps}
+    names = np.asarray(y.virtual_clamp, dtype=object)
+    virtual_clamps = [(by_name[name], np.flatnonzero(names == name))
+                      for name in dict.fromkeys(y.virtual_clamp) if name in by_name]
+    comm = ply.msh.comm
+    bending = YarnBending(ply, y.hinges, y.virtual, virtual_clamps, y.n_owned, y.halo,
+                          y.eigenvalue, comm)
+    terms = [MembraneTerm(state, solver_spec.assembly), bending, GravityTerm(ply, gravity)]
+    if moments:
+        loads = {m.name: m for m in moments}
+        terms.append(YarnEdgeMoment(bending, y.moment_ends,
+                                    [loads[name] for name in y.moment_names], comm))
     return terms

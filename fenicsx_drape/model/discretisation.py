@@ -50,6 +50,7 @@ class PlyDiscretisation:
     areal_density: float
     mass_scaling: float = 1.0
     d2NdX2: np.ndarray | None = None   # (n_owned_cells, n_dofs, 3) φ,11 φ,22 φ,12 (bending plies)
+    yarns: object | None = None        # P1 bending plies: this rank's yarn hinges (model.yarn_layout)
 
     @property
     def has_bending(self) -> bool:
@@ -169,11 +170,12 @@ def build_ply(name, comm, points, cells, degree, law: FabricLaw, areal_density, 
     mass = hrz_lumped_mass(msh, V, degree, areal_density, n_cells, cdofs) * mass_scaling
     a1, a2 = fibre_axes(warp_angle)
     d2 = None
-    if law.has_bending or law.has_in_plane_bending:
+    if law.has_in_plane_bending or law.D12 > 0.0:
         if degree != 2:
-            raise ValueError(f"ply '{name}': bending (D11, D22, D12 > 0 or in-plane yarn "
-                             f"bending) needs element degree 2 (P2 C0 interior penalty, "
-                             f"docs/method.md §4), got degree {degree}")
+            raise ValueError(f"ply '{name}': twist (D12 > 0) and in-plane yarn bending need "
+                             f"element degree 2 (P2 C0 interior penalty, docs/method.md §4), "
+                             f"got degree {degree}")
+    if (law.has_bending or law.has_in_plane_bending) and degree == 2:
         d2 = reference_second_derivatives(msh, degree, n_cells)
     return PlyDiscretisation(name=name, msh=msh, V=V, degree=degree, x_fn=x_fn, f_fn=f_fn,
                              X=X.ravel().copy(), mass=mass, n_owned=compat.num_owned_dofs(V),

@@ -79,6 +79,7 @@ import numba
 import numpy as np
 from mpi4py import MPI
 
+from fenicsx_drape.halo import entry_exchange
 from fenicsx_drape.model.yarn_lines import WARP, Hinges
 from fenicsx_drape.physics.term import EXTERNAL, INTERNAL, Term
 
@@ -182,40 +183,47 @@ def bending_step_numpy(x, xv, hd: HingeData, M, kappa):
 # --------------------------------------------------------------------------- the fast path
 
 @numba.njit(cache=True, inline="always")
-def _add(f, n, i, c, v0, v1, v2):
+def _add(f, fh, n, i, c, v0, v1, v2):
+    """f[i] += c v (a node of the array x, i < n), else fh[i − n] += c v (a halo or virtual
+    node: the caller sends the halo part to the owners, the virtual part is dropped)."""
     if i < n:
         f[3 * i] += c * v0
         f[3 * i + 1] += c * v1
         f[3 * i + 2] += c * v2
+    else:
+        j = 3 * (i - n)
+        fh[j] += c * v0
+        fh[j + 1] += c * v1
+        fh[j + 2] += c * v2
+
+
+@numba.njit(cache=True, inline="always")
+def _at(x, xh, n, i):
+    """The position of node i: x[i] for i < n, else the halo/virtual point xh[i − n]."""
+    if i < n:
+        return x[3 * i], x[3 * i + 1], x[3 * i + 2]
+    j = 3 * (i - n)
+    return xh[j], xh[j + 1], xh[j + 2]
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def bending_pass(x, xv, n, nodes, sign, inv_ell, width, D, M, kappa, f, acc):
+def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc):
     """One pass over the hinges: the curvature, the moment update and the force of
-    :func:`bending_step_numpy`, added into f (3 n,); acc[0] += the work increment. x (3 n,),
-    xv (3 n_v,) flat (virtual nodes only as a, b; p, q are mesh nodes); no allocation."""
+    :func:`bending_step_numpy`, added into f (3 n,) and, for the nodes i ≥ n, into
+    fh[3(i − n):]; acc[0] += the work increment. x (3 n,) the positions of the nodes i < n,
+    xh the points i ≥ n (virtual clamp nodes, then the halo nodes other ranks own); flat
+    arrays, no allocation."""
     dW = 0.0
     for h in range(len(sign)):
-        ia, ic, ib = nodes[h, 0], nodes[h, 1], nodes[h, 2]
-        iq, ip = 3 * nodes[h, 4], 3 * nodes[h, 3]
-        c3 = 3 * ic
-        xcx, xcy, xcz = x[c3], x[c3 + 1], x[c3 + 2]
-        if ia < n:
-            a3 = 3 * ia
-            xax, xay, xaz = x[a3], x[a3 + 1], x[a3 + 2]
-        else:
-            a3 = 3 * (ia - n)
-            xax, xay, xaz = xv[a3], xv[a3 + 1], xv[a3 + 2]
-        if ib < n:
-            b3 = 3 * ib
-            xbx, xby, xbz = x[b3], x[b3 + 1], x[b3 + 2]
-        else:
-            b3 = 3 * (ib - n)
-            xbx, xby, xbz = xv[b3], xv[b3 + 1], xv[b3 + 2]
+        xax, xay, xaz = _at(x, xh, n, nodes[h, 0])
+        xcx, xcy, xcz = _at(x, xh, n, nodes[h, 1])
+        xbx, xby, xbz = _at(x, xh, n, nodes[h, 2])
+        xpx, xpy, xpz = _at(x, xh, n, nodes[h, 3])
+        xqx, xqy, xqz = _at(x, xh, n, nodes[h, 4])
         e0x, e0y, e0z = xcx - xax, xcy - xay, xcz - xaz
         e1x, e1y, e1z = xbx - xcx, xby - xcy, xbz - xcz
         ux, uy, uz = e0x + e1x, e0y + e1y, e0z + e1z
-        wx, wy, wz = x[iq] - x[ip], x[iq + 1] - x[ip + 1], x[iq + 2] - x[ip + 2]
+        wx, wy, wz = xqx - xpx, xqy - xpy, xqz - xpz
         nu = math.sqrt(ux * ux + uy * uy + uz * uz)
         ex, ey, ez = ux / nu, uy / nu, uz / nu
         ew = ex * wx + ey * wy + ez * wz
@@ -258,32 +266,32 @@ def bending_pass(x, xv, n, nodes, sign, inv_ell, width, D, M, kappa, f, acc):
         auz = cu * (ew * pz + eg * vz)
         rg = r * gamma
         awx, awy, awz = rg * px, rg * py, rg * pz
-        _add(f, n, nodes[h, 0], F, -a0x - aux, -a0y - auy, -a0z - auz)
-        _add(f, n, nodes[h, 1], F, a0x - a1x, a0y - a1y, a0z - a1z)
-        _add(f, n, nodes[h, 2], F, a1x + aux, a1y + auy, a1z + auz)
-        _add(f, n, nodes[h, 3], F, -awx, -awy, -awz)
-        _add(f, n, nodes[h, 4], F, awx, awy, awz)
+        _add(f, fh, n, nodes[h, 0], F, -a0x - aux, -a0y - auy, -a0z - auz)
+        _add(f, fh, n, nodes[h, 1], F, a0x - a1x, a0y - a1y, a0z - a1z)
+        _add(f, fh, n, nodes[h, 2], F, a1x + aux, a1y + auy, a1z + auz)
+        _add(f, fh, n, nodes[h, 3], F, -awx, -awy, -awz)
+        _add(f, fh, n, nodes[h, 4], F, awx, awy, awz)
     acc[0] += dW
 
 
 # --------------------------------------------------------------------------- edge moment
 
 @numba.njit(cache=True, error_model="numpy")
-def edge_moment_pass(x, ends, sign, width, moment, f):
-    """The follower edge moment (module docstring) added into f (3 n,): ends (n_e, 4) =
-    (inner, end, p, q), sign (n_e, 2) = (s of the family, σ), width (n_e,), moment m (N·mm/mm)."""
+def edge_moment_pass(x, xh, n, ends, sign, width, moment, f, fh):
+    """The follower edge moment (module docstring) added into f (3 n,) (the nodes i ≥ n into
+    fh, as in :func:`bending_pass`): ends (n_e, 4) = (inner, end, p, q), sign (n_e, 2) =
+    (s of the family, σ), width (n_e,), moment m (N·mm/mm)."""
     for k in range(len(width)):
-        i, j, ip, iq = ends[k, 0], ends[k, 1], ends[k, 2], ends[k, 3]
         s, sig = sign[k, 0], sign[k, 1]
-        exx = x[3 * j] - x[3 * i]
-        exy = x[3 * j + 1] - x[3 * i + 1]
-        exz = x[3 * j + 2] - x[3 * i + 2]
+        xix, xiy, xiz = _at(x, xh, n, ends[k, 0])
+        xjx, xjy, xjz = _at(x, xh, n, ends[k, 1])
+        xpx, xpy, xpz = _at(x, xh, n, ends[k, 2])
+        xqx, xqy, xqz = _at(x, xh, n, ends[k, 3])
+        exx, exy, exz = xjx - xix, xjy - xiy, xjz - xiz
         ne2 = exx * exx + exy * exy + exz * exz
         ne = math.sqrt(ne2)
         tx, ty, tz = sig * exx / ne, sig * exy / ne, sig * exz / ne   # along +a
-        wx = x[3 * iq] - x[3 * ip]
-        wy = x[3 * iq + 1] - x[3 * ip + 1]
-        wz = x[3 * iq + 2] - x[3 * ip + 2]
+        wx, wy, wz = xqx - xpx, xqy - xpy, xqz - xpz
         tw = tx * wx + ty * wy + tz * wz
         vx, vy, vz = wx - tw * tx, wy - tw * ty, wz - tw * tz
         nv = math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -291,12 +299,8 @@ def edge_moment_pass(x, ends, sign, width, moment, f):
         bx, by, bz = c * vx, c * vy, c * vz
         F = moment * width[k] / ne2
         fx, fy, fz = F * (by * exz - bz * exy), F * (bz * exx - bx * exz), F * (bx * exy - by * exx)
-        f[3 * j] += fx
-        f[3 * j + 1] += fy
-        f[3 * j + 2] += fz
-        f[3 * i] -= fx
-        f[3 * i + 1] -= fy
-        f[3 * i + 2] -= fz
+        _add(f, fh, n, ends[k, 1], 1.0, fx, fy, fz)
+        _add(f, fh, n, ends[k, 0], -1.0, fx, fy, fz)
 
 
 def edge_moment_numpy(x, ends, sign, width, moment):
@@ -351,39 +355,96 @@ def chain_eigenvalue_bound(X, hd: HingeData, mass, n_nodes, fixed=None) -> float
 
 # --------------------------------------------------------------------------- the terms
 
+@dataclass
+class HaloSpec:
+    """The nodes a rank's hinges read but do not own, and where they come from
+    (:mod:`fenicsx_drape.model.yarn_layout`): ``send_nodes`` the owned local nodes this rank
+    sends, grouped by destination rank (``send_counts[r]`` to rank r); ``recv_slots`` the halo
+    slots (index into the halo part of xh) of the nodes it receives, grouped by owner
+    (``recv_counts[r]`` from rank r), in the order the owners send them."""
+
+    send_nodes: np.ndarray
+    send_counts: np.ndarray
+    recv_slots: np.ndarray
+    recv_counts: np.ndarray
+    n_halo: int
+
+    @classmethod
+    def none(cls, size: int = 1) -> "HaloSpec":
+        z = np.zeros(0, dtype=np.int64)
+        return cls(z, np.zeros(size, np.int64), z, np.zeros(size, np.int64), 0)
+
+
+def node_entries(nodes) -> np.ndarray:
+    """The flat array entries 3i, 3i + 1, 3i + 2 of the nodes i, node after node."""
+    return (3 * np.asarray(nodes, dtype=np.int64)[:, None] + np.arange(3)).ravel()
+
+
+def halo_exchange_of(comm, halo: HaloSpec, owned_array, halo_array, offset: int):
+    """The :class:`~fenicsx_drape.halo.EntryExchange` between the owners' ``owned_array``
+    (3 n,) and the receiving ranks' ``halo_array`` (its halo slots after ``offset`` points):
+    ``forward`` brings the owners' values (positions), ``reverse_add`` adds the halo values
+    (forces) into the owners'."""
+    return entry_exchange(comm, [owned_array], [node_entries(halo.send_nodes)],
+                          [3 * np.asarray(halo.send_counts)], [halo_array],
+                          [node_entries(offset + np.asarray(halo.recv_slots))],
+                          [3 * np.asarray(halo.recv_counts)])
+
+
 class YarnBending(Term):
     """The yarn bending of one P1 ply as a force term (:mod:`fenicsx_drape.physics.term`).
 
     ``ply`` is anything with the flat positions ``x`` (3 n_local,) (owned nodes first, then
-    ghosts; :class:`~fenicsx_drape.physics.shell.PlyDiscretisation`), ``hinges`` this rank's
-    hinges in local numbering (those whose centre node it owns; their other nodes owned or
-    ghosts), ``virtual`` the reference positions (n_v, 3) of their virtual nodes and
-    ``virtual_clamps`` [(clamp, indices into virtual)], the clamps that move them
-    (:meth:`prescribe`). ``force_fn``: the dolfinx Function whose array is the force (its
-    ghost entries reverse-added by the step, ``ghosts_reverse``); None: a plain array (one
-    process). State: M and κ per hinge (:meth:`state`), the work Σ A ½(Mₙ + Mₙ₊₁)Δκ.
+    ghosts; :class:`~fenicsx_drape.model.discretisation.PlyDiscretisation`), ``hinges`` this
+    rank's hinges (those whose centre node it owns) with nodes numbered i < n (``n_nodes``, the
+    owned nodes: x[i]), n ≤ i < n + n_v (the virtual nodes, ``virtual`` (n_v, 3) their
+    reference positions) and n + n_v + j (the halo node j, ``halo``: the nodes other ranks own
+    that the hinges read, brought by this term's own exchange, :class:`HaloSpec`);
+    ``virtual_clamps`` [(clamp, indices into virtual)] the clamps that move the virtual nodes
+    (:meth:`prescribe`, at every :meth:`set_time`). ``eigenvalue_bound``: λ_max of the whole
+    ply's hinges (:func:`chain_eigenvalue_bound` on the global lattice); None: from this
+    process's hinges (one process).
+
+    Passes: the positions of the halo nodes forward, the kernel (:func:`bending_pass`), the
+    halo nodes' forces added into their owners'; ``force()`` is complete on the owned entries
+    (the ghost entries of the array stay 0). State: M and κ per hinge, the positions of the
+    virtual and halo nodes, the work Σ A ½(Mₙ + Mₙ₊₁)Δκ (also the "bending" share of the
+    internal work in the balance, ``works``).
     """
 
-    name = "yarn_bending"
+    name = "bending"
     adds_to = INTERNAL
-    work = "bending"
 
-    def __init__(self, ply, hinges: HingeData, virtual=None, virtual_clamps=(), force_fn=None,
-                 n_local=None):
+    def __init__(self, ply, hinges: HingeData, virtual=None, virtual_clamps=(), n_nodes=None,
+                 halo: HaloSpec | None = None, eigenvalue_bound=None, comm=None):
         self.ply = ply
         self.hinges = hinges
-        n = len(ply.x) // 3 if n_local is None else n_local
+        self.comm = comm
+        n = len(ply.x) // 3 if n_nodes is None else int(n_nodes)
         self.n_nodes = n
         self.virtual_reference = (np.zeros((0, 3)) if virtual is None
                                   else np.asarray(virtual, dtype=float).reshape(-1, 3))
-        self.xv = self.virtual_reference.ravel().copy()
+        n_v = len(self.virtual_reference)
+        self.halo = halo if halo is not None else HaloSpec.none()
+        self.xh = np.zeros(3 * (n_v + self.halo.n_halo))
+        self.xh[:3 * n_v] = self.virtual_reference.ravel()
         self.virtual_clamps = list(virtual_clamps)
-        self.force_fn = force_fn
-        self.f = force_fn.x.array if force_fn is not None else np.zeros(3 * n)
-        self.ghosts_reverse = (force_fn,) if force_fn is not None else ()
+        self.eigenvalue_bound = eigenvalue_bound
+        self.f = np.zeros(len(ply.x))
+        self.fh = np.zeros_like(self.xh)
+        self.works = [("bending", self.f)]
         self.M = np.zeros(len(hinges))
         self.kappa = np.zeros(len(hinges))
         self.acc = np.zeros(1)
+        self.exchanges = None
+        if comm is not None and comm.size > 1:
+            self.exchanges = (halo_exchange_of(comm, self.halo, ply.x, self.xh, n_v),
+                              halo_exchange_of(comm, self.halo, self.f, self.fh, n_v))
+
+    @property
+    def xv(self) -> np.ndarray:
+        """The virtual nodes' current positions (3 n_v,), a view into xh."""
+        return self.xh[:3 * len(self.virtual_reference)]
 
     def prescribe(self, t: float) -> None:
         """Move the virtual nodes with their clamps: x_v = c + M(t)(X_v − c) + s(t) u."""
@@ -392,60 +453,107 @@ class YarnBending(Term):
             Mt, su = clamp.map_at(t)
             xv[idx] = clamp.center + (self.virtual_reference[idx] - clamp.center) @ Mt.T + su
 
+    def set_time(self, t: float) -> None:
+        self.prescribe(t)
+
     def cell_pass(self) -> None:
         self.f[:] = 0.0
+        self.fh[:] = 0.0
+        if self.exchanges is not None:
+            self.exchanges[0].forward()
         h = self.hinges
-        bending_pass(self.ply.x, self.xv, self.n_nodes, h.nodes, h.sign, h.inv_ell, h.width,
-                     h.D, self.M, self.kappa, self.f, self.acc)
+        bending_pass(self.ply.x, self.xh, self.n_nodes, h.nodes, h.sign, h.inv_ell, h.width,
+                     h.D, self.M, self.kappa, self.f, self.fh, self.acc)
+        if self.exchanges is not None:
+            self.exchanges[1].reverse_add()
 
     def force(self) -> np.ndarray:
         return self.f
 
     def eigenvalue(self, comm, deformed: bool = False, mass=None, fixed=None) -> float:
-        """Gershgorin bound of the hinges' λ_max at the reference (:func:`chain_eigenvalue_bound`),
-        the largest over the ranks."""
+        """λ_max bound of the hinges at the reference: ``eigenvalue_bound`` when given, else
+        :func:`chain_eigenvalue_bound` of this process's hinges (one process)."""
+        if self.eigenvalue_bound is not None:
+            return float(self.eigenvalue_bound)
         mass = self.ply.mass[0::3] if mass is None else mass
-        lam = chain_eigenvalue_bound(self.ply.X, self.hinges, mass[:self.n_nodes], self.n_nodes,
-                                     fixed)
+        X = np.asarray(self.ply.X, dtype=float).reshape(-1, 3)[:self.n_nodes]
+        lam = chain_eigenvalue_bound(X, self.hinges, mass[:self.n_nodes], self.n_nodes, fixed)
         return comm.allreduce(lam, op=MPI.MAX) if comm is not None else lam
 
     def stable_time_step(self, comm, deformed: bool = False, mass=None, fixed=None):
+        """Δt = 2/√λ of the reference bound (the same when ``deformed``: the hinge stiffness
+        c D/ℓ is that of the reference lengths)."""
         lam = self.eigenvalue(comm, deformed, mass, fixed)
         return (2.0 / math.sqrt(lam) if lam > 0.0 else math.inf), "yarn bending (hinge chains)"
 
     def energy(self) -> float:
-        """Σ_h A_h ∫ M dκ over this rank's hinges (= Σ ½ A D κ² for constant D), summed over
-        processes by the caller's communicator if given at construction (one process here)."""
-        return float(self.acc[0])
+        """Σ_h A_h ∫ M dκ over the ply's hinges (= Σ ½ A D κ² for constant D), summed over the
+        processes of ``comm``."""
+        w = float(self.acc[0])
+        return self.comm.allreduce(w, op=MPI.SUM) if self.comm is not None else w
 
     def state(self) -> dict:
         return {"M": self.M, "kappa": self.kappa, "work": self.acc}
 
 
+@dataclass
+class MomentEnds:
+    """The line ends a follower edge moment acts on, this rank's (those whose end node it
+    owns), numbered as the hinges of :class:`YarnBending`: ends (n_e, 4) (inner, end, p, q),
+    sign (n_e, 2) (s, σ), width (n_e,) mm; ``offsets`` split them by load (load k:
+    ends[offsets[k]:offsets[k + 1]])."""
+
+    ends: np.ndarray
+    sign: np.ndarray
+    width: np.ndarray
+    offsets: np.ndarray
+
+
 class YarnEdgeMoment(Term):
-    """The follower edge moment on the line ends of a P1 ply (module docstring), an external
-    force: ends (n_e, 4) (inner, end, p, q) local, sign (n_e, 2) (s, σ), width (n_e,) mm, and
-    the moment m(t) set by :meth:`set_moment` (N·mm/mm)."""
+    """The follower edge moments on the line ends of a P1 ply (module docstring), an external
+    force. It reads the positions of the ply's :class:`YarnBending` term (``bending``: its x,
+    its virtual and halo points, brought by its pass, which runs first) and sends the forces
+    on halo nodes to their owners with an exchange of its own. ``loads``: one object per load
+    with ``value(t)`` (:class:`~fenicsx_drape.physics.loads.EdgeMoment`), in the order of
+    ``ends.offsets``; m(t) set by :meth:`set_time` (N·mm/mm)."""
 
-    name = "edge_moment"
+    name = "edge moments"
     adds_to = EXTERNAL
+    time_dependent = True
 
-    def __init__(self, ply, ends, sign, width, force_fn=None):
-        self.ply = ply
-        self.ends = np.ascontiguousarray(ends, dtype=np.int64)
-        self.sign = np.ascontiguousarray(sign, dtype=float)
-        self.width = np.ascontiguousarray(width, dtype=float)
-        self.force_fn = force_fn
-        self.f = force_fn.x.array if force_fn is not None else np.zeros(len(ply.x))
-        self.ghosts_reverse = (force_fn,) if force_fn is not None else ()
-        self.moment = 0.0
+    def __init__(self, bending: YarnBending, ends: MomentEnds, loads=(), comm=None):
+        self.bending = bending
+        self.ends = np.ascontiguousarray(ends.ends, dtype=np.int64)
+        self.sign = np.ascontiguousarray(ends.sign, dtype=float)
+        self.width = np.ascontiguousarray(ends.width, dtype=float)
+        self.offsets = np.asarray(ends.offsets, dtype=np.int64)
+        self.loads = list(loads)
+        self.moments = np.zeros(len(self.offsets) - 1)
+        self.f = np.zeros_like(bending.f)
+        self.fh = np.zeros_like(bending.fh)
+        self.exchange = None
+        if comm is not None and comm.size > 1:
+            self.exchange = halo_exchange_of(comm, bending.halo, self.f, self.fh,
+                                             len(bending.virtual_reference))
 
     def set_moment(self, m: float) -> None:
-        self.moment = float(m)
+        """Every load at the moment m (one process, tests)."""
+        self.moments[:] = float(m)
+
+    def set_time(self, t: float) -> None:
+        for k, load in enumerate(self.loads):
+            self.moments[k] = load.value(t)
 
     def cell_pass(self) -> None:
         self.f[:] = 0.0
-        edge_moment_pass(self.ply.x, self.ends, self.sign, self.width, self.moment, self.f)
+        self.fh[:] = 0.0
+        b = self.bending
+        for k in range(len(self.moments)):
+            a, e = self.offsets[k], self.offsets[k + 1]
+            edge_moment_pass(b.ply.x, b.xh, b.n_nodes, self.ends[a:e], self.sign[a:e],
+                             self.width[a:e], self.moments[k], self.f, self.fh)
+        if self.exchange is not None:
+            self.exchange.reverse_add()
 
     def force(self) -> np.ndarray:
         return self.f

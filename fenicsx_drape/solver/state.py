@@ -43,7 +43,7 @@ class PlyState:
         self.law_block = law_block()          # the membrane pass's block of points
         # bending (docs/method.md §4b): only for plies with D11, D22 or D12 > 0; otherwise
         # nothing of it exists and the membrane-only pass runs unchanged
-        self.bending = ply.has_bending
+        self.bending = ply.has_bending and ply.degree == 2   # P1: yarn hinges, its own term
         if self.bending:
             self.state = np.zeros((npts, STATE_SIZE_BENDING))
             self.kappa = np.zeros((npts, 3))   # κ at the last update (flat reference: 0)
