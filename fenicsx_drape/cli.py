@@ -5,6 +5,7 @@
     fenicsx-drape check SCENE.toml [--set key=value ...]
     fenicsx-drape post RESULT_DIR [--output DIR] [--wrinkle-radius MM] [--wrinkle-threshold MM]
     fenicsx-drape export RESULT_DIR --format F [--output DIR]
+                         [--onto PART_MESH [--tolerance MM] [--allow-unmapped]]
     fenicsx-drape fit shear --bias-extension CSV --length H --width W [--degree N | --table]
     fenicsx-drape fit bending --peirce CSV | --profile CSV --areal-density RHO
     mpirun -n 2 fenicsx-drape run SCENE.toml
@@ -13,7 +14,8 @@
 (shear maps, draw-in, punch force, meridians, wrinkles) and postprocess.json into
 RESULT_DIR/post (fenicsx_drape/post/); serial, no dolfinx needed.
 
-Exit codes: 0 done, 2 bad scene or input (also: a checkpoint that does not fit the run),
+Exit codes: 0 done, 2 bad scene or input (also: a checkpoint that does not fit the run,
+unmapped elements of ``export --onto`` without --allow-unmapped),
 3 the run failed (unstable, diverged, a health limit; the last good state is in DIR.failed/),
 130 / 143 stopped by SIGINT / SIGTERM after writing DIR/checkpoint.h5 (128 + signal number),
 4 stopped at --stop-at STEP after writing DIR/checkpoint.h5.
@@ -24,6 +26,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+import warnings
 
 from mpi4py import MPI
 
@@ -62,6 +65,14 @@ def _parser():
     s.add_argument("--format", "-f", required=True, dest="file_format",
                    choices=("abaqus", "calculix", "lsdyna", "radioss", "nastran", "vtu", "xdmf"))
     s.add_argument("--output", "-o", default=None, help="output directory (default RESULT_DIR/export)")
+    s.add_argument("--onto", default=None, metavar="PART_MESH",
+                   help="map the plies onto this structural mesh of the part's mid-surface "
+                        "(.inp, .msh, .vtu or NASTRAN .bdf/.nas/.dat)")
+    s.add_argument("--tolerance", type=float, default=None, metavar="MM",
+                   help="largest distance from an element to its ply (default: the stack's "
+                        "thickness); farther elements are unmapped (exit 2)")
+    s.add_argument("--allow-unmapped", action="store_true",
+                   help="write the mapped elements and warn about the others instead of exit 2")
     s.add_argument("--quiet", "-q", action="store_true", help="no list of written files")
     add_fit_parser(sub)
     return p
@@ -70,11 +81,18 @@ def _parser():
 def _export(args, log) -> int:
     from fenicsx_drape.export.formats import export_result
     from fenicsx_drape.post.reading import ResultError
+    from fenicsx_drape.export.mapping import UnmappedWarning
     try:
-        paths = export_result(args.result_dir, args.file_format, output=args.output)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", UnmappedWarning)
+            paths = export_result(args.result_dir, args.file_format, output=args.output,
+                                  onto=args.onto, tolerance=args.tolerance,
+                                  allow_unmapped=args.allow_unmapped)
     except (ResultError, OSError, ValueError) as exc:
         print(f"fenicsx-drape: error: {exc}", file=sys.stderr)
         return 2
+    for w in caught:
+        print(f"fenicsx-drape: warning: {w.message}", file=sys.stderr)
     for path in paths:
         log(f"wrote {path}")
     return 0

@@ -3,6 +3,7 @@
 
     from fenicsx_drape.export.formats import export_result
     paths = export_result("results/hemisphere", "calculix")   # → results/hemisphere/export/
+    paths = export_result("results/hemisphere", "nastran", onto="part.bdf")   # mapping.py
 """
 
 from __future__ import annotations
@@ -11,9 +12,11 @@ from pathlib import Path
 
 from fenicsx_drape.export.abaqus import write_inp
 from fenicsx_drape.export.lsdyna import write_keyword
+from fenicsx_drape.export.mapping import map_orientations
 from fenicsx_drape.export.nastran import write_bulk
 from fenicsx_drape.export.orientations import load_orientations
 from fenicsx_drape.export.radioss import write_radioss
+from fenicsx_drape.export.structural_mesh import read_structural_mesh
 from fenicsx_drape.export.vtu import write_meshes
 
 __all__ = ["FORMATS", "export_result", "write_format"]
@@ -47,14 +50,23 @@ def write_format(drape, file_format: str, directory, material_id: int = 1,
 
 
 def export_result(result_dir, file_format: str, output=None, frame: int = -1,
-                  warp_angles=None, thickness=None, **options) -> list:
+                  warp_angles=None, thickness=None, onto=None, tolerance=None,
+                  allow_unmapped: bool = False, **options) -> list:
     """Export one frame (default: the last) of a result directory; returns the written paths.
 
     ``output``: directory of the files (default RESULT_DIR/export); ``warp_angles``,
     ``thickness``: {ply: value} when the scene file of the result cannot be found; options:
-    ``material_id`` (LS-DYNA, OpenRadioss, NASTRAN), ``material`` (Abaqus, CalculiX)."""
+    ``material_id`` (LS-DYNA, OpenRadioss, NASTRAN), ``material`` (Abaqus, CalculiX).
+
+    ``onto``: a structural mesh file of the part's mid-surface; the plies are mapped onto it
+    (mapping.py, files ``SCENE_on_MESH...``) within ``tolerance`` mm (default: the stack's
+    thickness); unmapped elements raise mapping.UnmappedElements unless ``allow_unmapped``
+    (then they are left out, with a mapping.UnmappedWarning)."""
     if file_format not in FORMATS:
         raise ValueError(f"unknown export format {file_format!r}; known: {', '.join(FORMATS)}")
     drape = load_orientations(result_dir, frame=frame, warp_angles=warp_angles, thickness=thickness)
+    if onto is not None:
+        mapped = map_orientations(drape, read_structural_mesh(onto), tolerance=tolerance)
+        drape = mapped.orientations(allow_unmapped=allow_unmapped)
     out = Path(output) if output is not None else Path(result_dir) / "export"
     return write_format(drape, file_format, out, **options)
