@@ -92,7 +92,10 @@ def _export(args, log) -> int:
         print(f"fenicsx-drape: error: {exc}", file=sys.stderr)
         return 2
     for w in caught:
-        print(f"fenicsx-drape: warning: {w.message}", file=sys.stderr)
+        if issubclass(w.category, UnmappedWarning):
+            print(f"fenicsx-drape: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     for path in paths:
         log(f"wrote {path}")
     return 0
