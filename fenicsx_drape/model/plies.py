@@ -31,6 +31,10 @@ __all__ = [
     "min_altitude",
     "fibre_alignment",
     "triangle_areas",
+    "lattice_frame",
+    "polygon_area",
+    "ear_clip",
+    "simple_loops",
 ]
 
 #: general angles: side points closer than this fraction of the yarn step are merged, and
@@ -173,7 +177,7 @@ def fibre_alignment(points, cells, warp_angle_deg):
 
 # ----------------------------------------------------------------------------- lattice
 
-def _lattice_frame(size, theta_deg, s):
+def lattice_frame(size, theta_deg, s):
     """Lattice vectors e1 = s1 a1, e2 = s2 a2 and the class of the angle.
 
     class "grid" (θ ≡ 0 mod 90°): the yarns follow the rectangle sides; n = max(1, round(L/s))
@@ -275,7 +279,7 @@ def _clip(poly, box):
     return out
 
 
-def _poly_area(pts):
+def polygon_area(pts):
     pts = np.asarray(pts, dtype=float)
     if len(pts) < 3:
         return 0.0
@@ -283,7 +287,7 @@ def _poly_area(pts):
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
-def _ear_clip(ids, xy, eps_area):
+def ear_clip(ids, xy, eps_area):
     """Triangulate a (possibly degenerate) CCW polygon given by vertex ids and coordinates.
 
     An ear is a strictly convex vertex (area > eps_area) whose triangle contains no other
@@ -326,14 +330,14 @@ def _ear_clip(ids, xy, eps_area):
             tris.append(best[2])
             del ids[best[1]]
         else:
-            rest = _poly_area([xy[i] for i in ids])
+            rest = polygon_area([xy[i] for i in ids])
             if abs(rest) > 1e3 * eps_area:
                 raise RuntimeError("aligned_lattice: could not triangulate a boundary polygon")
             break
     return tris
 
 
-def _simple_loops(ids):
+def simple_loops(ids):
     """Split a closed vertex-id cycle at repeated ids into simple loops (consecutive
     duplicates removed): (a, B, b, B, c) -> (B, b), (a, B, c)."""
     ids = [v for m, v in enumerate(ids) if v != ids[m - 1]]
@@ -413,7 +417,7 @@ def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5, di
     x0, y0 = origin
     x1, y1 = x0 + Lx, y0 + Ly
     box = (x0, x1, y0, y1)
-    _, e1, e2, _ = _lattice_frame(size, theta, s)
+    _, e1, e2, _ = lattice_frame(size, theta, s)
     hmin = min(np.linalg.norm(e1), np.linalg.norm(e2))  # shortest lattice edge (yarn step)
     Lmax = max(Lx, Ly, abs(x0), abs(y0), abs(x1), abs(y1))
     tol = 1e-9 * max(hmin, 1e-300) + 8 * np.finfo(float).eps * Lmax
@@ -467,7 +471,7 @@ def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5, di
         options = []
         for split in (((0, 1, 2), (0, 2, 3)), ((0, 1, 3), (1, 2, 3))):
             polys = [_clip(c[list(t)], box) for t in split]
-            polys = [p for p in polys if len(p) >= 3 and _poly_area(p) > eps_area]
+            polys = [p for p in polys if len(p) >= 3 and polygon_area(p) > eps_area]
             new = any(np.min(np.abs(c - v).max(axis=1)) > tol for p in polys for v in p)
             options.append(polys)
             if not new and choice is None:
@@ -562,9 +566,9 @@ def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5, di
     extra_tris = [tuple(t) for t in tri_in[moved]]
     for ids in poly_ids:
         ids = [int(remap[i]) for i in ids]
-        for loop in _simple_loops(ids):
+        for loop in simple_loops(ids):
             if len(loop) >= 3:
-                extra_tris.extend(_ear_clip(loop, allpts, eps_area))
+                extra_tris.extend(ear_clip(loop, allpts, eps_area))
     if extra_tris:
         extra_tris = np.asarray(extra_tris, dtype=np.int64).reshape(-1, 3)
         a = triangle_areas(allpts, extra_tris)
