@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fenicsx_drape.model.outline import OutlineError, check_outline, read_dxf_outline
 from fenicsx_drape.physics.contact.penalty import (ALPHA_PLY, ALPHA_TOOL, PLY_FRICTION, SKIN,
                                                    penalty_bound)
 from fenicsx_drape.tools.hemisphere import HemisphereTooling
@@ -68,6 +69,9 @@ class PlySpec:
     z: float = 0.0
     warp_angle: float = 0.0        # degrees from the x axis; weft at +90°
     mesh: MeshSpec = field(default_factory=MeshSpec)
+    # ((x, y), ...) counter-clockwise reference polygon (mm) when the ply is cut to an outline
+    # (model/outline.py); size and origin are then its bounding box
+    outline: tuple | None = None
 
 
 @dataclass
@@ -698,10 +702,14 @@ def _plies(raw, materials, file) -> list:
         mat = t.get("material", str)
         if mat not in materials:
             raise t.err("material", f"unknown material {mat!r} (defined: {', '.join(materials)})")
-        size = t.vector("size", 2)
-        if min(size) <= 0:
-            raise t.err("size", f"must be positive, got {list(size)}")
-        origin = t.vector("origin", 2, spec_default(PlySpec, "origin"))
+        outline = _ply_outline(t, file) if "outline" in t.data else None
+        if outline is not None:
+            size, origin = tuple(map(float, np.ptp(outline, axis=0))), tuple(map(float, outline.min(0)))
+        else:
+            size = t.vector("size", 2)
+            if min(size) <= 0:
+                raise t.err("size", f"must be positive, got {list(size)}")
+            origin = t.vector("origin", 2, spec_default(PlySpec, "origin"))
         z = t.field(PlySpec, "z", float)
         warp = t.field(PlySpec, "warp_angle", float)
         m = _Table(t.get("mesh", dict, {}), f"ply '{name}'.mesh", file)
@@ -736,13 +744,49 @@ def _plies(raw, materials, file) -> list:
             if not resolved.is_file():
                 raise m.err("path", f"mesh file not found: {resolved}")
             mpath = str(resolved)
-        elif msize > max(size):
+        elif outline is None and msize > max(size):
             raise m.err("size", f"mesh size {msize} mm is larger than the ply {list(size)}")
+        if outline is not None:
+            if kind != "aligned":
+                raise m.err("kind", f"a ply cut to an outline is meshed by the aligned lattice; "
+                                    f"got mesh.kind = {kind!r}")
+            try:
+                check_outline(outline, msize, "outline")
+            except OutlineError as exc:
+                raise t.err("outline", str(exc)) from None
+            outline = tuple(map(tuple, outline.tolist()))
         m.finish()
         t.finish()
         plies.append(PlySpec(name, mat, size, origin, z, warp, MeshSpec(kind, msize, degree, mpath,
-                                                                      diagonals)))
+                                                                      diagonals), outline))
     return plies
+
+
+def _ply_outline(t: _Table, file):
+    """[[ply]] outline: ``[[x, y], ...]`` (reference coordinates, mm) or ``{ dxf = "file.dxf",
+    layer = "...", units = "mm" }`` (model/outline.py), as a counter-clockwise (n, 2) array."""
+    if "size" in t.data or "origin" in t.data:
+        raise t.err("outline", "give either outline or size/origin, not both (the outline "
+                               "places the ply)")
+    raw = t.data["outline"]
+    t.used.add("outline")
+    try:
+        if isinstance(raw, dict):
+            o = _Table(raw, f"{t.where}.outline", file)
+            dxf = o.get("dxf", str)
+            layer = o.get("layer", str, None)
+            units = o.get("units", str, None)
+            o.finish()
+            return read_dxf_outline(Path(file).parent / dxf, layer, units)
+        if isinstance(raw, list) and all(
+                isinstance(v, list) and len(v) == 2
+                and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in v)
+                for v in raw):
+            return check_outline(raw)
+    except OutlineError as exc:
+        raise t.err("outline", str(exc)) from None
+    raise t.err("outline", f"expected [[x, y], ...] (mm) or {{ dxf = \"file.dxf\", layer = "
+                           f"\"...\" }}, got {raw!r}")
 
 
 def _clamps(raw, ply_names, file) -> list:

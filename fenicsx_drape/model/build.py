@@ -16,6 +16,7 @@ from fenicsx_drape.model.plies import (aligned_lattice, fibre_alignment, mesh_qu
                     unstructured_mesh)
 from fenicsx_drape.scene import MaterialSpec, Scene, SceneError
 from fenicsx_drape.model.discretisation import build_ply
+from fenicsx_drape.model.outline import outline_lattice
 from fenicsx_drape.model.placement import hemisphere_tooling
 from fenicsx_drape.physics.bending import BendingTerm
 from fenicsx_drape.physics.inplane_bending import InPlaneBendingTerm
@@ -43,7 +44,10 @@ def fabric_law(m: MaterialSpec, tension_scaling: float = 1.0) -> FabricLaw:
 
 def ply_mesh(spec, log=print):
     """Reference mesh (points, cells) of one ply, on the calling rank."""
-    if spec.mesh.kind == "aligned":
+    if spec.mesh.kind == "aligned" and getattr(spec, "outline", None) is not None:
+        points, cells = outline_lattice(spec.outline, spec.warp_angle, spec.mesh.size,
+                                        spec.mesh.diagonals)
+    elif spec.mesh.kind == "aligned":
         points, cells = aligned_lattice(spec.size, spec.origin, spec.warp_angle, spec.mesh.size,
                                         spec.mesh.diagonals)
     elif spec.mesh.kind == "file":
