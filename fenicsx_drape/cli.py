@@ -5,6 +5,7 @@
     fenicsx-drape check SCENE.toml [--set key=value ...]
     fenicsx-drape post RESULT_DIR [--output DIR] [--wrinkle-radius MM] [--wrinkle-threshold MM]
     fenicsx-drape export RESULT_DIR --format F [--output DIR]
+    fenicsx-drape flat-pattern RESULT_DIR --radius R [--centre X Y] [--ply NAME] [--output DIR]
                          [--onto PART_MESH [--tolerance MM] [--allow-unmapped]]
     fenicsx-drape fit shear --bias-extension CSV --length H --width W [--degree N | --table]
     fenicsx-drape fit bending --peirce CSV | --profile CSV --areal-density RHO
@@ -74,8 +75,34 @@ def _parser():
     s.add_argument("--allow-unmapped", action="store_true",
                    help="write the mapped elements and warn about the others instead of exit 2")
     s.add_argument("--quiet", "-q", action="store_true", help="no list of written files")
+    s = sub.add_parser("flat-pattern", help="reference outline (DXF, SVG) of the material whose "
+                                            "formed xy-projection lies inside a trim circle "
+                                            "(docs/export.md)")
+    s.add_argument("result_dir", help="directory with results.json and the ply XDMF files")
+    s.add_argument("--radius", "-r", type=float, required=True, metavar="MM",
+                   help="trim radius R: keep |(x, y) - centre| <= R on the formed ply")
+    s.add_argument("--centre", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"),
+                   help="trim centre in the xy-plane (default 0 0, the punch axis)")
+    s.add_argument("--ply", action="append", default=None, metavar="NAME",
+                   help="only this ply (repeatable; default every ply)")
+    s.add_argument("--output", "-o", default=None, help="output directory (default RESULT_DIR/export)")
+    s.add_argument("--quiet", "-q", action="store_true", help="no list of written files")
     add_fit_parser(sub)
     return p
+
+
+def _flat_pattern(args, log) -> int:
+    from fenicsx_drape.export.flat_pattern import TrimCircle, flat_pattern_result
+    from fenicsx_drape.post.reading import ResultError
+    try:
+        trim = TrimCircle(args.radius, tuple(args.centre))
+        paths = flat_pattern_result(args.result_dir, trim, output=args.output, plies=args.ply)
+    except (ResultError, OSError, ValueError) as exc:
+        print(f"fenicsx-drape: error: {exc}", file=sys.stderr)
+        return 2
+    for path in paths:
+        log(f"wrote {path}")
+    return 0
 
 
 def _export(args, log) -> int:
@@ -133,6 +160,8 @@ def main(argv=None) -> int:
         return _post(args, log) if rank0 else 0
     if args.command == "export":
         return _export(args, log) if rank0 else 0
+    if args.command == "flat-pattern":
+        return _flat_pattern(args, log) if rank0 else 0
     if args.command == "fit":
         return _fit(args, log) if rank0 else 0
     from fenicsx_drape.output.checkpoint import RunInterrupted

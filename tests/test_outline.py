@@ -299,3 +299,57 @@ def test_flat_pattern_clipped_by_the_ply_edge_and_written(tmp_path):
     xy = np.array([[float(v) for v in tok.split(",")] for tok in
                    d.replace("M", "").replace("Z", "").split("L")])
     assert np.array_equal(xy, P * [1.0, -1.0])
+
+
+CLI_SCENE = """
+[scene]
+name = "hexagon"
+
+[material.G]
+areal_density = 6.3e-10
+thickness = 1.3
+C11 = 10000.0
+C22 = 10000.0
+C12 = [0.088, -0.83, 2.92, -4.01, 2.03]
+
+[[ply]]
+name = "hex"
+material = "G"
+outline = { dxf = "hex.dxf", layer = "PLY" }
+warp_angle = 30.0
+mesh = { kind = "aligned", size = 5.0, degree = 1 }
+
+[[clamp]]
+name = "held"
+ply = "hex"
+boundary = true
+
+[solver]
+end_time = 2e-5
+tension_stiffness_scaling = 0.001
+
+[output]
+frames = 1
+fields = ["displacement"]
+"""
+
+
+def test_outline_scene_runs_and_flat_pattern_cli(tmp_path):
+    """A hexagonal ply read from a DXF, held flat (no load): the run meshes and writes it, and
+    `fenicsx-drape flat-pattern` writes the trim disc itself as DXF and SVG."""
+    from fenicsx_drape import cli
+
+    write_dxf(tmp_path / "hex.dxf", [check_outline(HEXAGON)], layer="PLY")
+    (tmp_path / "hexagon.toml").write_text(CLI_SCENE)
+    out = tmp_path / "result"
+    assert cli.main(["run", str(tmp_path / "hexagon.toml"), "-o", str(out), "-q"]) == 0
+    assert cli.main(["flat-pattern", str(out), "--radius", "30", "--centre", "50", "50",
+                     "-q"]) == 0
+    dxf = sorted((out / "export").glob("*_hex_flat.dxf"))
+    svg = sorted((out / "export").glob("*_hex_flat.svg"))
+    assert len(dxf) == 1 and len(svg) == 1
+    P = read_dxf_outline(dxf[0])
+    assert np.abs(np.hypot(P[:, 0] - 50.0, P[:, 1] - 50.0) - 30.0).max() < 1e-9
+    lo, hi = _inscribed_bounds(P, math.pi * 30.0 ** 2, 30.0)
+    assert lo <= polygon_area(P) <= hi
+    assert cli.main(["flat-pattern", str(out), "--radius", "30", "--ply", "nope", "-q"]) == 2
