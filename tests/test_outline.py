@@ -11,11 +11,13 @@ pre-image of the trim circle (closed form).
 import copy
 import dataclasses
 import math
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from fenicsx_drape import cli
 from fenicsx_drape.export.flat_pattern import (TrimCircle, flat_pattern, loop_area, write_dxf,
                                                write_svg)
 from fenicsx_drape.model.build import ply_mesh
@@ -294,7 +296,6 @@ def test_flat_pattern_clipped_by_the_ply_edge_and_written(tmp_path):
     back = read_dxf_outline(write_dxf(tmp_path / "p.dxf", [P]))   # drops collinear points
     assert np.abs(back - check_outline(P)).max() <= 1e-9
     svg = write_svg(tmp_path / "p.svg", [P]).read_text()
-    import xml.etree.ElementTree as ET
     d = ET.fromstring(svg).find("{http://www.w3.org/2000/svg}path").get("d")
     xy = np.array([[float(v) for v in tok.split(",")] for tok in
                    d.replace("M", "").replace("Z", "").split("L")])
@@ -337,8 +338,6 @@ fields = ["displacement"]
 def test_outline_scene_runs_and_flat_pattern_cli(tmp_path):
     """A hexagonal ply read from a DXF, held flat (no load): the run meshes and writes it, and
     `fenicsx-drape flat-pattern` writes the trim disc itself as DXF and SVG."""
-    from fenicsx_drape import cli
-
     write_dxf(tmp_path / "hex.dxf", [check_outline(HEXAGON)], layer="PLY")
     (tmp_path / "hexagon.toml").write_text(CLI_SCENE)
     out = tmp_path / "result"
