@@ -36,9 +36,10 @@ PYTEST_JOBS   ?= 2
 DEB_PKGS := python3-dolfinx-real python3-gmsh python3-numba python3-numpy python3-scipy python3-h5py \
             python3-pytest python3-matplotlib python3-venv python3-pip python3-setuptools python3-wheel \
             python3-meshio python3-pytest-xdist openmpi-bin
-# Installed where the release has them, skipped (with a note) where not: CalculiX (the export
+# Installed where the release has them, skipped (with a note) where not: ezdxf (an independent
+# reader of the DXF outlines and flat patterns in the tests), CalculiX (the export
 # round trip through a real structural solver; Debian 13 has no calculix-ccx, its test skips).
-DEB_OPTIONAL := calculix-ccx
+DEB_OPTIONAL := calculix-ccx python3-ezdxf
 
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
