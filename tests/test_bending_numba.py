@@ -252,18 +252,18 @@ def test_solver_runs_agree():
                            ["output.frames=0", "solver.progress_interval=0.0",
                             f"solver.bending_assembly={mode}"])
         solver = prepare(scene, log=lambda *a, **k: None)
-        assert type(solver.plies[0].bend).__name__ == {"numba": "NumbaBending",
+        assert type(solver.plies[0].term("bending").bend).__name__ == {"numba": "NumbaBending",
                                                        "ufl": "UFLBending"}[mode]
         st = solver.plies[0]
         # numba: the cell term comes from the material kernel's pass (kernels.shell_forces)
-        assert st.fused_bending_cells == (mode == "numba")
+        assert st.term("bending").fused_cells == (mode == "numba")
         for _ in range(300):
             solver.advance()
         x[mode] = (st.ply.x[:st.n3] - st.ply.X[:st.n3]).copy()
         if mode == "numba":
             # the fused force equals NumbaBending's own two-pass one (cell loop, then facets)
-            fused = st.f_bend.copy()
-            separate = st.bend.force(cells=True).copy()
+            fused = st.term("bending").f.copy()
+            separate = st.term("bending").bend.force(cells=True).copy()
             assert np.abs(fused - separate).max() <= 1e-12 * np.abs(separate).max()
     comm = MPI.COMM_WORLD
     scale = comm.allreduce(float(np.abs(x["ufl"]).max()), op=MPI.MAX)

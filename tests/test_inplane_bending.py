@@ -238,8 +238,9 @@ def test_fused_cell_term_in_the_material_pass_equals_the_separate_loops():
             "output": {"frames": 0}}
     solver = prepare(validate(data, "fused.toml"), MPI.COMM_SELF, log=lambda *a, **k: None)
     st = solver.plies[0]
-    assert st.fused_yarns[0].shape == (2, 2)              # the fused path is the one in use
-    assert st.in_plane.facets is st.bend.interior          # one set of facet tables
+    in_plane_term, bending = st.term("in-plane bending"), st.term("bending")
+    assert st.term("membrane").yarns[0].shape == (2, 2)   # the fused path is the one in use
+    assert in_plane_term.in_plane.facets is bending.bend.interior   # one set of facet tables
     X = st.ply.X.reshape(-1, 3)
     for s in np.linspace(0.0, 1.0, 6)[1:]:               # a deformation through the law
         st.ply.x[:] = (X + s * (rough(X, 4) - X)).ravel()
@@ -247,10 +248,10 @@ def test_fused_cell_term_in_the_material_pass_equals_the_separate_loops():
     force = frozen_force(st)
     x = st.ply.x.copy()
     fused = force(x)
-    st.fused_yarns = st.no_yarns                          # the separate in-plane loops
+    in_plane_term.fuse(False)                             # the separate in-plane loops
     separate = force(x)
     ufl_in_plane = UFLInPlaneBending(st.ply)
-    in_plane = st.in_plane.force().copy()
+    in_plane = in_plane_term.in_plane.force().copy()
     scale = np.abs(separate).max()
     assert np.abs(in_plane).max() > 1e-3 * scale            # the term is really there
     assert np.abs(fused - separate).max() <= 1e-12 * scale
