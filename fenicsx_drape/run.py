@@ -120,8 +120,8 @@ def run_scene(scene, overrides=(), output=None, comm=MPI.COMM_WORLD, log=None,
                                 "nodes": comm.allreduce(st.ply.n_owned)} for st in solver.plies},
         "outputs": [f"{st.ply.name}.xdmf" for st in solver.plies] if scene.output.frames else [],
     }
+    data.update(result.terms)          # the terms' own entries ("contact")
     if result.contact is not None:
-        data["contact"] = result.contact
         data["tool_forces"] = {name: {"time": result.history["time"],
                                       "displacement": h["displacement"], "force": h["force"]}
                                for name, h in result.history["tools"].items()}

@@ -144,7 +144,7 @@ class SolverSpec:
     max_energy_error: float = 0.1      # |W_ext − W_int − K − W_damp − …| / W_ext
     max_kinetic_ratio: float = 0.0     # K/U after the first 10 % of the run (0: off; monitors.py)
     # lower the step when shear or stretch brings the critical step of the deformed plies below
-    # it (checked at every history sample; solver.ExplicitSolver.follow_stable_step)
+    # it (checked at every history sample; solver.time_step.follow_stable_step)
     adaptive_time_step: bool = True
     # ... but a run whose stable step falls below this fraction of its first step stops with an
     # error (cells collapsing: a smaller step does not cure it, the run would only crawl)

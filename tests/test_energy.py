@@ -12,6 +12,7 @@ from mpi4py import MPI
 
 from fenicsx_drape.run import prepare
 from fenicsx_drape.scene import validate
+from fenicsx_drape.solver.time_step import set_time_step
 
 G = 9810.0
 
@@ -87,11 +88,11 @@ class _LowerTheStep:
         if solver.step == self.at:
             remaining = solver.spec.end_time - solver.time
             n = int(np.ceil(remaining / (0.6 * solver.dt)))
-            solver.set_time_step(remaining / n, solver.step + n)
+            set_time_step(solver, remaining / n, solver.step + n)
 
 
 def test_energy_balance_to_round_off_across_a_step_change():
-    """The step lowered in mid-run (solver.set_time_step, as follow_stable_step does): the
+    """The step lowered in mid-run (time_step.set_time_step, as follow_stable_step does): the
     velocity of the first new step advances over ½(Δt_old + Δt_new), the time between the half
     steps, and the balance W_ext = W_int + K + W_damping still holds to round-off; the run ends
     at end_time."""

@@ -23,6 +23,7 @@ from fenicsx_drape.run import prepare
 from fenicsx_drape.scene import validate
 from fenicsx_drape.physics.material import in_plane_stability_margin
 from fenicsx_drape.physics.membrane import membrane_element_stiffness
+from fenicsx_drape.solver.time_step import current_stable_time_step, follow_stable_step
 
 MATERIAL = {"areal_density": 6.3e-10, "thickness": 1.3, "C11": 10000.0, "C22": 10000.0,
             "C12": [0.088, -0.83, 2.92, -4.01, 2.03], "D11": 0.0, "D22": 0.0}
@@ -135,7 +136,7 @@ def test_demo_scenes_stable_at_the_estimate_and_onset_measured(scene_file, sets,
     assert lo >= 1.0
 
 
-# --- the step of the deformed ply (solver.follow_stable_step) ---------------------------------
+# --- the step of the deformed ply (time_step.follow_stable_step) ------------------------------
 
 def sheared_bending_ply(diagonals, warp):
     """A free 60 x 60 mm G1151 ply with D × 4 and tension-stiffness scaling 0.01 (the stiff
@@ -215,10 +216,10 @@ def test_stable_step_of_a_sheared_bending_ply(diagonals, warp):
     solver = sheared_bending_ply(diagonals, warp)
     flat = solver.dt_info["critical"]
     x0, force = shear_through_the_law(solver, 0.0, n=1)
-    assert solver.current_stable_time_step()[0] == pytest.approx(flat, rel=1e-9)
+    assert current_stable_time_step(solver.plies, solver.comm)[0] == pytest.approx(flat, rel=1e-9)
     x0, force = shear_through_the_law(solver, np.deg2rad(47.0))
     measured = measured_critical_step(solver, x0, force)
-    estimate, limited_by = solver.current_stable_time_step()
+    estimate, limited_by = current_stable_time_step(solver.plies, solver.comm)
     print(f"{diagonals} {warp}°: flat estimate {flat:.4g}, sheared 47°: estimate {estimate:.4g} "
           f"({limited_by}), measured {measured:.4g}")
     assert estimate <= measured
@@ -285,13 +286,13 @@ def test_follow_stable_step_lowers_the_step_and_still_ends_at_end_time():
     dt0 = solver.dt
     solver.time, solver.step = 0.4e-3, 10
     shear_through_the_law(solver, np.deg2rad(47.0))
-    assert solver.follow_stable_step()
-    crit = solver.current_stable_time_step()[0]
+    assert follow_stable_step(solver)
+    crit = current_stable_time_step(solver.plies, solver.comm)[0]
     assert solver.dt < dt0
     assert solver.dt <= 0.9 * crit * (1 + 1e-12)
     assert solver.time + (solver.dt_info["steps"] - solver.step) * solver.dt == pytest.approx(
         solver.spec.end_time, rel=1e-12)
-    assert not solver.follow_stable_step()
+    assert not follow_stable_step(solver)
     assert solver.dt_info["changes"][0]["time_step"] == solver.dt
 
 
@@ -305,7 +306,7 @@ def test_a_collapsing_ply_stops_with_an_error_instead_of_crawling():
     solver.spec.min_time_step_ratio = 0.9
     shear_through_the_law(solver, np.deg2rad(47.0))
     with pytest.raises(SolverError, match=r"ply 'p'.*near X = \(.*min_time_step_ratio = 0.9"):
-        solver.follow_stable_step()
+        follow_stable_step(solver)
 
 
 def stretched_ply(stretch, compressed_yarn, n=20, degree=1, mesh_size=5.0, in_plane_bending=0.0):

@@ -11,8 +11,8 @@ holding everything the step loop keeps between two steps, so that a restarted ru
 - ``/frames``: attribute ``times`` of the XDMF frames written so far;
 - ``/rank_<r>/state/<key>``: the rank's local arrays (owned and ghost entries) and scalars:
   positions, velocities v and v_old, forces, the law's state at the quadrature points (F_prev,
-  resultants, frame components, κ, M ... : every array of :class:`solver.state.PlyState` and of its force terms), the tools
-  (position, velocity, force, work), the contact springs (stick forces, stamps, tracked
+  resultants, frame components, κ, M ... : every array of :class:`solver.state.PlyState` and
+  of its force terms), the tools (position, velocity, force, work), the contact springs (stick forces, stamps, tracked
   triangles, statistics and dissipation), the ply–ply Verlet lists (kept rather than rebuilt:
   a rebuild at another step would change the candidate order and the last bits; the parallel
   halo exchanges are not stored: they are made again from the restored lists) and the
@@ -44,6 +44,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from mpi4py import MPI
+
+from fenicsx_drape import compat
+from fenicsx_drape.output.jsonfile import json_default
 
 FORMAT = "fenicsx-drape checkpoint"
 VERSION = 1
@@ -282,9 +286,6 @@ def write(path, comm, solver, scene_id: str, frames=(), frame_times=(), history=
     replaced only by a complete one)."""
     import h5py
 
-    from fenicsx_drape import compat
-    from fenicsx_drape.output.jsonfile import json_default as _json_default
-
     path = Path(path)
     state = collect_state(solver) if state is None else state
     history = solver.history if history is None else history
@@ -296,19 +297,19 @@ def write(path, comm, solver, scene_id: str, frames=(), frame_times=(), history=
                 "ranks": comm.size, "step": int(state["solver/step"]),
                 "time": float(state["solver/time"]), "time_step": float(solver.dt),
                 "steps": int(solver.dt_info["steps"]), "dolfinx": compat.DOLFINX_VERSION,
-                # a step lowered during the run (solver.follow_stable_step): the scene's own
+                # a step lowered during the run (time_step.follow_stable_step): the scene's own
                 # step, the pending velocity step of a change and the changes so far
                 "initial_time_step": float(solver.dt_info["initial_time_step"]),
                 "initial_steps": int(solver.dt_info["initial_steps"]),
-                "velocity_time_step": float(solver._dt_velocity),
-                "time_step_changes": json.dumps(solver.dt_info["changes"], default=_json_default),
+                "velocity_time_step": float(solver.velocity_time_step),
+                "time_step_changes": json.dumps(solver.dt_info["changes"], default=json_default),
                 **(meta or {})}
         tmp = path.with_name(f".{path.name}.tmp")
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             with h5py.File(tmp, "w") as f:
                 f.attrs.update(info)
-                f.create_dataset("history", data=json.dumps(history, default=_json_default))
+                f.create_dataset("history", data=json.dumps(history, default=json_default))
                 fr = f.create_group("frames")
                 fr.attrs["times"] = np.asarray(list(frame_times), dtype=float)
                 for r, loc in enumerate(gathered):
@@ -492,8 +493,6 @@ class StepHook:
             return self.flag.signum, due
         if step % SIGNAL_POLL_STEPS:
             return 0, False
-        from mpi4py import MPI
-
         self._poll[0] = self.flag.signum
         self._poll[1] = int(due) if self.comm.rank == 0 else 0
         self.comm.Allreduce(self._poll, self._agreed, op=MPI.MAX)

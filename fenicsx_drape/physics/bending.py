@@ -1202,6 +1202,7 @@ class BendingTerm(Term):
 
     name = "bending"
     adds_to = INTERNAL
+    support_works = ("slope_clamps",)     # the clamped-edge terms: the slope clamps' work
 
     def __init__(self, state, clamps=(), moment_edges=(), alpha=8.0, assembly="numba"):
         self.state = state

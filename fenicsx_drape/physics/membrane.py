@@ -657,6 +657,7 @@ class MembraneTerm(Term):
 
     name = "membrane"
     adds_to = INTERNAL
+    remainder_work = "membrane"           # W_int less the other terms' shares (term.py)
 
     def __init__(self, state, assembly: str = "numba"):
         self.state = state

@@ -46,9 +46,32 @@ t alone says so (``time_dependent``), the others' external force is made once.
 
 Work and energy. The integrator adds W += f·Δₙ, Δₙ = ½Δt(v_{n−½} + v_{n+½}), for each force
 array; a term's ``works``, (label, force) pairs, are shares of that work the energy balance
-reports under their labels (the bending share of the internal work, for instance). ``energy()`` is the
-energy a term stores (a conservative term's potential, summed over ranks) or None (the
-fibre-frame law is hypoelastic: its energy is its work).
+reports under their labels (the bending share of the internal work, for instance): the first
+is the term's own work, the others parts of it. A part named in ``support_works`` is the work
+of a support acting through the term's force (a clamp holding the slope of an edge through
+the clamped-edge terms): the balance moves it from the internal to the external work and
+reports it with the support's sign, W_s = −Σ f_s·Δ. The term named by its
+``remainder_work`` (the membrane, the first pass of f_int) is reported the rest of its array's
+work, W_int − Σ shares, when other terms report shares of it. ``energy()`` is the energy a term
+stores (a conservative term's potential, summed over ranks) or None (the fibre-frame law is
+hypoelastic: its energy is its work).
+
+Terms of several plies. A term whose force couples plies (contact: tools and neighbouring plies)
+belongs to no one ply: the solver holds it beside the plies' terms and runs it after them, at
+every step in the order ``advance_time(t, Δt)`` (its own motion over the step: the rigid tools
+to t), then, once the plies' forces at t are made, ``set_time``, ``cell_pass``, ``facet_pass``
+and ``force`` (which fill the arrays named by ``adds_to`` of every ply it acts on and return
+None). Such a term's work on the plies is not the integrator's W_int or W_ext: its place in the
+balance is ``balance()``, (label, kind, value) entries (collective) of the kinds
+
+    SUPPLIED    work done on the plies from outside the system (a tool's work),
+    DISSIPATED  energy dissipated (friction, damping of its springs),
+    STORED      energy it stores (its springs),
+    REPORTED    reported, not a term of the balance (its work on the plies),
+
+for which W_ext + Σ SUPPLIED = W_int + K + W_damping + Σ DISSIPATED + Σ STORED. Its bound on
+the step is a fraction of the plies' critical step (``step_limit()``: the largest Δt/Δt_crit it
+lets the run reach); a change of the step is told to every term (``set_time_step(Δt)``).
 """
 
 from __future__ import annotations
@@ -65,6 +88,12 @@ from fenicsx_drape import compat
 INTERNAL = "internal"
 EXTERNAL = "external"
 CONTACT = "contact"
+
+#: the kinds of a term's entries in the energy balance (``Term.balance``, module docstring)
+SUPPLIED = "supplied"
+DISSIPATED = "dissipated"
+STORED = "stored"
+REPORTED = "reported"
 
 
 @runtime_checkable
@@ -109,6 +138,8 @@ class Term:
     works = ()
     adds_eigenvalue_to: str | None = None
     time_dependent = False            # an external term whose force changes with t alone
+    support_works: tuple = ()         # labels of its works that are a support's (module docstring)
+    remainder_work: str | None = None  # the label of the rest of its array's work
 
     def set_time(self, t: float) -> None:
         """Time-dependent data of the term at t (prescribed normals, load values)."""
@@ -132,6 +163,44 @@ class Term:
 
     def energy(self) -> float | None:
         return None
+
+    # terms of several plies (module docstring) ---------------------------------------------
+    def advance_time(self, t: float, dt: float) -> None:
+        """Its own motion from t − Δt to t (rigid tools), before the forces at t."""
+        return None
+
+    def set_time_step(self, dt: float) -> None:
+        """The run continues with step Δt."""
+        return None
+
+    def step_limit(self) -> float | None:
+        """The largest Δt/Δt_crit of the plies it lets the run reach, or None."""
+        return None
+
+    def dead_load(self) -> float:
+        """Σ |F| of the constant forces it applies from outside (N): with the weights, the
+        scale below which an energy balance error means nothing."""
+        return 0.0
+
+    def balance(self) -> list:
+        """(label, kind, value) of its entries in the energy balance (collective)."""
+        return []
+
+    def history_start(self, history: dict) -> None:
+        """Its keys in the run's history (a run from the start; a restart has them)."""
+        return None
+
+    def history_sample(self, history: dict) -> None:
+        """Its values at a history sample (collective)."""
+        return None
+
+    def results(self, history: dict) -> dict | None:
+        """Its entry in results.json (under its name), from the history; None: none."""
+        return None
+
+    def timings(self) -> dict:
+        """Wall-clock seconds it spent, by part (the run's performance breakdown)."""
+        return {}
 
 
 def sum_forces(out: np.ndarray, forces) -> None:

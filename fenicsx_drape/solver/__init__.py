@@ -1,1 +1,2 @@
-"""The time loop: explicit central differences, the stable step, health checks."""
+"""The time loop: explicit central differences over the force terms, the stable step, the
+energy balance, the history and the health checks."""

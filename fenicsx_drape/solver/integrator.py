@@ -9,12 +9,61 @@ and the work of each force over [t_{n−½}, t_{n+½}], Δₙ = ½Δt (v_{n−½
 
     W_int += f_int·Δₙ,  W_ext += (f_ext + R)·Δₙ,  W_damping += c m ½(v_{n−½} + v_{n+½})·Δₙ,
 
-R the reaction of the clamped entries. Compiled loops over flat arrays, no allocation.
+R the reaction of the clamped entries. Compiled loops over flat arrays, no allocation;
+:func:`advance_plies` runs them over the plies.
+
+A ply no clamp holds (``PlyState.free``) is advanced by one fused pass (:func:`free_ply_step`);
+the others by the update, the clamps' prescribed motion, then the energy increments. The work
+of every term's labelled shares (``PlyState.works``) is summed into ``work`` by label, that of
+a ply's contact force f_c (when a term adds to it) into ``PlyState.contact_work``.
 """
 
 from __future__ import annotations
 
 import numba
+import numpy as np
+
+
+def advance_plies(plies, clamps, t_new, dt, dt_x, damping, acc, work) -> None:
+    """xₙ → xₙ₊₁, v_{n−½} → v_{n+½} of every ply with the forces at tₙ, the clamped entries
+    moved to their prescribed positions at ``t_new``, and the energy increments: [W_int, W_ext,
+    W_damping] into ``acc``, the shares into ``work`` (label → Σ f·Δ). ``dt`` the velocity
+    step tₙ₊½ − tₙ₋½, ``dt_x`` the position step tₙ₊₁ − tₙ."""
+    for st in plies:
+        with_contact = st.f_c is not None
+        if st.free:
+            # no clamped entry: the update and the energy increments in one pass (with the
+            # work of the first of the terms' shares, the others after it)
+            f_c = st.f_c if with_contact else st.f_ext
+            label, f_w = st.works[0] if st.works else (None, st.f_ext)
+            w_term, w_c = free_ply_step(st.ply.x, st.v, st.v_old, st.f_int, st.f_ext, f_c,
+                                        f_w, st.inv_mass, st.ply.mass, dt, damping, st.n3,
+                                        dt_x, with_contact, label is not None, acc)
+            if label is not None:
+                work[label] += w_term
+            for label, f_w in st.works[1:]:
+                work[label] += work_increment(f_w, st.v_old, st.v, dt, st.n3)
+            if with_contact:
+                st.contact_work += w_c
+            continue
+        f = st.f_ext
+        if with_contact:
+            np.add(st.f_ext, st.f_c, out=st.f_tot)
+            f = st.f_tot
+        central_difference_step(st.ply.x, st.v, st.v_old, st.f_int, f, st.inv_mass, dt,
+                                damping, st.n3, dt_x)
+    for c in clamps:
+        st = plies[c.ply]
+        c.apply(t_new, st.ply.x, st.v, dt_x)
+    for st in plies:
+        if st.free:
+            continue
+        accumulate_energy(st.f_int, st.f_ext, st.ply.mass, st.v_old, st.v, st.clamped,
+                          damping, dt, st.n3, acc)
+        for label, f_w in st.works:
+            work[label] += work_increment(f_w, st.v_old, st.v, dt, st.n3)
+        if st.f_c is not None:
+            st.contact_work += work_increment(st.f_c, st.v_old, st.v, dt, st.n3)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)

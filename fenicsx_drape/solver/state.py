@@ -13,7 +13,6 @@ import numpy as np
 
 from fenicsx_drape import compat
 from fenicsx_drape.model.discretisation import PlyDiscretisation
-from fenicsx_drape.physics.inplane_bending import NO_YARNS
 from fenicsx_drape.physics.material import STATE_SIZE, STATE_SIZE_BENDING
 from fenicsx_drape.physics.membrane import law_block
 from fenicsx_drape.physics.term import EXTERNAL, INTERNAL, sum_forces
@@ -32,6 +31,7 @@ class PlyState:
         self.f_ext = np.zeros(n)
         self.inv_mass = 1.0 / ply.mass
         self.clamped = np.zeros(n, dtype=np.bool_)
+        self.f_c = None            # the contact force, when a term adds to it (its work: contact_work)
         npts = ply.n_points
         self.F_prev = np.zeros((npts, 3, 2))
         self.F_prev[:, 0, 0] = 1.0
@@ -106,37 +106,3 @@ class PlyState:
         """f_ext at the time of the last :meth:`set_time`, when a load varies in time."""
         if self.loads_vary:
             sum_forces(self.f_ext, [t.force() for t in self.external])
-
-    # the terms as the tests and benchmarks look at them -----------------------------------------
-    @property
-    def bend(self):
-        """The bending term's force assembler (NumbaBending or UFLBending), or None."""
-        b = self.term("bending")
-        return None if b is None else b.bend
-
-    @property
-    def f_bend(self):
-        return self.term("bending").f
-
-    @property
-    def fused_bending_cells(self) -> bool:
-        b = self.term("bending")
-        return b is not None and b.fused_cells
-
-    @property
-    def in_plane(self):
-        """The in-plane bending term's force assembler, or None."""
-        g = self.term("in-plane bending")
-        return None if g is None else g.in_plane
-
-    no_yarns = NO_YARNS
-
-    @property
-    def fused_yarns(self) -> tuple:
-        """The yarn tables the membrane pass computes the in-plane cell term for
-        (:data:`no_yarns`: none); set to :data:`no_yarns` to give in-plane bending its own loops."""
-        return self.term("membrane").yarns
-
-    @fused_yarns.setter
-    def fused_yarns(self, yarns) -> None:
-        self.term("in-plane bending").fuse(yarns is not NO_YARNS)

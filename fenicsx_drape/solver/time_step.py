@@ -5,7 +5,12 @@ its own bound on its ply (``ForceTerm.stable_time_step``: the membrane's element
 the bending estimate, ...); the step is the scene's safety times the least of them at the flat
 reference (:func:`reference_time_step`). As the plies deform (shear thins the cells across the
 yarns and raises the bending frequency) the bounds are taken again in the current configuration
-(:func:`current_stable_time_step`) and the solver lowers its step when it comes too close.
+(:func:`current_stable_time_step`) and the solver lowers its step when it comes too close
+(:func:`follow_stable_step`, at the history samples: Δt > step_limit · Δt_crit(now)). The velocity
+of the first step at the new size advances over ½(Δt_old + Δt_new), the time between the two
+half steps (:func:`set_time_step`, the solver's ``velocity_time_step``), and so do that step's
+energy increments; a term told of the change keeps what depends on it (the contact springs
+their stiffness).
 """
 
 from __future__ import annotations
@@ -13,6 +18,11 @@ from __future__ import annotations
 import math
 
 from fenicsx_drape.errors import SolverError
+from fenicsx_drape.solver.health import in_plane_stability_report
+
+#: the largest Δt/Δt_crit(now) the run lets the deforming plies reach before it lowers the step
+#: (unless a term needs more room, Term.step_limit)
+STEP_LIMIT = 0.95
 
 #: the bounds results.json reports by name in time_step_info ("<name>_critical", the least over
 #: the plies; None where no ply has the term)
@@ -74,3 +84,63 @@ def current_stable_time_step(plies, comm) -> tuple:
     """
     crit, what, _, _ = min(_bounds(plies, comm, deformed=True), key=lambda c: c[0])
     return crit, what
+
+
+def initial_safety(dt_info: dict) -> float:
+    """Δt₀/Δt_crit at the reference: the scene's safety (or its given step) as used."""
+    return dt_info["initial_time_step"] / dt_info["critical"]
+
+
+def step_limit(terms, dt_info: dict) -> float:
+    """The largest Δt/Δt_crit the run lets the current configuration reach before it lowers
+    the step: :data:`STEP_LIMIT`, or less where a term needs room (the contact penalties,
+    α-sum ≤ 4(1 − s²)), and never below the scene's own safety."""
+    limit = STEP_LIMIT
+    for term in terms:
+        bound = term.step_limit()
+        if bound is not None:
+            limit = min(limit, bound)
+    return max(limit, initial_safety(dt_info))
+
+
+def set_time_step(solver, dt: float, steps: int) -> None:
+    """Continue with step ``dt`` for a run of ``steps`` steps in all: the next step's velocity
+    advances over ½(Δt_old + Δt_new) (``velocity_time_step``), every term is told."""
+    solver.velocity_time_step = 0.5 * (solver.dt + dt)
+    solver.dt = dt
+    solver.dt_info["time_step"] = dt
+    solver.dt_info["steps"] = steps
+    for term in solver.all_terms():
+        term.set_time_step(dt)
+
+
+def follow_stable_step(solver) -> bool:
+    """Lower the step when the deforming plies have brought the critical step below it
+    (Δt > step_limit · Δt_crit(now)): the new step is safety · Δt_crit(now), rounded so that
+    the remaining steps end at end_time. Called at the sampled steps; the step never grows
+    again. Returns whether the step was changed; a step that would fall below
+    ``solver.min_time_step_ratio`` of the first one stops the run (SolverError)."""
+    info, spec = solver.dt_info, solver.spec
+    crit, limited_by = current_stable_time_step(solver.plies, solver.comm)
+    if solver.dt <= step_limit(solver.terms, info) * crit:
+        return False
+    s = initial_safety(info)
+    floor = spec.min_time_step_ratio * info["initial_time_step"]
+    if s * crit < floor:
+        raise SolverError(
+            f"the run diverged at step {solver.step} (t = {solver.time:.6g} s): the stable step "
+            f"fell to {crit:.4g} s, limited by {limited_by}, below solver.min_time_step_ratio "
+            f"= {spec.min_time_step_ratio:g} of the first step {info['initial_time_step']:.4g} s: "
+            f"cells are collapsing there (a fold or a crushed region), which a smaller step "
+            f"does not cure; check the scene (holder force, bending stiffness, mesh)"
+            f"{in_plane_stability_report(solver)}")
+    remaining = spec.end_time - solver.time
+    n = max(1, int(math.ceil(remaining / (s * crit) - 1e-9)))
+    set_time_step(solver, remaining / n, solver.step + n)
+    change = {"step": solver.step, "time": solver.time, "time_step": solver.dt,
+              "critical": crit, "limited_by": limited_by}
+    info["changes"].append(change)
+    solver.log(f"step {solver.step} (t = {solver.time:.5g} s): critical step now {crit:.4g} s, "
+               f"limited by {limited_by}; time step lowered to {solver.dt:.4g} s "
+               f"({info['steps']} steps in all)", flush=True)
+    return True

@@ -1,8 +1,20 @@
-r"""Contact in the step loop: rigid tools moved to t_{n+1} and the contact forces of every
-tool–ply and neighbouring ply–ply pair at (x_{n+1}, v_{n+½}), in parallel too (the kernels:
-:mod:`fenicsx_drape.physics.contact.tool_contact`,
+r"""Contact as a force term of all plies (:mod:`fenicsx_drape.physics.term`, "terms of several
+plies"): rigid tools moved to t_{n+1} (its time update) and the contact forces of every
+tool–ply and neighbouring ply–ply pair at (x_{n+1}, v_{n+½}) into each ply's f_c (its pass), in
+parallel too (the kernels: :mod:`fenicsx_drape.physics.contact.tool_contact`,
 :mod:`fenicsx_drape.physics.contact.ply_contact`; the tools and their motion:
-:mod:`fenicsx_drape.tools`)."""
+:mod:`fenicsx_drape.tools`).
+
+Its place in the energy balance (docs/method.md §7): the tools' work W_tool on the plies is
+supplied, the friction and the springs' damping dissipated, the penalty and stick springs'
+energy E_c stored, so that
+
+    W_ext (loads, clamps) + W_tool = W_int + K + W_damping + D_friction + D_c + E_c;
+
+its work on the plies, W_c = Σ f_c·Δₙ, is reported. Its bound on the step: the springs add
+at most α_sum m/Δt² to a node's stiffness, which keeps the step stable while Δt/Δt_crit of the
+plies stays below √(1 − α_sum/4) (:meth:`ContactModel.step_limit`, contact.penalty).
+"""
 
 from __future__ import annotations
 
@@ -18,9 +30,10 @@ from fenicsx_drape.physics.contact.penalty import penalty_bound
 from fenicsx_drape.physics.contact.ply_contact import (max_displacement, neighbour_pairs,
                                                        surface_triangles)
 from fenicsx_drape.physics.contact.tool_contact import ToolContact
+from fenicsx_drape.physics.term import CONTACT, DISSIPATED, REPORTED, STORED, SUPPLIED, Term
 
 
-class ContactModel:
+class ContactModel(Term):
     """Tool–ply contact for every (tool, ply) and ply–ply contact between neighbouring plies.
 
     Forces are evaluated at x_{n+1} with v_{n+½} (``evaluate``) into ``f_c`` of each ply and
@@ -37,9 +50,17 @@ class ContactModel:
     ranks, so all ranks build together, at the steps one rank would; the same message sums the
     holder's reaction for the next step, ``_global_rebuild``); a build allgathers the master ply's
     positions (the search needs all its triangles) and makes the pair's exchange anew.
+
+    ``dt``: the step the penalty springs are sized for (k = α m/Δt², kept when the step
+    changes, :meth:`set_time_step`). A force-driven holder without a mass of its own gets the
+    total (scaled) ply mass: every ply node under it adds at most k = α m/Δt², so with m_h the
+    plies' mass ω_h² Δt² ≤ α_tool ≪ 4 and the step is not lowered.
     """
 
-    def __init__(self, comm, plies, tools, spec, tool_friction, safety, thickness):
+    name = "contact"
+    adds_to = CONTACT
+
+    def __init__(self, comm, plies, tools, spec, tool_friction, safety, thickness, dt):
         self.comm = comm
         self.plies = plies               # PlyState list
         self.tools = tools
@@ -103,6 +124,13 @@ class ContactModel:
         self.search_time = 0.0
         self.contact_time = 0.0
         self.step = 0
+        self.dt = dt
+        self.penalty_time_step = dt
+        m_plies = comm.allreduce(sum(float(st.ply.mass[:st.n3:3].sum()) for st in plies),
+                                 op=MPI.SUM)
+        for tool in self.tools:
+            if tool.motion == "force" and tool.mass <= 0.0:
+                tool.mass = m_plies
 
     # parallel ply–ply: global arrays ------------------------------------------------------------
     def _setup_global(self, plies):
@@ -358,6 +386,91 @@ class ContactModel:
                 st.f_c[st.clamped] = 0.0
         self.search_time += search
         self.contact_time += time.perf_counter() - t0 - search
+
+    # the term (physics/term.py) ------------------------------------------------------------------
+    def advance_time(self, t: float, dt: float) -> None:
+        """The tools to t (:meth:`move_tools`)."""
+        self.move_tools(t, dt)
+
+    def cell_pass(self) -> None:
+        """The contact forces at the plies' current state (:meth:`evaluate`)."""
+        self.evaluate()
+
+    def step_limit(self) -> float:
+        """√(1 − α_sum/4): the largest Δt/Δt_crit of the plies under which the springs keep the
+        step stable (contact.penalty)."""
+        return math.sqrt(max(1.0 - self.alpha_sum / 4.0, 0.0))
+
+    def dead_load(self) -> float:
+        """The force-driven tools' applied forces |F|."""
+        return sum(abs(t.force) for t in self.tools if t.motion == "force")
+
+    def energy(self) -> float:
+        """The energy stored in the penalty and stick springs (summed over ranks)."""
+        return self.summary()["energy"]
+
+    def balance(self) -> list:
+        """The tools' work (supplied), the work on the plies W_c = Σ f_c·Δ (reported), the
+        springs' energy (stored), friction and spring damping (dissipated)."""
+        c = self.summary()
+        w_c = self.comm.allreduce(sum(st.contact_work for st in self.plies), op=MPI.SUM)
+        return [("tool", SUPPLIED, c["tool_work"]), ("contact", REPORTED, w_c),
+                ("contact_energy", STORED, c["energy"]), ("friction", DISSIPATED, c["friction"]),
+                ("contact_damping", DISSIPATED, c["contact_damping"])]
+
+    def history_start(self, history: dict) -> None:
+        history["contact"] = []
+        history["tools"] = {t.name: {"displacement": [], "force": []} for t in self.tools}
+
+    def history_sample(self, history: dict) -> None:
+        """The summary (:meth:`summary`) and each tool's displacement and force."""
+        c = self.summary()
+        for name, tv in c.pop("tools").items():
+            history["tools"][name]["displacement"].append(tv["displacement"])
+            history["tools"][name]["force"].append(tv["force"])
+        history["contact"].append(c)
+
+    def timings(self) -> dict:
+        return {"contact_search": self.search_time, "contact": self.contact_time}
+
+    def results(self, history: dict) -> dict:
+        """results.json "contact": maxima over the samples, final values, tool curves."""
+        hc = history["contact"]
+        last = self.summary()
+        out = {"max_penetration": max((h["max_penetration"] for h in hc), default=0.0),
+               "max_penetration_tool": max((h["max_penetration_tool"] for h in hc), default=0.0),
+               "max_penetration_ply": max((h["max_penetration_ply"] for h in hc), default=0.0),
+               "max_active_tool_nodes": max((h["active_tool_nodes"] for h in hc), default=0),
+               "max_active_ply_nodes": max((h["active_ply_nodes"] for h in hc), default=0),
+               "active_tool_nodes": last["active_tool_nodes"],
+               "active_ply_nodes": last["active_ply_nodes"],
+               "friction_dissipation": last["friction"],
+               "friction_dissipation_tool": last["friction_tool"],
+               "friction_dissipation_ply": last["friction_ply"],
+               "ply_pairs": [[self.plies[p.a].ply.name, self.plies[p.b].ply.name]
+                             for p in self.pairs],
+               "ply_pair_builds": [int(p.n_builds) for p in self.pairs],
+               "penalty_alpha_sum": self.alpha_sum,
+               "parallel_ply_contact": "allgather" if self.pairs and self.comm.size > 1
+               else None,
+               "tools": {}}
+        for tool in self.tools:
+            h = history["tools"][tool.name]
+            f = np.array(h["force"]).reshape(-1, 3)
+            out["tools"][tool.name] = {
+                "motion": tool.motion, "final": last["tools"][tool.name],
+                "max_force_z": float(np.abs(f[:, 2]).max()) if f.size else 0.0,
+                "mass": tool.mass if tool.motion == "force" else None}
+        # K/U: early in a stroke U is still ~0 (the ratio says nothing); reported over the second
+        # half of the run, and at the end
+        t_end = history["time"][-1] if history["time"] else 0.0
+        ratios = [e["kinetic"] / e["internal"] for t, e in zip(history["time"], history["energies"])
+                  if t >= 0.5 * t_end and e["internal"] > 0]
+        out["kinetic_internal_ratio_max"] = float(max(ratios)) if ratios else None
+        e = history["energies"][-1] if history["energies"] else None
+        out["kinetic_internal_ratio_end"] = (e["kinetic"] / e["internal"]
+                                             if e and e["internal"] > 0 else None)
+        return out
 
     # statistics ----------------------------------------------------------------------------------
     def summary(self) -> dict:
