@@ -1,4 +1,4 @@
-"""Command line: ``fenicsx-drape run SCENE.toml``, ``check SCENE.toml``, ``post RESULT_DIR``.
+"""Command line: ``fenicsx-drape run | check | post | export | flat-pattern | fit`` (README).
 
     fenicsx-drape run SCENE.toml [--output DIR] [--set key=value ...] [--restart CHECKPOINT.h5]
                              [--stop-at STEP]
