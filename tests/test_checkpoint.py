@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import h5py
 import numpy as np
@@ -142,6 +141,20 @@ def test_restart_of_another_scene_is_refused(tmp_path, capsys):
                  "--restart", str(out / "checkpoint.h5"), *QUIET])
     assert code == 2
     assert "another scene" in capsys.readouterr().err
+    assert not (out / "results.json").exists()
+
+
+def test_checkpoint_of_another_format_version_is_refused(tmp_path, capsys):
+    """A checkpoint laid out by another version of the program (its state under other names)
+    is refused by its format version, before any of its arrays is read."""
+    out = tmp_path / "out"
+    assert main(["run", *HEMI, "--output", str(out), "--stop-at", "20", *QUIET]) == 4
+    with h5py.File(out / "checkpoint.h5", "r+") as f:
+        f.attrs["version"] = int(f.attrs["version"]) - 1
+    code = main(["run", *HEMI, "--output", str(out), "--restart", str(out / "checkpoint.h5"),
+                 *QUIET])
+    assert code == 2
+    assert "format version" in capsys.readouterr().err
     assert not (out / "results.json").exists()
 
 

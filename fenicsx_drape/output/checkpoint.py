@@ -50,7 +50,7 @@ from fenicsx_drape import compat
 from fenicsx_drape.output.jsonfile import json_default
 
 FORMAT = "fenicsx-drape checkpoint"
-VERSION = 1
+VERSION = 2          # 2: the state of each force term under its own name (1: before the terms)
 #: the file a run's periodic and signal checkpoints go to, inside the output directory
 CHECKPOINT_NAME = "checkpoint.h5"
 #: scene keys that may differ between a run and its restart
@@ -345,6 +345,10 @@ def read(path, comm, solver, scene_id: str) -> Checkpoint:
                         for k, v in f.attrs.items()}
                 if meta.get("format") != FORMAT:
                     raise CheckpointError(f"{path} is not a fenicsx-drape checkpoint")
+                if int(meta.get("version", 0)) != VERSION:
+                    raise CheckpointError(
+                        f"{path} is a checkpoint of format version {meta.get('version')}; this "
+                        f"fenicsx-drape reads version {VERSION} only: rerun the scene")
                 if meta.get("scene_hash") != scene_id:
                     raise CheckpointError(
                         f"{path} was written for another scene (or other --set values): a "
