@@ -3,7 +3,7 @@
 Debian 12 ships dolfinx 0.5.2 and numba 0.56.4, Debian 13 ships dolfinx 0.9.0 and numba
 0.61.2. The rest of the package calls only the functions below (or API that is identical on
 both versions), so porting to another release means editing this one file. The facts used here
-are recorded, with the pitfalls, in shared/FENICSX-NOTES.md; each function says which ones it
+are recorded, with the pitfalls, in docs/dolfinx-versions.md; each function says which ones it
 relies on. The numba part (:func:`fix_numba_inline_copies`, :func:`lock_numba_cache_saves`)
 runs when the package is imported, before any kernel compiles.
 """
@@ -144,7 +144,7 @@ def create_ply_mesh(comm, points: np.ndarray, cells: np.ndarray):
     """Distributed 2D triangle mesh (P1 geometry) from numpy arrays given on rank 0.
 
     Other ranks pass empty arrays. Ghost mode is ``shared_facet`` so that interior-facet (dS)
-    integrals see both cells of a facet on a process boundary (FENICSX-NOTES pitfall 1).
+    integrals see both cells of a facet on a process boundary (docs/dolfinx-versions.md, pitfall 1).
 
     In parallel every ply is cut the same way, by position: the cells in order of their
     centroid's x (then y) split into equal runs (:func:`geometric_cell_order`), so that the
@@ -301,7 +301,7 @@ def quadrature_space(msh, degree: int, components: int):
     """Quadrature space with ``components`` values per point (default scheme, given degree).
 
     Symmetric 2x2 tensors are stored as 3-vectors (s11, s22, s12) and rebuilt with
-    ``ufl.as_matrix``: 0.5.2's ``symmetry=True`` is broken (FENICSX-NOTES pitfall 2).
+    ``ufl.as_matrix``: 0.5.2's ``symmetry=True`` is broken (docs/dolfinx-versions.md, pitfall 2).
     """
     if NEW_API:
         import basix.ufl

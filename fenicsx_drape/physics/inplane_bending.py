@@ -1,5 +1,5 @@
 r"""In-plane (geodesic) bending of the yarns: the second-gradient term that gives the in-plane
-instability of a compressed yarn a length (README *Wrinkles*, issue 4 item 7).
+instability of a compressed yarn a length (docs/verification.md, Wrinkles).
 
 Why. A yarn carrying N turns in its plane against C12 + N (tests/test_stability.py): compressed
 beyond the shear stiffness (N < −C12, 0.09 % for G1151 at C11 = 100 N/mm) the first-gradient

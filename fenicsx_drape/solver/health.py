@@ -201,5 +201,5 @@ def in_plane_stability_report(solver) -> str:
     return (f"; in-plane stability is lost in ply '{ply}': near X = ({where[0]:.1f}, "
             f"{where[1]:.1f}) mm its {yarn} carries N = {N:.3g} N/mm against the shear "
             f"stiffness C12({gamma:.0f}°) = {margin - N:.3g} N/mm (C12 + N < 0 at "
-            f"{100.0 * neg / max(n, 1):.1f} % of the ply's points): {cure} (README, "
+            f"{100.0 * neg / max(n, 1):.1f} % of the ply's points): {cure} (docs/verification.md, "
             f"Wrinkles)")
