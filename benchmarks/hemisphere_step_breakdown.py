@@ -1,37 +1,46 @@
-"""Where one explicit step of the 4-ply hemisphere goes, part by part, in ns per cell-step.
+"""Where one explicit step of the 4-ply hemisphere goes, term by term and pass by pass, in ns per
+cell-step.
 
 The solver's own breakdown (results' ``performance``, benchmarks/hemisphere_scaling.py) times
-the kernels as one block, since the material law runs *inside* the cell pass that assembles
-the internal force (kernels.shell_forces: each block of 48 points gathers its kinematics,
-advances the law, scatters the forces). Issue 5 asks for the material kernel and the
-internal-force assembly separately, and for the output's share. Here they are measured apart
-on the state the demo reaches after its first ``--fraction`` of steps (default 0.25, as the
-scaling benchmark: the punch is in the stack, every contact active), one rank:
+the plies' force terms as one block (``kernel_time``), and the material law runs *inside* the
+membrane term's cell pass (physics.membrane: each block of 48 points gathers its kinematics,
+advances the law, scatters the forces). Here the step is taken apart on the state the demo
+reaches after its first ``--fraction`` of steps (default 0.25, as the scaling benchmark: the
+punch is in the stack, every contact active), one rank. The solver's own steps
+(:meth:`ExplicitSolver.advance`) are run, and every call the step makes through the term
+interface (physics/term.py) is timed where it is made:
 
-- ``step``: a whole :meth:`ExplicitSolver.advance` (update, tool motion, internal forces,
-  contact), less any list rebuild that fell in the timed steps (the search is counted apart);
+- each ply term's ``set_time``, ``cell_pass``, ``facet_pass`` and ``force`` (summed over the
+  plies, by the term's name: membrane, bending, in-plane bending, gravity, ...);
+- the three ghost exchanges of a step (solver.loop: positions forward before the cell passes,
+  the terms' fields forward between the passes, their forces reverse-added after them);
+- the terms of several plies (contact): ``advance_time`` (the tools' motion) and their
+  passes, the contact search inside them counted apart (the lists are rebuilt only when a node
+  moved more than the skin);
+- the integrator (solver.integrator.advance_plies: the update, the clamps, the energy sums);
+- ``step``: the whole :meth:`ExplicitSolver.advance`; ``the rest``: the step less all the
+  parts above (the loop itself).
+
+Besides, measured alone:
+
 - ``material law``: :func:`material.update_block` alone over as many blocks of 48 points as the
   plies have (each ply's own law and fibre directions, a block filled from its first points'
   C, κ and state; no gathering, no forces): the constitutive update of docs/method.md §3,
-  objective frames and Hughes–Winget for N and M;
-- ``cell kinematics + forces``: the cell pass (:meth:`PlyState.cell_forces`) minus the law:
-  F = [x,1 x,2], n, κ = n·x,αβ at each point, the membrane and bending cell terms of
-  ∫(δε:N + δχ:M) dA and their scatter;
-- ``facet forces``: the interior-facet bending terms (:meth:`PlyState.facet_forces`);
-- ``force sum``: the ghost exchanges and f_int = membrane + bending (:meth:`PlyState.sum_forces`);
-- ``contact forces``: :meth:`ContactModel.evaluate` with its Verlet lists current (tool–ply
-  and ply–ply penalty and friction); the friction state is put back after the repeats;
-- ``contact search``: the run's own search time per step (the lists are rebuilt only when a
-  node moved more than the skin), and the cost of one full rebuild of every list;
+  objective frames and Hughes–Winget for N and M; the membrane cell pass less it is reported
+  as ``membrane: cell pass less the law`` (F = [x,1 x,2], n, κ = n·x,αβ at each point, the
+  membrane and P2 bending cell terms of ∫(δε:N + δχ:M) dA and their scatter);
+- ``contact search``: one full rebuild of every list;
 - ``output``: one XDMF frame of every ply (the demo's fields), per frame, and per step at the
-  demo's 10 frames over its whole stroke;
-- ``update and the rest``: step − (cells + facets + sum + contact).
+  demo's 10 frames over its whole stroke.
 
-Each part is timed over ``--repeats`` steps' worth of calls, in ``--rounds`` interleaved rounds
+The steps are timed in ``--rounds`` rounds of ``--repeats`` steps, the law alone between them
 (the machine's speed drifts: the median over rounds is reported, the spread too). CPU time of
-this process (time.process_time). Writes benchmarks/results/hemisphere_step_breakdown.json and
-.png. Run: ``.venv/bin/python benchmarks/hemisphere_step_breakdown.py`` (≈ 4 min on one core:
-the run to the state, then the timings). Speed is measured here, never asserted in a test.
+this process (time.process_time). Writes hemisphere_step_breakdown.json and .png into
+benchmarks/results (``--output DIR``: there). Run: ``.venv/bin/python
+benchmarks/hemisphere_step_breakdown.py`` (≈ 4 min on one core: the run to the state, then the
+timings); ``--quick``: coarse 30 mm plies, 1 % of the stroke, 2 rounds of 3 steps, into a
+temporary directory (seconds: a smoke run of every code path). Speed is measured here, never
+asserted in a test.
 """
 
 import argparse
@@ -41,19 +50,28 @@ import platform
 import statistics
 import tempfile
 import time
+from collections import defaultdict
 from pathlib import Path
 
 import numba
 import numpy as np
 
 from fenicsx_drape import compat
-from fenicsx_drape.physics.membrane import law_block
 from fenicsx_drape.physics.material import (LAW_BLOCK, ROW_C_NEW, ROW_C_PREV, ROW_KAPPA_NEW,
-                                    ROW_KAPPA_PREV, ROW_STATE, update_block)
+                                            ROW_KAPPA_PREV, ROW_STATE, update_block)
+from fenicsx_drape.physics.membrane import law_block
+from fenicsx_drape.solver import loop
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "results"
 TARGET_NS = 100.0           # issue 5: whole step ≤ 100 ns per triangle-step
+QUICK = {"size": 30.0, "fraction": 0.01, "repeats": 3, "rounds": 2}
+TERM_CALLS = ("set_time", "cell_pass", "facet_pass", "force")
+SEVERAL_PLIES_CALLS = ("advance_time", "set_time", "cell_pass", "facet_pass", "force")
+GHOSTS = (("ghost_positions", "forward", "ghosts: positions forward"),
+          ("ghost_fields", "forward", "ghosts: fields forward"),
+          ("ghost_forces", "reverse_add", "ghosts: forces reverse-added"))
+INTEGRATOR = "integrator"
 
 
 @numba.njit(cache=True)
@@ -84,6 +102,56 @@ def law_block_of(st):
     return b
 
 
+class CallTimer:
+    """CPU seconds (time.process_time) spent in the calls it wraps, by part. A wrapped method
+    is an attribute of the instance in front of the class's, so the solver's own loop calls it
+    unchanged; :meth:`unwrap` takes them all away again."""
+
+    def __init__(self):
+        self.spent = defaultdict(float)
+        self.wrapped = []
+
+    def timed(self, fn, part):
+        spent = self.spent
+
+        def call(*args, **kwargs):
+            t = time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[part] += time.process_time() - t
+        return call
+
+    def wrap(self, obj, method, part):
+        had = method in vars(obj)
+        self.wrapped.append((obj, method, getattr(obj, method), had))
+        setattr(obj, method, self.timed(getattr(obj, method), part))
+
+    def unwrap(self):
+        for obj, method, fn, had in reversed(self.wrapped):
+            if had:
+                setattr(obj, method, fn)
+            else:
+                delattr(obj, method)
+        self.wrapped = []
+
+
+def instrument(solver, timer):
+    """Wrap every call a step makes through the term interface: each ply term's calls by the
+    term's name, the ghost exchanges, the terms of several plies, the integrator (the loop's
+    ``advance_plies``)."""
+    for st in solver.plies:
+        for term in st.terms:
+            for call in TERM_CALLS:
+                timer.wrap(term, call, f"{term.name}: {call.replace('_', ' ')}")
+    for term in solver.terms:
+        for call in SEVERAL_PLIES_CALLS:
+            timer.wrap(term, call, f"{term.name}: {call.replace('_', ' ')}")
+    for attr, method, part in GHOSTS:
+        timer.wrap(getattr(solver, attr), method, part)
+    timer.wrap(loop, "advance_plies", INTEGRATOR)
+
+
 def contact_state(contact):
     """The arrays ContactModel.evaluate changes besides the forces (friction, tracking, tallies)."""
     objs = [tc for _, _, tc in contact.tool_pairs] + list(contact.pairs)
@@ -98,13 +166,29 @@ def put_back(saved, contact, step):
     contact.step = step
 
 
+def output_dir(args) -> Path:
+    """--output, else a new temporary directory with --quick, else benchmarks/results."""
+    if args.output:
+        return Path(args.output)
+    return Path(tempfile.mkdtemp(prefix="hemisphere_step_breakdown_")) if args.quick else OUT
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--fraction", type=float, default=0.25,
-                   help="run this share of the demo's steps first (0.25)")
-    p.add_argument("--repeats", type=int, default=50, help="calls per part and round (50)")
-    p.add_argument("--rounds", type=int, default=7, help="interleaved rounds (7)")
+    p.add_argument("--fraction", type=float, default=None,
+                   help="run this share of the demo's steps first (0.25; --quick 0.01)")
+    p.add_argument("--repeats", type=int, default=None, help="steps per round (50; --quick 3)")
+    p.add_argument("--rounds", type=int, default=None, help="rounds (7; --quick 2)")
+    p.add_argument("--quick", action="store_true",
+                   help="30 mm plies, 1 %% of the stroke, 2 rounds of 3 steps (a smoke run)")
+    p.add_argument("--output", help="directory of the JSON and PNG (benchmarks/results; "
+                                     "--quick: a temporary one)")
     args = p.parse_args()
+    defaults = QUICK if args.quick else {"size": None, "fraction": 0.25, "repeats": 50, "rounds": 7}
+    fraction = defaults["fraction"] if args.fraction is None else args.fraction
+    repeats = defaults["repeats"] if args.repeats is None else args.repeats
+    rounds = defaults["rounds"] if args.rounds is None else args.rounds
+    out = output_dir(args)
 
     from mpi4py import MPI
 
@@ -116,11 +200,13 @@ def main():
     path = ROOT / "demos" / "hemisphere.toml"
     demo_output = load_scene(path).output                   # the demo's frames and fields
     frames_demo, fields = demo_output.frames, demo_output.fields
-    scene = load_scene(path, ["output.frames=0", "solver.progress_interval=0.0",
-                              "solver.adaptive_time_step=false"])
+    sets = ["output.frames=0", "solver.progress_interval=0.0", "solver.adaptive_time_step=false"]
+    if defaults["size"] is not None:
+        sets += [f"ply.{k}.mesh.size={defaults['size']}" for k in range(len(load_scene(path).plies))]
+    scene = load_scene(path, sets)
     solver = prepare(scene, comm, log=lambda *a, **k: None)
     total = solver.dt_info["steps"]
-    solver.dt_info["steps"] = int(round(args.fraction * total))
+    solver.dt_info["steps"] = max(1, int(round(fraction * total)))
     t0 = time.perf_counter()
     r = solver.run()
     run_wall = time.perf_counter() - t0
@@ -136,58 +222,53 @@ def main():
             law_passes(b, n, st.ply.a1[0], st.ply.a1[1], st.ply.a2[0], st.ply.a2[1], st.params,
                        st.c12_data, *(st.dparams if st.bending else (0.0, 0.0, 0.0)))
 
-    def cells():
-        solver.ghost_positions.forward()
-        for st in plies:
-            st.cell_forces()
-
-    def facets():
-        solver.ghost_moments.forward()
-        for st in plies:
-            st.facet_forces()
-
-    def force_sum():
-        solver.ghost_forces.reverse_add()
-        for st in plies:
-            st.sum_forces()
-
-    def contact_forces():
-        contact.evaluate()
-
-    parts = {"step": solver.advance, "material law": law, "cell pass": cells,
-             "facet forces": facets, "force sum": force_sum, "contact forces": contact_forces}
-    for fn in parts.values():                               # compile, warm the caches
-        fn()
-    times = {k: [] for k in parts}
-    for _ in range(args.rounds):
-        for name, fn in parts.items():
-            saved = contact_state(contact) if name == "contact forces" else None
-            step, search = contact.step, contact.search_time
+    law()                                                   # compile
+    solver.advance()                                        # warm the caches
+    timer = CallTimer()
+    instrument(solver, timer)
+    times = defaultdict(list)
+    try:
+        for _ in range(rounds):
             t = time.process_time()
-            for _ in range(args.repeats):
-                fn()
-            # a list rebuild inside the repeated steps is the search's, counted from the run
-            spent = time.process_time() - t - (contact.search_time - search)
-            times[name].append(spent / args.repeats * per)
-            if saved is not None:
-                put_back(saved, contact, step)
-        solver.internal_forces()                # the forces of the current state again
+            for _ in range(repeats):
+                law()
+            times["material law"].append((time.process_time() - t) / repeats * per)
+            timer.spent.clear()
+            search = contact.search_time if contact is not None else 0.0
+            t = time.process_time()
+            for _ in range(repeats):
+                solver.advance()
+            step = time.process_time() - t
+            searched = (contact.search_time - search) if contact is not None else 0.0
+            parts = dict(timer.spent)
+            if contact is not None:
+                # the search inside the contact pass is the search's (its own timer)
+                parts[f"{contact.name}: cell pass"] -= searched
+                parts["contact search (in the steps)"] = searched
+            parts["the rest"] = step - sum(parts.values())
+            parts["step"] = step
+            for name, s in parts.items():
+                times[name].append(s / repeats * per)
+    finally:
+        timer.unwrap()
     med = {k: statistics.median(v) for k, v in times.items()}
     spread = {k: [min(v), max(v)] for k, v in times.items()}
 
     # contact search: one full rebuild of every list (ply–ply Verlet lists, tool–ply lists)
-    saved, step = contact_state(contact), contact.step
-    t = time.process_time()
-    for pair in contact.pairs:
-        A, B = plies[pair.a], plies[pair.b]
-        pair.rebuild(A.ply.x, B.ply.x)
-    pairs_rebuild_ns = (time.process_time() - t) * per
-    contact.tool_lists = [None] * len(plies)
-    search_before = contact.search_time
-    contact.evaluate()                                      # rebuilds the tool–ply lists
-    tool_rebuild_ns = (contact.search_time - search_before) * per
-    put_back(saved, contact, step)
-    run_search_ns = r.performance["breakdown_ns"]["contact_search"]
+    pairs_rebuild_ns = tool_rebuild_ns = 0.0
+    if contact is not None:
+        saved, step = contact_state(contact), contact.step
+        t = time.process_time()
+        for pair in contact.pairs:
+            A, B = plies[pair.a], plies[pair.b]
+            pair.rebuild(A.ply.x, B.ply.x)
+        pairs_rebuild_ns = (time.process_time() - t) * per
+        contact.tool_lists = [None] * len(plies)
+        search_before = contact.search_time
+        contact.evaluate()                                  # rebuilds the tool–ply lists
+        tool_rebuild_ns = (contact.search_time - search_before) * per
+        put_back(saved, contact, step)
+    run_search_ns = r.performance["breakdown_ns"].get("contact_search", 0.0)
 
     # output: frames of the demo's fields
     with tempfile.TemporaryDirectory() as tmp:
@@ -202,23 +283,31 @@ def main():
     frame_ns = statistics.median(frame_s) * per
     output_ns = frame_ns * (frames_demo + 1) / total
 
-    kin = med["cell pass"] - med["material law"]
-    rest = med["step"] - (med["cell pass"] + med["facet forces"] + med["force sum"]
-                          + med["contact forces"])
-    breakdown = {"material law": med["material law"], "cell kinematics + forces": kin,
-                 "facet forces": med["facet forces"], "force sum": med["force sum"],
-                 "contact forces": med["contact forces"], "contact search": run_search_ns,
-                 "output": output_ns, "update and the rest": rest}
+    # the step's parts (their medians, each round's parts summing to its step), the membrane
+    # cell pass split into the law and the rest, the output at the demo's frames
+    step_parts = [k for k in times if k not in ("material law", "step", "the rest")]
+    breakdown = {}
+    for k in sorted(step_parts, key=lambda k: -med[k]):
+        if k == "membrane: cell pass":
+            breakdown["material law"] = med["material law"]
+            breakdown["membrane: cell pass less the law"] = med[k] - med["material law"]
+        else:
+            breakdown[k] = med[k]
+    breakdown["the rest"] = med["the rest"]
+    breakdown["output"] = output_ns
     result = {
         "machine": {"node": platform.node(), "processor": platform.processor() or platform.machine(),
                     "cpus": os.cpu_count(), "python": platform.python_version(),
                     "dolfinx": compat.DOLFINX_VERSION, "numba": numba.__version__,
                     "load_average": os.getloadavg()},
-        "scene": "demos/hemisphere.toml", "cells": n_cells, "steps_run": r.steps,
-        "steps_whole_stroke": total, "fraction": args.fraction, "rounds": args.rounds,
-        "repeats": args.repeats, "timer": "time.process_time (one rank)",
-        "ns_per_cell_step": breakdown, "whole_step_ns": sum(breakdown.values()),
+        "scene": "demos/hemisphere.toml", "quick": args.quick,
+        "mesh_size_mm": defaults["size"], "cells": n_cells, "steps_run": r.steps,
+        "steps_whole_stroke": total, "fraction": fraction, "rounds": rounds,
+        "repeats": repeats, "timer": "time.process_time (one rank), each call where the "
+                                     "solver's step makes it",
+        "ns_per_cell_step": breakdown, "whole_step_ns": med["step"] + output_ns,
         "median_ns": med, "min_max_ns": spread,
+        "run_contact_search_ns": run_search_ns,
         "contact_search_rebuild_ns": {"ply_ply_lists": pairs_rebuild_ns,
                                       "tool_ply_lists": tool_rebuild_ns},
         "output_frame_ns": frame_ns, "output_frames_demo": frames_demo + 1,
@@ -226,12 +315,12 @@ def main():
         "run_ns_per_cell_step": r.performance["ns_per_element_step"],
         "target_ns_per_triangle_step": TARGET_NS,
     }
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "hemisphere_step_breakdown.json").write_text(json.dumps(result, indent=1, default=float))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "hemisphere_step_breakdown.json").write_text(json.dumps(result, indent=1, default=float))
     for k, v in breakdown.items():
-        print(f"{k:26s} {v:8.1f} ns per cell-step", flush=True)
-    whole = sum(breakdown.values())
-    print(f"{'whole step':26s} {whole:8.1f} ns per cell-step (the run to the state: "
+        print(f"{k:34s} {v:8.1f} ns per cell-step", flush=True)
+    whole = result["whole_step_ns"]
+    print(f"{'whole step':34s} {whole:8.1f} ns per cell-step (the run to the state: "
           f"{r.performance['ns_per_element_step']:.0f}); one rebuild of the ply–ply lists "
           f"{pairs_rebuild_ns:.0f}, of the tool lists {tool_rebuild_ns:.0f}, one frame "
           f"{frame_ns:.0f} ns per cell", flush=True)
@@ -239,9 +328,9 @@ def main():
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(8, 3.2))
+    fig, ax = plt.subplots(figsize=(8, 3.6))
     left = 0.0
-    colours = plt.cm.tab10(np.arange(len(breakdown)))
+    colours = plt.cm.tab20(np.arange(len(breakdown)) % 20)
     for (name, v), c in zip(breakdown.items(), colours):
         ax.barh([0], [max(v, 0.0)], left=left, color=c, label=f"{name}: {v:.0f}")
         left += max(v, 0.0)
@@ -249,12 +338,13 @@ def main():
     ax.text(TARGET_NS, -0.38, " target: 100 ns per triangle", va="bottom", fontsize=8)
     ax.set_yticks([])
     ax.set_xlabel("ns per P2 cell-step, one core")
-    ax.set_title(f"4-ply hemisphere after {100 * args.fraction:.0f} % of the stroke "
-                 f"({n_cells} cells, contact on): one step {sum(breakdown.values()):.0f} ns per cell",
+    ax.set_title(f"4-ply hemisphere after {100 * fraction:.0f} % of the stroke "
+                 f"({n_cells} cells, contact on): one step {whole:.0f} ns per cell",
                  fontsize=9)
-    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.3), ncol=3)
+    ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.3), ncol=3)
     fig.tight_layout()
-    fig.savefig(OUT / "hemisphere_step_breakdown.png", dpi=120)
+    fig.savefig(out / "hemisphere_step_breakdown.png", dpi=120)
+    print(f"written {out / 'hemisphere_step_breakdown.json'} and .png", flush=True)
 
 
 if __name__ == "__main__":
