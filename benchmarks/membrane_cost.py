@@ -5,13 +5,17 @@ Measures, on a bias-extension specimen (aligned lattice) of n cells:
 - ``ufl``: the same force assembled by dolfinx from the UFL form (without the material update);
 - ``step``: a whole central-difference step of the solver (kernel, clamps, energies, scatters).
 
-Writes benchmarks/results/membrane_cost.json and .png. Speed is measured here, never asserted
-in a test. Run: ``.venv/bin/python benchmarks/membrane_cost.py`` (about a minute).
+Writes membrane_cost.json and .png into benchmarks/results (``--output DIR``: there). Speed is
+measured here, never asserted in a test. Run: ``.venv/bin/python benchmarks/membrane_cost.py``
+(about a minute); ``--quick``: two coarse meshes per degree and few repeats, into a temporary
+directory (seconds: a smoke run of every code path).
 """
 
+import argparse
 import json
 import os
 import platform
+import tempfile
 import time
 from pathlib import Path
 
@@ -25,6 +29,8 @@ from fenicsx_drape.scene import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "results"
+SIZES = ((1, (5.0, 2.5, 1.25, 0.625)), (2, (10.0, 5.0, 2.5, 1.25)))
+QUICK_SIZES = ((1, (10.0, 5.0)), (2, (20.0, 10.0)))
 
 
 def best_of(fn, repeats=5, inner=50):
@@ -37,7 +43,7 @@ def best_of(fn, repeats=5, inner=50):
     return min(times)
 
 
-def measure(degree, size):
+def measure(degree, size, repeats=5, inner=50):
     scene = load_scene(ROOT / "demos" / "bias_extension.toml",
                        [f"ply.0.mesh.size={size}", f"ply.0.mesh.degree={degree}",
                         "output.frames=0", "solver.progress_interval=0.0"])
@@ -57,27 +63,41 @@ def measure(degree, size):
     ufl_m.set_stress(st.S)
     out = np.zeros_like(f)
     n = p.cell_dofs.shape[0]
-    t_kernel = best_of(kernel)
-    t_ufl = best_of(lambda: ufl_m.force(out))
-    t_step = best_of(solver.advance)
+    t_kernel = best_of(kernel, repeats, inner)
+    t_ufl = best_of(lambda: ufl_m.force(out), repeats, inner)
+    t_step = best_of(solver.advance, repeats, inner)
     return {"degree": degree, "mesh_size_mm": size, "cells": n,
             "quadrature_points": int(p.n_points),
             "kernel_ns_per_cell": 1e9 * t_kernel / n, "ufl_assembly_ns_per_cell": 1e9 * t_ufl / n,
             "step_ns_per_cell": 1e9 * t_step / n}
 
 
+def output_dir(args) -> Path:
+    """--output, else a new temporary directory with --quick, else benchmarks/results."""
+    if args.output:
+        return Path(args.output)
+    return Path(tempfile.mkdtemp(prefix="membrane_cost_")) if args.quick else OUT
+
+
 def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="two coarse meshes per degree (a smoke run)")
+    p.add_argument("--output", help="directory of the JSON and PNG (benchmarks/results; "
+                                    "--quick: a temporary one)")
+    args = p.parse_args()
+    out_dir = output_dir(args)
+    timing = {"repeats": 2, "inner": 3} if args.quick else {}
     rows = []
-    for degree, sizes in ((1, (5.0, 2.5, 1.25, 0.625)), (2, (10.0, 5.0, 2.5, 1.25))):
+    for degree, sizes in (QUICK_SIZES if args.quick else SIZES):
         for size in sizes:
-            r = measure(degree, size)
+            r = measure(degree, size, **timing)
             rows.append(r)
             print(json.dumps(r))
     info = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
             "dolfinx": compat.DOLFINX_VERSION, "ranks": MPI.COMM_WORLD.size,
-            "python": platform.python_version()}
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "membrane_cost.json").write_text(json.dumps({"machine": info, "rows": rows}, indent=1))
+            "python": platform.python_version(), "quick": args.quick}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "membrane_cost.json").write_text(json.dumps({"machine": info, "rows": rows}, indent=1))
 
     import matplotlib
     matplotlib.use("Agg")
@@ -98,8 +118,8 @@ def main():
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(OUT / "membrane_cost.png", dpi=110)
-    print(f"written {OUT / 'membrane_cost.json'} and .png")
+    fig.savefig(out_dir / "membrane_cost.png", dpi=110)
+    print(f"written {out_dir / 'membrane_cost.json'} and .png")
 
 
 if __name__ == "__main__":
