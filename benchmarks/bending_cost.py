@@ -15,14 +15,19 @@ rotated and stretched state with smooth M_ref, measures
   (inplane_bending.bending_and_in_plane_facet_forces; the max relative difference is recorded).
 
 Times are CPU time of this process (time.process_time, best of 5): the 2-core machine is
-shared, and wall time there varied by 2× between runs. Writes benchmarks/results/bending_cost.json and .png. Speed is measured here, never asserted in a test.
-Run: ``.venv/bin/python benchmarks/bending_cost.py`` (about a minute; 1 core).
+shared, and wall time there varied by 2× between runs. Writes bending_cost.json and .png into
+benchmarks/results (``--output DIR``: there). Speed is measured here, never asserted in a test.
+Run: ``.venv/bin/python benchmarks/bending_cost.py`` (about a minute; 1 core); ``--quick``: two
+coarse spacings and mesh sizes, few repeats, into a temporary directory (seconds: a smoke run
+of every code path).
 """
 
+import argparse
 import json
 import os
 import platform
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -44,11 +49,21 @@ from fenicsx_drape.model.build import boundary_facets_in  # noqa: E402
 from fenicsx_drape.model.plies import aligned_lattice  # noqa: E402
 from fenicsx_drape.model.discretisation import build_ply  # noqa: E402
 
+SPACINGS = (5.0, 2.5, 1.25)            # mm: the lattices of the force costs
+STEP_SIZES = (2.5, 1.25, 0.625)        # mm: the cantilever meshes of the step costs
+QUICK_SPACINGS = (20.0, 10.0)
+QUICK_STEP_SIZES = (20.0, 10.0)
 LAW = FabricLaw(C11=1e4, C22=1e4, c12_coeffs=np.array([0.088, -0.83, 2.92, -4.01, 2.03]),
                 D11=10.5, D22=4.3, D12=0.0)
 
 
+# best_of's repeats and the inner calls of each (--quick: fewer)
+TIMING = {"repeats": 5, "inner": 1.0}
+
+
 def best_of(fn, repeats=5, inner=20):
+    repeats = min(repeats, TIMING["repeats"])
+    inner = max(1, int(round(inner * TIMING["inner"])))
     fn()
     times = []
     for _ in range(repeats):
@@ -181,27 +196,44 @@ def step_cost(size):
     return out
 
 
+def output_dir(args) -> Path:
+    """--output, else a new temporary directory with --quick, else benchmarks/results."""
+    if args.output:
+        return Path(args.output)
+    return Path(tempfile.mkdtemp(prefix="bending_cost_")) if args.quick else OUT
+
+
 def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true",
+                    help="two coarse spacings and mesh sizes, few repeats (a smoke run)")
+    ap.add_argument("--output", help="directory of the JSON and PNG (benchmarks/results; "
+                                     "--quick: a temporary one)")
+    args = ap.parse_args()
+    out_dir = output_dir(args)
+    if args.quick:
+        TIMING.update(repeats=2, inner=0.1)
+    spacings = QUICK_SPACINGS if args.quick else SPACINGS
     rows = []
-    for spacing in (5.0, 2.5, 1.25):
+    for spacing in spacings:
         r = force_cost(spacing)
         rows.append(r)
         print(json.dumps(r))
     in_plane = []
-    for spacing in (5.0, 2.5, 1.25):
+    for spacing in spacings:
         r = in_plane_facet_cost(spacing)
         in_plane.append(r)
         print(json.dumps(r))
     steps = []
-    for size in (2.5, 1.25, 0.625):
+    for size in (QUICK_STEP_SIZES if args.quick else STEP_SIZES):
         r = step_cost(size)
         steps.append(r)
         print(json.dumps(r))
     info = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
             "dolfinx": compat.DOLFINX_VERSION, "ranks": MPI.COMM_WORLD.size,
-            "python": platform.python_version()}
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "bending_cost.json").write_text(json.dumps({"machine": info, "force": rows,
+            "python": platform.python_version(), "quick": args.quick}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "bending_cost.json").write_text(json.dumps({"machine": info, "force": rows,
                                                        "cantilever_step": steps,
                                                        "in_plane_facets": in_plane}, indent=1))
 
@@ -226,8 +258,8 @@ def main():
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(OUT / "bending_cost.png", dpi=110)
-    print(f"written {OUT / 'bending_cost.json'} and .png")
+    fig.savefig(out_dir / "bending_cost.png", dpi=110)
+    print(f"written {out_dir / 'bending_cost.json'} and .png")
 
 
 if __name__ == "__main__":
