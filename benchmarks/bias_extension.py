@@ -8,8 +8,9 @@ demos/bias_extension.toml is pulled 25 mm; recorded:
   P2 run (the mesh-converged reference: the exact centre shear is not γ_A, docs/verification.md);
 - wall time of the solver (1 rank).
 
-Writes benchmarks/results/bias_extension.json and .png (a Pareto plot). Long: ~20 minutes.
-``--quick`` runs two coarse meshes only. Speed is never asserted in a test.
+Writes bias_extension.json and .png (a Pareto plot) into benchmarks/results (``--output DIR``:
+there). Long: ~20 minutes. ``--quick``: two coarse meshes (P1 10 mm, P2 20 mm) pulled in a fifth of the time,
+into a temporary directory (seconds: a smoke run of every code path). Speed is never asserted in a test.
 """
 
 import argparse
@@ -17,6 +18,7 @@ import json
 import os
 import platform
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -32,13 +34,18 @@ from fenicsx_drape.scene import load_scene  # noqa: E402
 H, W = 150.0, 50.0
 LAW = c12_polynomial([0.088, -0.83, 2.92, -4.01, 2.03])
 OUT = ROOT / "benchmarks" / "results"
+MESHES = [(1, 5.0), (1, 3.5), (1, 2.5), (1, 1.25), (2, 10.0), (2, 5.0), (2, 2.5)]
+QUICK_MESHES = [(1, 10.0), (2, 20.0)]
+QUICK_END_TIME = 0.02                 # s (the scene's 0.1: the same pull, 5x faster)
 
 
-def run(degree, size):
+def run(degree, size, end_time=None):
+    """The demo's specimen on one mesh; ``end_time`` None: the scene's."""
     scene = load_scene(ROOT / "demos" / "bias_extension.toml",
                        [f"ply.0.mesh.size={size}", f"ply.0.mesh.degree={degree}",
                         "output.frames=0", "solver.progress_interval=0.0",
-                        "solver.history_points=200"])
+                        "solver.history_points=200"]
+                       + ([f"solver.end_time={end_time}"] if end_time else []))
     solver = prepare(scene, log=lambda *a, **k: None)
     r = solver.run()
     h = r.history
@@ -51,15 +58,24 @@ def run(degree, size):
             "centre_shear_deg": centre.tolist()}
 
 
+def output_dir(args) -> Path:
+    """--output, else a new temporary directory with --quick, else benchmarks/results."""
+    if args.output:
+        return Path(args.output)
+    return Path(tempfile.mkdtemp(prefix="bias_extension_")) if args.quick else OUT
+
+
 def main():
-    p = argparse.ArgumentParser()
-    p.add_argument("--quick", action="store_true")
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="two coarse meshes (a smoke run)")
+    p.add_argument("--output", help="directory of the JSON and PNG (benchmarks/results; "
+                                    "--quick: a temporary one)")
     args = p.parse_args()
-    meshes = [(1, 5.0), (2, 10.0)] if args.quick else \
-        [(1, 5.0), (1, 3.5), (1, 2.5), (1, 1.25), (2, 10.0), (2, 5.0), (2, 2.5)]
+    out_dir = output_dir(args)
+    meshes = QUICK_MESHES if args.quick else MESHES
     rows = []
     for degree, size in meshes:
-        rows.append(run(degree, size))
+        rows.append(run(degree, size, QUICK_END_TIME if args.quick else None))
         print(f"P{degree} {size} mm: {rows[-1]['cells']} cells, {rows[-1]['wall_time_s']:.0f} s", flush=True)
     fine = max(rows, key=lambda r: (r["degree"], r["cells"]))
     for r in rows:
@@ -71,10 +87,10 @@ def main():
         centre_fine = np.interp(d[sel], fine["d"], fine["centre_shear_deg"])
         r["centre_shear_error_deg"] = float(np.max(np.abs(np.array(r["centre_shear_deg"])[sel] - centre_fine)))
     info = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
-            "dolfinx": compat.DOLFINX_VERSION, "ranks": 1}
-    OUT.mkdir(parents=True, exist_ok=True)
+            "dolfinx": compat.DOLFINX_VERSION, "ranks": 1, "quick": args.quick}
+    out_dir.mkdir(parents=True, exist_ok=True)
     slim = [{k: v for k, v in r.items() if k not in ("d", "force", "centre_shear_deg")} for r in rows]
-    (OUT / "bias_extension.json").write_text(json.dumps({"machine": info, "reference": "finest P2",
+    (out_dir / "bias_extension.json").write_text(json.dumps({"machine": info, "reference": "finest P2",
                                                          "rows": slim}, indent=1))
     import matplotlib
     matplotlib.use("Agg")
@@ -96,7 +112,7 @@ def main():
         a.legend()
     fig.suptitle(f"bias extension, G1151, aligned lattice (dolfinx {compat.DOLFINX_VERSION})")
     fig.tight_layout()
-    fig.savefig(OUT / "bias_extension.png", dpi=110)
+    fig.savefig(out_dir / "bias_extension.png", dpi=110)
     print(json.dumps(slim, indent=1))
 
 
