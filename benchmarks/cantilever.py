@@ -9,11 +9,12 @@ the C0 interior-penalty bending of docs/method.md §4b) records
 The no-bending baseline is the P1 membrane-only strip (D11 = D22 = 0 on the same aligned
 lattice): what the cantilever gives without the independent bending (it just hangs).
 
-Writes benchmarks/results/cantilever.json and .png (error against wall time, log–log).
-``--quick``: 20 and 10 mm, aligned and unstructured, per direction plus the baseline (≈ 1.5 min
-measured); the full sweep (20, 10, 5, 2.5 mm) is long: the cost grows like h⁻⁴ (cells ∝ h⁻²,
-the bending-limited step ∝ h²), ≈ 2–5 min per 5 mm run and ≈ 1 h per 2.5 mm run. Speed is never
-asserted in a test.
+Writes cantilever.json and .png (error against wall time, log–log) into benchmarks/results
+(``--output DIR``: there). The full sweep (20, 10, 5, 2.5 mm) is long: the cost grows like h⁻⁴
+(cells ∝ h⁻², the bending-limited step ∝ h²), ≈ 2–5 min per 5 mm run and ≈ 1 h per 2.5 mm run.
+``--quick``: 25 mm aligned and unstructured per direction plus the baseline at 25 mm, each run
+over a twelfth of the scene's time (not yet static: a smoke run of every code path in seconds),
+into a temporary directory. Speed is never asserted in a test.
 """
 
 import argparse
@@ -36,11 +37,17 @@ from fenicsx_drape.scene import load_scene  # noqa: E402
 
 G = 9810.0
 OUT = ROOT / "benchmarks" / "results"
+SIZES = {"aligned": [20.0, 10.0, 5.0, 2.5], "unstructured": [20.0, 10.0, 5.0]}
+BASELINE_SIZE = 10.0
+QUICK_SIZES = {"aligned": [25.0], "unstructured": [25.0]}
+QUICK_BASELINE_SIZE = 25.0
+QUICK_END_TIME = 0.05                 # s (the scenes': 0.6)
 
 
-def run(direction, kind, size, degree=2, bending=True):
+def run(direction, kind, size, degree=2, bending=True, end_time=None):
+    """One cantilever; ``end_time`` None: the scene's."""
     ov = ["output.frames=0", "solver.progress_interval=0", f"ply.0.mesh.size={size}",
-          f'ply.0.mesh.kind="{kind}"']
+          f'ply.0.mesh.kind="{kind}"'] + ([f"solver.end_time={end_time}"] if end_time else [])
     path = ROOT / "demos" / f"cantilever_{direction}.toml"
     scene0 = load_scene(path, ov)
     ov.append(f"ply.0.mesh.degree={degree}")
@@ -67,25 +74,36 @@ def run(direction, kind, size, degree=2, bending=True):
             "cells": sum(p["cells"] for p in r["plies"].values())}
 
 
+def output_dir(args) -> Path:
+    """--output, else a new temporary directory with --quick, else benchmarks/results."""
+    if args.output:
+        return Path(args.output)
+    return Path(tempfile.mkdtemp(prefix="cantilever_")) if args.quick else OUT
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="25 mm meshes, short runs (a smoke run)")
+    ap.add_argument("--output", help="directory of the JSON and PNG (benchmarks/results; "
+                                     "--quick: a temporary one)")
     args = ap.parse_args(argv)
-    sizes = {"aligned": [20.0, 10.0], "unstructured": [20.0, 10.0]} if args.quick else \
-        {"aligned": [20.0, 10.0, 5.0, 2.5], "unstructured": [20.0, 10.0, 5.0]}
+    out_dir = output_dir(args)
+    sizes = QUICK_SIZES if args.quick else SIZES
+    base = QUICK_BASELINE_SIZE if args.quick else BASELINE_SIZE
+    end_time = QUICK_END_TIME if args.quick else None
     rows = []
     for direction in ("warp", "weft"):
         for kind, hs in sizes.items():
             for h in hs:
-                rows.append(run(direction, kind, h))
+                rows.append(run(direction, kind, h, end_time=end_time))
                 print(json.dumps(rows[-1]), flush=True)
-        rows.append(run(direction, "aligned", 10.0, degree=1, bending=False))
+        rows.append(run(direction, "aligned", base, degree=1, bending=False, end_time=end_time))
         print(json.dumps(rows[-1]), flush=True)
-    OUT.mkdir(parents=True, exist_ok=True)
-    name = "cantilever_quick" if args.quick else "cantilever"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    name = "cantilever"
     meta = {"dolfinx": compat.DOLFINX_VERSION, "machine": platform.machine(),
             "python": platform.python_version(), "quick": args.quick}
-    (OUT / f"{name}.json").write_text(json.dumps({"meta": meta, "runs": rows}, indent=1))
+    (out_dir / f"{name}.json").write_text(json.dumps({"meta": meta, "runs": rows}, indent=1))
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -105,8 +123,8 @@ def main(argv=None):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(OUT / f"{name}.png", dpi=120)
-    print(f"wrote {OUT / (name + '.json')} and .png")
+    fig.savefig(out_dir / f"{name}.png", dpi=120)
+    print(f"wrote {out_dir / (name + '.json')} and .png")
 
 
 if __name__ == "__main__":
