@@ -2,10 +2,13 @@
 
 Runs the bias-extension scene (P1 and P2, fine aligned meshes) for a fixed number of steps with
 ``mpirun -n 1`` and ``-n 2`` through the command line and reads the solver wall time from
-results.json. Parallel efficiency = t₁ / (2 t₂). Writes benchmarks/results/scaling.json and .png.
-The machine (2 cores) is stated in the JSON; other jobs on it disturb the numbers.
+results.json. Parallel efficiency = t₁ / (2 t₂). Writes scaling.json and .png into
+benchmarks/results (``--output DIR``: there). The machine (2 cores) is stated in the JSON; other
+jobs on it disturb the numbers. ``--quick``: coarse lattices (P1 10 mm, P2 20 mm) over a few
+steps, into a temporary directory (seconds: a smoke run of every code path, both rank counts).
 """
 
+import argparse
 import json
 import os
 import platform
@@ -18,6 +21,8 @@ from fenicsx_drape.launch import mpirun_environment
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "results"
+CASES = ((1, 1.0, 2e-3), (2, 2.0, 1e-3))             # degree, mesh size (mm), end time (s)
+QUICK_CASES = ((1, 10.0, 2e-4), (2, 20.0, 2e-4))
 
 
 def run(n, degree, size, steps_time):
@@ -36,9 +41,22 @@ def run(n, degree, size, steps_time):
             "solver_wall_time_s": r["solver_wall_time_s"]}
 
 
+def output_dir(args) -> Path:
+    """--output, else a new temporary directory with --quick, else benchmarks/results."""
+    if args.output:
+        return Path(args.output)
+    return Path(tempfile.mkdtemp(prefix="scaling_")) if args.quick else OUT
+
+
 def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="coarse lattices, few steps (a smoke run)")
+    p.add_argument("--output", help="directory of the JSON and PNG (benchmarks/results; "
+                                    "--quick: a temporary one)")
+    args = p.parse_args()
+    out_dir = output_dir(args)
     rows = []
-    for degree, size, t_end in ((1, 1.0, 2e-3), (2, 2.0, 1e-3)):
+    for degree, size, t_end in (QUICK_CASES if args.quick else CASES):
         t = {n: run(n, degree, size, t_end) for n in (1, 2)}
         eff = t[1]["solver_wall_time_s"] / (2 * t[2]["solver_wall_time_s"])
         for n in (1, 2):
@@ -46,9 +64,10 @@ def main():
             rows.append(t[n])
         print(f"P{degree} {t[1]['cells']} cells: 1 rank {t[1]['solver_wall_time_s']:.2f} s, "
               f"2 ranks {t[2]['solver_wall_time_s']:.2f} s, efficiency {100 * eff:.0f} %", flush=True)
-    info = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "scaling.json").write_text(json.dumps({"machine": info, "rows": rows}, indent=1))
+    info = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+            "quick": args.quick}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "scaling.json").write_text(json.dumps({"machine": info, "rows": rows}, indent=1))
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -64,7 +83,8 @@ def main():
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(OUT / "scaling.png", dpi=110)
+    fig.savefig(out_dir / "scaling.png", dpi=110)
+    print(f"written {out_dir / 'scaling.json'} and .png")
 
 
 if __name__ == "__main__":
