@@ -15,9 +15,11 @@ compare with the average step: in the first steps the plies already lie in conta
 holder and each other (tool–ply and ply–ply contact on), the punch is not yet touching them.
 The step is held fixed (``adaptive_time_step = false``); the demo lowers it once by 3 %.
 
-Writes benchmarks/results/hemisphere_full_resolution.json and .png: setup time, steps of the
-full run, measured ns per cell-step (and per-part breakdown), projected run time, on 1 and 2
-ranks, with the machine and its load.
+Writes hemisphere_full_resolution.json and .png into benchmarks/results (``--output DIR``:
+there): setup time, steps of the full run, measured ns per cell-step (and per-part breakdown),
+projected run time, on 1 and 2 ranks, with the machine and its load. ``--quick``: 30 and 20 mm
+lattices instead of 10 and 2.5 mm, 10 steps each, into a temporary directory (seconds: a smoke
+run of every code path, both rank counts).
 """
 
 import argparse
@@ -26,6 +28,7 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -34,6 +37,8 @@ from fenicsx_drape.launch import mpirun_environment
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "results"
 SIZES = (10.0, 2.5)                  # mm: the default and the full resolution
+QUICK_SIZES = (30.0, 20.0)
+QUICK_STEPS = 10
 
 
 def worker(size: float, steps: int, out: str) -> None:
@@ -64,10 +69,10 @@ def worker(size: float, steps: int, out: str) -> None:
                        "performance": r.performance}, fh, indent=1, default=float)
 
 
-def launch(n: int, size: float, steps: int) -> dict:
+def launch(n: int, size: float, steps: int, out_dir: Path) -> dict:
     exe, env = mpirun_environment()
-    OUT.mkdir(parents=True, exist_ok=True)
-    out = OUT / f"hemisphere_full_resolution_{size:g}mm_np{n}.json"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out = out_dir / f"hemisphere_full_resolution_{size:g}mm_np{n}.json"
     cmd = [exe, "-n", str(n), sys.executable, str(Path(__file__).resolve()),
            "--worker", "--size", str(size), "--steps", str(steps), "--out", str(out)]
     subprocess.run(cmd, env=env, check=True, cwd=ROOT)
@@ -79,22 +84,39 @@ def hours(s: float) -> str:
     return f"{s / 3600:.1f} h" if s > 5400 else f"{s / 60:.0f} min"
 
 
+def output_dir(args) -> Path:
+    """--output, else a new temporary directory with --quick, else benchmarks/results."""
+    if args.output:
+        return Path(args.output)
+    return Path(tempfile.mkdtemp(prefix="hemisphere_full_resolution_")) if args.quick else OUT
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=1000, help="steps measured per run (1000)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="steps measured per run (1000; --quick 10)")
+    p.add_argument("--quick", action="store_true",
+                   help="30 and 20 mm lattices, 10 steps (a smoke run)")
+    p.add_argument("--output", help="directory of the JSON and PNG (benchmarks/results; "
+                                    "--quick: a temporary one)")
     p.add_argument("--worker", action="store_true")
     p.add_argument("--size", type=float, default=2.5)
     p.add_argument("--out", default=None)
     args = p.parse_args()
+    if args.steps is None:
+        args.steps = QUICK_STEPS if args.quick else 1000
     if args.worker:
         worker(args.size, args.steps, args.out)
         return
+    out_dir = output_dir(args)
     load0 = os.getloadavg()
-    runs = [launch(n, size, args.steps) for size in SIZES for n in (1, 2)]
+    sizes = QUICK_SIZES if args.quick else SIZES
+    runs = [launch(n, size, args.steps, out_dir) for size in sizes for n in (1, 2)]
     res = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                        "load_before": load0, "load_after": os.getloadavg()},
-           "scene": "demos/hemisphere.toml", "steps_measured": args.steps, "runs": runs}
-    with open(OUT / "hemisphere_full_resolution.json", "w") as fh:
+           "scene": "demos/hemisphere.toml", "steps_measured": args.steps, "quick": args.quick,
+           "runs": runs}
+    with open(out_dir / "hemisphere_full_resolution.json", "w") as fh:
         json.dump(res, fh, indent=1)
     for r in runs:
         print(f"{r['mesh_size_mm']:g} mm, {r['ranks']} rank(s): {r['cells']} cells, "
@@ -121,7 +143,8 @@ def main():
     ax[1].set_ylabel("ns per cell-step and core")
     ax[1].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(OUT / "hemisphere_full_resolution.png", dpi=110)
+    fig.savefig(out_dir / "hemisphere_full_resolution.png", dpi=110)
+    print(f"written {out_dir / 'hemisphere_full_resolution.json'} and .png")
 
 
 if __name__ == "__main__":
