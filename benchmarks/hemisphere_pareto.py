@@ -43,8 +43,10 @@ Sweep (default): mesh {20, 15, 10, 7.5} mm × end_time {0.1, 0.2} s × mass_scal
 16 runs, and yarn-tension scaling {0.005, 0.0025} on 10 and 7.5 mm (0.2 s, mass scaling 1),
 4 runs: ≈ 25 min after the reference (``--sizes`` restricts the meshes). Mass scaling k² at punch time T is the same run as mass scaling 1
 at T/k (the equations of motion scale, the step grows by k): same steps, same K/U, same shear,
-so end_time 0.2 with mass_scaling 4 repeats end_time 0.1 with 1. ``--quick``: mesh {20, 15} ×
-end_time 0.2 × mass_scaling 1 against a 10 mm reference (a few minutes). Recorded per run: solver wall time (1 rank; the
+so end_time 0.2 with mass_scaling 4 repeats end_time 0.1 with 1. ``--quick``: a smoke run of
+every code path, not a measurement: a 30 mm mesh × end_time 0.2 × mass_scaling {1, 4} and one
+tension scaling, against a 20 mm reference, the cheapest run on 2 ranks whatever its error,
+into a temporary directory. Recorded per run: solver wall time (1 rank; the
 meshing and setup time separately), steps, cells, max K/U over the second half of the stroke
 (results contact.kinetic_internal_ratio_max), final energy balance error
 (energies.balance_error), the shear errors. A run that stops on a health or energy check is
@@ -56,7 +58,8 @@ in its own ``mpirun -n 2`` as a user would start it, and its solver, setup and w
 wall times, its error and its largest difference to the 1-rank run are recorded
 (``two_ranks_cheapest_quasi_static_within_tolerance``; ``--no-ranks`` skips it).
 
-Writes benchmarks/results/hemisphere_pareto.json and .png (``--quick``: *_quick.*): error (max
+Writes hemisphere_pareto.json and .png (``--quick``: *_quick.*) into benchmarks/results
+(``--output DIR``: there, the cached reference too): error (max
 over the meridian points) against wall time, colour = mesh size, marker = punch time, filled =
 mass scaling 1, hollow = 4, the Pareto front as a step line and a line at 1°. The machine
 (2 cores, shared) is stated in the JSON; other jobs on it disturb the wall times.
@@ -71,6 +74,7 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -94,16 +98,26 @@ MERIDIANS = (0.0, 45.0)                       # degrees from the warp (x) axis
 # the 5 mm run diverges at t = 0.147 s on the default step (time_step_safety 0.9, non-finite
 # positions): the reference runs at 0.6 of the estimated stable step
 REFERENCE = {"mesh_size_mm": 5.0, "end_time_s": 0.2, "mass_scaling": 1.0, "time_step_safety": 0.6}
-QUICK_REFERENCE = {"mesh_size_mm": 10.0, "end_time_s": 0.2, "mass_scaling": 1.0, "time_step_safety": 0.9}
+QUICK_REFERENCE = {"mesh_size_mm": 20.0, "end_time_s": 0.2, "mass_scaling": 1.0, "time_step_safety": 0.9}
 SWEEP = {"mesh_size_mm": (20.0, 15.0, 10.0, 7.5), "end_time_s": (0.1, 0.2), "mass_scaling": (1.0, 4.0)}
 # the yarn-tension stiffness scaling (solver.tension_stiffness_scaling; the scene's 0.01 sets the
 # membrane step, the bending one is 2x longer at 7.5 mm): lower scalings at 0.2 s, mass scaling 1
-TENSION_SWEEP = {"mesh_size_mm": (10.0, 7.5), "tension_stiffness_scaling": (0.005, 0.0025)}
+TENSION_SWEEP = {"mesh_size_mm": (10.0, 7.5), "tension_stiffness_scaling": (0.005, 0.0025),
+                 "end_time_s": 0.2}
+QUICK_TENSION_SWEEP = {"mesh_size_mm": (30.0,), "tension_stiffness_scaling": (0.005,),
+                       "end_time_s": 0.2}
 SCENE_TENSION_SCALING = load_scene(SCENE).solver.tension_stiffness_scaling      # 0.01
-QUICK_SWEEP = {"mesh_size_mm": (20.0, 15.0), "end_time_s": (0.2,), "mass_scaling": (1.0,)}
+QUICK_SWEEP = {"mesh_size_mm": (30.0,), "end_time_s": (0.2,), "mass_scaling": (1.0, 4.0)}
 TOLERANCE_DEG = 1.0
 KU_LIMIT = 0.05                               # quasi-static: max K/U over the second half
 OTHER_TOLERANCES_DEG = (2.0, 5.0)             # also reported: the cheapest run within these
+
+
+def output_dir(args) -> Path:
+    """--output, else a new temporary directory with --quick, else benchmarks/results."""
+    if args.output:
+        return Path(args.output)
+    return Path(tempfile.mkdtemp(prefix="hemisphere_pareto_")) if args.quick else OUT
 
 
 def probe_points():
@@ -210,14 +224,14 @@ def worker(size, end_time, mass_scaling, tension_scaling, out):
         Path(out).write_text(json.dumps(row, indent=1, default=float))
 
 
-def run_on_ranks(n, size, end_time, mass_scaling, tension_scaling):
+def run_on_ranks(n, size, end_time, mass_scaling, tension_scaling, out_dir=OUT):
     """The same run as :func:`run` on ``n`` ranks, each count in its own ``mpirun`` (the way a
     user starts it); also the whole process time (start-up, JIT cache load, meshing, setup)."""
     from fenicsx_drape.launch import run_script_on_ranks
     try:
         return run_script_on_ranks(n, __file__, ["--worker", size, end_time, mass_scaling,
                                                  tension_scaling],
-                                   OUT / f"hemisphere_pareto_np{n}.json", cwd=ROOT)
+                                   out_dir / f"hemisphere_pareto_np{n}.json", cwd=ROOT)
     except RuntimeError as exc:
         return {"failed": str(exc)}
 
@@ -263,14 +277,14 @@ def settings_key(ref):
             **ref}
 
 
-def reference(ref, fresh):
-    path = OUT / f"hemisphere_pareto_reference_{ref['mesh_size_mm']:g}mm.json"
+def reference(ref, fresh, out_dir=OUT):
+    path = out_dir / f"hemisphere_pareto_reference_{ref['mesh_size_mm']:g}mm.json"
     key = settings_key(ref)
     if path.exists() and not fresh:
         try:
             cached = json.loads(path.read_text())
             if cached.get("settings") == key and "shear_deg" in cached.get("row", {}):
-                print(f"reference: cached {path.relative_to(ROOT)} "
+                print(f"reference: cached {path} "
                       f"({cached['row']['wall_time_s']:.0f} s when run)", flush=True)
                 return cached["row"], True
         except (OSError, ValueError):
@@ -281,7 +295,7 @@ def reference(ref, fresh):
     row = run(ref["mesh_size_mm"], ref["end_time_s"], ref["mass_scaling"], ref["time_step_safety"])
     if "failed" in row:
         raise SystemExit(f"reference run failed: {row['failed']}")
-    OUT.mkdir(parents=True, exist_ok=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps({"settings": key, "machine": machine(), "row": row}, indent=1))
     print(f"reference: {row['cells']} cells, {row['steps']} steps, {row['wall_time_s']:.0f} s", flush=True)
     return row, False
@@ -373,7 +387,10 @@ def plot(rows, front, ref, path, quick, failed=()):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="2 coarse runs against a 10 mm reference")
+    p.add_argument("--quick", action="store_true",
+                   help="30 mm runs against a 20 mm reference (a smoke run)")
+    p.add_argument("--output", help="directory of the JSON, PNG and cached reference "
+                                    "(benchmarks/results; --quick: a temporary one)")
     p.add_argument("--fresh", action="store_true", help="redo the reference even if cached")
     p.add_argument("--replot", action="store_true", help="only redraw the PNG from the JSON")
     p.add_argument("--rescore", action="store_true",
@@ -391,11 +408,12 @@ def main():
     if args.worker:
         worker(*args.worker, args.out)
         return
+    out_dir = output_dir(args)
     suffix = "_quick" if args.quick else ""
     if args.replot:
-        data = json.loads((OUT / f"hemisphere_pareto{suffix}.json").read_text())
+        data = json.loads((out_dir / f"hemisphere_pareto{suffix}.json").read_text())
         ok = [r for r in data["rows"] if "failed" not in r]
-        plot(ok, pareto(ok), data["reference"], OUT / f"hemisphere_pareto{suffix}.png", args.quick,
+        plot(ok, pareto(ok), data["reference"], out_dir / f"hemisphere_pareto{suffix}.png", args.quick,
              [label(r) for r in data["rows"] if "failed" in r])
         return
     ref_set = QUICK_REFERENCE if args.quick else REFERENCE
@@ -406,17 +424,17 @@ def main():
     if args.sizes:
         sweep["mesh_size_mm"] = tuple(args.sizes)
     info = machine()
-    ref, cached = reference(ref_set, args.fresh)
+    ref, cached = reference(ref_set, args.fresh, out_dir)
     rows = []
     settings = [(size, end_time, ms, None) for size in sweep["mesh_size_mm"]
                 for end_time in sweep["end_time_s"] for ms in sweep["mass_scaling"]]
-    if not args.quick:
-        settings += [(size, 0.2, 1.0, ts) for size in TENSION_SWEEP["mesh_size_mm"]
-                     if not args.sizes or size in args.sizes
-                     for ts in TENSION_SWEEP["tension_stiffness_scaling"]]
+    tension = QUICK_TENSION_SWEEP if args.quick else TENSION_SWEEP
+    settings += [(size, tension["end_time_s"], 1.0, ts) for size in tension["mesh_size_mm"]
+                 if not args.sizes or size in args.sizes
+                 for ts in tension["tension_stiffness_scaling"]]
     if args.rescore:
         # the runs of the last sweep, as they were measured; only their errors are new
-        last = json.loads((OUT / f"hemisphere_pareto{suffix}.json").read_text())
+        last = json.loads((out_dir / f"hemisphere_pareto{suffix}.json").read_text())
         info = dict(last["machine"], rescored=machine())
         rows = last["rows"]
         for r in rows:
@@ -452,12 +470,14 @@ def main():
     # second half) within 1° at the stable points, run again on 2 ranks as a user would start it
     quasi_static = [r for r in ok if stable_error(r) <= TOLERANCE_DEG
                     and (r["kinetic_internal_ratio_max"] or 0.0) <= KU_LIMIT]
+    if args.quick and not quasi_static:
+        quasi_static = ok                  # a smoke run: the 2-rank path whatever the error
     two_ranks = None
     if quasi_static and not args.no_ranks:
         best = min(quasi_static, key=lambda r: r["wall_time_s"])
         print(f"2 ranks: {label(best)} ...", flush=True)
         two_ranks = run_on_ranks(2, best["mesh_size_mm"], best["end_time_s"], best["mass_scaling"],
-                                 best["tension_stiffness_scaling"])
+                                 best["tension_stiffness_scaling"], out_dir)
         if "failed" not in two_ranks:
             two_ranks.update(errors(two_ranks, ref))
             two_ranks["max_difference_to_1_rank_deg"] = max(
@@ -471,7 +491,7 @@ def main():
                   f"{two_ranks['max_difference_to_1_rank_deg']:.1e}°", flush=True)
     if not args.rescore:
         info["load_average_end"] = list(os.getloadavg())
-    OUT.mkdir(parents=True, exist_ok=True)
+    out_dir.mkdir(parents=True, exist_ok=True)
     data = {"machine": info, "scene": str(SCENE.relative_to(ROOT)),
             "error_measure": "final signed shear angle (deg) at material points on the 0° and 45° "
                              "meridians, reference-plane radii " + ", ".join(f"{r:g}" for r in RADII)
@@ -493,9 +513,9 @@ def main():
             "cheapest_within_deg_at_stable_points": cheapest_stable_within,
             "two_ranks_cheapest_quasi_static_within_tolerance": two_ranks,
             "rows": rows}
-    (OUT / f"hemisphere_pareto{suffix}.json").write_text(json.dumps(data, indent=1))
+    (out_dir / f"hemisphere_pareto{suffix}.json").write_text(json.dumps(data, indent=1))
     if ok:
-        plot(ok, front, ref, OUT / f"hemisphere_pareto{suffix}.png", args.quick,
+        plot(ok, front, ref, out_dir / f"hemisphere_pareto{suffix}.png", args.quick,
              [label(r) for r in rows if "failed" in r])
     print(f"\n{'mesh':>5} {'t_end':>6} {'ms':>3} {'cells':>6} {'steps':>7} {'wall s':>7} "
           f"{'max °':>6} {'rms °':>6} {'stable':>6} {'K/U %':>6} {'E err %':>7}")
