@@ -16,7 +16,8 @@ from fenicsx_drape.model.yarn_lines import (Hinges, end_hinges, line_ends, mesh_
 from fenicsx_drape.physics.yarn_bending import (FAMILY_SIGN, HingeData, bending_pass,
                                                 bending_step_numpy, chain_eigenvalue_bound,
                                                 edge_moment_numpy, edge_moment_pass,
-                                                turning_angle, turning_angle_gradient)
+                                                support_hinges, turning_angle,
+                                                turning_angle_gradient)
 
 
 def lattice_state(angle=30.0, diagonals="centre", seed=0):
@@ -38,12 +39,17 @@ def lattice_state(angle=30.0, diagonals="centre", seed=0):
     return points, cells, x, xv, hd
 
 
-def numba_step(x, xv, hd, M, kappa):
+def numba_step(x, xv, hd, M, kappa, with_support=False):
+    """The numba pass: (f, work) or, ``with_support``, (f, work, the clamp hinges' share)."""
     f = np.zeros(x.size)
     fh = np.zeros(xv.size)
+    fs, fsh = np.zeros(x.size), np.zeros(xv.size)
     acc = np.zeros(1)
+    support = support_hinges(hd.nodes, len(x), len(xv))
     bending_pass(x.ravel(), xv.ravel(), len(x), hd.nodes, hd.sign, hd.inv_ell, hd.width, hd.D,
-                 M, kappa, f, fh, acc)
+                 M, kappa, f, fh, acc, support, fs, fsh)
+    if with_support:
+        return f.reshape(-1, 3), acc[0], fs.reshape(-1, 3)
     return f.reshape(-1, 3), acc[0]
 
 
@@ -63,6 +69,31 @@ def test_numba_equals_the_definition():
         assert np.abs(Mb - Mn).max() <= 1e-12 * np.abs(Mn).max()
         assert np.abs(kb - kn).max() <= 1e-12 * np.abs(kn).max()
         assert abs(w - w_ref) <= 1e-12 * max(abs(w_ref), 1.0)
+
+
+def test_support_share_is_the_clamp_hinges_force():
+    """The share of the force the pass sets apart for the slope clamps is the definition's
+    force of the hinges with a virtual node alone (to 1e-12), and the rest is that of the
+    other hinges: the two partition the force."""
+    _, _, x, xv, hd = lattice_state()
+    rng = np.random.default_rng(4)
+    M0 = rng.standard_normal(len(hd))
+    k0 = 0.01 * rng.standard_normal(len(hd))
+    support = support_hinges(hd.nodes, len(x), len(xv))
+    assert 0 < support.sum() < len(hd)
+    assert np.all(np.any(hd.nodes[support, :3] >= len(x), axis=1))
+
+    def subset(mask):
+        return HingeData(hd.nodes[mask], hd.sign[mask], hd.inv_ell[mask], hd.width[mask],
+                         hd.D[mask])
+
+    f_s, _ = bending_step_numpy(x, xv, subset(support), M0[support].copy(), k0[support].copy())
+    f_i, _ = bending_step_numpy(x, xv, subset(~support), M0[~support].copy(),
+                                k0[~support].copy())
+    f, _, fs = numba_step(x, xv, hd, M0.copy(), k0.copy(), with_support=True)
+    scale = np.abs(f).max()
+    assert np.abs(fs - f_s).max() <= 1e-12 * scale
+    assert np.abs(f - fs - f_i).max() <= 1e-12 * scale
 
 
 def test_force_is_the_variation_of_the_work():
@@ -278,10 +309,13 @@ def relax(x, v, mass, fixed, springs, k_spring, L0, g_force, damping, dt, steps,
     held. Returns the last step's max |v|."""
     n = len(mass)
     fh = np.zeros(xv.size)
+    support = np.zeros(len(sign), dtype=np.bool_)     # no support share wanted here
+    fs, fsh = np.zeros(0), np.zeros(0)
     vmax = 0.0
     for step in range(steps):
         f[:] = 0.0
-        bending_pass(x, xv, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc)
+        bending_pass(x, xv, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc, support,
+                     fs, fsh)
         for e in range(len(k_spring)):
             i, j = springs[e, 0], springs[e, 1]
             dx = x[3 * j] - x[3 * i]

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from references import heavy_elastica, rollup_tip
-from fenicsx_drape.run import run_scene
+from fenicsx_drape.physics.yarn_bending import positions, support_hinges, turning_angle
+from fenicsx_drape.run import prepare, run_scene
 from fenicsx_drape.scene import ProbeSpec, SceneError, load_scene
 
 G = 9810.0
@@ -80,6 +81,48 @@ def test_coarse_cantilever(tmp_path, direction):
     lam0 = 16.0 * (D / lx ** 4 + D_across / ly ** 4) / m.areal_density
     assert 2.0 / math.sqrt(2.5 * lam0) <= info["bending_critical"] <= 2.0 / math.sqrt(lam0)
     assert "membrane" in info["limited_by"]          # the real C11: the tension wave limits
+
+
+def hinge_energies(term):
+    """Σ ½ A D κ² of the interior hinges and of the clamp hinges (those with a virtual node),
+    from the term's current positions by the definition (κ = φ/ℓ, M = D κ from rest)."""
+    hd = term.hinges
+    x = term.ply.x.reshape(-1, 3)[:term.n_nodes]
+    xv = term.xv.reshape(-1, 3)
+    phi = turning_angle(*(positions(x, xv, hd.nodes[:, k]) for k in range(5)), hd.sign)
+    kappa = phi * hd.inv_ell
+    e = 0.5 * hd.width / hd.inv_ell * hd.D * kappa ** 2
+    clamp = support_hinges(hd.nodes, term.n_nodes, len(xv))
+    return float(e[~clamp].sum()), float(e[clamp].sum())
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0])
+def test_slope_clamp_work(angle):
+    """The P1 warp cantilever (20 mm, real C) whose clamp turns its edge by ``angle`` about y
+    (smooth ramp, then damped towards rest): the energy balance W_ext − W_int − K − W_damp = 0
+    to 1e-9; the clamp hinges' force is the slope clamps' (energies "slope_clamps", moved
+    from the internal to the external work, as on P2), so the internal "bending" work is the
+    interior hinges' Σ ½ A D κ², evaluated from the final positions, fixed clamp or turning;
+    a fixed clamp's work is minus the energy its hinges store (it does none through its
+    virtual nodes), a turning one's is not."""
+    rot = [f"clamp.0.rotation={{axis = [0.0, 1.0, 0.0], angle = {angle}}}",
+           "clamp.0.ramp_time=0.05"] if angle else []
+    scene = load_scene("demos/cantilever_warp.toml",
+                       p1_overrides(20.0, ["solver.damping=40.0", "solver.end_time=0.15",
+                                           *rot]))
+    solver = prepare(scene, log=lambda *a, **k: None)
+    e = solver.run().energies
+    bending = solver.plies[0].term("bending")
+    e_interior, e_clamp = hinge_energies(bending)
+    print(f"angle {angle:g}°: bending work {e['bending']:.6g}, interior hinges "
+          f"{e_interior:.6g}, slope clamps {e['slope_clamps']:.6g}, clamp hinges {e_clamp:.6g}, "
+          f"balance {e['balance_error']:.2e}")
+    assert abs(e["balance_error"]) < 1e-9
+    assert e["bending"] == pytest.approx(e_interior, rel=2e-3)   # not at rest: O(Δt v)
+    if angle:
+        assert abs(e["slope_clamps"] + e_clamp) > 0.1 * e_clamp
+    else:
+        assert e["slope_clamps"] == pytest.approx(-e_clamp, rel=1e-3)
 
 
 @pytest.mark.slow

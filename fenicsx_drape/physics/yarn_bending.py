@@ -58,6 +58,16 @@ segment's direction; its length is half a Voronoi length (½|E₀|): the hinge s
 half segment between the clamp and the first free node, twice an interior hinge's stiffness,
 which makes the clamped cantilever converge O(h²) (with a full length it is O(h)).
 
+A clamp's work. The clamp hinges are the support through which a slope clamp holds the
+yarns' direction, as the clamped-edge terms of the P2 bending are (physics/bending.py): their
+force on the ply's nodes, f_s = Σ_{clamp hinges} c_h M_h ∂φ_h/∂x_i (also in f), is reported
+apart (``works`` "slope_clamps", ``support_works``), and the energy balance moves its work
+from the internal to the external work, W_s = −Σ f_s·Δ (solver/energy.py). The force on the
+virtual node has no node of the ply to act on and is dropped: the energy the clamp hinges
+store is the support's, not the ply's. The internal "bending" work is then that of the
+interior hinges alone, = Σ ½ A D κ² over them for constant D (to the accuracy of the time
+step), whether the clamp is fixed or moves.
+
 Edge moment. A follower moment m per unit reference length about a boundary edge, positive
 rolling the edge towards +n, does the virtual work m w δθ on each line ending at the edge,
 δθ = (e × δe)·b_out/|e|² the rotation of the end segment e = x_end − x_inner about
@@ -158,6 +168,13 @@ class HingeData:
         return len(self.sign)
 
 
+def support_hinges(nodes, n_nodes: int, n_virtual: int) -> np.ndarray:
+    """The clamp hinges: those with a virtual node (index n_nodes ≤ i < n_nodes + n_virtual
+    among a, c, b), a bool mask (n_hinges,)."""
+    abc = np.asarray(nodes)[:, :3]
+    return np.any((abc >= n_nodes) & (abc < n_nodes + n_virtual), axis=1)
+
+
 def bending_step_numpy(x, xv, hd: HingeData, M, kappa):
     """The definition: one step of the hinges at positions x (n, 3) (virtual points xv):
     κ = φ/ℓ, M ← M + D(κ − κ_prev), κ_prev ← κ, and the internal force f (n, 3),
@@ -207,12 +224,15 @@ def _at(x, xh, n, i):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc):
+def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
+                 support, fs, fsh):
     """One pass over the hinges: the curvature, the moment update and the force of
     :func:`bending_step_numpy`, added into f (3 n,) and, for the nodes i ≥ n, into
     fh[3(i − n):]; acc[0] += the work increment. x (3 n,) the positions of the nodes i < n,
     xh the points i ≥ n (virtual clamp nodes, then the halo nodes other ranks own); flat
-    arrays, no allocation."""
+    arrays, no allocation. The force of the hinges h with ``support[h]`` (the clamp hinges,
+    :func:`support_hinges`) is also added into fs (3 n,) and fsh (as f and fh): the share
+    through which the slope clamps act."""
     dW = 0.0
     for h in range(len(sign)):
         xax, xay, xaz = _at(x, xh, n, nodes[h, 0])
@@ -271,6 +291,12 @@ def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc)
         _add(f, fh, n, nodes[h, 2], F, a1x + aux, a1y + auy, a1z + auz)
         _add(f, fh, n, nodes[h, 3], F, -awx, -awy, -awz)
         _add(f, fh, n, nodes[h, 4], F, awx, awy, awz)
+        if support[h]:
+            _add(fs, fsh, n, nodes[h, 0], F, -a0x - aux, -a0y - auy, -a0z - auz)
+            _add(fs, fsh, n, nodes[h, 1], F, a0x - a1x, a0y - a1y, a0z - a1z)
+            _add(fs, fsh, n, nodes[h, 2], F, a1x + aux, a1y + auy, a1z + auz)
+            _add(fs, fsh, n, nodes[h, 3], F, -awx, -awy, -awz)
+            _add(fs, fsh, n, nodes[h, 4], F, awx, awy, awz)
     acc[0] += dW
 
 
@@ -409,7 +435,9 @@ class YarnBending(Term):
     halo nodes' forces added into their owners'; ``force()`` is complete on the owned entries
     (the ghost entries of the array stay 0). State: M and κ per hinge, the positions of the
     virtual and halo nodes, the work Σ A ½(Mₙ + Mₙ₊₁)Δκ (also the "bending" share of the
-    internal work in the balance, ``works``).
+    internal work in the balance, ``works``). With virtual nodes (slope clamps, on any rank)
+    the clamp hinges' share of the force is also ``f_support`` (reverse-added as f), whose
+    work is the slope clamps' (``works`` "slope_clamps", ``support_works``; module docstring).
     """
 
     name = "bending"
@@ -432,14 +460,21 @@ class YarnBending(Term):
         self.eigenvalue_bound = eigenvalue_bound
         self.f = np.zeros(len(ply.x))
         self.fh = np.zeros_like(self.xh)
-        self.works = [("bending", self.f)]
+        self.support = support_hinges(hinges.nodes, n, n_v)
+        self.f_support = np.zeros_like(self.f)
+        self.fh_support = np.zeros_like(self.xh)
+        # the virtual nodes are the whole lattice's on every rank: the same labels everywhere
+        self.works = [("bending", self.f)] + ([("slope_clamps", self.f_support)] if n_v else [])
+        self.support_works = ("slope_clamps",) if n_v else ()
         self.M = np.zeros(len(hinges))
         self.kappa = np.zeros(len(hinges))
         self.acc = np.zeros(1)
         self.exchanges = None
         if comm is not None and comm.size > 1:
             self.exchanges = (halo_exchange_of(comm, self.halo, ply.x, self.xh, n_v),
-                              halo_exchange_of(comm, self.halo, self.f, self.fh, n_v))
+                              halo_exchange_of(comm, self.halo, self.f, self.fh, n_v),
+                              halo_exchange_of(comm, self.halo, self.f_support,
+                                               self.fh_support, n_v))
 
     @property
     def xv(self) -> np.ndarray:
@@ -459,13 +494,17 @@ class YarnBending(Term):
     def cell_pass(self) -> None:
         self.f[:] = 0.0
         self.fh[:] = 0.0
+        self.f_support[:] = 0.0
+        self.fh_support[:] = 0.0
         if self.exchanges is not None:
             self.exchanges[0].forward()
         h = self.hinges
         bending_pass(self.ply.x, self.xh, self.n_nodes, h.nodes, h.sign, h.inv_ell, h.width,
-                     h.D, self.M, self.kappa, self.f, self.fh, self.acc)
+                     h.D, self.M, self.kappa, self.f, self.fh, self.acc, self.support,
+                     self.f_support, self.fh_support)
         if self.exchanges is not None:
             self.exchanges[1].reverse_add()
+            self.exchanges[2].reverse_add()
 
     def force(self) -> np.ndarray:
         return self.f
