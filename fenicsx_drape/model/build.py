@@ -6,6 +6,9 @@ it, selects the clamps' node sets, locates the probes and builds each ply's forc
 
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 from dolfinx import mesh as dmesh
 from mpi4py import MPI
@@ -24,6 +27,8 @@ from fenicsx_drape.physics.loads import Clamp, EdgeMoment, EdgeMomentTerm, Gravi
 from fenicsx_drape.physics.membrane import MembraneTerm
 from fenicsx_drape.physics.yarn_bending import YarnBending, YarnEdgeMoment
 from fenicsx_drape.model.yarn_layout import NodeSet, yarn_layout
+from fenicsx_drape.tools.meshed import MeshedTool, ToolMeshError
+from fenicsx_drape.tools.motion import STEEL_DENSITY, PrescribedMotion, Tool
 
 
 def fabric_law(m: MaterialSpec, tension_scaling: float = 1.0) -> FabricLaw:
@@ -258,8 +263,6 @@ def build_tools(scene: Scene, comm, out_dir=None, log=print) -> list:
     """The solver's tools (punch: prescribed stroke; die: fixed; holder: gap or force) for a
     scene's [tooling], as exact primitives or (representation = "mesh") gmsh surfaces meshed
     by meshes/hemisphere_tooling.py on rank 0 and read by every rank."""
-    from fenicsx_drape.tools.motion import Tool
-    from fenicsx_drape.tools.motion import PrescribedMotion
 
     t = scene.tooling
     if t is None:
@@ -268,11 +271,6 @@ def build_tools(scene: Scene, comm, out_dir=None, log=print) -> list:
     if t.representation == "analytic":
         punch, die, holder = ht.tools()
     else:
-        import importlib.util
-        from pathlib import Path
-
-        from fenicsx_drape.tools.meshed import MeshedTool
-
         script = Path(__file__).resolve().parents[2] / "meshes" / "hemisphere_tooling.py"
         base = Path(out_dir or scene.output.directory)
         directory = base.parent / f"{base.name}_tooling"   # outside the run's staged directory
@@ -305,8 +303,6 @@ def mesh_file_tools(scene: Scene) -> list:
     rank (:class:`tools.MeshedTool`, checked for orientation and closedness), placed at its
     ``translation``, with its motion and friction (not given: None, the solver's tool friction,
     i.e. [tooling] tool_friction or 0.2)."""
-    from fenicsx_drape.tools.motion import STEEL_DENSITY, PrescribedMotion, Tool
-    from fenicsx_drape.tools.meshed import MeshedTool, ToolMeshError
 
     out = []
     for ts in scene.tools:
