@@ -8,7 +8,6 @@ clamps' reactions balance the weight of a hanging ply once it is at rest.
 
 import numpy as np
 import pytest
-from mpi4py import MPI
 
 from fenicsx_drape.run import prepare
 from fenicsx_drape.scene import validate

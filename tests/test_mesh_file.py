@@ -2,7 +2,6 @@
 
 import meshio
 import numpy as np
-import pytest
 
 from fenicsx_drape.cli import main
 from fenicsx_drape.model.plies import aligned_lattice, read_mesh_file, triangle_areas
