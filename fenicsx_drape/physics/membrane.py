@@ -549,11 +549,12 @@ def membrane_element_stiffness(ply: PlyDiscretisation, F=None) -> np.ndarray:
     return np.matmul(G.transpose(0, 2, 1), G)
 
 
-def membrane_element_factor(ply: PlyDiscretisation, F=None) -> np.ndarray:
+def membrane_element_factor(ply: PlyDiscretisation, F=None, law=None) -> np.ndarray:
     """G_e (n_cells, 3 n_q, 2 n_dofs) with K_e = G_eᵀ G_e (:func:`membrane_element_stiffness`):
     the rows √(w_q|J|) L_qᵀ B_q of every point, D_q = L_q L_qᵀ. Its n_q·3 rows are fewer than
     the 2 n_dofs columns (9 against 12 for P2), and the nonzero eigenvalues of GᵀG and G Gᵀ
     are the same, so the stable step takes the smaller matrix (:func:`stable_time_step`).
+    ``law``: the constants of D (default the ply's law).
 
     At the reference (``F`` None) D is :func:`membrane_stiffness_voigt`. With the deformation
     gradient ``F`` (n_points, 3, 2) of a deformed ply, the stiffness of the current
@@ -569,7 +570,7 @@ def membrane_element_factor(ply: PlyDiscretisation, F=None) -> np.ndarray:
     """
     g = ply.dNdX                                       # (nc, nq, nd, 2)
     nc, nq, nd, _ = g.shape
-    law = ply.law
+    law = ply.law if law is None else law
     w = ply.wdet
     if F is None:
         lam, Q = np.linalg.eigh(membrane_stiffness_voigt(law, ply.a1, ply.a2))
@@ -604,7 +605,7 @@ def membrane_element_factor(ply: PlyDiscretisation, F=None) -> np.ndarray:
     return G.reshape(nc, nq * 3, 2 * nd)
 
 
-def stable_time_step(ply: PlyDiscretisation, comm, F=None) -> dict:
+def stable_time_step(ply: PlyDiscretisation, comm, F=None, law=None) -> dict:
     """Critical central-difference step of the membrane from element eigenvalues.
 
     Each cell's in-plane stiffness K_e = Σ_q w_q|J| Bᵀ D B and lumped mass M_e bound the global
@@ -613,12 +614,15 @@ def stable_time_step(ply: PlyDiscretisation, comm, F=None) -> dict:
     (the current deformation gradient at the points) the same bound for the current
     configuration (:func:`membrane_element_stiffness`; the masses do not change). Also returns
     the wave-speed estimate min ℓ_e / c, c = √(max(C11, C22)/ρ_A) of docs/method.md §6, for the log.
+    ``law``: the stiffness of the bound, if not the ply's law (the explicit part of the law when
+    the yarn tension is implicit: C11 = C22 = 0, docs/implicit-tension.md); the wave speed is
+    the ply's law's.
     """
     nc = ply.dNdX.shape[0]
     lam_max = 0.0
     min_alt = np.inf
     if nc:
-        G = membrane_element_factor(ply, F)
+        G = membrane_element_factor(ply, F, law)
         # each cell's own HRZ masses (its share of the assembled nodal masses)
         share = hrz_shares(ply.degree)
         area = ply.wdet.sum(axis=1)
@@ -669,6 +673,9 @@ class MembraneTerm(Term):
         self.yarns = NO_YARNS
         self.same_dofs = []                     # terms whose eigenvalue adds to this one's
         self.step_details = {}
+        # the law of the stable step when it is not the ply's (the shear-only explicit part of
+        # an implicit yarn tension, solver.tension_step): None, the ply's law
+        self.law = None
 
     def cell_pass(self) -> None:
         """The law over [tₙ₋₁, tₙ] at every owned point and the membrane force of the owned
@@ -701,10 +708,11 @@ class MembraneTerm(Term):
         pass when ``deformed``), the eigenvalues of ``same_dofs`` added
         (term.combined_time_step); ``step_details`` keeps the wave-speed estimate."""
         ply = self.state.ply
-        info = stable_time_step(ply, comm, self.state.F_prev if deformed else None)
+        info = stable_time_step(ply, comm, self.state.F_prev if deformed else None, self.law)
         self.step_details = info
         crit = info["critical"]
-        what = [self.name]
+        # the shear alone when the law of the bound is not the ply's (implicit yarn tension)
+        what = [self.name if self.law is None else f"{self.name} shear"]
         for t in self.same_dofs:
             lam = t.eigenvalue(comm, deformed)
             if lam > 0.0:
