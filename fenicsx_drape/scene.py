@@ -138,6 +138,14 @@ class SolverSpec:
     # stated speed-up for problems governed by bending and shear (static cantilevers), whose
     # effect is measured by tests/test_cantilever.py (independence of the tip from C11, C22)
     tension_stiffness_scaling: float = 1.0
+    # the yarn tension (C11, C22): "explicit" in the membrane force, or "implicit", resolved
+    # after the explicit predictor of every other force along each warp and weft line
+    # (docs/implicit-tension.md; P1 aligned-lattice plies, one process), so that it no longer
+    # bounds the step; its line solve stops at this residual (a strain) or after this many
+    # warp/weft sweeps
+    yarn_tension: str = "explicit"
+    yarn_tension_tolerance: float = 1e-8
+    yarn_tension_max_sweeps: int = 50
     # run health (checked at every history sample; a breach stops the run, naming it):
     max_fibre_strain: float = 0.2      # |λ − 1| of warp or weft at any point
     min_area_ratio: float = 0.02       # J = current / reference area at any point (collapse)
@@ -261,6 +269,7 @@ HEMISPHERE_DIMENSIONS = ("punch_radius", "punch_shank", "clearance", "die_openin
                          "holder_fillet_radius", "stack_offset", "punch_gap")
 RAMPS = ("smooth", "linear", "none")
 AFFINE_PATHS = ("linear", "pinned_frame")
+YARN_TENSION_SCHEMES = ("explicit", "implicit")
 
 
 # --- reading -----------------------------------------------------------------------------------
@@ -447,6 +456,7 @@ def validate(data: dict, file: str = "scene") -> Scene:
         g.finish()
 
     solver = _solver(data.get("solver"), file)
+    _check_yarn_tension(solver, plies, file)
     tooling = _tooling(data["tooling"], plies, materials, file) if "tooling" in data else None
     if tooling is None or not tooling.place_plies:
         # (a stack placed by [tooling] has its plies one thickness apart: model/placement.py)
@@ -895,6 +905,19 @@ def _probes(raw, plies, file) -> list:
     return out
 
 
+def _check_yarn_tension(solver: SolverSpec, plies, file) -> None:
+    """solver.yarn_tension = "implicit" resolves the tension along the yarn lines of the P1
+    aligned lattice (docs/implicit-tension.md): refused on any other ply."""
+    if solver.yarn_tension != "implicit":
+        return
+    for p in plies:
+        if p.mesh.kind != "aligned" or p.mesh.degree != 1:
+            raise SceneError(
+                f"{file}: [solver] yarn_tension = \"implicit\" needs every ply on the aligned "
+                f"lattice with degree = 1 (its yarn lines); ply {p.name!r} has mesh kind "
+                f"{p.mesh.kind!r}, degree {p.mesh.degree}")
+
+
 def _solver(raw, file) -> SolverSpec:
     if raw is None:
         raise SceneError(f"{file}: no [solver] table (end_time is required)")
@@ -912,6 +935,11 @@ def _solver(raw, file) -> SolverSpec:
         bending_assembly=t.choice(SolverSpec, "bending_assembly", ("numba", "ufl")),
         tension_stiffness_scaling=t.field(SolverSpec, "tension_stiffness_scaling", float,
                                           positive=True),
+        yarn_tension=t.choice(SolverSpec, "yarn_tension", YARN_TENSION_SCHEMES),
+        yarn_tension_tolerance=t.field(SolverSpec, "yarn_tension_tolerance", float,
+                                       positive=True),
+        yarn_tension_max_sweeps=t.field(SolverSpec, "yarn_tension_max_sweeps", int,
+                                        positive=True),
         max_fibre_strain=t.field(SolverSpec, "max_fibre_strain", float, positive=True),
         min_area_ratio=t.field(SolverSpec, "min_area_ratio", float, nonneg=True),
         max_energy_error=t.field(SolverSpec, "max_energy_error", float, positive=True),

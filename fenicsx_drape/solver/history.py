@@ -7,7 +7,9 @@ A clamp's reaction at the last completed step is the force that made its prescri
     R = m (v_{n+½} − v_{n−½}) / Δt + f_int(xₙ) − f_ext,
 
 Δt the velocity step of that step (½(Δt_old + Δt_new) at a change of the step), f_int(xₙ) the
-internal force at its start (kept before the step, :meth:`History.before_step`).
+internal force at its start (kept before the step, :meth:`History.before_step`), plus the
+internal force of an implicit term over the step (``PlyState.f_implicit``: the implicit yarn
+tension at xₙ₊₁, solver.tension_step).
 """
 
 from __future__ import annotations
@@ -77,6 +79,8 @@ def reactions(solver, f_int) -> dict:
         e = c.entries.reshape(-1, 3)[c.owned].ravel()
         R = (st.ply.mass[e] * (st.v[e] - st.v_old[e]) / solver.last_velocity_step
              + f_int[c.ply][e] - st.f_ext[e])
+        if st.f_implicit is not None:
+            R += st.f_implicit[e]          # the implicit yarn tension of the step
         out[c.name] = R.reshape(-1, 3).sum(axis=0)
     names = list(out)
     total = solver.comm.allreduce(np.array([out[n] for n in names]).reshape(-1, 3) if names

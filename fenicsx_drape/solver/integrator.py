@@ -24,11 +24,13 @@ import numba
 import numpy as np
 
 
-def advance_plies(plies, clamps, t_new, dt, dt_x, damping, acc, work) -> None:
+def advance_plies(plies, clamps, t_new, dt, dt_x, damping, acc, work, implicit=()) -> None:
     """xₙ → xₙ₊₁, v_{n−½} → v_{n+½} of every ply with the forces at tₙ, the clamped entries
     moved to their prescribed positions at ``t_new``, and the energy increments: [W_int, W_ext,
     W_damping] into ``acc``, the shares into ``work`` (label → Σ f·Δ). ``dt`` the velocity
-    step tₙ₊½ − tₙ₋½, ``dt_x`` the position step tₙ₊₁ − tₙ."""
+    step tₙ₊½ − tₙ₋½, ``dt_x`` the position step tₙ₊₁ − tₙ. ``implicit``: terms that correct
+    the step after the clamps and before the energy increments (``project(dt, dt_x, damping)``:
+    the implicit yarn tension, solver.tension_step; their plies are not ``free``)."""
     for st in plies:
         with_contact = st.f_c is not None
         if st.free:
@@ -55,6 +57,8 @@ def advance_plies(plies, clamps, t_new, dt, dt_x, damping, acc, work) -> None:
     for c in clamps:
         st = plies[c.ply]
         c.apply(t_new, st.ply.x, st.v, dt_x)
+    for term in implicit:
+        term.project(dt, dt_x, damping)
     for st in plies:
         if st.free:
             continue

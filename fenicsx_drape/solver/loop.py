@@ -47,6 +47,7 @@ from fenicsx_drape.solver.progress import Progress, log_time_step
 from fenicsx_drape.solver.results import RunResult, performance
 from fenicsx_drape.solver.schedule import FrameSchedule
 from fenicsx_drape.solver.state import PlyState
+from fenicsx_drape.solver.tension_step import add_tension_energies, implicit_tension_terms
 from fenicsx_drape.solver.time_step import (follow_stable_step, reference_time_step,
                                             set_time_step)
 
@@ -82,6 +83,9 @@ class ExplicitSolver:
         self.plies = [PlyState(p) for p in plies]
         for k, st in enumerate(self.plies):
             st.set_terms(ply_terms(st, solver_spec, gravity, slope_clamps[k], moments[k]))
+        # solver.yarn_tension = "implicit": the membranes' tension left out, resolved after the
+        # predictor by these terms (solver.tension_step); none otherwise
+        self.implicit = implicit_tension_terms(self.plies, solver_spec, comm)
         # the ghost updates of a step, each one message for all plies (halo.ghost_exchange):
         # positions forward before the cell passes, the terms' fields forward between the cell
         # and facet passes (moments), their forces reverse-added after them
@@ -100,12 +104,16 @@ class ExplicitSolver:
             st.clamped[c.entries] = True
         # a ply no clamp holds is stepped by one fused pass (free_ply_step; the same on all ranks)
         for k, st in enumerate(self.plies):
-            st.free = not any(c.ply == k for c in self.clamps)
+            st.free = not any(c.ply == k for c in self.clamps) and st.f_implicit is None
         self.energy_acc = np.zeros(3)
         self.time = 0.0
         self.step = 0
         self.dt_info = reference_time_step(self.plies, comm, self.spec)
         self.dt = self.dt_info["time_step"]
+        if self.implicit:
+            self.dt_info["yarn_tension"] = {
+                "scheme": "implicit",
+                "explicit_critical": min(t.explicit_critical for t in self.implicit)}
         self.velocity_time_step = 0.0     # > 0: the velocity step of the next step (a change)
         self.last_velocity_step = self.dt
         # the terms of several plies: rigid tools and contact (none: the loop is the plies')
@@ -191,7 +199,7 @@ class ExplicitSolver:
         self.last_velocity_step = dt
         t_new = self.time + dt_x
         advance_plies(self.plies, self.clamps, t_new, dt, dt_x, self.spec.damping,
-                      self.energy_acc, self.work)
+                      self.energy_acc, self.work, self.implicit)
         for term in self.terms:
             term.advance_time(t_new, dt_x)
         self.forces(t_new)
@@ -201,7 +209,8 @@ class ExplicitSolver:
     # sampled quantities ---------------------------------------------------------------------
     def energies(self) -> dict:
         """The work and energy sums and the balance error (solver.energy; rank-collective)."""
-        return energy_balance(self.comm, self.plies, self.terms, self.energy_acc, self.work)
+        e = energy_balance(self.comm, self.plies, self.terms, self.energy_acc, self.work)
+        return add_tension_energies(e, self.implicit, self.comm)
 
     def check_health(self) -> None:
         """health.check_health."""
@@ -241,6 +250,10 @@ class ExplicitSolver:
         self.kernel_time = 0.0
         progress = Progress(self.log, self.spec.progress_interval)
         log_time_step(self.log, self.dt, self.dt_info, self.spec.end_time)
+        if self.implicit:
+            bound = self.dt_info["yarn_tension"]["explicit_critical"]
+            self.log(f"implicit yarn tension: its explicit bound {bound:.4g} s no longer limits "
+                     f"the step (the step is {self.dt / bound:.3g} times it)")
         if restart is None:
             self.forces(self.time)
             history = History(self, every)
@@ -287,6 +300,9 @@ class ExplicitSolver:
         final = history.last_energies(self)
         terms = {term.name: r for term in self.terms
                  if (r := term.results(h)) is not None}
+        if self.implicit:
+            self.dt_info["yarn_tension"].update(
+                {t.state.ply.name: t.summary() for t in self.implicit})
         return RunResult(steps=steps, time_step=self.dt, wall_time=wall, energies=final,
                          reactions={n: v[-1] for n, v in h["reactions"].items() if v},
                          probes={n: v[-1] for n, v in h["probes"].items() if v},

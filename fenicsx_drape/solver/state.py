@@ -32,6 +32,9 @@ class PlyState:
         self.inv_mass = 1.0 / ply.mass
         self.clamped = np.zeros(n, dtype=np.bool_)
         self.f_c = None            # the contact force, when a term adds to it (its work: contact_work)
+        # the internal force of an implicit term over the last step (the yarn tension at xₙ₊₁,
+        # solver.tension_step), which f_int leaves out: for the clamps' reactions
+        self.f_implicit = None
         npts = ply.n_points
         self.F_prev = np.zeros((npts, 3, 2))
         self.F_prev[:, 0, 0] = 1.0
