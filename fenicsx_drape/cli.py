@@ -72,6 +72,9 @@ def _parser():
     s.add_argument("--tolerance", type=float, default=None, metavar="MM",
                    help="largest distance from an element to its ply (default: the stack's "
                         "thickness); farther elements are unmapped (exit 2)")
+    s.add_argument("--composite", action="store_true",
+                   help="with --onto: one composite section of every ply per element of that "
+                        "mesh, its numbers kept (abaqus, calculix, lsdyna, nastran)")
     s.add_argument("--allow-unmapped", action="store_true",
                    help="write the mapped elements and warn about the others instead of exit 2")
     s.add_argument("--quiet", "-q", action="store_true", help="no list of written files")
@@ -114,7 +117,8 @@ def _export(args, log) -> int:
             warnings.simplefilter("always", UnmappedWarning)
             paths = export_result(args.result_dir, args.file_format, output=args.output,
                                   onto=args.onto, tolerance=args.tolerance,
-                                  allow_unmapped=args.allow_unmapped)
+                                  allow_unmapped=args.allow_unmapped,
+                                  composite=args.composite)
     except (ResultError, OSError, ValueError) as exc:
         print(f"fenicsx-drape: error: {exc}", file=sys.stderr)
         return 2

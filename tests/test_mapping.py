@@ -1,24 +1,31 @@
-"""Draped orientations mapped onto a structural mesh (fenicsx_drape/export/mapping.py).
+"""Draped orientations mapped onto a structural mesh (fenicsx_drape/export/mapping.py) and
+written as one composite section per element (composite.py, composite_decks.py).
 
 References: the draped data of the triangle that holds each target centroid (found here by
 construction of the target meshes, not by a search), analytic yarn fields on flat plies, a
-rigid motion applied to both meshes, and the angles read back from a written Abaqus deck.
+rigid motion applied to both meshes, the angles read back from written decks by readers made
+here from the formats' layouts, and classical laminate theory for a CalculiX run.
 """
 
 from __future__ import annotations
 
 import math
+import re
+import shutil
+import subprocess
 
 import meshio
 import numpy as np
 import pytest
 
 from fenicsx_drape.cli import main
-from fenicsx_drape.export.formats import export_result, write_format
+from fenicsx_drape.export.composite import composite_layup
+from fenicsx_drape.export.formats import export_result, write_composite, write_format
 from fenicsx_drape.export.mapping import (UnmappedElements, UnmappedWarning,
                                           closest_on_surface, closest_points_on_triangles,
                                           map_orientations, stack_offsets)
-from fenicsx_drape.export.orientations import DrapeOrientations, PlyOrientation, load_orientations
+from fenicsx_drape.export.orientations import (DrapeOrientations, PlyOrientation, edge_angles,
+                                               load_orientations)
 from fenicsx_drape.export.structural_mesh import StructuralMesh, read_structural_mesh
 from fenicsx_drape.run import run_scene
 
@@ -401,3 +408,207 @@ def test_cli_onto(draped, result_dir, tmp_path, capsys):
     assert meshio.read(out / "map_one_ply_on_partly_bias.vtu").cells[0].data.shape[0] == m
     paths = export_result(result_dir, "calculix", output=out, onto=own)
     assert paths == [out / "map_one_ply_on_own_ccx.inp"]
+
+
+# ------------------------------------------------------------------ one composite section per element
+
+def two_ply_drape(draped):
+    """The draped ply and a second one on the same surface with its yarns turned by 90°
+    (warp along the first's weft): a stack of two different plies."""
+    cross = PlyOrientation(**{**draped.__dict__, "name": "cross", "warp": draped.weft,
+                              "weft": -draped.warp, "nominal_thickness": 0.8,
+                              "thickness": 0.8 * draped.thinning})
+    return drape_of(draped, cross)
+
+
+def own_bulk_mesh(draped, path):
+    """The draped ply's own mesh as NASTRAN small-field bulk data with scattered numbers:
+    node k is 101 + 3k, element j is 5000 + 7j."""
+    nid, eid = 101 + 3 * np.arange(len(draped.points)), 5000 + 7 * np.arange(draped.n_elements)
+    lines = ["BEGIN BULK"]
+    lines += [f"GRID,{i},,{x:.17g},{y:.17g},{z:.17g}" for i, (x, y, z) in zip(nid, draped.points)]
+    lines += [f"CTRIA3,{e},1,{a},{b},{c}" for e, (a, b, c) in zip(eid, nid[draped.triangles])]
+    path.write_text("\n".join(lines + ["ENDDATA"]) + "\n")
+    return nid, eid
+
+
+def read_composite_inp(path):
+    """Nodes {id: x}, elements {id: node ids} and per element the section's lines
+    [(thickness, orientation name)], orientations {name: a} of a composite .inp deck."""
+    nodes, elems, sections, orient = {}, {}, {}, {}
+    block, name = None, None
+    for line in path.read_text().splitlines():
+        if line.startswith("**"):
+            continue
+        if line.startswith("*"):
+            kw = line.split(",")[0].strip().upper()
+            opts = dict(p.strip().split("=") for p in line.split(",")[1:] if "=" in p)
+            block, name = kw, opts.get("NAME", opts.get("ELSET"))
+            if kw == "*SHELL SECTION":
+                sections[int(name[1:])] = []
+            continue
+        f = [v.strip() for v in line.split(",")]
+        if block == "*NODE":
+            nodes[int(f[0])] = np.array([float(v) for v in f[1:4]])
+        elif block == "*ELEMENT":
+            elems[int(f[0])] = [int(v) for v in f[1:4]]          # the corners of S3 / S6
+        elif block == "*ORIENTATION" and name not in orient:
+            orient[name] = np.array([float(v) for v in f[:3]])
+        elif block == "*SHELL SECTION":
+            sections[int(name[1:])].append((float(f[0]), f[3]))
+    return nodes, elems, sections, orient
+
+
+def large_cards(path):
+    """Cards of large-field bulk data: a name ending in '*' in columns 1-8, four fields of 16
+    columns a line, continuation lines starting with '*' (the NASTRAN card format)."""
+    cards = []
+    for line in path.read_text().splitlines():
+        if line.startswith("$") or not line.strip() or line.startswith(("BEGIN", "ENDDATA")):
+            continue
+        fields = [line[8 + 16 * k:24 + 16 * k].strip() for k in range(4)]
+        if line.startswith("*"):
+            cards[-1][1].extend(fields)
+        else:
+            cards.append((line[:8].strip().rstrip("*"), fields))
+    return cards
+
+
+def test_composite_decks_give_the_per_ply_angles(draped, tmp_path):
+    """Two plies mapped onto the first's own mesh (a NASTRAN file with scattered numbers):
+    every composite deck read back has, per element, the user's element and node numbers and
+    the sub-plies warp₀, weft₀, warp₁, weft₁ at the angles of the per-ply export (1e-6°),
+    each half its ply's draped thickness."""
+    nid, eid = own_bulk_mesh(draped, tmp_path / "part.bdf")
+    mapped = map_orientations(two_ply_drape(draped), read_structural_mesh(tmp_path / "part.bdf"))
+    assert mapped.n_unmapped == 0
+    per_ply = mapped.orientations().plies
+    ref = np.column_stack([a for p in per_ply for a in edge_angles(p)])          # (m, 4)
+    half = np.column_stack([0.5 * p.thickness for p in per_ply for _ in (0, 1)])
+    conn = nid[draped.triangles]
+    layup = composite_layup(mapped)
+    assert layup.layers == ["BIAS_WARP", "BIAS_WEFT", "CROSS_WARP", "CROSS_WEFT"]
+    for dialect in ("abaqus", "calculix"):
+        path, = write_composite(layup, dialect, tmp_path, "part", "test")
+        nodes, elems, sections, orient = read_composite_inp(path)
+        assert sorted(elems) == eid.tolist() and sorted(sections) == eid.tolist()
+        assert np.array_equal([elems[e] for e in eid], conn)
+        for j, e in enumerate(eid):
+            x = np.array([nodes[i] for i in elems[e]])
+            e1, e2, _ = frame(x, np.array([[0, 1, 2]]))
+            a = np.array([orient[name] for _, name in sections[e]])
+            psi = np.degrees(np.arctan2(a @ e2[0], a @ e1[0]))
+            assert line_diff(psi, ref[j]).max() < WRITTEN
+            assert np.allclose([t for t, _ in sections[e]], half[j], rtol=1e-12)
+    cards = large_cards(write_composite(layup, "nastran", tmp_path, "part", "test")[0])
+    grids = {int(f[0]): [float(v.replace("E", "e")) for v in f[2:5]] for k, f in cards if k == "GRID"}
+    assert sorted(grids) == nid.tolist() and np.allclose([grids[i] for i in nid], draped.points)
+    tria = {int(f[0]): f for k, f in cards if k == "CTRIA3"}
+    pcomp = {int(f[0]): f for k, f in cards if k == "PCOMP"}
+    assert sorted(tria) == sorted(pcomp) == eid.tolist()
+    for j, e in enumerate(eid):
+        assert [int(v) for v in tria[e][2:5]] == conn[j].tolist() and float(tria[e][5]) == 0.0
+        layers = np.array(pcomp[e][8:]).reshape(-1, 4)          # MID, T, THETA, SOUT
+        assert line_diff(layers[:, 2].astype(float), ref[j]).max() < WRITTEN
+        assert np.allclose(layers[:, 1].astype(float), half[j], rtol=1e-9)
+        assert float(pcomp[e][1]) == pytest.approx(-0.5 * half[j].sum(), rel=1e-9)   # Z0 = −T/2
+    lines = write_composite(layup, "lsdyna", tmp_path, "part", "test")[0].read_text().splitlines()
+    start = lines.index("*ELEMENT_SHELL_COMPOSITE") + 2
+    for j, e in enumerate(eid):
+        head, *layer_cards = lines[start + 3 * j:start + 3 * j + 3]
+        f = [int(head[k:k + 8]) for k in range(0, 48, 8)]
+        assert f[0] == e and f[2:5] == conn[j].tolist() and f[5] == f[4]
+        b = [float(card[k + 20:k + 30]) for card in layer_cards for k in (0, 40)]
+        t = [float(card[k + 10:k + 20]) for card in layer_cards for k in (0, 40)]
+        assert line_diff(b, ref[j]).max() < WRITTEN and np.allclose(t, half[j], rtol=1e-6)
+
+
+def test_composite_needs_every_ply(tmp_path):
+    """An element outside a ply: an error, or with allow_unmapped its section without that ply."""
+    low, high = flat_ply("low", z=-0.5), flat_ply("high", z=0.5, length=30.0)
+    pts, tri = grid(6, 3, 60.0, 30.0)
+    mapped = map_orientations(drape_of(low, high), mesh_of("mid", pts, tri), tolerance=0.5)
+    outside = ~mapped.plies[1].mapped
+    assert 0 < outside.sum() < tri.shape[0] and mapped.plies[0].mapped.all()
+    with pytest.raises(UnmappedElements):
+        composite_layup(mapped)
+    with pytest.warns(UnmappedWarning):
+        layup = composite_layup(mapped, allow_unmapped=True)
+    path, = write_composite(layup, "calculix", tmp_path, "mid", "test")
+    _, _, sections, _ = read_composite_inp(path)
+    assert [len(sections[e]) for e in range(1, tri.shape[0] + 1)] == list(np.where(outside, 2, 4))
+
+
+def test_cli_composite(draped, result_dir, tmp_path):
+    own = tmp_path / "own.vtu"
+    meshio.write(own, meshio.Mesh(draped.points, [("triangle", draped.triangles)]))
+    out = tmp_path / "out"
+    assert main(["export", str(result_dir), "-f", "lsdyna", "--onto", str(own), "--composite",
+                 "-o", str(out), "-q"]) == 0
+    assert (out / "map_one_ply_on_own_composite.k").is_file()
+    assert main(["export", str(result_dir), "-f", "vtu", "--onto", str(own), "--composite",
+                 "-o", str(out), "-q"]) == 2
+
+
+# ------------------------------------------------------------------ CalculiX: a laminate's A11
+
+E1, E2, NU12, G12 = 40000.0, 4000.0, 0.25, 1500.0      # MPa, a unidirectional yarn material
+
+
+def reduced_q11(theta_deg):
+    """Q̄11(θ) = Q11 c⁴ + 2 (Q12 + 2 Q66) s² c² + Q22 s⁴ of a lamina turned by θ (plane stress,
+    Q11 = E1/(1 − ν12 ν21), Q22 = E2/(…), Q12 = ν12 E2/(…), Q66 = G12, ν21 = ν12 E2/E1)."""
+    c, s = math.cos(math.radians(theta_deg)), math.sin(math.radians(theta_deg))
+    d = 1.0 - NU12 * NU12 * E2 / E1
+    return E1 / d * c**4 + 2.0 * (NU12 * E2 / d + 2.0 * G12) * s**2 * c**2 + E2 / d * s**4
+
+
+def uniform_ply(name, z, angle, t, length, width):
+    """A flat ply at height z, warp at `angle` from x, weft at angle + 90°, unsheared."""
+    pts, tri = grid(6, 3, length + 20.0, width + 20.0, x0=-10.0, y0=-10.0)
+    pts[:, 2] = z
+    m, a = tri.shape[0], math.radians(angle)
+    return PlyOrientation(name=name, points=pts, triangles=tri, parent=np.arange(m),
+                          warp=np.tile([math.cos(a), math.sin(a), 0.0], (m, 1)),
+                          weft=np.tile([-math.sin(a), math.cos(a), 0.0], (m, 1)),
+                          normal=np.tile([0.0, 0.0, 1.0], (m, 1)), shear_angle=np.zeros(m),
+                          thinning=np.ones(m), thickness=np.full(m, t), nominal_thickness=t,
+                          warp_angle=angle)
+
+
+def test_calculix_laminate_stiffness(tmp_path):
+    """Two woven plies, warp at 30° and at 120° (sub-plies 30/120/120/30: symmetric, B = 0),
+    mapped onto a flat mid-surface mesh of quadrilaterals and triangles; the composite
+    CalculiX deck run with every node at u = (ε x, 0, 0): the stored energy is
+    U = ½ A11 ε² L W with A11 = Σ Q̄11(θ_k) t_k (classical laminate theory), to 1e-4."""
+    if shutil.which("ccx") is None:
+        pytest.skip("CalculiX (Debian package calculix-ccx) is not installed")
+    t, length, width, eps = 0.5, 40.0, 10.0, 0.01
+    drape = drape_of(uniform_ply("low", -t / 2, 30.0, t, length, width),
+                     uniform_ply("high", t / 2, 120.0, t, length, width))
+    pts, quads = grid(8, 2, length, width, quads=True)
+    half = quads[:8]                                   # the first 8 quadrilaterals as triangles
+    cells = np.full((quads.shape[0] + half.shape[0], 4), -1)
+    cells[:quads.shape[0] - 8] = quads[8:]
+    cells[quads.shape[0] - 8:, :3] = np.concatenate([half[:, [0, 1, 2]], half[:, [0, 2, 3]]])
+    mesh = StructuralMesh(name="plate", points=pts, corners=cells,
+                          element_ids=np.arange(1, cells.shape[0] + 1))
+    layup = composite_layup(map_orientations(drape, mesh, tolerance=0.01 * t))
+    path, = write_composite(layup, "calculix", tmp_path, "plate", "test")
+    nodes, _, sections, _ = read_composite_inp(path)
+    assert all(len(s) == 4 for s in sections.values())
+    g = 10.0 * E1                                      # G13 = G23: no part of the membrane state
+    deck = path.read_text() + "\n".join(
+        ["*MATERIAL, NAME=YARN", "*ELASTIC, TYPE=ENGINEERING CONSTANTS",
+         f"{E1}, {E2}, {E2}, {NU12}, 0., 0., {G12}, {g},", f"{g}, 0.", "*STEP", "*STATIC",
+         "*BOUNDARY"] + [f"{i}, 1, 1, {eps * x[0]:.15g}\n{i}, 2, 3, 0." for i, x in nodes.items()]
+        + ["*EL PRINT, ELSET=LAMINATE, TOTALS=ONLY", "ELSE", "*END STEP"]) + "\n"
+    (tmp_path / "laminate.inp").write_text(deck)
+    proc = subprocess.run(["ccx", "laminate"], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0 and "*ERROR" not in proc.stdout, proc.stdout[-3000:]
+    dat = (tmp_path / "laminate.dat").read_text()
+    energy = float(re.search(r"total internal energy for set LAMINATE.*\n\s*\n\s*(\S+)", dat).group(1))
+    a11 = sum(reduced_q11(th) * t / 2 for th in (30.0, 120.0, 120.0, 30.0))
+    assert energy == pytest.approx(0.5 * a11 * eps**2 * length * width, rel=1e-4)
+    assert abs(a11 / (t * reduced_q11(0.0) + t * reduced_q11(90.0)) - 1.0) > 0.05   # the angles matter

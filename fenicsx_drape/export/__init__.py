@@ -10,6 +10,8 @@ solver's own convention:
 - nastran.py: NASTRAN bulk data (``CTRIA3`` with THETA, ``PCOMP``);
 - vtu.py: VTU / XDMF with per-ply cell fields (meshio);
 - cards.py: the fixed-width fields of the card formats;
+- composite.py, composite_decks.py: plies mapped onto the user's mesh (mapping.py) as one
+  composite section of every ply per element, in the .inp, LS-DYNA and NASTRAN formats;
 - formats.py: the registry of these and :func:`formats.export_result`, the Python entry point
   behind ``fenicsx-drape export RESULT_DIR --format F``.
 

@@ -43,12 +43,18 @@ class StructuralMesh:
 
     points (n, 3); corners (M, 4) corner node indices of every element, the fourth −1 for a
     triangle; element_ids (M,) the element numbers of the file (1..M where it has none);
-    name: the file's stem."""
+    node_ids (n,) the node numbers of the file (NASTRAN GRID ids; 1..n in file order for the
+    formats meshio reads); name: the file's stem."""
 
     name: str
     points: np.ndarray
     corners: np.ndarray
     element_ids: np.ndarray
+    node_ids: np.ndarray = None
+
+    def __post_init__(self):
+        if self.node_ids is None:
+            self.node_ids = np.arange(1, self.points.shape[0] + 1)
 
     @property
     def n_elements(self) -> int:
@@ -90,7 +96,7 @@ class StructuralMesh:
         return n / norm[:, None]
 
 
-def _shell_mesh(name, points, blocks):
+def _shell_mesh(name, points, blocks, node_ids=None):
     """StructuralMesh from [(corner count, connectivity, ids or None)]."""
     corners, ids = [], []
     for k, conn, eids in blocks:
@@ -108,7 +114,8 @@ def _shell_mesh(name, points, blocks):
         corners, ids = corners[order], ids[order]
     pts = np.zeros((points.shape[0], 3))
     pts[:, :points.shape[1]] = points
-    return StructuralMesh(name=name, points=pts, corners=corners, element_ids=ids)
+    return StructuralMesh(name=name, points=pts, corners=corners, element_ids=ids,
+                          node_ids=node_ids)
 
 
 def read_structural_mesh(path) -> StructuralMesh:
@@ -201,4 +208,4 @@ def read_bulk_mesh(path) -> StructuralMesh:
             except KeyError as exc:
                 raise ValueError(f"{path}: {name} refers to grid {exc} which is not defined") from None
             blocks.append((BULK_CORNERS[name], conn.reshape(rows.shape[0], -1), rows[:, 0]))
-    return _shell_mesh(path.stem, points, blocks)
+    return _shell_mesh(path.stem, points, blocks, node_ids=gid)
