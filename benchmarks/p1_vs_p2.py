@@ -7,9 +7,10 @@ nodes are the P1 lattice of half its size). Three scenes, each on both, aligned 
 1. Warp cantilever (demos/cantilever_warp.toml with a 50 mm wide strip, so that every P1/P2
    pair has the same nodes and the tip probe (L, W/2) is a node; damping 40 1/s to 0.5 s, as
    tests/test_yarn_scenes.py). P1: rotation-free yarn bending (docs/method.md §4c) at the
-   seed's C11 = C22 = 1e4 N/mm, no tension scaling. P2 (C0 interior penalty, §4b) with the
+   seed's C11 = C22 = 1e4 N/mm, no tension scaling, with the yarn tension explicit (the
+   tension wave sets the step) and implicit (solver.yarn_tension = "implicit"). P2 (C0 interior penalty, §4b) with the
    demo's tension_stiffness_scaling = 0.001 (C11 used at 10 N/mm: P2 locks at the real C11,
-   docs/method.md §5), and in full mode also at the real C11 on the two coarsest pairs.
+   docs/method.md §5), and also at the real C11.
    Error: |δ/δ_ref − 1| of the tip deflection, δ_ref the heavy elastica (tests/references.py).
 2. Bias extension (demos/bias_extension.toml, membrane only). Error: max |F/F_ref − 1| over
    3° ≤ γ_A ≤ 30°, F_ref the three-zone energy method (tests/references.py).
@@ -65,6 +66,7 @@ CANT_DAMPING, CANT_END = 40.0, 0.5          # ≈ 2 ω₁ and ≈ 10/ω₁ (test
 CANT_P2_SCALING = 0.001                     # demos/cantilever_warp.toml
 CANT_P1 = (25.0, 12.5, 6.25)
 CANT_P2_REAL_C = CANT_P1                     # P1 sizes whose P2 pair also runs at the real C11
+#                                             (12.5 mm: ≈ 45 s, and locked)
 QUICK_CANT_P1 = (25.0,)
 QUICK_CANT_END = 0.05
 
@@ -93,15 +95,18 @@ def cost(solver, r) -> dict:
             "breakdown_ns_per_element_step": perf["breakdown_ns"]}
 
 
-def cantilever(h1, degree, real_c, end_time):
-    """The warp cantilever at P1 spacing ``h1``: degree 1 at h1 or degree 2 at 2·h1."""
+def cantilever(h1, degree, real_c, end_time, yarn_tension="explicit"):
+    """The warp cantilever at P1 spacing ``h1``: degree 1 at h1 or degree 2 at 2·h1;
+    ``yarn_tension`` the solver key (P1: "implicit" resolves the yarn tension after the
+    predictor, the step is then set by shear and bending)."""
     size = h1 * degree
     scaling = 1.0 if (degree == 1 or real_c) else CANT_P2_SCALING
     scene = load_scene(ROOT / "demos" / "cantilever_warp.toml", [
         "output.frames=0", "solver.progress_interval=0",
         f'ply.0.mesh={{kind = "aligned", size = {size}, degree = {degree}, diagonals = "centre"}}',
         f"ply.0.size=[{L_CANT}, {W_CANT}]", f"solver.tension_stiffness_scaling={scaling}",
-        f"solver.damping={CANT_DAMPING}", f"solver.end_time={end_time}"])
+        f"solver.damping={CANT_DAMPING}", f"solver.end_time={end_time}",
+        f'solver.yarn_tension="{yarn_tension}"'])
     scene.probes = [ProbeSpec("tip", "strip", (L_CANT, W_CANT / 2))]
     m = scene.materials["G1151"]
     ref = float(heavy_elastica(L_CANT, m.areal_density * G / m.D11, n=1001)["delta_over_L"])
@@ -110,7 +115,8 @@ def cantilever(h1, degree, real_c, end_time):
     delta = -r.probes["tip"]["displacement"][2] / L_CANT
     e = r.energies
     return {"scene": "cantilever", "degree": degree, "mesh_size_mm": size, "node_spacing_mm": h1,
-            "tension_stiffness_scaling": scaling, "end_time_s": end_time,
+            "tension_stiffness_scaling": scaling, "yarn_tension": yarn_tension,
+            "end_time_s": end_time,
             "tip_deflection": delta, "tip_deflection_ref": ref, "error": abs(delta / ref - 1.0),
             "membrane_over_bending": e["membrane"] / e["bending"] if e["bending"] else None,
             "limited_by": r.time_step_info.get("limited_by"), **cost(solver, r)}
@@ -172,7 +178,8 @@ def interpolate_error(runs, wall):
 def group(r) -> str:
     """"P1", "P2" or "P2 C×s" (a P2 run at tension_stiffness_scaling s ≠ 1)."""
     s = r.get("tension_stiffness_scaling", 1.0)
-    return f"P{r['degree']}" + (f" C×{s:g}" if s != 1.0 else "")
+    return (f"P{r['degree']}" + (f" C×{s:g}" if s != 1.0 else "")
+            + (" implicit tension" if r.get("yarn_tension") == "implicit" else ""))
 
 
 def at_equal_wall_time(rows):
@@ -202,9 +209,7 @@ def report(row):
         print(f"{row['scene']} P{row['degree']} {row['mesh_size_mm']:g} mm: failed: {row['failed']}",
               flush=True)
         return
-    print(f"{row['scene']} P{row['degree']} {row['mesh_size_mm']:g} mm"
-          + (f" (C scaling {row['tension_stiffness_scaling']:g})"
-             if "tension_stiffness_scaling" in row else "")
+    print(f"{row['scene']} {group(row)} {row['mesh_size_mm']:g} mm"
           + f": error {row['error']:.3e}, {row['wall_time_s']:.1f} s, {row['steps']} steps, "
           f"{row['ns_per_element_step']:.0f} ns/element-step, "
           f"{row['ns_per_node_step']:.0f} ns/node-step", flush=True)
@@ -264,9 +269,10 @@ def main(argv=None):
         rows = []
         end = QUICK_CANT_END if q else CANT_END
         for h1 in (QUICK_CANT_P1 if q else CANT_P1):
-            for degree, real_c in ((1, True), (2, False)) + (((2, True),) if (
-                    q or h1 in CANT_P2_REAL_C) else ()):
-                rows.append(cantilever(h1, degree, real_c, end))
+            for degree, real_c, tension in ((1, True, "explicit"), (1, True, "implicit"),
+                                            (2, False, "explicit")) + (
+                    ((2, True, "explicit"),) if (q or h1 in CANT_P2_REAL_C) else ()):
+                rows.append(cantilever(h1, degree, real_c, end, tension))
                 report(rows[-1])
         scenes["cantilever"] = {"reference": "heavy elastica (tests/references.py)",
                                 "runs": rows, "equal_wall_time": at_equal_wall_time(rows)}
