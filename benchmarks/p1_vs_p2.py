@@ -1,8 +1,8 @@
 """P1 against P2 at equal node spacing: cost per step and error at equal wall time.
 
 P1 at lattice spacing h and P2 at 2h have the same nodes (a P2 cell's vertices and mid-edge
-nodes are the P1 lattice of half its size). Three scenes, each on both, aligned lattices with
-"centre" diagonals:
+nodes are the P1 lattice of half its size). Three scenes, each on both, aligned lattices (the
+cantilever with "centre" diagonals, the others with their scenes'):
 
 1. Warp cantilever (demos/cantilever_warp.toml with a 50 mm wide strip, so that every P1/P2
    pair has the same nodes and the tip probe (L, W/2) is a node; damping 40 1/s to 0.5 s, as
