@@ -6,7 +6,7 @@ A real number is written with as many digits as fit in its field, so that an ang
 
 from __future__ import annotations
 
-__all__ = ["real", "integer", "text"]
+__all__ = ["real", "integer", "text", "large_field_card"]
 
 
 def real(value, width: int, exponent_letter: str = "e", pad: int = 1) -> str:
@@ -44,3 +44,14 @@ def text(value, width: int) -> str:
     if len(s) > width:
         raise ValueError(f"{value!r} does not fit in {width} columns")
     return s.ljust(width)
+
+
+def large_field_card(keyword: str, fields) -> list:
+    """A NASTRAN large-field card: ``keyword*`` in 8 columns, then 4 fields of 16 columns per
+    line, continued on lines that start with ``*``."""
+    lines, first = [], True
+    for k in range(0, max(len(fields), 1), 4):
+        head = text(keyword + "*", 8) if first else "*".ljust(8)
+        lines.append((head + "".join(f.rjust(16) for f in fields[k:k + 4])).rstrip())
+        first = False
+    return lines

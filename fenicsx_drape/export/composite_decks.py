@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fenicsx_drape.export.cards import integer, real, text
+from fenicsx_drape.export.cards import integer, large_field_card, real
 
 __all__ = ["write_composite_inp", "write_composite_bulk", "write_composite_keyword", "DIALECTS"]
 
@@ -123,16 +123,6 @@ def write_composite_inp(path, layup, title: str, dialect: str = "abaqus",
     return path
 
 
-def _large(keyword, fields):
-    """A large-field card: keyword then 4 fields of 16 columns per line, '*' continuations."""
-    lines, first = [], True
-    for k in range(0, max(len(fields), 1), 4):
-        head = text(keyword + "*", 8) if first else "*".ljust(8)
-        lines.append((head + "".join(f.rjust(16) for f in fields[k:k + 4])).rstrip())
-        first = False
-    return lines
-
-
 def write_composite_bulk(path, layup, title: str, material_id: int = 1) -> Path:
     """One PCOMP per element (module doc) as NASTRAN bulk data."""
     mesh, path = layup.mesh, Path(path)
@@ -141,13 +131,13 @@ def write_composite_bulk(path, layup, title: str, material_id: int = 1) -> Path:
            "$ THETA = 0 on every element: layer angles from the edge G1-G2 about the normal",
            "BEGIN BULK"]
     for i, x in zip(mesh.node_ids, mesh.points):
-        out += _large("GRID", [integer(i, 16), "", *(real(c, 16, "E") for c in x)])
+        out += large_field_card("GRID", [integer(i, 16), "", *(real(c, 16, "E") for c in x)])
     psi = layup.angles()
     for r in np.flatnonzero(layup.written):
         e = mesh.element_ids[r]
         quad = bool(mesh.is_quad[r])
         g = [integer(mesh.node_ids[i], 16) for i in mesh.corners[r, :4 if quad else 3]]
-        out += _large("CQUAD4" if quad else "CTRIA3", [integer(e, 16), integer(e, 16), *g,
+        out += large_field_card("CQUAD4" if quad else "CTRIA3", [integer(e, 16), integer(e, 16), *g,
                                                        real(0.0, 16)])
         keep = np.flatnonzero(layup.present[r])
         total = layup.thickness[r, keep].sum()
@@ -156,7 +146,7 @@ def write_composite_bulk(path, layup, title: str, material_id: int = 1) -> Path:
         for k in keep:
             fields += [integer(material_id, 16), real(layup.thickness[r, k], 16, "E"),
                        real(psi[r, k], 16, "E"), "YES"]
-        out += _large("PCOMP", fields)
+        out += large_field_card("PCOMP", fields)
     out.append("ENDDATA")
     path.write_text("\n".join(out) + "\n")
     return path

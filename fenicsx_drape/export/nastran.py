@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fenicsx_drape.export.cards import integer, real, text
+from fenicsx_drape.export.cards import integer, large_field_card, real
 from fenicsx_drape.export.orientations import edge_angles, numbering
 
 __all__ = ["write_bulk", "element_angles"]
@@ -32,16 +32,6 @@ def element_angles(ply):
     return b1, np.mod(b2 - b1, 180.0)
 
 
-def _large(keyword, fields):
-    """A large-field card: keyword then 4 fields of 16 columns per line, '*' continuations."""
-    lines, first = [], True
-    for k in range(0, max(len(fields), 1), 4):
-        head = text(keyword + "*", 8) if first else "*".ljust(8)
-        lines.append((head + "".join(f.rjust(16) for f in fields[k:k + 4])).rstrip())
-        first = False
-    return lines
-
-
 def write_bulk(path, drape, material_id: int = 1) -> Path:
     """Write the plies of ``drape`` (orientations.DrapeOrientations) as NASTRAN bulk data."""
     path = Path(path)
@@ -51,16 +41,16 @@ def write_bulk(path, drape, material_id: int = 1) -> Path:
     ids = numbering(drape.plies)
     for ply, (nid, _) in zip(drape.plies, ids):
         for i, x in zip(nid, ply.points):
-            out += _large("GRID", [integer(i, 16), "", *(real(c, 16, "E") for c in x)])
+            out += large_field_card("GRID", [integer(i, 16), "", *(real(c, 16, "E") for c in x)])
     for ply, (nid, eid) in zip(drape.plies, ids):
         out.append(f"$ ply {ply.name}: {ply.n_elements} elements")
         theta, theta2 = element_angles(ply)
         for k, e in enumerate(eid):
             g = nid[ply.triangles[k]]
-            out += _large("CTRIA3", [integer(e, 16), integer(e, 16), *(integer(i, 16) for i in g),
+            out += large_field_card("CTRIA3", [integer(e, 16), integer(e, 16), *(integer(i, 16) for i in g),
                                      real(theta[k], 16, "E")])
             half = real(0.5 * ply.thickness[k], 16, "E")
-            out += _large("PCOMP", [integer(e, 16), real(-ply.thickness[k] / 2, 16, "E"),
+            out += large_field_card("PCOMP", [integer(e, 16), real(-ply.thickness[k] / 2, 16, "E"),
                                     real(0.0, 16), "", "", real(0.0, 16), real(0.0, 16), "",
                                     integer(material_id, 16), half, real(0.0, 16), "YES",
                                     integer(material_id, 16), half, real(theta2[k], 16, "E"), "YES"])
