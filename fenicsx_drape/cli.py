@@ -5,8 +5,9 @@
     fenicsx-drape check SCENE.toml [--set key=value ...]
     fenicsx-drape post RESULT_DIR [--output DIR] [--wrinkle-radius MM] [--wrinkle-threshold MM]
     fenicsx-drape export RESULT_DIR --format F [--output DIR]
-    fenicsx-drape flat-pattern RESULT_DIR --radius R [--centre X Y] [--ply NAME] [--output DIR]
                          [--onto PART_MESH [--tolerance MM] [--allow-unmapped]]
+    fenicsx-drape flat-pattern RESULT_DIR (--radius R [--centre X Y] | --trim OUTLINE.dxf|CSV)
+                         [--ply NAME] [--output DIR]
     fenicsx-drape fit shear --bias-extension CSV --length H --width W [--degree N | --table]
     fenicsx-drape fit bending --peirce CSV | --profile CSV --areal-density RHO
     mpirun -n 2 fenicsx-drape run SCENE.toml
@@ -80,12 +81,17 @@ def _parser():
     s.add_argument("--quiet", "-q", action="store_true", help="no list of written files")
     s = sub.add_parser("flat-pattern", help="reference outline (DXF, SVG) of the material whose "
                                             "formed xy-projection lies inside a trim circle "
-                                            "(docs/export.md)")
+                                            "or polygon (docs/export.md)")
     s.add_argument("result_dir", help="directory with results.json and the ply XDMF files")
-    s.add_argument("--radius", "-r", type=float, required=True, metavar="MM",
-                   help="trim radius R: keep |(x, y) - centre| <= R on the formed ply")
-    s.add_argument("--centre", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"),
-                   help="trim centre in the xy-plane (default 0 0, the punch axis)")
+    trim = s.add_mutually_exclusive_group(required=True)
+    trim.add_argument("--radius", "-r", type=float, default=None, metavar="MM",
+                      help="trim radius R: keep |(x, y) - centre| <= R on the formed ply")
+    trim.add_argument("--trim", default=None, metavar="OUTLINE.dxf|POINTS.csv",
+                      help="trim polygon of the xy-plane (e.g. the part's edge seen along the "
+                           "punch axis): one closed outline in a DXF (mm), or a CSV of x, y "
+                           "rows (mm) in order around it; keep what lies inside it")
+    s.add_argument("--centre", type=float, nargs=2, default=None, metavar=("X", "Y"),
+                   help="with --radius: trim centre in the xy-plane (default 0 0, the punch axis)")
     s.add_argument("--ply", action="append", default=None, metavar="NAME",
                    help="only this ply (repeatable; default every ply)")
     s.add_argument("--output", "-o", default=None, help="output directory (default RESULT_DIR/export)")
@@ -95,10 +101,16 @@ def _parser():
 
 
 def _flat_pattern(args, log) -> int:
-    from fenicsx_drape.export.flat_pattern import TrimCircle, flat_pattern_result
+    from fenicsx_drape.export.flat_pattern import TrimCircle, flat_pattern_result, read_trim
     from fenicsx_drape.post.reading import ResultError
     try:
-        trim = TrimCircle(args.radius, tuple(args.centre))
+        if args.trim is not None:
+            if args.centre is not None:
+                raise ValueError("--centre goes with --radius (a --trim polygon is placed by "
+                                 "its own coordinates)")
+            trim = read_trim(args.trim)
+        else:
+            trim = TrimCircle(args.radius, tuple(args.centre or (0.0, 0.0)))
         paths = flat_pattern_result(args.result_dir, trim, output=args.output, plies=args.ply)
     except (ResultError, OSError, ValueError) as exc:
         print(f"fenicsx-drape: error: {exc}", file=sys.stderr)
