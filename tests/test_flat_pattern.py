@@ -167,7 +167,7 @@ def test_flat_pattern_cli_with_a_trim_polygon(tmp_path):
     out = tmp_path / "result"
     assert cli.main(["run", str(tmp_path / "square.toml"), "-o", str(out), "-q"]) == 0
     Q = 0.6 * np.array(L_SHAPE)
-    (tmp_path / "edge.csv").write_text("".join(f"{a!r}, {b!r}\n" for a, b in Q))
+    (tmp_path / "edge.csv").write_text("".join(f"{float(a)!r}, {float(b)!r}\n" for a, b in Q))
     assert cli.main(["flat-pattern", str(out), "--trim", str(tmp_path / "edge.csv"), "-q"]) == 0
     dxf = sorted((out / "export").glob("*_sq_flat.dxf"))
     assert len(dxf) == 1 and len(sorted((out / "export").glob("*_sq_flat.svg"))) == 1
