@@ -174,6 +174,15 @@ def explicit_tension_time_step(chains, mass) -> float:
 
 # --- compiled kernels --------------------------------------------------------------------------
 
+@numba.njit(inline="always")
+def segment(x, a, b):
+    """(x_b − x_a, |x_b − x_a|) of the yarn segment from node a to node b: (dx, dy, dz, L)."""
+    dx = x[3 * b] - x[3 * a]
+    dy = x[3 * b + 1] - x[3 * a + 1]
+    dz = x[3 * b + 2] - x[3 * a + 2]
+    return dx, dy, dz, np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
 @numba.njit(cache=True, error_model="numpy")
 def thomas(lower, diag, upper, rhs, n, work, out):
     """out[:n] ← the solution of the tridiagonal system
@@ -203,10 +212,7 @@ def add_constraint_impulse(x, offsets, nodes, lam, q, G):
         for p in range(offsets[k], offsets[k + 1] - 1):
             a = nodes[p]
             b = nodes[p + 1]
-            dx = x[3 * b] - x[3 * a]
-            dy = x[3 * b + 1] - x[3 * a + 1]
-            dz = x[3 * b + 2] - x[3 * a + 2]
-            L = np.sqrt(dx * dx + dy * dy + dz * dz)
+            dx, dy, dz, L = segment(x, a, b)
             li = lam[s] / L
             q[3 * a] -= li * dx
             q[3 * a + 1] -= li * dy
@@ -303,10 +309,7 @@ def family_sweep(x, x_star, mass, clamped, q, G, offsets, nodes, rest, k_t, k_c,
         for j in range(m):
             a = nodes[first + j]
             b = nodes[first + j + 1]
-            dx = x[3 * b] - x[3 * a]
-            dy = x[3 * b + 1] - x[3 * a + 1]
-            dz = x[3 * b + 2] - x[3 * a + 2]
-            L = np.sqrt(dx * dx + dy * dy + dz * dz)
+            dx, dy, dz, L = segment(x, a, b)
             nx = dx / L
             ny = dy / L
             nz = dz / L
@@ -332,10 +335,8 @@ def family_sweep(x, x_star, mass, clamped, q, G, offsets, nodes, rest, k_t, k_c,
         for j in range(m):
             a = nodes[first + j]
             b = nodes[first + j + 1]
-            dx = x[3 * b] - x[3 * a]
-            dy = x[3 * b + 1] - x[3 * a + 1]
-            dz = x[3 * b + 2] - x[3 * a + 2]
-            d = dlam[j] / np.sqrt(dx * dx + dy * dy + dz * dz)
+            dx, dy, dz, L = segment(x, a, b)
+            d = dlam[j] / L
             lam[s0 + j] += dlam[j]
             p[3 * a] -= d * dx
             p[3 * a + 1] -= d * dy
@@ -359,10 +360,7 @@ def constraint_residual(x, offsets, nodes, rest, k_t, k_c, h2, lam):
         for p in range(offsets[k], offsets[k + 1] - 1):
             a = nodes[p]
             b = nodes[p + 1]
-            dx = x[3 * b] - x[3 * a]
-            dy = x[3 * b + 1] - x[3 * a + 1]
-            dz = x[3 * b + 2] - x[3 * a + 2]
-            C = np.sqrt(dx * dx + dy * dy + dz * dz) - rest[s]
+            C = segment(x, a, b)[3] - rest[s]
             kap = (k_t[s] if C >= 0.0 else k_c[s]) * h2
             r = max(r, abs(kap * C - lam[s]) / (k_t[s] * h2 * rest[s]))
             s += 1
@@ -388,10 +386,7 @@ def tension_energy(x, offsets, nodes, rest, k_t, k_c):
         for p in range(offsets[k], offsets[k + 1] - 1):
             a = nodes[p]
             b = nodes[p + 1]
-            dx = x[3 * b] - x[3 * a]
-            dy = x[3 * b + 1] - x[3 * a + 1]
-            dz = x[3 * b + 2] - x[3 * a + 2]
-            C = np.sqrt(dx * dx + dy * dy + dz * dz) - rest[s]
+            C = segment(x, a, b)[3] - rest[s]
             U += 0.5 * (k_t[s] if C >= 0.0 else k_c[s]) * C * C
             s += 1
     return U
