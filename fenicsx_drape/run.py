@@ -31,7 +31,7 @@ from fenicsx_drape.model.build import (build_clamps, build_edge_moments, build_p
 from fenicsx_drape.model.placement import place_plies
 from fenicsx_drape.output.frames import FrameWriter, commit_staging, discard_staging, staging_directory
 from fenicsx_drape.output.jsonfile import write_json_atomic
-from fenicsx_drape.scene import Scene, load_scene
+from fenicsx_drape.scene import Scene, ToolingSpec, load_scene
 from fenicsx_drape.errors import SolverError
 from fenicsx_drape.solver.loop import ExplicitSolver
 
@@ -50,7 +50,7 @@ def prepare(scene: Scene, comm=MPI.COMM_WORLD, log=print, n_frames=0,
     return ExplicitSolver(comm, plies, clamps, scene.gravity, scene.solver, probes=probes,
                           n_frames=n_frames, log=log, edge_moments=moments, tools=tools,
                           contact_spec=scene.contact,
-                          tool_friction=scene.tooling.tool_friction if scene.tooling else 0.2,
+                          tool_friction=(scene.tooling or ToolingSpec).tool_friction,
                           thickness=thickness)
 
 

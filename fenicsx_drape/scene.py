@@ -224,7 +224,7 @@ class ToolSpec:
     mass: float = 0.0                      # t, motion = "force" (0: enclosed volume in steel)
     ramp_time: float = 0.0                 # s, force ramped smoothly over this time
     friction: float | None = None          # Coulomb coefficient with the plies (None: [tooling]
-    #                                        tool_friction, else 0.2)
+    #                                        tool_friction, whose default holds without [tooling])
 
 
 @dataclass
