@@ -26,6 +26,7 @@ import numpy as np
 from fenicsx_drape.model.outline import OutlineError, check_outline, read_dxf_outline
 from fenicsx_drape.physics.contact.penalty import (ALPHA_PLY, ALPHA_TOOL, PLY_FRICTION, SKIN,
                                                    penalty_bound)
+from fenicsx_drape.physics.contact.kinematic import METHODS as CONTACT_METHODS, PENALTY
 from fenicsx_drape.tools.hemisphere import HemisphereTooling
 
 
@@ -230,7 +231,9 @@ class ToolSpec:
 @dataclass
 class ContactSpec:
     """[contact]: penalty factors k = α m/Δt² (defaults: physics/contact/penalty.py),
-    ply–ply Coulomb friction, Verlet skin (mm), optional normal damping ratio."""
+    ply–ply Coulomb friction, Verlet skin (mm), optional normal damping ratio; ``method``
+    "penalty" (those springs) or "kinematic" (tool–ply contact as a constraint on the step's
+    end, physics/contact/kinematic.py: no springs, no bound on the step)."""
 
     ply_friction: float = PLY_FRICTION
     alpha_tool: float = ALPHA_TOOL
@@ -239,6 +242,7 @@ class ContactSpec:
     damping_ratio: float = 0.0
     ply_contact: bool = True           # false: no ply–ply contact even with several plies
     max_penetration: float = 0.0       # penetration / ply thickness that stops the run (0: off)
+    method: str = PENALTY              # "penalty" or "kinematic"
 
 
 @dataclass
@@ -614,7 +618,8 @@ def _contact(raw, file) -> ContactSpec:
                     skin=t.field(ContactSpec, "skin", float, positive=True),
                     damping_ratio=t.field(ContactSpec, "damping_ratio", float, nonneg=True),
                     ply_contact=t.field(ContactSpec, "ply_contact", bool),
-                    max_penetration=t.field(ContactSpec, "max_penetration", float, nonneg=True))
+                    max_penetration=t.field(ContactSpec, "max_penetration", float, nonneg=True),
+                    method=t.choice(ContactSpec, "method", CONTACT_METHODS))
     for key in ("alpha_tool", "alpha_ply"):
         if getattr(c, key) >= penalty_bound(0.0):
             raise t.err(key, f"must be < {penalty_bound(0.0):g} (k = α m/Δt² must not lower the "

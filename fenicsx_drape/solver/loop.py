@@ -1,7 +1,8 @@
 r"""The explicit central-difference loop (docs/method.md §6): every step
 
-    clamps and loads at tₙ₊₁ ← forces at tₙ: advance the plies (solver.integrator),
     the terms of several plies' own motion to tₙ₊₁ (the rigid tools),
+    clamps and loads at tₙ₊₁ ← forces at tₙ: advance the plies (solver.integrator; with the
+    projections of the step's end: the implicit tension, kinematic contact),
     the forces at tₙ₊₁ (every ply's terms, then those of several plies: contact),
     at a history sample: health, the sample, the monitors, the step followed,
     a frame when one is due, the progress line, the step hook.
@@ -127,6 +128,14 @@ class ExplicitSolver:
                                         contact_spec or ContactSpec(), tool_friction, safety,
                                         thickness, self.dt)
         self.terms = [] if self.contact is None else [self.contact]
+        # the projections of the step's end after the predictor (advance_plies ``implicit``):
+        # the implicit tension, then kinematic contact (contact.kinematic), whose plies are
+        # then not ``free`` (the fused pass has no place for a correction)
+        self.projections = list(self.implicit)
+        if self.contact is not None and self.contact.kinematic:
+            self.projections.append(self.contact)
+            for st in self.plies:
+                st.free = False
         # dead loads (weights, force-controlled tools) times the thinnest ply: the energy
         # below which a balance error means nothing (health.check_energy)
         # (the dead loads are f_ext before any time-dependent load acts)
@@ -198,10 +207,12 @@ class ExplicitSolver:
         self.velocity_time_step = 0.0
         self.last_velocity_step = dt
         t_new = self.time + dt_x
-        advance_plies(self.plies, self.clamps, t_new, dt, dt_x, self.spec.damping,
-                      self.energy_acc, self.work, self.implicit)
+        # the tools to tₙ₊₁ first (they read only their own state and the last contact
+        # forces): kinematic contact projects the plies' step onto them
         for term in self.terms:
             term.advance_time(t_new, dt_x)
+        advance_plies(self.plies, self.clamps, t_new, dt, dt_x, self.spec.damping,
+                      self.energy_acc, self.work, self.projections)
         self.forces(t_new)
         self.time = t_new
         self.step += 1

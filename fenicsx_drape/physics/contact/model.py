@@ -14,6 +14,13 @@ energy E_c stored, so that
 its work on the plies, W_c = Σ f_c·Δₙ, is reported. Its bound on the step: the springs add
 at most α_sum m/Δt² to a node's stiffness, which keeps the step stable while Δt/Δt_crit of the
 plies stays below √(1 − α_sum/4) (:meth:`ContactModel.step_limit`, contact.penalty).
+
+``[contact] method = "kinematic"`` (contact.kinematic): no springs; the tool–ply contact is a
+projection of the step's end (:meth:`ContactModel.project`, run by the integrator after the
+predictor, the tools already at t_{n+1}), its impulse the force f_k of the step in f_c, no
+bound on the step; the tools' work, friction and the normal impulse's dissipation (reported as
+``contact_damping``) close the balance, nothing is stored. Tool–ply only: ply–ply contact is
+refused.
 """
 
 from __future__ import annotations
@@ -26,6 +33,8 @@ from mpi4py import MPI
 
 from fenicsx_drape.errors import SolverError
 from fenicsx_drape.halo import build_exchange, halo_exchange
+from fenicsx_drape.physics.contact.kinematic import (KINEMATIC, kinematic_tool_contact,
+                                                     residual_penetration)
 from fenicsx_drape.physics.contact.penalty import penalty_bound
 from fenicsx_drape.physics.contact.ply_contact import (max_displacement, neighbour_pairs,
                                                        surface_triangles)
@@ -70,6 +79,14 @@ class ContactModel(Term):
         # (2 α_tool); a stack, one tool plus slave and master of the pairs (α_tool + 4 α_ply)
         ply_pairs = spec.ply_contact and len(plies) > 1
         need = spec.alpha_tool + 4 * spec.alpha_ply if ply_pairs else 2 * spec.alpha_tool
+        self.kinematic = getattr(spec, "method", "penalty") == KINEMATIC
+        if self.kinematic and ply_pairs:
+            raise SolverError("[contact] method = \"kinematic\" is tool–ply contact only: "
+                              "kinematic ply–ply contact is not implemented; with several plies "
+                              "set [contact] ply_contact = false (no ply–ply contact) or "
+                              "method = \"penalty\"")
+        if self.kinematic:
+            need = 0.0                   # no springs: nothing to bound
         if need > bound:
             raise SolverError(f"contact penalties (α_tool + 4 α_ply with ply-ply contact, 2 α_tool "
                               f"without) = {need:.3g} exceed "
@@ -344,15 +361,23 @@ class ContactModel(Term):
             else:
                 raise SolverError(f"tool {tool.name}: unknown motion {tool.motion!r}")
             v_new = (new - old) / dt
-            tool.work += float(tool.force_on_plies @ (0.5 * dt * (tool.velocity + v_new)))
+            if not self.kinematic:      # kinematic: the projection adds the impulses' work
+                tool.work += float(tool.force_on_plies @ (0.5 * dt * (tool.velocity + v_new)))
             tool.velocity = v_new
             tool.geometry.set_position(new)
 
     def evaluate(self) -> None:
-        """Contact forces at the current positions (x_{n+1}) and velocities (v_{n+½})."""
+        """Contact forces at the current positions (x_{n+1}) and velocities (v_{n+½}).
+        Kinematic: none (the step's impulses were the projection's, its f_c zeroed for the
+        next predictor; the pressures and tool forces stay the projection's)."""
         t0 = time.perf_counter()
         self.step += 1
         step = self.step
+        if self.kinematic:
+            for st in self.plies:
+                st.f_c[:] = 0.0
+            self.contact_time += time.perf_counter() - t0
+            return
         for st in self.plies:
             st.f_c[:] = 0.0
             st.pressure[:] = 0.0
@@ -398,8 +423,52 @@ class ContactModel(Term):
 
     def step_limit(self) -> float:
         """√(1 − α_sum/4): the largest Δt/Δt_crit of the plies under which the springs keep the
-        step stable (contact.penalty)."""
+        step stable (contact.penalty); kinematic: inf (no springs, no bound)."""
+        if self.kinematic:
+            return math.inf
         return math.sqrt(max(1.0 - self.alpha_sum / 4.0, 0.0))
+
+    # kinematic contact (contact.kinematic) ------------------------------------------------------
+    def project(self, dt: float, dt_x: float, damping: float) -> None:
+        """Kinematic contact after the predictor (solver.integrator ``implicit``; the tools
+        already at t_{n+1}): every tool's penetrating candidate nodes of every ply onto its
+        offset surface with the Coulomb impulse (:func:`kinematic_tool_contact`), its force
+        f_k into the ply's f_c (zero until then: the step's contact work), the pressures, the
+        tools' forces and work; then the penetration left, measured again."""
+        if not self.kinematic:
+            return
+        t0 = time.perf_counter()
+        for st in self.plies:
+            st.pressure[:] = 0.0
+        for tool in self.tools:
+            tool.force_on_plies[:] = 0.0
+        self._tool_motion = [None] * len(self.plies)
+        self._tool_positions = [tuple(np.asarray(t.geometry.position, dtype=float).tolist())
+                                for t in self.tools]
+        self._tool_search = 0.0
+        listed = []
+        for i, (tool, k, tc) in enumerate(self.tool_pairs):
+            tc.stats[:] = 0.0
+            nodes, near, g, n = self._tool_candidates(i, k)
+            listed.append((nodes, near, g, n))
+            if nodes.size == 0:
+                continue
+            st = self.plies[k]
+            tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
+            v_tool = np.asarray(tool.velocity, dtype=float)
+            tool.work += kinematic_tool_contact(
+                nodes, g, n, st.ply.x, st.v, st.v_old, v_tool, st.ply.mass, st.clamped,
+                st.area, dt, dt_x, damping, tc.offset, tc.mu, st.f_c, st.pressure, tc.stats,
+                tc.acc)
+            tool.force_on_plies += tc.stats[3:6]
+        # what the corrections left (a node under two tools, a curved surface's projection)
+        for (tool, k, tc), (nodes, near, g, n) in zip(self.tool_pairs, listed):
+            if nodes.size:
+                st = self.plies[k]
+                tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
+                tc.stats[1] = residual_penetration(nodes, g, tc.offset, st.clamped)
+        self.search_time += self._tool_search
+        self.contact_time += time.perf_counter() - t0 - self._tool_search
 
     def dead_load(self) -> float:
         """The force-driven tools' applied forces |F|."""
@@ -450,7 +519,8 @@ class ContactModel(Term):
                "ply_pairs": [[self.plies[p.a].ply.name, self.plies[p.b].ply.name]
                              for p in self.pairs],
                "ply_pair_builds": [int(p.n_builds) for p in self.pairs],
-               "penalty_alpha_sum": self.alpha_sum,
+               "penalty_alpha_sum": None if self.kinematic else self.alpha_sum,
+               "method": getattr(self.spec, "method", "penalty"),
                "parallel_ply_contact": "allgather" if self.pairs and self.comm.size > 1
                else None,
                "tools": {}}
