@@ -8,6 +8,7 @@ with the explicit tension, and the heavy elastica of a hanging cantilever
 bound. Also the bad inputs of the new keys.
 """
 
+import h5py
 import numpy as np
 import pytest
 
@@ -97,6 +98,43 @@ def test_warp_pull_force(tmp_path):
     assert e["yarn_tension_energy"] == pytest.approx(0.5 * ref ** 2 * L_PULL / (C11 * W_PULL),
                                                      rel=2e-3)
     assert e["yarn_tension_dissipation"] >= -1e-9 * e["yarn_tension"]
+
+
+def last_frame(h5_path, field):
+    """The values of ``field`` at the last frame of an XDMF HDF5 file."""
+    with h5py.File(h5_path, "r") as f:
+        group = f["Function"][field]
+        key = max(group, key=lambda k: float(k.replace("_", ".")))
+        return group[key][()]
+
+
+def test_warp_pull_tension_in_the_outputs(tmp_path):
+    """The implicit tension is in the law's N where the outputs read it: the XDMF ``N`` of
+    every cell of the pulled strip is N_warp = C11 ε = F/W (the closed form; the clamp's
+    reaction over the width), N_weft = 0, and results.json's tension range says the same.
+    Writing it there leaves the run unchanged: with frames and without, the reactions and
+    energies are equal bit for bit (the explicit membrane never sees it)."""
+    path = tmp_path / "pull.toml"
+    path.write_text(PULL)
+    ref = C11 * STRAIN
+    runs = {}
+    for frames in (0, 3):
+        scene = load_scene(str(path), [*QUIET, 'solver.yarn_tension="implicit"',
+                                       f"output.frames={frames}"])
+        runs[frames] = run_scene(scene, output=tmp_path / f"frames{frames}",
+                                 log=lambda *a, **k: None)
+    r = runs[3]
+    N = last_frame(tmp_path / "frames3" / "strip.h5", "N").reshape(-1, 3)
+    print(f"N_warp {N[:, 0].min():.6g} .. {N[:, 0].max():.6g} N/mm, closed form {ref:.6g}")
+    assert np.abs(N[:, 0] / ref - 1.0).max() < 1e-3
+    assert np.abs(N[:, 1]).max() < 1e-3 * ref
+    F = r["reactions"]["pulled"][0]
+    assert np.abs(N[:, 0] / (F / W_PULL) - 1.0).max() < 1e-3
+    rng = r["time_step_info"]["yarn_tension"]["strip"]["tension_range"]
+    assert rng["warp"] == pytest.approx([ref, ref], rel=1e-3)
+    assert max(abs(v) for v in rng["weft"]) < 1e-3 * ref
+    assert runs[0]["reactions"] == runs[3]["reactions"]
+    assert runs[0]["energies"] == runs[3]["energies"]
 
 
 def test_hanging_cantilever(tmp_path):

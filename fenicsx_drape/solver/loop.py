@@ -48,7 +48,8 @@ from fenicsx_drape.solver.progress import Progress, log_time_step
 from fenicsx_drape.solver.results import RunResult, performance
 from fenicsx_drape.solver.schedule import FrameSchedule
 from fenicsx_drape.solver.state import PlyState
-from fenicsx_drape.solver.tension_step import add_tension_energies, implicit_tension_terms
+from fenicsx_drape.solver.tension_step import (add_tension_energies, implicit_tension_terms,
+                                               tension_in_state, with_tension_in_state)
 from fenicsx_drape.solver.time_step import (follow_stable_step, reference_time_step,
                                             set_time_step)
 
@@ -257,7 +258,9 @@ class ExplicitSolver:
         the last good state). ``restart``: a checkpoint.Checkpoint to continue from (its
         frames so far are the frame writer's business)."""
         every = sample_interval(self.dt_info["steps"], self.spec.history_points)
-        frames = FrameSchedule(frame_writer, self.n_frames, self.spec.end_time)
+        # the frames see the implicit tension in the law's N (solver.tension_step)
+        frames = FrameSchedule(with_tension_in_state(frame_writer, self.implicit), self.n_frames,
+                               self.spec.end_time)
         self.kernel_time = 0.0
         progress = Progress(self.log, self.spec.progress_interval)
         log_time_step(self.log, self.dt, self.dt_info, self.spec.end_time)
@@ -292,13 +295,15 @@ class ExplicitSolver:
 
     def check_sample(self, history) -> None:
         """At a history sample: the health checks, the sample, the energy balance and the
-        monitors, then the step followed (solver.adaptive_time_step)."""
-        check_health(self)
-        e = history.sample(self)
-        check_energy(self, e)
-        check_monitors(self, e)
-        if self.spec.adaptive_time_step and self.step < self.dt_info["steps"]:
-            follow_stable_step(self)
+        monitors, then the step followed (solver.adaptive_time_step); the implicit tension in
+        the law's N meanwhile (its reports read it there, solver.tension_step)."""
+        with tension_in_state(self.implicit):
+            check_health(self)
+            e = history.sample(self)
+            check_energy(self, e)
+            check_monitors(self, e)
+            if self.spec.adaptive_time_step and self.step < self.dt_info["steps"]:
+                follow_stable_step(self)
 
     def result(self, history, wall: float, first_step: int, output_time: float) -> RunResult:
         """The run's results (collective): the last sample's values, the history, the cost of

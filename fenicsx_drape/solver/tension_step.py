@@ -32,15 +32,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from contextlib import contextmanager
+from dataclasses import dataclass
 
 import numpy as np
+from mpi4py import MPI
 
 from fenicsx_drape.errors import SolverError
 from fenicsx_drape.model.yarn_lines import yarn_lines
-from fenicsx_drape.physics.material import FabricLaw
+from fenicsx_drape.physics.material import C12_POLYNOMIAL, FabricLaw
 from fenicsx_drape.physics.term import INTERNAL, Term
-from fenicsx_drape.solver.yarn_tension import (ImplicitYarnTension, explicit_tension_time_step,
-                                               yarn_chains)
+from fenicsx_drape.solver.yarn_gather import LatticeGather
+from fenicsx_drape.solver.yarn_tension import (ImplicitYarnTension, cell_segments, cell_tension,
+                                               explicit_tension_time_step, yarn_chains)
 
 IMPLICIT = "implicit"
 
@@ -67,72 +71,227 @@ def check_serial(comm) -> None:
 class YarnTensionTerm(Term):
     """The implicit yarn tension of one P1 ply (module docstring). A ply term with no force of
     its own at xₙ (``force()`` None: the predictor leaves it out) and no bound on the step; its
-    work share is the internal force ``f`` = −f_T(xₙ₊₁) of the last step."""
+    work share is the internal force ``f`` = −f_T(xₙ₊₁) of the last step.
+
+    The lines are solved whole on rank 0 (:class:`~fenicsx_drape.solver.yarn_gather.
+    LatticeGather`): ``solver`` (the :class:`~fenicsx_drape.solver.yarn_tension.
+    ImplicitYarnTension` of the whole ply) exists there only. The arrays a restart needs are
+    attributes of the term, so the checkpoint keeps them (output.checkpoint): ``multipliers``
+    and ``last_h2`` (the warm start of the next solve; rank 0's, empty elsewhere), ``f`` and
+    ``gamma_reached`` (the largest |γ| so far, for the stable step)."""
 
     name = WORK_LABEL
     adds_to = INTERNAL
 
-    def __init__(self, state, tol: float, max_sweeps: int):
+    def __init__(self, state, tol: float, max_sweeps: int, comm):
         self.state = state
         ply = state.ply
         if ply.degree != 1:
             raise SolverError(f"ply '{ply.name}': the implicit yarn tension needs degree 1")
-        points = ply.X.reshape(-1, 3)[:, :2]
-        cells = np.asarray(ply.cell_dofs, dtype=np.int64)
-        angle = math.degrees(math.atan2(ply.a1[1], ply.a1[0]))
-        warp, weft = yarn_lines(points, cells, angle)
-        n_nodes = ply.x.size // 3
-        chains = yarn_chains(points, cells, warp, weft, ply.law)
-        self.solver = ImplicitYarnTension(chains, n_nodes, tol=tol, max_sweeps=max_sweeps)
+        self.comm = comm
+        self.lattice = LatticeGather(comm, ply.X.reshape(-1, 3)[:, :2], ply.n_owned,
+                                     ply.cell_dofs)
+        lat = self.lattice
+        n3 = 3 * lat.n_nodes
+        self.work = TensionWork(np.zeros(n3) if lat.root else None,
+                                np.zeros(n3) if lat.root else None, np.zeros(3 * ply.n_owned))
+        self.tolerance, self.max_sweeps = float(tol), int(max_sweeps)
+        lat.gather(ply.mass, self.work.mass)
+        self.solver = None
+        explicit_critical = None
+        if lat.root:
+            angle = math.degrees(math.atan2(ply.a1[1], ply.a1[0]))
+            warp, weft = yarn_lines(lat.points, lat.cells, angle)
+            chains = yarn_chains(lat.points, lat.cells, warp, weft, ply.law)
+            self.solver = ImplicitYarnTension(chains, lat.n_nodes, tol=tol,
+                                              max_sweeps=max_sweeps)
+            self.work.segments = cell_segments(lat.cells, chains)
+            explicit_critical = explicit_tension_time_step(chains, self.work.mass[0::3])
+        # the bound the explicit tension would put on the step (reported)
+        self.explicit_critical = comm.bcast(explicit_critical, root=0)
+        self.multipliers = self.solver.multipliers if lat.root else np.zeros(0)
+        self.last_h2 = self.solver.last_h2 if lat.root else np.zeros(1)
         self.f = np.zeros(ply.x.size)
         self.works = [(WORK_LABEL, self.f)]
-        # the bound the explicit tension would put on the step (reported)
-        self.explicit_critical = explicit_tension_time_step(chains, ply.mass[0::3])
-        self.sweeps = 0                # over the run
+        self.gamma_reached = 0.0       # the largest |γ| of the ply so far (reach_shear)
+        self.sweeps = 0                # over the run (counted on rank 0)
         self.projections = 0
         self.unconverged = 0           # projections that stopped at max_sweeps
         self.max_residual = 0.0
+        self.saved = None              # the law's N11, N22 while the tension is in the state
 
     def project(self, dt: float, dt_x: float, damping: float) -> None:
-        """The step's tension, after the predictor and the clamps: x, v of the ply to the end
-        of the step, f ← −f_T(xₙ₊₁), and f_int += f for this step's energy increments."""
-        st = self.state
-        solve = self.solver.project(st.ply.x, st.v, st.ply.mass, st.clamped, dt, dt_x, damping)
-        np.negative(self.solver.force(), out=self.f)
+        """The step's tension, after the predictor and the clamps (collective): x, v of the
+        ply's owned entries to the end of the step, f ← −f_T(xₙ₊₁) on them, and f_int += f
+        for this step's energy increments."""
+        st, lat, w = self.state, self.lattice, self.work
+        if not w.gathered:
+            w.held = lat.gather_bool(st.clamped)
+            w.gathered = True
+        n3 = st.n3
+        lat.gather(st.ply.x, w.x)
+        if lat.root:
+            solve = self.solver.solve(w.x, w.mass, w.held, dt, dt_x, damping)
+            self.projections += 1
+            self.sweeps += solve.sweeps
+            self.unconverged += not solve.converged
+            self.max_residual = max(self.max_residual, solve.residual)
+        lat.scatter(w.x, w.owned)
+        x, v = st.ply.x, st.v
+        v[:n3] += (w.owned - x[:n3]) / dt_x
+        x[:n3] = w.owned
+        if lat.root:
+            np.divide(self.solver.q, self.solver.h2, out=w.x)      # −f_T = ∇Cᵀλ/h²
+        lat.scatter(w.x, self.f)
         st.f_int += self.f
-        self.projections += 1
-        self.sweeps += solve.sweeps
-        self.unconverged += not solve.converged
-        self.max_residual = max(self.max_residual, solve.residual)
 
     def energy(self) -> float:
-        """U_T = Σ ½ k_j C_j² at the current positions (N·mm)."""
-        return self.solver.energy(self.state.ply.x)
+        """U_T = Σ ½ k_j C_j² at the current positions (N·mm; rank 0's, 0 elsewhere;
+        collective)."""
+        self.lattice.gather(self.state.ply.x, self.work.x)
+        return self.solver.energy(self.work.x) if self.lattice.root else 0.0
+
+    def cell_tension(self) -> np.ndarray:
+        """(this rank's owned cells, 2): N_warp, N_weft of every triangle (N/mm), the
+        N_j = T_j/w_j of its warp and weft edge (yarn_tension.cell_tension; collective)."""
+        values = None
+        if self.lattice.root:
+            s = self.solver
+            N = [s.tension(c.family) if s.h2 > 0.0 else np.zeros(c.n_segments)
+                 for c in s.chains]
+            values = cell_tension(self.lattice.cells, self.work.segments, s.chains, N)
+        return self.lattice.scatter_cells(values)
+
+    def fill_state(self) -> None:
+        """The law's warp and weft frame components (``state[:, 0]``, ``state[:, 4]``, what
+        the outputs read as N11, N22) ← the implicit tension of each cell, the shear-only
+        values kept for :meth:`restore_state` (collective)."""
+        st = self.state
+        nc, nq = st.ply.wdet.shape
+        N = self.cell_tension()
+        s = st.state.reshape(nc, nq, -1)
+        self.saved = (s[:, :, 0].copy(), s[:, :, 4].copy())
+        s[:, :, 0] = N[:, 0, None]
+        s[:, :, 4] = N[:, 1, None]
+
+    def restore_state(self) -> None:
+        """The explicit membrane's own N11, N22 back (they stay out of its force)."""
+        if self.saved is None:
+            return
+        st = self.state
+        nc, nq = st.ply.wdet.shape
+        s = st.state.reshape(nc, nq, -1)
+        s[:, :, 0], s[:, :, 4] = self.saved
+        self.saved = None
 
     def summary(self) -> dict:
-        """The solves so far, for results.json (time_step_info.yarn_tension)."""
+        """The solves so far and the tension now, for results.json (time_step_info.
+        yarn_tension; collective)."""
+        N = self.cell_tension()
+        rng = {}
+        for k, name in enumerate(("warp", "weft")):
+            lo = self.comm.allreduce(float(N[:, k].min(initial=np.inf)), op=MPI.MIN)
+            hi = self.comm.allreduce(float(N[:, k].max(initial=-np.inf)), op=MPI.MAX)
+            rng[name] = [lo, hi]
+        counts = self.comm.bcast((self.projections, self.sweeps, self.unconverged,
+                                  self.max_residual), root=0)
+        projections, sweeps, unconverged, residual = counts
         return {"scheme": IMPLICIT, "explicit_critical": self.explicit_critical,
-                "tolerance": self.solver.tol, "max_sweeps": self.solver.max_sweeps,
-                "projections": self.projections,
-                "mean_sweeps": self.sweeps / max(1, self.projections),
-                "unconverged": self.unconverged, "max_residual": self.max_residual}
+                "tolerance": self.tolerance, "max_sweeps": self.max_sweeps,
+                "projections": projections, "mean_sweeps": sweeps / max(1, projections),
+                "unconverged": unconverged, "max_residual": residual,
+                "tension_range": rng, "gamma_reached_deg": math.degrees(self.gamma_reached)}
+
+
+@dataclass
+class TensionWork:
+    """What :class:`YarnTensionTerm` keeps besides its state (not checkpointed: made again by
+    a restarted run): rank 0's gathered positions ``x`` and masses ``mass`` (3N; None
+    elsewhere), this rank's owned entries ``owned``; on rank 0 the warp and weft edge of every
+    cell (``segments``, yarn_tension.cell_segments) and the clamped entries ``held`` (gathered
+    at the first step: the clamps are set after the terms)."""
+
+    x: np.ndarray | None
+    mass: np.ndarray | None
+    owned: np.ndarray
+    segments: np.ndarray | None = None
+    held: np.ndarray | None = None
+    gathered: bool = False
+
+
+@contextmanager
+def tension_in_state(terms):
+    """Within it, the law's state of every implicit ply holds the implicit tension in its warp
+    and weft components (YarnTensionTerm.fill_state), for what reads N there: the output
+    frames, the in-plane stability margin and report (solver.health). Outside it the explicit
+    membrane's force must not see it (it would count the tension twice). Collective."""
+    for t in terms:
+        t.fill_state()
+    try:
+        yield
+    finally:
+        for t in terms:
+            t.restore_state()
+
+
+def with_tension_in_state(writer, terms):
+    """The frame writer ``writer(solver, t)`` called within :func:`tension_in_state`
+    (``writer`` itself without implicit terms or without a writer)."""
+    if writer is None or not terms:
+        return writer
+
+    def write(solver, t):
+        with tension_in_state(terms):
+            writer(solver, t)
+    return write
+
+
+def step_law(law: FabricLaw, gamma: float | None) -> FabricLaw:
+    """The law of the explicit part's stable step: the shear-only law
+    (:func:`shear_only_law`) with C12 the largest value of C12(|γ'|) over 0 ≤ |γ'| ≤ ``gamma``
+    (the largest C12 the ply has reached), as a constant; ``gamma`` None: the shear-only law
+    itself (the membrane bound then takes C12's largest over 0..60°, for a run whose step is
+    not followed)."""
+    shear = shear_only_law(law)
+    if gamma is None:
+        return shear
+    g = np.append(np.linspace(0.0, float(gamma), 61), float(gamma))
+    c12 = max(float(np.max(law.c12(g))), 0.0)
+    return dataclasses.replace(shear, c12_kind=C12_POLYNOMIAL, c12_coeffs=np.array([c12]))
+
+
+def reach_shear(terms, comm) -> None:
+    """Before the stable step is taken again (time_step.follow_stable_step): each implicit
+    ply's largest |γ| so far (over its points and ranks) and its membrane's step law for the
+    C12 reached there (:func:`step_law`). Collective."""
+    for t in terms:
+        st = t.state
+        g = float(np.max(np.abs(st.gamma), initial=0.0))
+        t.gamma_reached = max(t.gamma_reached, comm.allreduce(g, op=MPI.MAX))
+        membrane = st.term("membrane")
+        if membrane is not None:
+            membrane.law = step_law(st.ply.law, t.gamma_reached)
 
 
 def implicit_tension_terms(plies, spec, comm) -> list:
     """With ``spec.yarn_tension`` implicit: for every ply (their terms already set), its
-    membrane's law made the shear-only one (the law's kernel parameters and the stable step),
-    a :class:`YarnTensionTerm` added to its terms; the new terms. Otherwise none."""
+    membrane's law made the shear-only one (the law's kernel parameters) and the law of its
+    stable step that of the C12 at the reference (:func:`step_law`; with
+    ``adaptive_time_step`` off, C12's largest over 0..60°), a :class:`YarnTensionTerm` added to
+    its terms; the new terms. Otherwise none. Collective."""
     if getattr(spec, "yarn_tension", "explicit") != IMPLICIT:
         return []
     check_serial(comm)
+    adaptive = getattr(spec, "adaptive_time_step", True)
     out = []
     for st in plies:
-        shear = shear_only_law(st.ply.law)
-        st.params = shear.params
+        law = st.ply.law
+        st.params = shear_only_law(law).params
         membrane = st.term("membrane")
         if membrane is not None:
-            membrane.law = shear
-        term = YarnTensionTerm(st, spec.yarn_tension_tolerance, spec.yarn_tension_max_sweeps)
+            membrane.law = step_law(law, 0.0 if adaptive else None)
+        term = YarnTensionTerm(st, spec.yarn_tension_tolerance, spec.yarn_tension_max_sweeps,
+                               comm)
         st.set_terms(st.terms + [term])
         st.f_implicit = term.f
         out.append(term)

@@ -19,6 +19,7 @@ import math
 
 from fenicsx_drape.errors import SolverError
 from fenicsx_drape.solver.health import in_plane_stability_report
+from fenicsx_drape.solver.tension_step import reach_shear
 
 #: the largest Δt/Δt_crit(now) the run lets the deforming plies reach before it lowers the step
 #: (unless a term needs more room, Term.step_limit)
@@ -121,6 +122,8 @@ def follow_stable_step(solver) -> bool:
     again. Returns whether the step was changed; a step that would fall below
     ``solver.min_time_step_ratio`` of the first one stops the run (SolverError)."""
     info, spec = solver.dt_info, solver.spec
+    # with the implicit yarn tension, the membrane's bound takes the largest C12 reached
+    reach_shear(getattr(solver, "implicit", ()), solver.comm)
     crit, limited_by = current_stable_time_step(solver.plies, solver.comm)
     if solver.dt <= step_limit(solver.terms, info) * crit:
         return False

@@ -79,7 +79,8 @@ import numpy as np
 from fenicsx_drape.model.yarn_lines import WARP, WEFT, YarnLines, cross_chords, hinge_width
 
 __all__ = ["YarnChains", "yarn_chains", "segment_widths", "thomas", "ImplicitYarnTension",
-           "TensionSolve", "explicit_tension_time_step", "WARP", "WEFT"]
+           "TensionSolve", "explicit_tension_time_step", "cell_segments", "cell_tension", "WARP",
+           "WEFT"]
 
 
 @dataclass
@@ -170,6 +171,62 @@ def explicit_tension_time_step(chains, mass) -> float:
         np.add.at(ksum, a, ch.stiffness)
         np.add.at(ksum, b, ch.stiffness)
     return float(2.0 / np.sqrt(np.max(2.0 * ksum / mass)))
+
+
+def cell_segments(cells, chains) -> np.ndarray:
+    """(n_cells, n_families): the segment (its index in the family's per-segment arrays) that
+    is an edge of each triangle, −1 where the triangle has no edge on a line of that family
+    (a cut piece of a lattice at a general angle). On the aligned lattice every triangle has
+    one warp and one weft edge (:func:`fenicsx_drape.model.plies.aligned_lattice`)."""
+    cells = np.asarray(cells, dtype=np.int64)
+    out = np.full((len(cells), len(chains)), -1, dtype=np.int64)
+    if len(cells) == 0:
+        return out
+    n = int(cells.max()) + 1
+    for f, ch in enumerate(chains):
+        a, b = ch.segment_ends()
+        if len(a) == 0:
+            continue
+        n = max(n, int(max(a.max(), b.max())) + 1)
+        keys = np.minimum(a, b) * n + np.maximum(a, b)
+        order = np.argsort(keys)
+        sorted_keys = keys[order]
+        for i, j in ((0, 1), (1, 2), (2, 0)):
+            ck = np.minimum(cells[:, i], cells[:, j]) * n + np.maximum(cells[:, i], cells[:, j])
+            pos = np.minimum(np.searchsorted(sorted_keys, ck), len(keys) - 1)
+            hit = (sorted_keys[pos] == ck) & (out[:, f] < 0)
+            out[hit, f] = order[pos[hit]]
+    return out
+
+
+def cell_tension(cells, segments, chains, tension) -> np.ndarray:
+    """(n_cells, n_families): the yarn tension N (N/mm) of each family in every triangle, the
+    N_j = T_j/w_j of its edge on a line of that family (``segments``, :func:`cell_segments`;
+    ``tension``: N_j of every segment, one array per family). A triangle without such an edge
+    takes the mean over its nodes on a line of the family of the mean N of their segments (0
+    where none of its nodes is on one)."""
+    cells = np.asarray(cells, dtype=np.int64)
+    out = np.zeros((len(cells), len(chains)))
+    if len(cells) == 0:
+        return out
+    for f, (ch, N) in enumerate(zip(chains, tension)):
+        has = segments[:, f] >= 0
+        out[has, f] = N[segments[has, f]]
+        if has.all():
+            continue
+        a, b = ch.segment_ends()
+        n = int(max(cells.max(), a.max(initial=0), b.max(initial=0))) + 1
+        total, count = np.zeros(n), np.zeros(n)
+        for e in (a, b):
+            np.add.at(total, e, N)
+            np.add.at(count, e, 1.0)
+        node = np.divide(total, count, out=np.zeros(n), where=count > 0)
+        c = cells[~has]
+        on = count[c] > 0
+        k = on.sum(axis=1)
+        out[~has, f] = np.divide((node[c] * on).sum(axis=1), k, out=np.zeros(len(c)),
+                                 where=k > 0)
+    return out
 
 
 # --- compiled kernels --------------------------------------------------------------------------
@@ -427,9 +484,14 @@ class ImplicitYarnTension:
         self.tol = float(tol)
         self.max_sweeps = int(max_sweeps)
         self.warm_start = bool(warm_start)
-        self.lam = [np.zeros(c.n_segments) for c in self.chains]
+        # the multipliers of all families in one array (``lam`` its views, one per family) and
+        # the h² of the last step: what the warm start of the next step needs (checkpoints)
+        sizes = [c.n_segments for c in self.chains]
+        self.multipliers = np.zeros(sum(sizes))
+        ends = np.cumsum([0] + sizes)
+        self.lam = [self.multipliers[a:b] for a, b in zip(ends[:-1], ends[1:])]
+        self.last_h2 = np.zeros(1)
         self.k_c = [c.stiffness * c.compression_factor for c in self.chains]
-        self.h2 = 0.0
         self.length = min((float(c.rest_length.min()) for c in self.chains if c.n_segments),
                           default=1.0)
         longest = max((int(np.diff(c.offsets).max()) for c in self.chains if c.n_lines),
@@ -440,6 +502,11 @@ class ImplicitYarnTension:
         self.G = np.zeros((self.n_nodes, 6))
         self._u, self._wt, self._p = np.zeros(n3), np.zeros((self.n_nodes, 9)), np.zeros(n3)
         self._line = [np.zeros(longest) for _ in range(6)]
+
+    @property
+    def h2(self) -> float:
+        """h² = Δt Δt_x/(1 + ½cΔt) of the last step (0 before the first)."""
+        return float(self.last_h2[0])
 
     def impulses(self, x) -> None:
         """q ← ∇C(x)ᵀλ of all families, G ← the geometric-stiffness bound."""
@@ -471,13 +538,19 @@ class ImplicitYarnTension:
         ``clamped`` per entry (3N), dt the velocity step, dt_x the position step (dt if None),
         damping the mass-proportional c (1/s)."""
         dt_x = dt if dt_x is None else dt_x
+        solve = self.solve(x, mass, clamped, dt, dt_x, damping)
+        v += (x - self.x_star) / dt_x
+        return solve
+
+    def solve(self, x, mass, clamped, dt: float, dt_x: float, damping: float) -> TensionSolve:
+        """The positions of :meth:`project` alone: x (the predictor's x*) ← the step's end, x*
+        kept in ``x_star`` (the velocity update v += (x − x*)/Δt_x is the caller's)."""
         h2 = dt * dt_x / (1.0 + 0.5 * damping * dt)
-        for lam in self.lam:
-            if self.warm_start and self.h2 > 0.0:
-                lam *= h2 / self.h2
-            else:
-                lam[:] = 0.0
-        self.h2 = h2
+        if self.warm_start and self.h2 > 0.0:
+            self.multipliers *= h2 / self.h2
+        else:
+            self.multipliers[:] = 0.0
+        self.last_h2[0] = h2
         self.x_star[:] = x
         history = []
         r = self.residual(x, mass, clamped)
@@ -487,7 +560,6 @@ class ImplicitYarnTension:
             k += 1
             r = self.residual(x, mass, clamped)
             history.append(r)
-        v += (x - self.x_star) / dt_x
         return TensionSolve(k, r, r <= self.tol, history)
 
     def force(self) -> np.ndarray:
