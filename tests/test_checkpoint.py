@@ -37,9 +37,17 @@ SHEARED = ["demos/picture_frame.toml", "--set", "ply.0.mesh.size=10.0", "--set",
            "--set", "output.frames=4"]
 # the same with gmsh-meshed tools: their triangle Verlet lists are rebuilt on a restart
 MESHED = [*HEMI, "--set", 'tooling.representation="mesh"', "--set", "tooling.mesh_size=8.0"]
+# the P1 warp cantilever with the implicit yarn tension: its multipliers (the warm start of
+# the next step's line solves) are state, as are the largest shear reached and the sweep counts
+IMPLICIT = ["demos/cantilever_warp.toml", "--set",
+            'ply.0.mesh={kind = "aligned", size = 10.0, degree = 1, diagonals = "centre"}',
+            "--set", "ply.0.size=[150.0, 40.0]", "--set", "solver.damping=40.0",
+            "--set", "solver.end_time=0.1", "--set", 'solver.yarn_tension="implicit"',
+            "--set", "output.frames=3"]
 SCENES = {"hemisphere": (HEMI, 150), "bias": (BIAS, 500),
           "lowered_step": (SHEARED, 1500),
-          "meshed_tools": (MESHED, 150)}                        # (arguments, a step to stop at)
+          "meshed_tools": (MESHED, 150),
+          "implicit_tension": (IMPLICIT, 150)}                  # (arguments, a step to stop at)
 TIMING = {"wall_time_s", "solver_wall_time_s", "performance"}
 
 
