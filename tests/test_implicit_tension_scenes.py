@@ -166,6 +166,54 @@ def test_hanging_cantilever(tmp_path):
     assert e["kinetic"] < 1e-6 * e["bending"]
 
 
+C12_G1151 = [0.088, -0.83, 2.92, -4.01, 2.03]      # N/mm, in |γ| (rad)
+
+
+def bias(tmp_path, pull_mm):
+    scene = load_scene("demos/bias_extension.toml", [
+        *QUIET, "output.frames=0", 'solver.yarn_tension="implicit"', "ply.0.mesh.size=5.0",
+        f"clamp.moving.displacement=[{pull_mm}, 0.0, 0.0]"])
+    lines = []
+    r = run_scene(scene, output=tmp_path / f"bias{pull_mm}",
+                  log=lambda *a, **k: lines.append(" ".join(map(str, a))))
+    return r, lines
+
+
+def test_bias_extension_step_follows_the_shear_stiffness(tmp_path):
+    """With the tension implicit the step is the shear's, and it follows the largest C12 the
+    ply has reached. G1151's C12(|γ|) falls from 0.088 N/mm at 0 and comes back to it only at
+    γ* ≈ 47° (the root of C12(γ) = C12(0), found here by numpy): a bias extension pulled
+    25 mm (zone A ≈ 34°) keeps its first step, one pulled 35 mm (≈ 55°) lowers it, every time
+    limited by the membrane shear, each step below the last, and the last critical step at
+    most √(C12(0)/max C12 over [0, γ_reached]) of the first (the stiffer shear; the thinner
+    sheared cells lower it further). The explicit tension's bound stays reported apart."""
+    roots = np.polynomial.polynomial.polyroots(np.array(C12_G1151) - [C12_G1151[0], 0, 0, 0, 0])
+    g_star = min(r.real for r in roots if abs(r.imag) < 1e-12 and 0.1 < r.real < np.pi / 3)
+    low, _ = bias(tmp_path, 25.0)
+    assert low["time_step_info"]["changes"] == []
+    assert low["time_step_info"]["yarn_tension"]["specimen"]["gamma_reached_deg"] < \
+        np.degrees(g_star)
+    r, lines = bias(tmp_path, 35.0)
+    info = r["time_step_info"]
+    changes = info["changes"]
+    reached = np.radians(info["yarn_tension"]["specimen"]["gamma_reached_deg"])
+    print(f"gamma* {np.degrees(g_star):.1f} deg, reached {np.degrees(reached):.1f} deg, "
+          f"{len(changes)} changes, critical {info['critical']:.4g} -> "
+          f"{changes[-1]['critical'] if changes else None}")
+    assert reached > g_star
+    assert len(changes) >= 2
+    assert all("membrane shear" in c["limited_by"] for c in changes)
+    assert "membrane shear" in info["limited_by"]
+    steps = [info["initial_time_step"]] + [c["time_step"] for c in changes]
+    assert all(b < a for a, b in zip(steps, steps[1:]))
+    g = np.linspace(0.0, reached, 2001)
+    c12_reached = np.polynomial.polynomial.polyval(g, C12_G1151).max()
+    assert changes[-1]["critical"] <= info["critical"] * np.sqrt(C12_G1151[0] / c12_reached)
+    assert info["yarn_tension"]["explicit_critical"] < 0.01 * changes[-1]["critical"]
+    assert sum("limited by membrane shear" in line for line in lines) == len(changes) + 1
+    assert abs(r["energies"]["balance_error"]) < 1e-6
+
+
 @pytest.mark.parametrize("override, match", [
     ('solver.yarn_tension="semi"', "yarn_tension"),
     ("solver.yarn_tension_tolerance=0.0", "yarn_tension_tolerance"),
