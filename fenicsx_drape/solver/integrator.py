@@ -30,7 +30,8 @@ def advance_plies(plies, clamps, t_new, dt, dt_x, damping, acc, work, implicit=(
     W_damping] into ``acc``, the shares into ``work`` (label → Σ f·Δ). ``dt`` the velocity
     step tₙ₊½ − tₙ₋½, ``dt_x`` the position step tₙ₊₁ − tₙ. ``implicit``: terms that correct
     the step after the clamps and before the energy increments (``project(dt, dt_x, damping)``:
-    the implicit yarn tension, solver.tension_step; their plies are not ``free``)."""
+    the implicit yarn tension, solver.tension_step; kinematic contact, contact.kinematic,
+    which adds the force of its impulses to f_c; their plies are not ``free``)."""
     for st in plies:
         with_contact = st.f_c is not None
         if st.free:

@@ -34,14 +34,15 @@ after the predictor is the force
 added to that step's equation; it is added to the ply's contact force f_c for the step's work
 (as the implicit tension adds its force to f_int), so ΔK = Σ (f_ext − f_int + f_k)·Δₙ − W_damp
 still holds to round-off. Its work f_k·Δₙ, Δₙ = Δt v̄, v̄ = ½(v_{n−½} + v_{n+½}), splits exactly
-into
+into, with v̄_T the tool's velocity centred the same way (the mean of its last two steps'
+velocities, as the penalty's tool work takes it),
 
-    W_tool   = f_k·v_T Δt                         (supplied by the tool),
-    D_normal = −(f_k·n)(v̄ − v_T)·n Δt             (the inelastic normal impulse),
-    D_fric   = −f_k,t·(v̄ − v_T) Δt                (friction: μ N × slip while slipping,
-                                                   N = f_k·n, slip = û·(v̄ − v_T) Δt),
+    W_tool   = f_k·v̄_T Δt                         (supplied by the tool),
+    D_normal = −(f_k·n)(v̄ − v̄_T)·n Δt             (the inelastic normal impulse),
+    D_fric   = −f_k,t·(v̄ − v̄_T) Δt                (friction: μ N × slip while slipping,
+                                                    N = f_k·n, slip = û·(v̄ − v̄_T) Δt),
 
-so W_ext + W_tool = W_int + K + W_damp + D_fric + D_normal, with nothing stored. A node under
+(a node sticking to a tool through two steps has v̄ = v̄_T: no dissipation), so W_ext + W_tool = W_int + K + W_damp + D_fric + D_normal, with nothing stored. A node under
 two tools at once (a pinch) is corrected by each in turn; the split is then exact per
 correction with the velocity after it.
 
@@ -67,15 +68,15 @@ METHODS = (PENALTY, KINEMATIC)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def kinematic_tool_contact(nodes, gap, normal, x, v, v_old, v_tool, mass, clamped, area, dt,
-                           dt_x, damping, offset, mu, f, pressure, stats, acc):
+def kinematic_tool_contact(nodes, gap, normal, x, v, v_old, v_tool, v_tool_mean, mass, clamped,
+                           area, dt, dt_x, damping, offset, mu, f, pressure, stats, acc):
     """Project the penetrating candidate nodes of one ply onto one tool's offset surface with
     the Coulomb impulse (module docstring); returns the tool's work W_tool of the step.
 
     nodes (m,) int: candidate nodes (owned); gap (m,), normal (m, 3): the tool's signed
     distance and outward normal at the predicted positions; x, v (3N,): predicted positions
     and velocities, corrected in place; v_old (3N,): v_{n−½}; v_tool (3,): the tool's velocity
-    over the step; mass (3N,): lumped mass per entry; clamped (3N,) bool: a node with a
+    over the step, v_tool_mean (3,) its mean with the last step's, v̄_T; mass (3N,): lumped mass per entry; clamped (3N,) bool: a node with a
     clamped entry is left to its clamp; area (N,): nodal area; dt, dt_x: the velocity and
     position steps; damping: c of the mass-proportional damping; offset: h/2; mu: Coulomb
     coefficient. Output: f (3N,) += f_k; pressure (N,) += (f_k·n)/area; stats (6,):
@@ -127,10 +128,10 @@ def kinematic_tool_contact(nodes, gap, normal, x, v, v_old, v_tool, mass, clampe
         fn = scale * dvn
         pressure[i] += fn / area[i]
         # the work f_k·Δt v̄ split into the tool's, the normal impulse's and friction's
-        bx = 0.5 * (v_old[3 * i] + vx) - v_tool[0]
-        by = 0.5 * (v_old[3 * i + 1] + vy) - v_tool[1]
-        bz = 0.5 * (v_old[3 * i + 2] + vz) - v_tool[2]
-        w_tool += (fx * v_tool[0] + fy * v_tool[1] + fz * v_tool[2]) * dt
+        bx = 0.5 * (v_old[3 * i] + vx) - v_tool_mean[0]
+        by = 0.5 * (v_old[3 * i + 1] + vy) - v_tool_mean[1]
+        bz = 0.5 * (v_old[3 * i + 2] + vz) - v_tool_mean[2]
+        w_tool += (fx * v_tool_mean[0] + fy * v_tool_mean[1] + fz * v_tool_mean[2]) * dt
         acc[ACC_DAMPING] -= fn * (bx * nx + by * ny + bz * nz) * dt
         acc[ACC_FRICTION] -= scale * (tx * bx + ty * by + tz * bz) * dt
         stats[STAT_ACTIVE] += 1.0

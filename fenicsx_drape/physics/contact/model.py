@@ -113,6 +113,8 @@ class ContactModel(Term):
                 self.tool_pairs.append((tool, k, ToolContact(
                     st.ply.x.size // 3, mu, 0.5 * h, spec.alpha_tool, spec.alpha_tool,
                     spec.damping_ratio)))
+                if self.kinematic:      # the tool's velocity over the last step (its work)
+                    self.tool_pairs[-1][2].tool_velocity_old = np.zeros(3)
         self.pairs = []
         self.parallel_pairs = comm.size > 1
         if spec.ply_contact and len(plies) > 1:
@@ -451,13 +453,15 @@ class ContactModel(Term):
             tc.stats[:] = 0.0
             nodes, near, g, n = self._tool_candidates(i, k)
             listed.append((nodes, near, g, n))
+            v_tool = np.asarray(tool.velocity, dtype=float)
+            v_mean = 0.5 * (tc.tool_velocity_old + v_tool)
+            tc.tool_velocity_old[:] = v_tool
             if nodes.size == 0:
                 continue
             st = self.plies[k]
             tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
-            v_tool = np.asarray(tool.velocity, dtype=float)
             tool.work += kinematic_tool_contact(
-                nodes, g, n, st.ply.x, st.v, st.v_old, v_tool, st.ply.mass, st.clamped,
+                nodes, g, n, st.ply.x, st.v, st.v_old, v_tool, v_mean, st.ply.mass, st.clamped,
                 st.area, dt, dt_x, damping, tc.offset, tc.mu, st.f_c, st.pressure, tc.stats,
                 tc.acc)
             tool.force_on_plies += tc.stats[3:6]
