@@ -14,7 +14,8 @@ from fenicsx_drape.run import prepare
 from fenicsx_drape.scene import load_scene
 
 SCENES = sorted(Path("demos").glob("*.toml"))
-SCRIPTS = sorted(Path("demos").glob("*.py"))
+SCRIPTS = sorted(p for p in Path("demos").glob("*.py")   # paraview_*: pvpython, test_paraview.py
+                 if not p.name.startswith("paraview_"))
 #: the figures each demo script writes into its output directory
 FIGURES = {
     "bias_extension": ["bias_extension.png"],

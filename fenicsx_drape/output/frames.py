@@ -4,17 +4,34 @@ Files of a run are written into ``DIR/.partial-<pid>/`` and moved into ``DIR`` o
 run has finished, so a failed or interrupted run leaves no half-written result; results.json is
 written last, atomically (temporary file + rename), by rank 0.
 
-XDMF fields (per frame, on the flat reference mesh; in ParaView apply *Warp By Vector* with
-``displacement`` to see the deformed ply):
+Layout of PLY.xdmf. dolfinx's XDMFFile writes one temporal collection per function; when the
+file is closed it is rewritten (rank 0, :func:`merge_time_series`) into one temporal collection
+in which every time step is one grid carrying all the fields of that time, so that ParaView
+opens a ply as one data set (not one block per field). The mesh (``Topology``, ``Geometry``)
+is written once, in the ``Uniform`` grid ``mesh`` of the domain, and every step refers to it
+by XInclude (as dolfinx does); the HDF5 file is dolfinx's. The geometry is the flat reference
+mesh, (X, Y) without the ply's height z₀.
 
-- ``displacement``, ``position``: P1 vectors (vertex values of P2 positions);
+Fields (per frame; on the flat mesh; in ParaView *Warp By Vector* with ``displacement`` gives
+the formed ply exactly):
+
+- ``displacement``: P1 vector x − (X, Y, 0), the current position less the flat mesh as written
+  (z = 0), so the warped mesh is x; it differs from the displacement x − X of the probes in
+  results.json by (0, 0, z₀) (the domain's ``Information`` ``displacement_reference`` says so;
+  result directories without it, written by earlier versions, hold x − X);
+- ``position``: P1 vector x (vertex values of P2 positions);
 - ``shear_angle``: DG0, degrees, from the current fibre vectors;
 - ``warp_direction``, ``weft_direction``: DG0 unit 3-vectors F a_α⁰/|F a_α⁰|;
 - ``N``: DG0 (warp tension [N]_g11, weft tension [N]_h22, shear [N]_g12 + [N]_h12), N/mm;
 - ``fibre_strain``: DG0 (λ1 − 1, λ2 − 1, 0);
-- ``curvature``: DG0 (κ11, κ22, κ12) = n·x,αβ in reference axes, 1/mm (bending plies; zero
-  otherwise);
-- ``M``: DG0 (M11, M22, M12) per reference length, reference axes, N·mm/mm (bending plies).
+- ``curvature``: DG0 (κ11, κ22, κ12), 1/mm. P2 bending plies: the cell mean of κ_αβ = n·x,αβ
+  in reference axes at the quadrature points. P1 plies with yarn bending (the hinges of
+  physics/yarn_bending.py): κ11 = the mean of φ_h/ℓ_h over the warp hinges centred at the
+  cell's three vertices, κ22 the same over the weft hinges (0 where a cell has none, e.g. at
+  free yarn ends, which carry no hinge), κ12 = 0 (no twist on the lattice)
+  (:meth:`~fenicsx_drape.physics.yarn_bending.YarnBending.cell_average`); zero without bending;
+- ``M``: DG0 (M11, M22, M12) per reference length, N·mm/mm, averaged as ``curvature`` (P1:
+  the hinges' M_h; M12 = 0);
 - ``contact_pressure``: DG0 cell mean of the nodal contact pressure f_n/area (tools and
   ply–ply together; N/mm² = MPa; zero without [tooling]/[contact]).
 - ``in_plane_stability_margin``: DG0 cell mean of C12(|γ|) + min(N_warp, N_weft), N/mm
@@ -27,6 +44,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +53,16 @@ from dolfinx import fem, io
 from fenicsx_drape import compat
 from fenicsx_drape.physics.membrane import deformation_gradients
 from fenicsx_drape.physics.material import fibre_frame_resultants, in_plane_stability_margin
+from fenicsx_drape.physics.yarn_bending import YarnBending
+
+XINCLUDE = "http://www.w3.org/2001/XInclude"
+ET.register_namespace("xi", XINCLUDE)
+#: what every step of the merged collection includes: the mesh grid's topology and geometry
+MESH_XPOINTER = ("xpointer(/Xdmf/Domain/Grid[@GridType='Uniform'][1]"
+                 "/*[self::Topology or self::Geometry])")
+#: the domain's Information of a merged file: ``displacement`` is x − (X, Y, 0)
+DISPLACEMENT_REFERENCE = ("displacement_reference",
+                          "flat mesh (X, Y, 0): displacement = position - (X, Y, 0)")
 
 
 def staging_directory(final_dir: Path, comm) -> Path:
@@ -66,6 +94,65 @@ def commit_staging(stage: Path, final_dir: Path, comm) -> None:
     comm.barrier()
 
 
+def merge_time_series(path: Path, name: str) -> bool:
+    """Rewrite the XDMF file ``path`` as dolfinx wrote it (the ``Uniform`` grid of the mesh,
+    then one temporal collection per function) into one temporal collection ``name``: one
+    ``Uniform`` grid per time (in order of time), holding an XInclude of the mesh's topology and
+    geometry, its ``Time`` and the ``Attribute`` of every function written at that time; the
+    mesh grid stays first in the domain, with the ``Information`` :data:`DISPLACEMENT_REFERENCE`
+    before it. The HDF5 data are not touched. Times are grouped by their value; dolfinx 0.5 and
+    0.9 write the same elements (attributes, data items and their HDF5 paths are kept as
+    written, but a floating-point data item without a precision gets ``NumberType="Float"
+    Precision="8"``: the data are dolfinx's float64, which ParaView's XDMF3 reader otherwise
+    reads as the XDMF default, float32). A file without a mesh grid or collections, or one already merged, is left as it
+    is; returns whether the file was rewritten."""
+    root = ET.parse(path).getroot()
+    domain = root.find("Domain")
+    if domain is None:
+        return False
+    grids = domain.findall("Grid")
+    mesh = next((g for g in grids if g.get("GridType") == "Uniform"), None)
+    series = [g for g in grids if g.get("GridType") == "Collection"
+              and g.get("CollectionType") == "Temporal"]
+    if mesh is None or not series or domain.find("Information") is not None:
+        return False
+    steps = {}                          # time value -> (its text as written, [Attribute])
+    for collection in series:
+        for grid in collection.findall("Grid"):
+            time = grid.find("Time")
+            text = time.get("Value") if time is not None else "0"
+            entry = steps.setdefault(float(text), (text, {}))
+            for att in grid.findall("Attribute"):
+                entry[1][att.get("Name")] = att
+    new_domain = ET.Element("Domain")
+    info = ET.SubElement(new_domain, "Information")
+    info.set("Name", DISPLACEMENT_REFERENCE[0])
+    info.set("Value", DISPLACEMENT_REFERENCE[1])
+    new_domain.append(mesh)
+    merged = ET.SubElement(new_domain, "Grid", Name=name, GridType="Collection",
+                           CollectionType="Temporal")
+    for t in sorted(steps):
+        text, attributes = steps[t]
+        grid = ET.SubElement(merged, "Grid", Name=name, GridType="Uniform")
+        ET.SubElement(grid, f"{{{XINCLUDE}}}include", xpointer=MESH_XPOINTER)
+        ET.SubElement(grid, "Time", Value=text)
+        grid.extend(attributes.values())
+    for item in new_domain.iter("DataItem"):
+        # dolfinx writes float64 data with no precision, which XDMF readers take as float32
+        if item.get("DataType") is None and item.get("NumberType", "Float") == "Float":
+            item.set("NumberType", "Float")
+            item.set("Precision", item.get("Precision", "8"))
+    new_root = ET.Element("Xdmf", {k: v for k, v in root.attrib.items()})
+    new_root.append(new_domain)
+    ET.indent(new_root, space="  ")
+    text = ('<?xml version="1.0"?>\n<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n'
+            + ET.tostring(new_root, encoding="unicode") + "\n")
+    tmp = Path(path).with_name(Path(path).name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+    return True
+
+
 def discard_staging(stage: Path, comm) -> None:
     comm.barrier()
     if comm.rank == 0:
@@ -86,7 +173,8 @@ class FrameWriter:
         self.recorded = []
         for st in solver.plies:
             p = st.ply
-            f = io.XDMFFile(comm, str(Path(directory) / f"{p.name}.xdmf"), "w")
+            path = Path(directory) / f"{p.name}.xdmf"
+            f = io.XDMFFile(comm, str(path), "w")
             f.write_mesh(p.msh)
             V1 = compat.position_space(p.msh, 1)
             D0 = compat.dg0_space(p.msh, 1)
@@ -108,10 +196,14 @@ class FrameWriter:
             ref.x.array[:] = p.X
             ref1 = fem.Function(V1)
             compat.interpolate(ref1, ref)
+            flat = ref1.x.array.copy()
+            flat[2::3] = 0.0                # the mesh as written: (X, Y, 0)
             nc = p.cell_dofs.shape[0]
-            self.files.append({"file": f, "fn": fn, "ref1": ref1.x.array.copy(),
+            yarn = next((t for t in st.terms if isinstance(t, YarnBending)), None)
+            self.files.append({"file": f, "path": path, "name": p.name, "fn": fn, "flat": flat,
                                "dg0": compat.cell_dofs(D0)[:nc, 0],
-                               "F": np.zeros((p.n_points, 3, 2))})
+                               "F": np.zeros((p.n_points, 3, 2)), "yarn": yarn,
+                               "nodes": fem.Function(p.V) if yarn is not None else None})
         for t, frame in replay:
             self._replay(solver, t, frame)
 
@@ -132,7 +224,7 @@ class FrameWriter:
             nc, nq = p.wdet.shape
             pos = fn["position"]
             compat.interpolate(pos, p.x_fn)
-            fn["displacement"].x.array[:] = pos.x.array - out["ref1"]
+            fn["displacement"].x.array[:] = pos.x.array - out["flat"]
             cells = out["dg0"]
             fn["shear_angle"].x.array[cells] = np.degrees(st.gamma.reshape(nc, nq).mean(axis=1))
             deformation_gradients(p.x, p.cell_dofs, p.dNdX, out["F"])
@@ -151,6 +243,11 @@ class FrameWriter:
             if st.bending:
                 fn["curvature"].x.array.reshape(-1, 3)[cells] = st.kappa.reshape(nc, nq, 3).mean(axis=1)
                 fn["M"].x.array.reshape(-1, 3)[cells] = st.M.reshape(nc, nq, 3).mean(axis=1)
+            elif out["yarn"] is not None and {"curvature", "M"} & self.fields:
+                yarn, ghosts = out["yarn"], self._node_ghosts(out["nodes"])
+                for name, values in (("curvature", yarn.kappa), ("M", yarn.M)):
+                    fn[name].x.array.reshape(-1, 3)[cells, :2] = yarn.cell_average(
+                        values, p.cell_dofs[:nc], ghosts)
             if getattr(st, "pressure", None) is not None:
                 # nodal f_n/area (MPa = N/mm²) of all contacts of the ply, averaged per cell
                 fn["contact_pressure"].x.array[cells] = st.pressure[p.cell_dofs].mean(axis=1)
@@ -164,6 +261,23 @@ class FrameWriter:
                 compat.write_xdmf_function(out["file"], fn[name], t)
             frame[p.name] = {name: fn[name].x.array.copy() for name in self._names()}
         self.recorded.append((t, frame))
+
+    @staticmethod
+    def _node_ghosts(fn):
+        """complete_ghosts for YarnBending.cell_average: the ghost-node rows of an
+        (n_local, k) array from their owners, through the P1 Function ``fn`` (3 columns at a
+        time)."""
+        def complete(a):
+            out = np.array(a, dtype=float)
+            for j in range(0, out.shape[1], 3):
+                k = min(3, out.shape[1] - j)
+                v = fn.x.array.reshape(-1, 3)
+                v[:] = 0.0
+                v[:, :k] = out[:, j:j + k]
+                compat.scatter_forward(fn)
+                out[:, j:j + k] = v[:, :k]
+            return out
+        return complete
 
     def _names(self):
         names = []
@@ -179,6 +293,13 @@ class FrameWriter:
         return names
 
     def close(self) -> None:
+        """Close every ply's file, then (rank 0) merge its collections into one
+        (:func:`merge_time_series`). A restarted run writes its replayed frames and the new
+        ones into new files, so this is each file's only and final close."""
         for out in self.files:
             out["file"].close()
+        if self.comm.rank == 0:
+            for out in self.files:
+                merge_time_series(out["path"], out["name"])
+        self.comm.barrier()
         self.files = []

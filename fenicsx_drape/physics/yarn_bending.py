@@ -534,6 +534,29 @@ class YarnBending(Term):
     def state(self) -> dict:
         return {"M": self.M, "kappa": self.kappa, "work": self.acc}
 
+    def cell_average(self, values, cells, complete_ghosts=None) -> np.ndarray:
+        """(n_cells, 2) cell means of a per-hinge quantity ``values`` (n_hinges,), e.g.
+        :attr:`kappa` or :attr:`M`: column 0 the mean over the warp hinges centred at the
+        cell's vertices, column 1 over the weft hinges (a node is the centre of at most one
+        hinge of each family; 0 where a cell has none, e.g. at free yarn ends).
+
+        ``cells`` (n_cells, k) local node numbers (owned, then ghost nodes);
+        ``complete_ghosts(a)``: returns the (n_local, 4) array ``a`` with its ghost-node rows
+        taken from the ranks that own those nodes (in parallel; the hinges of a ghost node are
+        its owner's); None on one process."""
+        cells = np.asarray(cells, dtype=np.int64)
+        n_local = len(self.ply.x) // 3
+        centre = self.hinges.nodes[:, 1]
+        weft = (self.hinges.sign > 0).astype(np.int64)
+        node = np.zeros((n_local, 4))        # (value warp, value weft, has warp, has weft)
+        node[centre, weft] = values
+        node[centre, 2 + weft] = 1.0
+        if complete_ghosts is not None:
+            node = complete_ghosts(node)
+        total = node[cells].sum(axis=1)      # (n_cells, 4)
+        count = total[:, 2:]
+        return np.where(count > 0, total[:, :2] / np.maximum(count, 1.0), 0.0)
+
 
 @dataclass
 class MomentEnds:

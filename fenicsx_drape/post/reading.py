@@ -4,9 +4,14 @@ What the XDMF holds (fenicsx_drape/output/frames.py): the flat reference mesh (g
 the ply's z is not in the file), ``displacement`` at the mesh nodes (P1: the vertex values of
 the P2 positions of a degree-2 ply), cell fields (``shear_angle`` in degrees,
 ``contact_pressure``, …) on the cells of that mesh. A mesh written with 6-node triangles is
-split into 4 linear triangles per cell (cell values repeated). The reference height z₀ of each
-ply comes, in this order, from ``results["plies"][name]["z"]`` if present, else from the scene
-file (after [tooling] ply placement), else 0 (then only tool distances are affected).
+split into 4 linear triangles per cell (cell values repeated). Both layouts are read: the
+current one (one temporal collection, every step with all its fields; the domain's
+``Information`` ``displacement_reference`` marks that ``displacement`` is x − (X, Y, 0), from
+the flat mesh as written) and the earlier one (one collection per field; ``displacement`` is
+x − X). Either way the returned ``x`` is the current position and ``u`` = x − X with X the
+reference position including the ply's height z₀. z₀ comes, in this order, from
+``results["plies"][name]["z"]`` if present, else from the scene file (after [tooling] ply
+placement), else 0 (then only tool distances and the z of ``u`` are affected).
 """
 
 from __future__ import annotations
@@ -48,7 +53,9 @@ def _parse_xdmf(path: Path) -> dict:
 
     topo = mesh.find("Topology")
     out = {"topology": item(topo, "topology"), "geometry": item(mesh.find("Geometry"), "geometry"),
-           "nodes_per_cell": int(topo.get("NodesPerElement", 3)), "fields": {}}
+           "nodes_per_cell": int(topo.get("NodesPerElement", 3)), "fields": {},
+           "displacement_from_flat_mesh":
+               dom.find("Information[@Name='displacement_reference']") is not None}
     for g in grids:
         if g.get("GridType") != "Collection":
             continue
@@ -150,10 +157,16 @@ def load_result(result_dir, frame: int = -1) -> dict:
             arr = _read(match[0][2])
             target = ply["cell"] if match[0][1] == "Cell" else ply["node"]
             target[field] = arr[:, 0] if arr.ndim == 2 and arr.shape[1] == 1 else arr
-        u = ply["node"]["displacement"]
-        ply["u"] = np.zeros((X.shape[0], 3))
-        ply["u"][:, :u.shape[1]] = u
-        ply["x"] = ply["node"]["position"] if "position" in ply["node"] else X + ply["u"]
+        u = np.zeros((X.shape[0], 3))
+        u[:, :ply["node"]["displacement"].shape[1]] = ply["node"]["displacement"]
+        if x["displacement_from_flat_mesh"]:        # x − (X, Y, 0)
+            flat = X.copy()
+            flat[:, 2] = 0.0
+            ply["x"] = ply["node"]["position"] if "position" in ply["node"] else flat + u
+            ply["u"] = ply["x"] - X
+        else:                                       # earlier result directories: x − X
+            ply["u"] = u
+            ply["x"] = ply["node"]["position"] if "position" in ply["node"] else X + u
         plies.append(ply)
     return {"dir": d, "results": results, "scene_file": scene_file, "tooling": tooling,
             "plies": plies}
