@@ -251,7 +251,8 @@ def mpirun(n, args, timeout=600):
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("name,step", [("hemisphere", 211), ("bias", 700)])
+@pytest.mark.parametrize("name,step", [("hemisphere", 211), ("bias", 700),
+                                       ("implicit_tension", 170)])
 def test_two_rank_restart_gives_the_uninterrupted_run(tmp_path, name, step):
     args = SCENES[name][0]
     full, part = tmp_path / "full", tmp_path / "part"

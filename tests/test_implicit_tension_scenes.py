@@ -13,10 +13,8 @@ import numpy as np
 import pytest
 
 from references import heavy_elastica
-from fenicsx_drape.errors import SolverError
 from fenicsx_drape.run import run_scene
 from fenicsx_drape.scene import ProbeSpec, SceneError, load_scene
-from fenicsx_drape.solver.tension_step import check_serial
 
 G = 9810.0
 C11 = 1e4                    # N/mm, G1151 unscaled
@@ -236,10 +234,3 @@ def test_defaults_and_lattice_only():
         load_scene("demos/bias_extension.toml", [
             'solver.yarn_tension="implicit"',
             'ply.0.mesh={kind = "unstructured", size = 10.0, degree = 1}'])
-
-
-def test_serial_only():
-    class TwoRanks:
-        size = 2
-    with pytest.raises(SolverError, match="one process"):
-        check_serial(TwoRanks())

@@ -350,3 +350,98 @@ def test_run_script_on_ranks_returns_rank_zeros_json(tmp_path):
     row = run_script_on_ranks(2, script, ["x1"], tmp_path / "out.json")
     assert row["size"] == 2 and row["sum"] == 3 and row["arg"] == "x1"
     assert row["process_wall_time_s"] > 0.0
+
+
+# --- the implicit yarn tension ------------------------------------------------------------------
+
+PULL = """
+[scene]
+name = "warp_pull"
+
+[material.G1151]
+areal_density = 6.3e-10
+thickness = 1.3
+C11 = 1e4
+C22 = 1e4
+C12 = [0.088, -0.83, 2.92, -4.01, 2.03]
+
+[[ply]]
+name = "strip"
+material = "G1151"
+size = [100.0, 20.0]
+origin = [0.0, 0.0]
+warp_angle = 0.0
+mesh = { kind = "aligned", size = 10.0, degree = 1 }
+
+[[clamp]]
+name = "fixed"
+ply = "strip"
+box = { xmin = -1.0, xmax = 0.01 }
+displacement = [0.0, 0.0, 0.0]
+
+[[clamp]]
+name = "pulled"
+ply = "strip"
+box = { xmin = 99.99, xmax = 101.0 }
+displacement = [0.01, 0.0, 0.0]
+ramp = "smooth"
+ramp_time = 0.02
+
+[solver]
+end_time = 0.04
+damping = 100.0
+progress_interval = 0.0
+yarn_tension = "implicit"
+
+[output]
+frames = 2
+"""
+
+IMPLICIT_CANTILEVER = [
+    "--set", 'ply.0.mesh={kind = "aligned", size = 10.0, degree = 1, diagonals = "centre"}',
+    "--set", "ply.0.size=[150.0, 40.0]", "--set", "solver.damping=40.0",
+    "--set", "solver.end_time=0.5", "--set", 'solver.yarn_tension="implicit"',
+    "--set", "output.frames=2", "--set", "solver.progress_interval=0.0"]
+
+
+@pytest.mark.parametrize("case", ["pull", "cantilever"])
+def test_implicit_tension_one_and_two_ranks_agree(tmp_path, case):
+    """The implicit yarn tension on 2 ranks (its lines cross the partition and are solved whole
+    on rank 0, solver/yarn_gather.py) equals the serial run to 1e-8: the pulled strip's
+    reactions and tension (C11 ε = 1 N/mm, the closed form), the cantilever's tip and
+    energies. The wall times are printed (the parallel efficiency, not asserted)."""
+    if case == "pull":
+        scene = tmp_path / "pull.toml"
+        scene.write_text(PULL)
+        scene, extra = str(scene), []
+    else:
+        scene, extra = "demos/cantilever_warp.toml", IMPLICIT_CANTILEVER
+    r1 = mpirun(1, scene, tmp_path / "np1", extra)
+    r2 = mpirun(2, scene, tmp_path / "np2", extra)
+    assert r1["ranks"] == 1 and r2["ranks"] == 2 and r1["steps"] == r2["steps"]
+    ply = next(iter(r1["plies"]))
+    y1, y2 = (r["time_step_info"]["yarn_tension"][ply] for r in (r1, r2))
+    assert y1["lines_across_ranks"] == 0 and y2["lines_across_ranks"] > 0
+    assert y1["lines"] == y2["lines"]
+    w1, w2 = r1["solver_wall_time_s"], r2["solver_wall_time_s"]
+    print(f"{case}: {r1['steps']} steps, {y2['lines_across_ranks']} of {y2['lines']} lines "
+          f"across the ranks; wall time 1 rank {w1:.3g} s, 2 ranks {w2:.3g} s: parallel "
+          f"efficiency {w1 / (2 * w2):.2f}")
+    if case == "pull":
+        F = np.array(r1["reactions"]["pulled"])
+        assert abs(F[0] / (1e4 * 1e-4 * 20.0) - 1.0) < 1e-3
+        for name in r1["reactions"]:
+            err = np.abs(np.array(r1["reactions"][name]) - r2["reactions"][name]).max()
+            assert err <= 1e-8 * abs(F[0]), (name, err)
+        for fam in ("warp", "weft"):
+            np.testing.assert_allclose(y2["tension_range"][fam], y1["tension_range"][fam],
+                                       rtol=0.0, atol=1e-8)
+        assert y1["tension_range"]["warp"] == pytest.approx([1.0, 1.0], rel=1e-3)
+    else:
+        p1 = np.array(r1["probes"]["tip"]["position"])
+        p2 = np.array(r2["probes"]["tip"]["position"])
+        assert abs(r1["probes"]["tip"]["displacement"][2]) > 10.0
+        assert np.abs(p1 - p2).max() <= 1e-8 * np.abs(p1).max()
+    for key in ("external", "internal", "kinetic", "yarn_tension", "yarn_tension_energy"):
+        assert r2["energies"][key] == pytest.approx(r1["energies"][key], rel=1e-8, abs=1e-15)
+    assert y2["projections"] == y1["projections"] and y2["unconverged"] == 0

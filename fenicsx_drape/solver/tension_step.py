@@ -25,7 +25,19 @@ U_T = Σ ½ k_j C_j² as ``yarn_tension_energy``, and W_T − U_T as ``yarn_tens
 the energy backward Euler in the tension removes (docs/implicit-tension.md: nothing of an
 elastic spring's in an exact integration), part of W_int, not a term of its own in the balance.
 
-Serial: the yarn lines must be whole on the process (:func:`check_serial`).
+Outputs. The explicit membrane's law keeps N11 = N22 = 0 in its state; for what reads N
+there (the XDMF frames, the in-plane stability margin and its report) :func:`tension_in_state`
+writes the tension of each triangle's warp and weft edge into those components and puts the
+zeros back after (the membrane's force would otherwise count the tension twice).
+
+The stable step. With the step followed (``adaptive_time_step``), the membrane's bound is that
+of the shear with the largest C12 the ply has reached, max C12(|γ'|) over 0 ≤ |γ'| ≤ the
+largest |γ| so far (:func:`step_law`, :func:`reach_shear`), so the step starts at the shear
+stiffness of the flat ply and is lowered as the shear stiffens; otherwise C12's largest over
+0..60°, as for the explicit membrane.
+
+Parallel: every yarn line is solved whole on rank 0, its node values gathered there and the
+results sent back each step (:mod:`fenicsx_drape.solver.yarn_gather`).
 """
 
 from __future__ import annotations
@@ -60,14 +72,6 @@ def shear_only_law(law: FabricLaw) -> FabricLaw:
     return dataclasses.replace(law, C11=0.0, C22=0.0)
 
 
-def check_serial(comm) -> None:
-    """The implicit yarn tension needs every yarn line whole on one process."""
-    if comm.size > 1:
-        raise SolverError(f"solver.yarn_tension = \"implicit\" runs on one process only (its "
-                          f"yarn lines are solved whole), not on {comm.size}; run it serially "
-                          f"or use yarn_tension = \"explicit\"")
-
-
 class YarnTensionTerm(Term):
     """The implicit yarn tension of one P1 ply (module docstring). A ply term with no force of
     its own at xₙ (``force()`` None: the predictor leaves it out) and no bound on the step; its
@@ -94,7 +98,8 @@ class YarnTensionTerm(Term):
         lat = self.lattice
         n3 = 3 * lat.n_nodes
         self.work = TensionWork(np.zeros(n3) if lat.root else None,
-                                np.zeros(n3) if lat.root else None, np.zeros(3 * ply.n_owned))
+                                np.zeros(n3) if lat.root else None, np.zeros(3 * ply.n_owned),
+                                np.zeros(n3) if lat.root else None)
         self.tolerance, self.max_sweeps = float(tol), int(max_sweeps)
         lat.gather(ply.mass, self.work.mass)
         self.solver = None
@@ -106,6 +111,10 @@ class YarnTensionTerm(Term):
             self.solver = ImplicitYarnTension(chains, lat.n_nodes, tol=tol,
                                               max_sweeps=max_sweeps)
             self.work.segments = cell_segments(lat.cells, chains)
+            owner = np.repeat(np.arange(comm.size), lat.counts)
+            lines = [owner[c.nodes[c.offsets[k]:c.offsets[k + 1]]] for c in chains
+                     for k in range(c.n_lines)]
+            self.work.lines = (len(lines), sum(int(o.min() != o.max()) for o in lines))
             explicit_critical = explicit_tension_time_step(chains, self.work.mass[0::3])
         # the bound the explicit tension would put on the step (reported)
         self.explicit_critical = comm.bcast(explicit_critical, root=0)
@@ -136,13 +145,12 @@ class YarnTensionTerm(Term):
             self.sweeps += solve.sweeps
             self.unconverged += not solve.converged
             self.max_residual = max(self.max_residual, solve.residual)
-        lat.scatter(w.x, w.owned)
+        if lat.root:
+            np.divide(self.solver.q, self.solver.h2, out=w.f)      # −f_T = ∇Cᵀλ/h²
+        lat.scatter_two(w.x, w.f, w.owned, self.f)
         x, v = st.ply.x, st.v
         v[:n3] += (w.owned - x[:n3]) / dt_x
         x[:n3] = w.owned
-        if lat.root:
-            np.divide(self.solver.q, self.solver.h2, out=w.x)      # −f_T = ∇Cᵀλ/h²
-        lat.scatter(w.x, self.f)
         st.f_int += self.f
 
     def energy(self) -> float:
@@ -194,13 +202,14 @@ class YarnTensionTerm(Term):
             hi = self.comm.allreduce(float(N[:, k].max(initial=-np.inf)), op=MPI.MAX)
             rng[name] = [lo, hi]
         counts = self.comm.bcast((self.projections, self.sweeps, self.unconverged,
-                                  self.max_residual), root=0)
-        projections, sweeps, unconverged, residual = counts
+                                  self.max_residual, self.work.lines), root=0)
+        projections, sweeps, unconverged, residual, (lines, across) = counts
         return {"scheme": IMPLICIT, "explicit_critical": self.explicit_critical,
                 "tolerance": self.tolerance, "max_sweeps": self.max_sweeps,
                 "projections": projections, "mean_sweeps": sweeps / max(1, projections),
                 "unconverged": unconverged, "max_residual": residual,
-                "tension_range": rng, "gamma_reached_deg": math.degrees(self.gamma_reached)}
+                "tension_range": rng, "gamma_reached_deg": math.degrees(self.gamma_reached),
+                "lines": lines, "lines_across_ranks": across}
 
 
 @dataclass
@@ -214,9 +223,11 @@ class TensionWork:
     x: np.ndarray | None
     mass: np.ndarray | None
     owned: np.ndarray
+    f: np.ndarray | None             # rank 0: −f_T of the step (3N)
     segments: np.ndarray | None = None
     held: np.ndarray | None = None
     gathered: bool = False
+    lines: tuple = (0, 0)            # rank 0: (yarn lines, lines with nodes on several ranks)
 
 
 @contextmanager
@@ -281,7 +292,6 @@ def implicit_tension_terms(plies, spec, comm) -> list:
     its terms; the new terms. Otherwise none. Collective."""
     if getattr(spec, "yarn_tension", "explicit") != IMPLICIT:
         return []
-    check_serial(comm)
     adaptive = getattr(spec, "adaptive_time_step", True)
     out = []
     for st in plies:

@@ -13,8 +13,8 @@ coordinates (the P1 dofs sit at the lattice points).
 
 Per step: :meth:`LatticeGather.gather` brings the 3 entries of every owned node to rank 0
 (one ``Gatherv``), :meth:`LatticeGather.scatter` sends rank 0's values of the gathered array
-back to their owners (one ``Scatterv``); :meth:`LatticeGather.scatter_cells` sends values per
-owned cell. The ghosts are the caller's: the time loop's next ghost update brings them.
+back to their owners (one ``Scatterv``; :meth:`LatticeGather.scatter_two` two arrays in one
+message); :meth:`LatticeGather.scatter_cells` sends values per owned cell. The ghosts are the caller's: the time loop's next ghost update brings them.
 
 On one process the gathered numbering is the local one and the moves are copies.
 """
@@ -74,6 +74,7 @@ class LatticeGather:
         self.n_nodes = int(counts.sum())
         self.n_cells = int(cell_counts.sum())
         self._entries = (3 * counts, displacements(3 * counts))
+        self._pairs = None           # rank 0: the entries of scatter_two's message, rank by rank
 
     def gather(self, owned, out) -> None:
         """Rank 0's ``out`` (3N,) ← every rank's ``owned`` (3 n_owned entries, node-major)
@@ -101,6 +102,29 @@ class LatticeGather:
         send = [values, self._entries, MPI.DOUBLE] if self.root else None
         self.comm.Scatterv(send, recv, root=0)
         out[:3 * self.n_owned] = recv
+
+    def scatter_two(self, a, b, out_a, out_b) -> None:
+        """:meth:`scatter` of two arrays of rank 0 (3N each) in one message: every rank's
+        ``out_a[:3 n_owned]``, ``out_b[:3 n_owned]`` ← its owned entries of ``a``, ``b``.
+        Collective."""
+        n3 = 3 * self.n_owned
+        if self.comm.size == 1:
+            out_a[:n3] = a
+            out_b[:n3] = b
+            return
+        recv = np.empty(2 * n3)
+        send = None
+        if self.root:
+            if self._pairs is None:
+                N3 = 3 * self.n_nodes
+                self._pairs = np.concatenate(
+                    [np.concatenate([np.arange(o, o + c), N3 + np.arange(o, o + c)])
+                     for c, o in zip(*self._entries)]).astype(np.int64)
+            send = [np.concatenate([a, b])[self._pairs],
+                    (2 * self._entries[0], 2 * self._entries[1]), MPI.DOUBLE]
+        self.comm.Scatterv(send, recv, root=0)
+        out_a[:n3] = recv[:n3]
+        out_b[:n3] = recv[n3:]
 
     def scatter_cells(self, values) -> np.ndarray:
         """This rank's rows of rank 0's per-cell ``values`` (M, k) (its owned cells, in its

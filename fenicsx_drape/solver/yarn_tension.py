@@ -61,8 +61,8 @@ Output: T_j = λ_j / h² (N), N_j = T_j / w_j (N/mm, the N11 or N22 of the segme
 nodal tension force f_T = −∇C(x)ᵀλ / h² (for the energy balance: its work over the step is
 W_T = f_T·(x − xₙ)), the stored energy U_T = Σ ½ k_j C_j².
 
-Serial: the lines are whole on the calling process (no MPI here; yarn lines that cross
-partitions are the parallel part of the issue).
+No MPI here: the lines are whole in the arrays given (on several processes the time loop
+gathers them on rank 0, :mod:`fenicsx_drape.solver.yarn_gather`).
 
 It lives in solver/, not physics/: it is no force term of :mod:`fenicsx_drape.physics.term`
 (no force at xₙ for the loop to sum) but a correction of the step's positions and velocities,
