@@ -232,7 +232,7 @@ class ToolSpec:
 class ContactSpec:
     """[contact]: penalty factors k = α m/Δt² (defaults: physics/contact/penalty.py),
     ply–ply Coulomb friction, Verlet skin (mm), optional normal damping ratio; ``method``
-    "penalty" (those springs) or "kinematic" (tool–ply contact as a constraint on the step's
+    "penalty" (those springs) or "kinematic" (contact as a constraint on the step's
     end, physics/contact/kinematic.py: no springs, no bound on the step)."""
 
     ply_friction: float = PLY_FRICTION

@@ -7,6 +7,10 @@ body with a = g (sin θ − μ cos θ), its centre ½ a T² down the slope at T,
 dissipates μ N × the distance slid (N = m g cos θ); for tan θ < μ it does not move at all. A ply
 dropped from a height lands without penetrating and the inelastic normal impulse dissipates the
 fall's m g h; a ply carried by a plate it sticks to gets the plate's work as its kinetic energy.
+Ply on ply: the upper ply of a stack on the incline slides on the lower one at
+g (sin θ − μ_ply cos θ) while the lower one, held by the plate's larger friction, stays; a ply
+dropped on another lands without interpenetrating it; and every impulse between a node and a
+triangle conserves momentum exactly.
 """
 
 import math
@@ -14,9 +18,12 @@ import math
 import numpy as np
 import pytest
 
-from fenicsx_drape.errors import SolverError
+from fenicsx_drape.physics.contact.kinematic import kinematic_ply_contact
+from fenicsx_drape.physics.contact.law import N_ACC, N_STATS
+from fenicsx_drape.physics.contact.ply_contact import ContactPair
 from fenicsx_drape.run import prepare, run_scene
 from fenicsx_drape.scene import ContactSpec, SceneError, load_scene
+from mpi_launch import mpi_launcher
 from test_mesh_tools import MATERIAL, plate, write_scene
 
 G = 9810.0                        # mm/s²
@@ -161,23 +168,123 @@ def test_unknown_method_names_the_key_and_the_choices(tmp_path):
         load_scene(path)
 
 
-def test_ply_ply_contact_is_refused(tmp_path):
-    """Kinematic ply–ply contact does not exist: a stack with ply–ply contact on says so
-    (ply_contact = false or the penalty) rather than running without it."""
-    second = f"""
+def upper_ply(z):
+    """A 30 mm ply over the 40 mm one (never beyond its edges) at height z, probed at its
+    centre."""
+    return f"""
 [[ply]]
 name = "ply1"
 material = "G1151"
-size = [40.0, 40.0]
-origin = [-20.0, -20.0]
-z = {1.5 * H + 0.1}
+size = [30.0, 30.0]
+origin = [-15.0, -15.0]
+z = {z}
 mesh = {{ kind = "aligned", size = 5.0 }}
+
+[[probe]]
+name = "top"
+ply = "ply1"
+point = [0.0, 0.0]
 """
-    path = scene(tmp_path, extra=second)
-    with pytest.raises(SolverError, match=r"ply_contact = false.*method = \"penalty\""):
-        prepare(load_scene(path), **QUIET)
-    solver = prepare(load_scene(path, ["contact.ply_contact=false"]), **QUIET)
-    assert solver.contact.kinematic and not solver.contact.pairs
+
+
+def stack(tmp_path, theta, mu_tool, mu_ply, z_top):
+    path = scene(tmp_path, theta, mu_tool, extra=upper_ply(z_top))
+    text = path.read_text().replace('method = "kinematic"',
+                                    f'method = "kinematic"\nply_friction = {mu_ply}')
+    return write_scene(path, text)
+
+
+def test_upper_ply_slides_on_the_lower_one(tmp_path):
+    """θ = 30°, μ_ply = 0.2, μ_tool = 0.6: the upper ply slides at g (sin θ − μ_ply cos θ); the
+    lower one carries the upper one's friction and weight, (sin θ + μ_ply cos θ) ≤ 2 μ_tool cos θ,
+    and stays; the ply–ply friction dissipates μ_ply N_top × the distance slid."""
+    T, theta, mu_ply = 0.03, 30.0, 0.2
+    res = run_scene(stack(tmp_path, theta, 0.6, mu_ply, 1.5 * H), LARGE_STEP,
+                    output=tmp_path / "out", **QUIET)
+    th = math.radians(theta)
+    slid = 0.5 * G * (math.sin(th) - mu_ply * math.cos(th)) * T ** 2
+    top = res["probes"]["top"]["displacement"]
+    bottom = np.array(res["probes"]["centre"]["displacement"])
+    assert top[0] == pytest.approx(slid, rel=1e-2)
+    assert abs(top[2]) < 0.01 * H
+    assert np.abs(bottom).max() < 1e-6 * slid
+    c = res["contact"]
+    assert c["ply_pairs"] == [["ply1", "ply0"]]
+    assert c["max_penetration_ply"] <= 0.01 * H and c["max_penetration_tool"] <= 0.01 * H
+    n_top = 6.3e-10 * 30.0 * 30.0 * G * math.cos(th)
+    assert c["friction_dissipation_ply"] == pytest.approx(mu_ply * n_top * top[0], rel=1e-2)
+    assert abs(res["energies"]["balance_error"]) < 1e-4
+
+
+def test_ply_dropped_on_another_lands_without_interpenetrating(tmp_path):
+    """The upper ply dropped 2 mm onto the lower one lying on the plate: it comes to rest one
+    thickness above it, the inelastic impulses dissipated its fall's m g h."""
+    drop = 2.0
+    res = run_scene(stack(tmp_path, 0.0, 0.2, 0.2, 1.5 * H + drop), LARGE_STEP,
+                    output=tmp_path / "out", **QUIET)
+    top = res["probes"]["top"]["displacement"]
+    bottom = res["probes"]["centre"]["displacement"]
+    assert top[2] == pytest.approx(-drop, abs=0.01 * H)
+    assert abs(bottom[2]) < 0.01 * H
+    c = res["contact"]
+    assert c["max_penetration_ply"] <= 0.01 * H and c["max_penetration_tool"] <= 0.01 * H
+    e = res["energies"]
+    assert e["contact_damping"] == pytest.approx(6.3e-10 * 30.0 * 30.0 * G * drop, rel=1e-2)
+    assert abs(e["balance_error"]) < 1e-4
+
+
+@pytest.mark.parametrize("v_rel", [(0.0, 0.0, -1.0), (30.0, -10.0, -1.0), (0.1, 0.0, -1.0)])
+def test_node_triangle_impulse_conserves_momentum(v_rel):
+    """A node penetrating a triangle (weights 0.6, 0.25, 0.15, unequal masses) moving into it,
+    with slip or stick: after the impulse Σ m v is unchanged to round-off, the gap is closed,
+    the relative normal velocity is that of the consistent step, and the forces sum to 0."""
+    xb = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    tri = np.array([[0, 1, 2]])
+    offset, p, dt = 1.3, 1e-3, 1e-4
+    pair = ContactPair(a=1, b=0, slaves=[0], triangles=tri, offset=offset, mu=0.3)
+    x_a = np.array([0.5, 0.3, offset - p])
+    x_b = xb.ravel().copy()
+    v_a = np.array(v_rel, dtype=float)
+    v_b = np.zeros(9)
+    m_a = np.full(3, 2e-9)
+    m_b = np.repeat([3e-9, 1.5e-9, 4e-9], 3)
+    momentum = m_a * v_a + np.zeros(3), (m_b * v_b).reshape(3, 3).sum(axis=0)
+    p0 = momentum[0] + momentum[1]
+    pair.update(x_a, x_b)
+    f_a, f_b = np.zeros(3), np.zeros(9)
+    stats, acc = np.zeros(N_STATS), np.zeros(N_ACC)
+    no = np.zeros(3, dtype=np.bool_), np.zeros(9, dtype=np.bool_)
+    args = (pair.slaves, pair.cand_ptr, pair.cand_tri, pair.cand_d0, 0.0, pair.reach, pair.track,
+            pair.triangles, x_a, v_a, v_a.copy(), x_b, v_b, v_b.copy(), m_a, m_b, no[0], no[1],
+            np.ones(1), dt, dt, 0.0, offset, pair.side, pair.lateral_tol, pair.mu)
+    worst = kinematic_ply_contact(*args, True, f_a, f_b, np.zeros(1), stats, acc)
+    assert worst == pytest.approx(p, rel=1e-9)
+    p1 = m_a * v_a + (m_b * v_b).reshape(3, 3).sum(axis=0)
+    assert np.abs(p1 - p0).max() <= 1e-14 * np.abs(m_a * (v_a - np.array(v_rel))).max()
+    np.testing.assert_allclose(f_a + f_b.reshape(3, 3).sum(axis=0), 0.0,
+                               atol=1e-12 * np.abs(f_a).max())
+    # the gap closed to second order, O(p²/L), the triangle tilting as its nodes move unequally
+    # (the solver sweeps again: physics/contact/kinematic.py)
+    after = kinematic_ply_contact(*args, False, f_a, f_b, np.zeros(1), stats, acc)
+    assert after <= 10.0 * p * p / 2.0
+    assert stats[0] == 1.0
+
+
+@pytest.mark.mpi
+def test_ply_ply_on_two_ranks_is_refused(tmp_path):
+    """Kinematic ply–ply contact is serial: on 2 ranks it says so (and what to set instead)
+    rather than running without it."""
+    import subprocess
+    import sys
+
+    exe, env = mpi_launcher()
+    path = stack(tmp_path, 0.0, 0.2, 0.2, 1.5 * H)
+    p = subprocess.run([exe, "-n", "2", sys.executable, "-m", "fenicsx_drape.cli", "run",
+                        str(path), "--output", str(tmp_path / "np2"), "--quiet"], env=env,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode != 0
+    assert "runs on one process only" in p.stdout + p.stderr
+    assert "ply_contact = false" in p.stdout + p.stderr
 
 
 @pytest.mark.mpi

@@ -1,5 +1,5 @@
-r"""Kinematic (penetration-free) tool–ply contact with Coulomb friction: ``[contact] method =
-"kinematic"`` (docs/method.md §7, "Kinematic contact").
+r"""Kinematic (penetration-free) tool–ply and ply–ply contact with Coulomb friction:
+``[contact] method = "kinematic"`` (docs/method.md §7, "Kinematic contact").
 
 The penalty of :mod:`~fenicsx_drape.physics.contact.law` is a spring k = α m/Δt² that softens
 as the step grows. Here the contact is a constraint on the step's end instead: after the
@@ -46,9 +46,25 @@ velocities, as the penalty's tool work takes it),
 two tools at once (a pinch) is corrected by each in turn; the split is then exact per
 correction with the velocity after it.
 
+Ply–ply (node to triangle, :func:`kinematic_ply_contact`; one process only). A slave node a of
+ply A penetrating a triangle of ply B (closest point c = Σ w_j x_j, gap g along u, as the penalty
+finds them) and the triangle's nodes are moved apart in inverse proportion to their masses,
+
+    λ = −g/W,  W = 1/m_a + Σ w_j²/m_j,   x_a += λ u/m_a,   x_j −= w_j λ u/m_j,
+
+which closes the gap to first order, with P_n = λ/Δt_x the normal momentum; the relative
+tangential velocity u_t is stopped, P_t = −u_t/W, while |P_t| ≤ μ P_n, else P_t = −μ P_n û.
+The slave gets the momentum P = P_n u + P_t, the triangle's nodes −w_j P: Σ m Δv = (1 − Σ w_j) P
+= 0, momentum conserved exactly. Its work F·(v̄_a − Σ w_j v̄_j) Δt (F = P (1/Δt + c/2)) splits
+into the normal impulse's and friction's dissipation as for a tool, with the triangle point's
+velocity in place of the tool's; nothing is supplied. The tools and the pairs are swept in turn
+until no pair finds a penetration beyond :data:`SWEEP_TOLERANCE` of its offset (at most
+:data:`MAX_SWEEPS`): a stack on a tool.
+
 Kernels: :func:`kinematic_tool_contact` (one tool's candidate nodes of one ply; the tools'
-``gap_at_nodes`` gives g and n) and :func:`residual_penetration` (the largest penetration left,
-measured again after every tool's correction). The orchestration (candidates, the tools'
+``gap_at_nodes`` gives g and n), :func:`kinematic_ply_contact` (one pair's slaves) and
+:func:`residual_penetration` (the largest penetration left, measured again after every tool's
+correction). The orchestration (candidates, the tools'
 motion, the statistics) is :class:`~fenicsx_drape.physics.contact.model.ContactModel`'s.
 """
 
@@ -57,14 +73,22 @@ from __future__ import annotations
 import math
 
 import numba
+import numpy as np
 
 from fenicsx_drape.physics.contact.law import (ACC_DAMPING, ACC_FRICTION, FASTMATH, STAT_ACTIVE,
                                                STAT_FX, STAT_FY, STAT_FZ)
+from fenicsx_drape.physics.contact.ply_contact import closest_weights, triangle_projection
 
 #: the scene's ``[contact] method`` values
 PENALTY = "penalty"
 KINEMATIC = "kinematic"
 METHODS = (PENALTY, KINEMATIC)
+#: the passes over the tools and the ply pairs in one step (Gauss–Seidel: a pair's correction
+#: pushes a node of the lower ply into a tool, the tool's back into the pair; the gap left falls
+#: by m_a/(m_a + m_b) ≈ ½ a pass): until no pair finds a penetration beyond SWEEP_TOLERANCE of
+#: its offset, at most MAX_SWEEPS
+SWEEP_TOLERANCE = 1e-9
+MAX_SWEEPS = 60
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
@@ -153,4 +177,173 @@ def residual_penetration(nodes, gap, offset, clamped) -> float:
         p = offset - gap[c]
         if p > worst:
             worst = p
+    return worst
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, x_a,
+                          v_a, v_old_a, x_b, v_b, v_old_b, mass_a, mass_b, clamped_a, clamped_b,
+                          area_a, dt, dt_x, damping, offset, side, lateral_tol, mu, apply, f_a,
+                          f_b, pressure_a, stats, acc) -> float:
+    """Ply–ply kinematic contact of ply A's nodes against ply B's triangles (module docstring,
+    "Ply–ply"): the contact triangle, closest point c (weights w_j) and gap g along u of each
+    slave as :func:`~fenicsx_drape.physics.contact.ply_contact.ply_contact` finds them (the
+    same Verlet list, tracked triangle and rounded free edges); a penetrating slave
+    (g < 0) and its triangle's nodes are moved apart by the position impulse λ = −g/W,
+    W = 1/m_a + Σ w_j²/m_j (a clamped node: 1/m = 0), x_a += λ u/m_a, x_j −= w_j λ u/m_j, and
+    the relative tangential velocity stopped (|P_t| ≤ μ P_n) or slowed by the Coulomb impulse,
+    P_n = λ/Δt_x, P_t = −u_t/W; the velocities follow (Δv = Δx/Δt_x). Σ m Δv = (1 − Σ w_j) P = 0:
+    momentum is conserved exactly. f_a, f_b += m Δv (1/Δt + c/2); pressure_a += F·u/area;
+    acc += [D_fric, D_normal] of F·(v̄_a − Σ w_j v̄_j) Δt, the pair's whole work. ``apply``
+    False: only measure. Returns the largest penetration −g found (before any correction)."""
+    worst = 0.0
+    inv_dtx = 1.0 / dt_x
+    kf = 1.0 / dt + 0.5 * damping
+    for s in range(slaves.shape[0]):
+        a = slaves[s]
+        px, py, pz = x_a[3 * a], x_a[3 * a + 1], x_a[3 * a + 2]
+        best = -1
+        best_d2 = np.inf
+        w0 = w1 = w2 = 0.0
+        t = track[s]
+        if t >= 0:
+            i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
+            inside, u0, u1, u2 = triangle_projection(px, py, pz,
+                                                     x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
+                                                     x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
+                                                     x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
+            if inside:
+                best = t
+                w0, w1, w2 = u0, u1, u2
+        for c in range(cand_ptr[s], cand_ptr[s + 1] if best < 0 else 0):   # else: no scan
+            lb = cand_d0[c] - motion
+            if lb > reach or (lb > 0.0 and lb * lb > best_d2):
+                break
+            t = cand_tri[c]
+            i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
+            u0, u1, u2 = closest_weights(px, py, pz, x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
+                                         x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
+                                         x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
+            qx = u0 * x_b[i0] + u1 * x_b[i1] + u2 * x_b[i2] - px
+            qy = u0 * x_b[i0 + 1] + u1 * x_b[i1 + 1] + u2 * x_b[i2 + 1] - py
+            qz = u0 * x_b[i0 + 2] + u1 * x_b[i1 + 2] + u2 * x_b[i2 + 2] - pz
+            d2 = qx * qx + qy * qy + qz * qz
+            if d2 < best_d2:
+                best_d2 = d2
+                best = t
+                w0, w1, w2 = u0, u1, u2
+        track[s] = best
+        if best < 0:
+            continue
+        j0, j1, j2 = tri[best, 0], tri[best, 1], tri[best, 2]
+        i0, i1, i2 = 3 * j0, 3 * j1, 3 * j2
+        e1x, e1y, e1z = x_b[i1] - x_b[i0], x_b[i1 + 1] - x_b[i0 + 1], x_b[i1 + 2] - x_b[i0 + 2]
+        e2x, e2y, e2z = x_b[i2] - x_b[i0], x_b[i2 + 1] - x_b[i0 + 1], x_b[i2 + 2] - x_b[i0 + 2]
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        nl = side / math.sqrt(nx * nx + ny * ny + nz * nz)
+        nx *= nl
+        ny *= nl
+        nz *= nl                                  # unit, pointing from B towards A
+        dx = px - (w0 * x_b[i0] + w1 * x_b[i1] + w2 * x_b[i2])
+        dy = py - (w0 * x_b[i0 + 1] + w1 * x_b[i1 + 1] + w2 * x_b[i2 + 1])
+        dz = pz - (w0 * x_b[i0 + 2] + w1 * x_b[i1 + 2] + w2 * x_b[i2 + 2])
+        dn = dx * nx + dy * ny + dz * nz
+        if dn - offset >= 0.0:
+            continue
+        lx, ly, lz = dx - dn * nx, dy - dn * ny, dz - dn * nz
+        lat2 = lx * lx + ly * ly + lz * lz
+        if lat2 > lateral_tol * lateral_tol:
+            continue
+        # the gap and its direction as the penalty kernel takes them (ply_contact.ply_contact)
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if dn > 0.0 and dist > 1e-12 * offset:
+            g = dist - offset
+            if g >= 0.0:
+                continue
+            nx, ny, nz = dx / dist, dy / dist, dz / dist
+        elif lat2 > 1e-24 * offset * offset:
+            lat = math.sqrt(lat2)
+            g = lat - offset
+            nx, ny, nz = lx / lat, ly / lat, lz / lat
+        else:
+            g = dn - offset
+        if -g > worst:
+            worst = -g
+        if not apply:
+            continue
+        # inverse masses (a clamped node does not move)
+        ia = 0.0 if (clamped_a[3 * a] or clamped_a[3 * a + 1] or clamped_a[3 * a + 2]) \
+            else 1.0 / mass_a[3 * a]
+        ib0 = 0.0 if (clamped_b[i0] or clamped_b[i0 + 1] or clamped_b[i0 + 2]) \
+            else 1.0 / mass_b[i0]
+        ib1 = 0.0 if (clamped_b[i1] or clamped_b[i1 + 1] or clamped_b[i1 + 2]) \
+            else 1.0 / mass_b[i1]
+        ib2 = 0.0 if (clamped_b[i2] or clamped_b[i2 + 1] or clamped_b[i2 + 2]) \
+            else 1.0 / mass_b[i2]
+        W = ia + w0 * w0 * ib0 + w1 * w1 * ib1 + w2 * w2 * ib2
+        if W <= 0.0:
+            continue
+        # normal: the momentum P_n = λ/Δt_x along u that closes the gap
+        pn = -g / W * inv_dtx
+        # the relative velocity once the normal impulse is applied, its tangential part
+        rx = (v_a[3 * a] + ia * pn * nx) - (w0 * (v_b[i0] - ib0 * w0 * pn * nx)
+                                              + w1 * (v_b[i1] - ib1 * w1 * pn * nx)
+                                              + w2 * (v_b[i2] - ib2 * w2 * pn * nx))
+        ry = (v_a[3 * a + 1] + ia * pn * ny) - (w0 * (v_b[i0 + 1] - ib0 * w0 * pn * ny)
+                                                  + w1 * (v_b[i1 + 1] - ib1 * w1 * pn * ny)
+                                                  + w2 * (v_b[i2 + 1] - ib2 * w2 * pn * ny))
+        rz = (v_a[3 * a + 2] + ia * pn * nz) - (w0 * (v_b[i0 + 2] - ib0 * w0 * pn * nz)
+                                                  + w1 * (v_b[i1 + 2] - ib1 * w1 * pn * nz)
+                                                  + w2 * (v_b[i2 + 2] - ib2 * w2 * pn * nz))
+        rn = rx * nx + ry * ny + rz * nz
+        ux, uy, uz = rx - rn * nx, ry - rn * ny, rz - rn * nz
+        un = math.sqrt(ux * ux + uy * uy + uz * uz)
+        # stick: P_t = −u_t/W stops it; slip: |P_t| = μ P_n
+        sc = 1.0 / W
+        if un * sc > mu * pn:
+            sc = mu * pn / un
+        # the whole impulse P on the slave, −w_j P on the triangle's nodes
+        Px, Py, Pz = pn * nx - sc * ux, pn * ny - sc * uy, pn * nz - sc * uz
+        dva_x, dva_y, dva_z = ia * Px, ia * Py, ia * Pz
+        v_a[3 * a] += dva_x
+        v_a[3 * a + 1] += dva_y
+        v_a[3 * a + 2] += dva_z
+        x_a[3 * a] += dt_x * dva_x
+        x_a[3 * a + 1] += dt_x * dva_y
+        x_a[3 * a + 2] += dt_x * dva_z
+        f_a[3 * a] += kf * mass_a[3 * a] * dva_x if ia > 0.0 else 0.0
+        f_a[3 * a + 1] += kf * mass_a[3 * a] * dva_y if ia > 0.0 else 0.0
+        f_a[3 * a + 2] += kf * mass_a[3 * a] * dva_z if ia > 0.0 else 0.0
+        for q in range(3):
+            i = i0 if q == 0 else (i1 if q == 1 else i2)
+            w = w0 if q == 0 else (w1 if q == 1 else w2)
+            ib = ib0 if q == 0 else (ib1 if q == 1 else ib2)
+            if ib == 0.0:
+                continue
+            for k in range(3):
+                P = Px if k == 0 else (Py if k == 1 else Pz)
+                dv = -w * ib * P
+                v_b[i + k] += dv
+                x_b[i + k] += dt_x * dv
+                f_b[i + k] += kf * mass_b[i] * dv
+        # the work F·(v̄_a − Σ w_j v̄_j) Δt of F = kf P (the reaction's included): normal, friction
+        bx = 0.5 * (v_old_a[3 * a] + v_a[3 * a]) - (
+            w0 * 0.5 * (v_old_b[i0] + v_b[i0]) + w1 * 0.5 * (v_old_b[i1] + v_b[i1])
+            + w2 * 0.5 * (v_old_b[i2] + v_b[i2]))
+        by = 0.5 * (v_old_a[3 * a + 1] + v_a[3 * a + 1]) - (
+            w0 * 0.5 * (v_old_b[i0 + 1] + v_b[i0 + 1]) + w1 * 0.5 * (v_old_b[i1 + 1] + v_b[i1 + 1])
+            + w2 * 0.5 * (v_old_b[i2 + 1] + v_b[i2 + 1]))
+        bz = 0.5 * (v_old_a[3 * a + 2] + v_a[3 * a + 2]) - (
+            w0 * 0.5 * (v_old_b[i0 + 2] + v_b[i0 + 2]) + w1 * 0.5 * (v_old_b[i1 + 2] + v_b[i1 + 2])
+            + w2 * 0.5 * (v_old_b[i2 + 2] + v_b[i2 + 2]))
+        fn = kf * pn
+        acc[ACC_DAMPING] -= fn * (bx * nx + by * ny + bz * nz) * dt
+        acc[ACC_FRICTION] += kf * sc * (ux * bx + uy * by + uz * bz) * dt
+        pressure_a[a] += fn / area_a[a]
+        stats[STAT_ACTIVE] += 1.0
+        stats[STAT_FX] += kf * Px
+        stats[STAT_FY] += kf * Py
+        stats[STAT_FZ] += kf * Pz
     return worst

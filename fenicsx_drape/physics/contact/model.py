@@ -15,12 +15,12 @@ its work on the plies, W_c = Σ f_c·Δₙ, is reported. Its bound on the step: 
 at most α_sum m/Δt² to a node's stiffness, which keeps the step stable while Δt/Δt_crit of the
 plies stays below √(1 − α_sum/4) (:meth:`ContactModel.step_limit`, contact.penalty).
 
-``[contact] method = "kinematic"`` (contact.kinematic): no springs; the tool–ply contact is a
+``[contact] method = "kinematic"`` (contact.kinematic): no springs; the contact is a
 projection of the step's end (:meth:`ContactModel.project`, run by the integrator after the
-predictor, the tools already at t_{n+1}), its impulse the force f_k of the step in f_c, no
-bound on the step; the tools' work, friction and the normal impulse's dissipation (reported as
-``contact_damping``) close the balance, nothing is stored. Tool–ply only: ply–ply contact is
-refused.
+predictor, the tools already at t_{n+1}; the tools and the ply pairs swept in turn), its
+impulses the force f_k of the step in f_c, no bound on the step; the tools' work, friction and
+the normal impulses' dissipation (reported as ``contact_damping``) close the balance, nothing
+is stored. Ply–ply kinematic contact runs on one process only.
 """
 
 from __future__ import annotations
@@ -33,7 +33,9 @@ from mpi4py import MPI
 
 from fenicsx_drape.errors import SolverError
 from fenicsx_drape.halo import build_exchange, halo_exchange
-from fenicsx_drape.physics.contact.kinematic import (KINEMATIC, kinematic_tool_contact,
+from fenicsx_drape.physics.contact.kinematic import (KINEMATIC, MAX_SWEEPS, SWEEP_TOLERANCE,
+                                                     kinematic_ply_contact,
+                                                     kinematic_tool_contact,
                                                      residual_penetration)
 from fenicsx_drape.physics.contact.penalty import penalty_bound
 from fenicsx_drape.physics.contact.ply_contact import (max_displacement, neighbour_pairs,
@@ -80,11 +82,11 @@ class ContactModel(Term):
         ply_pairs = spec.ply_contact and len(plies) > 1
         need = spec.alpha_tool + 4 * spec.alpha_ply if ply_pairs else 2 * spec.alpha_tool
         self.kinematic = getattr(spec, "method", "penalty") == KINEMATIC
-        if self.kinematic and ply_pairs:
-            raise SolverError("[contact] method = \"kinematic\" is tool–ply contact only: "
-                              "kinematic ply–ply contact is not implemented; with several plies "
-                              "set [contact] ply_contact = false (no ply–ply contact) or "
-                              "method = \"penalty\"")
+        if self.kinematic and ply_pairs and comm.size > 1:
+            raise SolverError(f"[contact] method = \"kinematic\" with ply–ply contact runs on "
+                              f"one process only, not on {comm.size}: run it serially, or set "
+                              f"[contact] ply_contact = false (no ply–ply contact) or "
+                              f"method = \"penalty\"")
         if self.kinematic:
             need = 0.0                   # no springs: nothing to bound
         if need > bound:
@@ -440,6 +442,7 @@ class ContactModel(Term):
         if not self.kinematic:
             return
         t0 = time.perf_counter()
+        s0 = sum(pair.search_time for pair in self.pairs)
         for st in self.plies:
             st.pressure[:] = 0.0
         for tool in self.tools:
@@ -448,14 +451,52 @@ class ContactModel(Term):
         self._tool_positions = [tuple(np.asarray(t.geometry.position, dtype=float).tolist())
                                 for t in self.tools]
         self._tool_search = 0.0
-        listed = []
-        for i, (tool, k, tc) in enumerate(self.tool_pairs):
+        listed = [self._tool_candidates(i, k) for i, (_, k, _) in enumerate(self.tool_pairs)]
+        v_tools = []
+        for tool, _, tc in self.tool_pairs:
             tc.stats[:] = 0.0
-            nodes, near, g, n = self._tool_candidates(i, k)
-            listed.append((nodes, near, g, n))
             v_tool = np.asarray(tool.velocity, dtype=float)
-            v_mean = 0.5 * (tc.tool_velocity_old + v_tool)
+            v_tools.append((v_tool, 0.5 * (tc.tool_velocity_old + v_tool)))
             tc.tool_velocity_old[:] = v_tool
+        for pair in self.pairs:
+            pair.stats[:] = 0.0
+        # the tools, then the pairs, again while a pair found a penetration (a stack on a tool)
+        active = None
+        self.sweeps = 0
+        for _ in range(MAX_SWEEPS):
+            self._project_tools(listed, v_tools, dt, dt_x, damping)
+            self.sweeps += 1
+            if not self.pairs:
+                break
+            converged = self._project_pairs(dt, dt_x, damping)
+            if active is None:            # the nodes in contact: those of the first sweep
+                active = ([tc.stats[0] for _, _, tc in self.tool_pairs],
+                          [pair.stats[0] for pair in self.pairs])
+            if converged:
+                break
+        if active is not None:
+            for (_, _, tc), n in zip(self.tool_pairs, active[0]):
+                tc.stats[0] = n
+            for pair, n in zip(self.pairs, active[1]):
+                pair.stats[0] = n
+        for tool, _, tc in self.tool_pairs:
+            tool.force_on_plies += tc.stats[3:6]
+        # what the corrections left (a node under two tools, a curved surface's projection)
+        for (tool, k, tc), (nodes, near, g, n) in zip(self.tool_pairs, listed):
+            if nodes.size:
+                st = self.plies[k]
+                tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
+                tc.stats[1] = residual_penetration(nodes, g, tc.offset, st.clamped)
+        for pair in self.pairs:
+            pair.stats[1] = self._pair_kernel(pair, dt, dt_x, damping, False)
+        search = self._tool_search + sum(pair.search_time for pair in self.pairs) - s0
+        self.search_time += search
+        self.contact_time += time.perf_counter() - t0 - search
+
+    def _project_tools(self, listed, v_tools, dt, dt_x, damping) -> None:
+        """One pass of every tool over its candidate nodes (:func:`kinematic_tool_contact`)."""
+        for (tool, k, tc), (nodes, near, g, n), (v_tool, v_mean) in zip(self.tool_pairs, listed,
+                                                                        v_tools):
             if nodes.size == 0:
                 continue
             st = self.plies[k]
@@ -464,15 +505,27 @@ class ContactModel(Term):
                 nodes, g, n, st.ply.x, st.v, st.v_old, v_tool, v_mean, st.ply.mass, st.clamped,
                 st.area, dt, dt_x, damping, tc.offset, tc.mu, st.f_c, st.pressure, tc.stats,
                 tc.acc)
-            tool.force_on_plies += tc.stats[3:6]
-        # what the corrections left (a node under two tools, a curved surface's projection)
-        for (tool, k, tc), (nodes, near, g, n) in zip(self.tool_pairs, listed):
-            if nodes.size:
-                st = self.plies[k]
-                tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
-                tc.stats[1] = residual_penetration(nodes, g, tc.offset, st.clamped)
-        self.search_time += self._tool_search
-        self.contact_time += time.perf_counter() - t0 - self._tool_search
+
+    def _project_pairs(self, dt, dt_x, damping) -> bool:
+        """One pass of every ply pair over its slaves (:func:`kinematic_ply_contact`); True
+        when none found a penetration beyond SWEEP_TOLERANCE of its offset."""
+        converged = True
+        for pair in self.pairs:
+            worst = self._pair_kernel(pair, dt, dt_x, damping, True)
+            converged &= worst <= SWEEP_TOLERANCE * pair.offset
+        return converged
+
+    def _pair_kernel(self, pair, dt, dt_x, damping, apply: bool) -> float:
+        """:func:`kinematic_ply_contact` of one pair (its Verlet list updated first); the
+        largest penetration it found."""
+        A, B = self.plies[pair.a], self.plies[pair.b]
+        pair.update(A.ply.x, B.ply.x)
+        return kinematic_ply_contact(
+            pair.slaves, pair.cand_ptr, pair.cand_tri, pair.cand_d0, 2.0 * pair.delta,
+            pair.reach, pair.track, pair.triangles, A.ply.x, A.v, A.v_old, B.ply.x, B.v,
+            B.v_old, A.ply.mass, B.ply.mass, A.clamped, B.clamped, A.area, dt, dt_x, damping,
+            pair.offset, pair.side, pair.lateral_tol, pair.mu, apply, A.f_c, B.f_c, A.pressure,
+            pair.stats, pair.acc)
 
     def dead_load(self) -> float:
         """The force-driven tools' applied forces |F|."""
