@@ -210,6 +210,82 @@ def test_xdmf_time_series(bias_run):
         assert w[0] == pytest.approx([math.sqrt(0.5), math.sqrt(0.5), 0.0])    # warp at 45°
 
 
+def test_one_collection_with_every_field_per_step(bias_run):
+    """The ply's XDMF as ParaView should see it: the mesh grid once, then ONE temporal
+    collection whose every step is a grid with the mesh (XInclude of the mesh grid's topology and
+    geometry) and all the fields of that time; float data items say float64 (the HDF5 data's
+    type; XDMF's default would be float32); the domain's Information says what displacement is
+    measured from."""
+    path = bias_run["dir"] / "specimen.xdmf"
+    root = ET.parse(path).getroot()
+    domain = root.find("Domain")
+    grids = domain.findall("Grid")
+    assert [g.get("GridType") for g in grids] == ["Uniform", "Collection"]
+    mesh, series = grids
+    assert mesh.find("Topology") is not None and mesh.find("Geometry") is not None
+    assert series.get("CollectionType") == "Temporal"
+    info = domain.find("Information[@Name='displacement_reference']")
+    assert info is not None and "position - (X, Y, 0)" in info.get("Value")
+    steps = series.findall("Grid")
+    assert len(steps) == FRAMES + 1
+    names = set(FIELDS) | {"fibre_strain"}
+    times = []
+    for step in steps:
+        inc = step.find(XI + "include")
+        assert inc is not None and "Grid[@GridType='Uniform'][1]" in inc.get("xpointer")
+        assert step.find("Topology") is None          # the mesh is written once
+        times.append(float(step.find("Time").get("Value")))
+        assert {a.get("Name") for a in step.findall("Attribute")} == names
+    assert times == sorted(times) and times[-1] == pytest.approx(END_TIME, rel=1e-9)
+    with h5py.File(bias_run["dir"] / "specimen.h5", "r") as h5:
+        for item in root.iter("DataItem"):
+            dset = h5[item.text.strip().split(":", 1)[1]]
+            if dset.dtype.kind == "f":
+                assert (item.get("NumberType"), item.get("Precision")) == ("Float", "8")
+                assert dset.dtype == np.float64
+
+
+def test_merge_is_done_once(bias_run, tmp_path):
+    """A merged file is left as it is (a second close, or an older file already merged)."""
+    from fenicsx_drape.output.frames import merge_time_series
+
+    copy = tmp_path / "specimen.xdmf"
+    copy.write_text((bias_run["dir"] / "specimen.xdmf").read_text())
+    assert merge_time_series(copy, "specimen") is False
+    assert copy.read_text() == (bias_run["dir"] / "specimen.xdmf").read_text()
+
+
+def test_displacement_warps_the_flat_mesh_to_the_ply(tmp_path):
+    """A ply at height z₀ = 5 mm: the XDMF mesh is flat (X, Y), and displacement is
+    x − (X, Y, 0), so at t = 0 it is (0, 0, z₀) at every node and the flat mesh plus it is the
+    ply; post.reading gives x (z = z₀ at t = 0) and u = x − X = 0 at t = 0, and at the end the
+    pulled edge moved by PULL along x."""
+    from fenicsx_drape.post.reading import load_result
+
+    z0 = 5.0
+    out = tmp_path / "out"
+    rc, _, stderr = run_cli(["run", BIAS, "-o", out, *TINY, "--set", "output.frames=1",
+                             "--set", f"ply.0.z={z0}",
+                             "--set", 'output.fields=["displacement", "position", "shear_angle"]'])
+    assert rc == 0, stderr
+    root, series = xdmf_series(out / "specimen.xdmf")
+    with h5py.File(out / "specimen.h5", "r") as h5:
+        geometry = next(root.iter("Geometry")).find("DataItem").text.strip().split(":", 1)[1]
+        X2 = h5[geometry][...]
+        assert X2.shape[1] == 2
+        flat = np.column_stack([X2, np.zeros(len(X2))])
+        u0 = h5[series["displacement"][0][2]][...]
+        assert u0 == pytest.approx(np.tile([0.0, 0.0, z0], (len(X2), 1)), abs=1e-12)
+        for (_, _, du, _, _), (_, _, dx, _, _) in zip(series["displacement"], series["position"]):
+            np.testing.assert_allclose(flat + h5[du][...], h5[dx][...], rtol=0, atol=1e-12)
+    first, last = load_result(out, frame=0)["plies"][0], load_result(out)["plies"][0]
+    assert first["X"][:, 2] == pytest.approx(np.full(len(X2), z0))
+    assert np.abs(first["u"]).max() < 1e-12 and first["x"] == pytest.approx(first["X"])
+    moving = last["X"][:, 0] >= 149.99 - 1e-9
+    assert last["u"][moving] == pytest.approx(np.tile([PULL, 0, 0], (moving.sum(), 1)), abs=1e-12)
+    assert last["x"][:, 2] == pytest.approx(np.full(len(X2), z0), abs=1e-9)
+
+
 def test_meshio_reads_series(bias_run):
     meshio = pytest.importorskip("meshio")
     path = bias_run["dir"] / "specimen.xdmf"
@@ -313,3 +389,73 @@ def test_in_plane_stability_margin_field_of_a_compressed_strip(tmp_path):
     assert expected == pytest.approx(0.0380, abs=1e-4)
     print(f"margin {margin.min():.6f} … {margin.max():.6f}, expected {expected:.6f}")
     np.testing.assert_allclose(margin, expected, rtol=1e-4)
+
+
+def test_p1_yarn_bending_curvature_and_moment_fields(tmp_path):
+    """The ``curvature`` and ``M`` fields of a P1 ply with yarn bending (the G1151 warp
+    cantilever of demos/cantilever_warp.toml, 150 x 40 mm on a 20 mm lattice, real C11, damped to
+    rest under its own weight): κ11 of each cell is the mean of the warp hinges' φ/ℓ at its
+    vertices (output/frames.py). Reference: the heavy elastica's slope θ(s) (tests/references.py,
+    θ downwards), whose turning over a hinge's Voronoi segment [s − ℓ/2, s + ℓ/2] (the clamp
+    hinge: [0, ℓ/2]) divided by its length is what the hinge's turning angle between the two
+    chords measures, negative here (the yarn turns away from +n = +z): equal within 6 % in the
+    cells at the clamp (4.6 % at 20 mm, 2.4 % at 10 mm: it converges). M = D11 κ (elastic from
+    rest), M11 there within 6 % of the beam's clamp moment q ∫ x ds averaged the same way, κ22
+    (the weft hinges across the strip) below 1 % of κ11, κ12 = 0."""
+    from mpi4py import MPI
+
+    from references import heavy_elastica
+    from fenicsx_drape.output.frames import FrameWriter
+    from fenicsx_drape.run import prepare
+    from fenicsx_drape.scene import load_scene
+
+    L, W, h = 150.0, 40.0, 20.0
+    scene = load_scene(REPO / "demos" / "cantilever_warp.toml", [
+        "output.frames=0", "solver.progress_interval=0", "solver.tension_stiffness_scaling=1.0",
+        f'ply.0.mesh={{kind = "aligned", size = {h}, degree = 1, diagonals = "centre"}}',
+        f"ply.0.size=[{L}, {W}]", "solver.damping=40.0", "solver.end_time=0.5"])
+    solver = prepare(scene, log=lambda *a, **k: None)
+    solver.run()
+    writer = FrameWriter(MPI.COMM_WORLD, solver, tmp_path, ["curvature", "M"])
+    writer(solver, solver.time)
+    out = writer.files[0]
+    kappa = out["fn"]["curvature"].x.array.reshape(-1, 3)[out["dg0"]].copy()
+    M = out["fn"]["M"].x.array.reshape(-1, 3)[out["dg0"]].copy()
+    writer.close()
+
+    m = scene.materials["G1151"]
+    g = -scene.gravity[2]                     # mm/s², along −z
+    e = heavy_elastica(L, m.areal_density * g / m.D11, n=4001)
+    ply = solver.plies[0].ply
+    X = ply.X.reshape(-1, 3)
+    hinges = solver.plies[0].term("bending").hinges
+    # the elastica's mean curvature over each warp hinge's segment, at its centre node
+    warp = hinges.sign < 0
+    centre, ell = hinges.nodes[warp, 1], 1.0 / hinges.inv_ell[warp]
+    s = X[centre, 0]
+    a = np.where(s < 1e-9, 0.0, s - 0.5 * ell)
+    b = np.where(s < 1e-9, ell, s + 0.5 * ell)
+    theta = lambda q: np.interp(q, e["s"], e["theta"])
+    kappa_node = np.zeros(len(X))
+    kappa_node[centre] = -(theta(b) - theta(a)) / (b - a)
+    has = np.zeros(len(X))
+    has[centre] = 1.0
+    cells = ply.cell_dofs
+    reference = kappa_node[cells].sum(axis=1) / has[cells].sum(axis=1)
+    at_clamp = X[cells, 0].min(axis=1) < 1e-9
+    assert at_clamp.sum() >= 2
+    print("κ11 at the clamp", kappa[at_clamp, 0], "elastica", reference[at_clamp])
+    np.testing.assert_allclose(kappa[at_clamp, 0], reference[at_clamp], rtol=0.06)
+    # the beam: M(s) = q ∫_s^L (x(s') − x(s)) ds', the weight outboard of s about s
+    q = m.areal_density * g
+    x_s = e["x"]
+    tail = np.array([np.trapz(x_s[k:] - x_s[k], e["s"][k:]) for k in range(len(x_s))])
+    M_beam = lambda q_s: np.interp(q_s, e["s"], q * tail)
+    M_clamp = -np.array([M_beam(np.linspace(lo, hi, 201)).mean() for lo, hi in zip(a, b)])
+    M_node = np.zeros(len(X))
+    M_node[centre] = M_clamp
+    np.testing.assert_allclose(M[at_clamp, 0], (M_node[cells].sum(axis=1) / has[cells].sum(axis=1))[at_clamp],
+                               rtol=0.06)
+    np.testing.assert_allclose(M[:, 0], m.D11 * kappa[:, 0], rtol=1e-12, atol=1e-18)
+    assert np.abs(kappa[:, 1]).max() < 0.01 * np.abs(kappa[:, 0]).max()
+    assert np.all(kappa[:, 2] == 0.0) and np.all(M[:, 2] == 0.0)

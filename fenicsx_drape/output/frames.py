@@ -17,8 +17,9 @@ the formed ply exactly):
 
 - ``displacement``: P1 vector x − (X, Y, 0), the current position less the flat mesh as written
   (z = 0), so the warped mesh is x; it differs from the displacement x − X of the probes in
-  results.json by (0, 0, z₀) (the domain's ``Information`` ``displacement_reference`` says so;
-  result directories without it, written by earlier versions, hold x − X);
+  results.json by (0, 0, z₀) (the domain's ``Information`` ``displacement_reference`` says so,
+  and ``reference_height`` holds z₀; result directories without them, written by earlier
+  versions, hold x − X);
 - ``position``: P1 vector x (vertex values of P2 positions);
 - ``shear_angle``: DG0, degrees, from the current fibre vectors;
 - ``warp_direction``, ``weft_direction``: DG0 unit 3-vectors F a_α⁰/|F a_α⁰|;
@@ -49,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 from dolfinx import fem, io
+from mpi4py import MPI
 
 from fenicsx_drape import compat
 from fenicsx_drape.physics.membrane import deformation_gradients
@@ -94,13 +96,14 @@ def commit_staging(stage: Path, final_dir: Path, comm) -> None:
     comm.barrier()
 
 
-def merge_time_series(path: Path, name: str) -> bool:
+def merge_time_series(path: Path, name: str, z0: float | None = None) -> bool:
     """Rewrite the XDMF file ``path`` as dolfinx wrote it (the ``Uniform`` grid of the mesh,
     then one temporal collection per function) into one temporal collection ``name``: one
     ``Uniform`` grid per time (in order of time), holding an XInclude of the mesh's topology and
     geometry, its ``Time`` and the ``Attribute`` of every function written at that time; the
     mesh grid stays first in the domain, with the ``Information`` :data:`DISPLACEMENT_REFERENCE`
-    before it. The HDF5 data are not touched. Times are grouped by their value; dolfinx 0.5 and
+    before it, and ``Information`` ``reference_height`` (the ply's z₀, mm) if ``z0`` is given.
+    The HDF5 data are not touched. Times are grouped by their value; dolfinx 0.5 and
     0.9 write the same elements (attributes, data items and their HDF5 paths are kept as
     written, but a floating-point data item without a precision gets ``NumberType="Float"
     Precision="8"``: the data are dolfinx's float64, which ParaView's XDMF3 reader otherwise
@@ -128,6 +131,8 @@ def merge_time_series(path: Path, name: str) -> bool:
     info = ET.SubElement(new_domain, "Information")
     info.set("Name", DISPLACEMENT_REFERENCE[0])
     info.set("Value", DISPLACEMENT_REFERENCE[1])
+    if z0 is not None:
+        ET.SubElement(new_domain, "Information", Name="reference_height", Value=repr(float(z0)))
     new_domain.append(mesh)
     merged = ET.SubElement(new_domain, "Grid", Name=name, GridType="Collection",
                            CollectionType="Temporal")
@@ -200,7 +205,9 @@ class FrameWriter:
             flat[2::3] = 0.0                # the mesh as written: (X, Y, 0)
             nc = p.cell_dofs.shape[0]
             yarn = next((t for t in st.terms if isinstance(t, YarnBending)), None)
-            self.files.append({"file": f, "path": path, "name": p.name, "fn": fn, "flat": flat,
+            z0 = comm.allreduce(float(p.X[2]) if len(p.X) else -np.inf, op=MPI.MAX)
+            self.files.append({"file": f, "path": path, "name": p.name, "z0": z0, "fn": fn,
+                               "flat": flat,
                                "dg0": compat.cell_dofs(D0)[:nc, 0],
                                "F": np.zeros((p.n_points, 3, 2)), "yarn": yarn,
                                "nodes": fem.Function(p.V) if yarn is not None else None})
@@ -300,6 +307,6 @@ class FrameWriter:
             out["file"].close()
         if self.comm.rank == 0:
             for out in self.files:
-                merge_time_series(out["path"], out["name"])
+                merge_time_series(out["path"], out["name"], out["z0"])
         self.comm.barrier()
         self.files = []

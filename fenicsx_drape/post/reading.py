@@ -9,9 +9,10 @@ current one (one temporal collection, every step with all its fields; the domain
 ``Information`` ``displacement_reference`` marks that ``displacement`` is x − (X, Y, 0), from
 the flat mesh as written) and the earlier one (one collection per field; ``displacement`` is
 x − X). Either way the returned ``x`` is the current position and ``u`` = x − X with X the
-reference position including the ply's height z₀. z₀ comes, in this order, from
-``results["plies"][name]["z"]`` if present, else from the scene file (after [tooling] ply
-placement), else 0 (then only tool distances and the z of ``u`` are affected).
+reference position including the ply's height z₀. z₀ comes, in this order, from the XDMF
+(``Information`` ``reference_height``, current layout), from ``results["plies"][name]["z"]``
+if present, else from the scene file (after [tooling] ply placement), else 0 (then only tool
+distances and the z of ``u`` are affected).
 """
 
 from __future__ import annotations
@@ -56,6 +57,8 @@ def _parse_xdmf(path: Path) -> dict:
            "nodes_per_cell": int(topo.get("NodesPerElement", 3)), "fields": {},
            "displacement_from_flat_mesh":
                dom.find("Information[@Name='displacement_reference']") is not None}
+    z0 = dom.find("Information[@Name='reference_height']")
+    out["z0"] = float(z0.get("Value")) if z0 is not None else None
     for g in grids:
         if g.get("GridType") != "Collection":
             continue
@@ -146,7 +149,7 @@ def load_result(result_dir, frame: int = -1) -> dict:
         cells = _read(x["topology"]).astype(np.int64)
         X = np.zeros((X2.shape[0], 3))
         X[:, :X2.shape[1]] = X2
-        X[:, 2] += _z0(name, results, zs)
+        X[:, 2] += x["z0"] if x["z0"] is not None else _z0(name, results, zs)
         steps = x["fields"]["displacement"]
         t, _, ref = steps[frame]
         ply = {"name": name, "X": X, "cells": cells, "time": t, "node": {}, "cell": {},
