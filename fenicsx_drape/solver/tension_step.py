@@ -145,7 +145,6 @@ class YarnTensionTerm(Term):
             self.sweeps += solve.sweeps
             self.unconverged += not solve.converged
             self.max_residual = max(self.max_residual, solve.residual)
-        if lat.root:
             np.divide(self.solver.q, self.solver.h2, out=w.f)      # −f_T = ∇Cᵀλ/h²
         lat.scatter_two(w.x, w.f, w.owned, self.f)
         x, v = st.ply.x, st.v
