@@ -35,12 +35,13 @@ OFFSET = 0.65              # half of 1.3 mm
 # --------------------------------------------------------------------------------------------
 
 @numba.njit
-def _point_on_plane(n_steps, x, v, m, f_ext, ramp, dt, damping, normal, origin, offset,
+def _point_on_plane(n_steps, x, v, m, f_hist, dt, damping, normal, origin, offset,
                     alpha_n, alpha_t, mu, zeta, ft, stamp, out):
     """One point mass against the plane through ``origin`` with unit ``normal``, external
-    force f_ext + t·ramp (3,), mass-proportional damping. Records per step into ``out``:
-    [t, gap, slip flag (friction dissipation grew), tangential coordinate, |f_c|·n, ...].
-    Returns the solver-style works [W_ext, W_contact] and the final stats/acc."""
+    force f_hist[s] (n_steps, 3) over step s (from t = s Δt), mass-proportional damping.
+    Records per step into ``out``: [t, gap, slip flag (friction dissipation grew), f_c·n,
+    friction dissipation, stored contact energy]. Returns the solver-style works
+    [W_ext, W_contact] and the final stats/acc."""
     nodes = np.zeros(1, dtype=np.int64)
     gap = np.zeros(1)
     nrm = normal.reshape(1, 3).copy()
@@ -64,7 +65,7 @@ def _point_on_plane(n_steps, x, v, m, f_ext, ramp, dt, damping, normal, origin, 
     for s in range(n_steps):
         t = s * dt
         for i in range(3):
-            fext[i] = f_ext[i] + t * ramp[i]
+            fext[i] = f_hist[s, i]
         for i in range(3):
             v_old[i] = v[i]
             v[i] = (a * v[i] + dt / m * (fext[i] + f[i])) * b
@@ -90,16 +91,21 @@ def _point_on_plane(n_steps, x, v, m, f_ext, ramp, dt, damping, normal, origin, 
 
 
 def run_point(n_steps, x0, f_ext, ramp=np.zeros(3), damping=0.0, normal=(0.0, 0.0, 1.0),
-              alpha_n=0.25, alpha_t=0.25, mu=0.3, zeta=0.0, m=M, dt=DT, offset=OFFSET):
+              alpha_n=0.25, alpha_t=0.25, mu=0.3, zeta=0.0, m=M, dt=DT, offset=OFFSET,
+              f_hist=None):
+    """The point mass of :func:`_point_on_plane` from x0 at rest under f_ext + t·ramp, or
+    under the force history ``f_hist`` (n_steps, 3) when given."""
     x = np.array(x0, dtype=float)
     v = np.zeros(3)
     ft = np.zeros((1, 3))
     stamp = np.full(1, -2, dtype=np.int64)
     out = np.zeros((n_steps, 6))
-    works, stats, acc = _point_on_plane(n_steps, x, v, m, np.asarray(f_ext, float),
-                                        np.asarray(ramp, float), dt, damping,
-                                        np.asarray(normal, float), np.zeros(3), offset,
-                                        alpha_n, alpha_t, mu, zeta, ft, stamp, out)
+    if f_hist is None:
+        t = dt * np.arange(n_steps)[:, None]
+        f_hist = np.asarray(f_ext, float)[None, :] + t * np.asarray(ramp, float)[None, :]
+    works, stats, acc = _point_on_plane(n_steps, x, v, m, np.ascontiguousarray(f_hist, float),
+                                        dt, damping, np.asarray(normal, float), np.zeros(3),
+                                        offset, alpha_n, alpha_t, mu, zeta, ft, stamp, out)
     return x, v, out, works, stats, acc
 
 
@@ -188,9 +194,67 @@ def test_block_sticks_then_slips_at_coulomb_limit(Q):
           f"(boundary term {-0.5 * DT * limit * float(v @ e_t) / D:.2e})")
 
 
+def _varying_press(load, n_steps, dt=DT):
+    """Normal load N(t) and tangential push F(t) over the steps: "ramp": a press ramped up to
+    3 m g and down again, vibrating ±60 % with a period of 40 steps, and a push 1.2 μ m g
+    (slips while μN < F, sticks while above); "oscillation": a press oscillating ±90 % about
+    m g with a period of 400 steps and a push μ m g (stick–slip)."""
+    t = dt * np.arange(n_steps)
+    T = n_steps * dt
+    mu = 0.3
+    if load == "ramp":
+        N = M * G * (1 + 2 * np.sin(np.pi * t / T) ** 2) \
+            * (1 + 0.6 * np.sin(2 * np.pi * t / (40 * dt)))
+        F = np.full(n_steps, 1.2 * mu * M * G)
+    else:
+        N = M * G * (1 + 0.9 * np.sin(2 * np.pi * t / (400 * dt)))
+        F = np.full(n_steps, mu * M * G)
+    return N, F, mu
+
+
+@pytest.mark.parametrize("load, Q", [("ramp", np.eye(3)), ("oscillation", np.eye(3)),
+                                     ("ramp", _rotation([1.0, 2.0, 0.5], 0.7))],
+                         ids=["ramp-flat", "oscillation-flat", "ramp-tilted"])
+def test_energy_balance_under_varying_normal_load(load, Q):
+    """A block sliding on a rigid plane (tilted by Q) under a normal load that varies in time
+    (:func:`_varying_press`), stick and slip both: W_ext = K + ΔE_contact + D_friction with
+    the solver's work convention (force at tₙ times ½Δt(v_{n−½} + v_{n+½})), up to the closed
+    form of the half-step boundary term ½Δt f_c·v of the last force (its work, the solver
+    counts it at the next step). The dissipation counted as μ f_n Δs, exact only at constant
+    f_n, misses it by −1.6e-3 (ramp) and −3.5e-3 (oscillation) of W_ext."""
+    n_steps = 20000
+    alpha = 0.25
+    k = alpha * M / DT ** 2
+    n = Q @ np.array([0.0, 0.0, 1.0])
+    e_t = Q @ np.array([1.0, 0.0, 0.0])
+    N, F, mu = _varying_press(load, n_steps)
+    f_hist = -N[:, None] * n[None, :] + F[:, None] * e_t[None, :]
+    x0 = (OFFSET - M * G / k) * n                  # at rest at the static penetration of m g
+    x, v, out, works, stats, acc = run_point(n_steps, x0, None, normal=n, alpha_n=alpha,
+                                             alpha_t=alpha, mu=mu, f_hist=f_hist)
+    slip = out[:, 2] > 0
+    assert 0.2 < slip.mean() < 0.999               # it slips, and sticks part of the time
+    fn = out[:, 3]
+    assert fn.min() < 0.5 * M * G and fn.max() > 1.8 * M * G and np.all(fn > 0.0)
+    W_ext, _ = works
+    K = 0.5 * M * float(v @ v)
+    E0 = 0.5 * k * (M * G / k) ** 2
+    D = acc[ACC_FRICTION]
+    boundary = 0.5 * DT * float(stats[STAT_FX:STAT_FZ + 1] @ v)
+    residual = W_ext - (K + out[-1, 5] - E0 + D) - boundary
+    assert D > 0.9 * W_ext                          # the push's work goes mostly into friction
+    assert abs(residual) < 1e-6 * W_ext, residual / W_ext
+    print(f"{load}: slipping {slip.mean():.3f} of the steps, f_n in "
+          f"[{fn.min() / (M * G):.2f}, {fn.max() / (M * G):.2f}] m g, D/W_ext = {D / W_ext:.4f}, "
+          f"balance residual {residual / W_ext:.2e} W_ext")
+
+
 def test_stick_state_per_node_and_reset_after_separation():
     """Two candidate nodes, one in contact: pressure = f_n/area only there; its tangential
-    spring f_t = −k_t Δu (stick) is forgotten after one evaluation out of contact."""
+    spring f_t = −k_t Δu (stick) is forgotten after one evaluation out of contact. The
+    friction dissipation is the spring's work on the trapezoidal increments: with
+    δ = v Δt, ½(0 + k_t δ)δ + ½(k_t δ + 2k_t δ)δ + ½(2k_t δ + 0)δ = 3 k_t δ² over the two
+    evaluations in contact and the one out of it, the stored 2 k_t δ² forgotten."""
     dt, m, area = DT, M, np.array([2.0, 3.0])
     tc = ToolContact(2, mu=0.5, offset=OFFSET)
     k = ALPHA_TOOL * m / dt ** 2
@@ -213,11 +277,14 @@ def test_stick_state_per_node_and_reset_after_separation():
     f, _ = ev(1, OFFSET - p)
     assert f[0] == pytest.approx(-2 * k * 1e-3 * dt)          # the spring kept stretching
     np.testing.assert_allclose(tc.tool_force, -f.reshape(2, 3).sum(0))
+    assert tc.friction_dissipation == 0.0                     # stick: nothing yet
     ev(2, OFFSET + p)                                        # lifts off for one evaluation
     assert tc.n_active == 0
+    delta = 1e-3 * dt
+    assert tc.friction_dissipation == pytest.approx(3 * k * delta ** 2, rel=1e-12)
     f, _ = ev(3, OFFSET - p)
     assert f[0] == pytest.approx(-k * 1e-3 * dt)             # a new contact: fresh spring
-    assert tc.friction_dissipation == 0.0
+    assert tc.friction_dissipation == pytest.approx(3 * k * delta ** 2, rel=1e-12)
 
 
 # --------------------------------------------------------------------------------------------
@@ -395,6 +462,33 @@ def test_single_triangle_reaction_uses_barycentric_weights():
     pair2.update(d2["x_a"], d2["x_b"])
     _evaluate(pair2, d2, dt, 0)
     assert pair2.n_active == 0 and not d2["f_a"].any()
+
+
+def test_ply_pair_release_dissipates_the_spring_work():
+    """A slave sticking on a triangle of a translating ply B (relative velocity v_rel) for
+    two evaluations, then lifted off: D = 3 k_t δ², δ = |v_rel| Δt, as for a tool (the
+    spring's work on the trapezoidal increments, ½(0 + k_t δ)δ + ½(k_t δ + 2k_t δ)δ +
+    ½(2k_t δ + 0)δ; the stored 2 k_t δ² forgotten), k_t = α/(Δt² (1/m_a + 1/m_b))."""
+    xb = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    tri = np.array([[0, 1, 2]])
+    p, h = 1e-4, 0.65
+    m_a, m_b, dt, alpha = 2e-9, 3e-9, 1e-6, 0.1
+    d = _pair_arrays(np.array([[0.5, 0.3, 2 * h - p]]), xb, m_a, m_b)
+    d["v_a"][:] = [1.0, -0.5, 0.0]
+    d["v_b"].reshape(-1, 3)[:] = [0.2, 0.1, 0.0]
+    pair = ContactPair(a=1, b=0, slaves=[0], triangles=tri, offset=2 * h)
+    pair.update(d["x_a"], d["x_b"])
+    for step in range(2):
+        _evaluate(pair, d, dt, step)
+    assert pair.n_active == 1 and pair.friction_dissipation == 0.0        # stick
+    d["x_a"][2] = 2 * h + p                                              # lifted off
+    _evaluate(pair, d, dt, 2)
+    assert pair.n_active == 0
+    kt = alpha / (dt ** 2 * (1 / m_a + 1 / m_b))
+    delta = math.hypot(1.0 - 0.2, -0.5 - 0.1) * dt
+    assert pair.friction_dissipation == pytest.approx(3 * kt * delta ** 2, rel=1e-12)
+    _evaluate(pair, d, dt, 3)                                            # counted once
+    assert pair.friction_dissipation == pytest.approx(3 * kt * delta ** 2, rel=1e-12)
 
 
 @pytest.mark.parametrize("height", [0.3, -0.1])

@@ -23,7 +23,8 @@ import numba
 import numpy as np
 
 from fenicsx_drape.physics.contact.law import (ACC_FRICTION, FASTMATH, N_ACC, N_STATS, STAT_ACTIVE,
-                                               STAT_MAX_PENETRATION, penalty_friction, tally)
+                                               STAT_MAX_PENETRATION, penalty_friction,
+                                               released_friction, tally)
 from fenicsx_drape.physics.contact.penalty import ALPHA_PLY, PLY_FRICTION, SKIN
 from fenicsx_drape.physics.geometry import closest_barycentric
 
@@ -87,6 +88,11 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
     between builds: the penalty force stays conservative); k_t alike with alpha_t. The force F on the slave
     (f_a) and −w_j F on the triangle's nodes (f_b); v_rel = v_a − Σ w_j v_b,j. State ft (s, 3),
     stamp (s,) per slave (index s, not the node number). pressure_a (N_a,) += f_n/area_a.
+    acc (2,) += [friction, damping dissipation]; friction also of the slaves in contact at the
+    last evaluation and not at this one
+    (:func:`~fenicsx_drape.physics.contact.law.released_friction`), v_rel relative to the
+    closest point of the triangle found now (the velocity Σ w_j v_j is continuous over B's
+    facets, so the last contact triangle's point differs by O(Δt); none found: v_a).
     """
     stats[:] = 0.0
     inv_dt2 = 1.0 / (dt * dt)
@@ -199,6 +205,27 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
         f_b[i2 + 2] -= w2 * fz
         pressure_a[a] += fn / area_a[a]
         tally(stats, acc, g, fx, fy, fz, e, df, dd)
+    # the slaves that left the contact since the last evaluation: their springs' release
+    for s in range(slaves.shape[0]):
+        if stamp[s] != step - 1:
+            continue
+        a = slaves[s]
+        t = track[s]
+        i0 = i1 = i2 = 0
+        w0 = w1 = w2 = 0.0
+        if t >= 0:
+            i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
+            w0, w1, w2 = closest_weights(x_a[3 * a], x_a[3 * a + 1], x_a[3 * a + 2],
+                                         x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
+                                         x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
+                                         x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
+        m = mass_a[3 * a]
+        m_t = m_b_slave[s]
+        kt = alpha_t * (m * m_t / (m + m_t)) * inv_dt2
+        vx = v_a[3 * a] - (w0 * v_b[i0] + w1 * v_b[i1] + w2 * v_b[i2])
+        vy = v_a[3 * a + 1] - (w0 * v_b[i0 + 1] + w1 * v_b[i1 + 1] + w2 * v_b[i2 + 1])
+        vz = v_a[3 * a + 2] - (w0 * v_b[i0 + 2] + w1 * v_b[i1 + 2] + w2 * v_b[i2 + 2])
+        acc[ACC_FRICTION] += released_friction(vx, vy, vz, kt, dt, ft, s)
 
 
 @numba.njit(cache=True, fastmath=FASTMATH)

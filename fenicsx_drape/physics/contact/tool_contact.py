@@ -17,7 +17,7 @@ import numpy as np
 
 from fenicsx_drape.physics.contact.law import (ACC_FRICTION, FASTMATH, N_ACC, N_STATS, STAT_ACTIVE,
                                                STAT_FX, STAT_FZ, STAT_MAX_PENETRATION,
-                                               penalty_friction, tally)
+                                               penalty_friction, released_friction, tally)
 from fenicsx_drape.physics.contact.penalty import ALPHA_TOOL
 
 
@@ -34,7 +34,9 @@ def tool_contact(nodes, gap, normal, v, v_tool, mass, area, dt, offset, alpha_n,
     k_t = alpha_t m/Δt²; damping_ratio ζ: optional normal viscous damping 2ζ√(k m).
     State: ft (N, 3) stored tangential force, stamp (N,) int64 last step in contact (init −2).
     Output: f (3N,) += force on the nodes; pressure (N,) += f_n/area; stats (6,) overwritten;
-    acc (2,) += [friction, damping dissipation].
+    acc (2,) += [friction, damping dissipation] (friction: also of the nodes that left the contact
+    since the last evaluation, :func:`~fenicsx_drape.physics.contact.law.released_friction`; a
+    node that left the candidates as well is not counted).
     """
     stats[:] = 0.0
     inv_dt2 = 1.0 / (dt * dt)
@@ -42,15 +44,17 @@ def tool_contact(nodes, gap, normal, v, v_tool, mass, area, dt, offset, alpha_n,
     for c in range(nodes.shape[0]):
         i = nodes[c]
         g = gap[c] - offset
-        if g >= 0.0:
-            continue
         m = mass[3 * i]
-        k = alpha_n * m * inv_dt2
         kt = alpha_t * m * inv_dt2
         r = 0 if one_row else c
         vx = v[3 * i] - v_tool[r, 0]
         vy = v[3 * i + 1] - v_tool[r, 1]
         vz = v[3 * i + 2] - v_tool[r, 2]
+        if g >= 0.0:
+            if stamp[i] == step - 1:              # left the contact since the last evaluation
+                acc[ACC_FRICTION] += released_friction(vx, vy, vz, kt, dt, ft, i)
+            continue
+        k = alpha_n * m * inv_dt2
         c_d = 2.0 * damping_ratio * math.sqrt(k * m) if damping_ratio > 0.0 else 0.0
         fx, fy, fz, fn, df, dd, e = penalty_friction(
             g, normal[c, 0], normal[c, 1], normal[c, 2], vx, vy, vz, k, kt, mu, c_d, dt, ft, i,
