@@ -34,6 +34,7 @@ from fenicsx_drape.output.jsonfile import write_json_atomic
 from fenicsx_drape.scene import Scene, ToolingSpec, load_scene
 from fenicsx_drape.errors import SolverError
 from fenicsx_drape.solver.loop import ExplicitSolver
+from fenicsx_drape.solver.tension_step import with_tension_in_state
 
 
 def prepare(scene: Scene, comm=MPI.COMM_WORLD, log=print, n_frames=0,
@@ -155,7 +156,7 @@ def save_failure(solver, hook, out_dir: Path, scene: Scene, exc, comm) -> Path:
     comm.barrier()
     step = hook.save_last_good(solver, stage / checkpoint.CHECKPOINT_NAME)
     frame = FrameWriter(comm, solver, stage, scene.output.fields)
-    frame(solver, solver.time)
+    with_tension_in_state(frame, solver.implicit)(solver, solver.time)
     frame.close()
     if comm.rank == 0:
         (stage / "failure.txt").write_text(

@@ -141,7 +141,7 @@ class SolverSpec:
     tension_stiffness_scaling: float = 1.0
     # the yarn tension (C11, C22): "explicit" in the membrane force, or "implicit", resolved
     # after the explicit predictor of every other force along each warp and weft line
-    # (docs/implicit-tension.md; P1 aligned-lattice plies, one process), so that it no longer
+    # (docs/implicit-tension.md; P1 aligned-lattice plies, any number of processes), so that it no longer
     # bounds the step; its line solve stops at this residual (a strain) or after this many
     # warp/weft sweeps
     yarn_tension: str = "explicit"
