@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from fenicsx_drape.physics.contact.kinematic import kinematic_ply_contact
-from fenicsx_drape.physics.contact.law import N_ACC, N_STATS
+from fenicsx_drape.physics.contact.law import N_STATS
 from fenicsx_drape.physics.contact.ply_contact import ContactPair
 from fenicsx_drape.run import prepare, run_scene
 from fenicsx_drape.scene import ContactSpec, SceneError, load_scene
@@ -252,12 +252,13 @@ def test_node_triangle_impulse_conserves_momentum(v_rel):
     p0 = momentum[0] + momentum[1]
     pair.update(x_a, x_b)
     f_a, f_b = np.zeros(3), np.zeros(9)
-    stats, acc = np.zeros(N_STATS), np.zeros(N_ACC)
+    parts = np.zeros(3), np.zeros(3), np.zeros(9), np.zeros(9)
+    stats = np.zeros(N_STATS)
     no = np.zeros(3, dtype=np.bool_), np.zeros(9, dtype=np.bool_)
     args = (pair.slaves, pair.cand_ptr, pair.cand_tri, pair.cand_d0, 0.0, pair.reach, pair.track,
-            pair.triangles, x_a, v_a, v_a.copy(), x_b, v_b, v_b.copy(), m_a, m_b, no[0], no[1],
-            np.ones(1), dt, dt, 0.0, offset, pair.side, pair.lateral_tol, pair.mu)
-    worst = kinematic_ply_contact(*args, True, f_a, f_b, np.zeros(1), stats, acc)
+            pair.triangles, x_a, v_a, x_b, v_b, m_a, m_b, no[0], no[1], np.ones(1), dt, dt, 0.0,
+            offset, pair.side, pair.lateral_tol, pair.mu)
+    worst = kinematic_ply_contact(*args, True, f_a, f_b, *parts, np.zeros(1), stats)
     assert worst == pytest.approx(p, rel=1e-9)
     p1 = m_a * v_a + (m_b * v_b).reshape(3, 3).sum(axis=0)
     assert np.abs(p1 - p0).max() <= 1e-14 * np.abs(m_a * (v_a - np.array(v_rel))).max()
@@ -265,7 +266,7 @@ def test_node_triangle_impulse_conserves_momentum(v_rel):
                                atol=1e-12 * np.abs(f_a).max())
     # the gap closed to second order, O(p²/L), the triangle tilting as its nodes move unequally
     # (the solver sweeps again: physics/contact/kinematic.py)
-    after = kinematic_ply_contact(*args, False, f_a, f_b, np.zeros(1), stats, acc)
+    after = kinematic_ply_contact(*args, False, f_a, f_b, *parts, np.zeros(1), stats)
     assert after <= 10.0 * p * p / 2.0
     assert stats[0] == 1.0
 

@@ -42,9 +42,12 @@ velocities, as the penalty's tool work takes it),
     D_fric   = −f_k,t·(v̄ − v̄_T) Δt                (friction: μ N × slip while slipping,
                                                     N = f_k·n, slip = û·(v̄ − v̄_T) Δt),
 
-(a node sticking to a tool through two steps has v̄ = v̄_T: no dissipation), so W_ext + W_tool = W_int + K + W_damp + D_fric + D_normal, with nothing stored. A node under
-two tools at once (a pinch) is corrected by each in turn; the split is then exact per
-correction with the velocity after it.
+(a node sticking to a tool through two steps has v̄ = v̄_T: no dissipation), so
+W_ext + W_tool = W_int + K + W_damp + D_fric + D_normal, with nothing stored. A node corrected
+several times in a step (two tools, the sweeps of a stack) has one v̄, its final one: the
+kernels keep each correction's tangential and normal parts apart (f_fric, f_norm) and the
+tools' parts f·v̄_T Δt, and :func:`impulse_work` takes Σ f·v̄ Δt once all are made, so the split
+stays exact, D_fric = Σ f_k,t·v̄_T Δt − Σ f_fric·v̄ Δt and D_normal alike.
 
 Ply–ply (node to triangle, :func:`kinematic_ply_contact`; one process only). A slave node a of
 ply A penetrating a triangle of ply B (closest point c = Σ w_j x_j, gap g along u, as the penalty
@@ -75,8 +78,7 @@ import math
 import numba
 import numpy as np
 
-from fenicsx_drape.physics.contact.law import (ACC_DAMPING, ACC_FRICTION, FASTMATH, STAT_ACTIVE,
-                                               STAT_FX, STAT_FY, STAT_FZ)
+from fenicsx_drape.physics.contact.law import FASTMATH, STAT_ACTIVE, STAT_FX, STAT_FY, STAT_FZ
 from fenicsx_drape.physics.contact.ply_contact import closest_weights, triangle_projection
 
 #: the scene's ``[contact] method`` values
@@ -92,19 +94,21 @@ MAX_SWEEPS = 60
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def kinematic_tool_contact(nodes, gap, normal, x, v, v_old, v_tool, v_tool_mean, mass, clamped,
-                           area, dt, dt_x, damping, offset, mu, f, pressure, stats, acc):
+def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, clamped, area,
+                           dt, dt_x, damping, offset, mu, f, f_fric, f_norm, pressure, stats,
+                           sums):
     """Project the penetrating candidate nodes of one ply onto one tool's offset surface with
     the Coulomb impulse (module docstring); returns the tool's work W_tool of the step.
 
     nodes (m,) int: candidate nodes (owned); gap (m,), normal (m, 3): the tool's signed
     distance and outward normal at the predicted positions; x, v (3N,): predicted positions
-    and velocities, corrected in place; v_old (3N,): v_{n−½}; v_tool (3,): the tool's velocity
-    over the step, v_tool_mean (3,) its mean with the last step's, v̄_T; mass (3N,): lumped mass per entry; clamped (3N,) bool: a node with a
+    and velocities, corrected in place; v_tool (3,): the tool's velocity over the step,
+    v_tool_mean (3,) its mean with the last step's, v̄_T; mass (3N,): lumped mass per entry; clamped (3N,) bool: a node with a
     clamped entry is left to its clamp; area (N,): nodal area; dt, dt_x: the velocity and
     position steps; damping: c of the mass-proportional damping; offset: h/2; mu: Coulomb
-    coefficient. Output: f (3N,) += f_k; pressure (N,) += (f_k·n)/area; stats (6,):
-    active nodes and Σ f_k added; acc (2,) += [D_fric, D_normal]."""
+    coefficient. Output: f (3N,) += f_k, of which f_fric (3N,) += its tangential part and
+    f_norm (3N,) += its normal part (for :func:`impulse_work`); pressure (N,) += (f_k·n)/area;
+    stats (6,): active nodes and Σ f_k added; sums (2,) += [Σ f_k,t·v̄_T Δt, Σ f_k,n·v̄_T Δt]."""
     w_tool = 0.0
     inv_dtx = 1.0 / dt_x
     for c in range(nodes.shape[0]):
@@ -151,18 +155,42 @@ def kinematic_tool_contact(nodes, gap, normal, x, v, v_old, v_tool, v_tool_mean,
         f[3 * i + 2] += fz
         fn = scale * dvn
         pressure[i] += fn / area[i]
-        # the work f_k·Δt v̄ split into the tool's, the normal impulse's and friction's
-        bx = 0.5 * (v_old[3 * i] + vx) - v_tool_mean[0]
-        by = 0.5 * (v_old[3 * i + 1] + vy) - v_tool_mean[1]
-        bz = 0.5 * (v_old[3 * i + 2] + vz) - v_tool_mean[2]
-        w_tool += (fx * v_tool_mean[0] + fy * v_tool_mean[1] + fz * v_tool_mean[2]) * dt
-        acc[ACC_DAMPING] -= fn * (bx * nx + by * ny + bz * nz) * dt
-        acc[ACC_FRICTION] -= scale * (tx * bx + ty * by + tz * bz) * dt
+        # the tool's work with its centred velocity, f_k = f_k,t + f_k,n kept apart
+        ftx, fty, ftz = scale * tx, scale * ty, scale * tz
+        f_fric[3 * i] += ftx
+        f_fric[3 * i + 1] += fty
+        f_fric[3 * i + 2] += ftz
+        f_norm[3 * i] += fn * nx
+        f_norm[3 * i + 1] += fn * ny
+        f_norm[3 * i + 2] += fn * nz
+        wt = (ftx * v_tool_mean[0] + fty * v_tool_mean[1] + ftz * v_tool_mean[2]) * dt
+        wn = fn * (nx * v_tool_mean[0] + ny * v_tool_mean[1] + nz * v_tool_mean[2]) * dt
+        sums[0] += wt
+        sums[1] += wn
+        w_tool += wt + wn
         stats[STAT_ACTIVE] += 1.0
         stats[STAT_FX] += fx
         stats[STAT_FY] += fy
         stats[STAT_FZ] += fz
     return w_tool
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def impulse_work(nodes, f_fric, f_norm, v_old, v, dt):
+    """(Σ f_fric·v̄ Δt, Σ f_norm·v̄ Δt) over the nodes ``nodes`` (each once), v̄ = ½(v_old + v)
+    the final centred velocity, and f_fric, f_norm zeroed there: the work of a step's impulses
+    on the plies, all of them, however many passes made them (module docstring)."""
+    w_fric = 0.0
+    w_norm = 0.0
+    for c in range(nodes.shape[0]):
+        i = nodes[c]
+        for k in range(3 * i, 3 * i + 3):
+            vb = 0.5 * (v_old[k] + v[k]) * dt
+            w_fric += f_fric[k] * vb
+            w_norm += f_norm[k] * vb
+            f_fric[k] = 0.0
+            f_norm[k] = 0.0
+    return w_fric, w_norm
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
@@ -182,9 +210,9 @@ def residual_penetration(nodes, gap, offset, clamped) -> float:
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, x_a,
-                          v_a, v_old_a, x_b, v_b, v_old_b, mass_a, mass_b, clamped_a, clamped_b,
-                          area_a, dt, dt_x, damping, offset, side, lateral_tol, mu, apply, f_a,
-                          f_b, pressure_a, stats, acc) -> float:
+                          v_a, x_b, v_b, mass_a, mass_b, clamped_a, clamped_b, area_a, dt, dt_x,
+                          damping, offset, side, lateral_tol, mu, apply, f_a, f_b, fric_a,
+                          norm_a, fric_b, norm_b, pressure_a, stats) -> float:
     """Ply–ply kinematic contact of ply A's nodes against ply B's triangles (module docstring,
     "Ply–ply"): the contact triangle, closest point c (weights w_j) and gap g along u of each
     slave as :func:`~fenicsx_drape.physics.contact.ply_contact.ply_contact` finds them (the
@@ -193,9 +221,10 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
     W = 1/m_a + Σ w_j²/m_j (a clamped node: 1/m = 0), x_a += λ u/m_a, x_j −= w_j λ u/m_j, and
     the relative tangential velocity stopped (|P_t| ≤ μ P_n) or slowed by the Coulomb impulse,
     P_n = λ/Δt_x, P_t = −u_t/W; the velocities follow (Δv = Δx/Δt_x). Σ m Δv = (1 − Σ w_j) P = 0:
-    momentum is conserved exactly. f_a, f_b += m Δv (1/Δt + c/2); pressure_a += F·u/area;
-    acc += [D_fric, D_normal] of F·(v̄_a − Σ w_j v̄_j) Δt, the pair's whole work. ``apply``
-    False: only measure. Returns the largest penetration −g found (before any correction)."""
+    momentum is conserved exactly. f_a, f_b += m Δv (1/Δt + c/2), their tangential (friction)
+    and normal parts also into fric_a, fric_b and norm_a, norm_b (for :func:`impulse_work`);
+    pressure_a += F·u/area. ``apply`` False: only measure. Returns the largest penetration −g
+    found (before any correction)."""
     worst = 0.0
     inv_dtx = 1.0 / dt_x
     kf = 1.0 / dt + 0.5 * damping
@@ -313,9 +342,17 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         x_a[3 * a] += dt_x * dva_x
         x_a[3 * a + 1] += dt_x * dva_y
         x_a[3 * a + 2] += dt_x * dva_z
-        f_a[3 * a] += kf * mass_a[3 * a] * dva_x if ia > 0.0 else 0.0
-        f_a[3 * a + 1] += kf * mass_a[3 * a] * dva_y if ia > 0.0 else 0.0
-        f_a[3 * a + 2] += kf * mass_a[3 * a] * dva_z if ia > 0.0 else 0.0
+        fn = kf * pn
+        if ia > 0.0:
+            f_a[3 * a] += kf * Px
+            f_a[3 * a + 1] += kf * Py
+            f_a[3 * a + 2] += kf * Pz
+            fric_a[3 * a] -= kf * sc * ux
+            fric_a[3 * a + 1] -= kf * sc * uy
+            fric_a[3 * a + 2] -= kf * sc * uz
+            norm_a[3 * a] += fn * nx
+            norm_a[3 * a + 1] += fn * ny
+            norm_a[3 * a + 2] += fn * nz
         for q in range(3):
             i = i0 if q == 0 else (i1 if q == 1 else i2)
             w = w0 if q == 0 else (w1 if q == 1 else w2)
@@ -327,20 +364,13 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
                 dv = -w * ib * P
                 v_b[i + k] += dv
                 x_b[i + k] += dt_x * dv
-                f_b[i + k] += kf * mass_b[i] * dv
-        # the work F·(v̄_a − Σ w_j v̄_j) Δt of F = kf P (the reaction's included): normal, friction
-        bx = 0.5 * (v_old_a[3 * a] + v_a[3 * a]) - (
-            w0 * 0.5 * (v_old_b[i0] + v_b[i0]) + w1 * 0.5 * (v_old_b[i1] + v_b[i1])
-            + w2 * 0.5 * (v_old_b[i2] + v_b[i2]))
-        by = 0.5 * (v_old_a[3 * a + 1] + v_a[3 * a + 1]) - (
-            w0 * 0.5 * (v_old_b[i0 + 1] + v_b[i0 + 1]) + w1 * 0.5 * (v_old_b[i1 + 1] + v_b[i1 + 1])
-            + w2 * 0.5 * (v_old_b[i2 + 1] + v_b[i2 + 1]))
-        bz = 0.5 * (v_old_a[3 * a + 2] + v_a[3 * a + 2]) - (
-            w0 * 0.5 * (v_old_b[i0 + 2] + v_b[i0 + 2]) + w1 * 0.5 * (v_old_b[i1 + 2] + v_b[i1 + 2])
-            + w2 * 0.5 * (v_old_b[i2 + 2] + v_b[i2 + 2]))
-        fn = kf * pn
-        acc[ACC_DAMPING] -= fn * (bx * nx + by * ny + bz * nz) * dt
-        acc[ACC_FRICTION] += kf * sc * (ux * bx + uy * by + uz * bz) * dt
+                f_b[i + k] -= w * kf * P
+            fric_b[i] += w * kf * sc * ux
+            fric_b[i + 1] += w * kf * sc * uy
+            fric_b[i + 2] += w * kf * sc * uz
+            norm_b[i] -= w * fn * nx
+            norm_b[i + 1] -= w * fn * ny
+            norm_b[i + 2] -= w * fn * nz
         pressure_a[a] += fn / area_a[a]
         stats[STAT_ACTIVE] += 1.0
         stats[STAT_FX] += kf * Px

@@ -34,9 +34,10 @@ from mpi4py import MPI
 from fenicsx_drape.errors import SolverError
 from fenicsx_drape.halo import build_exchange, halo_exchange
 from fenicsx_drape.physics.contact.kinematic import (KINEMATIC, MAX_SWEEPS, SWEEP_TOLERANCE,
-                                                     kinematic_ply_contact,
+                                                     impulse_work, kinematic_ply_contact,
                                                      kinematic_tool_contact,
                                                      residual_penetration)
+from fenicsx_drape.physics.contact.law import ACC_DAMPING, ACC_FRICTION
 from fenicsx_drape.physics.contact.penalty import penalty_bound
 from fenicsx_drape.physics.contact.ply_contact import (max_displacement, neighbour_pairs,
                                                        surface_triangles)
@@ -135,6 +136,13 @@ class ContactModel(Term):
                                          damping_ratio=spec.damping_ratio)
         self.halos = [None] * len(self.pairs)
         self._halo_motion = self._halo_forces = None    # all pairs' halos, made with them
+        # kinematic: the friction and normal parts of a step's impulses per node, per tool pair
+        # (with Σ f·v̄_T Δt) and per ply pair (slave and master side): zero between steps
+        n3 = [st.ply.x.size for st in plies]
+        self._impulses_tool = [(np.zeros(n3[k]), np.zeros(n3[k]), np.zeros(2))
+                               for _, k, _ in self.tool_pairs] if self.kinematic else []
+        self._impulses_pair = [tuple(np.zeros(n3[k]) for k in (p.a, p.a, p.b, p.b))
+                               for p in self.pairs] if self.kinematic else []
         # tool–ply Verlet lists, per ply: (positions at the build, {tool pair: (nodes, tool
         # position at the build)}); None: build at the next evaluation
         self.tool_lists = [None] * len(plies)
@@ -481,6 +489,20 @@ class ContactModel(Term):
                 pair.stats[0] = n
         for tool, _, tc in self.tool_pairs:
             tool.force_on_plies += tc.stats[3:6]
+        # the dissipation of the step's impulses, with the nodes' final velocities
+        for (_, k, tc), (nodes, _, _, _), (ff, fn, sums) in zip(self.tool_pairs, listed,
+                                                                self._impulses_tool):
+            st = self.plies[k]
+            w_fric, w_norm = impulse_work(nodes, ff, fn, st.v_old, st.v, dt)
+            tc.acc[ACC_FRICTION] += sums[0] - w_fric
+            tc.acc[ACC_DAMPING] += sums[1] - w_norm
+            sums[:] = 0.0
+        for pair, (fa, na, fb, nb) in zip(self.pairs, self._impulses_pair):
+            A, B = self.plies[pair.a], self.plies[pair.b]
+            wfa, wna = impulse_work(pair.slaves, fa, na, A.v_old, A.v, dt)
+            wfb, wnb = impulse_work(pair.b_nodes, fb, nb, B.v_old, B.v, dt)
+            pair.acc[ACC_FRICTION] -= wfa + wfb
+            pair.acc[ACC_DAMPING] -= wna + wnb
         # what the corrections left (a node under two tools, a curved surface's projection)
         for (tool, k, tc), (nodes, near, g, n) in zip(self.tool_pairs, listed):
             if nodes.size:
@@ -495,16 +517,15 @@ class ContactModel(Term):
 
     def _project_tools(self, listed, v_tools, dt, dt_x, damping) -> None:
         """One pass of every tool over its candidate nodes (:func:`kinematic_tool_contact`)."""
-        for (tool, k, tc), (nodes, near, g, n), (v_tool, v_mean) in zip(self.tool_pairs, listed,
-                                                                        v_tools):
+        for (tool, k, tc), (nodes, near, g, n), (v_tool, v_mean), (ff, fn, sums) in zip(
+                self.tool_pairs, listed, v_tools, self._impulses_tool):
             if nodes.size == 0:
                 continue
             st = self.plies[k]
             tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
             tool.work += kinematic_tool_contact(
-                nodes, g, n, st.ply.x, st.v, st.v_old, v_tool, v_mean, st.ply.mass, st.clamped,
-                st.area, dt, dt_x, damping, tc.offset, tc.mu, st.f_c, st.pressure, tc.stats,
-                tc.acc)
+                nodes, g, n, st.ply.x, st.v, v_tool, v_mean, st.ply.mass, st.clamped, st.area,
+                dt, dt_x, damping, tc.offset, tc.mu, st.f_c, ff, fn, st.pressure, tc.stats, sums)
 
     def _project_pairs(self, dt, dt_x, damping) -> bool:
         """One pass of every ply pair over its slaves (:func:`kinematic_ply_contact`); True
@@ -519,13 +540,14 @@ class ContactModel(Term):
         """:func:`kinematic_ply_contact` of one pair (its Verlet list updated first); the
         largest penetration it found."""
         A, B = self.plies[pair.a], self.plies[pair.b]
+        fa, na, fb, nb = self._impulses_pair[self.pairs.index(pair)]
         pair.update(A.ply.x, B.ply.x)
         return kinematic_ply_contact(
             pair.slaves, pair.cand_ptr, pair.cand_tri, pair.cand_d0, 2.0 * pair.delta,
-            pair.reach, pair.track, pair.triangles, A.ply.x, A.v, A.v_old, B.ply.x, B.v,
-            B.v_old, A.ply.mass, B.ply.mass, A.clamped, B.clamped, A.area, dt, dt_x, damping,
-            pair.offset, pair.side, pair.lateral_tol, pair.mu, apply, A.f_c, B.f_c, A.pressure,
-            pair.stats, pair.acc)
+            pair.reach, pair.track, pair.triangles, A.ply.x, A.v, B.ply.x, B.v, A.ply.mass,
+            B.ply.mass, A.clamped, B.clamped, A.area, dt, dt_x, damping, pair.offset, pair.side,
+            pair.lateral_tol, pair.mu, apply, A.f_c, B.f_c, fa, na, fb, nb, A.pressure,
+            pair.stats)
 
     def dead_load(self) -> float:
         """The force-driven tools' applied forces |F|."""
