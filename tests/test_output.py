@@ -211,29 +211,35 @@ def test_xdmf_time_series(bias_run):
 
 
 def test_one_collection_with_every_field_per_step(bias_run):
-    """The ply's XDMF as ParaView should see it: the mesh grid once, then ONE temporal
-    collection whose every step is a grid with the mesh (XInclude of the mesh grid's topology and
-    geometry) and all the fields of that time; float data items say float64 (the HDF5 data's
+    """The ply's XDMF as ParaView should see it: ONE temporal collection (no other grid) whose
+    every step is a grid with the mesh (the first step's topology and geometry, included by the
+    later ones) and all the fields of that time; float data items say float64 (the HDF5 data's
     type; XDMF's default would be float32); the domain's Information says what displacement is
-    measured from."""
+    measured from and the ply's height."""
     path = bias_run["dir"] / "specimen.xdmf"
     root = ET.parse(path).getroot()
     domain = root.find("Domain")
     grids = domain.findall("Grid")
-    assert [g.get("GridType") for g in grids] == ["Uniform", "Collection"]
-    mesh, series = grids
-    assert mesh.find("Topology") is not None and mesh.find("Geometry") is not None
+    assert [g.get("GridType") for g in grids] == ["Collection"]
+    series = grids[0]
     assert series.get("CollectionType") == "Temporal"
+    assert float(domain.find("Information[@Name='reference_height']").get("Value")) == 0.0
     info = domain.find("Information[@Name='displacement_reference']")
     assert info is not None and "position - (X, Y, 0)" in info.get("Value")
     steps = series.findall("Grid")
     assert len(steps) == FRAMES + 1
     names = set(FIELDS) | {"fibre_strain"}
     times = []
-    for step in steps:
+    first = steps[0]
+    assert first.find("Topology") is not None and first.find("Geometry") is not None
+    assert first.find(XI + "include") is None
+    for step in steps[1:]:
         inc = step.find(XI + "include")
-        assert inc is not None and "Grid[@GridType='Uniform'][1]" in inc.get("xpointer")
+        assert inc is not None
+        assert inc.get("xpointer") == ("xpointer(/Xdmf/Domain/Grid[@CollectionType='Temporal'][1]"
+                                       "/Grid[1]/*[self::Topology or self::Geometry])")
         assert step.find("Topology") is None          # the mesh is written once
+    for step in steps:
         times.append(float(step.find("Time").get("Value")))
         assert {a.get("Name") for a in step.findall("Attribute")} == names
     assert times == sorted(times) and times[-1] == pytest.approx(END_TIME, rel=1e-9)

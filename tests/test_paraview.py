@@ -53,26 +53,32 @@ def quick_overrides():
     return [a for s in sets for a in ("--set", s)]
 
 
+def pvpython(args, cwd):
+    """Run pvpython (under xvfb-run without a display); the CompletedProcess."""
+    cmd = [PVPYTHON, *map(str, args)]
+    if not os.environ.get("DISPLAY"):
+        cmd = [XVFB_RUN, "-a", "-s", "-screen 0 1920x1080x24"] + cmd    # xvfb-run's default: 8 bit
+    for attempt in range(2):
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=cwd)
+        # pvpython aborted (SIGABRT, in its rendering start-up) once in a dozen runs on a loaded
+        # machine, before writing anything: one more try then, the first failure printed
+        if proc.returncode == 0 or proc.returncode < 128:
+            break
+        print(f"pvpython died (exit {proc.returncode}), trying again:\n{proc.stderr[:2000]}")
+    assert proc.returncode == 0, (f"exit {proc.returncode}\n{proc.stdout[-3000:]}\n"
+                                  f"{proc.stderr[:3000]}\n...\n{proc.stderr[-2000:]}")
+    return proc
+
+
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
     base = tmp_path_factory.mktemp("paraview")
     result = base / "hemisphere"
     assert cli.main(["run", str(SCENE), "-o", str(result), "-q", *quick_overrides()]) == 0
     out = base / "images"
-    cmd = [PVPYTHON, str(SCRIPT), str(result), "--output", str(out), "--size", "400"]
-    if not os.environ.get("DISPLAY"):
-        cmd = [XVFB_RUN, "-a", "-s", "-screen 0 1920x1080x24"] + cmd    # xvfb-run's default: 8 bit
-    for attempt in range(2):
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=base)
-        # pvpython aborted (SIGABRT, in its rendering start-up) once in a dozen runs on a loaded
-        # machine, before writing anything: one more try then, the first failure printed
-        if proc.returncode == 0 or proc.returncode < 128 or (out / "shear_maps.png").exists():
-            break
-        print(f"pvpython died (exit {proc.returncode}), trying again:\n{proc.stderr[:2000]}")
-    assert proc.returncode == 0, (f"exit {proc.returncode}\n{proc.stdout[-3000:]}\n"
-                                  f"{proc.stderr[:3000]}\n...\n{proc.stderr[-2000:]}")
+    proc = pvpython([SCRIPT, result, "--output", out, "--size", 400], base)
     summary = json.loads((out / "paraview_shear_maps.json").read_text())
-    return {"result": result, "out": out, "summary": summary, "stdout": proc.stdout,
+    return {"result": result, "out": out, "base": base, "summary": summary, "stdout": proc.stdout,
             "results": json.loads((result / "results.json").read_text())}
 
 
@@ -141,3 +147,38 @@ def test_images_have_content(rendered):
         colours = np.unique((img.reshape(-1, 3) * 255).round().astype(int), axis=0)
         assert len(colours) > 50, (name, len(colours))         # not blank
     assert imread(rendered["out"] / "shear_maps.png").shape[:2] == (800, 800)    # 2 x 2 views
+
+
+READERS = """
+import json, sys
+from paraview import simple as pv
+out = {}
+for name in ("XDMFReader", "Xdmf3ReaderS", "Xdmf3ReaderT"):
+    key = "FileNames" if name == "XDMFReader" else "FileName"
+    r = getattr(pv, name)(**{key: [sys.argv[1]]})
+    r.UpdatePipelineInformation()
+    r.UpdatePipeline(r.TimestepValues[-1])
+    info = r.GetDataInformation()
+    out[name] = {"type": info.GetDataSetTypeAsString(), "points": info.GetNumberOfPoints(),
+                 "cells": info.GetNumberOfCells(), "times": len(r.TimestepValues),
+                 "point": sorted(r.PointData.keys()), "cell": sorted(r.CellData.keys())}
+print(json.dumps(out))
+"""
+
+
+def test_every_xdmf_reader_sees_one_grid(rendered):
+    """ParaView's three XDMF readers (the GUI asks which) open a ply as one grid with every
+    field, the mesh's points and cells once, and the three frames."""
+    script = rendered["base"] / "readers.py"
+    script.write_text(READERS)
+    name = "ply0"
+    proc = pvpython([script, rendered["result"] / f"{name}.xdmf"], rendered["base"])
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    plies = rendered["results"]["plies"]
+    frame = last_frame(rendered["result"] / f"{name}.xdmf")
+    for reader, r in seen.items():
+        assert r["type"] == "vtkUnstructuredGrid", reader
+        assert r["points"] == len(frame["position"]) and r["cells"] == plies[name]["cells"], reader
+        assert r["times"] == 3, reader
+        assert r["point"] == ["displacement", "position"], reader
+        assert r["cell"] == ["contact_pressure", "shear_angle"], reader

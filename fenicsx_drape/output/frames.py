@@ -8,8 +8,8 @@ Layout of PLY.xdmf. dolfinx's XDMFFile writes one temporal collection per functi
 file is closed it is rewritten (rank 0, :func:`merge_time_series`) into one temporal collection
 in which every time step is one grid carrying all the fields of that time, so that ParaView
 opens a ply as one data set (not one block per field). The mesh (``Topology``, ``Geometry``)
-is written once, in the ``Uniform`` grid ``mesh`` of the domain, and every step refers to it
-by XInclude (as dolfinx does); the HDF5 file is dolfinx's. The geometry is the flat reference
+is written once, in the first step, and every later step refers to it by XInclude (as dolfinx
+does to its mesh grid); the HDF5 file is dolfinx's. The geometry is the flat reference
 mesh, (X, Y) without the ply's height z₀.
 
 Fields (per frame; on the flat mesh; in ParaView *Warp By Vector* with ``displacement`` gives
@@ -59,8 +59,8 @@ from fenicsx_drape.physics.yarn_bending import YarnBending
 
 XINCLUDE = "http://www.w3.org/2001/XInclude"
 ET.register_namespace("xi", XINCLUDE)
-#: what every step of the merged collection includes: the mesh grid's topology and geometry
-MESH_XPOINTER = ("xpointer(/Xdmf/Domain/Grid[@GridType='Uniform'][1]"
+#: what every step of the merged collection but the first includes: the first one's mesh
+MESH_XPOINTER = ("xpointer(/Xdmf/Domain/Grid[@CollectionType='Temporal'][1]/Grid[1]"
                  "/*[self::Topology or self::Geometry])")
 #: the domain's Information of a merged file: ``displacement`` is x − (X, Y, 0)
 DISPLACEMENT_REFERENCE = ("displacement_reference",
@@ -99,16 +99,19 @@ def commit_staging(stage: Path, final_dir: Path, comm) -> None:
 def merge_time_series(path: Path, name: str, z0: float | None = None) -> bool:
     """Rewrite the XDMF file ``path`` as dolfinx wrote it (the ``Uniform`` grid of the mesh,
     then one temporal collection per function) into one temporal collection ``name``: one
-    ``Uniform`` grid per time (in order of time), holding an XInclude of the mesh's topology and
-    geometry, its ``Time`` and the ``Attribute`` of every function written at that time; the
-    mesh grid stays first in the domain, with the ``Information`` :data:`DISPLACEMENT_REFERENCE`
-    before it, and ``Information`` ``reference_height`` (the ply's z₀, mm) if ``z0`` is given.
-    The HDF5 data are not touched. Times are grouped by their value; dolfinx 0.5 and
-    0.9 write the same elements (attributes, data items and their HDF5 paths are kept as
-    written, but a floating-point data item without a precision gets ``NumberType="Float"
-    Precision="8"``: the data are dolfinx's float64, which ParaView's XDMF3 reader otherwise
-    reads as the XDMF default, float32). A file without a mesh grid or collections, or one already merged, is left as it
-    is; returns whether the file was rewritten."""
+    ``Uniform`` grid per time (in order of time) with its ``Time`` and the ``Attribute`` of
+    every function written at that time; the first step holds the mesh's ``Topology`` and
+    ``Geometry``, every later one an XInclude of them (:data:`MESH_XPOINTER`). The domain holds
+    only that collection after the ``Information`` :data:`DISPLACEMENT_REFERENCE` and
+    ``reference_height`` (the ply's z₀, mm; if ``z0`` is given): a separate mesh grid would be
+    a block of its own, without fields, in ParaView's (legacy) XDMF reader.
+
+    The HDF5 data are not touched. Times are grouped by their value; dolfinx 0.5 and 0.9 write
+    the same elements (attributes, data items and their HDF5 paths are kept as written, but a
+    floating-point data item without a precision gets ``NumberType="Float" Precision="8"``: the
+    data are dolfinx's float64, which ParaView's XDMF readers otherwise read as the XDMF
+    default, float32). A file without a mesh grid or collections, or one already merged (it has
+    the ``Information``), is left as it is; returns whether the file was rewritten."""
     root = ET.parse(path).getroot()
     domain = root.find("Domain")
     if domain is None:
@@ -117,7 +120,8 @@ def merge_time_series(path: Path, name: str, z0: float | None = None) -> bool:
     mesh = next((g for g in grids if g.get("GridType") == "Uniform"), None)
     series = [g for g in grids if g.get("GridType") == "Collection"
               and g.get("CollectionType") == "Temporal"]
-    if mesh is None or not series or domain.find("Information") is not None:
+    if (mesh is None or mesh.find("Topology") is None or mesh.find("Geometry") is None
+            or not series or domain.find("Information") is not None):
         return False
     steps = {}                          # time value -> (its text as written, [Attribute])
     for collection in series:
@@ -133,13 +137,15 @@ def merge_time_series(path: Path, name: str, z0: float | None = None) -> bool:
     info.set("Value", DISPLACEMENT_REFERENCE[1])
     if z0 is not None:
         ET.SubElement(new_domain, "Information", Name="reference_height", Value=repr(float(z0)))
-    new_domain.append(mesh)
     merged = ET.SubElement(new_domain, "Grid", Name=name, GridType="Collection",
                            CollectionType="Temporal")
-    for t in sorted(steps):
+    for k, t in enumerate(sorted(steps)):
         text, attributes = steps[t]
         grid = ET.SubElement(merged, "Grid", Name=name, GridType="Uniform")
-        ET.SubElement(grid, f"{{{XINCLUDE}}}include", xpointer=MESH_XPOINTER)
+        if k == 0:
+            grid.extend([mesh.find("Topology"), mesh.find("Geometry")])
+        else:
+            ET.SubElement(grid, f"{{{XINCLUDE}}}include", xpointer=MESH_XPOINTER)
         ET.SubElement(grid, "Time", Value=text)
         grid.extend(attributes.values())
     for item in new_domain.iter("DataItem"):

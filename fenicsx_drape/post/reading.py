@@ -5,7 +5,8 @@ the ply's z is not in the file), ``displacement`` at the mesh nodes (P1: the ver
 the P2 positions of a degree-2 ply), cell fields (``shear_angle`` in degrees,
 ``contact_pressure``, …) on the cells of that mesh. A mesh written with 6-node triangles is
 split into 4 linear triangles per cell (cell values repeated). Both layouts are read: the
-current one (one temporal collection, every step with all its fields; the domain's
+current one (one temporal collection, every step with all its fields, the mesh in the first
+step; the domain's
 ``Information`` ``displacement_reference`` marks that ``displacement`` is x − (X, Y, 0), from
 the flat mesh as written) and the earlier one (one collection per field; ``displacement`` is
 x − X). Either way the returned ``x`` is the current position and ``u`` = x − X with X the
@@ -41,7 +42,11 @@ def _parse_xdmf(path: Path) -> dict:
         raise ResultError(f"{path}: unreadable XDMF ({exc})") from None
     dom = root.find("Domain")
     grids = dom.findall("Grid") if dom is not None else []
+    # the mesh: dolfinx's mesh grid (earlier layout), or the first step of the collection
     mesh = next((g for g in grids if g.get("GridType") == "Uniform"), None)
+    if mesh is None:
+        mesh = next((s for g in grids if g.get("GridType") == "Collection"
+                     for s in g.findall("Grid") if s.find("Topology") is not None), None)
     if mesh is None:
         raise ResultError(f"{path}: no mesh grid")
 
