@@ -37,7 +37,10 @@ other jobs running. It is cached in
 benchmarks/results/hemisphere_pareto_reference_<size>mm.json and reused when the settings
 (scene file contents, mesh size, end time, mass scaling, time step safety, probe points,
 dolfinx version) match;
-``--fresh`` redoes it.
+``--fresh`` redoes it. ``--unscaled-reference P2`` (or P1) scores against the stored run of
+benchmarks/hemisphere_reference.py instead (benchmarks/reference/, C11 = C22 at the seed's
+10⁴ N/mm, P2 10 mm or P1 5 mm): the sweep's error against the real yarn stiffness, its
+tension scaling included; with ``--rescore`` it rescores the last sweep without running it.
 
 Sweep (default): mesh {20, 15, 10, 7.5} mm × end_time {0.1, 0.2} s × mass_scaling {1, 4},
 16 runs, and yarn-tension scaling {0.005, 0.0025} on 10 and 7.5 mm (0.2 s, mass scaling 1),
@@ -301,6 +304,21 @@ def reference(ref, fresh, out_dir=OUT):
     return row, False
 
 
+def stored_reference(elem, directory=ROOT / "benchmarks" / "reference"):
+    """The unscaled reference run stored by benchmarks/hemisphere_reference.py (C11 = C22 at
+    the seed's 10⁴ N/mm, ``elem`` "P2" 10 mm or "P1" 5 mm): its row, in :func:`run`'s layout,
+    and its settings (mesh, end time, mass scaling, time-step safety, tension scaling 1)."""
+    path = Path(directory) / f"hemisphere_1ply_unscaled_{elem}.json"
+    data = json.loads(path.read_text())
+    row = data["row"]
+    print(f"reference: stored {path} ({elem} {row['mesh_size_mm']:g} mm, C11 unscaled, commit "
+          f"{(data.get('git') or {}).get('commit')}, {row['wall_time_s']:.0f} s when run)",
+          flush=True)
+    keys = ("mesh_size_mm", "end_time_s", "mass_scaling", "time_step_safety",
+            "tension_stiffness_scaling")
+    return row, {k: row[k] for k in keys}
+
+
 def machine():
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
@@ -398,6 +416,11 @@ def main():
                         "the 2-rank run is redone)")
     p.add_argument("--reference-mesh", type=float,
                    help="mesh size of the reference (mm; default 5, 3.75 took 3447 s on one core)")
+    p.add_argument("--unscaled-reference", choices=("P2", "P1"),
+                   help="score against the stored unscaled run of benchmarks/hemisphere_reference.py "
+                        "(benchmarks/reference/hemisphere_1ply_unscaled_<ELEM>.json, C11 at the "
+                        "seed's value) instead of the scaled 5 mm reference: the sweep's error "
+                        "against the real yarn stiffness")
     p.add_argument("--no-ranks", action="store_true", help="no 2-rank run of the best setting")
     p.add_argument("--sizes", type=float, nargs="+", help="mesh sizes of the sweep (mm)")
     p.add_argument("--worker", type=float, nargs=4,
@@ -424,7 +447,11 @@ def main():
     if args.sizes:
         sweep["mesh_size_mm"] = tuple(args.sizes)
     info = machine()
-    ref, cached = reference(ref_set, args.fresh, out_dir)
+    if args.unscaled_reference:
+        ref, ref_set = stored_reference(args.unscaled_reference)
+        cached = True
+    else:
+        ref, cached = reference(ref_set, args.fresh, out_dir)
     rows = []
     settings = [(size, end_time, ms, None) for size in sweep["mesh_size_mm"]
                 for end_time in sweep["end_time_s"] for ms in sweep["mass_scaling"]]
@@ -503,7 +530,10 @@ def main():
                           "energy_balance_error": ref["energy_balance_error"],
                           "note": ("5 mm at time_step_safety 0.6 (0.9 diverged at t = 0.147 s with a "
                                    "fixed step); ≈ 15–20 min alone on one core of this machine"
-                                   if ref_set is REFERENCE else "--quick" if args.quick
+                                   if ref_set is REFERENCE else
+                                   f"stored unscaled {args.unscaled_reference} reference "
+                                   "(benchmarks/hemisphere_reference.py)"
+                                   if args.unscaled_reference else "--quick" if args.quick
                                    else "--reference-mesh")},
             "reference_shear_deg": ref["shear_deg"],
             "tolerance_deg": TOLERANCE_DEG,

@@ -211,11 +211,15 @@ def run(elem, size, degree, tension_scaling, out_dir, end_time=END_TIME,
 
 def compare(a, b) -> dict:
     """|γ_a − γ_b| over the 22 points (hemisphere_pareto.errors with ``b`` as the reference:
-    stable = stable in ``b``), over the points stable in both, and the RMS over the grid."""
+    stable = stable in ``b``), over the points stable in both, over r < 100 mm, and the RMS
+    over the grid."""
     e = hemisphere_pareto.errors(a["row"], b["row"])
     pts = hemisphere_pareto.probe_points()
     both = [n for n in pts if a["row"]["margin_min"][n] >= 0.0 and b["row"]["margin_min"][n] >= 0.0]
     d = {n: abs(a["row"]["shear_deg"][n] - b["row"]["shear_deg"][n]) for n in pts}
+    inner = [n for n, (_, r, _) in pts.items() if r < 100.0]
+    e["shear_error_max_deg_r_below_100"] = max(d[n] for n in inner)
+    e["shear_error_rms_deg_r_below_100"] = float(np.sqrt(np.mean([d[n] ** 2 for n in inner])))
     e["stable_in_both"] = both
     e["shear_error_max_deg_stable_in_both"] = max((d[n] for n in both), default=None)
     e["shear_error_rms_deg_stable_in_both"] = (float(np.sqrt(np.mean([d[n] ** 2 for n in both])))
@@ -240,7 +244,9 @@ def summary(stored: dict, out_dir: Path, quick: bool) -> dict:
             out["runs"][elem]["demo_scaling"] = {k: s["row"][k] for k in ("steps", "wall_time_s")}
             out[f"{elem}_scaled_{DEMO_SCALING:g}_vs_unscaled"] = compare(s, data)
     if "P1" in stored and "P2" in stored:
+        # the same differences; the stable points those of the second run
         out["P1_vs_P2_unscaled"] = compare(stored["P1"], stored["P2"])
+        out["P2_vs_P1_unscaled"] = compare(stored["P2"], stored["P1"])
         s1, s2 = stored["P1"].get("demo_scaling"), stored["P2"].get("demo_scaling")
         if s1 and s2:
             out[f"P1_vs_P2_scaled_{DEMO_SCALING:g}"] = compare(s1, s2)
@@ -367,10 +373,13 @@ def main(argv=None):
     out = summary(stored, out_dir, args.quick)
     for key, e in out.items():
         if isinstance(e, dict) and "shear_error_max_deg" in e:
-            st = e.get("shear_error_max_deg_stable_in_both")
+            st, sb = e.get("shear_error_max_deg_stable"), e.get("shear_error_max_deg_stable_in_both")
             log(f"{key}: max {e['shear_error_max_deg']:.2f}°, RMS {e['shear_error_rms_deg']:.2f}° "
-                f"over the 22 points; stable in both ({len(e['stable_in_both'])}): "
-                + ("n/a" if st is None else f"max {st:.2f}°, "
+                f"over the 22 points; r < 100 mm max {e['shear_error_max_deg_r_below_100']:.2f}°, "
+                f"RMS {e['shear_error_rms_deg_r_below_100']:.2f}°; stable in the second "
+                f"({len(e.get('stable_points', []))}): " + ("n/a" if st is None else f"max {st:.2f}°")
+                + f"; stable in both ({len(e['stable_in_both'])}): "
+                + ("n/a" if sb is None else f"max {sb:.2f}°, "
                    f"RMS {e['shear_error_rms_deg_stable_in_both']:.2f}°")
                 + f"; grid RMS {e['grid_rms_deg']:.2f}°")
     log(f"wrote {out_dir / 'hemisphere_reference.json'} and .png")

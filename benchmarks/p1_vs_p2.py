@@ -31,7 +31,9 @@ against P2 30 / 15 (hemisphere): long (the hemisphere reference alone ≈ 20 min
 cached). ``--quick``: the coarsest cantilever pair over a tenth of its time, the bias
 extension at P1 10 / P2 20 mm over a fifth, the hemisphere at P1 15 / P2 30 mm against a 20 mm
 P2 reference: a smoke run of every code path in about a minute, into a temporary directory.
-``--only cantilever`` (or bias, hemisphere) runs one scene. Speed is never asserted in a test.
+``--only cantilever`` (or bias, hemisphere) runs one scene. ``--hemisphere-unscaled P1`` (or P2)
+runs the hemisphere pairs at the seed's C11 (no tension scaling) against the stored unscaled
+run of benchmarks/hemisphere_reference.py. Speed is never asserted in a test.
 """
 
 import argparse
@@ -143,12 +145,14 @@ def bias(h1, degree, end_time):
             **cost(solver, r)}
 
 
-def hemisphere(h1, degree, ref):
-    """The 1-ply hemisphere at P1 spacing ``h1`` (hemisphere_pareto.run, degree set)."""
-    row = hemisphere_pareto.run(h1 * degree, HEMI_END, 1.0,
+def hemisphere(h1, degree, ref, tension_scaling=None):
+    """The 1-ply hemisphere at P1 spacing ``h1`` (hemisphere_pareto.run, degree set);
+    ``tension_scaling`` None: the scene's 0.01."""
+    row = hemisphere_pareto.run(h1 * degree, HEMI_END, 1.0, tension_scaling=tension_scaling,
                                 overrides=[f"ply.0.mesh.degree={degree}"])
     out = {"scene": "hemisphere_1ply", "degree": degree, "mesh_size_mm": h1 * degree,
-           "node_spacing_mm": h1, "end_time_s": HEMI_END}
+           "node_spacing_mm": h1, "end_time_s": HEMI_END,
+           "tension_stiffness_scaling": row["tension_stiffness_scaling"]}
     if "failed" in row:
         return {**out, "failed": row["failed"], "wall_time_s": row["wall_time_s"], "error": None}
     err = hemisphere_pareto.errors(row, ref)
@@ -258,6 +262,10 @@ def main(argv=None):
                                      "--quick: a temporary one)")
     ap.add_argument("--only", choices=("cantilever", "bias", "hemisphere"), action="append",
                     help="run only this scene (repeatable)")
+    ap.add_argument("--hemisphere-unscaled", choices=("P2", "P1"),
+                    help="the hemisphere pairs at the seed's C11 (tension scaling 1) against the "
+                         "stored unscaled run of benchmarks/hemisphere_reference.py of this "
+                         "element")
     args = ap.parse_args(argv)
     out_dir = output_dir(args)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -285,15 +293,21 @@ def main(argv=None):
         scenes["bias_extension"] = {"reference": "three-zone energy method (tests/references.py)",
                                     "runs": rows, "equal_wall_time": at_equal_wall_time(rows)}
     if "hemisphere" in only:
-        ref_settings = hemisphere_pareto.QUICK_REFERENCE if q else hemisphere_pareto.REFERENCE
-        ref, cached = hemisphere_pareto.reference(ref_settings, False, out_dir)
+        unscaled = args.hemisphere_unscaled
+        if unscaled:
+            ref, ref_settings = hemisphere_pareto.stored_reference(args.hemisphere_unscaled)
+            cached, what = True, f"stored unscaled {args.hemisphere_unscaled} reference"
+        else:
+            ref_settings = hemisphere_pareto.QUICK_REFERENCE if q else hemisphere_pareto.REFERENCE
+            ref, cached = hemisphere_pareto.reference(ref_settings, False, out_dir)
+            what = "P2 hemisphere_pareto reference"
         rows = []
         for h1 in (QUICK_HEMI_P1 if q else HEMI_P1):
             for degree in (1, 2):
-                rows.append(hemisphere(h1, degree, ref))
+                rows.append(hemisphere(h1, degree, ref, 1.0 if unscaled else None))
                 report(rows[-1])
         scenes["hemisphere_1ply"] = {
-            "reference": {"run": "P2 hemisphere_pareto reference", **ref_settings,
+            "reference": {"run": what, **ref_settings,
                           "cached": cached, "wall_time_s": ref["wall_time_s"]},
             "runs": rows, "equal_wall_time": at_equal_wall_time(rows)}
     meta = {"dolfinx": compat.DOLFINX_VERSION, "machine": platform.machine(),

@@ -29,3 +29,37 @@ def test_every_benchmark_runs_quick(tmp_path):
             failed.append(f"{path.name} (exit {proc.returncode}, wrote {written}):\n"
                           f"{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
     assert not failed, "\n".join(failed)
+
+
+def test_stored_unscaled_hemisphere_references():
+    """The stored unscaled 1-ply hemisphere runs (benchmarks/hemisphere_reference.py) are what
+    hemisphere_pareto reads as a reference, made at the seed's C11 by a recorded commit, and
+    are the forming the tools prescribe: the pole ends at the punch tip's last position less
+    half the ply thickness (z = 1.3 + 1 − 75 − 0.65 = −73.35 mm, within the 5 % of the
+    thickness the contact penalty may penetrate), and a 0/90 ply on a lattice with "centre"
+    diagonals drawn by axisymmetric tools has γ odd about both yarn axes, γ(−X, Y) =
+    γ(X, −Y) = −γ(X, Y), so γ = 0 on the 0° meridian (to 0.5°, and the part of γ even about an
+    axis to 0.5° RMS over the grid: compressed yarns break the symmetry at round-off level and it grows there)."""
+    import json
+    import numpy as np
+    sys.path.insert(0, str(BENCHMARKS[0].parent))
+    import hemisphere_pareto
+    import hemisphere_reference
+    stored = [e for e in hemisphere_reference.ELEMENTS
+              if hemisphere_reference.reference_path(e).exists()]
+    if not stored:
+        pytest.skip("no stored unscaled hemisphere reference")
+    for elem in stored:
+        row, settings = hemisphere_pareto.stored_reference(elem)
+        assert settings["tension_stiffness_scaling"] == 1.0
+        assert set(row["shear_deg"]) == set(row["margin_min"]) == set(hemisphere_pareto.probe_points())
+        data = json.loads(hemisphere_reference.reference_path(elem).read_text())
+        assert len(data["git"]["commit"]) == 40
+        n = round(300.0 / data["shear_field"]["spacing_mm"]) + 1
+        g = np.array(data["shear_field"]["shear_deg"]).reshape(n, n)      # [Y, X]
+        x = np.array(data["shear_field"]["position_mm"]).reshape(n, n, 3)
+        assert abs(x[n // 2, n // 2, 2] - (1.3 + 1.0 - 75.0 - 0.65)) < 0.05 * 1.3
+        assert np.abs(g).max() > 10.0                                     # a formed ply
+        assert np.sqrt(np.mean((0.5 * (g[:, ::-1] + g)) ** 2)) < 0.5              # X -> -X
+        assert np.sqrt(np.mean((0.5 * (g[::-1, :] + g)) ** 2)) < 0.5              # Y -> -Y
+        assert max(abs(row["shear_deg"][f"m0_r{r:g}"]) for r in hemisphere_pareto.RADII) < 0.5
