@@ -123,7 +123,7 @@ def merge_time_series(path: Path, name: str, z0: float | None = None) -> bool:
     if (mesh is None or mesh.find("Topology") is None or mesh.find("Geometry") is None
             or not series or domain.find("Information") is not None):
         return False
-    steps = {}                          # time value -> (its text as written, [Attribute])
+    steps = {}                          # time value -> (its text as written, {name: Attribute})
     for collection in series:
         for grid in collection.findall("Grid"):
             time = grid.find("Time")
@@ -311,8 +311,14 @@ class FrameWriter:
         ones into new files, so this is each file's only and final close."""
         for out in self.files:
             out["file"].close()
+        err = None
         if self.comm.rank == 0:
-            for out in self.files:
-                merge_time_series(out["path"], out["name"], out["z0"])
-        self.comm.barrier()
+            try:
+                for out in self.files:
+                    merge_time_series(out["path"], out["name"], out["z0"])
+            except (OSError, ET.ParseError) as exc:       # every rank raises, none waits
+                err = f"{out['path']}: the XDMF time series could not be merged ({exc})"
+        err = self.comm.bcast(err, root=0)
         self.files = []
+        if err:
+            raise OSError(err)
