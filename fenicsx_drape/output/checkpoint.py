@@ -50,7 +50,10 @@ from fenicsx_drape import compat
 from fenicsx_drape.output.jsonfile import json_default
 
 FORMAT = "fenicsx-drape checkpoint"
-VERSION = 2          # 2: the state of each force term under its own name (1: before the terms)
+# 3: the recorded frames' displacement measured from the written flat mesh, x − (X, Y, 0), and the
+#    implicit tension's multipliers; 2: the state of each force term under its own name;
+#    1: before the terms
+VERSION = 3
 #: the file a run's periodic and signal checkpoints go to, inside the output directory
 CHECKPOINT_NAME = "checkpoint.h5"
 #: scene keys that may differ between a run and its restart
