@@ -24,7 +24,7 @@ from fenicsx_drape.physics.contact.ply_contact import ContactPair
 from fenicsx_drape.run import prepare, run_scene
 from fenicsx_drape.scene import ContactSpec, SceneError, load_scene
 from mpi_launch import mpi_launcher
-from test_mesh_tools import MATERIAL, plate, write_scene
+from test_mesh_tools import MATERIAL, box, plate, write_scene
 
 G = 9810.0                        # mm/s²
 H = 1.3                           # mm, ply thickness
@@ -156,6 +156,44 @@ def test_plate_carries_the_ply_it_sticks_to(tmp_path):
     assert abs(e["balance_error"]) < 1e-4
 
 
+def pressed_scene(tmp_path, theta, mu_plate, mu_box, force):
+    """The incline with a 30 × 30 mm box (motion = "force", no ramp) resting on the ply from
+    the start."""
+    box(tmp_path / "box.msh", (-15.0, -15.0, H), (15.0, 15.0, H + 10.0))
+    weight = (f'\n[[tool]]\nname = "weight"\nfile = "box.msh"\nmotion = "force"\n'
+              f'force = {force}\nfriction = {mu_box}\n')
+    return scene(tmp_path, theta, mu_plate, extra=weight)
+
+
+@pytest.mark.parametrize("force", [5.0, 1e-3])
+def test_force_controlled_box_presses_the_ply_on_the_incline(tmp_path, force):
+    """A force-controlled box rests on the ply (it is put on it, its force F a load on the
+    nodes under it, carried by the plate): the plate's reaction is F + m g cos θ, the box's F.
+    θ = 20°, μ_plate = 0.2 < tan θ, μ_box = 0.3: the friction on the ply, μ_box F +
+    μ_plate (F + m g cos θ), holds it under F = 5 N; under F = 1 mN it slides at
+    a = g sin θ − (μ_box F + μ_plate (F + m g cos θ))/m."""
+    T, theta, mu_p, mu_b = 0.03, 20.0, 0.2, 0.3
+    res = run_scene(pressed_scene(tmp_path, theta, mu_p, mu_b, force), LARGE_STEP,
+                    output=tmp_path / "out", **QUIET)
+    th = math.radians(theta)
+    weight = PLY_MASS * G
+    f_plate = np.array(res["tool_forces"]["plate"]["force"]).reshape(-1, 3)[-1]
+    f_box = np.array(res["tool_forces"]["weight"]["force"]).reshape(-1, 3)[-1]
+    # (to the z part of the friction under the box's edges, whose normal is inclined there)
+    assert f_box[2] == pytest.approx(force, rel=1e-4)
+    assert -f_plate[2] == pytest.approx(force + weight * math.cos(th), rel=1e-4)
+    a = G * math.sin(th) - (mu_b * force + mu_p * (force + weight * math.cos(th))) / PLY_MASS
+    d = res["probes"]["centre"]["displacement"]
+    if a < 0.0:
+        assert abs(d[0]) < 1e-9
+    else:
+        assert d[0] == pytest.approx(0.5 * a * T ** 2, rel=1e-2)
+    assert abs(d[2]) < 1e-9
+    c = res["contact"]
+    assert c["max_penetration"] <= 0.01 * H
+    assert abs(res["energies"]["balance_error"]) < 1e-4
+
+
 def test_penalty_is_the_default(tmp_path):
     assert ContactSpec().method == "penalty"
     text = scene(tmp_path).read_text().replace('method = "kinematic"\n', "")
@@ -257,8 +295,9 @@ def test_node_triangle_impulse_conserves_momentum(v_rel):
     no = np.zeros(3, dtype=np.bool_), np.zeros(9, dtype=np.bool_)
     args = (pair.slaves, pair.cand_ptr, pair.cand_tri, pair.cand_d0, 0.0, pair.reach, pair.track,
             pair.triangles, x_a, v_a, x_b, v_b, m_a, m_b, no[0], no[1], np.ones(1), dt, dt, 0.0,
-            offset, pair.side, pair.lateral_tol, pair.mu)
-    worst = kinematic_ply_contact(*args, True, f_a, f_b, *parts, np.zeros(1), stats)
+            offset, pair.side, pair.lateral_tol, pair.mu, np.zeros(1), 0.0)
+    supported = np.zeros(1, dtype=np.uint8)
+    worst = kinematic_ply_contact(*args, True, f_a, f_b, *parts, np.zeros(1), supported, stats)
     assert worst == pytest.approx(p, rel=1e-9)
     p1 = m_a * v_a + (m_b * v_b).reshape(3, 3).sum(axis=0)
     assert np.abs(p1 - p0).max() <= 1e-14 * np.abs(m_a * (v_a - np.array(v_rel))).max()
@@ -266,9 +305,9 @@ def test_node_triangle_impulse_conserves_momentum(v_rel):
                                atol=1e-12 * np.abs(f_a).max())
     # the gap closed to second order, O(p²/L), the triangle tilting as its nodes move unequally
     # (the solver sweeps again: physics/contact/kinematic.py)
-    after = kinematic_ply_contact(*args, False, f_a, f_b, *parts, np.zeros(1), stats)
+    after = kinematic_ply_contact(*args, False, f_a, f_b, *parts, np.zeros(1), supported, stats)
     assert after <= 10.0 * p * p / 2.0
-    assert stats[0] == 1.0
+    assert stats[0] == 1.0 and supported[0] == 1
 
 
 @pytest.mark.mpi

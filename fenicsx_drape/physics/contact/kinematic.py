@@ -95,8 +95,8 @@ MAX_SWEEPS = 60
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, clamped, area,
-                           dt, dt_x, damping, offset, mu, f, f_fric, f_norm, pressure, stats,
-                           sums):
+                           dt, dt_x, damping, offset, mu, pressed, band, f, f_fric, f_norm,
+                           pressure, supported, stats, sums):
     """Project the penetrating candidate nodes of one ply onto one tool's offset surface with
     the Coulomb impulse (module docstring); returns the tool's work W_tool of the step.
 
@@ -106,7 +106,10 @@ def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, 
     v_tool_mean (3,) its mean with the last step's, v̄_T; mass (3N,): lumped mass per entry; clamped (3N,) bool: a node with a
     clamped entry is left to its clamp; area (N,): nodal area; dt, dt_x: the velocity and
     position steps; damping: c of the mass-proportional damping; offset: h/2; mu: Coulomb
-    coefficient. Output: f (3N,) += f_k, of which f_fric (3N,) += its tangential part and
+    coefficient; pressed (N,): the force a resting tool's load presses the node with (its
+    cone μ (Δv_n + pressed/(m (1/Δt + c/2))), in contact within ``band`` of the offset surface;
+    its reaction into the tool's force and the pressure, not into f); supported (N,) ← 1 at
+    the nodes in contact. Output: f (3N,) += f_k, of which f_fric (3N,) += its tangential part and
     f_norm (3N,) += its normal part (for :func:`impulse_work`); pressure (N,) += (f_k·n)/area;
     stats (6,): active nodes and Σ f_k added; sums (2,) += [Σ f_k,t·v̄_T Δt, Σ f_k,n·v̄_T Δt]."""
     w_tool = 0.0
@@ -114,13 +117,17 @@ def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, 
     for c in range(nodes.shape[0]):
         i = nodes[c]
         g = gap[c] - offset
-        if g >= 0.0:
+        pr = pressed[i]
+        if (g >= 0.0 and pr == 0.0) or g > band:
             continue
         if clamped[3 * i] or clamped[3 * i + 1] or clamped[3 * i + 2]:
             continue
         nx, ny, nz = normal[c, 0], normal[c, 1], normal[c, 2]
+        supported[i] = 1
+        m = mass[3 * i]
+        scale = m * (1.0 / dt + 0.5 * damping)
         # normal: onto the offset surface, the velocity that brings the node there from xₙ
-        dvn = -g * inv_dtx
+        dvn = -g * inv_dtx if g < 0.0 else 0.0
         vx = v[3 * i] + dvn * nx
         vy = v[3 * i + 1] + dvn * ny
         vz = v[3 * i + 2] + dvn * nz
@@ -129,7 +136,7 @@ def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, 
         rn = rx * nx + ry * ny + rz * nz
         ux, uy, uz = rx - rn * nx, ry - rn * ny, rz - rn * nz
         un = math.sqrt(ux * ux + uy * uy + uz * uz)
-        lim = mu * dvn
+        lim = mu * (dvn + pr / scale)
         s = 1.0 if un <= lim else lim / un
         tx, ty, tz = -s * ux, -s * uy, -s * uz
         vx += tx
@@ -139,8 +146,6 @@ def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, 
         dy = dt_x * (vy - v[3 * i + 1])
         dz = dt_x * (vz - v[3 * i + 2])
         # f_k = m Δv (1/Δt + c/2): the force of the step's equation that gives this Δv
-        m = mass[3 * i]
-        scale = m * (1.0 / dt + 0.5 * damping)
         fx = scale * (vx - v[3 * i])
         fy = scale * (vy - v[3 * i + 1])
         fz = scale * (vz - v[3 * i + 2])
@@ -154,7 +159,7 @@ def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, 
         f[3 * i + 1] += fy
         f[3 * i + 2] += fz
         fn = scale * dvn
-        pressure[i] += fn / area[i]
+        pressure[i] += (fn + pr) / area[i]
         # the tool's work with its centred velocity, f_k = f_k,t + f_k,n kept apart
         ftx, fty, ftz = scale * tx, scale * ty, scale * tz
         f_fric[3 * i] += ftx
@@ -169,9 +174,9 @@ def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, 
         sums[1] += wn
         w_tool += wt + wn
         stats[STAT_ACTIVE] += 1.0
-        stats[STAT_FX] += fx
-        stats[STAT_FY] += fy
-        stats[STAT_FZ] += fz
+        stats[STAT_FX] += fx + pr * nx
+        stats[STAT_FY] += fy + pr * ny
+        stats[STAT_FZ] += fz + pr * nz
     return w_tool
 
 
@@ -211,8 +216,9 @@ def residual_penetration(nodes, gap, offset, clamped) -> float:
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, x_a,
                           v_a, x_b, v_b, mass_a, mass_b, clamped_a, clamped_b, area_a, dt, dt_x,
-                          damping, offset, side, lateral_tol, mu, apply, f_a, f_b, fric_a,
-                          norm_a, fric_b, norm_b, pressure_a, stats) -> float:
+                          damping, offset, side, lateral_tol, mu, pressed_a, band, apply, f_a,
+                          f_b, fric_a, norm_a, fric_b, norm_b, pressure_a, supported_a,
+                          stats) -> float:
     """Ply–ply kinematic contact of ply A's nodes against ply B's triangles (module docstring,
     "Ply–ply"): the contact triangle, closest point c (weights w_j) and gap g along u of each
     slave as :func:`~fenicsx_drape.physics.contact.ply_contact.ply_contact` finds them (the
@@ -223,7 +229,10 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
     P_n = λ/Δt_x, P_t = −u_t/W; the velocities follow (Δv = Δx/Δt_x). Σ m Δv = (1 − Σ w_j) P = 0:
     momentum is conserved exactly. f_a, f_b += m Δv (1/Δt + c/2), their tangential (friction)
     and normal parts also into fric_a, fric_b and norm_a, norm_b (for :func:`impulse_work`);
-    pressure_a += F·u/area. ``apply`` False: only measure. Returns the largest penetration −g
+    pressure_a += F·u/area. pressed_a (N_a,): the force a resting tool's load presses the
+    slave with (as in :func:`kinematic_tool_contact`: its cone μ (P_n + pressed/(1/Δt + c/2)),
+    in contact within ``band``); supported_a (N_a,) ← 1 at the slaves in contact. ``apply``
+    False: only measure. Returns the largest penetration −g
     found (before any correction)."""
     worst = 0.0
     inv_dtx = 1.0 / dt_x
@@ -279,7 +288,9 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         dy = py - (w0 * x_b[i0 + 1] + w1 * x_b[i1 + 1] + w2 * x_b[i2 + 1])
         dz = pz - (w0 * x_b[i0 + 2] + w1 * x_b[i1 + 2] + w2 * x_b[i2 + 2])
         dn = dx * nx + dy * ny + dz * nz
-        if dn - offset >= 0.0:
+        pr = pressed_a[a]
+        reach_g = band if pr > 0.0 else 0.0
+        if dn - offset >= reach_g and (pr == 0.0 or dn - offset > band):
             continue
         lx, ly, lz = dx - dn * nx, dy - dn * ny, dz - dn * nz
         lat2 = lx * lx + ly * ly + lz * lz
@@ -289,7 +300,7 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         if dn > 0.0 and dist > 1e-12 * offset:
             g = dist - offset
-            if g >= 0.0:
+            if (g >= 0.0 and pr == 0.0) or g > band:
                 continue
             nx, ny, nz = dx / dist, dy / dist, dz / dist
         elif lat2 > 1e-24 * offset * offset:
@@ -302,6 +313,7 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
             worst = -g
         if not apply:
             continue
+        supported_a[a] = 1
         # inverse masses (a clamped node does not move)
         ia = 0.0 if (clamped_a[3 * a] or clamped_a[3 * a + 1] or clamped_a[3 * a + 2]) \
             else 1.0 / mass_a[3 * a]
@@ -315,7 +327,7 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         if W <= 0.0:
             continue
         # normal: the momentum P_n = λ/Δt_x along u that closes the gap
-        pn = -g / W * inv_dtx
+        pn = -g / W * inv_dtx if g < 0.0 else 0.0
         # the relative velocity once the normal impulse is applied, its tangential part
         rx = (v_a[3 * a] + ia * pn * nx) - (w0 * (v_b[i0] - ib0 * w0 * pn * nx)
                                               + w1 * (v_b[i1] - ib1 * w1 * pn * nx)
@@ -331,8 +343,8 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         un = math.sqrt(ux * ux + uy * uy + uz * uz)
         # stick: P_t = −u_t/W stops it; slip: |P_t| = μ P_n
         sc = 1.0 / W
-        if un * sc > mu * pn:
-            sc = mu * pn / un
+        if un * sc > mu * (pn + pr / kf):
+            sc = mu * (pn + pr / kf) / un
         # the whole impulse P on the slave, −w_j P on the triangle's nodes
         Px, Py, Pz = pn * nx - sc * ux, pn * ny - sc * uy, pn * nz - sc * uz
         dva_x, dva_y, dva_z = ia * Px, ia * Py, ia * Pz
@@ -371,9 +383,160 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
             norm_b[i] -= w * fn * nx
             norm_b[i + 1] -= w * fn * ny
             norm_b[i + 2] -= w * fn * nz
-        pressure_a[a] += fn / area_a[a]
+        pressure_a[a] += (fn + pr) / area_a[a]
         stats[STAT_ACTIVE] += 1.0
         stats[STAT_FX] += kf * Px
         stats[STAT_FY] += kf * Py
         stats[STAT_FZ] += kf * Pz
     return worst
+
+
+# --- a force-controlled tool resting on the plies ------------------------------------------------
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def resting_distance(nodes, gap, normal, offset, clamped) -> float:
+    """How far a tool pushed along −z can move down until it rests on the candidate nodes:
+    min (d − h/2)/(−n_z) over the nodes not clamped whose tool normal faces down the push
+    (−n_z ≥ ½); negative: up; inf: none faces it."""
+    best = np.inf
+    for c in range(nodes.shape[0]):
+        i = nodes[c]
+        if clamped[3 * i] or clamped[3 * i + 1] or clamped[3 * i + 2]:
+            continue
+        nz = -normal[c, 2]
+        if nz < 0.5:
+            continue
+        s = (gap[c] - offset) / nz
+        if s < best:
+            best = s
+    return best
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def touching_weights(nodes, gap, normal, offset, clamped, area, band, w) -> float:
+    """w (m,) ← a_i of the facing nodes within ``band`` of the tool's offset surface (the nodes
+    it rests on), 0 elsewhere; returns Σ w_i (−n_z,i), so that loads F w_i n_i/Σ have the
+    z-sum −F."""
+    total = 0.0
+    for c in range(nodes.shape[0]):
+        i = nodes[c]
+        w[c] = 0.0
+        if clamped[3 * i] or clamped[3 * i + 1] or clamped[3 * i + 2]:
+            continue
+        nz = -normal[c, 2]
+        if nz < 0.5 or gap[c] - offset > band:
+            continue
+        w[c] = area[i]
+        total += area[i] * nz
+    return total
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def apply_load(nodes, normal, w, scale, supported, load, push, f, stats) -> None:
+    """The tool's force on the nodes it rests on, load_i = scale w_i n_i (Σ load_z = −F for
+    scale = F/Σ w_j (−n_z,j)): at a node ``supported`` (in contact below at the last step) into
+    load (3N,), not a force of the predictor (the node rests on what is below, to which the load
+    goes, :func:`transmit_load`); at another (a wrinkle's crest) into push (3N,) and f (3N,),
+    a force of the next predictor that presses it down. Both zeroed at the candidates first;
+    their sum and the nodes into stats."""
+    for c in range(nodes.shape[0]):
+        i = nodes[c]
+        for k in range(3):
+            lk = scale * w[c] * normal[c, k]
+            if supported[i]:
+                load[3 * i + k] = lk
+                push[3 * i + k] = 0.0
+            else:
+                load[3 * i + k] = 0.0
+                push[3 * i + k] = lk
+                f[3 * i + k] += lk
+        if w[c] > 0.0:
+            stats[STAT_ACTIVE] += 1.0
+            stats[STAT_FX] += load[3 * i]
+            stats[STAT_FY] += load[3 * i + 1]
+            stats[STAT_FZ] += load[3 * i + 2]
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def load_friction(nodes, load, x, v, v_tool, v_tool_mean, mass, clamped, dt, dt_x, damping, mu,
+                  f, f_fric, stats, sums) -> float:
+    """Coulomb friction of a resting tool on the nodes it presses with ``load`` (3N,): the
+    relative tangential velocity u_t (to the tool, in the plane normal to the load) stopped if
+    the force that does it, m |u_t| (1/Δt + c/2), is ≤ μ |load|, else slowed by that much;
+    x, v, f (3N,) as :func:`kinematic_tool_contact`, the friction force into f_fric and its
+    Σ f·v̄_T Δt into sums[0]. Returns the tool's work of it."""
+    kf = 1.0 / dt + 0.5 * damping
+    w_tool = 0.0
+    for c in range(nodes.shape[0]):
+        i = nodes[c]
+        lx, ly, lz = load[3 * i], load[3 * i + 1], load[3 * i + 2]
+        ln = math.sqrt(lx * lx + ly * ly + lz * lz)
+        if ln == 0.0 or clamped[3 * i] or clamped[3 * i + 1] or clamped[3 * i + 2]:
+            continue
+        nx, ny, nz = lx / ln, ly / ln, lz / ln
+        rx, ry, rz = v[3 * i] - v_tool[0], v[3 * i + 1] - v_tool[1], v[3 * i + 2] - v_tool[2]
+        rn = rx * nx + ry * ny + rz * nz
+        ux, uy, uz = rx - rn * nx, ry - rn * ny, rz - rn * nz
+        un = math.sqrt(ux * ux + uy * uy + uz * uz)
+        m = mass[3 * i]
+        lim = mu * ln / (m * kf)
+        s = 1.0 if un <= lim else lim / un
+        tx, ty, tz = -s * ux, -s * uy, -s * uz
+        v[3 * i] += tx
+        v[3 * i + 1] += ty
+        v[3 * i + 2] += tz
+        x[3 * i] += dt_x * tx
+        x[3 * i + 1] += dt_x * ty
+        x[3 * i + 2] += dt_x * tz
+        fx, fy, fz = m * kf * tx, m * kf * ty, m * kf * tz
+        f[3 * i] += fx
+        f[3 * i + 1] += fy
+        f[3 * i + 2] += fz
+        f_fric[3 * i] += fx
+        f_fric[3 * i + 1] += fy
+        f_fric[3 * i + 2] += fz
+        wt = (fx * v_tool_mean[0] + fy * v_tool_mean[1] + fz * v_tool_mean[2]) * dt
+        sums[0] += wt
+        w_tool += wt
+        stats[STAT_FX] += fx
+        stats[STAT_FY] += fy
+        stats[STAT_FZ] += fz
+    return w_tool
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def load_work(nodes, load, v_old, v, dt) -> float:
+    """Σ load·v̄ Δt over the candidate nodes: a resting tool's work through the load it pushes
+    with (the predictor's force)."""
+    w = 0.0
+    for c in range(nodes.shape[0]):
+        i = nodes[c]
+        for k in range(3 * i, 3 * i + 3):
+            w += load[k] * 0.5 * (v_old[k] + v[k]) * dt
+    return w
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def transmit_load(slaves, track, tri, x_a, x_b, offset, band, pressed_a, pressed_b) -> None:
+    """The force pressing the slaves of ply A (a resting tool's load, from above) passed to the
+    nodes of their contact triangles of ply B, pressed_b[j] += w_j pressed_a[a] (w the weights
+    of the closest point), for the slaves within ``band`` of B's offset surface."""
+    for s in range(slaves.shape[0]):
+        a = slaves[s]
+        pr = pressed_a[a]
+        t = track[s]
+        if pr == 0.0 or t < 0:
+            continue
+        i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
+        px, py, pz = x_a[3 * a], x_a[3 * a + 1], x_a[3 * a + 2]
+        w0, w1, w2 = closest_weights(px, py, pz, x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
+                                     x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
+                                     x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
+        dx = px - (w0 * x_b[i0] + w1 * x_b[i1] + w2 * x_b[i2])
+        dy = py - (w0 * x_b[i0 + 1] + w1 * x_b[i1 + 1] + w2 * x_b[i2 + 1])
+        dz = pz - (w0 * x_b[i0 + 2] + w1 * x_b[i1 + 2] + w2 * x_b[i2 + 2])
+        if math.sqrt(dx * dx + dy * dy + dz * dz) - offset > band:
+            continue
+        pressed_b[tri[t, 0]] += w0 * pr
+        pressed_b[tri[t, 1]] += w1 * pr
+        pressed_b[tri[t, 2]] += w2 * pr

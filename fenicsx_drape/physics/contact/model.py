@@ -34,10 +34,17 @@ from mpi4py import MPI
 from fenicsx_drape.errors import SolverError
 from fenicsx_drape.halo import build_exchange, halo_exchange
 from fenicsx_drape.physics.contact.kinematic import (KINEMATIC, MAX_SWEEPS, SWEEP_TOLERANCE,
-                                                     impulse_work, kinematic_ply_contact,
-                                                     kinematic_tool_contact,
-                                                     residual_penetration)
+                                                     apply_load, impulse_work,
+                                                     kinematic_ply_contact,
+                                                     kinematic_tool_contact, load_friction,
+                                                     load_work, residual_penetration,
+                                                     resting_distance, touching_weights,
+                                                     transmit_load)
 from fenicsx_drape.physics.contact.law import ACC_DAMPING, ACC_FRICTION
+
+#: the nodes a resting (force-driven, kinematic) tool presses: those within this fraction of the
+#: ply thickness of its offset surface
+RESTING_BAND = 1e-3
 from fenicsx_drape.physics.contact.penalty import penalty_bound
 from fenicsx_drape.physics.contact.ply_contact import (max_displacement, neighbour_pairs,
                                                        surface_triangles)
@@ -149,6 +156,21 @@ class ContactModel(Term):
         # (contact step, {tool index: Σ_ranks f_z}) from the pairs' collective (_global_rebuild)
         self._summed_reaction = (-1, {})
         self._force_driven = [j for j, tool in enumerate(tools) if tool.motion == "force"]
+        # kinematic: a force-driven tool rests on the plies (_place_resting_tools), its force a
+        # load on the nodes it rests on (per tool pair, 3N: checkpointed with the pair)
+        self._resting_pairs = {i for i, j in enumerate(self._pair_tool)
+                               if self.kinematic and j in self._force_driven}
+        for i in self._resting_pairs:
+            tc = self.tool_pairs[i][2]
+            tc.resting_load = np.zeros(3 * tc.n_nodes)      # on supported nodes
+            tc.pushing_load = np.zeros(3 * tc.n_nodes)      # on the others: in f_c
+        # per ply: the nodes in contact below at the last projection (1), for the resting loads
+        self.supported = [np.zeros(st.ply.x.size // 3, dtype=np.uint8) for st in plies]
+        # per ply: the force the resting tools' loads press each node with (this step's) and
+        # zeros (the sweeps after the first)
+        self._pressed = [np.zeros(st.ply.x.size // 3) for st in plies]
+        self._unpressed = [np.zeros(st.ply.x.size // 3) for st in plies]
+        self.time = 0.0
         self._owned_nodes = [np.arange(st.ply.n_owned, dtype=np.int64) for st in plies]
         self.search_time = 0.0
         self.contact_time = 0.0
@@ -355,6 +377,8 @@ class ContactModel(Term):
         for j, tool in enumerate(self.tools):
             if tool.motion == "fixed":
                 continue                    # at rest: its velocity stays 0, it does no work
+            if tool.motion == "force" and self.kinematic:
+                continue                    # it rests on the plies (_place_resting_tools)
             old = np.asarray(tool.geometry.position, dtype=float)
             if tool.motion == "prescribed":
                 new = tool.start + tool.prescribed.displacement(t_new)
@@ -388,6 +412,8 @@ class ContactModel(Term):
         if self.kinematic:
             for st in self.plies:
                 st.f_c[:] = 0.0
+            if self._resting_pairs:
+                self._place_resting_tools()
             self.contact_time += time.perf_counter() - t0
             return
         for st in self.plies:
@@ -441,6 +467,69 @@ class ContactModel(Term):
         return math.sqrt(max(1.0 - self.alpha_sum / 4.0, 0.0))
 
     # kinematic contact (contact.kinematic) ------------------------------------------------------
+    def set_time(self, t: float) -> None:
+        """The time of the next evaluation (a resting tool's force F(t))."""
+        self.time = t
+
+    def _place_resting_tools(self) -> None:
+        """Every force-driven tool put on the plies (moved along z until it rests on the
+        nearest facing node, contact.kinematic.resting_distance; with none under it, it falls
+        under its force), its force F(t) then the load F a_i n_i/Σ a_j (−n_z,j) on the
+        nodes it rests on (within RESTING_BAND of the thickness) into their f_c: the next
+        predictor's, with the contact impulses of the plies below carrying it to the die, and
+        the cone of its friction (load_friction)."""
+        self._tool_motion = [None] * len(self.plies)
+        self._tool_positions = [tuple(np.asarray(t.geometry.position, dtype=float).tolist())
+                                for t in self.tools]
+        self._tool_search = 0.0
+        for j in self._force_driven:
+            tool = self.tools[j]
+            mine = [i for i in self._resting_pairs if self._pair_tool[i] == j]
+            down = math.inf
+            for i in mine:
+                _, k, tc = self.tool_pairs[i]
+                nodes, near, g, n = self._tool_candidates(i, k)
+                if nodes.size:
+                    st = self.plies[k]
+                    tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
+                    down = min(down, resting_distance(nodes, g, n, tc.offset, st.clamped))
+            if self.comm.size > 1:
+                down = self.comm.allreduce(down, op=MPI.MIN)
+            force = tool.applied_force(self.time)
+            old = np.asarray(tool.geometry.position, dtype=float)
+            if math.isinf(down):           # nothing under it: it falls under its force
+                vz = tool.velocity[2] - self.dt * force / tool.mass
+                new = old + np.array([0.0, 0.0, self.dt * vz])
+            else:
+                new = old - np.array([0.0, 0.0, down])
+            tool.velocity = (new - old) / self.dt
+            tool.geometry.set_position(new)
+            self._tool_positions[j] = tuple(new.tolist())
+            rows, total = [], 0.0
+            for i in mine:
+                _, k, tc = self.tool_pairs[i]
+                nodes, near, g, n = self._tool_candidates(i, k)
+                st = self.plies[k]
+                w = np.zeros(nodes.size)
+                if nodes.size:
+                    tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
+                    total += touching_weights(nodes, g, n, tc.offset, st.clamped, st.area,
+                                              RESTING_BAND * 2.0 * tc.offset, w)
+                rows.append((i, nodes, g, n, w))
+            if self.comm.size > 1:
+                total = self.comm.allreduce(total, op=MPI.SUM)
+            scale = force / total if total > 0.0 else 0.0
+            for i, nodes, g, n, w in rows:
+                tool_, k, tc = self.tool_pairs[i]
+                st = self.plies[k]
+                tc.resting_load[:] = 0.0
+                tc.pushing_load[:] = 0.0
+                tc.stats[0] = 0.0
+                before = tc.stats[3:6].copy()
+                apply_load(nodes, n, w, scale, self.supported[k], tc.resting_load,
+                           tc.pushing_load, st.f_c, tc.stats)
+                tc.stats[1] = residual_penetration(nodes, g, tc.offset, st.clamped)
+                tool.force_on_plies += tc.stats[3:6] - before
     def project(self, dt: float, dt_x: float, damping: float) -> None:
         """Kinematic contact after the predictor (solver.integrator ``implicit``; the tools
         already at t_{n+1}): every tool's penetrating candidate nodes of every ply onto its
@@ -468,15 +557,40 @@ class ContactModel(Term):
             tc.tool_velocity_old[:] = v_tool
         for pair in self.pairs:
             pair.stats[:] = 0.0
+        # a resting tool's friction on the nodes it presses (its load from the last evaluation)
+        for i in sorted(self._resting_pairs):
+            tool, k, tc = self.tool_pairs[i]
+            nodes = listed[i][0]
+            st = self.plies[k]
+            ff, _, sums = self._impulses_tool[i]
+            v_tool, v_mean = v_tools[i]
+            tool.work += load_friction(nodes, tc.resting_load + tc.pushing_load, st.ply.x, st.v,
+                                       v_tool, v_mean, st.ply.mass, st.clamped, dt, dt_x,
+                                       damping, tc.mu, st.f_c, ff, tc.stats, sums)
+        for sup in self.supported:
+            sup[:] = 0
+        # the force their loads press the nodes with, down the stack
+        if self._resting_pairs:
+            for pr in self._pressed:
+                pr[:] = 0.0
+            for i in self._resting_pairs:
+                _, k, tc = self.tool_pairs[i]
+                self._pressed[k] += np.linalg.norm(tc.resting_load.reshape(-1, 3), axis=1)
+            for pair in sorted(self.pairs, key=lambda p: -self.plies[p.a].ply.X[2]):
+                A, B = self.plies[pair.a], self.plies[pair.b]
+                transmit_load(pair.slaves, pair.track, pair.triangles, A.ply.x, B.ply.x,
+                              pair.offset, RESTING_BAND * 2.0 * pair.offset,
+                              self._pressed[pair.a], self._pressed[pair.b])
         # the tools, then the pairs, again while a pair found a penetration (a stack on a tool)
         active = None
         self.sweeps = 0
-        for _ in range(MAX_SWEEPS):
-            self._project_tools(listed, v_tools, dt, dt_x, damping)
+        for sweep in range(MAX_SWEEPS):
+            pressed = self._pressed if sweep == 0 else self._unpressed
+            self._project_tools(listed, v_tools, dt, dt_x, damping, pressed)
             self.sweeps += 1
             if not self.pairs:
                 break
-            converged = self._project_pairs(dt, dt_x, damping)
+            converged = self._project_pairs(dt, dt_x, damping, pressed)
             if active is None:            # the nodes in contact: those of the first sweep
                 active = ([tc.stats[0] for _, _, tc in self.tool_pairs],
                           [pair.stats[0] for pair in self.pairs])
@@ -489,6 +603,11 @@ class ContactModel(Term):
                 pair.stats[0] = n
         for tool, _, tc in self.tool_pairs:
             tool.force_on_plies += tc.stats[3:6]
+        # a resting tool's work through the load it pushes with, with the final velocities
+        for i in self._resting_pairs:
+            tool, k, tc = self.tool_pairs[i]
+            st = self.plies[k]
+            tool.work += load_work(listed[i][0], tc.pushing_load, st.v_old, st.v, dt)
         # the dissipation of the step's impulses, with the nodes' final velocities
         for (_, k, tc), (nodes, _, _, _), (ff, fn, sums) in zip(self.tool_pairs, listed,
                                                                 self._impulses_tool):
@@ -503,40 +622,42 @@ class ContactModel(Term):
             wfb, wnb = impulse_work(pair.b_nodes, fb, nb, B.v_old, B.v, dt)
             pair.acc[ACC_FRICTION] -= wfa + wfb
             pair.acc[ACC_DAMPING] -= wna + wnb
-        # what the corrections left (a node under two tools, a curved surface's projection)
-        for (tool, k, tc), (nodes, near, g, n) in zip(self.tool_pairs, listed):
-            if nodes.size:
+        # what the corrections left (a node under two tools, a curved surface's projection; a
+        # resting tool's: at its placement)
+        for i, ((tool, k, tc), (nodes, near, g, n)) in enumerate(zip(self.tool_pairs, listed)):
+            if nodes.size and i not in self._resting_pairs:
                 st = self.plies[k]
                 tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
                 tc.stats[1] = residual_penetration(nodes, g, tc.offset, st.clamped)
         for pair in self.pairs:
-            pair.stats[1] = self._pair_kernel(pair, dt, dt_x, damping, False)
+            pair.stats[1] = self._pair_kernel(pair, dt, dt_x, damping, False, self._unpressed)
         search = self._tool_search + sum(pair.search_time for pair in self.pairs) - s0
         self.search_time += search
         self.contact_time += time.perf_counter() - t0 - search
 
-    def _project_tools(self, listed, v_tools, dt, dt_x, damping) -> None:
+    def _project_tools(self, listed, v_tools, dt, dt_x, damping, pressed) -> None:
         """One pass of every tool over its candidate nodes (:func:`kinematic_tool_contact`)."""
-        for (tool, k, tc), (nodes, near, g, n), (v_tool, v_mean), (ff, fn, sums) in zip(
-                self.tool_pairs, listed, v_tools, self._impulses_tool):
-            if nodes.size == 0:
+        for i, ((tool, k, tc), (nodes, near, g, n), (v_tool, v_mean), (ff, fn, sums)) in enumerate(
+                zip(self.tool_pairs, listed, v_tools, self._impulses_tool)):
+            if nodes.size == 0 or i in self._resting_pairs:
                 continue
             st = self.plies[k]
             tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
             tool.work += kinematic_tool_contact(
                 nodes, g, n, st.ply.x, st.v, v_tool, v_mean, st.ply.mass, st.clamped, st.area,
-                dt, dt_x, damping, tc.offset, tc.mu, st.f_c, ff, fn, st.pressure, tc.stats, sums)
+                dt, dt_x, damping, tc.offset, tc.mu, pressed[k], RESTING_BAND * 2.0 * tc.offset,
+                st.f_c, ff, fn, st.pressure, self.supported[k], tc.stats, sums)
 
-    def _project_pairs(self, dt, dt_x, damping) -> bool:
+    def _project_pairs(self, dt, dt_x, damping, pressed) -> bool:
         """One pass of every ply pair over its slaves (:func:`kinematic_ply_contact`); True
         when none found a penetration beyond SWEEP_TOLERANCE of its offset."""
         converged = True
         for pair in self.pairs:
-            worst = self._pair_kernel(pair, dt, dt_x, damping, True)
+            worst = self._pair_kernel(pair, dt, dt_x, damping, True, pressed)
             converged &= worst <= SWEEP_TOLERANCE * pair.offset
         return converged
 
-    def _pair_kernel(self, pair, dt, dt_x, damping, apply: bool) -> float:
+    def _pair_kernel(self, pair, dt, dt_x, damping, apply: bool, pressed) -> float:
         """:func:`kinematic_ply_contact` of one pair (its Verlet list updated first); the
         largest penetration it found."""
         A, B = self.plies[pair.a], self.plies[pair.b]
@@ -546,8 +667,8 @@ class ContactModel(Term):
             pair.slaves, pair.cand_ptr, pair.cand_tri, pair.cand_d0, 2.0 * pair.delta,
             pair.reach, pair.track, pair.triangles, A.ply.x, A.v, B.ply.x, B.v, A.ply.mass,
             B.ply.mass, A.clamped, B.clamped, A.area, dt, dt_x, damping, pair.offset, pair.side,
-            pair.lateral_tol, pair.mu, apply, A.f_c, B.f_c, fa, na, fb, nb, A.pressure,
-            pair.stats)
+            pair.lateral_tol, pair.mu, pressed[pair.a], RESTING_BAND * 2.0 * pair.offset, apply,
+            A.f_c, B.f_c, fa, na, fb, nb, A.pressure, self.supported[pair.a], pair.stats)
 
     def dead_load(self) -> float:
         """The force-driven tools' applied forces |F|."""
