@@ -394,14 +394,14 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
 # --- a force-controlled tool resting on the plies ------------------------------------------------
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def resting_distance(nodes, gap, normal, offset, clamped) -> float:
-    """How far a tool pushed along −z can move down until it rests on the candidate nodes:
-    min (d − h/2)/(−n_z) over the nodes not clamped whose tool normal faces down the push
-    (−n_z ≥ ½); negative: up; inf: none faces it."""
+def resting_distance(nodes, gap, normal, offset, clamped, supported) -> float:
+    """How far a tool pushed along −z can move down until it rests on the candidate nodes that
+    lie on something (``supported``): min (d − h/2)/(−n_z) over those not clamped whose tool
+    normal faces down the push (−n_z ≥ ½); negative: up; inf: none."""
     best = np.inf
     for c in range(nodes.shape[0]):
         i = nodes[c]
-        if clamped[3 * i] or clamped[3 * i + 1] or clamped[3 * i + 2]:
+        if not supported[i] or clamped[3 * i] or clamped[3 * i + 1] or clamped[3 * i + 2]:
             continue
         nz = -normal[c, 2]
         if nz < 0.5:
@@ -413,15 +413,15 @@ def resting_distance(nodes, gap, normal, offset, clamped) -> float:
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def touching_weights(nodes, gap, normal, offset, clamped, area, band, w) -> float:
-    """w (m,) ← a_i of the facing nodes within ``band`` of the tool's offset surface (the nodes
-    it rests on), 0 elsewhere; returns Σ w_i (−n_z,i), so that loads F w_i n_i/Σ have the
-    z-sum −F."""
+def touching_weights(nodes, gap, normal, offset, clamped, supported, area, band, w) -> float:
+    """w (m,) ← a_i of the supported facing nodes within ``band`` of the tool's offset surface
+    (the nodes it rests on), 0 elsewhere; returns Σ w_i (−n_z,i), so that loads F w_i n_i/Σ have
+    the z-sum −F."""
     total = 0.0
     for c in range(nodes.shape[0]):
         i = nodes[c]
         w[c] = 0.0
-        if clamped[3 * i] or clamped[3 * i + 1] or clamped[3 * i + 2]:
+        if not supported[i] or clamped[3 * i] or clamped[3 * i + 1] or clamped[3 * i + 2]:
             continue
         nz = -normal[c, 2]
         if nz < 0.5 or gap[c] - offset > band:
@@ -432,24 +432,15 @@ def touching_weights(nodes, gap, normal, offset, clamped, area, band, w) -> floa
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def apply_load(nodes, normal, w, scale, supported, load, push, f, stats) -> None:
+def apply_load(nodes, normal, w, scale, load, stats) -> None:
     """The tool's force on the nodes it rests on, load_i = scale w_i n_i (Σ load_z = −F for
-    scale = F/Σ w_j (−n_z,j)): at a node ``supported`` (in contact below at the last step) into
-    load (3N,), not a force of the predictor (the node rests on what is below, to which the load
-    goes, :func:`transmit_load`); at another (a wrinkle's crest) into push (3N,) and f (3N,),
-    a force of the next predictor that presses it down. Both zeroed at the candidates first;
-    their sum and the nodes into stats."""
+    scale = F/Σ w_j (−n_z,j)), into load (3N,) (zeroed at the candidates first): not a force
+    of the predictor, the nodes rest on what is below, to which the load goes
+    (:func:`transmit_load`); its sum and the nodes into stats."""
     for c in range(nodes.shape[0]):
         i = nodes[c]
         for k in range(3):
-            lk = scale * w[c] * normal[c, k]
-            if supported[i]:
-                load[3 * i + k] = lk
-                push[3 * i + k] = 0.0
-            else:
-                load[3 * i + k] = 0.0
-                push[3 * i + k] = lk
-                f[3 * i + k] += lk
+            load[3 * i + k] = scale * w[c] * normal[c, k]
         if w[c] > 0.0:
             stats[STAT_ACTIVE] += 1.0
             stats[STAT_FX] += load[3 * i]
@@ -502,18 +493,6 @@ def load_friction(nodes, load, x, v, v_tool, v_tool_mean, mass, clamped, dt, dt_
         stats[STAT_FY] += fy
         stats[STAT_FZ] += fz
     return w_tool
-
-
-@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def load_work(nodes, load, v_old, v, dt) -> float:
-    """Σ load·v̄ Δt over the candidate nodes: a resting tool's work through the load it pushes
-    with (the predictor's force)."""
-    w = 0.0
-    for c in range(nodes.shape[0]):
-        i = nodes[c]
-        for k in range(3 * i, 3 * i + 3):
-            w += load[k] * 0.5 * (v_old[k] + v[k]) * dt
-    return w
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)

@@ -37,9 +37,8 @@ from fenicsx_drape.physics.contact.kinematic import (KINEMATIC, MAX_SWEEPS, SWEE
                                                      apply_load, impulse_work,
                                                      kinematic_ply_contact,
                                                      kinematic_tool_contact, load_friction,
-                                                     load_work, residual_penetration,
-                                                     resting_distance, touching_weights,
-                                                     transmit_load)
+                                                     residual_penetration, resting_distance,
+                                                     touching_weights, transmit_load)
 from fenicsx_drape.physics.contact.law import ACC_DAMPING, ACC_FRICTION
 
 #: the nodes a resting (force-driven, kinematic) tool presses: those within this fraction of the
@@ -162,10 +161,14 @@ class ContactModel(Term):
                                if self.kinematic and j in self._force_driven}
         for i in self._resting_pairs:
             tc = self.tool_pairs[i][2]
-            tc.resting_load = np.zeros(3 * tc.n_nodes)      # on supported nodes
-            tc.pushing_load = np.zeros(3 * tc.n_nodes)      # on the others: in f_c
+            tc.resting_load = np.zeros(3 * tc.n_nodes)      # on the nodes it rests on
+        # the force of the resting tools' impulses on the plies in the last projection (the
+        # reaction of their own motion, _place_resting_tools)
+        self._push = {j: np.zeros(3) for j in self._force_driven}
         # per ply: the nodes in contact below at the last projection (1), for the resting loads
         self.supported = [np.zeros(st.ply.x.size // 3, dtype=np.uint8) for st in plies]
+        self._scratch = [np.zeros(st.ply.x.size // 3, dtype=np.uint8) for st in plies]
+        self._projected = False          # before the first projection: _initial_support
         # per ply: the force the resting tools' loads press each node with (this step's) and
         # zeros (the sweeps after the first)
         self._pressed = [np.zeros(st.ply.x.size // 3) for st in plies]
@@ -471,17 +474,49 @@ class ContactModel(Term):
         """The time of the next evaluation (a resting tool's force F(t))."""
         self.time = t
 
+    def _initial_support(self) -> None:
+        """Before the first projection: the nodes within RESTING_BAND of the thickness of a tool
+        that holds them (not a resting one) and, ply by ply up the stack, of a supported node's
+        ply below (its pair's triangles) are ``supported``."""
+        for i, (tool, k, tc) in enumerate(self.tool_pairs):
+            if i in self._resting_pairs:
+                continue
+            nodes, near, g, n = self._tool_candidates(i, k)
+            if nodes.size:
+                tool.geometry.gap_at_nodes(self.plies[k].ply.x, nodes, g, n, near)
+                near_tool = g - tc.offset <= RESTING_BAND * 2.0 * tc.offset
+                self.supported[k][nodes[near_tool]] = 1
+        for pair in sorted(self.pairs, key=lambda p: self.plies[p.a].ply.X[2]):
+            A, B = self.plies[pair.a], self.plies[pair.b]
+            pair.update(A.ply.x, B.ply.x)
+            scratch = [np.zeros(A.ply.x.size), np.zeros(A.ply.x.size), np.zeros(B.ply.x.size),
+                       np.zeros(B.ply.x.size)]
+            seen = np.zeros(A.ply.x.size // 3, dtype=np.uint8)
+            kinematic_ply_contact(
+                pair.slaves, pair.cand_ptr, pair.cand_tri, pair.cand_d0, 2.0 * pair.delta,
+                pair.reach, pair.track, pair.triangles, A.ply.x.copy(), A.v.copy(),
+                B.ply.x.copy(), B.v.copy(), A.ply.mass, B.ply.mass, A.clamped, B.clamped,
+                A.area, self.dt, self.dt, 0.0, pair.offset, pair.side, pair.lateral_tol, 0.0,
+                np.ones(A.ply.x.size // 3), RESTING_BAND * 2.0 * pair.offset, True,
+                np.zeros(A.ply.x.size), np.zeros(B.ply.x.size), *scratch,
+                np.zeros(A.ply.x.size // 3), seen, np.zeros(pair.stats.size))
+            self.supported[pair.a][seen.astype(bool)] = 1
+
     def _place_resting_tools(self) -> None:
-        """Every force-driven tool put on the plies (moved along z until it rests on the
-        nearest facing node, contact.kinematic.resting_distance; with none under it, it falls
-        under its force), its force F(t) then the load F a_i n_i/Σ a_j (−n_z,j) on the
-        nodes it rests on (within RESTING_BAND of the thickness) into their f_c: the next
-        predictor's, with the contact impulses of the plies below carrying it to the die, and
-        the cone of its friction (load_friction)."""
+        """Every force-driven tool moved to t_{n+1} (after the projection): by its own dynamics,
+        z̈ = (R − F)/m with R the reaction of the impulses by which it pushed nodes lying on
+        nothing (a wrinkle's crest: it pushes them as any tool does), but never below the
+        nodes that lie on something below (``supported`` at the projection): there it rests
+        (contact.kinematic.resting_distance), and the rest of its force F(t) − R is the load
+        F a_i n_i/Σ a_j (−n_z,j) on the nodes it rests on (within RESTING_BAND of the
+        thickness), passed down the stack to the die (transmit_load) as the cone of every
+        interface's friction and of its own (load_friction), not a force of the predictor."""
         self._tool_motion = [None] * len(self.plies)
         self._tool_positions = [tuple(np.asarray(t.geometry.position, dtype=float).tolist())
                                 for t in self.tools]
         self._tool_search = 0.0
+        if not self._projected:
+            self._initial_support()
         for j in self._force_driven:
             tool = self.tools[j]
             mine = [i for i in self._resting_pairs if self._pair_tool[i] == j]
@@ -492,16 +527,18 @@ class ContactModel(Term):
                 if nodes.size:
                     st = self.plies[k]
                     tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
-                    down = min(down, resting_distance(nodes, g, n, tc.offset, st.clamped))
+                    down = min(down, resting_distance(nodes, g, n, tc.offset, st.clamped,
+                                                      self.supported[k]))
+            push = self._push[j]
             if self.comm.size > 1:
                 down = self.comm.allreduce(down, op=MPI.MIN)
+                push = self.comm.allreduce(push, op=MPI.SUM)
             force = tool.applied_force(self.time)
+            reaction = -float(push[2])
             old = np.asarray(tool.geometry.position, dtype=float)
-            if math.isinf(down):           # nothing under it: it falls under its force
-                vz = tool.velocity[2] - self.dt * force / tool.mass
-                new = old + np.array([0.0, 0.0, self.dt * vz])
-            else:
-                new = old - np.array([0.0, 0.0, down])
+            vz = tool.velocity[2] + self.dt * (reaction - force) / tool.mass
+            rests = self.dt * vz <= -down
+            new = old + np.array([0.0, 0.0, -down if rests else self.dt * vz])
             tool.velocity = (new - old) / self.dt
             tool.geometry.set_position(new)
             self._tool_positions[j] = tuple(new.tolist())
@@ -513,23 +550,25 @@ class ContactModel(Term):
                 w = np.zeros(nodes.size)
                 if nodes.size:
                     tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
-                    total += touching_weights(nodes, g, n, tc.offset, st.clamped, st.area,
-                                              RESTING_BAND * 2.0 * tc.offset, w)
+                    if rests:
+                        total += touching_weights(nodes, g, n, tc.offset, st.clamped,
+                                                  self.supported[k], st.area,
+                                                  RESTING_BAND * 2.0 * tc.offset, w)
                 rows.append((i, nodes, g, n, w))
             if self.comm.size > 1:
                 total = self.comm.allreduce(total, op=MPI.SUM)
-            scale = force / total if total > 0.0 else 0.0
+            scale = max(force - reaction, 0.0) / total if total > 0.0 else 0.0
             for i, nodes, g, n, w in rows:
-                tool_, k, tc = self.tool_pairs[i]
+                _, k, tc = self.tool_pairs[i]
                 st = self.plies[k]
                 tc.resting_load[:] = 0.0
-                tc.pushing_load[:] = 0.0
-                tc.stats[0] = 0.0
                 before = tc.stats[3:6].copy()
-                apply_load(nodes, n, w, scale, self.supported[k], tc.resting_load,
-                           tc.pushing_load, st.f_c, tc.stats)
-                tc.stats[1] = residual_penetration(nodes, g, tc.offset, st.clamped)
+                apply_load(nodes, n, w, scale, tc.resting_load, tc.stats)
+                if nodes.size:
+                    tc.stats[1] = max(tc.stats[1],
+                                      residual_penetration(nodes, g, tc.offset, st.clamped))
                 tool.force_on_plies += tc.stats[3:6] - before
+
     def project(self, dt: float, dt_x: float, damping: float) -> None:
         """Kinematic contact after the predictor (solver.integrator ``implicit``; the tools
         already at t_{n+1}): every tool's penetrating candidate nodes of every ply onto its
@@ -538,6 +577,7 @@ class ContactModel(Term):
         tools' forces and work; then the penetration left, measured again."""
         if not self.kinematic:
             return
+        self._projected = True
         t0 = time.perf_counter()
         s0 = sum(pair.search_time for pair in self.pairs)
         for st in self.plies:
@@ -564,11 +604,13 @@ class ContactModel(Term):
             st = self.plies[k]
             ff, _, sums = self._impulses_tool[i]
             v_tool, v_mean = v_tools[i]
-            tool.work += load_friction(nodes, tc.resting_load + tc.pushing_load, st.ply.x, st.v,
-                                       v_tool, v_mean, st.ply.mass, st.clamped, dt, dt_x,
-                                       damping, tc.mu, st.f_c, ff, tc.stats, sums)
+            tool.work += load_friction(nodes, tc.resting_load, st.ply.x, st.v, v_tool, v_mean,
+                                       st.ply.mass, st.clamped, dt, dt_x, damping, tc.mu,
+                                       st.f_c, ff, tc.stats, sums)
         for sup in self.supported:
             sup[:] = 0
+        for push in self._push.values():
+            push[:] = 0.0
         # the force their loads press the nodes with, down the stack
         if self._resting_pairs:
             for pr in self._pressed:
@@ -603,11 +645,6 @@ class ContactModel(Term):
                 pair.stats[0] = n
         for tool, _, tc in self.tool_pairs:
             tool.force_on_plies += tc.stats[3:6]
-        # a resting tool's work through the load it pushes with, with the final velocities
-        for i in self._resting_pairs:
-            tool, k, tc = self.tool_pairs[i]
-            st = self.plies[k]
-            tool.work += load_work(listed[i][0], tc.pushing_load, st.v_old, st.v, dt)
         # the dissipation of the step's impulses, with the nodes' final velocities
         for (_, k, tc), (nodes, _, _, _), (ff, fn, sums) in zip(self.tool_pairs, listed,
                                                                 self._impulses_tool):
@@ -625,7 +662,7 @@ class ContactModel(Term):
         # what the corrections left (a node under two tools, a curved surface's projection; a
         # resting tool's: at its placement)
         for i, ((tool, k, tc), (nodes, near, g, n)) in enumerate(zip(self.tool_pairs, listed)):
-            if nodes.size and i not in self._resting_pairs:
+            if nodes.size:
                 st = self.plies[k]
                 tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
                 tc.stats[1] = residual_penetration(nodes, g, tc.offset, st.clamped)
@@ -637,16 +674,29 @@ class ContactModel(Term):
 
     def _project_tools(self, listed, v_tools, dt, dt_x, damping, pressed) -> None:
         """One pass of every tool over its candidate nodes (:func:`kinematic_tool_contact`)."""
-        for i, ((tool, k, tc), (nodes, near, g, n), (v_tool, v_mean), (ff, fn, sums)) in enumerate(
-                zip(self.tool_pairs, listed, v_tools, self._impulses_tool)):
-            if nodes.size == 0 or i in self._resting_pairs:
+        # the resting tools first and in the first sweep only: the tools that hold the plies
+        # (the die) and the pairs have the last word, a pinched node ends on the die
+        rows = list(enumerate(zip(self.tool_pairs, listed, v_tools, self._impulses_tool)))
+        rows.sort(key=lambda r: r[0] not in self._resting_pairs)
+        for i, ((tool, k, tc), (nodes, near, g, n), (v_tool, v_mean), (ff, fn, sums)) in rows:
+            if nodes.size == 0 or (i in self._resting_pairs and pressed is self._unpressed):
                 continue
             st = self.plies[k]
             tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
+            # a resting tool pushes what lies on nothing: its pushes neither support a node nor
+            # use the load it rests with (its friction there: load_friction); their reaction is
+            # that of its own motion
+            resting = i in self._resting_pairs
+            if resting:
+                f0 = tc.stats[3:6].copy()
             tool.work += kinematic_tool_contact(
                 nodes, g, n, st.ply.x, st.v, v_tool, v_mean, st.ply.mass, st.clamped, st.area,
-                dt, dt_x, damping, tc.offset, tc.mu, pressed[k], RESTING_BAND * 2.0 * tc.offset,
-                st.f_c, ff, fn, st.pressure, self.supported[k], tc.stats, sums)
+                dt, dt_x, damping, tc.offset, tc.mu,
+                self._unpressed[k] if resting else pressed[k], RESTING_BAND * 2.0 * tc.offset,
+                st.f_c, ff, fn, st.pressure,
+                self._scratch[k] if resting else self.supported[k], tc.stats, sums)
+            if resting:
+                self._push[self._pair_tool[i]] += tc.stats[3:6] - f0
 
     def _project_pairs(self, dt, dt_x, damping, pressed) -> bool:
         """One pass of every ply pair over its slaves (:func:`kinematic_ply_contact`); True
