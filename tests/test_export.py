@@ -18,7 +18,8 @@ import pytest
 
 from fenicsx_drape.cli import main
 from fenicsx_drape.export.formats import FORMATS, export_result, write_format
-from fenicsx_drape.export.orientations import load_orientations
+from fenicsx_drape.export.orientations import (MIDSIDE_FIELD, DrapeOrientations, load_orientations,
+                                               ply_orientation)
 from fenicsx_drape.post.reading import load_result
 from fenicsx_drape.run import run_scene
 
@@ -161,10 +162,12 @@ def test_directions_give_the_solvers_shear_angle(result_dir, drape):
         assert np.allclose(np.linalg.norm(p.warp, axis=1), 1.0)
         assert np.abs(np.einsum("ij,ij->i", p.warp, p.normal)).max() < 1e-12   # tangent
         assert np.abs(np.einsum("ij,ij->i", p.weft, p.normal)).max() < 1e-12
-        # volume of each element: t A = t0 A0
+        res_ply = next(q for q in res["plies"] if q["name"] == p.name)
+        if p.n_elements != res_ply["cells"].shape[0]:
+            continue        # a P2 ply's sub-triangles: t = t0/J at their centroids (sphere test)
+        # volume of each element (a P1 cell, or the vertex triangle of a P2 cell): t A = t0 A0
         x = p.points[p.triangles]
         area = 0.5 * np.linalg.norm(np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), axis=1)
-        res_ply = next(q for q in res["plies"] if q["name"] == p.name)
         X = res_ply["X"][p.triangles]
         area0 = 0.5 * np.linalg.norm(np.cross(X[:, 1] - X[:, 0], X[:, 2] - X[:, 0]), axis=1)
         assert np.allclose(p.thickness * area, p.nominal_thickness * area0, rtol=1e-12)
@@ -459,6 +462,189 @@ def test_default_directory(result_dir):
     assert paths == [result_dir / "export" / "export_two_ply.k"] and paths[0].is_file()
 
 
+# ------------------------------------------------------------------ degree 2 on a sphere
+
+SPHERE_R = 50.0       # mm
+P2_WARP = 30.0        # degrees, the ply's warp angle
+P2_T0 = 1.3           # mm
+#: the reference centroids of the 4 sub-triangles of a 6-node cell, barycentric: symmetric in
+#: the vertices, so the same set whatever the node order of an element read back
+SUB_CENTROIDS = np.array([[4, 1, 1], [1, 4, 1], [1, 1, 4], [2, 2, 2]]) / 6.0
+
+
+def sphere(P):
+    """The azimuthal equidistant map of the plane onto the sphere of radius R about the
+    origin: the point at distance r from the z axis goes to polar angle r/R, x = (R sin(r/R)
+    X/r, R sin(r/R) Y/r, R cos(r/R)): radial lines keep their length, circles shrink by
+    sin(r/R)/(r/R), so the yarns shear."""
+    X, Y = P[:, 0], P[:, 1]
+    r = np.hypot(X, Y)
+    S = SPHERE_R * np.sin(r / SPHERE_R) / r
+    return np.stack([S * X, S * Y, SPHERE_R * np.cos(r / SPHERE_R)], axis=1)
+
+
+def sphere_gradient(P):
+    """∂x/∂(X, Y) (m, 3, 2) of :func:`sphere` in closed form: with S(r) = R sin(r/R)/r,
+    S' = (r cos(r/R) − R sin(r/R))/r², ∂(S X)/∂X = S + S' X²/r, ∂(S X)/∂Y = S' X Y/r, ...,
+    ∂(R cos(r/R))/∂X = −sin(r/R) X/r."""
+    X, Y = P[:, 0], P[:, 1]
+    r = np.hypot(X, Y)
+    S = SPHERE_R * np.sin(r / SPHERE_R) / r
+    dS = (r * np.cos(r / SPHERE_R) - SPHERE_R * np.sin(r / SPHERE_R)) / r ** 2
+    dX = np.stack([S + dS * X * X / r, dS * X * Y / r, -np.sin(r / SPHERE_R) * X / r], axis=1)
+    dY = np.stack([dS * X * Y / r, S + dS * Y * Y / r, -np.sin(r / SPHERE_R) * Y / r], axis=1)
+    return np.stack([dX, dY], axis=2)
+
+
+def p2_grid(x0, x1, y0, y1, n):
+    """6-node triangles (vertices, then the mid-side nodes of edges (1, 2), (0, 2), (0, 1)) on
+    an n × n grid of squares, each cut along a diagonal; nodes on the (2n + 1)² half-step grid."""
+    I, J = np.meshgrid(np.arange(2 * n + 1), np.arange(2 * n + 1), indexing="ij")
+    X = np.stack([x0 + (x1 - x0) * I.ravel() / (2 * n), y0 + (y1 - y0) * J.ravel() / (2 * n),
+                  np.zeros(I.size)], axis=1)
+    cells = []
+    for i in range(n):
+        for j in range(n):
+            for v in (((2 * i, 2 * j), (2 * i + 2, 2 * j), (2 * i, 2 * j + 2)),
+                      ((2 * i + 2, 2 * j), (2 * i + 2, 2 * j + 2), (2 * i, 2 * j + 2))):
+                mid = [((v[a][0] + v[b][0]) // 2, (v[a][1] + v[b][1]) // 2)
+                       for a, b in ((1, 2), (0, 2), (0, 1))]
+                cells.append([p * (2 * n + 1) + q for p, q in list(v) + mid])
+    return X, np.array(cells)
+
+
+@pytest.fixture(scope="module")
+def sphere_ply():
+    """A P2 ply formed onto the sphere: 4 × 4 squares of 10 mm (32 cells) at 5 to 64 mm from
+    the pole, every node (vertices and mid-side nodes) placed on the sphere by the map."""
+    X, cells = p2_grid(5.0, 45.0, -20.0, 20.0, 4)
+    return {"name": "cap", "X": X, "x": sphere(X), "cells": cells}
+
+
+def sphere_drape(ply):
+    o = ply_orientation(ply, warp_angle=P2_WARP, thickness=P2_T0)
+    return DrapeOrientations(scene="sphere", time=0.0, source="analytic", plies=[o])
+
+
+def read_back(fmt, path):
+    """Nodes, triangles, the warp and weft directions (unit 3-vectors in each element's plane)
+    and the thickness of every element, from the file as written, in the format's own
+    convention (the readers above)."""
+    if fmt in ("abaqus", "calculix"):
+        nodes, elems, layers = read_inp(path)
+        index = {i: k for k, i in enumerate(sorted(nodes))}
+        ids = sorted(elems)
+        tri = np.array([[index[n] for n in elems[e][:3]] for e in ids])
+        dirs = [np.array([layers[e][k][0] for e in ids]) for k in (0, 1)]
+        t = np.array([layers[e][0][1] + layers[e][1][1] for e in ids])
+        return np.array([nodes[i] for i in sorted(nodes)]), tri, dirs[0], dirs[1], t
+    if fmt == "lsdyna":
+        nodes, elems = read_keyword(path)
+        pts = np.array([nodes[i] for i in sorted(nodes)])
+        tri = np.array([e[2][:3] for e in elems]) - 1
+        psi = [np.array([e[k] for e in elems]) for k in (4, 6)]
+        t = np.array([e[3] + e[5] for e in elems])
+    elif fmt == "nastran":
+        cards = read_bulk(path)
+        grids = {int(f[0]): np.array([float(v) for v in f[2:5]]) for n, f in cards if n == "GRID"}
+        tria = [f for n, f in cards if n == "CTRIA3"]
+        pcomp = {int(f[0]): f for n, f in cards if n == "PCOMP"}
+        pts = np.array([grids[i] for i in sorted(grids)])
+        tri = np.array([[int(v) for v in f[2:5]] for f in tria]) - 1
+        theta = np.array([float(f[5]) for f in tria])
+        layers = [pcomp[int(f[1])] for f in tria]
+        psi = [theta + np.array([float(p[k]) for p in layers]) for k in (10, 14)]
+        t = np.array([float(p[9]) + float(p[13]) for p in layers])
+    elif fmt == "radioss":
+        nodes, elems, plies, drapes = read_radioss(path)
+        pts = np.array([nodes[i] for i in sorted(nodes)])
+        ids = sorted(drapes[plies[1]["drape"]])
+        tri = np.array([elems[e] for e in ids]) - 1
+        d = np.array([drapes[plies[1]["drape"]][e] for e in ids])
+        _, _, n = frame(pts, tri)
+        p = np.array([1.0, 0.0, 0.0]) - n[:, [0]] * n           # V = x projected, about n
+        p /= np.linalg.norm(p, axis=1)[:, None]
+        q = np.cross(n, p)
+        angles = [np.radians(plies[1]["phi"] + d[:, k]) for k in (1, 3)]
+        dirs = [np.cos(a)[:, None] * p + np.sin(a)[:, None] * q for a in angles]
+        return pts, tri, dirs[0], dirs[1], plies[1]["t"] * d[:, 0]
+    else:                                                          # vtu, xdmf (meshio)
+        m = meshio.read(path)
+        pts, tri = m.points, m.cells_dict["triangle"]
+        c = {k: v[0] for k, v in m.cell_data.items()}
+        psi = [c["warp_angle_edge"], c["weft_angle_edge"]]
+        t = c["thickness"]
+    e1, e2, _ = frame(pts, tri)
+    dirs = [np.cos(np.radians(a))[:, None] * e1 + np.sin(np.radians(a))[:, None] * e2 for a in psi]
+    return pts, tri, dirs[0], dirs[1], t
+
+
+def sphere_errors(fmt, ply, tmp_path):
+    """Per element read back and per reference point of it (the centroids of the P2 cell's 4
+    sub-triangles for a vertex triangle, its own centroid for a sub-triangle): the warp and
+    weft angles read back less the closed-form ones, the image of the reference yarn by the
+    sphere's gradient at that point projected onto the element's plane, both measured from the
+    element's first edge (degrees, modulo 180°); and the thickness read back over the closed
+    form t₀/√det(FᵀF) at the element's centroid."""
+    path = write_format(sphere_drape(ply), fmt, tmp_path)[0]
+    pts, tri, warp, weft, t = read_back(fmt, path)
+    n_nodes = ply["x"].shape[0]          # (CalculiX's S6 mid-side nodes come after them)
+    assert np.allclose(pts[:n_nodes], ply["x"], rtol=0, atol=1e-9)     # the nodes as given
+    X = ply["X"][tri]                                               # (m, 3, 3) reference corners
+    vertex_triangles = ply["cells"].shape[1] == 3
+    centroids = SUB_CENTROIDS if vertex_triangles else np.full((1, 3), 1.0 / 3.0)
+    e1, e2, n = frame(pts, tri)
+    th = np.radians(P2_WARP)
+    errors = []
+    for lam in centroids:
+        F = sphere_gradient(np.einsum("k,mki->mi", lam, X))
+        for read, a in ((warp, (np.cos(th), np.sin(th))), (weft, (-np.sin(th), np.cos(th)))):
+            exact = F @ np.array(a)
+            exact -= np.einsum("ij,ij->i", exact, n)[:, None] * n
+            errors.append(line_diff(angle_of(read, e1, e2), angle_of(exact, e1, e2)))
+    F = sphere_gradient(X.mean(axis=1))
+    thickness_ratio = t * np.sqrt(np.linalg.det(np.einsum("mki,mkj->mij", F, F))) / P2_T0
+    return np.abs(np.array(errors)).max(), thickness_ratio
+
+
+@pytest.mark.parametrize("fmt", ["abaqus", "calculix", "lsdyna", "nastran", "radioss", "vtu", "xdmf"])
+def test_p2_ply_exports_the_fibre_angle_of_each_sub_triangle(sphere_ply, tmp_path, fmt):
+    """A P2 ply formed onto a sphere (positions set by the map, no run) is exported as 4 linear
+    triangles per cell whose warp and weft angles, read back in the format's convention, are the
+    closed-form ones at each sub-triangle's centroid within 0.5° (measured: 0.124°, the P2
+    interpolation's error of F there), and its thickness t₀/J there within 1% (measured 0.31%).
+    The same positions exported on the vertex triangles (the chords of the cells, what a result
+    holding vertex positions only gives) miss the closed-form angles at those points by up to
+    2.85° (and the thickness at the cell's centroid by 2.9%)."""
+    new_error, ratio = sphere_errors(fmt, sphere_ply, tmp_path / "p2")
+    vertices = {**sphere_ply, "cells": sphere_ply["cells"][:, :3]}
+    old_error, _ = sphere_errors(fmt, vertices, tmp_path / "vertex")
+    assert new_error < 0.5
+    assert old_error > 2.5
+    assert np.abs(ratio - 1.0).max() < 1e-2
+
+
+def test_p2_cells_from_the_midside_field(sphere_ply):
+    """A result mesh of 3-node cells with the cell field of the mid-side positions is rebuilt
+    as the 6-node mesh (one node per edge, shared by its cells: the exported mesh is
+    conforming) and exports exactly what the 6-node mesh does."""
+    cells = sphere_ply["cells"]
+    X, x = sphere_ply["X"], sphere_ply["x"]
+    vertices = np.unique(cells[:, :3])
+    index = np.full(X.shape[0], -1)
+    index[vertices] = np.arange(vertices.size)
+    result = {"name": "cap", "X": X[vertices], "x": x[vertices], "cells": index[cells[:, :3]],
+              "cell": {MIDSIDE_FIELD: x[cells[:, 3:]].reshape(-1, 9)}}
+    full = ply_orientation(sphere_ply, warp_angle=P2_WARP, thickness=P2_T0)
+    rebuilt = ply_orientation(result, warp_angle=P2_WARP, thickness=P2_T0)
+    assert rebuilt.points.shape[0] == np.unique(cells).size          # vertices + edges
+    assert rebuilt.n_elements == 4 * cells.shape[0]
+    assert np.array_equal(rebuilt.points[rebuilt.triangles], full.points[full.triangles])
+    for name in ("warp", "weft", "normal", "shear_angle", "thinning"):
+        assert np.allclose(getattr(rebuilt, name), getattr(full, name), rtol=0, atol=1e-12)
+    assert np.array_equal(rebuilt.parent, full.parent)
+
+
 # ------------------------------------------------------------------ CalculiX: a plate's stiffness
 
 E1, E2, NU12, G12 = 40000.0, 4000.0, 0.25, 1500.0      # MPa, a unidirectional yarn material
@@ -565,3 +751,4 @@ def test_calculix_plate_stiffness_from_export(drape, tmp_path):
         # 1e-5: the .dat file has 7 digits, the end effects at the gauge are ~1e-7
         assert stress / strain == pytest.approx(closed_form_modulus(theta), rel=1e-5)
     assert closed_form_modulus(theta_warp) < 0.5 * E1               # the angle matters
+
