@@ -328,11 +328,14 @@ def test_ply_ply_on_two_ranks_is_refused(tmp_path):
 
 
 @pytest.mark.mpi
-def test_one_and_two_ranks_agree(tmp_path):
-    """The sliding ply on 1 and 2 ranks (explicit tension: the implicit one is serial)."""
+@pytest.mark.parametrize("pressed", [False, True], ids=["incline", "pressed"])
+def test_one_and_two_ranks_agree(tmp_path, pressed):
+    """The sliding ply on 1 and 2 ranks, alone or under a force-controlled box (explicit
+    tension: the implicit one is serial)."""
     from test_mpi import mpirun
 
-    path = scene(tmp_path, 30.0, 0.2, 0.01)
+    path = (pressed_scene(tmp_path, 20.0, 0.2, 0.3, 1e-3) if pressed
+            else scene(tmp_path, 30.0, 0.2, 0.01))
     r1 = mpirun(1, str(path), tmp_path / "np1", [])
     r2 = mpirun(2, str(path), tmp_path / "np2", [])
     assert r2["ranks"] == 2 and r1["steps"] == r2["steps"]

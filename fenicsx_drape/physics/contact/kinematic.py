@@ -64,10 +64,23 @@ velocity in place of the tool's; nothing is supplied. The tools and the pairs ar
 until no pair finds a penetration beyond :data:`SWEEP_TOLERANCE` of its offset (at most
 :data:`MAX_SWEEPS`): a stack on a tool.
 
+A force-controlled tool (a blank holder, ``motion = "force"``) is not a wall the plies are put
+back onto: its position is the plies'. It moves by its own dynamics, m_T z̈ = R − F(t), R the
+reaction of the impulses by which it pushes nodes that lie on nothing (a wrinkle's crest,
+pushed as by any tool), but never below the nodes that lie on something (``supported``: in
+contact with a tool or, as slaves, with the ply below at the last projection): there it rests
+(:func:`resting_distance`), and the rest of its force, F − R, is a load on the nodes it rests
+on in proportion to their area (:func:`touching_weights`, :func:`apply_load`), not a force of
+the predictor (it would push them into what they lie on) but the normal force that widens the
+friction cone of its own contact (:func:`load_friction`) and, passed down the stack through
+the contact triangles' weights (:func:`transmit_load`), of every interface below to the die,
+whose reaction it is. Its passes come first and once a step, so that the tools that hold the
+plies and the pairs have the last word on a pinched node.
+
 Kernels: :func:`kinematic_tool_contact` (one tool's candidate nodes of one ply; the tools'
-``gap_at_nodes`` gives g and n), :func:`kinematic_ply_contact` (one pair's slaves) and
+``gap_at_nodes`` gives g and n), :func:`kinematic_ply_contact` (one pair's slaves),
 :func:`residual_penetration` (the largest penetration left, measured again after every tool's
-correction). The orchestration (candidates, the tools'
+correction) and those of a resting tool above. The orchestration (candidates, the tools'
 motion, the statistics) is :class:`~fenicsx_drape.physics.contact.model.ContactModel`'s.
 """
 
