@@ -625,24 +625,27 @@ def test_p2_ply_exports_the_fibre_angle_of_each_sub_triangle(sphere_ply, tmp_pat
 
 
 def test_p2_cells_from_the_midside_field(sphere_ply):
-    """A result mesh of 3-node cells with the cell field of the mid-side positions is rebuilt
-    as the 6-node mesh (one node per edge, shared by its cells: the exported mesh is
-    conforming) and exports exactly what the 6-node mesh does."""
+    """A result mesh of 3-node cells with the cell field of the mid-side positions (one (m, 9)
+    field, or nine scalar ones as in an XDMF file) is rebuilt as the 6-node mesh (one node per
+    edge, shared by its cells: the exported mesh is conforming) and exports what the 6-node mesh
+    does; without the field it is the vertex triangles."""
     cells = sphere_ply["cells"]
     X, x = sphere_ply["X"], sphere_ply["x"]
     vertices = np.unique(cells[:, :3])
     index = np.full(X.shape[0], -1)
     index[vertices] = np.arange(vertices.size)
-    result = {"name": "cap", "X": X[vertices], "x": x[vertices], "cells": index[cells[:, :3]],
-              "cell": {MIDSIDE_FIELD: x[cells[:, 3:]].reshape(-1, 9)}}
+    mid = x[cells[:, 3:]].reshape(-1, 9)
+    result = {"name": "cap", "X": X[vertices], "x": x[vertices], "cells": index[cells[:, :3]]}
     full = ply_orientation(sphere_ply, warp_angle=P2_WARP, thickness=P2_T0)
-    rebuilt = ply_orientation(result, warp_angle=P2_WARP, thickness=P2_T0)
-    assert rebuilt.points.shape[0] == np.unique(cells).size          # vertices + edges
-    assert rebuilt.n_elements == 4 * cells.shape[0]
-    assert np.array_equal(rebuilt.points[rebuilt.triangles], full.points[full.triangles])
-    for name in ("warp", "weft", "normal", "shear_angle", "thinning"):
-        assert np.allclose(getattr(rebuilt, name), getattr(full, name), rtol=0, atol=1e-12)
-    assert np.array_equal(rebuilt.parent, full.parent)
+    for fields in ({MIDSIDE_FIELD: mid}, {f"{MIDSIDE_FIELD}_{k}": mid[:, k] for k in range(9)}):
+        rebuilt = ply_orientation({**result, "cell": fields}, warp_angle=P2_WARP, thickness=P2_T0)
+        assert rebuilt.points.shape[0] == np.unique(cells).size          # vertices + edges
+        assert rebuilt.n_elements == 4 * cells.shape[0]
+        assert np.array_equal(rebuilt.points[rebuilt.triangles], full.points[full.triangles])
+        for name in ("warp", "weft", "normal", "shear_angle", "thinning"):
+            assert np.allclose(getattr(rebuilt, name), getattr(full, name), rtol=0, atol=1e-12)
+        assert np.array_equal(rebuilt.parent, full.parent)
+    assert ply_orientation(result, warp_angle=P2_WARP, thickness=P2_T0).n_elements == cells.shape[0]
 
 
 # ------------------------------------------------------------------ CalculiX: a plate's stiffness

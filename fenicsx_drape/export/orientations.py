@@ -39,9 +39,10 @@ and the angle of a direction d is ψ = atan2(d·e₂, d·e₁) (counter-clockwis
 a line, so angles are reduced modulo 180° to [−90°, 90°). The node order of every triangle is
 that of a counter-clockwise reference triangle, so n is the image of the reference +z.
 
-A result of a degree-2 ply whose files hold only its vertex positions (no cell field
-``midside_position``) is exported on the triangles of its vertices, as degree 1
-(:data:`MIDSIDE_FIELD`).
+A degree-2 ply's result mesh has 3-node cells; its 6-node cells are rebuilt from the cell
+fields of the mid-side positions (:data:`MIDSIDE_FIELD`, :func:`p2_cells`). A result without
+them (its files hold the P2 positions at the vertices only) is exported on the triangles of its
+vertices, as degree 1.
 """
 
 from __future__ import annotations
@@ -57,12 +58,16 @@ from fenicsx_drape.post.reading import ResultError, load_result
 
 __all__ = ["PlyOrientation", "DrapeOrientations", "ply_orientation", "load_orientations",
            "element_frame", "angle_in_frame", "line_angle", "deformation_gradients_P1",
-           "deformation_gradients_P2", "p2_shape_gradients", "p2_cells", "numbering",
+           "deformation_gradients_P2", "p2_shape_gradients", "p2_cells", "midside_positions",
+           "numbering",
            "keyword_name", "edge_angles", "MIDSIDE_FIELD", "P2_SUBTRIANGLE_CENTROIDS"]
 
 #: cell field of a degree-2 result (9 values per cell, mm): the current positions of the cell's
-#: mid-side nodes on its edges (1, 2), (0, 2), (0, 1), from which :func:`p2_cells` rebuilds the
-#: 6-node cells of a result whose mesh has 3-node cells
+#: mid-side nodes on its edges (1, 2), (0, 2), (0, 1), value 3k + j the coordinate j of edge k's
+#: node, from which :func:`p2_cells` rebuilds the 6-node cells of a result whose mesh has 3-node
+#: cells; one (m, 9) field of that name, or the nine scalar cell fields ``midside_position_0``
+#: ... ``midside_position_8`` (the form an XDMF file keeps per cell on both dolfinx versions:
+#: 0.5.2 writes cell-wise constant vectors at the vertices)
 MIDSIDE_FIELD = "midside_position"
 
 #: reference centroids ξ_s of the 4 sub-triangles of post.metrics.linear_triangles, in its order
@@ -166,6 +171,18 @@ def p2_cells(X, x, cells, midside):
     return X6, x6, np.concatenate([c, n + inverse.reshape(m, 3)], axis=1)
 
 
+def midside_positions(cell_fields):
+    """The (m, 9) mid-side positions of a result's cell fields (:data:`MIDSIDE_FIELD`, as one
+    field or as nine scalar ones), or None when the result has none."""
+    cell_fields = cell_fields or {}
+    if MIDSIDE_FIELD in cell_fields:
+        return np.asarray(cell_fields[MIDSIDE_FIELD], dtype=float).reshape(-1, 9)
+    names = [f"{MIDSIDE_FIELD}_{k}" for k in range(9)]
+    if all(n in cell_fields for n in names):
+        return np.stack([np.asarray(cell_fields[n], dtype=float).reshape(-1) for n in names], axis=1)
+    return None
+
+
 def element_frame(points, triangles):
     """e₁ along the first edge, n the unit normal (x₂ − x₁) × (x₃ − x₁), e₂ = n × e₁; (m, 3) each."""
     p = np.asarray(points, dtype=float)
@@ -213,7 +230,7 @@ def ply_orientation(ply: dict, warp_angle=None, thickness=None) -> PlyOrientatio
     X = np.asarray(ply["X"], dtype=float)
     x = np.asarray(ply["x"], dtype=float)
     cells = np.asarray(ply["cells"], dtype=np.int64)
-    midside = (ply.get("cell") or {}).get(MIDSIDE_FIELD)
+    midside = midside_positions(ply.get("cell"))
     if cells.shape[1] == 3 and midside is not None:
         X, x, cells = p2_cells(X, x, cells, midside)
     if cells.shape[1] == 6:
