@@ -194,6 +194,27 @@ def test_force_controlled_box_presses_the_ply_on_the_incline(tmp_path, force):
     assert abs(res["energies"]["balance_error"]) < 1e-4
 
 
+def test_force_controlled_box_on_a_stack_presses_down_to_the_plate(tmp_path):
+    """The box on the upper ply of a stack on the incline: its load reaches the plate through
+    the ply pair (the plate carries F + the two plies' weight), and with it the friction of
+    every interface: under F = 5 N neither ply moves."""
+    theta, force = 20.0, 5.0
+    box(tmp_path / "box.msh", (-10.0, -10.0, 2.0 * H), (10.0, 10.0, 2.0 * H + 10.0))
+    weight = (f'\n[[tool]]\nname = "weight"\nfile = "box.msh"\nmotion = "force"\n'
+              f'force = {force}\nfriction = 0.3\n')
+    path = scene(tmp_path, theta, 0.2, extra=upper_ply(1.5 * H) + weight)
+    res = run_scene(path, LARGE_STEP, output=tmp_path / "out", **QUIET)
+    th = math.radians(theta)
+    weights = (PLY_MASS + 6.3e-10 * 30.0 * 30.0) * G * math.cos(th)
+    f_plate = np.array(res["tool_forces"]["plate"]["force"]).reshape(-1, 3)[-1]
+    assert -f_plate[2] == pytest.approx(force + weights, rel=1e-4)
+    for probe in ("centre", "top"):
+        assert np.abs(res["probes"][probe]["displacement"]).max() < 1e-9
+    c = res["contact"]
+    assert c["max_penetration_ply"] <= 0.01 * H and c["max_penetration_tool"] <= 0.01 * H
+    assert abs(res["energies"]["balance_error"]) < 1e-4
+
+
 def test_penalty_is_the_default(tmp_path):
     assert ContactSpec().method == "penalty"
     text = scene(tmp_path).read_text().replace('method = "kinematic"\n', "")
@@ -297,7 +318,9 @@ def test_node_triangle_impulse_conserves_momentum(v_rel):
             pair.triangles, x_a, v_a, x_b, v_b, m_a, m_b, no[0], no[1], np.ones(1), dt, dt, 0.0,
             offset, pair.side, pair.lateral_tol, pair.mu, np.zeros(1), 0.0)
     supported = np.zeros(1, dtype=np.uint8)
-    worst = kinematic_ply_contact(*args, True, f_a, f_b, *parts, np.zeros(1), supported, stats)
+    below = np.ones(3, dtype=np.uint8)                # the triangle lies on something
+    worst = kinematic_ply_contact(*args, True, f_a, f_b, *parts, np.zeros(1), supported, below,
+                                  stats)
     assert worst == pytest.approx(p, rel=1e-9)
     p1 = m_a * v_a + (m_b * v_b).reshape(3, 3).sum(axis=0)
     assert np.abs(p1 - p0).max() <= 1e-14 * np.abs(m_a * (v_a - np.array(v_rel))).max()
@@ -305,7 +328,8 @@ def test_node_triangle_impulse_conserves_momentum(v_rel):
                                atol=1e-12 * np.abs(f_a).max())
     # the gap closed to second order, O(p²/L), the triangle tilting as its nodes move unequally
     # (the solver sweeps again: physics/contact/kinematic.py)
-    after = kinematic_ply_contact(*args, False, f_a, f_b, *parts, np.zeros(1), supported, stats)
+    after = kinematic_ply_contact(*args, False, f_a, f_b, *parts, np.zeros(1), supported, below,
+                                  stats)
     assert after <= 10.0 * p * p / 2.0
     assert stats[0] == 1.0 and supported[0] == 1
 

@@ -122,7 +122,7 @@ def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, 
     coefficient; pressed (N,): the force a resting tool's load presses the node with (its
     cone μ (Δv_n + pressed/(m (1/Δt + c/2))), in contact within ``band`` of the offset surface;
     its reaction into the tool's force and the pressure, not into f); supported (N,) ← 1 at
-    the nodes in contact. Output: f (3N,) += f_k, of which f_fric (3N,) += its tangential part and
+    the nodes within ``band`` of it (they lie on it). Output: f (3N,) += f_k, of which f_fric (3N,) += its tangential part and
     f_norm (3N,) += its normal part (for :func:`impulse_work`); pressure (N,) += (f_k·n)/area;
     stats (6,): active nodes and Σ f_k added; sums (2,) += [Σ f_k,t·v̄_T Δt, Σ f_k,n·v̄_T Δt]."""
     w_tool = 0.0
@@ -130,13 +130,15 @@ def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, 
     for c in range(nodes.shape[0]):
         i = nodes[c]
         g = gap[c] - offset
-        pr = pressed[i]
-        if (g >= 0.0 and pr == 0.0) or g > band:
+        if g > band:
             continue
         if clamped[3 * i] or clamped[3 * i + 1] or clamped[3 * i + 2]:
             continue
+        supported[i] = 1                 # it lies on the tool
+        pr = pressed[i]
+        if g >= 0.0 and pr == 0.0:
+            continue
         nx, ny, nz = normal[c, 0], normal[c, 1], normal[c, 2]
-        supported[i] = 1
         m = mass[3 * i]
         scale = m * (1.0 / dt + 0.5 * damping)
         # normal: onto the offset surface, the velocity that brings the node there from xₙ
@@ -231,7 +233,7 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
                           v_a, x_b, v_b, mass_a, mass_b, clamped_a, clamped_b, area_a, dt, dt_x,
                           damping, offset, side, lateral_tol, mu, pressed_a, band, apply, f_a,
                           f_b, fric_a, norm_a, fric_b, norm_b, pressure_a, supported_a,
-                          stats) -> float:
+                          supported_b, stats) -> float:
     """Ply–ply kinematic contact of ply A's nodes against ply B's triangles (module docstring,
     "Ply–ply"): the contact triangle, closest point c (weights w_j) and gap g along u of each
     slave as :func:`~fenicsx_drape.physics.contact.ply_contact.ply_contact` finds them (the
@@ -244,8 +246,10 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
     and normal parts also into fric_a, fric_b and norm_a, norm_b (for :func:`impulse_work`);
     pressure_a += F·u/area. pressed_a (N_a,): the force a resting tool's load presses the
     slave with (as in :func:`kinematic_tool_contact`: its cone μ (P_n + pressed/(1/Δt + c/2)),
-    in contact within ``band``); supported_a (N_a,) ← 1 at the slaves in contact. ``apply``
-    False: only measure. Returns the largest penetration −g
+    in contact within ``band``); supported_a (N_a,) ← 1 at the slaves within ``band`` of a
+    triangle that lies on something (the weights of its supported_b nodes ≥ ½: a stack lies on
+    the die through every ply, not on a fold of the ply below). ``apply`` False: only
+    measure. Returns the largest penetration −g
     found (before any correction)."""
     worst = 0.0
     inv_dtx = 1.0 / dt_x
@@ -302,8 +306,7 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         dz = pz - (w0 * x_b[i0 + 2] + w1 * x_b[i1 + 2] + w2 * x_b[i2 + 2])
         dn = dx * nx + dy * ny + dz * nz
         pr = pressed_a[a]
-        reach_g = band if pr > 0.0 else 0.0
-        if dn - offset >= reach_g and (pr == 0.0 or dn - offset > band):
+        if dn - offset > band:
             continue
         lx, ly, lz = dx - dn * nx, dy - dn * ny, dz - dn * nz
         lat2 = lx * lx + ly * ly + lz * lz
@@ -313,7 +316,7 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         if dn > 0.0 and dist > 1e-12 * offset:
             g = dist - offset
-            if (g >= 0.0 and pr == 0.0) or g > band:
+            if g > band:
                 continue
             nx, ny, nz = dx / dist, dy / dist, dz / dist
         elif lat2 > 1e-24 * offset * offset:
@@ -326,7 +329,11 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
             worst = -g
         if not apply:
             continue
-        supported_a[a] = 1
+        if (w0 * supported_b[tri[best, 0]] + w1 * supported_b[tri[best, 1]]
+                + w2 * supported_b[tri[best, 2]]) >= 0.5:
+            supported_a[a] = 1
+        if g >= 0.0 and pr == 0.0:
+            continue
         # inverse masses (a clamped node does not move)
         ia = 0.0 if (clamped_a[3 * a] or clamped_a[3 * a + 1] or clamped_a[3 * a + 2]) \
             else 1.0 / mass_a[3 * a]

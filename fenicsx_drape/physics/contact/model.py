@@ -476,8 +476,8 @@ class ContactModel(Term):
 
     def _initial_support(self) -> None:
         """Before the first projection: the nodes within RESTING_BAND of the thickness of a tool
-        that holds them (not a resting one) and, ply by ply up the stack, of a supported node's
-        ply below (its pair's triangles) are ``supported``."""
+        that holds them (not a resting one) and, ply by ply up the stack, of supported
+        triangles of the ply below are ``supported``."""
         for i, (tool, k, tc) in enumerate(self.tool_pairs):
             if i in self._resting_pairs:
                 continue
@@ -499,7 +499,8 @@ class ContactModel(Term):
                 A.area, self.dt, self.dt, 0.0, pair.offset, pair.side, pair.lateral_tol, 0.0,
                 np.ones(A.ply.x.size // 3), RESTING_BAND * 2.0 * pair.offset, True,
                 np.zeros(A.ply.x.size), np.zeros(B.ply.x.size), *scratch,
-                np.zeros(A.ply.x.size // 3), seen, np.zeros(pair.stats.size))
+                np.zeros(A.ply.x.size // 3), seen, self.supported[pair.b],
+                np.zeros(pair.stats.size))
             self.supported[pair.a][seen.astype(bool)] = 1
 
     def _place_resting_tools(self) -> None:
@@ -718,7 +719,8 @@ class ContactModel(Term):
             pair.reach, pair.track, pair.triangles, A.ply.x, A.v, B.ply.x, B.v, A.ply.mass,
             B.ply.mass, A.clamped, B.clamped, A.area, dt, dt_x, damping, pair.offset, pair.side,
             pair.lateral_tol, pair.mu, pressed[pair.a], RESTING_BAND * 2.0 * pair.offset, apply,
-            A.f_c, B.f_c, fa, na, fb, nb, A.pressure, self.supported[pair.a], pair.stats)
+            A.f_c, B.f_c, fa, na, fb, nb, A.pressure, self.supported[pair.a],
+            self.supported[pair.b], pair.stats)
 
     def dead_load(self) -> float:
         """The force-driven tools' applied forces |F|."""
