@@ -388,6 +388,14 @@ def write_xdmf_function(xdmf: io.XDMFFile, u, t: float) -> None:
     xdmf.write_function(u, t)
 
 
+def xdmf_writes_dg0_vectors_per_cell() -> bool:
+    """Whether ``XDMFFile.write_function`` writes a DG0 *vector* function as cell data (one
+    value per cell, ``Center="Cell"``): 0.9 does. 0.5.2 writes it at the mesh nodes
+    (``Center="Node"``), each node with the value of the last cell holding it that the writer
+    visited, so the file depends on the partition; a DG0 scalar is cell data on both."""
+    return NEW_API
+
+
 def boundary_nodes(V) -> np.ndarray:
     """Local node (block) indices of ``V`` on the ply's boundary edges."""
     facets = exterior_facets(V.mesh)

@@ -16,6 +16,7 @@ import h5py
 import numpy as np
 import pytest
 from mpi4py import MPI
+from scipy.integrate import trapezoid
 
 from fenicsx_drape import cli
 
@@ -191,8 +192,8 @@ def test_xdmf_time_series(bias_run):
                 elif name == "shear_angle":
                     assert a.shape in ((n_cells, 1), (n_cells,))
                     assert centre == "Cell"
-                else:      # DG0 3-vectors: cell data, or vertex data where dolfinx interpolates
-                    assert a.ndim == 2 and a.shape[1] == 3 and a.shape[0] in (n_cells, n_vertices)
+                else:      # DG0 3-vectors: cell data (dolfinx 0.5.2 joined from components)
+                    assert a.shape == (n_cells, 3) and centre == "Cell", (name, a.shape, centre)
         (t0, _, u0, _, _), *_, (t1, _, u1, _, _) = series["displacement"]
         assert np.abs(h5[u0][...]).max() == 0.0                 # t = 0: the reference state
         u = h5[u1][...]
@@ -249,6 +250,75 @@ def test_one_collection_with_every_field_per_step(bias_run):
             if dset.dtype.kind == "f":
                 assert (item.get("NumberType"), item.get("Precision")) == ("Float", "8")
                 assert dset.dtype == np.float64
+
+
+def cell_kinematics(directory: Path, name: str, frame: int):
+    """From the XDMF of ``name`` in a result directory, with h5py: the written cell vectors
+    ``warp_direction``, ``weft_direction``, ``fibre_strain`` of time step ``frame`` and each
+    cell's deformation gradient F = [x1 − x0, x2 − x0] [X1 − X0, X2 − X0]⁻¹ (3 x 2, constant on
+    a P1 triangle) from the written flat mesh X and x = (X, Y, 0) + displacement."""
+    root, series = xdmf_series(directory / f"{name}.xdmf")
+    out = {}
+    with h5py.File(directory / f"{name}.h5", "r") as h5:
+        data = lambda el: h5[el.find("DataItem").text.strip().split(":", 1)[1]][...]
+        cells = data(next(root.iter("Topology"))).astype(np.int64)
+        X = data(next(root.iter("Geometry")))
+        for field in ("displacement", "warp_direction", "weft_direction", "fibre_strain"):
+            _, _, dataset, _, centre = series[field][frame]
+            out[field] = h5[dataset][...]
+            assert centre == ("Node" if field == "displacement" else "Cell"), (field, centre)
+    flat = np.column_stack([X, np.zeros(len(X))])
+    x = flat + out["displacement"]
+    dx = np.stack([x[cells[:, 1]] - x[cells[:, 0]], x[cells[:, 2]] - x[cells[:, 0]]], axis=2)
+    dX = np.stack([X[cells[:, 1]] - X[cells[:, 0]], X[cells[:, 2]] - X[cells[:, 0]]], axis=2)
+    out["F"] = dx @ np.linalg.inv(dX)
+    out["cells"] = len(cells)
+    return out
+
+
+def assert_cell_vectors_follow_the_positions(directory: Path, name: str = "specimen"):
+    """Every cell's written fibre directions and strains are those of its own deformation
+    gradient from the written positions: at t = 0 (F = I) the lattice's ±45° unit vectors a₁,
+    a₂ in every cell; at the end d_α = F a_α / |F a_α| and fibre_strain = (|F a₁| − 1,
+    |F a₂| − 1, 0) per cell (values at the mesh nodes, or cells in another order, fail: the
+    pull makes them differ from cell to cell by ~1e-4)."""
+    first, last = cell_kinematics(directory, name, 0), cell_kinematics(directory, name, -1)
+    r = math.sqrt(0.5)
+    np.testing.assert_allclose(first["warp_direction"], np.tile([r, r, 0.0], (first["cells"], 1)),
+                               rtol=0, atol=1e-12)
+    a2 = first["weft_direction"]
+    assert np.allclose(np.abs(a2[:, :2]), r, rtol=0, atol=1e-12) and not a2[:, 2].any()
+    assert np.allclose(a2 @ [r, r, 0.0], 0.0, rtol=0, atol=1e-12)
+    for field, a, k in (("warp_direction", np.array([r, r]), 0), ("weft_direction", a2[:, :2], 1)):
+        Fa = np.einsum("cij,cj->ci", last["F"], np.broadcast_to(a, (last["cells"], 2)))
+        stretch = np.linalg.norm(Fa, axis=1)
+        np.testing.assert_allclose(last[field], Fa / stretch[:, None], rtol=0, atol=1e-11)
+        np.testing.assert_allclose(last["fibre_strain"][:, k], stretch - 1.0, rtol=0, atol=1e-11)
+        assert np.ptp(last[field], axis=0).max() > 1e-5          # the cells differ
+    assert not last["fibre_strain"][:, 2].any()
+
+
+def test_cell_vectors_are_per_cell(bias_run):
+    assert_cell_vectors_follow_the_positions(bias_run["dir"])
+
+
+@pytest.mark.mpi
+def test_cell_vectors_are_per_cell_on_two_ranks(tmp_path):
+    """The same on 2 ranks (where dolfinx 0.5.2's vertex values of a DG0 vector depend on the
+    partition)."""
+    import subprocess
+    import sys
+
+    from mpi_launch import mpi_launcher
+
+    exe, env = mpi_launcher()
+    out = tmp_path / "out"
+    p = subprocess.run([exe, "-n", "2", sys.executable, "-m", "fenicsx_drape.cli", "run", str(BIAS),
+                        "-o", str(out), "-q", *TINY, "--set", "output.frames=1"],
+                       env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert json.loads((out / "results.json").read_text())["ranks"] == 2
+    assert_cell_vectors_follow_the_positions(out)
 
 
 def test_merge_is_done_once(bias_run, tmp_path):
@@ -455,7 +525,7 @@ def test_p1_yarn_bending_curvature_and_moment_fields(tmp_path):
     # the beam: M(s) = q ∫_s^L (x(s') − x(s)) ds', the weight outboard of s about s
     q = m.areal_density * g
     x_s = e["x"]
-    tail = np.array([np.trapz(x_s[k:] - x_s[k], e["s"][k:]) for k in range(len(x_s))])
+    tail = np.array([trapezoid(x_s[k:] - x_s[k], e["s"][k:]) for k in range(len(x_s))])
     M_beam = lambda q_s: np.interp(q_s, e["s"], q * tail)
     M_clamp = -np.array([M_beam(np.linspace(lo, hi, 201)).mean() for lo, hi in zip(a, b)])
     M_node = np.zeros(len(X))

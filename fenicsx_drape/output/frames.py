@@ -12,6 +12,14 @@ is written once, in the first step, and every later step refers to it by XInclud
 does to its mesh grid); the HDF5 file is dolfinx's. The geometry is the flat reference
 mesh, (X, Y) without the ply's height z₀.
 
+Every DG0 field is cell data (``Center="Cell"``, one value per cell), the 3-vectors
+(``warp_direction``, ``N``, ``curvature``, …) too: dolfinx 0.9 writes them so, dolfinx 0.5.2
+would write a DG0 vector at the mesh nodes, each node taking the value of one of its cells
+(which one depends on the partition), so there each vector is written as its three DG0
+components, scalars that 0.5.2 writes per cell (``NAME.0``, ``NAME.1``, ``NAME.2``), and the merge
+joins them into one (cells, 3) dataset ``/Function/NAME/TIME`` of the HDF5 file, the path and
+shape 0.9 writes (:func:`join_cell_vectors`).
+
 Fields (per frame; on the flat mesh; in ParaView *Warp By Vector* with ``displacement`` gives
 the formed ply exactly):
 
@@ -48,6 +56,7 @@ import shutil
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import h5py
 import numpy as np
 from dolfinx import fem, io
 from mpi4py import MPI
@@ -65,6 +74,10 @@ MESH_XPOINTER = ("xpointer(/Xdmf/Domain/Grid[@CollectionType='Temporal'][1]/Grid
 #: the domain's Information of a merged file: ``displacement`` is x − (X, Y, 0)
 DISPLACEMENT_REFERENCE = ("displacement_reference",
                           "flat mesh (X, Y, 0): displacement = position - (X, Y, 0)")
+#: the DG0 3-vector fields (written as three DG0 scalars where dolfinx would write them at nodes)
+CELL_VECTORS = ("warp_direction", "weft_direction", "N", "fibre_strain", "curvature", "M")
+#: the name of the DG0 scalar holding component k of a cell vector NAME: NAME.k
+COMPONENT = "{}.{}"
 
 
 def staging_directory(final_dir: Path, comm) -> Path:
@@ -106,12 +119,17 @@ def merge_time_series(path: Path, name: str, z0: float | None = None) -> bool:
     ``reference_height`` (the ply's z₀, mm; if ``z0`` is given): a separate mesh grid would be
     a block of its own, without fields, in ParaView's (legacy) XDMF reader.
 
-    The HDF5 data are not touched. Times are grouped by their value; dolfinx 0.5 and 0.9 write
-    the same elements (attributes, data items and their HDF5 paths are kept as written, but a
-    floating-point data item without a precision gets ``NumberType="Float" Precision="8"``: the
-    data are dolfinx's float64, which ParaView's XDMF readers otherwise read as the XDMF
-    default, float32). A file without a mesh grid or collections, or one already merged (it has
-    the ``Information``), is left as it is; returns whether the file was rewritten."""
+    Times are grouped by their value; dolfinx 0.5 and 0.9 write the same elements (0.9 declares
+    the XInclude namespace as https://www.w3.org/2001/XInclude: the includes are written anew,
+    in the W3C's http:// namespace, which the readers know; attributes, data items and their
+    HDF5 paths are kept as written, but a floating-point data item
+    without a precision gets ``NumberType="Float" Precision="8"``: the data are dolfinx's
+    float64, which ParaView's XDMF readers otherwise read as the XDMF default, float32). The
+    HDF5 data are not touched, except that a cell vector written as its three components
+    (``NAME.0``, ``NAME.1``, ``NAME.2``, :data:`COMPONENT`) becomes one attribute ``NAME`` of
+    one (cells, 3) dataset (:func:`join_cell_vectors`). A file without a mesh grid or
+    collections, or one already merged (it has the ``Information``), is left as it is; returns
+    whether the file was rewritten."""
     root = ET.parse(path).getroot()
     domain = root.find("Domain")
     if domain is None:
@@ -131,6 +149,7 @@ def merge_time_series(path: Path, name: str, z0: float | None = None) -> bool:
             entry = steps.setdefault(float(text), (text, {}))
             for att in grid.findall("Attribute"):
                 entry[1][att.get("Name")] = att
+    join_cell_vectors(Path(path).parent, [attributes for _, attributes in steps.values()])
     new_domain = ET.Element("Domain")
     info = ET.SubElement(new_domain, "Information")
     info.set("Name", DISPLACEMENT_REFERENCE[0])
@@ -162,6 +181,76 @@ def merge_time_series(path: Path, name: str, z0: float | None = None) -> bool:
     tmp.write_text(text)
     os.replace(tmp, path)
     return True
+
+
+def join_cell_vectors(directory: Path, steps) -> None:
+    """Replace, in every ``{name: Attribute}`` of ``steps`` (one per time), the three
+    attributes ``NAME.0``, ``NAME.1``, ``NAME.2`` of the DG0 scalar components of a cell vector
+    by one ``Vector`` attribute ``NAME``, ``Center="Cell"``, at the place of the first, whose
+    data item is the (cells, 3) dataset ``/Function/NAME/TIME`` (the components' TIME) written
+    into the HDF5 file in place of the components' datasets (the file is written anew, to a
+    temporary file renamed over it: space deleted in an HDF5 file stays in it). Nothing to
+    join: the file is not opened. Raises OSError for components that are incomplete, not per
+    cell or not in the file."""
+    jobs = []                           # (attributes, name, h5 file, components' datasets, new dataset)
+    for attributes in steps:
+        for name in CELL_VECTORS:
+            parts = [attributes.get(COMPONENT.format(name, k)) for k in range(3)]
+            if all(a is None for a in parts):
+                continue
+            if any(a is None or a.get("Center") != "Cell" for a in parts):
+                raise OSError(f"the components of {name} are incomplete or not cell data")
+            refs = [a.find("DataItem").text.strip().partition(":") for a in parts]
+            files = {r[0] for r in refs}
+            if len(files) != 1:
+                raise OSError(f"the components of {name} are in different HDF5 files {sorted(files)}")
+            time = refs[0][2].rsplit("/", 1)[-1]
+            jobs.append((attributes, name, refs[0][0], [r[2] for r in refs],
+                         f"/Function/{name}/{time}"))
+    if not jobs:
+        return
+    h5name = jobs[0][2]
+    if any(job[2] != h5name for job in jobs):
+        raise OSError(f"cell vectors in several HDF5 files ({h5name}, ...)")
+    source, copy = directory / h5name, directory / f"{h5name}.tmp"
+    values = {}
+    with h5py.File(source, "r") as h5:
+        for _, name, _, sources, target in jobs:
+            missing = [s for s in sources if s not in h5]
+            if missing:
+                raise OSError(f"{h5name} has no {missing[0]} (a component of {name})")
+            values[target] = np.column_stack([np.asarray(h5[s][...], dtype=np.float64).reshape(-1)
+                                              for s in sources])
+        # a copy without the components (deleted in place, their space would stay in the file)
+        groups = {s.rsplit("/", 1)[0] for job in jobs for s in job[3]}
+        with h5py.File(copy, "w") as out:
+            out.attrs.update(h5.attrs)
+            for key, obj in h5.items():
+                if key != "Function" or not isinstance(obj, h5py.Group):
+                    h5.copy(obj, out, name=key)
+                    continue
+                function = out.create_group(key)
+                function.attrs.update(obj.attrs)
+                for member in obj:
+                    if f"/{key}/{member}" not in groups:
+                        h5.copy(obj[member], function, name=member)
+            for target, v in values.items():
+                out.create_dataset(target, data=v)
+    os.replace(copy, source)
+    for attributes, name, h5name, _, target in jobs:
+        first = attributes[COMPONENT.format(name, 0)]
+        vector = ET.Element("Attribute", Name=name, AttributeType="Vector", Center="Cell")
+        item = ET.SubElement(vector, "DataItem", first.find("DataItem").attrib)
+        item.set("Dimensions", f"{values[target].shape[0]} 3")
+        item.text = f"{h5name}:{target}"
+        rebuilt = {}
+        for key, att in attributes.items():
+            if key == COMPONENT.format(name, 0):
+                rebuilt[name] = vector
+            elif key not in (COMPONENT.format(name, 1), COMPONENT.format(name, 2)):
+                rebuilt[key] = att
+        attributes.clear()
+        attributes.update(rebuilt)
 
 
 def discard_staging(stage: Path, comm) -> None:
@@ -210,10 +299,14 @@ class FrameWriter:
             flat = ref1.x.array.copy()
             flat[2::3] = 0.0                # the mesh as written: (X, Y, 0)
             nc = p.cell_dofs.shape[0]
+            # where dolfinx would write a DG0 vector at the nodes: its three components
+            parts = {} if compat.xdmf_writes_dg0_vectors_per_cell() else {
+                name: [fem.Function(D0, name=COMPONENT.format(name, k)) for k in range(3)]
+                for name in CELL_VECTORS}
             yarn = next((t for t in st.terms if isinstance(t, YarnBending)), None)
             z0 = comm.allreduce(float(p.X[2]) if len(p.X) else -np.inf, op=MPI.MAX)
             self.files.append({"file": f, "path": path, "name": p.name, "z0": z0, "fn": fn,
-                               "flat": flat,
+                               "parts": parts, "flat": flat,
                                "dg0": compat.cell_dofs(D0)[:nc, 0],
                                "F": np.zeros((p.n_points, 3, 2)), "yarn": yarn,
                                "nodes": fem.Function(p.V) if yarn is not None else None})
@@ -225,9 +318,8 @@ class FrameWriter:
         for st, out in zip(solver.plies, self.files):
             data = frame[st.ply.name]
             for name in self._names():
-                fn = out["fn"][name]
-                fn.x.array[:] = data[name]
-                compat.write_xdmf_function(out["file"], fn, t)
+                out["fn"][name].x.array[:] = data[name]
+                self._write(out, name, t)
         self.recorded.append((t, frame))
 
     def __call__(self, solver, t: float) -> None:
@@ -271,9 +363,22 @@ class FrameWriter:
                          "curvature", "M", "contact_pressure", "in_plane_stability_margin"):
                 compat.scatter_forward(fn[name])
             for name in self._names():
-                compat.write_xdmf_function(out["file"], fn[name], t)
+                self._write(out, name, t)
             frame[p.name] = {name: fn[name].x.array.copy() for name in self._names()}
         self.recorded.append((t, frame))
+
+    @staticmethod
+    def _write(out, name: str, t: float) -> None:
+        """Write the field ``name`` of a ply at time t: the function, or a cell vector's three
+        DG0 components (where dolfinx would write the vector at the nodes)."""
+        fn, parts = out["fn"][name], out["parts"].get(name)
+        if parts is None:
+            compat.write_xdmf_function(out["file"], fn, t)
+            return
+        values = fn.x.array.reshape(-1, 3)
+        for k, part in enumerate(parts):
+            part.x.array[:] = values[:, k]
+            compat.write_xdmf_function(out["file"], part, t)
 
     @staticmethod
     def _node_ghosts(fn):
