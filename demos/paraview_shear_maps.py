@@ -15,12 +15,13 @@
 #
 # ```
 # pvpython demos/paraview_shear_maps.py results/hemisphere --output results/hemisphere/paraview
-# xvfb-run -a pvpython demos/paraview_shear_maps.py RESULT_DIR --output DIR   # no display
+# xvfb-run -a -s "-screen 0 1920x1080x24" pvpython demos/paraview_shear_maps.py RESULT_DIR --output DIR
 # ```
 #
-# Debian's ParaView (`apt-get install paraview`; 5.11 on Debian 12) renders through X only: on a
-# machine without a display run it under `xvfb-run -a` (package `xvfb`); its
-# `--force-offscreen-rendering` still opens an X window and fails without one.
+# Debian's ParaView (`apt-get install paraview`; 5.11 on Debian 12, 5.13 on Debian 13) renders
+# through X only: on a machine without a display run it under `xvfb-run -a` (package `xvfb`; the
+# second line, a 24-bit screen: xvfb-run's default is 8 bits); its `--force-offscreen-rendering`
+# still opens an X window and fails without one.
 #
 # ## What the files hold
 #

@@ -8,7 +8,8 @@ shape, the ply's height included), every probe's position in results.json lies i
 ply's bounds, the shared colour range is the min/max of the shear angle over the plies, and the
 PNGs are images with content.
 
-Skipped without ParaView (Debian: ``apt-get install paraview xvfb``). Debian's ParaView renders
+Skipped without ParaView (Debian: ``apt-get install paraview xvfb``; 5.11 on Debian 12, 5.13 on
+Debian 13). Debian's ParaView renders
 through X only: without a display the script runs under ``xvfb-run -a``.
 """
 
@@ -31,7 +32,7 @@ SCENE = REPO / "demos" / "hemisphere.toml"
 SCRIPT = REPO / "demos" / "paraview_shear_maps.py"
 PVPYTHON = shutil.which("pvpython")
 XVFB_RUN = shutil.which("xvfb-run")
-HOW = "apt-get install paraview xvfb (Debian 12: ParaView 5.11; README, ParaView)"
+HOW = "apt-get install paraview xvfb (Debian 12: ParaView 5.11, 13: 5.13; README, ParaView)"
 
 pytestmark = [
     pytest.mark.skipif(PVPYTHON is None, reason=f"ParaView's pvpython not found: {HOW}"),
@@ -47,8 +48,8 @@ def quick_overrides():
     stroke = 20.0
     end = scene.solver.end_time * stroke / scene.tooling.punch_stroke
     sets = [f"ply.{k}.mesh.size=30.0" for k in range(len(scene.plies))]
-    sets += [f"tooling.punch_stroke={stroke}", f"solver.end_time={end!r}", "output.frames=2",
-             'output.fields=["displacement", "position", "shear_angle", "contact_pressure"]',
+    sets += [f"tooling.punch_stroke={stroke}", f"solver.end_time={float(end)!r}", "output.frames=2",
+             'output.fields=["displacement", "position", "shear_angle", "N", "contact_pressure"]',
              "solver.progress_interval=0"]
     return [a for s in sets for a in ("--set", s)]
 
@@ -168,7 +169,8 @@ print(json.dumps(out))
 
 def test_every_xdmf_reader_sees_one_grid(rendered):
     """ParaView's three XDMF readers (the GUI asks which) open a ply as one grid with every
-    field, the mesh's points and cells once, and the three frames."""
+    field, the mesh's points and cells once, and the three frames; the DG0 3-vector ``N`` is
+    cell data, as the scalars (dolfinx 0.5.2 alone would write it at the nodes)."""
     script = rendered["base"] / "readers.py"
     script.write_text(READERS)
     name = "ply0"
@@ -181,4 +183,4 @@ def test_every_xdmf_reader_sees_one_grid(rendered):
         assert r["points"] == len(frame["position"]) and r["cells"] == plies[name]["cells"], reader
         assert r["times"] == 3, reader
         assert r["point"] == ["displacement", "position"], reader
-        assert r["cell"] == ["contact_pressure", "shear_angle"], reader
+        assert r["cell"] == ["N", "contact_pressure", "shear_angle"], reader
