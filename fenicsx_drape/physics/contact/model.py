@@ -540,7 +540,9 @@ class ContactModel(Term):
             vz = tool.velocity[2] + self.dt * (reaction - force) / tool.mass
             rests = self.dt * vz <= -down
             new = old + np.array([0.0, 0.0, -down if rests else self.dt * vz])
-            tool.velocity = (new - old) / self.dt
+            # resting, it is placed, not moved: at rest (a lift by a node pushed up into it is
+            # no momentum of its own, which would throw it off the stack)
+            tool.velocity = np.zeros(3) if rests else (new - old) / self.dt
             tool.geometry.set_position(new)
             self._tool_positions[j] = tuple(new.tolist())
             rows, total = [], 0.0
