@@ -11,6 +11,12 @@ from mpi4py import MPI
 #: without them
 DOCUMENTED_PARTS = ("contact_search", "contact")
 
+#: the plies' terms whose passes are "law" (the membrane pass: the fibre-frame law and the
+#: membrane force it is fused with) and "bending" (every bending term's passes) in
+#: "breakdown_ns"; "forces" is the rest of "kernel_and_assembly"
+LAW_TERMS = ("membrane",)
+BENDING_TERMS = ("bending", "in-plane bending")
+
 
 @dataclass
 class RunResult:
@@ -31,11 +37,27 @@ class RunResult:
         return self.terms.get("contact")
 
 
+def kernel_parts(plies, kernel: float) -> dict:
+    """``kernel`` s (the plies' forces) split by the plies' own pass timers
+    (PlyState.pass_times): "law" the :data:`LAW_TERMS`' passes, "bending" the
+    :data:`BENDING_TERMS`', "forces" the rest (the other terms' passes, the ghost exchanges,
+    the sums into f_int and f_ext), in seconds."""
+    law = bending = 0.0
+    for st in plies:
+        for name, seconds in st.pass_times().items():
+            if name in LAW_TERMS:
+                law += seconds
+            elif name in BENDING_TERMS:
+                bending += seconds
+    return {"law": law, "bending": bending, "forces": kernel - law - bending}
+
+
 def performance(comm, plies, steps: int, wall: float, kernel: float, output: float,
                 timings: dict) -> dict:
     """Nanoseconds per element and step per core of ``steps`` steps taking ``wall`` seconds,
-    and its parts: the force kernels and assembly (``kernel`` s), the output (``output`` s),
-    the terms' own (``timings``, name → s) and the update (the rest)."""
+    and its parts: the force kernels and assembly (``kernel`` s; split into law, bending and
+    forces, :func:`kernel_parts`), the output (``output`` s), the terms' own (``timings``,
+    name → s) and the update (the rest)."""
     n_cells = comm.allreduce(sum(st.ply.cell_dofs.shape[0] for st in plies), op=MPI.SUM)
     per = 1e9 * comm.size / max(steps * n_cells, 1)
     update = wall - kernel - output
@@ -43,6 +65,7 @@ def performance(comm, plies, steps: int, wall: float, kernel: float, output: flo
         update -= seconds
     breakdown = {"kernel_and_assembly": per * kernel, "update": per * update,
                  "output": per * output}
+    breakdown.update({name: per * s for name, s in kernel_parts(plies, kernel).items()})
     breakdown.update({name: 0.0 for name in DOCUMENTED_PARTS})
     breakdown.update({name: per * seconds for name, seconds in timings.items()})
     return {"elements": int(n_cells), "ns_per_element_step": per * wall,

@@ -9,6 +9,8 @@ components; κ and M for bending plies) and the ply's force terms
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from fenicsx_drape import compat
@@ -55,11 +57,13 @@ class PlyState:
         else:
             self.state = np.zeros((npts, STATE_SIZE))
         self.terms = []
+        self.pass_seconds = []     # wall seconds in each term's cell and facet passes
 
     def set_terms(self, terms) -> None:
         """The ply's force terms, in the order of their passes; f_ext ← the constant external
         forces (the time-dependent ones are added at each time, :meth:`external_force`)."""
         self.terms = list(terms)
+        self.pass_seconds = [0.0] * len(self.terms)
         self.internal = [t for t in self.terms if t.adds_to == INTERNAL]
         self.external = [t for t in self.terms if t.adds_to == EXTERNAL]
         self.loads_vary = any(t.time_dependent for t in self.external)
@@ -94,12 +98,28 @@ class PlyState:
             term.set_time(t)
 
     def cell_forces(self) -> None:
-        for term in self.terms:
+        """Every term's cell pass, each timed (:meth:`pass_times`)."""
+        clock, spent = time.perf_counter, self.pass_seconds
+        for k, term in enumerate(self.terms):
+            t = clock()
             term.cell_pass()
+            spent[k] += clock() - t
 
     def facet_forces(self) -> None:
-        for term in self.terms:
+        """Every term's facet pass, each timed (:meth:`pass_times`)."""
+        clock, spent = time.perf_counter, self.pass_seconds
+        for k, term in enumerate(self.terms):
+            t = clock()
             term.facet_pass()
+            spent[k] += clock() - t
+
+    def pass_times(self) -> dict:
+        """Term name → wall seconds its cell and facet passes took so far (the run's
+        performance breakdown, solver.results; two clock reads per pass, ≈ 0.1 µs)."""
+        out = {}
+        for term, s in zip(self.terms, self.pass_seconds):
+            out[term.name] = out.get(term.name, 0.0) + s
+        return out
 
     def sum_forces(self) -> None:
         """f_int = Σ the internal terms' forces (summed over processes)."""
