@@ -199,6 +199,46 @@ def bending_step_numpy(x, xv, hd: HingeData, M, kappa):
 
 # --------------------------------------------------------------------------- the fast path
 
+#: atan on [0, tan(3π/8)] as Cephes' atan (S. L. Moshier): the argument reduced to |z| ≤ 0.66
+#: (z = a, (a − 1)/(a + 1) around π/4, −1/a around π/2), atan z = z + z·z² P(z²)/Q(z²) with
+#: P of degree 4 and Q monic of degree 5, and π/2's low bits added back (ATAN_MOREBITS).
+ATAN_P = (-8.750608600031904122785e-1, -1.615753718733365076637e1, -7.500855792314704667340e1,
+          -1.228866684490136173410e2, -6.485021904942025371773e1)
+ATAN_Q = (2.485846490142306297962e1, 1.650270098316988542046e2, 4.328810604912902668951e2,
+          4.853903996359136964868e2, 1.945506571482613964425e2)
+ATAN_MOREBITS = 6.123233995736765886130e-17
+TAN_3PI_8 = 2.41421356237309504880
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
+def arctan2(y, x):
+    """atan2(y, x) in (−π, π] (0 for y = x = 0), within 3 ulp of libm's (tests/test_arctan2.py),
+    written out (:data:`ATAN_P`) so that it is inlined into the hinge loop: libm's call was
+    30 % of :func:`bending_pass` (22 of 72 ns per hinge on the 5 mm P1 hemisphere lattice, one
+    core); with this one the pass takes 63 ns per hinge (both in one process, interleaved)."""
+    if x == 0.0:
+        if y == 0.0:
+            return 0.0
+        return 0.5 * math.pi if y > 0.0 else -0.5 * math.pi
+    t = y / x
+    a = abs(t)
+    if a > TAN_3PI_8:
+        base, z0, more = 0.5 * math.pi, -1.0 / a, ATAN_MOREBITS
+    elif a > 0.66:
+        base, z0, more = 0.25 * math.pi, (a - 1.0) / (a + 1.0), 0.5 * ATAN_MOREBITS
+    else:
+        base, z0, more = 0.0, a, 0.0
+    z = z0 * z0
+    P, Q = ATAN_P, ATAN_Q
+    p = (((P[0] * z + P[1]) * z + P[2]) * z + P[3]) * z + P[4]
+    q = ((((z + Q[0]) * z + Q[1]) * z + Q[2]) * z + Q[3]) * z + Q[4]
+    r = base + (z0 * (z * p / q) + z0 + more)
+    if t < 0.0:
+        r = -r
+    if x < 0.0:
+        r = r + math.pi if y >= 0.0 else r - math.pi
+    return r
+
 @numba.njit(cache=True, inline="always")
 def _add(f, fh, n, i, c, v0, v1, v2):
     """f[i] += c v (a node of the array x, i < n), else fh[i − n] += c v (a halo or virtual
@@ -257,7 +297,7 @@ def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
         Kz = e0x * e1y - e0y * e1x
         beta = Kx * bx + Ky * by + Kz * bz
         gamma = e0x * e1x + e0y * e1y + e0z * e1z
-        phi = math.atan2(beta, gamma)
+        phi = arctan2(beta, gamma)
         k_new = phi * inv_ell[h]
         m_old = M[h]
         m_new = m_old + D[h] * (k_new - kappa[h])
@@ -461,6 +501,7 @@ class YarnBending(Term):
         self.f = np.zeros(len(ply.x))
         self.fh = np.zeros_like(self.xh)
         self.support = support_hinges(hinges.nodes, n, n_v)
+        self.has_support = bool(self.support.any())
         self.f_support = np.zeros_like(self.f)
         self.fh_support = np.zeros_like(self.xh)
         # the virtual nodes are the whole lattice's on every rank: the same labels everywhere
@@ -494,8 +535,11 @@ class YarnBending(Term):
     def cell_pass(self) -> None:
         self.f[:] = 0.0
         self.fh[:] = 0.0
-        self.f_support[:] = 0.0
-        self.fh_support[:] = 0.0
+        # one process without clamp hinges never writes them (they stay zeros); in parallel
+        # the other ranks' clamp hinges add into them
+        if self.has_support or self.exchanges is not None:
+            self.f_support[:] = 0.0
+            self.fh_support[:] = 0.0
         if self.exchanges is not None:
             self.exchanges[0].forward()
         h = self.hinges
