@@ -11,10 +11,13 @@ from __future__ import annotations
 import re
 import shutil
 import subprocess
+import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import meshio
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from fenicsx_drape.cli import main
 from fenicsx_drape.export.formats import FORMATS, export_result, write_format
@@ -646,6 +649,141 @@ def test_p2_cells_from_the_midside_field(sphere_ply):
             assert np.allclose(getattr(rebuilt, name), getattr(full, name), rtol=0, atol=1e-12)
         assert np.array_equal(rebuilt.parent, full.parent)
     assert ply_orientation(result, warp_angle=P2_WARP, thickness=P2_T0).n_elements == cells.shape[0]
+
+
+# ------------------------------------------------------------------ degree 2: a formed ply's result
+
+FORMED_WARP = 0.0     # degrees, the demo's
+#: the 1-ply hemisphere (P2, bending; 30 mm cells) drawn 5 mm by the punch
+FORMED = ["demos/hemisphere_1ply.toml", "--set", "ply.0.mesh.size=30.0",
+          "--set", "solver.end_time=0.01", "--set",
+          "tooling.punch_stroke=5.0", "--set", "tooling.punch_gap=0.0", "--set", "output.frames=1",
+          "--set", 'output.fields=["displacement", "shear_angle"]',
+          "--set", "solver.progress_interval=0.0", "-q"]
+#: the 4 sub-triangles of a 6-node cell (nodes 3, 4, 5 on the edges (1, 2), (0, 2), (0, 1)) and
+#: their centroids ξ on the reference cell
+SUB_NODES = np.array([[0, 5, 4], [5, 1, 3], [4, 3, 2], [3, 4, 5]])
+SUB_XI = np.array([[1.0, 1.0], [4.0, 1.0], [1.0, 4.0], [2.0, 2.0]]) / 6.0
+
+
+@pytest.fixture(scope="module")
+def formed_p2(tmp_path_factory):
+    d = tmp_path_factory.mktemp("formed_p2") / "result"
+    repo = Path(__file__).resolve().parents[1]
+    assert main(["run", str(repo / FORMED[0]), *FORMED[1:], "--output", str(d)]) == 0
+    return d
+
+
+def written_p2_positions(result):
+    """The ply's last frame as its XDMF file holds it, read here with h5py: the 3-node cells
+    (m, 3), the reference (flat mesh at the ply's height z₀) and current positions of the
+    vertices, and the cells' mid-side positions (m, 3 edges, 3)."""
+    import h5py
+
+    root = ET.parse(result / "ply0.xdmf").getroot()
+    last = root.findall(".//Grid[@CollectionType='Temporal']/Grid")[-1]
+    z0 = float(root.find("Domain/Information[@Name='reference_height']").get("Value"))
+    with h5py.File(result / "ply0.h5", "r") as h5:
+        data = lambda el: h5[el.find("DataItem").text.strip().split(":", 1)[1]][...]
+        cells = data(next(root.iter("Topology"))).astype(np.int64)
+        G = data(next(root.iter("Geometry")))[:, :2]
+        u = data(last.find("Attribute[@Name='displacement']"))
+        mid = data(last.find("Attribute[@Name='midside_position']")).reshape(-1, 3, 3)
+    X = np.column_stack([G, np.full(len(G), z0)])
+    return cells, X, np.column_stack([G, np.zeros(len(G))]) + u, mid
+
+
+def p2_directions(cells, X, x, mid, theta):
+    """Corners (m, 4, 3, 3) of every cell's 4 sub-triangles through its written positions, and
+    the warp and weft directions F a_α (m, 4, 3) and J = √det(FᵀF) (m, 4) at their centroids
+    from the P2 interpolation x(ξ) = Σ_k x_k N_k(ξ) of the cell's 6 positions (reference: the
+    vertices and the edge mid-points), N_i = λ_i(2λ_i − 1), N₃ = 4λ₁λ₂, N₄ = 4λ₀λ₂, N₅ = 4λ₀λ₁."""
+    edges = cells[:, [1, 2, 0, 2, 0, 1]].reshape(-1, 3, 2)
+    X6 = np.concatenate([X[cells], X[edges].mean(axis=2)], axis=1)[:, :, :2]      # (m, 6, 2)
+    x6 = np.concatenate([x[cells], mid], axis=1)                                  # (m, 6, 3)
+    a = np.radians(theta)
+    yarns = np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]])
+    directions, J = [], []
+    for xi, eta in SUB_XI:
+        l0, l1, l2 = 1.0 - xi - eta, xi, eta
+        # ∂N_k/∂ξ, ∂N_k/∂η
+        dN = np.array([[1.0 - 4.0 * l0, 1.0 - 4.0 * l0], [4.0 * l1 - 1.0, 0.0],
+                       [0.0, 4.0 * l2 - 1.0], [4.0 * l2, 4.0 * l1],
+                       [-4.0 * l2, 4.0 * (l0 - l2)], [4.0 * (l0 - l1), -4.0 * l1]])
+        F = np.einsum("mki,kj->mij", x6, dN) @ np.linalg.inv(np.einsum("mki,kj->mij", X6, dN))
+        directions.append(np.einsum("mij,aj->mai", F, yarns))
+        J.append(np.sqrt(np.linalg.det(np.einsum("mki,mkj->mij", F, F))))
+    return x6[:, SUB_NODES], np.stack(directions, axis=1), np.stack(J, axis=1)
+
+
+@pytest.mark.parametrize("fmt", ["abaqus", "calculix", "lsdyna", "nastran", "radioss", "vtu"])
+def test_formed_p2_result_is_exported_on_its_sub_triangles(formed_p2, tmp_path, fmt):
+    """A P2 ply's result (a short hemisphere draw) holds its mid-side positions, so the export
+    writes the 4 sub-triangles of every cell: 4× the cells, through the written vertex and
+    mid-side positions, one node per vertex and per edge (the two cells of an edge share its
+    mid-side node); each element's warp and weft angles read back in the format's convention
+    are, to 1e-6°, those of F a_α at its centroid from the P2 interpolation of the written
+    positions (computed here) projected onto the element, and its thickness t₀/J there. The
+    same result without the mid-side positions falls back to the vertex triangles, whose
+    directions miss the P2 ones."""
+    cells, X, x, mid = written_p2_positions(formed_p2)
+    m, n = len(cells), len(X)
+    corners, dirs, J = p2_directions(cells, X, x, mid, FORMED_WARP)
+    drape = load_orientations(formed_p2)
+    path = write_format(drape, fmt, tmp_path)[0]
+    pts, tri, warp, weft, t = read_back(fmt, path)
+    assert len(tri) == 4 * m
+    # each element is one sub-triangle: the same three corners (in any order)
+    _, match = cKDTree(corners.reshape(-1, 3, 3).mean(axis=1)).query(pts[tri].mean(axis=1))
+    assert np.array_equal(np.sort(match), np.arange(4 * m))
+    cell, sub = np.divmod(match, 4)
+    gap = np.linalg.norm(pts[tri][:, :, None] - corners[cell, sub][:, None], axis=3)   # (4m, 3, 3)
+    assert np.all((gap < 1e-9).sum(axis=2) == 1), gap.min(axis=2).max()
+    local = SUB_NODES[sub][np.arange(4 * m)[:, None], gap.argmin(axis=2)]   # local node of each corner
+    # one node per vertex and per edge: the node of (cell, local node) is the same in all of
+    # its cell's sub-triangles and in every cell holding that vertex or edge
+    node = np.full((m, 6), -1)
+    for r in range(4 * m):
+        for i in range(3):
+            assert node[cell[r], local[r, i]] in (-1, tri[r, i])
+            node[cell[r], local[r, i]] = tri[r, i]
+    assert np.all(node >= 0)
+    edges = np.sort(cells[:, [1, 2, 0, 2, 0, 1]].reshape(-1, 3, 2), axis=2)
+    global_node = np.concatenate([cells, n + np.unique(edges.reshape(-1, 2), axis=0,
+                                                       return_inverse=True)[1].reshape(m, 3)], axis=1)
+    n_edges = global_node.max() + 1 - n
+    assert len(np.unique(node)) == n + n_edges
+    for g in range(n + n_edges):
+        assert len(np.unique(node[global_node == g])) == 1             # shared, not duplicated
+    # the angles of the P2 directions at each element's centroid, on the element as written
+    e1, e2, normal = frame(pts, tri)
+    for read, k in ((warp, 0), (weft, 1)):
+        d = dirs[cell, sub, k]
+        d = d - np.einsum("ij,ij->i", d, normal)[:, None] * normal
+        assert np.abs(line_diff(angle_of(read, e1, e2), angle_of(d, e1, e2))).max() < ANGLE_TOL
+    t0 = drape.plies[0].nominal_thickness
+    np.testing.assert_allclose(t * J[cell, sub], t0, rtol=1e-6)
+    # the result without its mid-side positions: the vertex triangles (the chords of the cells)
+    ply = load_result(formed_p2)["plies"][0]
+    chords = ply_orientation({**ply, "cell": {}}, warp_angle=FORMED_WARP, thickness=t0)
+    assert chords.n_elements == m
+    e1, e2, normal = frame(chords.points, chords.triangles)
+    d = dirs[chords.parent, 3, 0]                                   # at the cell's centroid
+    d = d - np.einsum("ij,ij->i", d, normal)[:, None] * normal
+    miss = np.abs(line_diff(angle_of(chords.warp, e1, e2), angle_of(d, e1, e2)))
+    print(f"vertex triangles: warp off the P2 direction at the cell centroid by up to {miss.max():.3g}°")
+    assert miss.max() > 1e3 * ANGLE_TOL
+
+
+def test_p1_ply_is_exported_on_its_cells(result_dir, drape):
+    """A degree-1 ply's result has no mid-side positions and is exported on its own triangles,
+    one per cell through its 3 nodes."""
+    ply = load_result(result_dir)["plies"][0]
+    assert "midside_position" not in ply["cell"]
+    exported = drape.plies[0]
+    assert exported.n_elements == ply["cells"].shape[0]
+    assert np.array_equal(np.sort(exported.triangles, axis=1), np.sort(ply["cells"], axis=1))
+    assert np.array_equal(exported.points, ply["x"])
 
 
 # ------------------------------------------------------------------ CalculiX: a plate's stiffness

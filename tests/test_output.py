@@ -535,3 +535,87 @@ def test_p1_yarn_bending_curvature_and_moment_fields(tmp_path):
     np.testing.assert_allclose(M[:, 0], m.D11 * kappa[:, 0], rtol=1e-12, atol=1e-18)
     assert np.abs(kappa[:, 1]).max() < 0.01 * np.abs(kappa[:, 0]).max()
     assert np.all(kappa[:, 2] == 0.0) and np.all(M[:, 2] == 0.0)
+
+
+# --- degree-2 plies: the mid-side positions ------------------------------------------------------
+
+# the P2 warp cantilever (demos/cantilever_warp.toml, 10 mm cells) sagging under its weight for
+# 1100 steps, its yarns at 30°
+SAG = ["--set", "solver.end_time=0.004", "--set", "ply.0.warp_angle=30.0",
+       "--set", "output.frames=2", "--set", "solver.progress_interval=0.0"]
+
+
+def assert_midside_positions_are_the_p2_nodes(out: Path, name: str = "strip"):
+    """The ``midside_position`` of a degree-2 ply in its XDMF as written, read with h5py: one
+    ``Tensor`` attribute of cell data per step, (cells, 9), no component left over (neither an
+    attribute nor a dataset ``midside_position.k``). At t = 0 the values of each cell are the
+    mid-points of its edges (1, 2), (0, 2), (0, 1) of the written topology on the flat mesh at
+    the ply's height z₀; at every step the two cells of an interior edge give its node the same
+    position (one P2 node: values of another cell, or of the edges in another order, differ),
+    and at the end the sagged strip's mid-side nodes are off the chords of their edges, by
+    less than 1 % of the edge's length."""
+    root, series = xdmf_series(out / f"{name}.xdmf")
+    assert not [n for n in series if n.startswith("midside_position.")]
+    steps = series["midside_position"]
+    assert len(steps) == len(series["displacement"]) == 3
+    for step in root.iter("Grid"):
+        for att in step.findall("Attribute[@Name='midside_position']"):
+            assert (att.get("AttributeType"), att.get("Center")) == ("Tensor", "Cell")
+    z0 = float(root.find("Domain/Information[@Name='reference_height']").get("Value"))
+    with h5py.File(out / f"{name}.h5", "r") as h5:
+        assert not [n for n in h5["Function"] if n.startswith("midside_position.")]
+        data = lambda el: h5[el.find("DataItem").text.strip().split(":", 1)[1]][...]
+        cells = data(next(root.iter("Topology"))).astype(np.int64)
+        G = data(next(root.iter("Geometry")))
+        X = np.column_stack([G[:, :2], np.full(len(G), z0)])               # the ply as laid
+        edges = cells[:, [1, 2, 0, 2, 0, 1]].reshape(-1, 3, 2)              # (cells, 3 edges, 2)
+        for k, (t, _, dataset, dims, centre) in enumerate(steps):
+            assert dims == (len(cells), 9) and centre == "Cell"
+            mid = h5[dataset][...].reshape(-1, 3, 3)                        # (cells, edge, xyz)
+            if k == 0:
+                np.testing.assert_allclose(mid, X[edges].mean(axis=2), rtol=0, atol=1e-12)
+            key = np.sort(edges, axis=2).reshape(-1, 2)
+            _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+            shared = mid.reshape(-1, 3)[first][inverse.ravel()]
+            assert np.array_equal(shared, mid.reshape(-1, 3))
+            assert len(first) < len(key)                                   # edges are shared
+        x = X.copy()
+        x[:, 2] = 0.0
+        x += h5[series["displacement"][-1][2]][...]
+        chord = x[edges].mean(axis=2)
+        length = np.linalg.norm(x[edges[:, :, 1]] - x[edges[:, :, 0]], axis=2)
+        off = np.linalg.norm(mid - chord, axis=2) / length
+        assert off.max() > 1e-6 and off.max() < 1e-2, off.max()
+
+
+def test_p2_ply_writes_its_midside_positions(tmp_path):
+    """A degree-2 ply's result holds all its P2 positions: the vertices (``displacement``) and
+    the mid-side nodes (``midside_position``, cell data on both dolfinx versions); post.reading
+    gives them as an (m, 9) cell field. A degree-1 ply writes none (the bias run's fields are
+    the requested ones, test_one_collection_with_every_field_per_step)."""
+    from fenicsx_drape.post.reading import load_result
+
+    out = tmp_path / "out"
+    rc, _, stderr = run_cli(["run", REPO / "demos" / "cantilever_warp.toml", "-o", out, "-q", *SAG])
+    assert rc == 0, stderr
+    assert_midside_positions_are_the_p2_nodes(out)
+    ply = load_result(out)["plies"][0]
+    assert ply["cell"]["midside_position"].shape == (ply["cells"].shape[0], 9)
+
+
+@pytest.mark.mpi
+def test_p2_ply_writes_its_midside_positions_on_two_ranks(tmp_path):
+    """The same on 2 ranks (each cell's values from its own rank, ghost cells included)."""
+    import subprocess
+    import sys
+
+    from mpi_launch import mpi_launcher
+
+    exe, env = mpi_launcher()
+    out = tmp_path / "out"
+    p = subprocess.run([exe, "-n", "2", sys.executable, "-m", "fenicsx_drape.cli", "run",
+                        str(REPO / "demos" / "cantilever_warp.toml"), "-o", str(out), "-q", *SAG],
+                       env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert json.loads((out / "results.json").read_text())["ranks"] == 2
+    assert_midside_positions_are_the_p2_nodes(out)

@@ -50,10 +50,11 @@ from fenicsx_drape import compat
 from fenicsx_drape.output.jsonfile import json_default
 
 FORMAT = "fenicsx-drape checkpoint"
-# 3: the recorded frames' displacement measured from the written flat mesh, x − (X, Y, 0), and the
+# 4: the recorded frames of a degree-2 ply hold its mid-side positions; 3: the recorded frames'
+#    displacement measured from the written flat mesh, x − (X, Y, 0), and the
 #    implicit tension's multipliers; 2: the state of each force term under its own name;
 #    1: before the terms
-VERSION = 3
+VERSION = 4
 #: the file a run's periodic and signal checkpoints go to, inside the output directory
 CHECKPOINT_NAME = "checkpoint.h5"
 #: scene keys that may differ between a run and its restart

@@ -18,7 +18,10 @@ would write a DG0 vector at the mesh nodes, each node taking the value of one of
 (which one depends on the partition), so there each vector is written as its three DG0
 components, scalars that 0.5.2 writes per cell (``NAME.0``, ``NAME.1``, ``NAME.2``), and the merge
 joins them into one (cells, 3) dataset ``/Function/NAME/TIME`` of the HDF5 file, the path and
-shape 0.9 writes (:func:`join_cell_vectors`).
+shape 0.9 writes (:func:`join_cell_vectors`). A degree-2 ply's ``midside_position`` (9 values per
+cell) is written so on both versions, as its nine DG0 scalars ``midside_position.0`` …
+``midside_position.8``, joined into one (cells, 9) ``Tensor`` attribute (:data:`JOINED`): one
+layout whatever the version.
 
 Fields (per frame; on the flat mesh; in ParaView *Warp By Vector* with ``displacement`` gives
 the formed ply exactly):
@@ -29,6 +32,12 @@ the formed ply exactly):
   and ``reference_height`` holds z₀; result directories without them, written by earlier
   versions, hold x − X);
 - ``position``: P1 vector x (vertex values of P2 positions);
+- ``midside_position``: degree-2 plies only, with ``displacement`` or ``position``: the current
+  positions of each cell's three mid-side nodes, 9 values per cell (value 3k + j: coordinate j
+  of the node on edge k, the edges (1, 2), (0, 2), (0, 1) of the cell's vertices as the file's
+  topology lists them), so that all P2 positions are in the file: the export rebuilds the
+  6-node cells from them (export/orientations.py); an XDMF ``Tensor`` (9 components) of cell
+  data, a name only (the nine values are not a 3 × 3 tensor);
 - ``shear_angle``: DG0, degrees, from the current fibre vectors;
 - ``warp_direction``, ``weft_direction``: DG0 unit 3-vectors F a_α⁰/|F a_α⁰|;
 - ``N``: DG0 (warp tension [N]_g11, weft tension [N]_h22, shear [N]_g12 + [N]_h12), N/mm;
@@ -76,7 +85,14 @@ DISPLACEMENT_REFERENCE = ("displacement_reference",
                           "flat mesh (X, Y, 0): displacement = position - (X, Y, 0)")
 #: the DG0 3-vector fields (written as three DG0 scalars where dolfinx would write them at nodes)
 CELL_VECTORS = ("warp_direction", "weft_direction", "N", "fibre_strain", "curvature", "M")
-#: the name of the DG0 scalar holding component k of a cell vector NAME: NAME.k
+#: a degree-2 ply's cell field of its mid-side node positions (9 values per cell), always written
+#: as its nine DG0 scalar components, on every version (dolfinx 0.5.2 would write a DG0 9-vector
+#: at the nodes), so that both write the same file
+MIDSIDE_POSITION = "midside_position"
+#: the cell fields written as DG0 scalar components and joined by the merge into one attribute:
+#: name -> (components, XDMF AttributeType)
+JOINED = {**{name: (3, "Vector") for name in CELL_VECTORS}, MIDSIDE_POSITION: (9, "Tensor")}
+#: the name of the DG0 scalar holding component k of a joined cell field NAME: NAME.k
 COMPONENT = "{}.{}"
 
 
@@ -125,9 +141,9 @@ def merge_time_series(path: Path, name: str, z0: float | None = None) -> bool:
     HDF5 paths are kept as written, but a floating-point data item
     without a precision gets ``NumberType="Float" Precision="8"``: the data are dolfinx's
     float64, which ParaView's XDMF readers otherwise read as the XDMF default, float32). The
-    HDF5 data are not touched, except that a cell vector written as its three components
-    (``NAME.0``, ``NAME.1``, ``NAME.2``, :data:`COMPONENT`) becomes one attribute ``NAME`` of
-    one (cells, 3) dataset (:func:`join_cell_vectors`). A file without a mesh grid or
+    HDF5 data are not touched, except that a cell field written as its components (``NAME.0``,
+    ``NAME.1``, …, :data:`COMPONENT`, :data:`JOINED`) becomes one attribute ``NAME`` of one
+    (cells, n) dataset (:func:`join_cell_vectors`). A file without a mesh grid or
     collections, or one already merged (it has the ``Information``), is left as it is; returns
     whether the file was rewritten."""
     root = ET.parse(path).getroot()
@@ -184,18 +200,19 @@ def merge_time_series(path: Path, name: str, z0: float | None = None) -> bool:
 
 
 def join_cell_vectors(directory: Path, steps) -> None:
-    """Replace, in every ``{name: Attribute}`` of ``steps`` (one per time), the three
-    attributes ``NAME.0``, ``NAME.1``, ``NAME.2`` of the DG0 scalar components of a cell vector
-    by one ``Vector`` attribute ``NAME``, ``Center="Cell"``, at the place of the first, whose
-    data item is the (cells, 3) dataset ``/Function/NAME/TIME`` (the components' TIME) written
+    """Replace, in every ``{name: Attribute}`` of ``steps`` (one per time), the n attributes
+    ``NAME.0`` … ``NAME.{n-1}`` of the DG0 scalar components of a cell field of :data:`JOINED`
+    (a 3-vector, or the 9 mid-side positions) by one attribute ``NAME`` of its AttributeType
+    (``Vector``, ``Tensor``), ``Center="Cell"``, at the place of the first, whose data item is
+    the (cells, n) dataset ``/Function/NAME/TIME`` (the components' TIME) written
     into the HDF5 file in place of the components' datasets (the file is written anew, to a
     temporary file renamed over it: space deleted in an HDF5 file stays in it). Nothing to
     join: the file is not opened. Raises OSError for components that are incomplete, not per
     cell or not in the file."""
     jobs = []                           # (attributes, name, h5 file, components' datasets, new dataset)
     for attributes in steps:
-        for name in CELL_VECTORS:
-            parts = [attributes.get(COMPONENT.format(name, k)) for k in range(3)]
+        for name, (n, _) in JOINED.items():
+            parts = [attributes.get(COMPONENT.format(name, k)) for k in range(n)]
             if all(a is None for a in parts):
                 continue
             if any(a is None or a.get("Center") != "Cell" for a in parts):
@@ -239,15 +256,17 @@ def join_cell_vectors(directory: Path, steps) -> None:
     os.replace(copy, source)
     for attributes, name, h5name, _, target in jobs:
         first = attributes[COMPONENT.format(name, 0)]
-        vector = ET.Element("Attribute", Name=name, AttributeType="Vector", Center="Cell")
+        n, kind = JOINED[name]
+        vector = ET.Element("Attribute", Name=name, AttributeType=kind, Center="Cell")
         item = ET.SubElement(vector, "DataItem", first.find("DataItem").attrib)
-        item.set("Dimensions", f"{values[target].shape[0]} 3")
+        item.set("Dimensions", f"{values[target].shape[0]} {n}")
         item.text = f"{h5name}:{target}"
+        others = {COMPONENT.format(name, k) for k in range(1, n)}
         rebuilt = {}
         for key, att in attributes.items():
             if key == COMPONENT.format(name, 0):
                 rebuilt[name] = vector
-            elif key not in (COMPONENT.format(name, 1), COMPONENT.format(name, 2)):
+            elif key not in others:
                 rebuilt[key] = att
         attributes.clear()
         attributes.update(rebuilt)
@@ -292,6 +311,8 @@ class FrameWriter:
                 "contact_pressure": fem.Function(D0, name="contact_pressure"),
                 "in_plane_stability_margin": fem.Function(D0, name="in_plane_stability_margin"),
             }
+            if p.degree == 2:
+                fn[MIDSIDE_POSITION] = fem.Function(compat.dg0_space(p.msh, 9), name=MIDSIDE_POSITION)
             ref = fem.Function(p.V)
             ref.x.array[:] = p.X
             ref1 = fem.Function(V1)
@@ -303,6 +324,9 @@ class FrameWriter:
             parts = {} if compat.xdmf_writes_dg0_vectors_per_cell() else {
                 name: [fem.Function(D0, name=COMPONENT.format(name, k)) for k in range(3)]
                 for name in CELL_VECTORS}
+            if MIDSIDE_POSITION in fn:      # on every version: no 9-vector is cell data on 0.5.2
+                parts[MIDSIDE_POSITION] = [fem.Function(D0, name=COMPONENT.format(MIDSIDE_POSITION, k))
+                                           for k in range(9)]
             yarn = next((t for t in st.terms if isinstance(t, YarnBending)), None)
             z0 = comm.allreduce(float(p.X[2]) if len(p.X) else -np.inf, op=MPI.MAX)
             self.files.append({"file": f, "path": path, "name": p.name, "z0": z0, "fn": fn,
@@ -317,7 +341,7 @@ class FrameWriter:
         """Write a recorded frame again (restart)."""
         for st, out in zip(solver.plies, self.files):
             data = frame[st.ply.name]
-            for name in self._names():
+            for name in self._names(out["fn"]):
                 out["fn"][name].x.array[:] = data[name]
                 self._write(out, name, t)
         self.recorded.append((t, frame))
@@ -331,6 +355,11 @@ class FrameWriter:
             compat.interpolate(pos, p.x_fn)
             fn["displacement"].x.array[:] = pos.x.array - out["flat"]
             cells = out["dg0"]
+            if MIDSIDE_POSITION in fn:
+                # P2 dofs of a cell: its vertices, then the nodes of the edges (1, 2), (0, 2), (0, 1)
+                mid = p.x.reshape(-1, 3)[p.cell_dofs[:nc, 3:6]].reshape(nc, 9)
+                fn[MIDSIDE_POSITION].x.array.reshape(-1, 9)[cells] = mid
+                compat.scatter_forward(fn[MIDSIDE_POSITION])
             fn["shear_angle"].x.array[cells] = np.degrees(st.gamma.reshape(nc, nq).mean(axis=1))
             deformation_gradients(p.x, p.cell_dofs, p.dNdX, out["F"])
             npts = nc * nq
@@ -362,20 +391,21 @@ class FrameWriter:
             for name in ("shear_angle", "warp_direction", "weft_direction", "N", "fibre_strain",
                          "curvature", "M", "contact_pressure", "in_plane_stability_margin"):
                 compat.scatter_forward(fn[name])
-            for name in self._names():
+            for name in self._names(fn):
                 self._write(out, name, t)
-            frame[p.name] = {name: fn[name].x.array.copy() for name in self._names()}
+            frame[p.name] = {name: fn[name].x.array.copy() for name in self._names(fn)}
         self.recorded.append((t, frame))
 
     @staticmethod
     def _write(out, name: str, t: float) -> None:
-        """Write the field ``name`` of a ply at time t: the function, or a cell vector's three
-        DG0 components (where dolfinx would write the vector at the nodes)."""
+        """Write the field ``name`` of a ply at time t: the function, or its DG0 scalar
+        components (a cell vector where dolfinx would write it at the nodes, the mid-side
+        positions always)."""
         fn, parts = out["fn"][name], out["parts"].get(name)
         if parts is None:
             compat.write_xdmf_function(out["file"], fn, t)
             return
-        values = fn.x.array.reshape(-1, 3)
+        values = fn.x.array.reshape(-1, len(parts))
         for k, part in enumerate(parts):
             part.x.array[:] = values[:, k]
             compat.write_xdmf_function(out["file"], part, t)
@@ -397,11 +427,17 @@ class FrameWriter:
             return out
         return complete
 
-    def _names(self):
+    def _names(self, fn):
+        """The fields written for a ply (``fn``: its functions): the requested ones, and with
+        ``displacement`` or ``position`` a degree-2 ply's mid-side positions."""
         names = []
-        for f in ("displacement", "position", "shear_angle"):
+        for f in ("displacement", "position"):
             if f in self.fields:
                 names.append(f)
+        if MIDSIDE_POSITION in fn and {"displacement", "position"} & self.fields:
+            names.append(MIDSIDE_POSITION)
+        if "shear_angle" in self.fields:
+            names.append("shear_angle")
         if "fibre_directions" in self.fields:
             names += ["warp_direction", "weft_direction"]
         for f in ("N", "fibre_strain", "curvature", "M", "contact_pressure",
