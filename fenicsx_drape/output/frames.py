@@ -21,7 +21,7 @@ joins them into one (cells, 3) dataset ``/Function/NAME/TIME`` of the HDF5 file,
 shape 0.9 writes (:func:`join_cell_vectors`). A degree-2 ply's ``midside_position`` (9 values per
 cell) is written so on both versions, as its nine DG0 scalars ``midside_position.0`` …
 ``midside_position.8``, joined into one (cells, 9) ``Tensor`` attribute (:data:`JOINED`): one
-layout whatever the version.
+layout whatever the version (docs/dolfinx-versions.md, pitfall 9).
 
 Fields (per frame; on the flat mesh; in ParaView *Warp By Vector* with ``displacement`` gives
 the formed ply exactly):

@@ -5,8 +5,10 @@ the ply's z is not in the file), ``displacement`` at the mesh nodes (P1: the ver
 the P2 positions of a degree-2 ply), cell fields (``shear_angle`` in degrees,
 ``contact_pressure``, …, and the 3-vectors ``warp_direction``, ``N``, ``curvature``, …) on the
 cells of that mesh (result directories of earlier versions written with dolfinx 0.5.2 hold the
-3-vectors at the nodes: they are read as node fields, as written). A mesh written with 6-node triangles is
-split into 4 linear triangles per cell (cell values repeated). Both layouts are read: the
+3-vectors at the nodes: they are read as node fields, as written), and for a degree-2 ply
+``midside_position``, the current positions of every cell's three mid-side nodes, 9 values per
+cell (an (m, 9) cell field; results of earlier versions have none). A mesh written with 6-node
+triangles is split into 4 linear triangles per cell (cell values repeated). Both layouts are read: the
 current one (one temporal collection, every step with all its fields, the mesh in the first
 step; the domain's
 ``Information`` ``displacement_reference`` marks that ``displacement`` is x − (X, Y, 0), from
@@ -119,8 +121,9 @@ def load_result(result_dir, frame: int = -1) -> dict:
     """Read results.json and, per ply, the reference mesh and the fields of one frame.
 
     Returns ``{"dir", "results", "scene_file", "tooling", "plies": [{"name", "X" (n, 3),
-    "cells" (m, 3|6), "time", "u" (n, 3), "x" (n, 3), "cell": {field: (m,) or (m, 3)},
-    "node": {field: (n, k)}, "thickness"}]}``: a field goes where the XDMF centres it. Raises :class:`ResultError` naming what is missing.
+    "cells" (m, 3|6), "time", "u" (n, 3), "x" (n, 3), "cell": {field: (m,) or (m, k)},
+    "node": {field: (n, k)}, "thickness"}]}`` (cell fields of k > 1 values, the 3-vectors
+    and ``midside_position``, as (m, k)): a field goes where the XDMF centres it. Raises :class:`ResultError` naming what is missing.
     """
     d = Path(result_dir)
     if not d.is_dir():
