@@ -48,8 +48,9 @@ from fenicsx_drape.solver.progress import Progress, log_time_step
 from fenicsx_drape.solver.results import RunResult, performance
 from fenicsx_drape.solver.schedule import FrameSchedule
 from fenicsx_drape.solver.state import PlyState
-from fenicsx_drape.solver.tension_step import (add_tension_energies, implicit_tension_terms,
-                                               tension_in_state, with_tension_in_state)
+from fenicsx_drape.solver.tension_step import (CoupledProjection, add_tension_energies,
+                                               implicit_tension_terms, tension_in_state,
+                                               with_tension_in_state)
 from fenicsx_drape.solver.time_step import (follow_stable_step, reference_time_step,
                                             set_time_step)
 
@@ -130,11 +131,16 @@ class ExplicitSolver:
                                         thickness, self.dt)
         self.terms = [] if self.contact is None else [self.contact]
         # the projections of the step's end after the predictor (advance_plies ``implicit``):
-        # the implicit tension, then kinematic contact (contact.kinematic), whose plies are
-        # then not ``free`` (the fused pass has no place for a correction)
+        # the implicit tension, kinematic contact (contact.kinematic), or both solved together
+        # (tension_step.CoupledProjection); their plies are not ``free`` (the fused pass has no
+        # place for a correction)
         self.projections = list(self.implicit)
         if self.contact is not None and self.contact.kinematic:
-            self.projections.append(self.contact)
+            if self.implicit:
+                self.projections = [CoupledProjection(self.implicit, self.contact,
+                                                      solver_spec.yarn_tension_tolerance)]
+            else:
+                self.projections.append(self.contact)
             for st in self.plies:
                 st.free = False
         # dead loads (weights, force-controlled tools) times the thinnest ply: the energy

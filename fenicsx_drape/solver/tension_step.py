@@ -128,29 +128,77 @@ class YarnTensionTerm(Term):
         self.unconverged = 0           # projections that stopped at max_sweeps
         self.max_residual = 0.0
         self.saved = None              # the law's N11, N22 while the tension is in the state
+        # solved with the kinematic contact (CoupledProjection): steps, rounds, the most rounds
+        # of a step, steps stopped at the cap and the largest residual they left
+        self.coupled_steps = 0
+        self.coupled_rounds = 0
+        self.coupled_most_rounds = 0
+        self.coupled_unconverged = 0
+        self.coupled_max_residual = 0.0
 
     def project(self, dt: float, dt_x: float, damping: float) -> None:
         """The step's tension, after the predictor and the clamps (collective): x, v of the
         ply's owned entries to the end of the step, f ← −f_T(xₙ₊₁) on them, and f_int += f
         for this step's energy increments."""
+        self.solve(dt, dt_x, damping)
+        self.add_force()
+
+    def solve(self, dt: float, dt_x: float, damping: float) -> None:
+        """The tension solve of :meth:`project` without f_int += f (collective)."""
         st, lat, w = self.state, self.lattice, self.work
         if not w.gathered:
             w.held = lat.gather_bool(st.clamped)
             w.gathered = True
-        n3 = st.n3
         lat.gather(st.ply.x, w.x)
         if lat.root:
-            solve = self.solver.solve(w.x, w.mass, w.held, dt, dt_x, damping)
-            self.projections += 1
-            self.sweeps += solve.sweeps
-            self.unconverged += not solve.converged
-            self.max_residual = max(self.max_residual, solve.residual)
+            self.count(self.solver.solve(w.x, w.mass, w.held, dt, dt_x, damping))
             np.divide(self.solver.q, self.solver.h2, out=w.f)      # −f_T = ∇Cᵀλ/h²
-        lat.scatter_two(w.x, w.f, w.owned, self.f)
+        self.move(dt_x)
+
+    def count(self, solve) -> None:
+        """A solve's sweeps into the run's counts (rank 0)."""
+        self.projections += 1
+        self.sweeps += solve.sweeps
+        self.unconverged += not solve.converged
+        self.max_residual = max(self.max_residual, solve.residual)
+
+    def move(self, dt_x: float) -> None:
+        """Rank 0's solved positions and −f_T to the owned entries: v += (x_new − x)/Δt_x,
+        x ← x_new, f ← −f_T (collective)."""
+        st, w = self.state, self.work
+        n3 = st.n3
+        self.lattice.scatter_two(w.x, w.f, w.owned, self.f)
         x, v = st.ply.x, st.v
         v[:n3] += (w.owned - x[:n3]) / dt_x
         x[:n3] = w.owned
-        st.f_int += self.f
+
+    def add_force(self) -> None:
+        """f_int += f = −f_T(xₙ₊₁) for this step's energy increments (once a step)."""
+        self.state.f_int += self.f
+
+    def moved_residual(self) -> float:
+        """The residual of the step's tension (max(r_c, r_g), as strains) after another
+        projection moved the nodes, its impulses taken into the predictor
+        (ImplicitYarnTension.moved_by), and f ← −f_T at the moved positions (collective)."""
+        lat, w = self.lattice, self.work
+        lat.gather(self.state.ply.x, w.x)
+        r = 0.0
+        if lat.root:
+            r = self.solver.moved_by(w.x, w.mass, w.held)
+            np.divide(self.solver.q, self.solver.h2, out=w.f)
+        lat.scatter(w.f, self.f)
+        return self.comm.bcast(r, root=0)
+
+    def solve_again(self, dt_x: float) -> None:
+        """The step's tension solved again from the moved positions (after
+        :meth:`moved_residual`), the multipliers as they are: x, v, f of the owned entries
+        (collective)."""
+        lat, w = self.lattice, self.work
+        if lat.root:
+            solve = self.solver.iterate(w.x, w.mass, w.held)
+            self.sweeps += solve.sweeps
+            np.divide(self.solver.q, self.solver.h2, out=w.f)
+        self.move(dt_x)
 
     def energy(self) -> float:
         """U_T = Σ ½ k_j C_j² at the current positions (N·mm; rank 0's, 0 elsewhere;
@@ -203,12 +251,83 @@ class YarnTensionTerm(Term):
         counts = self.comm.bcast((self.projections, self.sweeps, self.unconverged,
                                   self.max_residual, self.work.lines), root=0)
         projections, sweeps, unconverged, residual, (lines, across) = counts
-        return {"scheme": IMPLICIT, "explicit_critical": self.explicit_critical,
+        out = {"scheme": IMPLICIT, "explicit_critical": self.explicit_critical,
                 "tolerance": self.tolerance, "max_sweeps": self.max_sweeps,
                 "projections": projections, "mean_sweeps": sweeps / max(1, projections),
                 "unconverged": unconverged, "max_residual": residual,
                 "tension_range": rng, "gamma_reached_deg": math.degrees(self.gamma_reached),
                 "lines": lines, "lines_across_ranks": across}
+        if self.coupled_steps:
+            out["coupled_contact"] = {
+                "steps": self.coupled_steps,
+                "mean_rounds": self.coupled_rounds / self.coupled_steps,
+                "max_rounds": self.coupled_most_rounds, "round_cap": MAX_COUPLED_ROUNDS,
+                "unconverged": self.coupled_unconverged,
+                "max_residual": self.coupled_max_residual}
+        return out
+
+
+#: the most rounds (tension solve, contact pass) of one step of :class:`CoupledProjection`
+MAX_COUPLED_ROUNDS = 1000
+
+
+class CoupledProjection:
+    r"""The implicit tension and the kinematic contact of a step solved together
+    (docs/implicit-tension.md, "With kinematic contact"): a projection of the step's end
+    (solver.integrator ``implicit``) in place of the two one after the other.
+
+    One after the other, the contact's projection moves nodes onto the tools after the
+    tension has been solved, and the yarns it stretches so have no tension in that step: the
+    stored U_T grows beyond the tension's work (energy made, which backward Euler cannot
+    make). Here the two constraint sets are iterated by block Gauss–Seidel, each round
+
+        the tension solved (from the positions reached, its multipliers as they are), with
+            the contact's impulses of the step so far in its predictor, x* ← x* + d
+            (d = h² M⁻¹ f_k: the contact's displacement since the last solve,
+            ImplicitYarnTension.moved_by);
+        the contact's pass from there (ContactModel.projection_pass, the Coulomb cone on the
+            step's whole impulse: contact.kinematic.kinematic_tool_contact_accumulated);
+        the tension's residual max(r_c, r_g) (strains) at the positions the contact left,
+
+    until that residual is ≤ the tension's tolerance (``yarn_tension_tolerance``), at most
+    ``max_rounds`` rounds (then the step goes on with what it has; the rounds, the steps that
+    stopped at the cap and the largest residual they left are reported in
+    ``time_step_info.yarn_tension.<ply>.coupled_contact``). The step ends after a contact pass:
+    no penetration, and the yarn constraints within the tolerance there, so the tension force
+    of the step −f_T(xₙ₊₁) (its share of f_int, with the final multipliers at the final
+    positions) and the contact's force (f_c, the sum of its passes' impulses) are those of one
+    end state, and the contact's friction acts on the final tension."""
+
+    def __init__(self, tensions, contact, tol: float, max_rounds: int = MAX_COUPLED_ROUNDS):
+        self.tensions = list(tensions)
+        self.contact = contact
+        self.tol = float(tol)
+        self.max_rounds = int(max_rounds)
+
+    def project(self, dt: float, dt_x: float, damping: float) -> None:
+        """The step's end (class docstring; collective)."""
+        for t in self.tensions:
+            t.solve(dt, dt_x, damping)
+        step = self.contact.begin_projection(dt, dt_x, damping)
+        step.accumulate = True
+        rounds = 0
+        while True:
+            self.contact.projection_pass(step)
+            rounds += 1
+            r = max(t.moved_residual() for t in self.tensions)
+            if r <= self.tol or rounds >= self.max_rounds:
+                break
+            for t in self.tensions:
+                t.solve_again(dt_x)
+        self.contact.finish_projection(step)
+        for t in self.tensions:
+            t.add_force()
+            t.coupled_steps += 1
+            t.coupled_rounds += rounds
+            t.coupled_most_rounds = max(t.coupled_most_rounds, rounds)
+            if r > self.tol:
+                t.coupled_unconverged += 1
+                t.coupled_max_residual = max(t.coupled_max_residual, r)
 
 
 @dataclass

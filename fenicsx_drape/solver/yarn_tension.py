@@ -498,6 +498,7 @@ class ImplicitYarnTension:
                       default=1)
         n3 = 3 * self.n_nodes
         self.x_star = np.zeros(n3)
+        self.x_end = np.zeros(n3)      # the positions the last solve ended at (moved_by)
         self.q = np.zeros(n3)
         self.G = np.zeros((self.n_nodes, 6))
         self._u, self._wt, self._p = np.zeros(n3), np.zeros((self.n_nodes, 9)), np.zeros(n3)
@@ -552,6 +553,11 @@ class ImplicitYarnTension:
             self.multipliers[:] = 0.0
         self.last_h2[0] = h2
         self.x_star[:] = x
+        return self.iterate(x, mass, clamped)
+
+    def iterate(self, x, mass, clamped) -> TensionSolve:
+        """Sweeps from x (in place) at the current multipliers, x* and h², until the residual
+        is ≤ ``tol`` or ``max_sweeps`` were made; x is then also kept as ``x_end``."""
         history = []
         r = self.residual(x, mass, clamped)
         k = 0
@@ -560,7 +566,20 @@ class ImplicitYarnTension:
             k += 1
             r = self.residual(x, mass, clamped)
             history.append(r)
+        self.x_end[:] = x
         return TensionSolve(k, r, r <= self.tol, history)
+
+    def moved_by(self, x, mass, clamped) -> float:
+        """Another projection of the step (the kinematic contact, docs/implicit-tension.md
+        "With kinematic contact") has moved the last solve's end ``x_end`` to x by impulses
+        d = x − x_end, i.e. by the force M d/h² of the step: it is taken into the predictor,
+        x* ← x* + d (so that g = M(x − x*) + ∇Cᵀλ still counts every force of the step but
+        the tension), and the residual max(r_c, r_g) at x is returned (q, G then at x: the
+        force of :meth:`force` is the one at x). Then :meth:`iterate` solves the step again
+        from x, the multipliers as they are (no warm-start scaling: the same step)."""
+        self.x_star += x - self.x_end
+        self.x_end[:] = x
+        return self.residual(x, mass, clamped)
 
     def force(self) -> np.ndarray:
         """f_T = −∇C(x)ᵀλ / h² at the x of the last residual (after :meth:`project`: the end

@@ -196,6 +196,103 @@ def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, 
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def kinematic_tool_contact_accumulated(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass,
+                                       clamped, area, dt, dt_x, damping, offset, mu, pressed,
+                                       band, f, f_fric, f_norm, pressure, supported, stats,
+                                       sums):
+    """:func:`kinematic_tool_contact` for a pass after others in the same step (the implicit
+    tension solved again in between, solver.tension_step CoupledProjection): the Coulomb cone
+    bounds the step's whole impulse, not this pass's. With the step's normal and friction
+    impulses so far per unit mass, P_n = |f_norm|/s, P_t = f_fric/s (s = m (1/Δt + c/2)), and
+    this pass's normal Δv_n (as there), the friction impulse is taken again as a whole,
+
+        P_t' = P_t − u_t (stop the relative tangential velocity u_t),
+        |P_t'| ≤ μ (P_n + Δv_n + pressed/s):  stick, Δv_t = −u_t;
+        otherwise  Δv_t = μ (P_n + Δv_n + pressed/s) P_t'/|P_t'| − P_t,
+
+    so that a node held by the cone of an earlier pass is held again (not only by this pass's
+    Δv_n), and a node in contact (P_n > 0) gets its friction even where this pass finds no
+    penetration. ``pressed`` is the load in every pass (not only the first's). On a node's
+    first impulse of the step (P_n = P_t = 0) this is :func:`kinematic_tool_contact`.
+    Arguments and outputs as there."""
+    w_tool = 0.0
+    inv_dtx = 1.0 / dt_x
+    for c in range(nodes.shape[0]):
+        i = nodes[c]
+        g = gap[c] - offset
+        if g > band:
+            continue
+        if clamped[3 * i] or clamped[3 * i + 1] or clamped[3 * i + 2]:
+            continue
+        supported[i] = 1                 # it lies on the tool
+        pr = pressed[i]
+        m = mass[3 * i]
+        scale = m * (1.0 / dt + 0.5 * damping)
+        pnx, pny, pnz = f_norm[3 * i] / scale, f_norm[3 * i + 1] / scale, f_norm[3 * i + 2] / scale
+        pn = math.sqrt(pnx * pnx + pny * pny + pnz * pnz)
+        if g >= 0.0 and pr == 0.0 and pn == 0.0:
+            continue
+        ptx, pty, ptz = f_fric[3 * i] / scale, f_fric[3 * i + 1] / scale, f_fric[3 * i + 2] / scale
+        nx, ny, nz = normal[c, 0], normal[c, 1], normal[c, 2]
+        dvn = -g * inv_dtx if g < 0.0 else 0.0
+        vx = v[3 * i] + dvn * nx
+        vy = v[3 * i + 1] + dvn * ny
+        vz = v[3 * i + 2] + dvn * nz
+        rx, ry, rz = vx - v_tool[0], vy - v_tool[1], vz - v_tool[2]
+        rn = rx * nx + ry * ny + rz * nz
+        ux, uy, uz = rx - rn * nx, ry - rn * ny, rz - rn * nz
+        # the step's whole friction impulse, taken again (stick), within its whole cone
+        qx, qy, qz = ptx - ux, pty - uy, ptz - uz
+        qn = math.sqrt(qx * qx + qy * qy + qz * qz)
+        lim = mu * (pn + dvn + pr / scale)
+        if qn <= lim:
+            tx, ty, tz = -ux, -uy, -uz
+        else:
+            s = lim / qn
+            tx, ty, tz = s * qx - ptx, s * qy - pty, s * qz - ptz
+        vx += tx
+        vy += ty
+        vz += tz
+        dx = dt_x * (vx - v[3 * i])
+        dy = dt_x * (vy - v[3 * i + 1])
+        dz = dt_x * (vz - v[3 * i + 2])
+        fx = scale * (vx - v[3 * i])
+        fy = scale * (vy - v[3 * i + 1])
+        fz = scale * (vz - v[3 * i + 2])
+        x[3 * i] += dx
+        x[3 * i + 1] += dy
+        x[3 * i + 2] += dz
+        v[3 * i] = vx
+        v[3 * i + 1] = vy
+        v[3 * i + 2] = vz
+        f[3 * i] += fx
+        f[3 * i + 1] += fy
+        f[3 * i + 2] += fz
+        fn = scale * dvn
+        # the load presses the node once a step: counted in the first pass's pressure
+        pressure[i] += (fn + (pr if pn == 0.0 else 0.0)) / area[i]
+        ftx, fty, ftz = scale * tx, scale * ty, scale * tz
+        f_fric[3 * i] += ftx
+        f_fric[3 * i + 1] += fty
+        f_fric[3 * i + 2] += ftz
+        f_norm[3 * i] += fn * nx
+        f_norm[3 * i + 1] += fn * ny
+        f_norm[3 * i + 2] += fn * nz
+        wt = (ftx * v_tool_mean[0] + fty * v_tool_mean[1] + ftz * v_tool_mean[2]) * dt
+        wn = fn * (nx * v_tool_mean[0] + ny * v_tool_mean[1] + nz * v_tool_mean[2]) * dt
+        sums[0] += wt
+        sums[1] += wn
+        w_tool += wt + wn
+        if pn == 0.0:
+            stats[STAT_ACTIVE] += 1.0
+        prn = pr if pn == 0.0 else 0.0
+        stats[STAT_FX] += fx + prn * nx
+        stats[STAT_FY] += fy + prn * ny
+        stats[STAT_FZ] += fz + prn * nz
+    return w_tool
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def impulse_work(nodes, f_fric, f_norm, v_old, v, dt):
     """(Σ f_fric·v̄ Δt, Σ f_norm·v̄ Δt) over the nodes ``nodes`` (each once), v̄ = ½(v_old + v)
     the final centred velocity, and f_fric, f_norm zeroed there: the work of a step's impulses

@@ -36,7 +36,9 @@ from fenicsx_drape.halo import build_exchange, halo_exchange
 from fenicsx_drape.physics.contact.kinematic import (KINEMATIC, MAX_SWEEPS, SWEEP_TOLERANCE,
                                                      apply_load, impulse_work,
                                                      kinematic_ply_contact,
-                                                     kinematic_tool_contact, load_friction,
+                                                     kinematic_tool_contact,
+                                                     kinematic_tool_contact_accumulated,
+                                                     load_friction,
                                                      residual_penetration, resting_distance,
                                                      touching_weights, transmit_load)
 from fenicsx_drape.physics.contact.law import ACC_DAMPING, ACC_FRICTION
@@ -577,12 +579,22 @@ class ContactModel(Term):
         already at t_{n+1}): every tool's penetrating candidate nodes of every ply onto its
         offset surface with the Coulomb impulse (:func:`kinematic_tool_contact`), its force
         f_k into the ply's f_c (zero until then: the step's contact work), the pressures, the
-        tools' forces and work; then the penetration left, measured again."""
+        tools' forces and work; then the penetration left, measured again. The three parts
+        :meth:`begin_projection`, :meth:`projection_pass`, :meth:`finish_projection`."""
         if not self.kinematic:
             return
+        step = self.begin_projection(dt, dt_x, damping)
+        self.projection_pass(step)
+        self.finish_projection(step)
+
+    def begin_projection(self, dt: float, dt_x: float, damping: float) -> "ProjectionStep":
+        """What a step's projection does once, before its passes: the pressures and tools'
+        forces zeroed, the tools' velocities over the step, a resting tool's friction on the
+        nodes it presses (its load from the last evaluation), the loads pressed down the
+        stack. The step's state for the passes and :meth:`finish_projection`."""
         self._projected = True
-        t0 = time.perf_counter()
-        s0 = sum(pair.search_time for pair in self.pairs)
+        step = ProjectionStep(dt, dt_x, damping, time.perf_counter(),
+                              sum(pair.search_time for pair in self.pairs))
         for st in self.plies:
             st.pressure[:] = 0.0
         for tool in self.tools:
@@ -591,22 +603,21 @@ class ContactModel(Term):
         self._tool_positions = [tuple(np.asarray(t.geometry.position, dtype=float).tolist())
                                 for t in self.tools]
         self._tool_search = 0.0
-        listed = [self._tool_candidates(i, k) for i, (_, k, _) in enumerate(self.tool_pairs)]
-        v_tools = []
+        step.listed = [self._tool_candidates(i, k) for i, (_, k, _) in enumerate(self.tool_pairs)]
         for tool, _, tc in self.tool_pairs:
             tc.stats[:] = 0.0
             v_tool = np.asarray(tool.velocity, dtype=float)
-            v_tools.append((v_tool, 0.5 * (tc.tool_velocity_old + v_tool)))
+            step.v_tools.append((v_tool, 0.5 * (tc.tool_velocity_old + v_tool)))
             tc.tool_velocity_old[:] = v_tool
         for pair in self.pairs:
             pair.stats[:] = 0.0
         # a resting tool's friction on the nodes it presses (its load from the last evaluation)
         for i in sorted(self._resting_pairs):
             tool, k, tc = self.tool_pairs[i]
-            nodes = listed[i][0]
+            nodes = step.listed[i][0]
             st = self.plies[k]
             ff, _, sums = self._impulses_tool[i]
-            v_tool, v_mean = v_tools[i]
+            v_tool, v_mean = step.v_tools[i]
             tool.work += load_friction(nodes, tc.resting_load, st.ply.x, st.v, v_tool, v_mean,
                                        st.ply.mass, st.clamped, dt, dt_x, damping, tc.mu,
                                        st.f_c, ff, tc.stats, sums)
@@ -626,21 +637,42 @@ class ContactModel(Term):
                 transmit_load(pair.slaves, pair.track, pair.triangles, A.ply.x, B.ply.x,
                               pair.offset, RESTING_BAND * 2.0 * pair.offset,
                               self._pressed[pair.a], self._pressed[pair.b])
-        # the tools, then the pairs, again while a pair found a penetration (a stack on a tool)
-        active = None
         self.sweeps = 0
+        return step
+
+    def projection_pass(self, step: "ProjectionStep") -> None:
+        """The tools, then the pairs, again while a pair found a penetration (a stack on a
+        tool); a resting tool's load widens the cones of the first sweep of the first pass.
+        Several passes a step (solver.tension_step CoupledProjection: the implicit tension
+        moves the nodes between them): the resting tools push in the first only, and with
+        ``step.accumulate`` the tools' impulses are those of
+        :func:`kinematic_tool_contact_accumulated`, whose Coulomb cone bounds the step's whole
+        friction impulse by μ times its whole normal impulse and load, in every pass."""
+        dt, dt_x, damping = step.dt, step.dt_x, step.damping
+        again = step.passes > 0
         for sweep in range(MAX_SWEEPS):
-            pressed = self._pressed if sweep == 0 else self._unpressed
-            self._project_tools(listed, v_tools, dt, dt_x, damping, pressed)
+            pressed = self._pressed if sweep == 0 and not again else self._unpressed
+            self._project_tools(step.listed, step.v_tools, dt, dt_x, damping, pressed,
+                                self._pressed if step.accumulate else None)
             self.sweeps += 1
             if not self.pairs:
                 break
             converged = self._project_pairs(dt, dt_x, damping, pressed)
-            if active is None:            # the nodes in contact: those of the first sweep
-                active = ([tc.stats[0] for _, _, tc in self.tool_pairs],
-                          [pair.stats[0] for pair in self.pairs])
+            if step.active is None:       # the nodes in contact: those of the first sweep
+                step.active = ([tc.stats[0] for _, _, tc in self.tool_pairs],
+                               [pair.stats[0] for pair in self.pairs])
             if converged:
                 break
+        if step.active is None and not self.pairs:     # the nodes in contact: the first pass's
+            step.active = ([tc.stats[0] for _, _, tc in self.tool_pairs], [])
+        step.passes += 1
+
+    def finish_projection(self, step: "ProjectionStep") -> None:
+        """After a step's passes: the nodes in contact (those of the first sweep), the tools'
+        forces, the dissipation of the step's impulses with the nodes' final velocities, the
+        penetration left."""
+        dt, dt_x, damping = step.dt, step.dt_x, step.damping
+        active = step.active
         if active is not None:
             for (_, _, tc), n in zip(self.tool_pairs, active[0]):
                 tc.stats[0] = n
@@ -649,7 +681,7 @@ class ContactModel(Term):
         for tool, _, tc in self.tool_pairs:
             tool.force_on_plies += tc.stats[3:6]
         # the dissipation of the step's impulses, with the nodes' final velocities
-        for (_, k, tc), (nodes, _, _, _), (ff, fn, sums) in zip(self.tool_pairs, listed,
+        for (_, k, tc), (nodes, _, _, _), (ff, fn, sums) in zip(self.tool_pairs, step.listed,
                                                                 self._impulses_tool):
             st = self.plies[k]
             w_fric, w_norm = impulse_work(nodes, ff, fn, st.v_old, st.v, dt)
@@ -664,19 +696,22 @@ class ContactModel(Term):
             pair.acc[ACC_DAMPING] -= wna + wnb
         # what the corrections left (a node under two tools, a curved surface's projection; a
         # resting tool's: at its placement)
-        for i, ((tool, k, tc), (nodes, near, g, n)) in enumerate(zip(self.tool_pairs, listed)):
+        for i, ((tool, k, tc), (nodes, near, g, n)) in enumerate(zip(self.tool_pairs,
+                                                                     step.listed)):
             if nodes.size:
                 st = self.plies[k]
                 tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
                 tc.stats[1] = residual_penetration(nodes, g, tc.offset, st.clamped)
         for pair in self.pairs:
             pair.stats[1] = self._pair_kernel(pair, dt, dt_x, damping, False, self._unpressed)
-        search = self._tool_search + sum(pair.search_time for pair in self.pairs) - s0
+        search = self._tool_search + sum(pair.search_time for pair in self.pairs) - step.search0
         self.search_time += search
-        self.contact_time += time.perf_counter() - t0 - search
+        self.contact_time += time.perf_counter() - step.t0 - search
 
-    def _project_tools(self, listed, v_tools, dt, dt_x, damping, pressed) -> None:
-        """One pass of every tool over its candidate nodes (:func:`kinematic_tool_contact`)."""
+    def _project_tools(self, listed, v_tools, dt, dt_x, damping, pressed, cone=None) -> None:
+        """One pass of every tool over its candidate nodes (:func:`kinematic_tool_contact`;
+        ``cone`` not None: :func:`kinematic_tool_contact_accumulated` with the loads ``cone``
+        in every pass)."""
         # the resting tools first and in the first sweep only: the tools that hold the plies
         # (the die) and the pairs have the last word, a pinched node ends on the die
         rows = list(enumerate(zip(self.tool_pairs, listed, v_tools, self._impulses_tool)))
@@ -692,10 +727,14 @@ class ContactModel(Term):
             resting = i in self._resting_pairs
             if resting:
                 f0 = tc.stats[3:6].copy()
-            tool.work += kinematic_tool_contact(
+            kernel = kinematic_tool_contact
+            load = self._unpressed[k] if resting else pressed[k]
+            if cone is not None:
+                kernel = kinematic_tool_contact_accumulated
+                load = self._unpressed[k] if resting else cone[k]
+            tool.work += kernel(
                 nodes, g, n, st.ply.x, st.v, v_tool, v_mean, st.ply.mass, st.clamped, st.area,
-                dt, dt_x, damping, tc.offset, tc.mu,
-                self._unpressed[k] if resting else pressed[k], RESTING_BAND * 2.0 * tc.offset,
+                dt, dt_x, damping, tc.offset, tc.mu, load, RESTING_BAND * 2.0 * tc.offset,
                 st.f_c, ff, fn, st.pressure,
                 self._scratch[k] if resting else self.supported[k], tc.stats, sums)
             if resting:
@@ -834,3 +873,20 @@ class ContactModel(Term):
                                       "displacement": tool.displacement().tolist(),
                                       "work": float(tool_w[i])}
                           for i, tool in enumerate(self.tools)}}
+
+
+class ProjectionStep:
+    """The state of one step's kinematic projection between its passes
+    (:meth:`ContactModel.begin_projection`): the steps and damping, the candidates of every
+    tool pair (``listed``) and the tools' velocities over the step (``v_tools``), the nodes in
+    contact at the first sweep (``active``), the passes made; ``accumulate``: the tools'
+    kernel of the later passes in every pass (solver.tension_step CoupledProjection)."""
+
+    def __init__(self, dt, dt_x, damping, t0, search0):
+        self.dt, self.dt_x, self.damping = dt, dt_x, damping
+        self.t0, self.search0 = t0, search0
+        self.listed = []
+        self.v_tools = []
+        self.active = None
+        self.passes = 0
+        self.accumulate = False
