@@ -183,4 +183,4 @@ def test_every_xdmf_reader_sees_one_grid(rendered):
         assert r["points"] == len(frame["position"]) and r["cells"] == plies[name]["cells"], reader
         assert r["times"] == 3, reader
         assert r["point"] == ["displacement", "position"], reader
-        assert r["cell"] == ["N", "contact_pressure", "shear_angle"], reader
+        assert r["cell"] == ["N", "contact_pressure", "midside_position", "shear_angle"], reader
