@@ -73,6 +73,29 @@ def add_membrane_force(loc, o, dNdX, c, q, w, f00, f01, f10, f11, f20, f21, s11,
         loc[d + 2] += q20 * gx + q21 * gy
 
 
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
+def add_point_force(f, cell_dofs, dNdX, c, w, f00, f01, f10, f11, f20, f21, s11, s22, s12):
+    """f[3 dof_i + k] += (w (F S) ∇φ_i)_k for the nodes i of a one-point cell c (P1): the
+    nodes get each cell's one contribution, so it goes into f directly, without the local
+    force and its scatter (:func:`add_membrane_force`, :func:`scatter_cell_force`): the P1
+    membrane pass of the 5 mm hemisphere lattice 53.7 → 48.7 ns per cell (one process,
+    interleaved). The sum is the same; the fused multiply-adds into f differ (2e-15 of the
+    largest entry)."""
+    q00 = w * (f00 * s11 + f01 * s12)
+    q01 = w * (f00 * s12 + f01 * s22)
+    q10 = w * (f10 * s11 + f11 * s12)
+    q11 = w * (f10 * s12 + f11 * s22)
+    q20 = w * (f20 * s11 + f21 * s12)
+    q21 = w * (f20 * s12 + f21 * s22)
+    for i in range(dNdX.shape[2]):
+        d = 3 * cell_dofs[c, i]
+        gx = dNdX[c, 0, i, 0]
+        gy = dNdX[c, 0, i, 1]
+        f[d] += q00 * gx + q01 * gy
+        f[d + 1] += q10 * gx + q11 * gy
+        f[d + 2] += q20 * gx + q21 * gy
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def scatter_cell_force(f, cell_dofs, c, loc, o):
     """f[3 dof_i + k] += loc[o + 3i + k] for the nodes of cell c, and the local force zeroed.
@@ -159,7 +182,8 @@ def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12
 
     By blocks of whole cells (at most LAW_BLOCK points): F of each point and the law's inputs
     into the block, the law over the block (:func:`material.update_block`, vectorised), then S,
-    γ and the state back and the force f_i += w (F S) ∇φ_i.
+    γ and the state back and the force f_i += w (F S) ∇φ_i (one-point cells straight into f,
+    :func:`add_point_force`; the others through the cell's local force).
     """
     n_cells, n_q = dNdX.shape[0], dNdX.shape[1]
     nb = LAW_BLOCK
@@ -190,10 +214,16 @@ def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12
                 S[p, 0], S[p, 1], S[p, 2] = s11, s22, s12
                 gamma[p] = block[ROW_GAMMA * nb + i]
                 r = ROW_F * nb + i
-                add_membrane_force(block, ROW_LOCAL * nb, dNdX, c, q, wdet[c, q], block[r],
-                                   block[r + nb], block[r + 2 * nb], block[r + 3 * nb],
-                                   block[r + 4 * nb], block[r + 5 * nb], s11, s22, s12)
-            scatter_cell_force(f, cell_dofs, c, block, ROW_LOCAL * nb)
+                if n_q == 1:
+                    add_point_force(f, cell_dofs, dNdX, c, wdet[c, 0], block[r], block[r + nb],
+                                    block[r + 2 * nb], block[r + 3 * nb], block[r + 4 * nb],
+                                    block[r + 5 * nb], s11, s22, s12)
+                else:
+                    add_membrane_force(block, ROW_LOCAL * nb, dNdX, c, q, wdet[c, q], block[r],
+                                       block[r + nb], block[r + 2 * nb], block[r + 3 * nb],
+                                       block[r + 4 * nb], block[r + 5 * nb], s11, s22, s12)
+            if n_q > 1:
+                scatter_cell_force(f, cell_dofs, c, block, ROW_LOCAL * nb)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
