@@ -383,9 +383,10 @@ def main():
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(8, 3.8))
-    bars = sorted(((k, v) for k, v in in_step.items()), key=lambda kv: -kv[1])
-    bars += [("samples", sample_per_step), ("output", output_ns)]
+    fig, ax = plt.subplots(figsize=(8, 4.6))
+    big = sorted(((k, v) for k, v in in_step.items() if v >= 1.0), key=lambda kv: -kv[1])
+    bars = big + [("the other calls", sum(v for k, v in in_step.items() if v < 1.0)),
+                  ("samples", sample_per_step), ("output", output_ns)]
     left = 0.0
     colours = plt.cm.tab20(np.arange(len(bars)) % 20)
     for (name, v), c in zip(bars, colours):
@@ -399,13 +400,14 @@ def main():
         ax.barh([0], [max(v, 0.0)], left=left, color=c, hatch="//", label=f"alone: {name}: {v:.0f}")
         left += max(v, 0.0)
     ax.axvline(TARGET_NS, color="k", ls="--", lw=1)
-    ax.text(TARGET_NS, 1.45, " target: 100 ns per triangle", va="bottom", fontsize=8)
+    ax.set_ylim(-0.6, 1.85)
+    ax.text(TARGET_NS, 1.5, " target: 100 ns per triangle", va="bottom", fontsize=8)
     ax.set_yticks([0, 1], ["parts alone", "in the step"])
     ax.set_xlabel("ns per P1 triangle-step, one core")
     ax.set_title(f"1-ply hemisphere, P1 {size:g} mm ({n_cells} triangles, yarn bending, contact "
-                 f"on), after {100 * fraction:.0f} % of the stroke: {whole:.0f} ns per "
-                 f"triangle-step", fontsize=9)
-    ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=3)
+                 f"on), after {100 * fraction:.0f} % of the stroke:\n{whole:.0f} ns per "
+                 f"triangle-step (step, samples, output)", fontsize=9)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.32), ncol=3)
     fig.tight_layout()
     fig.savefig(out / "p1_step_breakdown.png", dpi=120)
     print(f"written {out / 'p1_step_breakdown.json'} and .png", flush=True)
