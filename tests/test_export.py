@@ -629,7 +629,7 @@ def test_p2_ply_exports_the_fibre_angle_of_each_sub_triangle(sphere_ply, tmp_pat
 
 def test_p2_cells_from_the_midside_field(sphere_ply):
     """A result mesh of 3-node cells with the cell field of the mid-side positions (one (m, 9)
-    field, or nine scalar ones as in an XDMF file) is rebuilt as the 6-node mesh (one node per
+    field, as a result holds it, or nine scalar ones) is rebuilt as the 6-node mesh (one node per
     edge, shared by its cells: the exported mesh is conforming) and exports what the 6-node mesh
     does; without the field it is the vertex triangles."""
     cells = sphere_ply["cells"]

@@ -65,9 +65,8 @@ __all__ = ["PlyOrientation", "DrapeOrientations", "ply_orientation", "load_orien
 #: cell field of a degree-2 result (9 values per cell, mm): the current positions of the cell's
 #: mid-side nodes on its edges (1, 2), (0, 2), (0, 1), value 3k + j the coordinate j of edge k's
 #: node, from which :func:`p2_cells` rebuilds the 6-node cells of a result whose mesh has 3-node
-#: cells; one (m, 9) field of that name, or the nine scalar cell fields ``midside_position_0``
-#: ... ``midside_position_8`` (dolfinx 0.5.2 writes a cell-wise constant scalar per cell, but a
-#: vector at the vertices)
+#: cells; one (m, 9) field of that name (what output.frames writes), or the nine scalar cell
+#: fields ``midside_position_0`` ... ``midside_position_8``
 MIDSIDE_FIELD = "midside_position"
 
 #: reference centroids ξ_s of the 4 sub-triangles of post.metrics.linear_triangles, in its order
