@@ -1,0 +1,434 @@
+"""The forming demos on the implicit yarn tension and the kinematic contact, against the
+unscaled model.
+
+The hemisphere demos have run on P2 10 mm lattices with the yarn tension scaled down
+(``solver.tension_stiffness_scaling`` 0.01 for one ply, 0.03 for four, so that the tension wave
+does not set the step) and penalty contact. The new scheme keeps the seed's C11 = C22 = 10⁴
+N/mm: P1 on the same nodes (5 mm), ``solver.yarn_tension = "implicit"`` (docs/
+implicit-tension.md) and ``[contact] method = "kinematic"`` (docs/method.md §7), so that the
+step is set by the shear, the bending and nothing of the contact. Each run is scored at the 22
+meridian points of benchmarks/hemisphere_pareto.py (its MeanProbe, ``probe_points()``: r = 0,
+10, …, 100 mm on the 0° and 45° meridians of the reference plane) against the stored unscaled
+explicit runs of benchmarks/hemisphere_reference.py (benchmarks/reference/
+hemisphere_1ply_unscaled_<P1|P2>.json: the same scene at C11 unscaled, P1 5 mm and P2 10 mm).
+
+Cases (``--cases``; each stored in ``<output>/hemisphere_new_scheme_<case>.json`` and reused
+while its overrides and the scene files are unchanged, ``--fresh`` reruns):
+
+- ``1ply_old``: demos/hemisphere_1ply.toml as it ran before (P2 10 mm, tension scaling 0.01,
+  explicit tension, penalty contact), given by explicit overrides;
+- ``1ply_new``: P1 5 mm, tension unscaled, implicit tension, kinematic contact;
+- ``1ply_new_safety_<s>``: the same at time-step safety s (0.45 and 1.0; the scene's is 0.9,
+  and the safety cannot exceed 1: the upward sensitivity is 1.0/0.9);
+- ``1ply_new_tol_<t>``: the same at yarn-tension tolerance t (1e-6; the default 1e-8);
+- ``1ply_new_friction_<mu>``: tool friction 0.1 and 0.3 (the scene's 0.2), the contact's only
+  parameter besides the method;
+- ``1ply_implicit_scene``: demos/hemisphere_1ply_implicit.toml as shipped (the new scheme at
+  time-step safety 0.45 and yarn-tension tolerance 1e-6);
+- ``4ply_old``: demos/hemisphere.toml as before (P2 10 mm, tension scaling 0.03, penalty);
+- ``4ply_new``: P1 5 mm, unscaled, implicit, kinematic (ply–ply too: one process only).
+
+The 4-ply cases have no unscaled reference; they are compared with each other at the same 22
+points on every ply, and each ply's shear range (the least and largest γ of its cells' quadrature
+points at the end) is recorded. Every row has steps, the step and what limits it, wall time,
+energies and balance, K/U, the penetration, the implicit tension's sweep counts.
+
+Writes ``hemisphere_new_scheme.json`` and ``.png`` (``--quick``: ``*_quick.*``; into
+benchmarks/results, ``--quick`` into a temporary directory unless ``--output``): the probe shear
+of old scheme / new scheme / unscaled references along both meridians, and the wall times.
+``--quick``: P1 15 mm / P2 30 mm over a 30 mm stroke of the 1-ply scene, the 4-ply one at P1
+15 mm over a 10 mm stroke; a smoke run of every code path, not the physics. ``--summary``: no
+runs, the stored cases only. Serial (``mpirun -n N`` runs every case on N ranks; the 4-ply new
+scheme refuses more than one).
+"""
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import hemisphere_pareto  # noqa: E402
+
+from fenicsx_drape.errors import SolverError  # noqa: E402
+from fenicsx_drape.output import checkpoint  # noqa: E402
+from fenicsx_drape.run import prepare  # noqa: E402
+from fenicsx_drape.scene import load_scene  # noqa: E402
+
+SCENE_1PLY = ROOT / "demos" / "hemisphere_1ply.toml"
+SCENE_4PLY = ROOT / "demos" / "hemisphere.toml"
+SCENE_1PLY_IMPLICIT = ROOT / "demos" / "hemisphere_1ply_implicit.toml"
+OUT = ROOT / "benchmarks" / "results"
+REFERENCE_DIR = ROOT / "benchmarks" / "reference"
+N_PLIES = {"1ply": 1, "4ply": 4, "1ply_implicit": 1}
+
+#: the schemes, as scene overrides of every ply (``{k}``: the ply index)
+OLD_1PLY = {"ply.{k}.mesh.size": "10.0", "ply.{k}.mesh.degree": "2",
+            "solver.tension_stiffness_scaling": "0.01", "solver.yarn_tension": '"explicit"',
+            "contact.method": '"penalty"'}
+OLD_4PLY = dict(OLD_1PLY, **{"solver.tension_stiffness_scaling": "0.03"})
+NEW = {"ply.{k}.mesh.size": "5.0", "ply.{k}.mesh.degree": "1",
+       "solver.tension_stiffness_scaling": "1.0", "solver.yarn_tension": '"implicit"',
+       "contact.method": '"kinematic"'}
+#: the ±45° plies of the 4-ply stack on the P1 lattice at 5.05 mm: 84 diamond steps per side
+#: (an even number) as the P2 10 mm demo's nodes; at 5 mm it would be 85, and the two corners at
+#: an odd m + n would be quarter pieces whose corner node is on no yarn line, so the implicit
+#: tension holds it by nothing (the 5 mm run stops at t = 0.061 s, fibre strain 0.2 at the
+#: corner of ply1)
+NEW_4PLY = dict(NEW, **{"ply.{k}.mesh.size": ("5.0", "5.05", "5.0", "5.05")})
+COMMON = {"output.frames": "0", "solver.progress_interval": "0.0"}
+
+CASES = {
+    "1ply_old": ("1ply", OLD_1PLY),
+    "1ply_new": ("1ply", NEW),
+    "1ply_new_safety_0.45": ("1ply", dict(NEW, **{"solver.time_step_safety": "0.45"})),
+    "1ply_new_safety_1": ("1ply", dict(NEW, **{"solver.time_step_safety": "1.0"})),
+    "1ply_new_tol_1e-6": ("1ply", dict(NEW, **{"solver.yarn_tension_tolerance": "1e-6"})),
+    "1ply_new_friction_0.1": ("1ply", dict(NEW, **{"tooling.tool_friction": "0.1"})),
+    "1ply_new_friction_0.3": ("1ply", dict(NEW, **{"tooling.tool_friction": "0.3"})),
+    "1ply_implicit_scene": ("1ply_implicit", {}),
+    "4ply_old": ("4ply", OLD_4PLY),
+    "4ply_new": ("4ply", NEW_4PLY),
+}
+DEFAULT_CASES = ("1ply_old", "1ply_new", "1ply_new_safety_0.45", "1ply_new_safety_1",
+                 "1ply_new_tol_1e-6", "1ply_new_friction_0.1", "1ply_new_friction_0.3",
+                 "1ply_implicit_scene", "4ply_old", "4ply_new")
+QUICK_CASES = ("1ply_old", "1ply_new", "4ply_new")
+#: --quick: coarser lattices, shorter strokes (a smoke run)
+QUICK = {"1ply": {"10.0": "30.0", "5.0": "15.0", "stroke": 30.0},
+         "1ply_implicit": {"stroke": 30.0},
+         "4ply": {"10.0": "30.0", "5.0": "15.0", "5.05": "15.15", "stroke": 10.0}}
+
+
+def scene_path(kind: str) -> Path:
+    return {"1ply": SCENE_1PLY, "4ply": SCENE_4PLY, "1ply_implicit": SCENE_1PLY_IMPLICIT}[kind]
+
+
+def overrides(case: str, quick: bool = False) -> list:
+    """The ``key=value`` scene overrides of a case (every ply's mesh keys expanded)."""
+    kind, spec = CASES[case]
+    out = []
+    for key, value in {**spec, **COMMON}.items():
+        n = N_PLIES[kind] if "{k}" in key else 1
+        values = list(value[:n]) if isinstance(value, tuple) else [value] * n
+        if quick and key.startswith("ply.") and key.endswith(".size"):
+            values = [QUICK[kind][v] for v in values]
+        out += [f"{key.format(k=k)}={v}" for k, v in enumerate(values)]
+    if quick:
+        stroke = QUICK[kind]["stroke"]
+        end = load_scene(scene_path(kind)).solver.end_time * stroke / 75.0
+        out += [f"tooling.punch_stroke={stroke}", f"solver.end_time={end:.6g}"]
+    return out
+
+
+def shear_range(state, comm) -> list:
+    """The least and largest shear angle (deg) of a ply's quadrature points."""
+    g = np.degrees(state.gamma)
+    lo = comm.allreduce(float(g.min()) if g.size else math.inf, op=MPI.MIN)
+    hi = comm.allreduce(float(g.max()) if g.size else -math.inf, op=MPI.MAX)
+    return [lo, hi]
+
+
+def run_case(case: str, quick: bool = False, comm=MPI.COMM_WORLD, progress: float = 0.0) -> dict:
+    """One case on ``comm``: its row (probes at the 22 meridian points of every ply, steps,
+    step, wall time, energies, contact and tension summaries); ``progress``: seconds between
+    progress lines (0: none). Rank-collective."""
+    kind, _ = CASES[case]
+    over = overrides(case, quick)
+    scene = load_scene(scene_path(kind), over)
+    row = {"case": case, "scene": str(scene_path(kind).relative_to(ROOT)), "overrides": over,
+           "ranks": comm.size, "time_step_safety": scene.solver.time_step_safety,
+           "yarn_tension": scene.solver.yarn_tension,
+           "contact_method": scene.contact.method,
+           "tension_stiffness_scaling": scene.solver.tension_stiffness_scaling,
+           "mesh_size_mm": scene.plies[0].mesh.size, "degree": scene.plies[0].mesh.degree,
+           "git_commit_at_start": hemisphere_pareto.machine()["git_commit"]}
+    t0 = time.perf_counter()
+    solver = prepare(scene, comm=comm, log=lambda *a, **k: None)
+    row["setup_time_s"] = time.perf_counter() - t0
+    if progress > 0.0:
+        solver.spec = dataclasses.replace(solver.spec, progress_interval=progress)
+        solver.log = print if comm.rank == 0 else (lambda *a, **k: None)
+    row["cells"] = int(comm.allreduce(sum(st.ply.cell_dofs.shape[0] for st in solver.plies)))
+    pts = hemisphere_pareto.probe_points()
+    probes = {}
+    for st in solver.plies:
+        for n, (_, _, xy) in pts.items():
+            name = n if len(solver.plies) == 1 else f"{st.ply.name}:{n}"
+            probes[name] = hemisphere_pareto.MeanProbe(name, st, xy, comm)
+    solver.probes = probes
+    try:
+        r = solver.run()
+    except SolverError as exc:
+        row.update({"failed": str(exc).splitlines()[0],
+                    "wall_time_s": time.perf_counter() - t0 - row["setup_time_s"],
+                    "steps": int(getattr(solver, "step", 0))})
+        return row
+    c = r.contact or {}
+    info = r.time_step_info
+    row.update({
+        "steps": r.steps, "time_step_s": r.time_step, "wall_time_s": r.wall_time,
+        "critical_s": info.get("critical"), "limited_by": info.get("limited_by"),
+        "time_step_changes": [{k: ch.get(k) for k in ("step", "time", "time_step", "limited_by")}
+                              for ch in info.get("changes", [])],
+        "explicit_tension_critical_s": (info.get("yarn_tension") or {}).get("explicit_critical"),
+        "yarn_tension": {k: v for k, v in (info.get("yarn_tension") or {}).items()
+                         if isinstance(v, dict)},
+        "energies": r.energies, "energy_balance_error": r.energies["balance_error"],
+        "kinetic_internal_ratio_max": c.get("kinetic_internal_ratio_max"),
+        "max_penetration_mm": c.get("max_penetration"),
+        "max_penetration_tool_mm": c.get("max_penetration_tool"),
+        "max_penetration_ply_mm": c.get("max_penetration_ply"),
+        "friction_dissipation": c.get("friction_dissipation"),
+        "tool_max_force_z_N": {n: t["max_force_z"] for n, t in (c.get("tools") or {}).items()},
+        "performance": r.performance,
+        "shear_range_deg": {st.ply.name: shear_range(st, comm) for st in solver.plies},
+        "shear_deg": {n: r.probes[n]["shear_angle_deg"] for n in probes},
+        "margin_min": {n: min(h["in_plane_stability_margin"] for h in solver.history["probes"][n])
+                       for n in probes}})
+    return row
+
+
+def scene_hash(case: str, quick: bool) -> str:
+    """SHA-256 of the case's scene as run (its keys after the overrides: a comment or a key
+    the overrides set anyway changes nothing)."""
+    kind, _ = CASES[case]
+    return checkpoint.scene_hash(load_scene(scene_path(kind), overrides(case, quick)))
+
+
+def case_path(out_dir: Path, case: str) -> Path:
+    return out_dir / f"hemisphere_new_scheme_{case}.json"
+
+
+def stored_case(out_dir: Path, case: str, quick: bool):
+    """The stored row of a case when its overrides and the scenes are those of now."""
+    path = case_path(out_dir, case)
+    if not path.exists():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except ValueError:
+        return None
+    if (data.get("scene_sha256") != scene_hash(case, quick)
+            or data["row"]["overrides"] != overrides(case, quick)):
+        return None
+    return data["row"]
+
+
+def references(quick: bool) -> dict:
+    """The stored unscaled runs (benchmarks/hemisphere_reference.py) present: elem → row."""
+    if quick:
+        return {}
+    out = {}
+    for elem in ("P1", "P2"):
+        path = REFERENCE_DIR / f"hemisphere_1ply_unscaled_{elem}.json"
+        if path.exists():
+            data = json.loads(path.read_text())
+            out[elem] = dict(data["row"], commit=(data.get("git") or {}).get("commit"),
+                             date_utc=(data.get("machine") or {}).get("date_utc"))
+    return out
+
+
+def score(row: dict, ref: dict) -> dict:
+    """|γ − γ_ref| at the 22 points (hemisphere_pareto.errors: max, RMS, per meridian, and
+    the max over the points stable in the reference) and the cap's (r ≤ 40 mm) largest."""
+    e = hemisphere_pareto.errors(row, ref)
+    pts = hemisphere_pareto.probe_points()
+    e["difference_deg"] = {n: row["shear_deg"][n] - ref["shear_deg"][n] for n in pts}
+    e["cap_error_max_deg"] = max(abs(e["difference_deg"][n]) for n, (_, r, _) in pts.items()
+                                 if r <= 40.0)
+    return e
+
+
+def ply_rows(row: dict, ply: str) -> dict:
+    """The 22 points of one ply of a 4-ply row in a 1-ply row's naming."""
+    return {"shear_deg": {n.split(":", 1)[1]: v for n, v in row["shear_deg"].items()
+                          if n.startswith(ply + ":")},
+            "margin_min": {n.split(":", 1)[1]: v for n, v in row["margin_min"].items()
+                           if n.startswith(ply + ":")}}
+
+
+def sensitivity(rows: dict) -> dict:
+    """The largest change of the cap's shear (r ≤ 40 mm) and of all 22 points from 1ply_new
+    in each varied case."""
+    base = rows.get("1ply_new")
+    if not base or "failed" in base:
+        return {}
+    pts = hemisphere_pareto.probe_points()
+    out = {}
+    for case, row in rows.items():
+        if not case.startswith("1ply_new_") or "failed" in row:
+            continue
+        d = {n: row["shear_deg"][n] - base["shear_deg"][n] for n in pts}
+        out[case] = {"cap_change_max_deg": max(abs(d[n]) for n, (_, r, _) in pts.items()
+                                               if r <= 40.0),
+                     "change_max_deg": max(abs(v) for v in d.values()),
+                     "steps": row["steps"], "wall_time_s": row["wall_time_s"]}
+    return out
+
+
+def summarise(rows: dict, refs: dict, quick: bool) -> dict:
+    out = {"quick": quick, "machine": hemisphere_pareto.machine(),
+           "references": {e: {k: r.get(k) for k in ("mesh_size_mm", "degree", "steps",
+                                                     "wall_time_s", "commit", "date_utc")}
+                          for e, r in refs.items()},
+           "rows": rows, "scores": {}, "sensitivity": sensitivity(rows)}
+    for case, row in rows.items():
+        if "failed" in row or not case.startswith("1ply"):
+            continue
+        out["scores"][case] = {f"vs_unscaled_{e}": score(row, ref) for e, ref in refs.items()}
+    old, new = rows.get("4ply_old"), rows.get("4ply_new")
+    if old and new and "failed" not in old and "failed" not in new:
+        out["4ply_new_vs_old"] = {
+            ply: hemisphere_pareto.errors(ply_rows(new, ply), ply_rows(old, ply))
+            for ply in new["shear_range_deg"]}
+    return out
+
+
+def scheme(row: dict) -> str:
+    """The row's yarn tension scheme (its "yarn_tension" entry is the implicit tension's summary,
+    empty with the explicit one)."""
+    return "implicit" if row.get("yarn_tension") else "explicit"
+
+
+def plot(summary: dict, refs: dict, path: Path, quick: bool) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pts = hemisphere_pareto.probe_points()
+    rows = summary["rows"]
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8.5))
+    curves = [(f"unscaled {e} {r['mesh_size_mm']:g} mm (explicit tension, penalty)", r, style)
+              for (e, r), style in zip(refs.items(), ("k-", "k--"))]
+    for case, style in (("1ply_old", "s-"), ("1ply_new", "o-"), ("1ply_implicit_scene", "^:")):
+        r = rows.get(case)
+        if r and "failed" not in r:
+            curves.append((f"{case}: P{r['degree']} {r['mesh_size_mm']:g} mm, C11 × "
+                           f"{r['tension_stiffness_scaling']:g}, {scheme(r)} tension, "
+                           f"{r['contact_method']}, safety {r['time_step_safety']:g}", r, style))
+    for ax, ang in zip(axes[0], hemisphere_pareto.MERIDIANS):
+        names = [n for n, (a, _, _) in pts.items() if a == ang]
+        radius = [pts[n][1] for n in names]
+        for lab, r, style in curves:
+            ax.plot(radius, [r["shear_deg"][n] for n in names], style, ms=4, label=lab)
+        ax.set_title(f"1 ply, {ang:g}° meridian", fontsize=10)
+        ax.set_xlabel("reference-plane radius r [mm]")
+        ax.set_ylabel("shear angle γ at the end [°]")
+        ax.grid(alpha=0.3)
+    axes[0][1].legend(fontsize=7)
+    ax = axes[1][0]
+    ref = refs.get("P1")
+    if ref:
+        for case, r in rows.items():
+            if "failed" in r or not case.startswith("1ply"):
+                continue
+            names = [n for n, (a, _, _) in pts.items() if a == 45.0]
+            ax.plot([pts[n][1] for n in names],
+                    [abs(r["shear_deg"][n] - ref["shear_deg"][n]) for n in names], "o-", ms=3,
+                    label=case)
+        ax.axhline(0.3, color="r", lw=0.8)
+        ax.set_yscale("log")
+        ax.legend(fontsize=7)
+    ax.set_title("45° meridian: |γ − γ of the unscaled P1 reference| (red: 0.3°)", fontsize=10)
+    ax.set_xlabel("reference-plane radius r [mm]")
+    ax.set_ylabel("[°]")
+    ax.grid(alpha=0.3)
+    ax = axes[1][1]
+    bars = [(f"{c} ({r['ranks']} rank{'s' if r['ranks'] > 1 else ''})", r["wall_time_s"])
+            for c, r in rows.items() if "failed" not in r]
+    bars += [(f"unscaled {e} (1 rank)", r["wall_time_s"]) for e, r in refs.items()]
+    ax.barh([b for b, _ in bars], [w for _, w in bars],
+            color=["tab:blue"] * (len(bars) - len(refs)) + ["0.5"] * len(refs))
+    ax.set_xscale("log")
+    ax.set_xlabel("solver wall time [s]")
+    ax.tick_params(axis="y", labelsize=7)
+    ax.grid(alpha=0.3, axis="x")
+    fig.suptitle("Hemisphere: the new scheme (P1, implicit tension, kinematic contact) against "
+                 "the old demo and the unscaled model" + (" — quick smoke run" if quick else ""),
+                 fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def log_row(row: dict) -> None:
+    if "failed" in row:
+        print(f"{row['case']}: FAILED after {row['steps']} steps, {row['wall_time_s']:.0f} s: "
+              f"{row['failed']}", flush=True)
+        return
+    ku = row["kinetic_internal_ratio_max"]
+    print(f"{row['case']}: {row['cells']} cells, {row['steps']} steps of {row['time_step_s']:.3g} s "
+          f"(limited by {row['limited_by']}), {row['wall_time_s']:.1f} s, energy balance "
+          f"{100 * row['energy_balance_error']:.3f} %, K/U "
+          + (f"{100 * ku:.2f} %" if ku is not None else "n/a")
+          + f", penetration {row['max_penetration_mm']:.3g} mm", flush=True)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="coarse, short runs (a smoke run)")
+    p.add_argument("--output", help="directory of the JSON and PNG (benchmarks/results; "
+                                    "--quick: a temporary one)")
+    p.add_argument("--cases", nargs="+", choices=tuple(CASES), help="which cases to run")
+    p.add_argument("--fresh", action="store_true", help="rerun the stored cases")
+    p.add_argument("--summary", action="store_true", help="no runs: the stored cases only")
+    p.add_argument("--progress", type=float, default=0.0,
+                   help="seconds of wall time between progress lines (0: none)")
+    args = p.parse_args(argv)
+    comm = MPI.COMM_WORLD
+    out_dir = (Path(args.output) if args.output else
+               Path(tempfile.mkdtemp(prefix="hemisphere_new_scheme_")) if args.quick else OUT)
+    if comm.rank == 0:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    cases = args.cases or (QUICK_CASES if args.quick else DEFAULT_CASES)
+    rows = {}
+    for case in cases:
+        row = None if args.fresh else stored_case(out_dir, case, args.quick)
+        if row is None and not args.summary:
+            row = run_case(case, args.quick, comm, args.progress)
+            if comm.rank == 0:
+                case_path(out_dir, case).write_text(json.dumps(
+                    {"scene_sha256": scene_hash(case, args.quick), "machine": hemisphere_pareto.machine(),
+                     "row": row}, indent=1, default=float))
+        if row is not None:
+            rows[case] = row
+            if comm.rank == 0:
+                log_row(row)
+    if comm.rank != 0:
+        return
+    for case in CASES:                          # every stored case into the summary
+        if case not in rows:
+            row = stored_case(out_dir, case, args.quick)
+            if row is not None:
+                rows[case] = row
+    refs = references(args.quick)
+    summary = summarise(rows, refs, args.quick)
+    suffix = "_quick" if args.quick else ""
+    (out_dir / f"hemisphere_new_scheme{suffix}.json").write_text(
+        json.dumps(summary, indent=1, default=float))
+    plot(summary, refs, out_dir / f"hemisphere_new_scheme{suffix}.png", args.quick)
+    for case, s in summary["scores"].items():
+        for key, e in s.items():
+            print(f"{case} {key}: max {e['shear_error_max_deg']:.2f}° (cap r ≤ 40 mm "
+                  f"{e['cap_error_max_deg']:.2f}°), RMS {e['shear_error_rms_deg']:.2f}°",
+                  flush=True)
+    for case, s in summary["sensitivity"].items():
+        print(f"{case}: cap shear moves {s['cap_change_max_deg']:.3f}° (all points "
+              f"{s['change_max_deg']:.3f}°)", flush=True)
+    print(f"wrote {out_dir / f'hemisphere_new_scheme{suffix}.json'} and .png", flush=True)
+
+
+if __name__ == "__main__":
+    main()
