@@ -132,13 +132,15 @@ class ExplicitSolver:
         self.terms = [] if self.contact is None else [self.contact]
         # the projections of the step's end after the predictor (advance_plies ``implicit``):
         # the implicit tension, kinematic contact (contact.kinematic), or both solved together
-        # (tension_step.CoupledProjection); their plies are not ``free`` (the fused pass has no
-        # place for a correction)
+        # (tension_step.CoupledProjection; not yet with ply–ply contact, whose friction cone
+        # is not yet that of the step's whole impulse: one after the other there); their
+        # plies are not ``free`` (the fused pass has no place for a correction)
         self.projections = list(self.implicit)
         if self.contact is not None and self.contact.kinematic:
-            if self.implicit:
+            if self.implicit and not self.contact.pairs:
                 self.projections = [CoupledProjection(self.implicit, self.contact,
-                                                      solver_spec.yarn_tension_tolerance)]
+                                                      solver_spec.yarn_tension_tolerance,
+                                                      solver_spec.yarn_tension_max_sweeps)]
             else:
                 self.projections.append(self.contact)
             for st in self.plies:

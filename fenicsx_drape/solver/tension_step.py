@@ -129,12 +129,10 @@ class YarnTensionTerm(Term):
         self.max_residual = 0.0
         self.saved = None              # the law's N11, N22 while the tension is in the state
         # solved with the kinematic contact (CoupledProjection): steps, rounds, the most rounds
-        # of a step, steps stopped at the cap and the largest residual they left
-        self.coupled_steps = 0
-        self.coupled_rounds = 0
-        self.coupled_most_rounds = 0
-        self.coupled_unconverged = 0
-        self.coupled_max_residual = 0.0
+        # of a step, steps stopped at the cap and the largest residual they left (a dict: not
+        # in the checkpoint, whose format stays; a restarted run counts its own steps)
+        self.coupled = {"steps": 0, "rounds": 0, "most_rounds": 0, "unconverged": 0,
+                        "max_residual": 0.0}
 
     def project(self, dt: float, dt_x: float, damping: float) -> None:
         """The step's tension, after the predictor and the clamps (collective): x, v of the
@@ -257,18 +255,18 @@ class YarnTensionTerm(Term):
                 "unconverged": unconverged, "max_residual": residual,
                 "tension_range": rng, "gamma_reached_deg": math.degrees(self.gamma_reached),
                 "lines": lines, "lines_across_ranks": across}
-        if self.coupled_steps:
+        c = self.coupled
+        if c["steps"]:
             out["coupled_contact"] = {
-                "steps": self.coupled_steps,
-                "mean_rounds": self.coupled_rounds / self.coupled_steps,
-                "max_rounds": self.coupled_most_rounds, "round_cap": MAX_COUPLED_ROUNDS,
-                "unconverged": self.coupled_unconverged,
-                "max_residual": self.coupled_max_residual}
+                "steps": c["steps"], "mean_rounds": c["rounds"] / c["steps"],
+                "max_rounds": c["most_rounds"], "round_cap": self.max_sweeps,
+                "unconverged": c["unconverged"], "max_residual": c["max_residual"]}
         return out
 
 
 #: the most rounds (tension solve, contact pass) of one step of :class:`CoupledProjection`
-MAX_COUPLED_ROUNDS = 1000
+#: by default (the time loop gives it the scene's ``yarn_tension_max_sweeps``)
+MAX_COUPLED_ROUNDS = 50
 
 
 class CoupledProjection:
@@ -290,7 +288,8 @@ class CoupledProjection:
         the tension's residual max(r_c, r_g) (strains) at the positions the contact left,
 
     until that residual is ≤ the tension's tolerance (``yarn_tension_tolerance``), at most
-    ``max_rounds`` rounds (then the step goes on with what it has; the rounds, the steps that
+    ``max_rounds`` rounds (``yarn_tension_max_sweeps``, the cap of each solve's sweeps too;
+    then the step goes on with what it has; the rounds, the steps that
     stopped at the cap and the largest residual they left are reported in
     ``time_step_info.yarn_tension.<ply>.coupled_contact``). The step ends after a contact pass:
     no penetration, and the yarn constraints within the tolerance there, so the tension force
@@ -322,12 +321,13 @@ class CoupledProjection:
         self.contact.finish_projection(step)
         for t in self.tensions:
             t.add_force()
-            t.coupled_steps += 1
-            t.coupled_rounds += rounds
-            t.coupled_most_rounds = max(t.coupled_most_rounds, rounds)
+            c = t.coupled
+            c["steps"] += 1
+            c["rounds"] += rounds
+            c["most_rounds"] = max(c["most_rounds"], rounds)
             if r > self.tol:
-                t.coupled_unconverged += 1
-                t.coupled_max_residual = max(t.coupled_max_residual, r)
+                c["unconverged"] += 1
+                c["max_residual"] = max(c["max_residual"], r)
 
 
 @dataclass

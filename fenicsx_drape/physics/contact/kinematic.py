@@ -77,6 +77,11 @@ the contact triangles' weights (:func:`transmit_load`), of every interface below
 whose reaction it is. Its passes come first and once a step, so that the tools that hold the
 plies and the pairs have the last word on a pinched node.
 
+With the implicit yarn tension the projection is made in passes, the tension solved again
+between them (solver.tension_step CoupledProjection): those passes use
+:func:`kinematic_tool_contact_accumulated`, whose Coulomb cone bounds the step's whole friction
+impulse (the sum of its passes') by μ times its whole normal impulse.
+
 Kernels: :func:`kinematic_tool_contact` (one tool's candidate nodes of one ply; the tools'
 ``gap_at_nodes`` gives g and n), :func:`kinematic_ply_contact` (one pair's slaves),
 :func:`residual_penetration` (the largest penetration left, measured again after every tool's
