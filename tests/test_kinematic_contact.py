@@ -215,6 +215,7 @@ def test_force_controlled_box_on_a_stack_presses_down_to_the_plate(tmp_path):
     assert abs(res["energies"]["balance_error"]) < 1e-4
 
 
+@pytest.mark.slow
 def test_hemisphere_at_the_implicit_tension_step(tmp_path):
     """The one-ply hemisphere (demos/hemisphere_1ply.toml on P1, the real yarn tension
     implicit: a step ~180× the explicit tension's) under a force-controlled holder: the pole
