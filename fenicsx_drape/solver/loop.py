@@ -133,11 +133,13 @@ class ExplicitSolver:
         # the projections of the step's end after the predictor (advance_plies ``implicit``):
         # the implicit tension, kinematic contact (contact.kinematic), or both solved together
         # (tension_step.CoupledProjection; not yet with ply–ply contact, whose friction cone
-        # is not yet that of the step's whole impulse: one after the other there); their
-        # plies are not ``free`` (the fused pass has no place for a correction)
+        # is not yet that of the step's whole impulse, nor with a force-controlled tool, which
+        # rests on the plies once a step: one after the other there); their plies are not
+        # ``free`` (the fused pass has no place for a correction)
         self.projections = list(self.implicit)
         if self.contact is not None and self.contact.kinematic:
-            if self.implicit and not self.contact.pairs:
+            if (self.implicit and not self.contact.pairs
+                    and not any(t.motion == "force" for t in self.contact.tools)):
                 self.projections = [CoupledProjection(self.implicit, self.contact,
                                                       solver_spec.yarn_tension_tolerance,
                                                       solver_spec.yarn_tension_max_sweeps)]
