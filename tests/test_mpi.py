@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from mpi_launch import mpi_launcher
+from mpi_launch import last_json_line, mpi_launcher
 
 pytestmark = pytest.mark.mpi
 
@@ -267,7 +267,7 @@ def test_ply_contact_halo_exchange_equals_the_full_gather(tmp_path):
     p = subprocess.run([exe, "-n", "2", sys.executable, "-c", code, "300"], env=env,
                        capture_output=True, text=True, timeout=600, cwd=str(here.parent))
     assert p.returncode == 0, p.stdout + p.stderr
-    r = json.loads(p.stdout.strip().splitlines()[-1])
+    r = last_json_line(p.stdout)
     assert r["active"] > 0 and r["halo"] > 0 and min(r["builds"]) > 1, r
     assert r["error"] <= 1e-12 * r["scale"], r
     # the holder presses the stack: its summed reaction is that of this step, exactly the sum
@@ -330,7 +330,7 @@ def test_ghost_exchange_equals_dolfinx_scatters(ranks):
     p = subprocess.run([exe, "-n", str(ranks), sys.executable, "-c", code], env=env,
                        capture_output=True, text=True, timeout=600, cwd=str(here.parent))
     assert p.returncode == 0, p.stdout + p.stderr
-    r = json.loads(p.stdout.strip().splitlines()[-1])
+    r = last_json_line(p.stdout)
     assert r["ghosts"] > 0, r
     assert r["reverse"] == 0.0 and r["forward"] == 0.0, r
     assert abs(r["after"] - r["before"]) <= 1e-12 * r["ghosts"], r
