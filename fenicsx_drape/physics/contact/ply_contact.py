@@ -60,6 +60,46 @@ def closest_weights(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     return w0, w1, w2
 
 
+@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
+def closest_triangle(px, py, pz, tracked, first, end, cand_tri, cand_d0, motion, reach, tri, x_b):
+    """The triangle of B nearest to the point p and p's barycentric weights on it:
+    (t, w0, w1, w2), t = −1 when there is none within ``reach``. The triangle ``tracked`` of the
+    last evaluation is kept while p projects inside it; else the candidates
+    cand_tri[first:end] (sorted by their distance cand_d0 at the list's build) are scanned,
+    stopping where the lower bound cand_d0 − motion exceeds ``reach`` or the best distance."""
+    best = -1
+    best_d2 = np.inf
+    w0 = w1 = w2 = 0.0
+    t = tracked
+    if t >= 0:
+        i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
+        inside, u0, u1, u2 = triangle_projection(px, py, pz,
+                                                 x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
+                                                 x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
+                                                 x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
+        if inside:
+            best = t
+            w0, w1, w2 = u0, u1, u2
+    for c in range(first, end if best < 0 else 0):   # else: no scan
+        lb = cand_d0[c] - motion
+        if lb > reach or (lb > 0.0 and lb * lb > best_d2):
+            break
+        t = cand_tri[c]
+        i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
+        u0, u1, u2 = closest_weights(px, py, pz, x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
+                                     x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
+                                     x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
+        qx = u0 * x_b[i0] + u1 * x_b[i1] + u2 * x_b[i2] - px
+        qy = u0 * x_b[i0 + 1] + u1 * x_b[i1 + 1] + u2 * x_b[i2 + 1] - py
+        qz = u0 * x_b[i0 + 2] + u1 * x_b[i1 + 2] + u2 * x_b[i2 + 2] - pz
+        d2 = qx * qx + qy * qy + qz * qz
+        if d2 < best_d2:
+            best_d2 = d2
+            best = t
+            w0, w1, w2 = u0, u1, u2
+    return best, w0, w1, w2
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, x_a, v_a, x_b,
                 v_b, mass_a, area_a, m_b_slave, dt, offset, side, lateral_tol, alpha_n, alpha_t,
@@ -99,36 +139,8 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
     for s in range(slaves.shape[0]):
         a = slaves[s]
         px, py, pz = x_a[3 * a], x_a[3 * a + 1], x_a[3 * a + 2]
-        best = -1
-        best_d2 = np.inf
-        w0 = w1 = w2 = 0.0
-        t = track[s]
-        if t >= 0:
-            i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
-            inside, u0, u1, u2 = triangle_projection(px, py, pz,
-                                                     x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
-                                                     x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
-                                                     x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
-            if inside:
-                best = t
-                w0, w1, w2 = u0, u1, u2
-        for c in range(cand_ptr[s], cand_ptr[s + 1] if best < 0 else 0):   # else: no scan
-            lb = cand_d0[c] - motion
-            if lb > reach or (lb > 0.0 and lb * lb > best_d2):
-                break
-            t = cand_tri[c]
-            i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
-            u0, u1, u2 = closest_weights(px, py, pz, x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
-                                         x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
-                                         x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
-            qx = u0 * x_b[i0] + u1 * x_b[i1] + u2 * x_b[i2] - px
-            qy = u0 * x_b[i0 + 1] + u1 * x_b[i1 + 1] + u2 * x_b[i2 + 1] - py
-            qz = u0 * x_b[i0 + 2] + u1 * x_b[i1 + 2] + u2 * x_b[i2 + 2] - pz
-            d2 = qx * qx + qy * qy + qz * qz
-            if d2 < best_d2:
-                best_d2 = d2
-                best = t
-                w0, w1, w2 = u0, u1, u2
+        best, w0, w1, w2 = closest_triangle(px, py, pz, track[s], cand_ptr[s], cand_ptr[s + 1],
+                                            cand_tri, cand_d0, motion, reach, tri, x_b)
         track[s] = best
         if best < 0:
             continue
