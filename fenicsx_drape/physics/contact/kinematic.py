@@ -111,6 +111,43 @@ SWEEP_TOLERANCE = 1e-9
 MAX_SWEEPS = 60
 
 
+@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
+def apply_impulse(x, v, f, f_fric, f_norm, sums, i, vx, vy, vz, tx, ty, tz, fn, nx, ny, nz,
+                  scale, dt, dt_x, v_tool_mean):
+    """Node i's corrected velocity (vx, vy, vz) applied: x += Δt_x Δv, v ← it, and the force of
+    the step's equation that gives this Δv, f_k = s Δv (s = m (1/Δt + c/2)), added to f, its
+    tangential part s (tx, ty, tz) to f_fric and its normal part f_n n to f_norm; the tool's
+    work of the two parts with its centred velocity v̄_T, into sums (2,) += [f_k,t·v̄_T Δt,
+    f_k,n·v̄_T Δt]. Returns (f_k, their sum)."""
+    dx = dt_x * (vx - v[3 * i])
+    dy = dt_x * (vy - v[3 * i + 1])
+    dz = dt_x * (vz - v[3 * i + 2])
+    fx = scale * (vx - v[3 * i])
+    fy = scale * (vy - v[3 * i + 1])
+    fz = scale * (vz - v[3 * i + 2])
+    x[3 * i] += dx
+    x[3 * i + 1] += dy
+    x[3 * i + 2] += dz
+    v[3 * i] = vx
+    v[3 * i + 1] = vy
+    v[3 * i + 2] = vz
+    f[3 * i] += fx
+    f[3 * i + 1] += fy
+    f[3 * i + 2] += fz
+    ftx, fty, ftz = scale * tx, scale * ty, scale * tz
+    f_fric[3 * i] += ftx
+    f_fric[3 * i + 1] += fty
+    f_fric[3 * i + 2] += ftz
+    f_norm[3 * i] += fn * nx
+    f_norm[3 * i + 1] += fn * ny
+    f_norm[3 * i + 2] += fn * nz
+    wt = (ftx * v_tool_mean[0] + fty * v_tool_mean[1] + ftz * v_tool_mean[2]) * dt
+    wn = fn * (nx * v_tool_mean[0] + ny * v_tool_mean[1] + nz * v_tool_mean[2]) * dt
+    sums[0] += wt
+    sums[1] += wn
+    return fx, fy, fz, wt + wn
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, clamped, area,
                            dt, dt_x, damping, offset, mu, pressed, band, f, f_fric, f_norm,
@@ -159,40 +196,12 @@ def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, 
         lim = mu * (dvn + pr / scale)
         s = 1.0 if un <= lim else lim / un
         tx, ty, tz = -s * ux, -s * uy, -s * uz
-        vx += tx
-        vy += ty
-        vz += tz
-        dx = dt_x * (vx - v[3 * i])
-        dy = dt_x * (vy - v[3 * i + 1])
-        dz = dt_x * (vz - v[3 * i + 2])
-        # f_k = m Δv (1/Δt + c/2): the force of the step's equation that gives this Δv
-        fx = scale * (vx - v[3 * i])
-        fy = scale * (vy - v[3 * i + 1])
-        fz = scale * (vz - v[3 * i + 2])
-        x[3 * i] += dx
-        x[3 * i + 1] += dy
-        x[3 * i + 2] += dz
-        v[3 * i] = vx
-        v[3 * i + 1] = vy
-        v[3 * i + 2] = vz
-        f[3 * i] += fx
-        f[3 * i + 1] += fy
-        f[3 * i + 2] += fz
         fn = scale * dvn
+        fx, fy, fz, w = apply_impulse(x, v, f, f_fric, f_norm, sums, i, vx + tx, vy + ty,
+                                      vz + tz, tx, ty, tz, fn, nx, ny, nz, scale, dt, dt_x,
+                                      v_tool_mean)
+        w_tool += w
         pressure[i] += (fn + pr) / area[i]
-        # the tool's work with its centred velocity, f_k = f_k,t + f_k,n kept apart
-        ftx, fty, ftz = scale * tx, scale * ty, scale * tz
-        f_fric[3 * i] += ftx
-        f_fric[3 * i + 1] += fty
-        f_fric[3 * i + 2] += ftz
-        f_norm[3 * i] += fn * nx
-        f_norm[3 * i + 1] += fn * ny
-        f_norm[3 * i + 2] += fn * nz
-        wt = (ftx * v_tool_mean[0] + fty * v_tool_mean[1] + ftz * v_tool_mean[2]) * dt
-        wn = fn * (nx * v_tool_mean[0] + ny * v_tool_mean[1] + nz * v_tool_mean[2]) * dt
-        sums[0] += wt
-        sums[1] += wn
-        w_tool += wt + wn
         stats[STAT_ACTIVE] += 1.0
         stats[STAT_FX] += fx + pr * nx
         stats[STAT_FY] += fy + pr * ny
@@ -255,39 +264,13 @@ def kinematic_tool_contact_accumulated(nodes, gap, normal, x, v, v_tool, v_tool_
         else:
             s = lim / qn
             tx, ty, tz = s * qx - ptx, s * qy - pty, s * qz - ptz
-        vx += tx
-        vy += ty
-        vz += tz
-        dx = dt_x * (vx - v[3 * i])
-        dy = dt_x * (vy - v[3 * i + 1])
-        dz = dt_x * (vz - v[3 * i + 2])
-        fx = scale * (vx - v[3 * i])
-        fy = scale * (vy - v[3 * i + 1])
-        fz = scale * (vz - v[3 * i + 2])
-        x[3 * i] += dx
-        x[3 * i + 1] += dy
-        x[3 * i + 2] += dz
-        v[3 * i] = vx
-        v[3 * i + 1] = vy
-        v[3 * i + 2] = vz
-        f[3 * i] += fx
-        f[3 * i + 1] += fy
-        f[3 * i + 2] += fz
         fn = scale * dvn
+        fx, fy, fz, w = apply_impulse(x, v, f, f_fric, f_norm, sums, i, vx + tx, vy + ty,
+                                      vz + tz, tx, ty, tz, fn, nx, ny, nz, scale, dt, dt_x,
+                                      v_tool_mean)
+        w_tool += w
         # the load presses the node once a step: counted in the first pass's pressure
         pressure[i] += (fn + (pr if pn == 0.0 else 0.0)) / area[i]
-        ftx, fty, ftz = scale * tx, scale * ty, scale * tz
-        f_fric[3 * i] += ftx
-        f_fric[3 * i + 1] += fty
-        f_fric[3 * i + 2] += ftz
-        f_norm[3 * i] += fn * nx
-        f_norm[3 * i + 1] += fn * ny
-        f_norm[3 * i + 2] += fn * nz
-        wt = (ftx * v_tool_mean[0] + fty * v_tool_mean[1] + ftz * v_tool_mean[2]) * dt
-        wn = fn * (nx * v_tool_mean[0] + ny * v_tool_mean[1] + nz * v_tool_mean[2]) * dt
-        sums[0] += wt
-        sums[1] += wn
-        w_tool += wt + wn
         if pn == 0.0:
             stats[STAT_ACTIVE] += 1.0
         prn = pr if pn == 0.0 else 0.0
