@@ -240,7 +240,7 @@ def arctan2(y, x):
     return r
 
 @numba.njit(cache=True, inline="always")
-def _add(f, fh, n, i, c, v0, v1, v2):
+def add_at_node(f, fh, n, i, c, v0, v1, v2):
     """f[i] += c v (a node of the array x, i < n), else fh[i − n] += c v (a halo or virtual
     node: the caller sends the halo part to the owners, the virtual part is dropped)."""
     if i < n:
@@ -255,7 +255,7 @@ def _add(f, fh, n, i, c, v0, v1, v2):
 
 
 @numba.njit(cache=True, inline="always")
-def _at(x, xh, n, i):
+def node_position(x, xh, n, i):
     """The position of node i: x[i] for i < n, else the halo/virtual point xh[i − n]."""
     if i < n:
         return x[3 * i], x[3 * i + 1], x[3 * i + 2]
@@ -275,11 +275,11 @@ def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
     through which the slope clamps act."""
     dW = 0.0
     for h in range(len(sign)):
-        xax, xay, xaz = _at(x, xh, n, nodes[h, 0])
-        xcx, xcy, xcz = _at(x, xh, n, nodes[h, 1])
-        xbx, xby, xbz = _at(x, xh, n, nodes[h, 2])
-        xpx, xpy, xpz = _at(x, xh, n, nodes[h, 3])
-        xqx, xqy, xqz = _at(x, xh, n, nodes[h, 4])
+        xax, xay, xaz = node_position(x, xh, n, nodes[h, 0])
+        xcx, xcy, xcz = node_position(x, xh, n, nodes[h, 1])
+        xbx, xby, xbz = node_position(x, xh, n, nodes[h, 2])
+        xpx, xpy, xpz = node_position(x, xh, n, nodes[h, 3])
+        xqx, xqy, xqz = node_position(x, xh, n, nodes[h, 4])
         e0x, e0y, e0z = xcx - xax, xcy - xay, xcz - xaz
         e1x, e1y, e1z = xbx - xcx, xby - xcy, xbz - xcz
         ux, uy, uz = e0x + e1x, e0y + e1y, e0z + e1z
@@ -326,17 +326,17 @@ def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
         auz = cu * (ew * pz + eg * vz)
         rg = r * gamma
         awx, awy, awz = rg * px, rg * py, rg * pz
-        _add(f, fh, n, nodes[h, 0], F, -a0x - aux, -a0y - auy, -a0z - auz)
-        _add(f, fh, n, nodes[h, 1], F, a0x - a1x, a0y - a1y, a0z - a1z)
-        _add(f, fh, n, nodes[h, 2], F, a1x + aux, a1y + auy, a1z + auz)
-        _add(f, fh, n, nodes[h, 3], F, -awx, -awy, -awz)
-        _add(f, fh, n, nodes[h, 4], F, awx, awy, awz)
+        add_at_node(f, fh, n, nodes[h, 0], F, -a0x - aux, -a0y - auy, -a0z - auz)
+        add_at_node(f, fh, n, nodes[h, 1], F, a0x - a1x, a0y - a1y, a0z - a1z)
+        add_at_node(f, fh, n, nodes[h, 2], F, a1x + aux, a1y + auy, a1z + auz)
+        add_at_node(f, fh, n, nodes[h, 3], F, -awx, -awy, -awz)
+        add_at_node(f, fh, n, nodes[h, 4], F, awx, awy, awz)
         if support[h]:
-            _add(fs, fsh, n, nodes[h, 0], F, -a0x - aux, -a0y - auy, -a0z - auz)
-            _add(fs, fsh, n, nodes[h, 1], F, a0x - a1x, a0y - a1y, a0z - a1z)
-            _add(fs, fsh, n, nodes[h, 2], F, a1x + aux, a1y + auy, a1z + auz)
-            _add(fs, fsh, n, nodes[h, 3], F, -awx, -awy, -awz)
-            _add(fs, fsh, n, nodes[h, 4], F, awx, awy, awz)
+            add_at_node(fs, fsh, n, nodes[h, 0], F, -a0x - aux, -a0y - auy, -a0z - auz)
+            add_at_node(fs, fsh, n, nodes[h, 1], F, a0x - a1x, a0y - a1y, a0z - a1z)
+            add_at_node(fs, fsh, n, nodes[h, 2], F, a1x + aux, a1y + auy, a1z + auz)
+            add_at_node(fs, fsh, n, nodes[h, 3], F, -awx, -awy, -awz)
+            add_at_node(fs, fsh, n, nodes[h, 4], F, awx, awy, awz)
     acc[0] += dW
 
 
@@ -349,10 +349,10 @@ def edge_moment_pass(x, xh, n, ends, sign, width, moment, f, fh):
     (s of the family, σ), width (n_e,), moment m (N·mm/mm)."""
     for k in range(len(width)):
         s, sig = sign[k, 0], sign[k, 1]
-        xix, xiy, xiz = _at(x, xh, n, ends[k, 0])
-        xjx, xjy, xjz = _at(x, xh, n, ends[k, 1])
-        xpx, xpy, xpz = _at(x, xh, n, ends[k, 2])
-        xqx, xqy, xqz = _at(x, xh, n, ends[k, 3])
+        xix, xiy, xiz = node_position(x, xh, n, ends[k, 0])
+        xjx, xjy, xjz = node_position(x, xh, n, ends[k, 1])
+        xpx, xpy, xpz = node_position(x, xh, n, ends[k, 2])
+        xqx, xqy, xqz = node_position(x, xh, n, ends[k, 3])
         exx, exy, exz = xjx - xix, xjy - xiy, xjz - xiz
         ne2 = exx * exx + exy * exy + exz * exz
         ne = math.sqrt(ne2)
@@ -365,8 +365,8 @@ def edge_moment_pass(x, xh, n, ends, sign, width, moment, f, fh):
         bx, by, bz = c * vx, c * vy, c * vz
         F = moment * width[k] / ne2
         fx, fy, fz = F * (by * exz - bz * exy), F * (bz * exx - bx * exz), F * (bx * exy - by * exx)
-        _add(f, fh, n, ends[k, 1], 1.0, fx, fy, fz)
-        _add(f, fh, n, ends[k, 0], -1.0, fx, fy, fz)
+        add_at_node(f, fh, n, ends[k, 1], 1.0, fx, fy, fz)
+        add_at_node(f, fh, n, ends[k, 0], -1.0, fx, fy, fz)
 
 
 def edge_moment_numpy(x, ends, sign, width, moment):
