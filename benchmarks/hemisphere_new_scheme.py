@@ -26,7 +26,16 @@ while its overrides and the scene files are unchanged, ``--fresh`` reruns):
 - ``1ply_implicit_scene``: demos/hemisphere_1ply_implicit.toml as shipped (the new scheme at
   time-step safety 0.45 and yarn-tension tolerance 1e-6);
 - ``4ply_old``: demos/hemisphere.toml as before (P2 10 mm, tension scaling 0.03, penalty);
-- ``4ply_new``: P1 5 mm, unscaled, implicit, kinematic (ply–ply too: one process only).
+- ``4ply_new``: P1 5 mm, unscaled, implicit, kinematic (ply–ply too: one process only);
+- ``4ply_unscaled``: the 4-ply reference, the plain explicit scheme on 4ply_new's meshes with
+  C11 unscaled (explicit tension, penalty contact at the default factors and step safety 0.9);
+  not among the default cases (about an hour here): ``--cases 4ply_unscaled``;
+- ``4ply_new_10mm``: the new scheme on P1 10 mm lattices (a quarter of the cells, a quarter
+  of the steps: the bending step grows as h²), scored against 4ply_unscaled as the converged
+  answer.
+
+The 4-ply rows are scored against ``4ply_unscaled`` when it is stored (``4ply_vs_unscaled``:
+the largest |γ − γ_ref| over the 22 points of every ply, and the cap's, r ≤ 40 mm).
 
 The 4-ply cases have no unscaled reference; they are compared with each other at the same 22
 points on every ply, and each ply's shear range (the least and largest γ of its cells' quadrature
@@ -86,6 +95,15 @@ NEW = {"ply.{k}.mesh.size": "5.0", "ply.{k}.mesh.degree": "1",
 #: tension holds it by nothing (the 5 mm run stops at t = 0.061 s, fibre strain 0.2 at the
 #: corner of ply1)
 NEW_4PLY = dict(NEW, **{"ply.{k}.mesh.size": ("5.0", "5.05", "5.0", "5.05")})
+#: the 4-ply reference: the plain explicit scheme on the new scheme's P1 meshes at the seed's
+#: C11 (tension explicit and unscaled, penalty contact), at the default step safety 0.9 and the
+#: default penalty factors (α_tool 0.25, α_ply 0.1: α_tool + 4 α_ply ≤ 4(1 − s²) keeps the
+#: step; the scene's 0.5 / 0.35 need s = 0.7); at Δt ≈ 1 µs the penalty is ~10³ times stiffer
+#: than in the scaled demo, so the penetration is far below the 1 % of the ply
+UNSCALED_4PLY = dict(NEW_4PLY, **{"solver.yarn_tension": '"explicit"',
+                                  "contact.method": '"penalty"',
+                                  "solver.time_step_safety": "0.9",
+                                  "contact.alpha_tool": "0.25", "contact.alpha_ply": "0.1"})
 COMMON = {"output.frames": "0", "solver.progress_interval": "0.0"}
 
 CASES = {
@@ -99,6 +117,8 @@ CASES = {
     "1ply_implicit_scene": ("1ply_implicit", {}),
     "4ply_old": ("4ply", OLD_4PLY),
     "4ply_new": ("4ply", NEW_4PLY),
+    "4ply_unscaled": ("4ply", UNSCALED_4PLY),
+    "4ply_new_10mm": ("4ply", dict(NEW, **{"ply.{k}.mesh.size": "10.0"})),
 }
 DEFAULT_CASES = ("1ply_old", "1ply_new", "1ply_new_safety_0.45", "1ply_new_safety_1",
                  "1ply_new_tol_1e-6", "1ply_new_friction_0.1", "1ply_new_friction_0.3",
@@ -292,6 +312,18 @@ def summarise(rows: dict, refs: dict, quick: bool) -> dict:
         out["4ply_new_vs_old"] = {
             ply: hemisphere_pareto.errors(ply_rows(new, ply), ply_rows(old, ply))
             for ply in new["shear_range_deg"]}
+    ref = rows.get("4ply_unscaled")
+    if ref and "failed" not in ref:
+        out["4ply_vs_unscaled"] = {}
+        for case, row in rows.items():
+            if case == "4ply_unscaled" or not case.startswith("4ply") or "failed" in row:
+                continue
+            per_ply = {ply: score(ply_rows(row, ply), ply_rows(ref, ply))
+                       for ply in ref["shear_range_deg"]}
+            out["4ply_vs_unscaled"][case] = {
+                "shear_error_max_deg": max(e["shear_error_max_deg"] for e in per_ply.values()),
+                "cap_error_max_deg": max(e["cap_error_max_deg"] for e in per_ply.values()),
+                "wall_time_s": row["wall_time_s"], "ranks": row["ranks"], "plies": per_ply}
     return out
 
 
@@ -423,6 +455,10 @@ def main(argv=None):
             print(f"{case} {key}: max {e['shear_error_max_deg']:.2f}° (cap r ≤ 40 mm "
                   f"{e['cap_error_max_deg']:.2f}°), RMS {e['shear_error_rms_deg']:.2f}°",
                   flush=True)
+    for case, s in summary.get("4ply_vs_unscaled", {}).items():
+        print(f"{case} vs 4ply_unscaled: max {s['shear_error_max_deg']:.2f}° over the 4 plies' "
+              f"22 points (cap r ≤ 40 mm {s['cap_error_max_deg']:.2f}°), {s['wall_time_s']:.0f} s "
+              f"on {s['ranks']} rank(s)", flush=True)
     for case, s in summary["sensitivity"].items():
         print(f"{case}: cap shear moves {s['cap_change_max_deg']:.3f}° (all points "
               f"{s['change_max_deg']:.3f}°)", flush=True)
