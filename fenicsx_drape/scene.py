@@ -739,19 +739,18 @@ def _plies(raw, materials, file) -> list:
             raise m.err("degree", f"must be 1 or 2, got {degree}")
         diagonals = m.choice(MeshSpec, "diagonals", ("one_way", "centre"))
         if bending and degree == 1:
-            # P1: rotation-free yarn bending from node triplets of the aligned lattice's yarn
-            # lines (docs/method.md §4c): warp and weft bending only
+            # P1: rotation-free yarn bending, out of and within the ply's plane, from node
+            # triplets of the aligned lattice's yarn lines (docs/method.md §4c): no twist
             if kind != "aligned":
                 raise m.err("degree", f"material {mat!r} has bending stiffness: on degree 1 it "
                                       f"needs mesh.kind = \"aligned\" (its yarn bending follows "
                                       f"the yarn lines of the fibre-aligned lattice), got "
                                       f"{kind!r}; use degree = 2 (P2 C0 interior penalty) on "
                                       f"this mesh")
-            if mspec.D12 > 0.0 or max(mspec.in_plane_bending) > 0.0:
-                raise m.err("degree", f"material {mat!r} has D12 or in_plane_bending > 0: "
-                                      f"twist or in-plane yarn bending needs degree 2 (P2 C0 "
-                                      f"interior penalty); degree 1 has warp and weft bending "
-                                      f"only (D11, D22)")
+            if mspec.D12 > 0.0:
+                raise m.err("degree", f"material {mat!r} has D12 > 0: twist needs degree 2 (P2 "
+                                      f"C0 interior penalty); degree 1 has the warp and weft "
+                                      f"bending (D11, D22, in_plane_bending) only")
         mpath = None
         if kind == "file":
             mpath = m.get("path", str)

@@ -159,8 +159,8 @@ def test_scene_key_in_plane_bending():
     for bad, what in (([-1.0, 2.0], ">= 0"), ("stiff", "a number or"), ([1.0], "a number or")):
         with pytest.raises(SceneError, match=what):
             validate(_scene(bad), "ip.toml")
-    with pytest.raises(SceneError, match="needs degree 2"):
-        validate(_scene(10.0, degree=1), "ip.toml")
+    # degree 1: the P1 hinges' in-plane bending (tests/test_yarn_inplane_bending.py)
+    assert validate(_scene(10.0, degree=1), "ip.toml").plies[0].mesh.degree == 1
 
 
 def compressed_ply(stretch, in_plane, h=1.25, n=20):

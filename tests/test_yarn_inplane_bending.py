@@ -247,3 +247,120 @@ def test_largest_eigenvalue_is_under_the_gershgorin_bound():
     assert lam[0] > -1e-8 * lam[-1]
     assert lam[-1] <= bound
     assert lam[-1] >= 0.3 * bound
+
+
+# --------------------------------------------------------------------------- in the model
+
+def compressed_ply(stretch, in_plane, h=1.25):
+    """test_stability.stretched_ply on P1 (60 x 30 mm, warp along x, C11 = 100 N/mm, no
+    out-of-plane bending) with the warp compressed by λ = ``stretch`` and in-plane yarn bending
+    D_g = ``in_plane`` on the hinges: (solver, X, x, f about the frozen state)."""
+    from test_stability import stretched_ply
+    return stretched_ply(stretch, "warp", n=20, degree=1, mesh_size=h, in_plane_bending=in_plane)
+
+
+@pytest.mark.parametrize("half_waves", [2, 8])
+def test_in_plane_bending_restores_the_stability_of_short_modes_of_a_compressed_yarn(half_waves):
+    """As tests/test_inplane_bending.py's P2 test, on P1: the warp compressed beyond the shear
+    stiffness (λ = 0.998: N = C ln λ = −0.200 N/mm, C12 + N = −0.112 N/mm), the in-plane mode
+    v = sin(k X) across it, k = π m/L. The hinges add to the second variation of the internal
+    work exactly
+
+        Σ_h (c_h D_g/ℓ_h) (δψ_h)² = D_g k_h⁴/λ² · L W/2,   k_h² = (2 − 2 cos kh)/h²,
+
+    (δψ = (v_a − 2 v_c + v_b)/(λ h) on segments of current length λh; Σ_j sin²(π m j/N) = N/2
+    on a line of N segments; the widths of the lines add up to W): D_g k⁴/λ² A/2 to O(h²)
+    (κ_g per reference length: P2's, per current length, has λ⁴). So with D_g = 2 N·mm the
+    long mode (m = 2, 60 mm wavelength) stays unstable and the short one (m = 8, 15 mm) is
+    stable: the instability keeps the width √(D_g/|C12 + N|) ≈ 4 mm of the material."""
+    stretch, Dg, L, W, h = 0.998, 2.0, 60.0, 30.0, 1.25
+    k = np.pi * half_waves / L
+    kh4 = ((2.0 - 2.0 * np.cos(k * h)) / h ** 2) ** 2
+    bending_part = Dg * kh4 / stretch ** 2 * L * W / 2
+    results = {}
+    for in_plane in (0.0, Dg):
+        solver, X, x0, force = compressed_ply(stretch, in_plane, h)
+        names = [t.name for t in solver.plies[0].terms]
+        assert ("in-plane bending" in names) == (in_plane > 0.0)
+        v = np.zeros_like(X)
+        v[:, 1] = np.sin(k * X[:, 0])
+        v = v.ravel()
+        eps = 1e-4
+        results[in_plane] = v @ (force(x0 + eps * v) - force(x0 - eps * v)) / (2 * eps)
+    print(f"m = {half_waves}: v·K·v = {results[Dg]:.5g}, without in-plane bending "
+          f"{results[0.0]:.5g}; hinges {results[Dg] - results[0.0]:.6g} "
+          f"(closed form {bending_part:.6g}, continuum {Dg * k ** 4 / stretch ** 2 * L * W / 2:.6g})")
+    assert results[0.0] < 0.0                                  # unstable without it
+    assert results[Dg] - results[0.0] == pytest.approx(bending_part, rel=1e-6)
+    assert (results[Dg] > 0.0) == (half_waves == 8)
+
+
+def _scene(in_plane, D12=0.0, degree=1, D11=0.0):
+    return {"scene": {"name": "ip1"},
+            "material": {"m": {"areal_density": 6.3e-10, "thickness": 1.3, "C11": 100.0,
+                               "C22": 100.0, "C12": [0.088], "D11": D11, "D12": D12,
+                               "in_plane_bending": in_plane}},
+            "ply": [{"name": "p", "material": "m", "size": [40.0, 20.0],
+                     "mesh": {"kind": "aligned", "size": 5.0, "degree": degree}}],
+            "solver": {"end_time": 1e-3, "progress_interval": 0.0}, "output": {"frames": 0}}
+
+
+def test_scene_on_degree_1_builds_the_term_and_its_stable_step():
+    """Degree 1 with in_plane_bending > 0 is accepted (D12 still refused); the ply gets the
+    term (with or without out-of-plane yarn bending), whose λ is the whole lattice's Gershgorin
+    bound with D_g (16 (D_g,warp + D_g,weft)/(ρ_A ℓ⁴) inside a uniform 5 mm lattice, more at
+    the edges' lighter nodes) and adds to the membrane's: the step is 2/√(λ_m + λ_g). A ply
+    without in_plane_bending has no such term."""
+    from fenicsx_drape.run import prepare
+    quiet = dict(log=lambda *a, **k: None)
+    with pytest.raises(SceneError, match="D12"):
+        validate(_scene(10.0, D12=1.0), "ip1.toml")
+    rho, s = 6.3e-10, 5.0
+    for D11 in (0.0, 10.5):
+        solver = prepare(validate(_scene([7.0, 3.0], D11=D11), "ip1.toml"), MPI.COMM_SELF,
+                         **quiet)
+        st = solver.plies[0]
+        term = st.term("in-plane bending")
+        assert isinstance(term, YarnInPlaneBending)
+        assert (st.term("bending") is not None) == (D11 > 0.0)
+        assert np.isin(term.hinges.D, [7.0, 3.0]).all() and len(term.hinges) > 0
+        lam = term.eigenvalue(MPI.COMM_SELF)
+        interior = 16.0 * (7.0 + 3.0) / (rho * s ** 4)
+        assert interior <= lam <= 4.0 * interior
+        membrane = st.term("membrane")
+        assert term in membrane.same_dofs
+        crit, what = membrane.stable_time_step(MPI.COMM_SELF)
+        assert "in-plane bending" in what
+        lam_m = (2.0 / crit) ** 2 - lam
+        assert lam_m > 0.0
+        st.ply.x[:] = (st.ply.X.reshape(-1, 3) + 0.01 * np.sin(st.ply.X.reshape(-1, 3))).ravel()
+        st.internal_force()
+        assert term.energy() > 0.0
+    solver = prepare(validate(_scene(0.0, D11=10.5), "ip1.toml"), MPI.COMM_SELF, **quiet)
+    assert solver.plies[0].term("in-plane bending") is None
+
+
+@pytest.mark.mpi
+def test_wrinkle_scene_on_p1_one_and_two_ranks_agree(tmp_path):
+    """demos/hemisphere_wrinkle.toml (in_plane_bending = 10 N·mm) on P1, 15 mm cells, short
+    (test_mpi.py's shortened hemisphere: 8 mm of stroke in 0.01 s, the punch starting on the
+    ply): the hinges that straddle the partition read their halo nodes by the term's own
+    exchange; probe positions agree to 1e-8 of their size and the energies to 1e-6, as the
+    other single-ply demos (test_mpi.py)."""
+    from test_mpi import mpirun
+    sets = ["solver.end_time=0.01", "tooling.punch_stroke=8.0", "tooling.punch_gap=0.0",
+            "output.frames=0", "solver.progress_interval=0.0", "ply.0.mesh.size=15.0",
+            "ply.0.mesh.degree=1"]
+    extra = [a for s in sets for a in ("--set", s)]
+    r1 = mpirun(1, "demos/hemisphere_wrinkle.toml", tmp_path / "np1", extra)
+    r2 = mpirun(2, "demos/hemisphere_wrinkle.toml", tmp_path / "np2", extra)
+    assert r2["ranks"] == 2 and r1["steps"] == r2["steps"]
+    assert "in-plane bending" in r1["time_step_info"]["limited_by"]
+    names = sorted(r1["probes"])
+    p1 = np.array([r1["probes"][n]["position"] for n in names])
+    p2 = np.array([r2["probes"][n]["position"] for n in names])
+    u1 = np.array([r1["probes"][n]["displacement"] for n in names])
+    assert np.abs(u1).max() > 0.1                         # something moved
+    assert np.abs(p1 - p2).max() <= 1e-8 * np.abs(p1).max()
+    for key in ("internal", "kinetic", "bending"):
+        assert r2["energies"][key] == pytest.approx(r1["energies"][key], rel=1e-6)

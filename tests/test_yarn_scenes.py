@@ -50,7 +50,7 @@ def cantilever(direction, h, tmp_path, extra=()):
 
 def test_scene_keys():
     """Degree 1 with D11, D22 > 0 on the aligned lattice is accepted (P2 stays the default);
-    off the lattice, or with D12 or in-plane bending, it is refused with the reason."""
+    off the lattice, or with D12 (twist), it is refused with the reason."""
     s = load_scene("demos/cantilever_warp.toml", ["ply.0.mesh.degree=1"])
     assert s.plies[0].mesh.degree == 1
     assert load_scene("demos/cantilever_warp.toml").plies[0].mesh.degree == 2

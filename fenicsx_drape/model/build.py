@@ -26,6 +26,7 @@ from fenicsx_drape.physics.inplane_bending import InPlaneBendingTerm
 from fenicsx_drape.physics.loads import Clamp, EdgeMoment, EdgeMomentTerm, GravityTerm
 from fenicsx_drape.physics.membrane import MembraneTerm
 from fenicsx_drape.physics.yarn_bending import YarnBending, YarnEdgeMoment
+from fenicsx_drape.physics.yarn_inplane_bending import YarnInPlaneBending
 from fenicsx_drape.model.yarn_layout import NodeSet, yarn_layout
 from fenicsx_drape.tools.meshed import MeshedTool, ToolMeshError
 from fenicsx_drape.tools.motion import STEEL_DENSITY, PrescribedMotion, Tool
@@ -96,21 +97,30 @@ def build_plies(scene: Scene, comm, log=print):
                         mat.areal_density, spec.warp_angle, spec.z, scene.solver.mass_scaling)
         if ply.degree == 1 and ply.has_bending:
             ply.yarns = ply_yarn_layout(scene, spec, ply, comm, points, cells)
+        if ply.degree == 1 and ply.has_in_plane_bending:
+            ply.in_plane_yarns = ply_yarn_layout(scene, spec, ply, comm, points, cells,
+                                                 in_plane=True)
         plies.append(ply)
     return plies
 
 
-def ply_yarn_layout(scene: Scene, spec, ply, comm, points, cells):
+def ply_yarn_layout(scene: Scene, spec, ply, comm, points, cells, in_plane: bool = False):
     """The yarn hinges of a P1 bending ply (model/yarn_layout.py), with the line ends its
     clamps and edge moments select (the same boxes as :func:`build_clamps` and
-    :func:`build_edge_moments`)."""
-    clamps = [NodeSet(c.name, c.box, c.boundary, c.slope == "clamped")
+    :func:`build_edge_moments`). ``in_plane``: the hinges of its in-plane yarn bending instead
+    (D = in_plane_bending of each family; interior hinges only: no clamp holds the yarns'
+    in-plane direction and no edge moment acts on them; the clamped nodes are still left out
+    of the stable-step bound)."""
+    clamps = [NodeSet(c.name, c.box, c.boundary, c.slope == "clamped" and not in_plane)
               for c in scene.clamps if c.ply == spec.name]
-    moments = [NodeSet(e.name, e.box) for e in scene.edge_moments if e.ply == spec.name]
+    moments = ([] if in_plane else
+               [NodeSet(e.name, e.box) for e in scene.edge_moments if e.ply == spec.name])
     law = ply.law
+    D = ((law.in_plane_bending_warp, law.in_plane_bending_weft) if in_plane
+         else (law.D11, law.D22))
     try:
         return yarn_layout(comm, points, cells, ply.X.reshape(-1, 3)[:, :2], ply.n_owned,
-                           spec.warp_angle, law.D11, law.D22, spec.z,
+                           spec.warp_angle, *D, spec.z,
                            ply.areal_density * ply.mass_scaling, clamps, moments)
     except ValueError as exc:
         raise SceneError(f"ply '{spec.name}': degree 1 with bending: {exc}") from None
@@ -371,7 +381,7 @@ def ply_terms(state, solver_spec, gravity, slope_clamps=(), moments=()) -> list:
     ``slope_clamps``: the ply's clamps that hold the slope of their edges (bending plies);
     ``moments``: its :class:`loads.EdgeMoment` loads."""
     ply = state.ply
-    if ply.degree == 1 and ply.has_bending:
+    if ply.degree == 1 and (ply.has_bending or ply.has_in_plane_bending):
         return p1_ply_terms(state, solver_spec, gravity, slope_clamps, moments)
     alpha = getattr(solver_spec, "bending_penalty", 8.0)
     assembly = getattr(solver_spec, "bending_assembly", "numba")
@@ -393,21 +403,36 @@ def ply_terms(state, solver_spec, gravity, slope_clamps=(), moments=()) -> list:
 def p1_ply_terms(state, solver_spec, gravity, slope_clamps=(), moments=()) -> list:
     """The force terms of a P1 ply with bending: the membrane, the rotation-free yarn bending
     of its yarn lines (physics/yarn_bending.py; the virtual nodes of its slope clamps' line
-    ends move with those clamps), gravity and the edge moments on its line ends."""
+    ends move with those clamps; plies with D11 or D22 > 0), the in-plane yarn bending of its
+    hinges (physics/yarn_inplane_bending.py; plies with in_plane_bending > 0), gravity and the
+    edge moments on its line ends."""
     ply = state.ply
-    y = ply.yarns
-    if y is None:
-        raise ValueError(f"ply '{ply.name}': degree 1 with bending needs its yarn hinges "
-                         f"(model.build.ply_yarn_layout)")
-    by_name = {c.name: c for c in slope_clamps}
-    names = np.asarray(y.virtual_clamp, dtype=object)
-    virtual_clamps = [(by_name[name], np.flatnonzero(names == name))
-                      for name in dict.fromkeys(y.virtual_clamp) if name in by_name]
     comm = ply.msh.comm
-    bending = YarnBending(ply, y.hinges, y.virtual, virtual_clamps, y.n_owned, y.halo,
-                          y.eigenvalue, comm)
-    terms = [MembraneTerm(state, solver_spec.assembly), bending, GravityTerm(ply, gravity)]
+    membrane = MembraneTerm(state, solver_spec.assembly)
+    terms = [membrane]
+    bending = None
+    if ply.has_bending:
+        y = ply.yarns
+        if y is None:
+            raise ValueError(f"ply '{ply.name}': degree 1 with bending needs its yarn hinges "
+                             f"(model.build.ply_yarn_layout)")
+        by_name = {c.name: c for c in slope_clamps}
+        names = np.asarray(y.virtual_clamp, dtype=object)
+        virtual_clamps = [(by_name[name], np.flatnonzero(names == name))
+                          for name in dict.fromkeys(y.virtual_clamp) if name in by_name]
+        bending = YarnBending(ply, y.hinges, y.virtual, virtual_clamps, y.n_owned, y.halo,
+                              y.eigenvalue, comm)
+        terms.append(bending)
+    if ply.has_in_plane_bending:
+        g = ply.in_plane_yarns
+        if g is None:
+            raise ValueError(f"ply '{ply.name}': degree 1 with in-plane bending needs its yarn "
+                             f"hinges (model.build.ply_yarn_layout)")
+        terms.append(YarnInPlaneBending(ply, g.hinges, g.n_owned, g.halo, g.eigenvalue, comm,
+                                        membrane))
+    terms.append(GravityTerm(ply, gravity))
     if moments:
+        y = ply.yarns
         loads = {m.name: m for m in moments}
         terms.append(YarnEdgeMoment(bending, y.moment_ends,
                                     [loads[name] for name in y.moment_names], comm))

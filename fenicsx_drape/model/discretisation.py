@@ -51,6 +51,7 @@ class PlyDiscretisation:
     mass_scaling: float = 1.0
     d2NdX2: np.ndarray | None = None   # (n_owned_cells, n_dofs, 3) φ,11 φ,22 φ,12 (bending plies)
     yarns: object | None = None        # P1 bending plies: this rank's yarn hinges (model.yarn_layout)
+    in_plane_yarns: object | None = None   # P1 plies with in-plane yarn bending: its hinges (idem)
 
     @property
     def has_bending(self) -> bool:
@@ -170,11 +171,9 @@ def build_ply(name, comm, points, cells, degree, law: FabricLaw, areal_density, 
     mass = hrz_lumped_mass(msh, V, degree, areal_density, n_cells, cdofs) * mass_scaling
     a1, a2 = fibre_axes(warp_angle)
     d2 = None
-    if law.has_in_plane_bending or law.D12 > 0.0:
-        if degree != 2:
-            raise ValueError(f"ply '{name}': twist (D12 > 0) and in-plane yarn bending need "
-                             f"element degree 2 (P2 C0 interior penalty, docs/method.md §4), "
-                             f"got degree {degree}")
+    if law.D12 > 0.0 and degree != 2:
+        raise ValueError(f"ply '{name}': twist (D12 > 0) needs element degree 2 (P2 C0 "
+                         f"interior penalty, docs/method.md §4), got degree {degree}")
     if (law.has_bending or law.has_in_plane_bending) and degree == 2:
         d2 = reference_second_derivatives(msh, degree, n_cells)
     return PlyDiscretisation(name=name, msh=msh, V=V, degree=degree, x_fn=x_fn, f_fn=f_fn,
