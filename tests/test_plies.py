@@ -9,24 +9,53 @@ from scipy.spatial import cKDTree
 from fenicsx_drape.model import plies
 
 
-def check_mesh(points, cells, size, origin):
-    """Valid planar mesh of the rectangle: dtypes, CCW, area, no duplicate/unused nodes,
-    conforming, boundary nodes exactly on the sides."""
+def diamond_corners(size, theta, spacing):
+    """For a 45° lattice whose sides fit its node step h (class "diamond"): h and the parity of
+    m + n at the corners (0, 0), (Lx, 0), (Lx, Ly), (0, Ly) (m = x/h, n = y/h); else None."""
+    kind, _, _, (h, _) = plies.lattice_frame(size, theta, spacing)
+    if kind != "diamond":
+        return None
+    p, q = round(size[0] / h), round(size[1] / h)
+    return h, [0, p % 2, (p + q) % 2, q % 2]
+
+
+def corner_cut(size, theta, spacing):
+    """(area, perimeter change) of the corners a 45° lattice drops (docs/method.md §5): at an
+    even corner the two half-diamonds at the corner node (2h², the sides' 4h replaced by two
+    yarn edges h√2), at an odd corner the quarter piece (h²/2, 2h by h√2); nothing else."""
+    dc = diamond_corners(size, theta, spacing)
+    if dc is None:
+        return 0.0, 0.0
+    h, parity = dc
+    area = sum(h * h / 2 if odd else 2 * h * h for odd in parity)
+    perimeter = sum((math.sqrt(2) - 2) * h if odd else (2 * math.sqrt(2) - 4) * h
+                    for odd in parity)
+    return area, perimeter
+
+
+def check_mesh(points, cells, size, origin, theta=0.0, spacing=2.5):
+    """Valid planar mesh of the rectangle: dtypes, CCW, area (Lx·Ly less the dropped corners
+    of a 45° lattice, `corner_cut`), no duplicate/unused nodes, conforming, boundary nodes
+    exactly on the sides, boundary edges on the sides or (dropped corners) yarn edges within
+    2h of a corner."""
     Lx, Ly = size
     x0, y0 = origin
     x1, y1 = x0 + Lx, y0 + Ly
+    cut_area, cut_perimeter = corner_cut(size, theta, spacing)
+    dc = diamond_corners(size, theta, spacing)
     assert points.dtype == np.float64 and points.ndim == 2 and points.shape[1] == 2
     assert cells.dtype == np.int64 and cells.ndim == 2 and cells.shape[1] == 3
     area = plies.triangle_areas(points, cells)
     assert np.all(area > 0.0), "clockwise or degenerate triangles"
-    assert area.sum() == pytest.approx(Lx * Ly, rel=1e-12)
+    assert area.sum() == pytest.approx(Lx * Ly - cut_area, rel=1e-12)
     assert np.array_equal(np.unique(cells), np.arange(len(points))), "unused nodes"
     h = plies.mesh_quality(points, cells)["min_edge"]
     assert len(cKDTree(points).query_pairs(1e-6 * h)) == 0, "duplicate nodes"
     # all nodes inside the closed rectangle, exactly
     assert points[:, 0].min() >= x0 and points[:, 0].max() <= x1
     assert points[:, 1].min() >= y0 and points[:, 1].max() <= y1
-    # conforming: every edge in one or two triangles; edges in one lie on a side, exactly
+    # conforming: every edge in one or two triangles; edges in one lie on a side, exactly,
+    # or cut a corner of a 45° lattice along a yarn
     edges = np.sort(np.concatenate([cells[:, [0, 1]], cells[:, [1, 2]], cells[:, [2, 0]]]), 1)
     uniq, count = np.unique(edges, axis=0, return_counts=True)
     assert count.max() <= 2
@@ -34,12 +63,23 @@ def check_mesh(points, cells, size, origin):
     p, q = points[b[:, 0]], points[b[:, 1]]
     on_side = (((p[:, 0] == x0) & (q[:, 0] == x0)) | ((p[:, 0] == x1) & (q[:, 0] == x1))
                | ((p[:, 1] == y0) & (q[:, 1] == y0)) | ((p[:, 1] == y1) & (q[:, 1] == y1)))
-    assert np.all(on_side), "boundary edge not exactly on a side"
-    # the boundary is closed and has the rectangle's perimeter
-    assert np.linalg.norm(p - q, axis=1).sum() == pytest.approx(2 * (Lx + Ly), rel=1e-12)
-    # the four corners are nodes
-    for c in ((x0, y0), (x1, y0), (x1, y1), (x0, y1)):
-        assert np.any(np.all(points == c, axis=1)), f"corner {c} is not a node"
+    corners = np.array([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+    if dc is None:
+        assert np.all(on_side), "boundary edge not exactly on a side"
+    else:
+        d = q[~on_side] - p[~on_side]
+        assert np.allclose(np.abs(d[:, 0]), np.abs(d[:, 1]), rtol=1e-9, atol=0.0), \
+            "boundary edge neither on a side nor along a ±45° yarn"
+        near = [np.abs(e[:, None, :] - corners[None]).max(axis=2).min(axis=1)
+                for e in (p[~on_side], q[~on_side])]
+        assert np.all(np.maximum(*near) <= 2.0 * dc[0] * (1 + 1e-9)), \
+            "a yarn boundary edge away from the corners"
+    # the boundary is closed and has the rectangle's perimeter (less the corners' change)
+    assert np.linalg.norm(p - q, axis=1).sum() == pytest.approx(2 * (Lx + Ly) + cut_perimeter,
+                                                                rel=1e-12)
+    # the four corners are nodes, unless dropped
+    for k, c in enumerate(corners):
+        assert np.any(np.all(points == c, axis=1)) == (dc is None), f"corner {c}"
 
 
 def aligned_mask(points, cells, theta_deg, tol=1e-8):
@@ -59,7 +99,7 @@ def aligned_mask(points, cells, theta_deg, tol=1e-8):
                                          ((97.3, 61.1), (-3.2, 5.0))])
 def test_lattice_valid(theta, size, origin):
     points, cells = plies.aligned_lattice(size, origin, theta, 2.5)
-    check_mesh(points, cells, size, origin)
+    check_mesh(points, cells, size, origin, theta, 2.5)
 
 
 @pytest.mark.parametrize("theta", [0.0, 90.0, 180.0, 270.0, 45.0, -45.0, 135.0, 225.0])
@@ -74,8 +114,11 @@ def test_lattice_fully_aligned_bias_specimen(theta):
 def test_lattice_45_counts():
     points, cells = plies.aligned_lattice((150.0, 50.0), (0.0, 0.0), 45.0, 2.5)
     h = 50.0 / 28  # s/√2 = 1.768 adjusted: 50/h = 28, 150/h = 84
+    check_mesh(points, cells, (150.0, 50.0), (0.0, 0.0), 45.0, 2.5)
     q = plies.mesh_quality(points, cells)
-    assert q["num_cells"] == 84 * 28 and q["num_nodes"] == 1233
+    # Lx Ly / h² half-diamonds and the nodes m + n even of [0, 84] × [0, 28], less the four
+    # corners (all at an even m + n: 0, 84, 112, 28) and their two half-diamonds each
+    assert q["num_cells"] == 84 * 28 - 4 * 2 and q["num_nodes"] == (85 * 29 + 1) // 2 - 4
     assert q["min_altitude"] == pytest.approx(h, rel=1e-12)
     # every triangle a half-diamond: legs h√2 along ±45°, area h²
     assert q["min_area"] == pytest.approx(h * h) and q["max_area"] == pytest.approx(h * h)
@@ -85,18 +128,76 @@ def test_lattice_45_counts():
     assert np.all(np.round(mn).sum(axis=1).astype(int) % 2 == 0)
 
 
-def test_lattice_45_odd_corners_are_quarters():
-    # h = 50/27: 150/h = 81 and 50/h = 27, so (Lx, 0) and (0, Ly) are odd (diamond centres)
+def test_lattice_45_odd_corners_dropped():
+    """h = 50/27: 150/h = 81 and 50/h = 27, so (Lx, 0) and (0, Ly) are odd (diamond centres):
+    their quarter pieces (h²/2, the corner on no yarn line) are dropped, as are the two
+    half-diamonds at each even corner (its node on one yarn line): only half-diamonds are
+    left, Lx Ly / h² − 2·2 − 2·½ of them."""
     s = 50.0 / 27 * math.sqrt(2.0)
-    points, cells = plies.aligned_lattice((150.0, 50.0), (0.0, 0.0), 45.0, s)
-    check_mesh(points, cells, (150.0, 50.0), (0.0, 0.0))
-    mask = aligned_mask(points, cells, 45.0)
-    assert np.count_nonzero(~mask) == 2
     h = 50.0 / 27
-    area = plies.triangle_areas(points, cells)
-    assert np.allclose(area[~mask], h * h / 2) and np.allclose(area[mask], h * h)
-    corners = {tuple(c) for c in points[cells[~mask]].reshape(-1, 2).round(9).tolist()}
-    assert (150.0, 0.0) in corners and (0.0, 50.0) in corners
+    points, cells = plies.aligned_lattice((150.0, 50.0), (0.0, 0.0), 45.0, s)
+    check_mesh(points, cells, (150.0, 50.0), (0.0, 0.0), 45.0, s)
+    assert aligned_mask(points, cells, 45.0).all()
+    assert np.allclose(plies.triangle_areas(points, cells), h * h)
+    assert len(cells) == 81 * 27 - 5
+    # nodes m + n even of [0, 81] × [0, 27], less the two even corners (0, 0) and (81, 27)
+    assert len(points) == 82 * 28 // 2 - 2
+
+
+def node_families(points, cells, theta_deg, tol=1e-8):
+    """(has a warp edge, has a weft edge) of every node: an edge whose sine to a1 (a2) is
+    below tol, the yarn edges of docs/method.md §5."""
+    t = math.radians(theta_deg)
+    a = [np.array([math.cos(t), math.sin(t)]), np.array([-math.sin(t), math.cos(t)])]
+    e = np.unique(np.sort(np.concatenate([cells[:, [0, 1]], cells[:, [1, 2]], cells[:, [2, 0]]]),
+                          axis=1), axis=0)
+    d = points[e[:, 1]] - points[e[:, 0]]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    out = []
+    for ak in a:
+        has = np.zeros(len(points), dtype=bool)
+        has[e[np.abs(d[:, 0] * ak[1] - d[:, 1] * ak[0]) < tol].ravel()] = True
+        out.append(has)
+    return out
+
+
+@pytest.mark.parametrize("diagonals", plies.DIAGONALS)
+@pytest.mark.parametrize("theta", [0.0, 90.0, 45.0, -45.0, 135.0])
+@pytest.mark.parametrize("size, origin, spacing", [
+    ((300.0, 300.0), (-150.0, -150.0), 5.0),     # 45°: h = 300/85, two odd corners
+    ((300.0, 300.0), (-150.0, -150.0), 5.05),    # 45°: h = 300/84, all corners even
+    ((300.0, 300.0), (-150.0, -150.0), 10.0),
+    ((150.0, 50.0), (0.0, 0.0), 2.5),
+    ((150.0, 50.0), (0.0, 0.0), 50.0 / 27 * math.sqrt(2.0)),
+    ((100.0, 100.0), (0.0, 0.0), 3.3),
+    ((150.0, 90.0), (3.0, -2.0), 4.0)])
+def test_every_node_on_a_warp_and_a_weft_yarn(size, origin, spacing, theta, diagonals):
+    """0°/90° grids and 45° lattices whose sides fit the node step: every node has a warp and a
+    weft edge (the implicit tension's segments hold it both ways); the area is Lx·Ly less at
+    most the four corners, 8h² ≤ 8 (1.2 s/√2)² = 5.76 s² (`_diamond_step` keeps h within
+    0.8–1.2 s/√2), and the mesh is valid (`check_mesh`, with the corners' closed form)."""
+    points, cells = plies.aligned_lattice(size, origin, theta, spacing, diagonals)
+    warp, weft = node_families(points, cells, theta)
+    assert warp.all() and weft.all(), points[~(warp & weft)]
+    lost = size[0] * size[1] - plies.triangle_areas(points, cells).sum()
+    assert -1e-9 * size[0] * size[1] <= lost <= 5.76 * spacing ** 2
+    check_mesh(points, cells, size, origin, theta, spacing)
+
+
+@pytest.mark.parametrize("theta", [30.0, 60.0])
+def test_general_angle_sides_cut_yarns_between_crossings(theta):
+    """At a general angle a straight side meets the lattice lines between their crossings: the
+    side points are on one line at most (the implicit tension refuses such a ply, test in
+    tests/test_yarn_lines.py). Interior nodes all have both."""
+    size, origin, s = (300.0, 300.0), (-150.0, -150.0), 5.0
+    points, cells = plies.aligned_lattice(size, origin, theta, s)
+    warp, weft = node_families(points, cells, theta)
+    x0, y0 = origin
+    dist = np.min(np.abs(np.column_stack([points[:, 0] - x0, x0 + size[0] - points[:, 0],
+                                          points[:, 1] - y0, y0 + size[1] - points[:, 1]])),
+                  axis=1)
+    assert np.all(warp & weft | (dist < 2.0 * s))
+    assert np.count_nonzero(~(warp & weft)) > size[0] / s
 
 
 def test_lattice_grid_adjusts_spacing():
@@ -113,7 +214,7 @@ def test_lattice_grid_adjusts_spacing():
 def test_lattice_general_angle_interior_aligned(theta):
     size, origin, s = (150.0, 50.0), (0.0, 0.0), 2.5
     points, cells = plies.aligned_lattice(size, origin, theta, s)
-    check_mesh(points, cells, size, origin)
+    check_mesh(points, cells, size, origin, theta, s)
     c = points[cells]
     dist = np.minimum.reduce([c[..., 0] - origin[0], origin[0] + size[0] - c[..., 0],
                               c[..., 1] - origin[1], origin[1] + size[1] - c[..., 1]])
@@ -136,7 +237,7 @@ def test_lattice_random_cases_valid():
         theta = rng.uniform(-180.0, 180.0)
         s = rng.uniform(0.8, min(4.0, *size))
         points, cells = plies.aligned_lattice(size, origin, theta, s)
-        check_mesh(points, cells, size, origin)
+        check_mesh(points, cells, size, origin, theta, s)
         assert plies.min_altitude(points, cells) > 0.05 * s
 
 

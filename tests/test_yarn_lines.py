@@ -2,7 +2,8 @@
 
 References: the lattice's own definition (nodes X0 + i e1 + j e2), which gives the number of
 lines and of nodes per line in closed form for 0°/90° grids and 45° diamond lattices; for a
-general angle, the straight lattice lines j·s through the rectangle.
+general angle, the straight lattice lines j·s through the rectangle; the mesh's edges for the
+nodes on no line of a family. Also the implicit tension's refusal of a ply with such nodes.
 """
 
 import math
@@ -10,9 +11,13 @@ import math
 import numpy as np
 import pytest
 
+from fenicsx_drape.errors import SolverError
 from fenicsx_drape.model.plies import aligned_lattice
 from fenicsx_drape.model.yarn_lines import (WARP, WEFT, end_hinges, mesh_edges, nodal_areas,
-                                            yarn_directions, yarn_hinges, yarn_lines)
+                                            unheld_nodes, unheld_report, yarn_directions,
+                                            yarn_hinges, yarn_lines)
+from fenicsx_drape.run import run_scene
+from fenicsx_drape.scene import load_scene
 
 SIZE = (100.0, 50.0)
 
@@ -55,9 +60,10 @@ def test_grid_lines_closed_form(angle, diagonals):
 @pytest.mark.parametrize("diagonals", ["one_way", "centre"])
 @pytest.mark.parametrize("angle", [45.0, -45.0, 135.0])
 def test_diamond_lines_closed_form(angle, diagonals):
-    """45°: nodes (h m, h n), m + n even, 0 ≤ m ≤ p, 0 ≤ n ≤ q (Lx = p h, Ly = q h): the warp
+    """45°: nodes (h m, h n), m + n even, 0 ≤ m ≤ p, 0 ≤ n ≤ q (Lx = p h, Ly = q h), less the
+    corners (the lattice drops a corner node on one line only, docs/method.md §5): the warp
     lines are m − n = d, the weft lines m + n = d, d even, each with the nodes of the
-    rectangle on it (lines of one node, at corners, are no lines)."""
+    rectangle on it (lines of one node are no lines)."""
     points, cells = aligned_lattice(SIZE, (0.0, 0.0), angle, 5.0, diagonals)
     # h from the lattice itself: the smallest non-zero |x| of a node
     xs = np.unique(np.round(points[:, 0], 9))
@@ -71,7 +77,8 @@ def test_diamond_lines_closed_form(angle, diagonals):
                 continue
             m = np.arange(p + 1)
             n = d - m if plus else m - d
-            c = int(np.count_nonzero((n >= 0) & (n <= q)))
+            corner = ((m == 0) | (m == p)) & ((n == 0) | (n == q))
+            c = int(np.count_nonzero((n >= 0) & (n <= q) & ~corner))
             if c >= 2:
                 out.append(c)
         return sorted(out)
@@ -136,3 +143,67 @@ def test_clamp_hinges():
     assert np.all(h.nodes[:, 0] >= n)
     assert np.allclose(V[:, 0], -s) and np.allclose(V[:, 1], points[h.nodes[:, 1], 1])
     assert not np.any(h.family == WEFT)
+
+
+@pytest.mark.parametrize("angle", [0.0, 45.0, -45.0, 60.0, 30.0])
+def test_unheld_nodes(angle):
+    """unheld_nodes agrees with the edges themselves: a node is on no warp (weft) line iff no
+    edge of the mesh at it is parallel to a1 (a2). Empty on the 0° and 45° lattices; at 30°
+    and 60° the points where the sides cut the lattice, which unheld_report names."""
+    points, cells = aligned_lattice(SIZE, (0.0, 0.0), angle, 5.0, "centre")
+    warp, weft = yarn_lines(points, cells, angle)
+    no_warp, no_weft = unheld_nodes(cells, len(points), warp, weft)
+    e = mesh_edges(cells)
+    d = points[e[:, 1]] - points[e[:, 0]]
+    for missing, a in zip((no_warp, no_weft), yarn_directions(angle)):
+        par = np.abs(d[:, 0] * a[1] - d[:, 1] * a[0]) / np.linalg.norm(d, axis=1) < 1e-8
+        has = np.zeros(len(points), dtype=bool)
+        has[e[par].ravel()] = True
+        assert np.array_equal(missing, np.flatnonzero(~has))
+    report = unheld_report(points, cells, warp, weft)
+    if angle in (0.0, 45.0, -45.0):
+        assert no_warp.size == no_weft.size == 0 and report is None
+    else:
+        assert no_warp.size and no_weft.size
+        first = np.round(points[np.union1d(no_warp, no_weft)[0]], 6) + 0.0
+        assert report.startswith(f"{no_warp.size} node(s) on no warp line and {no_weft.size} "
+                                 "on no weft line")
+        assert f"at ({first[0]:.6g}, {first[1]:.6g})" in report
+
+
+def test_implicit_tension_refuses_a_ply_with_unheld_nodes(tmp_path):
+    """A 30° ply on the implicit tension: its side points, held across their yarn by the shear
+    alone, are refused before the first step, the error naming the ply and where they are."""
+    path = tmp_path / "strip.toml"
+    path.write_text("""
+[scene]
+name = "strip30"
+[material.G1151]
+areal_density = 6.3e-10
+thickness = 1.3
+C11 = 10000.0
+C22 = 10000.0
+C12 = [0.088, -0.83, 2.92, -4.01, 2.03]
+[[ply]]
+name = "strip"
+material = "G1151"
+size = [40.0, 20.0]
+origin = [0.0, 0.0]
+warp_angle = 30.0
+mesh = { kind = "aligned", size = 5.0, degree = 1 }
+[[clamp]]
+name = "fixed"
+ply = "strip"
+box = { xmin = -1.0, xmax = 0.01 }
+displacement = [0.0, 0.0, 0.0]
+[solver]
+end_time = 0.001
+yarn_tension = "implicit"
+progress_interval = 0
+[output]
+frames = 0
+""")
+    scene = load_scene(str(path))
+    with pytest.raises(SolverError, match=r"ply 'strip': .* \d+ node\(s\) on no warp line and \d+ on no weft "
+                       r"line, at \([-\d.e]+, [-\d.e]+\), "):
+        run_scene(scene, output=tmp_path / "out", log=lambda *a, **k: None)

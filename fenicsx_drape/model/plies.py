@@ -24,8 +24,11 @@ from fractions import Fraction
 
 import numpy as np
 
+from fenicsx_drape.model.yarn_lines import unheld_nodes, yarn_lines
+
 __all__ = [
     "aligned_lattice",
+    "drop_unheld_corners",
     "unstructured_mesh",
     "mesh_quality",
     "min_altitude",
@@ -417,7 +420,7 @@ def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5, di
     x0, y0 = origin
     x1, y1 = x0 + Lx, y0 + Ly
     box = (x0, x1, y0, y1)
-    _, e1, e2, _ = lattice_frame(size, theta, s)
+    kind, e1, e2, _ = lattice_frame(size, theta, s)
     hmin = min(np.linalg.norm(e1), np.linalg.norm(e2))  # shortest lattice edge (yarn step)
     Lmax = max(Lx, Ly, abs(x0), abs(y0), abs(x1), abs(y1))
     tol = 1e-9 * max(hmin, 1e-300) + 8 * np.finfo(float).eps * Lmax
@@ -582,7 +585,49 @@ def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5, di
     points = np.ascontiguousarray(allpts[used], dtype=np.float64)
     cells = new_index[cells]
     _validate(points, cells, box, eps_area)
+    if kind == "diamond":
+        points, cells = drop_unheld_corners(points, cells, box, theta)
     return points, cells
+
+
+def drop_unheld_corners(points, cells, box, warp_angle_deg):
+    """The lattice without its corners that are on no warp or no weft line (45° lattices).
+
+    On a diamond lattice (θ ≡ 45° mod 90°, sides along diamond diagonals, `_diamond_step`)
+    a corner of R at an even m + n is a lattice node from which one yarn runs into the ply
+    and the other straight out of it: it is on one line only, the two half-diamonds at it
+    (2h² together) are held across that yarn by nothing but the shear. A corner at an odd
+    m + n is the corner vertex of a quarter piece (h²/2) whose edges are the two sides and
+    a yarn edge: the corner is on no line. Both are dropped, so that every node is on a
+    warp and a weft line (the implicit yarn tension has a segment of each family at every
+    node, docs/implicit-tension.md). The outline loses at most those corners: the area is
+
+        A = Lx Ly − Σ_corners (2h² if m + n even, h²/2 if odd)
+
+    (for Lx/h, Ly/h ≥ 3: no triangle touches two corners) and the new boundary edges at the
+    corners are yarn edges. A corner on both lines (any corner of a 0° grid) is kept; the
+    mesh is unchanged if no corner is dropped, or if nothing would be left (2h × 2h).
+    Returns (points, cells), compactly renumbered (nodes left unused removed, order kept).
+    """
+    x0, x1, y0, y1 = box
+    warp, weft = yarn_lines(points, cells, warp_angle_deg)
+    no_warp, no_weft = unheld_nodes(cells, len(points), warp, weft)
+    unheld = np.zeros(len(points), dtype=bool)
+    unheld[no_warp] = True
+    unheld[no_weft] = True
+    corner = np.zeros(len(points), dtype=bool)
+    for cx, cy in ((x0, y0), (x1, y0), (x1, y1), (x0, y1)):
+        corner |= (points[:, 0] == cx) & (points[:, 1] == cy)
+    drop = (corner & unheld)[cells].any(axis=1)
+    if not drop.any():
+        return points, cells
+    if drop.all():  # a ply of 2 × 2 node steps: nothing would be left, it is kept whole
+        return points, cells
+    cells = cells[~drop]
+    used = np.unique(cells)
+    new_index = np.full(len(points), -1, dtype=np.int64)
+    new_index[used] = np.arange(len(used))
+    return np.ascontiguousarray(points[used]), new_index[cells]
 
 
 def _validate(points, cells, box, eps_area):

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["YarnLines", "yarn_lines", "Hinges", "yarn_hinges", "end_hinges", "nodal_areas",
-           "WARP", "WEFT"]
+__all__ = ["YarnLines", "yarn_lines", "unheld_nodes", "unheld_report", "Hinges", "yarn_hinges",
+           "end_hinges", "nodal_areas", "WARP", "WEFT"]
 
 WARP = 0
 WEFT = 1
@@ -121,6 +121,38 @@ def yarn_lines(points, cells, warp_angle_deg: float, tol: float = PARALLEL_TOL):
     edges = mesh_edges(cells)
     a1, a2 = yarn_directions(warp_angle_deg)
     return _chains(points, edges, a1, WARP, tol), _chains(points, edges, a2, WEFT, tol)
+
+
+def unheld_nodes(cells, n_nodes: int, warp: YarnLines, weft: YarnLines):
+    """(nodes on no warp line, nodes on no weft line): the nodes of the triangles ``cells``
+    (of a mesh of ``n_nodes`` nodes) that no yarn segment of that family holds, each an
+    int64 array in increasing order. On the aligned lattice both are empty at 0°/90° and, with
+    its unheld corners dropped (:func:`fenicsx_drape.model.plies.drop_unheld_corners`), at
+    45°; at other angles the points where a straight side cuts the lattice are each on one
+    line at most (a side meets a warp or a weft edge, or a diagonal, between crossings)."""
+    used = np.zeros(n_nodes, dtype=bool)
+    used[np.asarray(cells, dtype=np.int64).ravel()] = True
+    out = []
+    for lines in (warp, weft):
+        on = np.zeros(n_nodes, dtype=bool)
+        on[lines.nodes] = True
+        out.append(np.flatnonzero(used & ~on).astype(np.int64))
+    return out[0], out[1]
+
+
+def unheld_report(points, cells, warp: YarnLines, weft: YarnLines, shown: int = 6):
+    """None if every node of the mesh is on a warp and a weft line (:func:`unheld_nodes`),
+    otherwise a sentence counting the nodes on no line of a family, with the reference
+    positions (mm) of the first ``shown`` of them."""
+    points = np.asarray(points, dtype=float)[:, :2]
+    no_warp, no_weft = unheld_nodes(cells, len(points), warp, weft)
+    if not (no_warp.size or no_weft.size):
+        return None
+    nodes = np.union1d(no_warp, no_weft)
+    where = ", ".join(f"({x:.6g}, {y:.6g})" for x, y in np.round(points[nodes[:shown]], 6) + 0.0)
+    more = f" and {nodes.size - shown} more" if nodes.size > shown else ""
+    return (f"{no_warp.size} node(s) on no warp line and {no_weft.size} on no weft line, "
+            f"at {where}{more} mm")
 
 
 def nodal_areas(points, cells) -> np.ndarray:

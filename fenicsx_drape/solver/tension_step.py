@@ -51,7 +51,7 @@ import numpy as np
 from mpi4py import MPI
 
 from fenicsx_drape.errors import SolverError
-from fenicsx_drape.model.yarn_lines import yarn_lines
+from fenicsx_drape.model.yarn_lines import unheld_report, yarn_lines
 from fenicsx_drape.physics.material import C12_POLYNOMIAL, FabricLaw
 from fenicsx_drape.physics.term import INTERNAL, Term
 from fenicsx_drape.solver.yarn_gather import LatticeGather
@@ -107,6 +107,7 @@ class YarnTensionTerm(Term):
         if lat.root:
             angle = math.degrees(math.atan2(ply.a1[1], ply.a1[0]))
             warp, weft = yarn_lines(lat.points, lat.cells, angle)
+            unheld = unheld_report(lat.points, lat.cells, warp, weft)
             chains = yarn_chains(lat.points, lat.cells, warp, weft, ply.law)
             self.solver = ImplicitYarnTension(chains, lat.n_nodes, tol=tol,
                                               max_sweeps=max_sweeps)
@@ -118,6 +119,11 @@ class YarnTensionTerm(Term):
             explicit_critical = explicit_tension_time_step(chains, self.work.mass[0::3])
         # the bound the explicit tension would put on the step (reported)
         self.explicit_critical = comm.bcast(explicit_critical, root=0)
+        unheld = comm.bcast(unheld if lat.root else None, root=0)
+        if unheld:  # held across its yarn by the shear alone, such a node runs away
+            raise SolverError(f"ply '{ply.name}': the implicit yarn tension needs every node on "
+                              f"a warp and a weft line (the aligned lattice at 0°, 90° or 45° "
+                              f"with sides fitting its step, docs/method.md §5): {unheld}")
         self.multipliers = self.solver.multipliers if lat.root else np.zeros(0)
         self.last_h2 = self.solver.last_h2 if lat.root else np.zeros(1)
         self.f = np.zeros(ply.x.size)
