@@ -228,7 +228,7 @@ def _diamond_step(Lx, Ly, s):
 
     Prefers an h for which Lx/h and Ly/h are both integers (then every rectangle side runs
     along lattice diagonals, boundary triangles are half-diamonds with their legs on the
-    yarns, and only corners at an odd (m + n) give quarter pieces). Such an h exists iff
+    yarns, and only the corners are cut off, `drop_unheld_corners`). Such an h exists iff
     Lx/Ly is rational: h = Ly/q with q a multiple of the reduced denominator of Lx/Ly.
     Among those, the one closest to h0 = s/√2 (in log) within H45_RANGE·h0 is taken.
     Rhombic lattices (different steps in x and y) are NOT used: their edges would miss the
@@ -380,7 +380,10 @@ def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5, di
       even, h ≈ s/√2 chosen so that Lx/h and Ly/h are integers (see `_diamond_step`). The
       rectangle sides then run along diamond diagonals; the diagonal used to split each cut
       diamond is the one on the side, so boundary triangles are half-diamonds (legs on the
-      yarns) and only corners at odd m + n give quarter pieces (legs on the sides).
+      yarns). The corners, whose node (even m + n) is on one yarn line or whose quarter
+      piece (odd m + n) has its corner on none, are dropped (`drop_unheld_corners`): every
+      node is then on a warp and a weft line, and the area is Lx·Ly less at most 8h²
+      (≤ 5.76 s² for h ≤ 1.2 s/√2), the outline's corners cut along a yarn.
     * other angles (and the two short sides of a 45° ply whose sides admit no common h):
       each lattice triangle of a cut cell is clipped by R (Sutherland–Hodgman), then with
       r = MERGE_FRACTION·s (0.4 s): (a) side points closer than r are merged (a corner
@@ -396,7 +399,10 @@ def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5, di
     otherwise by the diagonal closer to the normal of the side(s) cutting it (a diagonal
     nearly parallel to a side would leave slivers). The result is counter-clockwise,
     conforming (checked, RuntimeError otherwise), has no duplicate or unused nodes, boundary
-    nodes lie exactly on the sides of R, and the areas sum to Lx·Ly to round-off.
+    nodes lie exactly on the sides of R, and the areas sum to Lx·Ly to round-off (before a
+    45° lattice's corners are dropped). At a general angle the points where a side cuts the
+    lattice lie between yarn crossings, each on one yarn line at most: such a ply has no
+    yarn segment across its side points, and the implicit yarn tension refuses it.
 
     Diagonals of the uncut cells: ``"one_way"`` splits every cell along c0–c2 (e1 + e2): the
     mesh is only mirror-symmetric about that diagonal direction, and a ply draped over an
