@@ -37,8 +37,8 @@ turned by 2π, positions free, which the scene format does not offer):
   stiffness takes no part: a mode the membrane follows without strain, held by D12 alone.
 
 P1 (the rotation-free yarn hinges of physics/yarn_bending.py, docs/method.md §4c), at
-C11 = C22 = 10⁴ N/mm with no tension scaling and G1151's own D12 = 0 and C12: the same strip
-on the aligned lattice (``mesh.degree = 1``, "centre" diagonals), the tension implicit
+C11 = C22 = 10⁴ N/mm with no tension scaling and G1151's own D12 = 0 and C12: the same strip on the
+aligned lattice (``mesh.degree = 1``, "centre" diagonals), the tension implicit
 (``solver.yarn_tension = "implicit"``, which lifts the tension's step bound: 7.7 thousand steps
 at h = 5 mm instead of 542 thousand). P1 has no twist term, so the lateral–torsional mode above
 is the model's, and it is measured there too (2026-12-24, h = 5 mm; the explicit and the
@@ -48,14 +48,16 @@ implicit tension alike): the lateral drift stays below 1e-7 mm up to t ≈ 0.19 
 the ply (a twist), then the run breaks up (M11/m between −7 and 10, 0.23 s). At h = 2.5 mm it
 breaks up at 0.19–0.20 s. A strip one cell wide (W = 5 mm at h = 5, or W = 10 at h = 10) drifts
 from the start (0.1 mm at t = 0.05 s, 9°) and a stiffer shear makes it worse (C12 = [1]: breaks
-up before 0.2 s; C12 = [10]: 4e-3 mm at 200° already), so neither a narrow strip nor a shear
-stiffness gives a legitimate closed test. What does: the strip held laterally, y = Y on every
-node (:class:`LateralRestraint`). The closed form is a planar elastica in the x–z plane, y = Y
-everywhere, so the restraint does no work in it and the answer stays exact; it takes out the
-lateral drift of the mode (the twist it leaves free does not grow: the tip's corners end 0.017
-mm apart in z at h = 5 mm). The scene format's clamps hold all three components of their nodes,
-so the restraint is added to the solver here, as a projection of the step's end (where the
-implicit tension and the kinematic contact sit).
+up before 0.2 s; C12 = [10]: 4e-3 mm at 200° already), nor does in-plane yarn bending hold it
+(material.in_plane_bending = 1 N·mm: the strip reaches 351° and breaks up at 0.3 s, under the
+full moment; 100 N·mm: drifts from 200°), so neither a narrow strip nor a stiffer shear or
+in-plane bending gives a legitimate closed test. What does: the strip held laterally, y = Y on
+every node (:class:`LateralRestraint`). The closed form is a planar elastica in the x–z plane,
+y = Y everywhere, so the restraint does no work in it and the answer stays exact; it takes out
+the lateral drift of the mode (the twist it leaves free does not grow: the tip's corners end
+0.017 mm apart in z at h = 5 mm). The scene format's clamps hold all three components of their
+nodes, so the restraint is added to the solver here, as a projection of the step's end (where
+the implicit tension and the kinematic contact sit).
 
 The P1 strip then closes to round-off: a chain of equal hinges is a regular polygon (§4c), and
 measured the tip is 1.4e-6 / 3.3e-6 / 4.3e-6 L from the root at h = 10 / 5 / 2.5 mm, M11/m in
