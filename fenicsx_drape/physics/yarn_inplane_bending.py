@@ -22,10 +22,10 @@ the turn within it,
 ℓ = ½(|E₀| + |E₁|) the reference Voronoi length (curvature per reference length, as κ of
 yarn_bending). ψ > 0 when the yarn turns counter-clockwise seen from +n, the sign of the P2
 κ_g = (n × e)·p/|e|³. Built from differences, dot and cross products, ψ is invariant under any
-rigid motion; for a yarn bent within a plane that contains n̂ (the ply's plane) it is the exact
-angle between the two segments, so a line of equal chords of a circle of radius ρ has ψ/ℓ = 1/ρ
-exactly for chords ℓ, and along a smooth curve ψ/ℓ = κ_g + O(ℓ²). A yarn following a great
-circle of a cylinder or sphere (K ∥ b) has none.
+rigid motion; for a yarn bent within the plane normal to n̂ (a flat ply) it is the exact angle
+between the two segments, so equal chords ℓ of a circle of radius ρ have ψ/ℓ = 2 asin(ℓ/2ρ)/ℓ
+(→ 1/ρ, O(ℓ²)), and along a smooth curve ψ/ℓ = κ_g + O(ℓ²). A yarn following a normal section
+of the surface (a great circle of a sphere, a ring round a cylinder: K ∥ b) has none.
 
 Energy (conservative, as the P2 term): the hinge stands for the yarn area A_h = c_h ℓ_h
 (yarn_bending.HingeData: c the width between the middles of the neighbouring gaps), so
