@@ -21,6 +21,7 @@ from fenicsx_drape.model.yarn_lines import WARP, nodal_areas, yarn_hinges, yarn_
 from fenicsx_drape.physics.yarn_bending import (FAMILY_SIGN, HingeData, chain_eigenvalue_bound,
                                                 positions, turning_angle)
 from fenicsx_drape.physics.yarn_inplane_bending import (YarnInPlaneBending,
+                                                        family_eigenvalue_bound,
                                                         in_plane_bending_numpy,
                                                         in_plane_bending_pass,
                                                         in_plane_turning_angle,
@@ -224,8 +225,9 @@ def test_sinusoidal_in_plane_mode_converges_to_the_closed_form(diagonals):
 def test_largest_eigenvalue_is_under_the_gershgorin_bound():
     """K v = λ M v for the term alone at the flat ply (dense tangent by central differences of
     the force, free edges, P1 lumped mass): symmetric, positive semidefinite, λ_max under
-    chain_eigenvalue_bound with D_g (what the term adds to the membrane's λ), and not far
-    under it."""
+    family_eigenvalue_bound (the larger of the families' Gershgorin bounds, what the term adds
+    to the membrane's λ) and not far under it; the two families' modes do not mix (the bound of
+    both families' rows summed is about twice as far)."""
     rho = 1.0
     points, cells, hd = lattice(size=(20.0, 15.0), h=2.5, diagonals="one_way")
     X = np.column_stack([points, np.zeros(len(points))])
@@ -242,11 +244,14 @@ def test_largest_eigenvalue_is_under_the_gershgorin_bound():
     mass = rho * nodal_areas(points, cells)
     s = 1.0 / np.sqrt(np.repeat(mass, 3))
     lam = np.linalg.eigvalsh(0.5 * (K + K.T) * np.outer(s, s))
-    bound = chain_eigenvalue_bound(X, hd, mass, len(points))
-    print(f"λ_max / bound = {lam[-1] / bound:.3f}")
+    bound = family_eigenvalue_bound(X, hd, mass, len(points))
+    summed = chain_eigenvalue_bound(X, hd, mass, len(points))
+    print(f"λ_max / bound = {lam[-1] / bound:.3f} (rows of both families summed: "
+          f"{lam[-1] / summed:.3f})")
     assert lam[0] > -1e-8 * lam[-1]
     assert lam[-1] <= bound
-    assert lam[-1] >= 0.3 * bound
+    assert lam[-1] >= 0.5 * bound
+    assert summed >= 1.3 * bound
 
 
 # --------------------------------------------------------------------------- in the model
@@ -307,10 +312,11 @@ def _scene(in_plane, D12=0.0, degree=1, D11=0.0):
 
 def test_scene_on_degree_1_builds_the_term_and_its_stable_step():
     """Degree 1 with in_plane_bending > 0 is accepted (D12 still refused); the ply gets the
-    term (with or without out-of-plane yarn bending), whose λ is the whole lattice's Gershgorin
-    bound with D_g (16 (D_g,warp + D_g,weft)/(ρ_A ℓ⁴) inside a uniform 5 mm lattice, more at
-    the edges' lighter nodes) and adds to the membrane's: the step is 2/√(λ_m + λ_g). A ply
-    without in_plane_bending has no such term."""
+    term (with or without out-of-plane yarn bending), whose λ is the whole lattice's
+    family_eigenvalue_bound with D_g (16 max(D_g,warp, D_g,weft)/(ρ_A ℓ⁴) inside a uniform
+    5 mm lattice, more at the edges' lighter nodes; on one process that of its hinges) and adds
+    to the membrane's: the step is 2/√(λ_m + λ_g). A ply without in_plane_bending has no such
+    term."""
     from fenicsx_drape.run import prepare
     quiet = dict(log=lambda *a, **k: None)
     with pytest.raises(SceneError, match="D12"):
@@ -325,8 +331,11 @@ def test_scene_on_degree_1_builds_the_term_and_its_stable_step():
         assert (st.term("bending") is not None) == (D11 > 0.0)
         assert np.isin(term.hinges.D, [7.0, 3.0]).all() and len(term.hinges) > 0
         lam = term.eigenvalue(MPI.COMM_SELF)
-        interior = 16.0 * (7.0 + 3.0) / (rho * s ** 4)
+        interior = 16.0 * 7.0 / (rho * s ** 4)
         assert interior <= lam <= 4.0 * interior
+        X = st.ply.X.reshape(-1, 3)
+        assert lam == pytest.approx(family_eigenvalue_bound(X, term.hinges, st.ply.mass[0::3],
+                                                            len(X)), rel=1e-12)
         membrane = st.term("membrane")
         assert term in membrane.same_dofs
         crit, what = membrane.stable_time_step(MPI.COMM_SELF)

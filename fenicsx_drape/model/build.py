@@ -6,6 +6,7 @@ it, selects the clamps' node sets, locates the probes and builds each ply's forc
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 from pathlib import Path
 
@@ -27,7 +28,7 @@ from fenicsx_drape.physics.loads import Clamp, EdgeMoment, EdgeMomentTerm, Gravi
 from fenicsx_drape.physics.membrane import MembraneTerm
 from fenicsx_drape.physics.yarn_bending import YarnBending, YarnEdgeMoment
 from fenicsx_drape.physics.yarn_inplane_bending import YarnInPlaneBending
-from fenicsx_drape.model.yarn_layout import NodeSet, yarn_layout
+from fenicsx_drape.model.yarn_layout import NodeSet, global_layout, yarn_layout
 from fenicsx_drape.tools.meshed import MeshedTool, ToolMeshError
 from fenicsx_drape.tools.motion import STEEL_DENSITY, PrescribedMotion, Tool
 
@@ -109,8 +110,8 @@ def ply_yarn_layout(scene: Scene, spec, ply, comm, points, cells, in_plane: bool
     clamps and edge moments select (the same boxes as :func:`build_clamps` and
     :func:`build_edge_moments`). ``in_plane``: the hinges of its in-plane yarn bending instead
     (D = in_plane_bending of each family; interior hinges only: no clamp holds the yarns'
-    in-plane direction and no edge moment acts on them; the clamped nodes are still left out
-    of the stable-step bound)."""
+    in-plane direction and no edge moment acts on them; its stable-step bound the larger of
+    the two families', the clamped nodes left out)."""
     clamps = [NodeSet(c.name, c.box, c.boundary, c.slope == "clamped" and not in_plane)
               for c in scene.clamps if c.ply == spec.name]
     moments = ([] if in_plane else
@@ -118,12 +119,22 @@ def ply_yarn_layout(scene: Scene, spec, ply, comm, points, cells, in_plane: bool
     law = ply.law
     D = ((law.in_plane_bending_warp, law.in_plane_bending_weft) if in_plane
          else (law.D11, law.D22))
+    rho = ply.areal_density * ply.mass_scaling
     try:
-        return yarn_layout(comm, points, cells, ply.X.reshape(-1, 3)[:, :2], ply.n_owned,
-                           spec.warp_angle, *D, spec.z,
-                           ply.areal_density * ply.mass_scaling, clamps, moments)
+        layout = yarn_layout(comm, points, cells, ply.X.reshape(-1, 3)[:, :2], ply.n_owned,
+                             spec.warp_angle, *D, spec.z, rho, clamps, moments)
     except ValueError as exc:
         raise SceneError(f"ply '{spec.name}': degree 1 with bending: {exc}") from None
+    if in_plane:
+        # the two families' in-plane hinges act on orthogonal dofs: the larger of their bounds
+        # (physics/yarn_inplane_bending.family_eigenvalue_bound), on the whole lattice
+        lam = None
+        if comm.rank == 0:
+            lam = max(global_layout(points, cells, spec.warp_angle, Dw, Df, spec.z, rho,
+                                    clamps, [])["eigenvalue"]
+                      for Dw, Df in ((D[0], 0.0), (0.0, D[1])))
+        layout = dataclasses.replace(layout, eigenvalue=float(comm.bcast(lam, root=0)))
+    return layout
 
 
 def _box_marker(box, tol=1e-9):

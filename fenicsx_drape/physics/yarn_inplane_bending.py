@@ -57,11 +57,14 @@ to round-off (tests/test_yarn_inplane_bending.py).
 
 Stable step. Linearised about the flat state (β = 0: the cross chord drops out) a hinge is a
 spring k_h = c_h D_g/ℓ_h on ψ ≈ g_h·y, g = (1/|E₀|, −1/|E₀| − 1/|E₁|, 1/|E₁|) on the in-plane
-transverse displacements y of a, c, b: yarn_bending's out-of-plane hinge with D_g for D, so its
-Gershgorin bound (:func:`~fenicsx_drape.physics.yarn_bending.chain_eigenvalue_bound`, a bound of
-λ_max(m⁻¹K) also when each family's y is a different direction) is this term's, 16 (D_g,warp/ℓ₁⁴
-+ D_g,weft/ℓ₂⁴)/ρ_A inside a uniform lattice. It acts on the membrane's (in-plane) dofs, so it
-is added to the membrane's λ (``adds_eigenvalue_to``), Δt = 2/√(λ_membrane + λ_g).
+transverse displacements y of a, c, b: yarn_bending's out-of-plane hinge with D_g for D, whose
+Gershgorin bound is :func:`~fenicsx_drape.physics.yarn_bending.chain_eigenvalue_bound`. Unlike
+the out-of-plane hinges, the two families act on different dofs: the warp hinges on the
+displacements across the warp (along a₂), the weft hinges on those along a₁, orthogonal at the
+reference, so K = K_warp ⊕ K_weft and λ_max = max(λ_warp, λ_weft) (:func:`family_eigenvalue_
+bound`): 16 max(D_g,warp/ℓ₁⁴, D_g,weft/ℓ₂⁴)/ρ_A inside a uniform lattice, half the bound of both
+families' rows summed. It acts on the membrane's (in-plane) dofs, so it is added to the
+membrane's λ (``adds_eigenvalue_to``), Δt = 2/√(λ_membrane + λ_g).
 """
 
 from __future__ import annotations
@@ -78,7 +81,8 @@ from fenicsx_drape.physics.yarn_bending import (HaloSpec, HingeData, add_at_node
                                                 node_position, positions)
 
 __all__ = ["in_plane_turning_angle", "in_plane_turning_angle_gradient",
-           "in_plane_bending_numpy", "in_plane_bending_pass", "YarnInPlaneBending"]
+           "in_plane_bending_numpy", "in_plane_bending_pass", "family_eigenvalue_bound",
+           "YarnInPlaneBending"]
 
 
 # --------------------------------------------------------------------------- the definition
@@ -197,6 +201,21 @@ def in_plane_bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, f, fh):
     return energy
 
 
+# --------------------------------------------------------------------------- stable step
+
+def family_eigenvalue_bound(X, hd: HingeData, mass, n_nodes, fixed=None) -> float:
+    """λ_max bound of the hinges ``hd`` linearised about the flat reference X (n, 3): the larger
+    of the two families' Gershgorin bounds (chain_eigenvalue_bound of each family's hinges
+    alone; they act on orthogonal in-plane dofs, module docstring). mass (n,) lumped nodal
+    masses; ``fixed`` a mask of the nodes left out (the clamped ones)."""
+    lam = 0.0
+    for s in np.unique(hd.sign):
+        k = hd.sign == s
+        family = HingeData(hd.nodes[k], hd.sign[k], hd.inv_ell[k], hd.width[k], hd.D[k])
+        lam = max(lam, chain_eigenvalue_bound(X, family, mass, n_nodes, fixed))
+    return lam
+
+
 # --------------------------------------------------------------------------- the term
 
 class YarnInPlaneBending(Term):
@@ -209,7 +228,7 @@ class YarnInPlaneBending(Term):
     their family), numbered i < n (``n_nodes``, the owned nodes) and n + j (the halo node j:
     the nodes other ranks own that the hinges read, brought by this term's own exchange,
     :class:`~fenicsx_drape.physics.yarn_bending.HaloSpec`). ``eigenvalue_bound``: λ_max of the
-    whole ply's hinges (chain_eigenvalue_bound on the global lattice); None: from this
+    whole ply's hinges (:func:`family_eigenvalue_bound` on the global lattice); None: from this
     process's hinges (one process). ``membrane``: the ply's membrane term, whose stable step
     this term's λ adds to (it acts on the same dofs).
 
@@ -258,13 +277,14 @@ class YarnInPlaneBending(Term):
 
     def eigenvalue(self, comm, deformed: bool = False) -> float:
         """λ_max bound of the hinges at the reference (module docstring): ``eigenvalue_bound``
-        when given, else chain_eigenvalue_bound of this process's hinges (one process, free
-        nodes); the same when ``deformed`` (the spring c D_g/ℓ is of the reference lengths)."""
+        when given, else :func:`family_eigenvalue_bound` of this process's hinges (one process,
+        free nodes); the same when ``deformed`` (the spring c D_g/ℓ is of the reference
+        lengths)."""
         if self.eigenvalue_bound is not None:
             return float(self.eigenvalue_bound)
         n = self.n_nodes
         X = np.asarray(self.ply.X, dtype=float).reshape(-1, 3)[:n]
-        lam = chain_eigenvalue_bound(X, self.hinges, self.ply.mass[0::3][:n], n)
+        lam = family_eigenvalue_bound(X, self.hinges, self.ply.mass[0::3][:n], n)
         return comm.allreduce(lam, op=MPI.MAX) if comm is not None else lam
 
     def energy(self) -> float:
