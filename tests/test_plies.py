@@ -21,23 +21,20 @@ def diamond_corners(size, theta, spacing):
 
 def corner_cut(size, theta, spacing):
     """(area, perimeter change) of the corners a 45° lattice drops (docs/method.md §5): at an
-    even corner the two half-diamonds at the corner node (2h², the sides' 4h replaced by two
-    yarn edges h√2), at an odd corner the quarter piece (h²/2, 2h by h√2); nothing else."""
+    odd corner the quarter piece (h²/2; the sides' 2h replaced by a yarn edge h√2); nothing
+    at an even corner or on other lattices."""
     dc = diamond_corners(size, theta, spacing)
     if dc is None:
         return 0.0, 0.0
     h, parity = dc
-    area = sum(h * h / 2 if odd else 2 * h * h for odd in parity)
-    perimeter = sum((math.sqrt(2) - 2) * h if odd else (2 * math.sqrt(2) - 4) * h
-                    for odd in parity)
-    return area, perimeter
+    return sum(parity) * h * h / 2, sum(parity) * (math.sqrt(2) - 2) * h
 
 
 def check_mesh(points, cells, size, origin, theta=0.0, spacing=2.5):
     """Valid planar mesh of the rectangle: dtypes, CCW, area (Lx·Ly less the dropped corners
     of a 45° lattice, `corner_cut`), no duplicate/unused nodes, conforming, boundary nodes
     exactly on the sides, boundary edges on the sides or (dropped corners) yarn edges within
-    2h of a corner."""
+    h of a corner."""
     Lx, Ly = size
     x0, y0 = origin
     x1, y1 = x0 + Lx, y0 + Ly
@@ -72,14 +69,15 @@ def check_mesh(points, cells, size, origin, theta=0.0, spacing=2.5):
             "boundary edge neither on a side nor along a ±45° yarn"
         near = [np.abs(e[:, None, :] - corners[None]).max(axis=2).min(axis=1)
                 for e in (p[~on_side], q[~on_side])]
-        assert np.all(np.maximum(*near) <= 2.0 * dc[0] * (1 + 1e-9)), \
+        assert np.all(np.maximum(*near) <= dc[0] * (1 + 1e-9)), \
             "a yarn boundary edge away from the corners"
     # the boundary is closed and has the rectangle's perimeter (less the corners' change)
     assert np.linalg.norm(p - q, axis=1).sum() == pytest.approx(2 * (Lx + Ly) + cut_perimeter,
                                                                 rel=1e-12)
-    # the four corners are nodes, unless dropped
+    # the four corners are nodes, unless dropped (the odd corners of a 45° lattice)
     for k, c in enumerate(corners):
-        assert np.any(np.all(points == c, axis=1)) == (dc is None), f"corner {c}"
+        dropped = dc is not None and dc[1][k] == 1
+        assert np.any(np.all(points == c, axis=1)) != dropped, f"corner {c}"
 
 
 def aligned_mask(points, cells, theta_deg, tol=1e-8):
@@ -116,9 +114,8 @@ def test_lattice_45_counts():
     h = 50.0 / 28  # s/√2 = 1.768 adjusted: 50/h = 28, 150/h = 84
     check_mesh(points, cells, (150.0, 50.0), (0.0, 0.0), 45.0, 2.5)
     q = plies.mesh_quality(points, cells)
-    # Lx Ly / h² half-diamonds and the nodes m + n even of [0, 84] × [0, 28], less the four
-    # corners (all at an even m + n: 0, 84, 112, 28) and their two half-diamonds each
-    assert q["num_cells"] == 84 * 28 - 4 * 2 and q["num_nodes"] == (85 * 29 + 1) // 2 - 4
+    # Lx Ly / h² half-diamonds, the nodes m + n even of [0, 84] × [0, 28] (corners all even)
+    assert q["num_cells"] == 84 * 28 and q["num_nodes"] == (85 * 29 + 1) // 2
     assert q["min_altitude"] == pytest.approx(h, rel=1e-12)
     # every triangle a half-diamond: legs h√2 along ±45°, area h²
     assert q["min_area"] == pytest.approx(h * h) and q["max_area"] == pytest.approx(h * h)
@@ -130,18 +127,17 @@ def test_lattice_45_counts():
 
 def test_lattice_45_odd_corners_dropped():
     """h = 50/27: 150/h = 81 and 50/h = 27, so (Lx, 0) and (0, Ly) are odd (diamond centres):
-    their quarter pieces (h²/2, the corner on no yarn line) are dropped, as are the two
-    half-diamonds at each even corner (its node on one yarn line): only half-diamonds are
-    left, Lx Ly / h² − 2·2 − 2·½ of them."""
+    their quarter pieces (h²/2, one yarn edge, the corner on no yarn line) are dropped, and
+    only half-diamonds are left, Lx Ly / h² − 2·½ of them."""
     s = 50.0 / 27 * math.sqrt(2.0)
     h = 50.0 / 27
     points, cells = plies.aligned_lattice((150.0, 50.0), (0.0, 0.0), 45.0, s)
     check_mesh(points, cells, (150.0, 50.0), (0.0, 0.0), 45.0, s)
     assert aligned_mask(points, cells, 45.0).all()
     assert np.allclose(plies.triangle_areas(points, cells), h * h)
-    assert len(cells) == 81 * 27 - 5
-    # nodes m + n even of [0, 81] × [0, 27], less the two even corners (0, 0) and (81, 27)
-    assert len(points) == 82 * 28 // 2 - 2
+    assert len(cells) == 81 * 27 - 1
+    # the nodes m + n even of [0, 81] × [0, 27], no other
+    assert len(points) == 82 * 28 // 2
 
 
 def node_families(points, cells, theta_deg, tol=1e-8):
@@ -171,33 +167,43 @@ def node_families(points, cells, theta_deg, tol=1e-8):
     ((150.0, 50.0), (0.0, 0.0), 50.0 / 27 * math.sqrt(2.0)),
     ((100.0, 100.0), (0.0, 0.0), 3.3),
     ((150.0, 90.0), (3.0, -2.0), 4.0)])
-def test_every_node_on_a_warp_and_a_weft_yarn(size, origin, spacing, theta, diagonals):
-    """0°/90° grids and 45° lattices whose sides fit the node step: every node has a warp and a
-    weft edge (the implicit tension's segments hold it both ways); the area is Lx·Ly less at
-    most the four corners, 8h² ≤ 8 (1.2 s/√2)² = 5.76 s² (`_diamond_step` keeps h within
-    0.8–1.2 s/√2), and the mesh is valid (`check_mesh`, with the corners' closed form)."""
+def test_every_triangle_has_a_warp_and_a_weft_edge(size, origin, spacing, theta, diagonals):
+    """0°/90° grids and 45° lattices whose sides fit the node step: every triangle has a warp
+    and a weft edge (the implicit tension's segments hold both its fibre stretches); every node
+    is on both yarns but a 45° lattice's corner nodes (even m + n), on one; the area is Lx·Ly
+    less at most two quarter pieces, h² ≤ (1.2 s/√2)² = 0.72 s² (`_diamond_step` keeps h
+    within 0.8–1.2 s/√2), and the mesh is valid (`check_mesh`, the corners' closed form)."""
     points, cells = plies.aligned_lattice(size, origin, theta, spacing, diagonals)
+    assert aligned_mask(points, cells, theta).all()
     warp, weft = node_families(points, cells, theta)
-    assert warp.all() and weft.all(), points[~(warp & weft)]
+    assert (warp | weft).all()
+    x0, y0 = origin
+    corners = np.array([(x0, y0), (x0 + size[0], y0), (x0 + size[0], y0 + size[1]),
+                        (x0, y0 + size[1])])
+    one = np.flatnonzero(~(warp & weft))
+    assert all(np.any(np.all(points[k] == corners, axis=1)) for k in one), points[one]
+    if theta in (0.0, 90.0):
+        assert one.size == 0
     lost = size[0] * size[1] - plies.triangle_areas(points, cells).sum()
-    assert -1e-9 * size[0] * size[1] <= lost <= 5.76 * spacing ** 2
+    assert -1e-9 * size[0] * size[1] <= lost <= 0.72 * spacing ** 2
     check_mesh(points, cells, size, origin, theta, spacing)
 
 
 @pytest.mark.parametrize("theta", [30.0, 60.0])
-def test_general_angle_sides_cut_yarns_between_crossings(theta):
+def test_general_angle_cut_pieces_lack_a_yarn_edge(theta):
     """At a general angle a straight side meets the lattice lines between their crossings: the
-    side points are on one line at most (the implicit tension refuses such a ply, test in
-    tests/test_yarn_lines.py). Interior nodes all have both."""
+    cut pieces lack a warp or a weft edge (the implicit tension refuses such a ply, test in
+    tests/test_yarn_lines.py); the triangles away from the sides have both."""
     size, origin, s = (300.0, 300.0), (-150.0, -150.0), 5.0
     points, cells = plies.aligned_lattice(size, origin, theta, s)
-    warp, weft = node_families(points, cells, theta)
     x0, y0 = origin
-    dist = np.min(np.abs(np.column_stack([points[:, 0] - x0, x0 + size[0] - points[:, 0],
-                                          points[:, 1] - y0, y0 + size[1] - points[:, 1]])),
-                  axis=1)
-    assert np.all(warp & weft | (dist < 2.0 * s))
-    assert np.count_nonzero(~(warp & weft)) > size[0] / s
+    c = points[cells].reshape(-1, 2)
+    dist = np.min(np.abs(np.column_stack([c[:, 0] - x0, x0 + size[0] - c[:, 0],
+                                          c[:, 1] - y0, y0 + size[1] - c[:, 1]])),
+                  axis=1).reshape(-1, 3).min(axis=1)
+    mask = aligned_mask(points, cells, theta)
+    assert np.all(mask | (dist < 2.0 * s))
+    assert np.count_nonzero(~mask) > size[0] / s
 
 
 def test_lattice_grid_adjusts_spacing():

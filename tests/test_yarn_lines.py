@@ -3,7 +3,7 @@
 References: the lattice's own definition (nodes X0 + i e1 + j e2), which gives the number of
 lines and of nodes per line in closed form for 0°/90° grids and 45° diamond lattices; for a
 general angle, the straight lattice lines j·s through the rectangle; the mesh's edges for the
-nodes on no line of a family. Also the implicit tension's refusal of a ply with such nodes.
+triangles without a segment of a family. Also the implicit tension's refusal of such a ply.
 """
 
 import math
@@ -14,7 +14,7 @@ import pytest
 from fenicsx_drape.errors import SolverError
 from fenicsx_drape.model.plies import aligned_lattice
 from fenicsx_drape.model.yarn_lines import (WARP, WEFT, end_hinges, mesh_edges, nodal_areas,
-                                            unheld_nodes, unheld_report, yarn_directions,
+                                            unheld_cells, unheld_report, yarn_directions,
                                             yarn_hinges, yarn_lines)
 from fenicsx_drape.run import run_scene
 from fenicsx_drape.scene import load_scene
@@ -60,10 +60,9 @@ def test_grid_lines_closed_form(angle, diagonals):
 @pytest.mark.parametrize("diagonals", ["one_way", "centre"])
 @pytest.mark.parametrize("angle", [45.0, -45.0, 135.0])
 def test_diamond_lines_closed_form(angle, diagonals):
-    """45°: nodes (h m, h n), m + n even, 0 ≤ m ≤ p, 0 ≤ n ≤ q (Lx = p h, Ly = q h), less the
-    corners (the lattice drops a corner node on one line only, docs/method.md §5): the warp
+    """45°: nodes (h m, h n), m + n even, 0 ≤ m ≤ p, 0 ≤ n ≤ q (Lx = p h, Ly = q h): the warp
     lines are m − n = d, the weft lines m + n = d, d even, each with the nodes of the
-    rectangle on it (lines of one node are no lines)."""
+    rectangle on it (lines of one node, at corners, are no lines)."""
     points, cells = aligned_lattice(SIZE, (0.0, 0.0), angle, 5.0, diagonals)
     # h from the lattice itself: the smallest non-zero |x| of a node
     xs = np.unique(np.round(points[:, 0], 9))
@@ -77,8 +76,7 @@ def test_diamond_lines_closed_form(angle, diagonals):
                 continue
             m = np.arange(p + 1)
             n = d - m if plus else m - d
-            corner = ((m == 0) | (m == p)) & ((n == 0) | (n == q))
-            c = int(np.count_nonzero((n >= 0) & (n <= q) & ~corner))
+            c = int(np.count_nonzero((n >= 0) & (n <= q)))
             if c >= 2:
                 out.append(c)
         return sorted(out)
@@ -145,35 +143,38 @@ def test_clamp_hinges():
     assert not np.any(h.family == WEFT)
 
 
+@pytest.mark.parametrize("size, spacing", [(SIZE, 5.0), ((150.0, 50.0), 50.0 / 27 * 2 ** 0.5)])
 @pytest.mark.parametrize("angle", [0.0, 45.0, -45.0, 60.0, 30.0])
-def test_unheld_nodes(angle):
-    """unheld_nodes agrees with the edges themselves: a node is on no warp (weft) line iff no
-    edge of the mesh at it is parallel to a1 (a2). Empty on the 0° and 45° lattices; at 30°
-    and 60° the points where the sides cut the lattice, which unheld_report names."""
-    points, cells = aligned_lattice(SIZE, (0.0, 0.0), angle, 5.0, "centre")
+def test_unheld_cells(angle, size, spacing):
+    """unheld_cells agrees with the edges themselves: a triangle lacks a warp (weft) segment
+    iff none of its edges is parallel to a1 (a2), every such edge being a segment (above).
+    None on the 0° and 45° lattices (also with odd corners, whose quarter pieces the lattice
+    drops); at 30° and 60° the cut pieces, which unheld_report counts and locates."""
+    points, cells = aligned_lattice(size, (0.0, 0.0), angle, spacing, "centre")
     warp, weft = yarn_lines(points, cells, angle)
-    no_warp, no_weft = unheld_nodes(cells, len(points), warp, weft)
-    e = mesh_edges(cells)
-    d = points[e[:, 1]] - points[e[:, 0]]
-    for missing, a in zip((no_warp, no_weft), yarn_directions(angle)):
-        par = np.abs(d[:, 0] * a[1] - d[:, 1] * a[0]) / np.linalg.norm(d, axis=1) < 1e-8
-        has = np.zeros(len(points), dtype=bool)
-        has[e[par].ravel()] = True
-        assert np.array_equal(missing, np.flatnonzero(~has))
+    bad = unheld_cells(cells, len(points), warp, weft)
+    p = points[cells]
+    e = np.stack([p[:, (k + 1) % 3] - p[:, k] for k in range(3)], axis=1)
+    e /= np.linalg.norm(e, axis=2, keepdims=True)
+    held = np.ones(len(cells), dtype=bool)
+    for a in yarn_directions(angle):
+        held &= (np.abs(e[..., 0] * a[1] - e[..., 1] * a[0]) < 1e-8).any(axis=1)
+    assert np.array_equal(bad, np.flatnonzero(~held))
     report = unheld_report(points, cells, warp, weft)
     if angle in (0.0, 45.0, -45.0):
-        assert no_warp.size == no_weft.size == 0 and report is None
+        assert bad.size == 0 and report is None
     else:
-        assert no_warp.size and no_weft.size
-        first = np.round(points[np.union1d(no_warp, no_weft)[0]], 6) + 0.0
-        assert report.startswith(f"{no_warp.size} node(s) on no warp line and {no_weft.size} "
-                                 "on no weft line")
-        assert f"at ({first[0]:.6g}, {first[1]:.6g})" in report
+        assert bad.size
+        first = np.round(points[cells[bad[0]]].mean(axis=0), 6) + 0.0
+        assert report.startswith(f"{bad.size} of its {len(cells)} triangles have no warp or no "
+                                 "weft yarn edge")
+        assert f"centred at ({first[0]:.6g}, {first[1]:.6g})" in report
 
 
-def test_implicit_tension_refuses_a_ply_with_unheld_nodes(tmp_path):
-    """A 30° ply on the implicit tension: its side points, held across their yarn by the shear
-    alone, are refused before the first step, the error naming the ply and where they are."""
+def test_implicit_tension_refuses_a_ply_with_unheld_cells(tmp_path):
+    """A 30° ply on the implicit tension: its cut pieces, whose stretch along one yarn only the
+    shear would resist, are refused before the first step, the error naming the ply and where
+    they are."""
     path = tmp_path / "strip.toml"
     path.write_text("""
 [scene]
@@ -204,6 +205,6 @@ progress_interval = 0
 frames = 0
 """)
     scene = load_scene(str(path))
-    with pytest.raises(SolverError, match=r"ply 'strip': .* \d+ node\(s\) on no warp line and \d+ on no weft "
-                       r"line, at \([-\d.e]+, [-\d.e]+\), "):
+    with pytest.raises(SolverError, match=r"ply 'strip': .* \d+ of its \d+ triangles have no "
+                       r"warp or no weft yarn edge, centred at \([-\d.e]+, [-\d.e]+\), "):
         run_scene(scene, output=tmp_path / "out", log=lambda *a, **k: None)

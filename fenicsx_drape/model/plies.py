@@ -24,11 +24,11 @@ from fractions import Fraction
 
 import numpy as np
 
-from fenicsx_drape.model.yarn_lines import unheld_nodes, yarn_lines
+from fenicsx_drape.model.yarn_lines import unheld_cells, yarn_lines
 
 __all__ = [
     "aligned_lattice",
-    "drop_unheld_corners",
+    "drop_corner_quarters",
     "unstructured_mesh",
     "mesh_quality",
     "min_altitude",
@@ -228,7 +228,8 @@ def _diamond_step(Lx, Ly, s):
 
     Prefers an h for which Lx/h and Ly/h are both integers (then every rectangle side runs
     along lattice diagonals, boundary triangles are half-diamonds with their legs on the
-    yarns, and only the corners are cut off, `drop_unheld_corners`). Such an h exists iff
+    yarns, and only corners at an odd (m + n) give quarter pieces, which are dropped,
+    `drop_corner_quarters`). Such an h exists iff
     Lx/Ly is rational: h = Ly/q with q a multiple of the reduced denominator of Lx/Ly.
     Among those, the one closest to h0 = s/√2 (in log) within H45_RANGE·h0 is taken.
     Rhombic lattices (different steps in x and y) are NOT used: their edges would miss the
@@ -380,10 +381,10 @@ def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5, di
       even, h ≈ s/√2 chosen so that Lx/h and Ly/h are integers (see `_diamond_step`). The
       rectangle sides then run along diamond diagonals; the diagonal used to split each cut
       diamond is the one on the side, so boundary triangles are half-diamonds (legs on the
-      yarns). The corners, whose node (even m + n) is on one yarn line or whose quarter
-      piece (odd m + n) has its corner on none, are dropped (`drop_unheld_corners`): every
-      node is then on a warp and a weft line, and the area is Lx·Ly less at most 8h²
-      (≤ 5.76 s² for h ≤ 1.2 s/√2), the outline's corners cut along a yarn.
+      yarns) and only corners at odd m + n give quarter pieces (legs on the sides, one yarn
+      edge, the corner on no yarn line); these are dropped (`drop_corner_quarters`), so that
+      every triangle has a warp and a weft edge: the area is Lx·Ly less 0 or h² (two odd
+      corners, ≤ 0.72 s² for h ≤ 1.2 s/√2), the outline's corners cut along a yarn.
     * other angles (and the two short sides of a 45° ply whose sides admit no common h):
       each lattice triangle of a cut cell is clipped by R (Sutherland–Hodgman), then with
       r = MERGE_FRACTION·s (0.4 s): (a) side points closer than r are merged (a corner
@@ -401,8 +402,8 @@ def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5, di
     conforming (checked, RuntimeError otherwise), has no duplicate or unused nodes, boundary
     nodes lie exactly on the sides of R, and the areas sum to Lx·Ly to round-off (before a
     45° lattice's corners are dropped). At a general angle the points where a side cuts the
-    lattice lie between yarn crossings, each on one yarn line at most: such a ply has no
-    yarn segment across its side points, and the implicit yarn tension refuses it.
+    lattice lie between yarn crossings, each on one yarn line at most, and the cut pieces
+    lack a warp or a weft edge: the implicit yarn tension refuses such a ply.
 
     Diagonals of the uncut cells: ``"one_way"`` splits every cell along c0–c2 (e1 + e2): the
     mesh is only mirror-symmetric about that diagonal direction, and a ply draped over an
@@ -592,44 +593,35 @@ def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5, di
     cells = new_index[cells]
     _validate(points, cells, box, eps_area)
     if kind == "diamond":
-        points, cells = drop_unheld_corners(points, cells, box, theta)
+        points, cells = drop_corner_quarters(points, cells, theta)
     return points, cells
 
 
-def drop_unheld_corners(points, cells, box, warp_angle_deg):
-    """The lattice without its corners that are on no warp or no weft line (45° lattices).
+def drop_corner_quarters(points, cells, warp_angle_deg):
+    """A 45° lattice without the quarter pieces at its corners at an odd m + n.
 
     On a diamond lattice (θ ≡ 45° mod 90°, sides along diamond diagonals, `_diamond_step`)
-    a corner of R at an even m + n is a lattice node from which one yarn runs into the ply
-    and the other straight out of it: it is on one line only, the two half-diamonds at it
-    (2h² together) are held across that yarn by nothing but the shear. A corner at an odd
-    m + n is the corner vertex of a quarter piece (h²/2) whose edges are the two sides and
-    a yarn edge: the corner is on no line. Both are dropped, so that every node is on a
-    warp and a weft line (the implicit yarn tension has a segment of each family at every
-    node, docs/implicit-tension.md). The outline loses at most those corners: the area is
+    every triangle is a half-diamond with a warp and a weft edge, except at a corner of R at
+    an odd m + n: there the quarter piece (h²/2) has the two sides and one yarn edge, and its
+    corner vertex is on no yarn line. Only the shear resists its stretch across that yarn
+    (the implicit yarn tension has no segment there, docs/implicit-tension.md), so it is
+    dropped with its corner: the outline loses a right isosceles corner of legs h, cut along
+    the yarn, and the area is
 
-        A = Lx Ly − Σ_corners (2h² if m + n even, h²/2 if odd)
+        A = Lx Ly − (h²/2) · (number of odd corners: 0 or 2; of 0, p, p + q, q for
+                               Lx = p h, Ly = q h).
 
-    (for Lx/h, Ly/h ≥ 3: no triangle touches two corners) and the new boundary edges at the
-    corners are yarn edges. A corner on both lines (any corner of a 0° grid) is kept; the
-    mesh is unchanged if no corner is dropped, or if nothing would be left (2h × 2h).
-    Returns (points, cells), compactly renumbered (nodes left unused removed, order kept).
+    A corner at an even m + n is a node on one yarn line (the other runs out of the ply at
+    once): its two half-diamonds each have a warp and a weft edge and are kept (a clamp there
+    grips that yarn's end). Returns (points, cells), the nodes left unused removed (the
+    others in their order). Unchanged if every triangle has both edges, or if nothing would
+    be left.
     """
-    x0, x1, y0, y1 = box
     warp, weft = yarn_lines(points, cells, warp_angle_deg)
-    no_warp, no_weft = unheld_nodes(cells, len(points), warp, weft)
-    unheld = np.zeros(len(points), dtype=bool)
-    unheld[no_warp] = True
-    unheld[no_weft] = True
-    corner = np.zeros(len(points), dtype=bool)
-    for cx, cy in ((x0, y0), (x1, y0), (x1, y1), (x0, y1)):
-        corner |= (points[:, 0] == cx) & (points[:, 1] == cy)
-    drop = (corner & unheld)[cells].any(axis=1)
-    if not drop.any():
+    bad = unheld_cells(cells, len(points), warp, weft)
+    if not bad.size or bad.size == len(cells):
         return points, cells
-    if drop.all():  # a ply of 2 × 2 node steps: nothing would be left, it is kept whole
-        return points, cells
-    cells = cells[~drop]
+    cells = np.delete(cells, bad, axis=0)
     used = np.unique(cells)
     new_index = np.full(len(points), -1, dtype=np.int64)
     new_index[used] = np.arange(len(used))

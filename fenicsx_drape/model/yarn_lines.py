@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["YarnLines", "yarn_lines", "unheld_nodes", "unheld_report", "Hinges", "yarn_hinges",
+__all__ = ["YarnLines", "yarn_lines", "unheld_cells", "unheld_report", "Hinges", "yarn_hinges",
            "end_hinges", "nodal_areas", "WARP", "WEFT"]
 
 WARP = 0
@@ -123,36 +123,42 @@ def yarn_lines(points, cells, warp_angle_deg: float, tol: float = PARALLEL_TOL):
     return _chains(points, edges, a1, WARP, tol), _chains(points, edges, a2, WEFT, tol)
 
 
-def unheld_nodes(cells, n_nodes: int, warp: YarnLines, weft: YarnLines):
-    """(nodes on no warp line, nodes on no weft line): the nodes of the triangles ``cells``
-    (of a mesh of ``n_nodes`` nodes) that no yarn segment of that family holds, each an
-    int64 array in increasing order. On the aligned lattice both are empty at 0°/90° and, with
-    its unheld corners dropped (:func:`fenicsx_drape.model.plies.drop_unheld_corners`), at
-    45°; at other angles the points where a straight side cuts the lattice are each on one
-    line at most (a side meets a warp or a weft edge, or a diagonal, between crossings)."""
-    used = np.zeros(n_nodes, dtype=bool)
-    used[np.asarray(cells, dtype=np.int64).ravel()] = True
-    out = []
+def unheld_cells(cells, n_nodes: int, warp: YarnLines, weft: YarnLines) -> np.ndarray:
+    """The triangles (indices into ``cells``, increasing) without an edge that is a segment of
+    a warp line and one of a weft line.
+
+    A triangle's fibre stretches λ_a = |F a| are those of its edges along a1 and a2, so on the
+    lattice the two segments hold them; where one is missing, only the shear resists that
+    fibre's stretch (the implicit tension's membrane has C11 = C22 = 0). On the aligned
+    lattice there are none at 0°/90° and at 45° with sides fitting the node step (its
+    corner quarter pieces are dropped, :func:`fenicsx_drape.model.plies.aligned_lattice`);
+    at other angles they are the pieces cut by the sides."""
+    cells = np.asarray(cells, dtype=np.int64)
+    held = []
     for lines in (warp, weft):
-        on = np.zeros(n_nodes, dtype=bool)
-        on[lines.nodes] = True
-        out.append(np.flatnonzero(used & ~on).astype(np.int64))
-    return out[0], out[1]
+        _, nxt = lines.neighbours(n_nodes)
+        on = np.zeros(len(cells), dtype=bool)
+        for a, b in ((0, 1), (1, 2), (2, 0)):
+            i, j = cells[:, a], cells[:, b]
+            on |= (nxt[i] == j) | (nxt[j] == i)
+        held.append(on)
+    return np.flatnonzero(~(held[0] & held[1])).astype(np.int64)
 
 
 def unheld_report(points, cells, warp: YarnLines, weft: YarnLines, shown: int = 6):
-    """None if every node of the mesh is on a warp and a weft line (:func:`unheld_nodes`),
-    otherwise a sentence counting the nodes on no line of a family, with the reference
-    positions (mm) of the first ``shown`` of them."""
+    """None if every triangle has a warp and a weft segment (:func:`unheld_cells`), otherwise
+    a sentence counting those that have not, with the reference positions (mm) of the centres
+    of the first ``shown`` of them."""
     points = np.asarray(points, dtype=float)[:, :2]
-    no_warp, no_weft = unheld_nodes(cells, len(points), warp, weft)
-    if not (no_warp.size or no_weft.size):
+    cells = np.asarray(cells, dtype=np.int64)
+    bad = unheld_cells(cells, len(points), warp, weft)
+    if not bad.size:
         return None
-    nodes = np.union1d(no_warp, no_weft)
-    where = ", ".join(f"({x:.6g}, {y:.6g})" for x, y in np.round(points[nodes[:shown]], 6) + 0.0)
-    more = f" and {nodes.size - shown} more" if nodes.size > shown else ""
-    return (f"{no_warp.size} node(s) on no warp line and {no_weft.size} on no weft line, "
-            f"at {where}{more} mm")
+    centres = np.round(points[cells[bad[:shown]]].mean(axis=1), 6) + 0.0
+    where = ", ".join(f"({x:.6g}, {y:.6g})" for x, y in centres)
+    more = f" and {bad.size - shown} more" if bad.size > shown else ""
+    return (f"{bad.size} of its {len(cells)} triangles have no warp or no weft yarn edge, "
+            f"centred at {where}{more} mm")
 
 
 def nodal_areas(points, cells) -> np.ndarray:

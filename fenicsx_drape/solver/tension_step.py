@@ -120,10 +120,10 @@ class YarnTensionTerm(Term):
         # the bound the explicit tension would put on the step (reported)
         self.explicit_critical = comm.bcast(explicit_critical, root=0)
         unheld = comm.bcast(unheld if lat.root else None, root=0)
-        if unheld:  # held across its yarn by the shear alone, such a node runs away
-            raise SolverError(f"ply '{ply.name}': the implicit yarn tension needs every node on "
-                              f"a warp and a weft line (the aligned lattice at 0°, 90° or 45° "
-                              f"with sides fitting its step, docs/method.md §5): {unheld}")
+        if unheld:  # only the shear would resist such a triangle's stretch along that yarn
+            raise SolverError(f"ply '{ply.name}': the implicit yarn tension needs a warp and a "
+                              f"weft yarn edge in every triangle (the aligned lattice at 0°, 90° "
+                              f"or 45° with sides fitting its step, docs/method.md §5): {unheld}")
         self.multipliers = self.solver.multipliers if lat.root else np.zeros(0)
         self.last_h2 = self.solver.last_h2 if lat.root else np.zeros(1)
         self.f = np.zeros(ply.x.size)
