@@ -384,7 +384,7 @@ def aligned_lattice(size, origin=(0.0, 0.0), warp_angle_deg=0.0, spacing=2.5, di
       yarns) and only corners at odd m + n give quarter pieces (legs on the sides, one yarn
       edge, the corner on no yarn line); these are dropped (`drop_corner_quarters`), so that
       every triangle has a warp and a weft edge: the area is Lx·Ly less 0 or h² (two odd
-      corners, ≤ 0.72 s² for h ≤ 1.2 s/√2), the outline's corners cut along a yarn.
+      corners, ≤ 0.72 s² for h ≤ 1.2 s/√2), those corners cut off along a yarn.
     * other angles (and the two short sides of a 45° ply whose sides admit no common h):
       each lattice triangle of a cut cell is clipped by R (Sutherland–Hodgman), then with
       r = MERGE_FRACTION·s (0.4 s): (a) side points closer than r are merged (a corner
