@@ -20,7 +20,8 @@ the turn within it,
     β_g = K·n̂,   γ = e₀·e₁,   ψ = atan2(β_g, γ),   κ_g = ψ/ℓ,
 
 ℓ = ½(|E₀| + |E₁|) the reference Voronoi length (curvature per reference length, as κ of
-yarn_bending). ψ > 0 when the yarn turns counter-clockwise seen from +n, the sign of the P2
+yarn_bending; P2's κ_g is per current length: for a yarn stretched by λ the two differ by the
+factor λ, the energies by λ²). ψ > 0 when the yarn turns counter-clockwise seen from +n, the sign of the P2
 κ_g = (n × e)·p/|e|³. Built from differences, dot and cross products, ψ is invariant under any
 rigid motion; for a yarn bent within the plane normal to n̂ (a flat ply) it is the exact angle
 between the two segments, so equal chords ℓ of a circle of radius ρ have ψ/ℓ = 2 asin(ℓ/2ρ)/ℓ
@@ -62,8 +63,8 @@ Gershgorin bound is :func:`~fenicsx_drape.physics.yarn_bending.chain_eigenvalue_
 the out-of-plane hinges, the two families act on different dofs: the warp hinges on the
 displacements across the warp (along a₂), the weft hinges on those along a₁, orthogonal at the
 reference, so K = K_warp ⊕ K_weft and λ_max = max(λ_warp, λ_weft) (:func:`family_eigenvalue_
-bound`): 16 max(D_g,warp/ℓ₁⁴, D_g,weft/ℓ₂⁴)/ρ_A inside a uniform lattice, half the bound of both
-families' rows summed. It acts on the membrane's (in-plane) dofs, so it is added to the
+bound`): 16 max(D_g,warp/ℓ₁⁴, D_g,weft/ℓ₂⁴)/ρ_A inside a uniform lattice, where both
+families' rows summed would give their sum. It acts on the membrane's (in-plane) dofs, so it is added to the
 membrane's λ (``adds_eigenvalue_to``), Δt = 2/√(λ_membrane + λ_g).
 """
 
