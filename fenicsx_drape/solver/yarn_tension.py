@@ -57,6 +57,12 @@ Stopping criterion, after each sweep (warp and weft): both residuals as strains,
 stop when max(r_c, r_g) ≤ ``tol`` (or after ``max_sweeps``, reported). The multipliers start
 from the last step's, scaled by h²_new/h²_old (warm start).
 
+Cost. A sweep makes two passes over the segments of both families (:func:`constraint_impulse`:
+∇Cᵀλ, the geometric bound G, the segments' geometry and r_c in one pass): one after the warp
+solve, for the weft's; one after the weft solve, which is both the residual of the sweep and
+the start of the next sweep's warp solve. The line solves read the segments' geometry from it
+(the positions do not move within a family's solve until its end).
+
 Output: T_j = λ_j / h² (N), N_j = T_j / w_j (N/mm, the N11 or N22 of the segment's yarn), the
 nodal tension force f_T = −∇C(x)ᵀλ / h² (for the energy balance: its work over the step is
 W_T = f_T·(x − xₙ)), the stored energy U_T = Σ ½ k_j C_j².
@@ -260,16 +266,26 @@ def thomas(lower, diag, upper, rhs, n, work, out):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def add_constraint_impulse(x, offsets, nodes, lam, q, G):
-    """q += ∇C(x)ᵀλ of one family (node a of a segment gets −n λ, node b +n λ), and the
+def constraint_impulse(x, offsets, nodes, rest, k_t, k_c, h2, lam, q, G, geom):
+    """q += ∇C(x)ᵀλ of one family (node a of a segment gets −n λ, node b +n λ), the
     geometric-stiffness bound G_i += 2|λ_j| / |x_b − x_a| (I − n_j n_jᵀ) at both nodes
-    (G (N, 6): the xx, yy, zz, xy, xz, yz entries)."""
+    (G (N, 6): the xx, yy, zz, xy, xz, yz entries) and geom[j] ← (x_b − x_a, |x_b − x_a|) of
+    every segment (what the family's line solve needs at the same x), in one pass; returns
+    the family's r_c = max_j |κ_j C_j − λ_j| / (k_j h² ℓ_j) at x (module docstring)."""
+    r = 0.0
     s = 0
     for k in range(len(offsets) - 1):
         for p in range(offsets[k], offsets[k + 1] - 1):
             a = nodes[p]
             b = nodes[p + 1]
             dx, dy, dz, L = segment(x, a, b)
+            geom[s, 0] = dx
+            geom[s, 1] = dy
+            geom[s, 2] = dz
+            geom[s, 3] = L
+            C = L - rest[s]
+            kap = (k_t[s] if C >= 0.0 else k_c[s]) * h2
+            r = max(r, abs(kap * C - lam[s]) / (k_t[s] * h2 * rest[s]))
             li = lam[s] / L
             q[3 * a] -= li * dx
             q[3 * a + 1] -= li * dy
@@ -289,6 +305,7 @@ def add_constraint_impulse(x, offsets, nodes, lam, q, G):
                 G[i, 4] -= gb * nx * nz
                 G[i, 5] -= gb * ny * nz
             s += 1
+    return r
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -340,11 +357,12 @@ def quadratic(wt, i, ax, ay, az, bx, by, bz):
 
 @numba.njit(cache=True, error_model="numpy")
 def family_sweep(x, x_star, mass, clamped, q, G, offsets, nodes, rest, k_t, k_c, h2, lam,
-                 u, wt, p, lower, diag, upper, rhs, work, dlam):
+                 geom, u, wt, p, lower, diag, upper, rhs, work, dlam):
     """One exact solve of the linearised system of one family (module docstring), in place:
     λ ← λ + Δλ of its segments, x ← x − W̃(g + J_FᵀΔλ) on every free entry. ``q``, ``G``
-    hold ∇Cᵀλ of all families and the geometric bound at the current x; u, p (3N), wt (N, 9)
-    and lower … dlam (≥ the longest line) are work arrays."""
+    hold ∇Cᵀλ of all families and the geometric bound at the current x, ``geom`` the family's
+    segments there (:func:`constraint_impulse`); u, p (3N), wt (N, 9) and lower … dlam (≥ the
+    longest line) are work arrays."""
     n = G.shape[0]
     effective_inverse_mass(mass, clamped, G, wt)
     for i in range(n):
@@ -366,7 +384,10 @@ def family_sweep(x, x_star, mass, clamped, q, G, offsets, nodes, rest, k_t, k_c,
         for j in range(m):
             a = nodes[first + j]
             b = nodes[first + j + 1]
-            dx, dy, dz, L = segment(x, a, b)
+            dx = geom[s0 + j, 0]
+            dy = geom[s0 + j, 1]
+            dz = geom[s0 + j, 2]
+            L = geom[s0 + j, 3]
             nx = dx / L
             ny = dy / L
             nz = dz / L
@@ -392,8 +413,10 @@ def family_sweep(x, x_star, mass, clamped, q, G, offsets, nodes, rest, k_t, k_c,
         for j in range(m):
             a = nodes[first + j]
             b = nodes[first + j + 1]
-            dx, dy, dz, L = segment(x, a, b)
-            d = dlam[j] / L
+            dx = geom[s0 + j, 0]
+            dy = geom[s0 + j, 1]
+            dz = geom[s0 + j, 2]
+            d = dlam[j] / geom[s0 + j, 3]
             lam[s0 + j] += dlam[j]
             p[3 * a] -= d * dx
             p[3 * a + 1] -= d * dy
@@ -406,22 +429,6 @@ def family_sweep(x, x_star, mass, clamped, q, G, offsets, nodes, rest, k_t, k_c,
         for c in range(3):
             x[3 * i + c] -= u[3 * i + c] + (wt[i, 3 * c] * p[3 * i] + wt[i, 3 * c + 1]
                                             * p[3 * i + 1] + wt[i, 3 * c + 2] * p[3 * i + 2])
-
-
-@numba.njit(cache=True, error_model="numpy")
-def constraint_residual(x, offsets, nodes, rest, k_t, k_c, h2, lam):
-    """r_c = max_j |κ_j C_j − λ_j| / (k_j h² ℓ_j) of one family (module docstring)."""
-    r = 0.0
-    s = 0
-    for k in range(len(offsets) - 1):
-        for p in range(offsets[k], offsets[k + 1] - 1):
-            a = nodes[p]
-            b = nodes[p + 1]
-            C = segment(x, a, b)[3] - rest[s]
-            kap = (k_t[s] if C >= 0.0 else k_c[s]) * h2
-            r = max(r, abs(kap * C - lam[s]) / (k_t[s] * h2 * rest[s]))
-            s += 1
-    return r
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -503,35 +510,42 @@ class ImplicitYarnTension:
         self.G = np.zeros((self.n_nodes, 6))
         self._u, self._wt, self._p = np.zeros(n3), np.zeros((self.n_nodes, 9)), np.zeros(n3)
         self._line = [np.zeros(longest) for _ in range(6)]
+        self._geom = [np.zeros((c.n_segments, 4)) for c in self.chains]
+        # the residual moved_by left at x_end (q, G, geometry there): iterate's first one
+        self.moved_residual = None
 
     @property
     def h2(self) -> float:
         """h² = Δt Δt_x/(1 + ½cΔt) of the last step (0 before the first)."""
         return float(self.last_h2[0])
 
-    def impulses(self, x) -> None:
-        """q ← ∇C(x)ᵀλ of all families, G ← the geometric-stiffness bound."""
+    def impulses(self, x) -> float:
+        """q ← ∇C(x)ᵀλ of all families, G ← the geometric-stiffness bound, the segments'
+        geometry at x for the line solves; returns max r_c over the families."""
         self.q[:] = 0.0
         self.G[:] = 0.0
-        for c, lam in zip(self.chains, self.lam):
-            add_constraint_impulse(x, c.offsets, c.nodes, lam, self.q, self.G)
-
-    def residual(self, x, mass, clamped) -> float:
-        """max(r_c, r_g) at x and the current multipliers (module docstring)."""
-        self.impulses(x)
-        r = balance_residual(x, self.x_star, mass, clamped, self.q, self.length)
-        for c, lam, kc in zip(self.chains, self.lam, self.k_c):
-            r = max(r, constraint_residual(x, c.offsets, c.nodes, c.rest_length, c.stiffness,
-                                           kc, self.h2, lam))
+        r = 0.0
+        for c, lam, kc, geom in zip(self.chains, self.lam, self.k_c, self._geom):
+            r = max(r, constraint_impulse(x, c.offsets, c.nodes, c.rest_length, c.stiffness,
+                                          kc, self.h2, lam, self.q, self.G, geom))
         return r
 
-    def sweep(self, x, mass, clamped) -> None:
-        """One block Gauss–Seidel sweep: the exact line solves of each family in turn."""
-        for c, lam, kc in zip(self.chains, self.lam, self.k_c):
-            self.impulses(x)
+    def residual(self, x, mass, clamped) -> float:
+        """max(r_c, r_g) at x and the current multipliers (module docstring); q, G and the
+        segments' geometry are then those at x (what the next sweep starts from)."""
+        r = self.impulses(x)
+        return max(r, balance_residual(x, self.x_star, mass, clamped, self.q, self.length))
+
+    def sweep(self, x, mass, clamped, current: bool = False) -> None:
+        """One block Gauss–Seidel sweep: the exact line solves of each family in turn
+        (``current``: q, G and the geometry are already at x, from :meth:`residual`)."""
+        for f, (c, lam, kc, geom) in enumerate(zip(self.chains, self.lam, self.k_c,
+                                                   self._geom)):
+            if f > 0 or not current:
+                self.impulses(x)
             family_sweep(x, self.x_star, mass, clamped, self.q, self.G, c.offsets, c.nodes,
-                         c.rest_length, c.stiffness, kc, self.h2, lam, self._u, self._wt,
-                         self._p, *self._line)
+                         c.rest_length, c.stiffness, kc, self.h2, lam, geom, self._u,
+                         self._wt, self._p, *self._line)
 
     def project(self, x, v, mass, clamped, dt: float, dt_x: float | None = None,
                 damping: float = 0.0) -> TensionSolve:
@@ -553,16 +567,23 @@ class ImplicitYarnTension:
             self.multipliers[:] = 0.0
         self.last_h2[0] = h2
         self.x_star[:] = x
+        self.moved_residual = None
         return self.iterate(x, mass, clamped)
 
     def iterate(self, x, mass, clamped) -> TensionSolve:
         """Sweeps from x (in place) at the current multipliers, x* and h², until the residual
-        is ≤ ``tol`` or ``max_sweeps`` were made; x is then also kept as ``x_end``."""
+        is ≤ ``tol`` or ``max_sweeps`` were made; x is then also kept as ``x_end``. Each
+        residual leaves q, G and the segments' geometry at x, where the next sweep's first
+        family starts (not computed twice); so does :meth:`moved_by`'s, which is taken as the
+        first residual when x is still its ``x_end``."""
         history = []
-        r = self.residual(x, mass, clamped)
+        r = self.moved_residual
+        if r is None or not np.array_equal(x, self.x_end):
+            r = self.residual(x, mass, clamped)
+        self.moved_residual = None
         k = 0
         while r > self.tol and k < self.max_sweeps:
-            self.sweep(x, mass, clamped)
+            self.sweep(x, mass, clamped, current=True)
             k += 1
             r = self.residual(x, mass, clamped)
             history.append(r)
@@ -579,7 +600,8 @@ class ImplicitYarnTension:
         from x, the multipliers as they are (no warm-start scaling: the same step)."""
         self.x_star += x - self.x_end
         self.x_end[:] = x
-        return self.residual(x, mass, clamped)
+        self.moved_residual = self.residual(x, mass, clamped)
+        return self.moved_residual
 
     def force(self) -> np.ndarray:
         """f_T = −∇C(x)ᵀλ / h² at the x of the last residual (after :meth:`project`: the end
