@@ -26,7 +26,7 @@ while its overrides and the scene files are unchanged, ``--fresh`` reruns):
 - ``1ply_implicit_scene``: demos/hemisphere_1ply_implicit.toml as shipped (the new scheme at
   time-step safety 0.45 and yarn-tension tolerance 1e-6);
 - ``4ply_old``: demos/hemisphere.toml as before (P2 10 mm, tension scaling 0.03, penalty);
-- ``4ply_new``: P1 5 mm, unscaled, implicit, kinematic (ply–ply too: one process only);
+- ``4ply_new``: P1 5 mm, unscaled, implicit, kinematic (ply–ply too);
 - ``4ply_unscaled``: the 4-ply reference, the plain explicit scheme on 4ply_new's meshes with
   C11 unscaled (explicit tension, penalty contact at the default factors and step safety 0.9);
   not among the default cases (about an hour here): ``--cases 4ply_unscaled``;
@@ -47,8 +47,7 @@ benchmarks/results, ``--quick`` into a temporary directory unless ``--output``):
 of old scheme / new scheme / unscaled references along both meridians, and the wall times.
 ``--quick``: P1 15 mm / P2 30 mm over a 30 mm stroke of the 1-ply scene, the 4-ply one at P1
 15 mm over a 10 mm stroke; a smoke run of every code path, not the physics. ``--summary``: no
-runs, the stored cases only. Serial (``mpirun -n N`` runs every case on N ranks; the 4-ply new
-scheme refuses more than one).
+runs, the stored cases only. Serial (``mpirun -n N`` runs every case on N ranks).
 """
 
 import argparse

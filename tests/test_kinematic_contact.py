@@ -356,20 +356,32 @@ def test_node_triangle_impulse_conserves_momentum(v_rel):
 
 
 @pytest.mark.mpi
-def test_ply_ply_on_two_ranks_is_refused(tmp_path):
-    """Kinematic ply–ply contact is serial: on 2 ranks it says so (and what to set instead)
-    rather than running without it."""
-    import subprocess
-    import sys
+def test_ply_on_ply_one_and_two_ranks_agree(tmp_path):
+    """The upper ply dropped 0.2 mm onto the lower one on the 30° incline (it lands, then
+    slides on it; the lower one held by the plate): on 2 ranks every rank projects the whole of
+    both plies gathered, in the same order as one process, so the positions agree as closely
+    as those of the single ply do (the ranks' force sums differ in their last bits) and the
+    contact's energies with them."""
+    from test_mpi import mpirun
 
-    exe, env = mpi_launcher()
-    path = stack(tmp_path, 0.0, 0.2, 0.2, 1.5 * H)
-    p = subprocess.run([exe, "-n", "2", sys.executable, "-m", "fenicsx_drape.cli", "run",
-                        str(path), "--output", str(tmp_path / "np2"), "--quiet"], env=env,
-                       capture_output=True, text=True, timeout=600)
-    assert p.returncode != 0
-    assert "runs on one process only" in p.stdout + p.stderr
-    assert "ply_contact = false" in p.stdout + p.stderr
+    path = scene(tmp_path, 30.0, 0.6, end_time=0.01, extra=upper_ply(1.5 * H + 0.2))
+    path = write_scene(path, path.read_text().replace(
+        'method = "kinematic"', 'method = "kinematic"\nply_friction = 0.2'))
+    r1 = mpirun(1, str(path), tmp_path / "np1", [])
+    r2 = mpirun(2, str(path), tmp_path / "np2", [])
+    assert r2["ranks"] == 2 and r1["steps"] == r2["steps"]
+    assert r2["contact"]["parallel_ply_contact"] == "allgather"
+    top = np.array(r1["probes"]["top"]["displacement"])
+    for probe in ("centre", "top"):         # the tolerance of the single ply's test below
+        d1 = np.array(r1["probes"][probe]["displacement"])
+        d2 = np.array(r2["probes"][probe]["displacement"])
+        assert np.abs(d1 - d2).max() < 1e-8 * np.abs(top).max()
+    assert top[0] > 0.01 and top[2] == pytest.approx(-0.2, abs=0.01 * H)   # landed, slid
+    for key in ("friction", "contact_damping"):
+        assert r1["energies"][key] > 0.0
+        assert r2["energies"][key] == pytest.approx(r1["energies"][key], rel=1e-8)
+    assert r2["contact"]["max_penetration_ply"] <= 0.01 * H
+    assert r2["contact"]["projection_sweeps"] == r1["contact"]["projection_sweeps"]
 
 
 @pytest.mark.mpi

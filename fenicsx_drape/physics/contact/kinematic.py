@@ -49,7 +49,8 @@ kernels keep each correction's tangential and normal parts apart (f_fric, f_norm
 tools' parts f·v̄_T Δt, and :func:`impulse_work` takes Σ f·v̄ Δt once all are made, so the split
 stays exact, D_fric = Σ f_k,t·v̄_T Δt − Σ f_fric·v̄ Δt and D_normal alike.
 
-Ply–ply (node to triangle, :func:`kinematic_ply_contact`; one process only). A slave node a of
+Ply–ply (node to triangle, :func:`kinematic_ply_contact`; on several ranks every rank sweeps
+the gathered plies, :mod:`~fenicsx_drape.physics.contact.gathered`). A slave node a of
 ply A penetrating a triangle of ply B (closest point c = Σ w_j x_j, gap g along u, as the penalty
 finds them) and the triangle's nodes are moved apart in inverse proportion to their masses,
 
@@ -105,9 +106,17 @@ KINEMATIC = "kinematic"
 METHODS = (PENALTY, KINEMATIC)
 #: the passes over the tools and the ply pairs in one step (Gauss–Seidel: a pair's correction
 #: pushes a node of the lower ply into a tool, the tool's back into the pair; the gap left falls
-#: by m_a/(m_a + m_b) ≈ ½ a pass): until no pair finds a penetration beyond SWEEP_TOLERANCE of
-#: its offset, at most MAX_SWEEPS
-SWEEP_TOLERANCE = 1e-9
+#: by m_a/(m_a + m_b) ≈ ½ a pass on one ply over a tool, far more slowly in a stack: on the
+#: 4-ply hemisphere still 3·10⁻⁴ of the offset after 60 sweeps): until no pair finds a
+#: penetration beyond SWEEP_TOLERANCE of its offset (h_a + h_b)/2, at most MAX_SWEEPS.
+#: 10⁻³ of the offset is 1.3 µm between 1.3 mm plies, a tenth of the 1 % of the ply thickness
+#: a contact may leave; what a step leaves is closed in the next one's projection (it starts
+#: from it), so it does not add up over the steps. (10⁻⁹ asked for round-off: the 4-ply
+#: hemisphere ran every step to MAX_SWEEPS; at 10⁻³ it stops after 41 on average, at most 46,
+#: over the last fifth of a 0.05 s stroke.)
+SWEEP_TOLERANCE = 1e-3
+#: the most sweeps of one step: a bound on its cost where the stack converges slowest (the
+#: penetration then left is reported as max_penetration_ply)
 MAX_SWEEPS = 60
 
 

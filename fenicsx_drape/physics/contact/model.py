@@ -41,6 +41,8 @@ from fenicsx_drape.physics.contact.kinematic import (KINEMATIC, MAX_SWEEPS, SWEE
                                                      load_friction,
                                                      residual_penetration, resting_distance,
                                                      touching_weights, transmit_load)
+from fenicsx_drape.physics.contact.gathered import (GatheredPlies, canonical_order,
+                                                    local_side)
 from fenicsx_drape.physics.contact.law import ACC_DAMPING, ACC_FRICTION
 
 #: the nodes a resting (force-driven, kinematic) tool presses: those within this fraction of the
@@ -91,11 +93,6 @@ class ContactModel(Term):
         ply_pairs = spec.ply_contact and len(plies) > 1
         need = spec.alpha_tool + 4 * spec.alpha_ply if ply_pairs else 2 * spec.alpha_tool
         self.kinematic = getattr(spec, "method", "penalty") == KINEMATIC
-        if self.kinematic and ply_pairs and comm.size > 1:
-            raise SolverError(f"[contact] method = \"kinematic\" with ply–ply contact runs on "
-                              f"one process only, not on {comm.size}: run it serially, or set "
-                              f"[contact] ply_contact = false (no ply–ply contact) or "
-                              f"method = \"penalty\"")
         if self.kinematic:
             need = 0.0                   # no springs: nothing to bound
         if need > bound:
@@ -128,15 +125,25 @@ class ContactModel(Term):
                     self.tool_pairs[-1][2].tool_velocity_old = np.zeros(3)
         self.pairs = []
         self.parallel_pairs = comm.size > 1
+        # kinematic on several ranks: every rank projects the whole of every pair on the
+        # plies' gathered arrays (contact.gathered)
+        self.gathered = None
+        self._local_sides = None         # one process: the plies' own arrays (_sides)
         if spec.ply_contact and len(plies) > 1:
             z = [st.ply.X[2] for st in plies]
             thick = list(thickness)
             if not self.parallel_pairs:
                 slaves = [np.arange(st.ply.n_owned) for st in plies]
+                if self.kinematic:      # swept in an order of the geometry (contact.gathered)
+                    slaves = [canonical_order(st.ply.X.reshape(-1, 3)[:st.ply.n_owned])
+                              for st in plies]
                 tris = [surface_triangles(st.ply.cell_dofs) for st in plies]
             else:
                 self._setup_global(plies)
                 slaves = [g["owned_global"] for g in self.glob]
+                if self.kinematic:
+                    slaves = [canonical_order(g["X"]) for g in self.glob]
+                    self.gathered = GatheredPlies(comm, plies, self.glob)
                 tris = [g["triangles"] for g in self.glob]
             self.pairs = neighbour_pairs(z, thick, slaves, tris, mu=spec.ply_friction,
                                          skin=spec.skin, alpha_n=spec.alpha_ply,
@@ -149,7 +156,8 @@ class ContactModel(Term):
         n3 = [st.ply.x.size for st in plies]
         self._impulses_tool = [(np.zeros(n3[k]), np.zeros(n3[k]), np.zeros(2))
                                for _, k, _ in self.tool_pairs] if self.kinematic else []
-        self._impulses_pair = [tuple(np.zeros(n3[k]) for k in (p.a, p.a, p.b, p.b))
+        n3_pairs = n3 if self.gathered is None else [s.x.size for s in self.gathered.sides]
+        self._impulses_pair = [tuple(np.zeros(n3_pairs[k]) for k in (p.a, p.a, p.b, p.b))
                                for p in self.pairs] if self.kinematic else []
         # tool–ply Verlet lists, per ply: (positions at the build, {tool pair: (nodes, tool
         # position at the build)}); None: build at the next evaluation
@@ -176,6 +184,9 @@ class ContactModel(Term):
         self._pressed = [np.zeros(st.ply.x.size // 3) for st in plies]
         self._unpressed = [np.zeros(st.ply.x.size // 3) for st in plies]
         self.time = 0.0
+        # kinematic: projections, sweeps in all, the most sweeps of one, projections that
+        # stopped at MAX_SWEEPS (since this process started: not checkpointed)
+        self.sweep_counts = [0, 0, 0, 0]
         self._owned_nodes = [np.arange(st.ply.n_owned, dtype=np.int64) for st in plies]
         self.search_time = 0.0
         self.contact_time = 0.0
@@ -208,6 +219,8 @@ class ContactModel(Term):
             mass[e3] = np.concatenate(self.comm.allgather(p.mass[:3 * p.n_owned]))
             area = np.zeros(n_glob)
             area[order] = np.concatenate(self.comm.allgather(st.area[:p.n_owned]))
+            X = np.zeros((n_glob, 3))
+            X[order] = np.concatenate(self.comm.allgather(p.X.reshape(-1, 3)[:p.n_owned]))
             owner = np.empty(n_glob, dtype=np.int64)
             owner[order] = np.repeat(np.arange(self.comm.size), [o.size for o in all_owned])
             g2l = np.full(n_glob, -1, dtype=np.int64)
@@ -222,7 +235,7 @@ class ContactModel(Term):
             self.glob.append({"l2g": l2g, "n": n_glob, "triangles": tris, "owned_global": owned,
                               "entries": e3, "x": np.zeros(3 * n_glob), "v": np.zeros(3 * n_glob),
                               "f": np.zeros(3 * n_glob), "mass": mass, "area": area,
-                              "pressure": np.zeros(n_glob), "owner": owner, "g2l": g2l,
+                              "pressure": np.zeros(n_glob), "owner": owner, "g2l": g2l, "X": X,
                               "own_nodes": own_nodes, "own_e": own_e})
 
     def _own_to_global(self) -> None:
@@ -488,22 +501,25 @@ class ContactModel(Term):
                 tool.geometry.gap_at_nodes(self.plies[k].ply.x, nodes, g, n, near)
                 near_tool = g - tc.offset <= RESTING_BAND * 2.0 * tc.offset
                 self.supported[k][nodes[near_tool]] = 1
+        sides = self._sides(("x", "v", "supported", "clamped"))
         for pair in sorted(self.pairs, key=lambda p: self.plies[p.a].ply.X[2]):
-            A, B = self.plies[pair.a], self.plies[pair.b]
-            pair.update(A.ply.x, B.ply.x)
-            scratch = [np.zeros(A.ply.x.size), np.zeros(A.ply.x.size), np.zeros(B.ply.x.size),
-                       np.zeros(B.ply.x.size)]
-            seen = np.zeros(A.ply.x.size // 3, dtype=np.uint8)
+            A, B = sides[pair.a], sides[pair.b]
+            pair.update(A.x, B.x)
+            scratch = [np.zeros(A.x.size), np.zeros(A.x.size), np.zeros(B.x.size),
+                       np.zeros(B.x.size)]
+            seen = np.zeros(A.x.size // 3, dtype=np.uint8)
             kinematic_ply_contact(
                 pair.slaves, pair.cand_ptr, pair.cand_tri, pair.cand_d0, 2.0 * pair.delta,
-                pair.reach, pair.track, pair.triangles, A.ply.x.copy(), A.v.copy(),
-                B.ply.x.copy(), B.v.copy(), A.ply.mass, B.ply.mass, A.clamped, B.clamped,
+                pair.reach, pair.track, pair.triangles, A.x.copy(), A.v.copy(),
+                B.x.copy(), B.v.copy(), A.mass, B.mass, A.clamped, B.clamped,
                 A.area, self.dt, self.dt, 0.0, pair.offset, pair.side, pair.lateral_tol, 0.0,
-                np.ones(A.ply.x.size // 3), RESTING_BAND * 2.0 * pair.offset, True,
-                np.zeros(A.ply.x.size), np.zeros(B.ply.x.size), *scratch,
-                np.zeros(A.ply.x.size // 3), seen, self.supported[pair.b],
+                np.ones(A.x.size // 3), RESTING_BAND * 2.0 * pair.offset, True,
+                np.zeros(A.x.size), np.zeros(B.x.size), *scratch,
+                np.zeros(A.x.size // 3), seen, B.supported,
                 np.zeros(pair.stats.size))
-            self.supported[pair.a][seen.astype(bool)] = 1
+            A.supported[seen.astype(bool)] = 1
+        if self.gathered is not None:
+            self.gathered.give_back(self.plies, ("supported",), supported=self.supported)
 
     def _place_resting_tools(self) -> None:
         """Every force-driven tool moved to t_{n+1} (after the projection): by its own dynamics,
@@ -632,24 +648,52 @@ class ContactModel(Term):
             for i in self._resting_pairs:
                 _, k, tc = self.tool_pairs[i]
                 self._pressed[k] += np.linalg.norm(tc.resting_load.reshape(-1, 3), axis=1)
+            sides = self._sides(("x", "pressed"))
             for pair in sorted(self.pairs, key=lambda p: -self.plies[p.a].ply.X[2]):
-                A, B = self.plies[pair.a], self.plies[pair.b]
-                transmit_load(pair.slaves, pair.track, pair.triangles, A.ply.x, B.ply.x,
+                A, B = sides[pair.a], sides[pair.b]
+                transmit_load(pair.slaves, pair.track, pair.triangles, A.x, B.x,
                               pair.offset, RESTING_BAND * 2.0 * pair.offset,
-                              self._pressed[pair.a], self._pressed[pair.b])
+                              A.pressed, B.pressed)
+            if self.gathered is not None and self.pairs:
+                self.gathered.give_back(self.plies, ("pressed",), pressed=self._pressed)
+        if self.gathered is not None and self.pairs:    # the step's start: its work
+            self._sides(("v_old", "clamped"))
         self.sweeps = 0
         return step
 
+    def _sides(self, fields=()) -> list:
+        """Per ply the arrays the pair kernels work on (contact.gathered.PairSide): its own
+        on one process; on several the gathered copies, ``fields`` of them filled from the
+        owners first (the clamps once: they do not change)."""
+        if self.gathered is None:
+            if self._local_sides is None:
+                self._local_sides = [local_side(st, self.supported[k], self._pressed[k],
+                                                self._unpressed[k])
+                                     for k, st in enumerate(self.plies)]
+            return self._local_sides
+        g = self.gathered
+        if "clamped" in fields:
+            if g.clamps_gathered:
+                fields = tuple(f for f in fields if f != "clamped")
+            g.clamps_gathered = True
+        if fields:
+            g.gather(self.plies, fields, supported=self.supported, pressed=self._pressed)
+        return g.sides
+
     def projection_pass(self, step: "ProjectionStep") -> None:
-        """The tools, then the pairs, again while a pair found a penetration (a stack on a
-        tool); a resting tool's load widens the cones of the first sweep of the first pass.
-        Several passes a step (solver.tension_step CoupledProjection: the implicit tension
-        moves the nodes between them): the resting tools push in the first only, and with
-        ``step.accumulate`` the tools' impulses are those of
-        :func:`kinematic_tool_contact_accumulated`, whose Coulomb cone bounds the step's whole
-        friction impulse by μ times its whole normal impulse and load, in every pass."""
+        """The tools, then the pairs, again while a pair found a penetration beyond
+        SWEEP_TOLERANCE of its offset (a stack on a tool); a resting tool's load widens the
+        cones of the first sweep of the first pass. Several passes a step
+        (solver.tension_step CoupledProjection: the implicit tension moves the nodes between
+        them): the resting tools push in the first only, and with ``step.accumulate`` the
+        tools' impulses are those of :func:`kinematic_tool_contact_accumulated`, whose Coulomb
+        cone bounds the step's whole friction impulse by μ times its whole normal impulse and
+        load, in every pass. On several ranks (``gathered``) the tools correct each rank's
+        owned nodes, every rank sweeps the pairs on the gathered plies, and takes its owned
+        nodes back."""
         dt, dt_x, damping = step.dt, step.dt_x, step.damping
         again = step.passes > 0
+        converged = not self.pairs
         for sweep in range(MAX_SWEEPS):
             pressed = self._pressed if sweep == 0 and not again else self._unpressed
             self._project_tools(step.listed, step.v_tools, dt, dt_x, damping, pressed,
@@ -657,12 +701,21 @@ class ContactModel(Term):
             self.sweeps += 1
             if not self.pairs:
                 break
+            if self.gathered is not None:     # the tools' corrections to every rank
+                self._sides(("x", "v", "supported"))
             converged = self._project_pairs(dt, dt_x, damping, pressed)
+            if self.gathered is not None:     # the pairs' corrections of the owned nodes
+                self.gathered.give_back(self.plies, ("x", "v", "supported"),
+                                        supported=self.supported)
             if step.active is None:       # the nodes in contact: those of the first sweep
                 step.active = ([tc.stats[0] for _, _, tc in self.tool_pairs],
                                [pair.stats[0] for pair in self.pairs])
             if converged:
                 break
+        self.sweep_counts[0] += 1
+        self.sweep_counts[1] += sweep + 1
+        self.sweep_counts[2] = max(self.sweep_counts[2], sweep + 1)
+        self.sweep_counts[3] += 0 if converged else 1
         if step.active is None and not self.pairs:     # the nodes in contact: the first pass's
             step.active = ([tc.stats[0] for _, _, tc in self.tool_pairs], [])
         step.passes += 1
@@ -688,8 +741,9 @@ class ContactModel(Term):
             tc.acc[ACC_FRICTION] += sums[0] - w_fric
             tc.acc[ACC_DAMPING] += sums[1] - w_norm
             sums[:] = 0.0
+        sides = self._sides()
         for pair, (fa, na, fb, nb) in zip(self.pairs, self._impulses_pair):
-            A, B = self.plies[pair.a], self.plies[pair.b]
+            A, B = sides[pair.a], sides[pair.b]
             wfa, wna = impulse_work(pair.slaves, fa, na, A.v_old, A.v, dt)
             wfb, wnb = impulse_work(pair.b_nodes, fb, nb, B.v_old, B.v, dt)
             pair.acc[ACC_FRICTION] -= wfa + wfb
@@ -704,6 +758,8 @@ class ContactModel(Term):
                 tc.stats[1] = residual_penetration(nodes, g, tc.offset, st.clamped)
         for pair in self.pairs:
             pair.stats[1] = self._pair_kernel(pair, dt, dt_x, damping, False, self._unpressed)
+        if self.gathered is not None and self.pairs:
+            self.gathered.add_back(self.plies)
         search = self._tool_search + sum(pair.search_time for pair in self.pairs) - step.search0
         self.search_time += search
         self.contact_time += time.perf_counter() - step.t0 - search
@@ -752,16 +808,17 @@ class ContactModel(Term):
     def _pair_kernel(self, pair, dt, dt_x, damping, apply: bool, pressed) -> float:
         """:func:`kinematic_ply_contact` of one pair (its Verlet list updated first); the
         largest penetration it found."""
-        A, B = self.plies[pair.a], self.plies[pair.b]
+        sides = self._sides()
+        A, B = sides[pair.a], sides[pair.b]
         fa, na, fb, nb = self._impulses_pair[self.pairs.index(pair)]
-        pair.update(A.ply.x, B.ply.x)
+        pair.update(A.x, B.x)
         return kinematic_ply_contact(
             pair.slaves, pair.cand_ptr, pair.cand_tri, pair.cand_d0, 2.0 * pair.delta,
-            pair.reach, pair.track, pair.triangles, A.ply.x, A.v, B.ply.x, B.v, A.ply.mass,
-            B.ply.mass, A.clamped, B.clamped, A.area, dt, dt_x, damping, pair.offset, pair.side,
-            pair.lateral_tol, pair.mu, pressed[pair.a], RESTING_BAND * 2.0 * pair.offset, apply,
-            A.f_c, B.f_c, fa, na, fb, nb, A.pressure, self.supported[pair.a],
-            self.supported[pair.b], pair.stats)
+            pair.reach, pair.track, pair.triangles, A.x, A.v, B.x, B.v, A.mass,
+            B.mass, A.clamped, B.clamped, A.area, dt, dt_x, damping, pair.offset, pair.side,
+            pair.lateral_tol, pair.mu, A.pressed if pressed is self._pressed else A.unpressed,
+            RESTING_BAND * 2.0 * pair.offset, apply, A.f, B.f, fa, na, fb, nb, A.pressure,
+            A.supported, B.supported, pair.stats)
 
     def dead_load(self) -> float:
         """The force-driven tools' applied forces |F|."""
@@ -816,6 +873,7 @@ class ContactModel(Term):
                "method": getattr(self.spec, "method", "penalty"),
                "parallel_ply_contact": "allgather" if self.pairs and self.comm.size > 1
                else None,
+               "projection_sweeps": self._sweep_summary(),
                "tools": {}}
         for tool in self.tools:
             h = history["tools"][tool.name]
@@ -836,6 +894,17 @@ class ContactModel(Term):
         return out
 
     # statistics ----------------------------------------------------------------------------------
+    def _sweep_summary(self) -> dict | None:
+        """Kinematic: the sweeps of tools and pairs per projection pass (mean, most), the
+        passes that stopped at MAX_SWEEPS (unconverged), and the tolerance (results.json
+        ``contact.projection_sweeps``; None for the penalty)."""
+        if not self.kinematic:
+            return None
+        n, total, most, capped = self.sweep_counts
+        return {"passes": n, "mean": total / n if n else 0.0, "max": most,
+                "unconverged": capped, "max_sweeps": MAX_SWEEPS,
+                "tolerance": SWEEP_TOLERANCE}
+
     def summary(self) -> dict:
         """Global: active nodes, max penetration, stored energy, friction/damping dissipation,
         tool forces (on the tools) and positions."""
@@ -847,7 +916,8 @@ class ContactModel(Term):
             loc += [tc.stats[0], tc.stats[2], tc.acc[0], tc.acc[1]]
             pen = max(pen, tc.stats[1])
         ply_loc = np.zeros(4)
-        for pair in self.pairs:
+        # gathered (kinematic, several ranks): every rank made the whole of every pair
+        for pair in self.pairs if self.gathered is None or self.comm.rank == 0 else ():
             ply_loc += [pair.stats[0], pair.stats[2], pair.acc[0], pair.acc[1]]
         for i, tool in enumerate(self.tools):
             tool_f[i] = -tool.force_on_plies
