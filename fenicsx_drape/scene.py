@@ -145,7 +145,7 @@ class SolverSpec:
     # bounds the step; its line solve stops at this residual (a strain) or after this many
     # warp/weft sweeps
     yarn_tension: str = "explicit"
-    yarn_tension_tolerance: float = 1e-8
+    yarn_tension_tolerance: float = 1e-7
     yarn_tension_max_sweeps: int = 50
     # run health (checked at every history sample; a breach stops the run, naming it):
     max_fibre_strain: float = 0.2      # |λ − 1| of warp or weft at any point

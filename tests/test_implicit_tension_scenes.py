@@ -227,7 +227,7 @@ def test_defaults_and_lattice_only():
     """Explicit by default; implicit refused off the P1 aligned lattice, with the reason."""
     s = load_scene("demos/cantilever_warp.toml")
     assert (s.solver.yarn_tension, s.solver.yarn_tension_tolerance,
-            s.solver.yarn_tension_max_sweeps) == ("explicit", 1e-8, 50)
+            s.solver.yarn_tension_max_sweeps) == ("explicit", 1e-7, 50)
     with pytest.raises(SceneError, match="degree = 1"):
         load_scene("demos/cantilever_warp.toml", ['solver.yarn_tension="implicit"'])
     with pytest.raises(SceneError, match="aligned"):

@@ -484,7 +484,7 @@ class ImplicitYarnTension:
     tension out (C11 = C22 = 0 in its law), or it is counted twice.
     """
 
-    def __init__(self, chains, n_nodes: int, tol: float = 1e-8, max_sweeps: int = 50,
+    def __init__(self, chains, n_nodes: int, tol: float = 1e-7, max_sweeps: int = 50,
                  warm_start: bool = True):
         self.chains = tuple(chains)
         self.n_nodes = int(n_nodes)
