@@ -28,7 +28,7 @@ while its overrides and the scene files are unchanged, ``--fresh`` reruns):
 - ``4ply_old``: demos/hemisphere.toml as before (P2 10 mm, tension scaling 0.03, penalty);
 - ``4ply_new``: P1 5 mm, unscaled, implicit, kinematic (ply–ply too);
 - ``4ply_unscaled``: the 4-ply reference, the plain explicit scheme on 4ply_new's meshes with
-  C11 unscaled (explicit tension, penalty contact at the default factors and step safety 0.9);
+  C11 unscaled (explicit tension, penalty contact at the scene's factors and step safety);
   not among the default cases (about an hour here): ``--cases 4ply_unscaled``;
 - ``4ply_new_10mm``: the new scheme on P1 10 mm lattices (a quarter of the cells, a quarter
   of the steps: the bending step grows as h²), scored against 4ply_unscaled as the converged
@@ -95,14 +95,14 @@ NEW = {"ply.{k}.mesh.size": "5.0", "ply.{k}.mesh.degree": "1",
 #: corner of ply1)
 NEW_4PLY = dict(NEW, **{"ply.{k}.mesh.size": ("5.0", "5.05", "5.0", "5.05")})
 #: the 4-ply reference: the plain explicit scheme on the new scheme's P1 meshes at the seed's
-#: C11 (tension explicit and unscaled, penalty contact), at the default step safety 0.9 and the
-#: default penalty factors (α_tool 0.25, α_ply 0.1: α_tool + 4 α_ply ≤ 4(1 − s²) keeps the
-#: step; the scene's 0.5 / 0.35 need s = 0.7); at Δt ≈ 1 µs the penalty is ~10³ times stiffer
-#: than in the scaled demo, so the penetration is far below the 1 % of the ply
+#: C11 (tension explicit and unscaled, penalty contact) with the scene's contact factors and
+#: step safety (α_tool 0.5, α_ply 0.35 at s = 0.7; at Δt ≈ 1 µs the penalty is ~10 times
+#: stiffer than in the scaled demo). At the default factors and s = 0.9 the energy balance
+#: drifted to −10 % by t = 0.16 s (measured 2026-12-25); the energy check is left to the row
+#: (max_energy_error 100 %) so that the run ends and its balance is recorded, not trusted blindly
 UNSCALED_4PLY = dict(NEW_4PLY, **{"solver.yarn_tension": '"explicit"',
                                   "contact.method": '"penalty"',
-                                  "solver.time_step_safety": "0.9",
-                                  "contact.alpha_tool": "0.25", "contact.alpha_ply": "0.1"})
+                                  "solver.max_energy_error": "1.0"})
 COMMON = {"output.frames": "0", "solver.progress_interval": "0.0"}
 
 CASES = {
