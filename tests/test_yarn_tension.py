@@ -79,7 +79,7 @@ def reference_sweeps(chains, X, x_star, mass, clamped, h2, n_sweeps):
                 np.add.at(q, a, -(lm / L)[:, None] * d)
                 np.add.at(q, b, (lm / L)[:, None] * d)
                 P = np.eye(3) - nn[:, :, None] * nn[:, None, :]
-                gb = (2.0 * np.abs(lm) / L)[:, None, None] * P
+                gb = (2.0 * np.maximum(lm, 0.0) / L)[:, None, None] * P
                 np.add.at(Gm, a, gb)
                 np.add.at(Gm, b, gb)
             Mt = Gm + m[:, :, None] * np.eye(3)
