@@ -79,7 +79,7 @@ def reference_sweeps(chains, X, x_star, mass, clamped, h2, n_sweeps):
                 np.add.at(q, a, -(lm / L)[:, None] * d)
                 np.add.at(q, b, (lm / L)[:, None] * d)
                 P = np.eye(3) - nn[:, :, None] * nn[:, None, :]
-                gb = (2.0 * np.maximum(lm, 0.0) / L)[:, None, None] * P
+                gb = (2.0 * np.abs(lm) / L)[:, None, None] * P
                 np.add.at(Gm, a, gb)
                 np.add.at(Gm, b, gb)
             Mt = Gm + m[:, :, None] * np.eye(3)
@@ -358,3 +358,21 @@ def test_sweeps_converge_on_a_crumpled_net():
     assert solve.converged
     h = np.array(solve.history)
     assert np.all(np.diff(h) < 0.0)
+
+
+def test_sweeps_converge_on_a_compressed_net():
+    """A net compressed by ε₀ = −1e-3 (clamped edges) given a random 3-D kick, at 150× the
+    explicit bound ((hω)² ≈ 4 · 150² · 1e-3 = 90 for the compressed yarns' geometric
+    stiffness): the sweeps still reach a residual of 1e-10 (with the compressed segments left
+    out of the geometric bound of M̃ they diverge here)."""
+    X, chains, m, clamped, x0 = stretched_net(8, 5.0, -1e-3)
+    n = len(X)
+    mass = np.repeat(m, 3)
+    dt = 150.0 * explicit_tension_time_step(chains, m)
+    rng = np.random.default_rng(7)
+    v = np.where(clamped, 0.0, rng.normal(scale=1e-3 * 5.0 / dt, size=3 * n))
+    x = x0 + dt * v
+    tension = ImplicitYarnTension(chains, n, tol=1e-10, max_sweeps=500, warm_start=False)
+    solve = tension.project(x, v, mass, clamped, dt)
+    assert solve.converged
+    assert np.all(np.isfinite(x))

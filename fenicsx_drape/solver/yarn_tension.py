@@ -42,12 +42,12 @@ n_j the unit segment direction, W̃ = M̃⁻¹ per node (0 on clamped entries), 
 strictly diagonally dominant (so the Thomas algorithm needs no pivoting) and stays valid for a
 segment of zero stiffness (compression factor 0: the row gives λ_j + Δλ_j = 0).
 M̃ = M + D_G is the lumped mass plus a bound of the geometric stiffness Σ λ_j ∇²C_j that the
-tridiagonal Jacobian leaves out: per node the 3 × 3 block D_G,i = Σ_{j∋i} 2λ_j⁺/|x_{j+1} − x_j|
-(I − n_j n_jᵀ), λ⁺ = max(λ, 0), so that M̃ ≥ M + Σ λ_j ∇²C_j (((u_a − u_b)ᵀP(u_a − u_b) ≤
-2 u_aᵀPu_a + 2 u_bᵀPu_b for P = I − n nᵀ; a compressed segment's λ_j ∇²C_j is negative
-semidefinite and needs no bound: bounded by 2|λ_j|, it made M̃ stiffer than it is and the
-correction of g shorter, 14 % more sweeps on the coupled rounds of the 1-ply hemisphere) and
-along a straight line M̃ = M in the yarn direction. The correction of the
+tridiagonal Jacobian leaves out: per node the 3 × 3 block D_G,i = Σ_{j∋i} 2|λ_j|/|x_{j+1} − x_j|
+(I − n_j n_jᵀ), so that M̃ ≥ M + Σ λ_j ∇²C_j (((u_a − u_b)ᵀP(u_a − u_b) ≤ 2 u_aᵀPu_a + 2 u_bᵀPu_b
+for P = I − n nᵀ) and along a straight line M̃ = M in the yarn direction. (A compressed
+segment's λ_j ∇²C_j is negative semidefinite and needs no bound for that inequality, but its
+term is kept: without it a kicked net at strain −10⁻³ and 150× the explicit step diverges,
+docs/implicit-tension.md.) The correction of the
 balance residual g then does not overshoot when the tension's transverse (string) frequency
 ω_s has h ω_s > 1, and the fixed point is the exact implicit step (g = 0, c = 0), not the
 linearised one of plain XPBD (which drops g).
@@ -271,8 +271,8 @@ def thomas(lower, diag, upper, rhs, n, work, out):
 @numba.njit(cache=True, error_model="numpy")
 def constraint_impulse(x, offsets, nodes, rest, k_t, k_c, h2, lam, q, G, geom):
     """q += ∇C(x)ᵀλ of one family (node a of a segment gets −n λ, node b +n λ), the
-    geometric-stiffness bound G_i += 2λ_j⁺ / |x_b − x_a| (I − n_j n_jᵀ) at both nodes
-    (λ⁺ = max(λ, 0); G (N, 6): the xx, yy, zz, xy, xz, yz entries) and
+    geometric-stiffness bound G_i += 2|λ_j| / |x_b − x_a| (I − n_j n_jᵀ) at both nodes
+    (G (N, 6): the xx, yy, zz, xy, xz, yz entries) and
     geom[j] ← (x_b − x_a, |x_b − x_a|) of every segment (what the family's line solve needs at
     the same x), in one pass; returns the family's r_c = max_j |κ_j C_j − λ_j| / (k_j h² ℓ_j)
     at x (module docstring)."""
@@ -297,7 +297,7 @@ def constraint_impulse(x, offsets, nodes, rest, k_t, k_c, h2, lam, q, G, geom):
             q[3 * b] += li * dx
             q[3 * b + 1] += li * dy
             q[3 * b + 2] += li * dz
-            gb = 2.0 * max(li, 0.0)
+            gb = 2.0 * abs(li)
             nx = dx / L
             ny = dy / L
             nz = dz / L
