@@ -52,10 +52,19 @@ def local_side(st, supported, pressed, unpressed) -> PairSide:
                     st.pressure, supported, pressed, unpressed)
 
 
+#: mm: the reference coordinates are rounded to this before they order the nodes; the same
+#: node's coordinates differ in their last bits between partitions, and the nodes of a
+#: lattice column share their x, which must tie for y to decide (10⁻⁶ mm: far above
+#: round-off, far below any mesh spacing)
+ORDER_RESOLUTION = 1e-6
+
+
 def canonical_order(X: np.ndarray) -> np.ndarray:
-    """The nodes of reference coordinates X (n, 3) ordered by x, then y, then z: the same
-    order whatever their numbering (the slaves' sweep order on any number of ranks)."""
-    return np.lexsort((X[:, 2], X[:, 1], X[:, 0]))
+    """The nodes of reference coordinates X (n, 3) ordered by x, then y, then z (rounded to
+    :data:`ORDER_RESOLUTION`): the same order whatever their numbering (the slaves' sweep
+    order on any number of ranks)."""
+    q = np.round(np.asarray(X) / ORDER_RESOLUTION)
+    return np.lexsort((q[:, 2], q[:, 1], q[:, 0]))
 
 
 class GatheredPlies:

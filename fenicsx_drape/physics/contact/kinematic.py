@@ -107,14 +107,14 @@ METHODS = (PENALTY, KINEMATIC)
 #: the passes over the tools and the ply pairs in one step (Gauss–Seidel: a pair's correction
 #: pushes a node of the lower ply into a tool, the tool's back into the pair; the gap left falls
 #: by m_a/(m_a + m_b) ≈ ½ a pass on one ply over a tool, far more slowly in a stack: on the
-#: 4-ply hemisphere still 3·10⁻⁴ of the offset after 60 sweeps): until no pair finds a
-#: penetration beyond SWEEP_TOLERANCE of its offset (h_a + h_b)/2, at most MAX_SWEEPS.
-#: 10⁻³ of the offset is 1.3 µm between 1.3 mm plies, a tenth of the 1 % of the ply thickness
-#: a contact may leave; what a step leaves is closed in the next one's projection (it starts
-#: from it), so it does not add up over the steps. (10⁻⁹ asked for round-off: the 4-ply
-#: hemisphere ran every step to MAX_SWEEPS; at 10⁻³ it stops after 41 on average, at most 46,
-#: over the last fifth of a 0.05 s stroke.)
-SWEEP_TOLERANCE = 1e-3
+#: 4-ply hemisphere still 3·10⁻⁴ of the offset after 60 sweeps, so that it runs every step to
+#: MAX_SWEEPS): until no pair finds a penetration beyond SWEEP_TOLERANCE of its offset, at most
+#: MAX_SWEEPS. Not looser: at 10⁻³ of the offset (1.3 µm between 1.3 mm plies, a tenth of the
+#: 1 % of the ply allowed) the 4-ply hemisphere stops after 41 sweeps instead of 60, but a ply
+#: that sticks to a tool under another one creeps (the two-ply incline's lower ply moved
+#: 0.011 mm while the upper one slid 1.44; it must not move): a tool's cone in each sweep is
+#: that sweep's normal impulse, and the sweeps stopped early leave the step's short.
+SWEEP_TOLERANCE = 1e-9
 #: the most sweeps of one step: a bound on its cost where the stack converges slowest (the
 #: penetration then left is reported as max_penetration_ply)
 MAX_SWEEPS = 60
