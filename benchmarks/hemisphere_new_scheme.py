@@ -89,10 +89,10 @@ NEW = {"ply.{k}.mesh.size": "5.0", "ply.{k}.mesh.degree": "1",
        "solver.tension_stiffness_scaling": "1.0", "solver.yarn_tension": '"implicit"',
        "contact.method": '"kinematic"'}
 #: the ±45° plies of the 4-ply stack on the P1 lattice at 5.05 mm: 84 diamond steps per side
-#: (an even number) as the P2 10 mm demo's nodes; at 5 mm it would be 85, and the two corners at
-#: an odd m + n would be quarter pieces whose corner node is on no yarn line, so the implicit
-#: tension holds it by nothing (the 5 mm run stops at t = 0.061 s, fibre strain 0.2 at the
-#: corner of ply1)
+#: (an even number), the P2 10 mm demo's nodes. At 5.0 mm (85 steps) the two odd corners were
+#: quarter pieces with one yarn edge, which the implicit tension held by nothing (the run
+#: stopped at t = 0.061 s on a fibre strain of 0.2); the lattice now drops those pieces
+#: (model/plies.py), and 5.0 mm runs too, but the stored cases keep their meshes
 NEW_4PLY = dict(NEW, **{"ply.{k}.mesh.size": ("5.0", "5.05", "5.0", "5.05")})
 #: the 4-ply reference: the plain explicit scheme on the new scheme's P1 meshes at the seed's
 #: C11 (tension explicit and unscaled, penalty contact) with the scene's contact factors and
