@@ -55,7 +55,7 @@ meshing and setup time separately), steps, cells, max K/U over the second half o
 (energies.balance_error), the shear errors. A run that stops on a health or energy check is
 recorded with its error message and left out of the plot.
 
-Target of issue 5 (the hemisphere within 1° of the converged shear in ≤ 2 min on 2 ranks): the
+The project's target (the hemisphere within 1° of the converged shear in ≤ 2 min on 2 ranks): the
 cheapest quasi-static run within 1° (K/U ≤ 5 % over the second half) is run again on 2 ranks,
 in its own ``mpirun -n 2`` as a user would start it, and its solver, setup and whole-process
 wall times, its error and its largest difference to the 1-rank run are recorded
@@ -493,7 +493,7 @@ def main():
         within = [r for r in ok if stable_error(r) <= tol]
         cheapest_stable_within[f"{tol:g}"] = (label(min(within, key=lambda r: r["wall_time_s"]))
                                               if within else None)
-    # the target of issue 5 on 2 ranks: the cheapest quasi-static run (K/U <= 5 % over the
+    # the project's target on 2 ranks: the cheapest quasi-static run (K/U <= 5 % over the
     # second half) within 1° at the stable points, run again on 2 ranks as a user would start it
     quasi_static = [r for r in ok if stable_error(r) <= TOLERANCE_DEG
                     and (r["kinetic_internal_ratio_max"] or 0.0) <= KU_LIMIT]

@@ -64,7 +64,7 @@ from fenicsx_drape.solver import loop
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "results"
-TARGET_NS = 100.0           # issue 5: whole step ≤ 100 ns per triangle-step
+TARGET_NS = 100.0           # the project's target: whole step ≤ 100 ns per triangle-step
 QUICK = {"size": 30.0, "fraction": 0.01, "repeats": 3, "rounds": 2}
 TERM_CALLS = ("set_time", "cell_pass", "facet_pass", "force")
 SEVERAL_PLIES_CALLS = ("advance_time", "set_time", "cell_pass", "facet_pass", "force")

@@ -69,7 +69,7 @@ from fenicsx_drape.solver.history import History, sample_interval  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "results"
 SCENE = ROOT / "demos" / "hemisphere_1ply.toml"
-TARGET_NS = 100.0           # issue 24: whole step ≤ 100 ns per triangle-step
+TARGET_NS = 100.0           # the project's target: whole step ≤ 100 ns per triangle-step
 FULL = {"size": 5.0, "fraction": 0.25, "repeats": 50, "rounds": 7}
 QUICK = {"size": 15.0, "fraction": 0.02, "repeats": 3, "rounds": 2}
 

@@ -1,5 +1,5 @@
 """Sparse exchange of node values between the owner of a node and the ranks that need it
-(issue 5: the parallel ply–ply contact, solver.ContactModel).
+(for the parallel ply–ply contact, solver.ContactModel).
 
 A rank evaluates the contact of its owned slave nodes against the master ply's triangles of
 its Verlet list; it needs the positions and velocities of those triangles' nodes, most of

@@ -166,7 +166,7 @@ def exact_critical_step(solver):
 
 @pytest.mark.parametrize("alpha", [4.0, 16.0, 32.0])
 def test_bending_penalty_sweep(tmp_dir, alpha):
-    """Bending penalty sweep (issue 6): the interior-penalty factor α of the edge terms (scene
+    """Bending penalty sweep: the interior-penalty factor α of the edge terms (scene
     default 8) changes the bending stiffness of the edges only, so the warp cantilever's tip must
     stay on the heavy elastica (within 0.5 % as at α = 8) for α = 4 … 32; and the automatic
     step must stay a bound of the stable step as the stiffer penalty raises the highest

@@ -1,4 +1,4 @@
-"""Checkpoint/restart (issue 6): a run stopped at a step (``--stop-at``) or by SIGTERM and
+"""Checkpoint/restart: a run stopped at a step (``--stop-at``) or by SIGTERM and
 continued with ``--restart`` gives the uninterrupted run's result bit for bit — results.json
 apart from wall times, every XDMF dataset — on 1 and 2 ranks, for a bending ply under tool
 contact (the coarse hemisphere) and a membrane ply (bias extension); a checkpoint of another

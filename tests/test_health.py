@@ -77,7 +77,7 @@ def test_round_off_energies_of_an_untouched_ply_are_not_judged():
         solver.check_energy(real)
 
 
-# --- issue 6: kinetic/internal energy ratio and contact penetration -----------------------------
+# --- kinetic/internal energy ratio and contact penetration --------------------------------------
 
 # the coarse single-ply hemisphere of tests/test_checkpoint.py: 436 steps, punch 5 mm in 10 ms
 # from touching the stack (punch_gap 0: its smooth ramp starts at rest on the ply, instead of

@@ -1,4 +1,4 @@
-"""Hemisphere forming (issue 4): tools and contact in the step loop.
+"""Hemisphere forming: tools and contact in the step loop.
 
 Fast cases (< 90 s together): a ply flat on the die under a force-controlled blank holder
 (penetration < 5 % of the thickness, holder force carried by the die), the 4-fold symmetry of

@@ -348,7 +348,7 @@ def test_hemisphere_demo_post_only(tmp_path):
 
 
 def test_run_checks():
-    # the issue's run-quality targets, read from results.json keys
+    # the hemisphere runs' quality targets, read from results.json keys
     r = {"energies": {"balance_error": -0.011},
          "contact": {"kinetic_internal_ratio_max": 0.01, "max_penetration": 0.05,
                      "max_penetration_tool": 0.05, "max_penetration_ply": 0.01},

@@ -1,4 +1,4 @@
-"""Long-run soak (issue 6): 10⁵ (CI) and 10⁶ (slow) explicit steps of a free, undamped ply
+"""Long-run soak: 10⁵ (CI) and 10⁶ (slow) explicit steps of a free, undamped ply
 vibrating in its membrane modes.
 
 No external work is done after t = 0, so the solver's balance W_int + K = K₀ must hold to

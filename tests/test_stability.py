@@ -1,4 +1,4 @@
-"""Stability limit of the explicit step (issue 6): a time-step sweep of the whole solver against
+"""Stability limit of the explicit step: a time-step sweep of the whole solver against
 the exact critical step of the linearised membrane.
 
 Reference (independent of the step loop): the flat, unstressed membrane linearises to
@@ -114,7 +114,7 @@ def _blows_up(scene, factor, n_steps, v_ref=None):
     ("demos/cantilever_warp.toml", [], 3000),
 ], ids=["bias-extension", "cantilever"])
 def test_demo_scenes_stable_at_the_estimate_and_onset_measured(scene_file, sets, n_steps):
-    """docs/method.md §6 / issue 6: the demo scenes run stably at 0.95 of the estimated critical step
+    """docs/method.md §6: the demo scenes run stably at 0.95 of the estimated critical step
     (the membrane element-eigenvalue bound; for bending plies the bending estimate of
     bending.bending_time_step, an estimate, not a bound), and the measured onset of
     instability (bisection on Δt/Δt_est over 3000 steps from the scene's own start) lies at or

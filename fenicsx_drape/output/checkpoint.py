@@ -1,4 +1,4 @@
-"""Checkpoint and restart of the explicit step loop (issue 6).
+"""Checkpoint and restart of the explicit step loop.
 
 A checkpoint is one HDF5 file (h5py, serial: rank 0 gathers and writes, reads and scatters)
 holding everything the step loop keeps between two steps, so that a restarted run continues

@@ -125,7 +125,7 @@ def postprocess(result_dir, out_dir=None, wrinkle_radius=None, wrinkle_threshold
 
 
 def run_checks(results, thickness=None) -> dict:
-    """The run-quality targets of the hemisphere issue, from results.json: |energy balance
+    """The run-quality targets of the hemisphere forming runs, from results.json: |energy balance
     error| ≤ 1 %, max kinetic/internal energy ratio ≤ 5 % (second half of the run, as the solver
     reports it), max penetration ≤ 5 % of the ply thickness. Each: {"value", "limit", "ok"}."""
     out = {}
