@@ -20,7 +20,7 @@ while its overrides and the scene files are unchanged, ``--fresh`` reruns):
 - ``1ply_new``: P1 5 mm, tension unscaled, implicit tension, kinematic contact;
 - ``1ply_new_safety_<s>``: the same at time-step safety s (0.45 and 1.0; the scene's is 0.9,
   and the safety cannot exceed 1: the upward sensitivity is 1.0/0.9);
-- ``1ply_new_tol_<t>``: the same at yarn-tension tolerance t (1e-6; the default 1e-8);
+- ``1ply_new_tol_<t>``: the same at yarn-tension tolerance t (1e-6; the default was 1e-8 when the stored cases ran, it is 1e-7 now);
 - ``1ply_new_friction_<mu>``: tool friction 0.1 and 0.3 (the scene's 0.2), the contact's only
   parameter besides the method;
 - ``1ply_implicit_scene``: demos/hemisphere_1ply_implicit.toml as shipped (the new scheme at
@@ -34,8 +34,13 @@ while its overrides and the scene files are unchanged, ``--fresh`` reruns):
   of the steps: the bending step grows as h²), scored against 4ply_unscaled as the converged
   answer.
 
-The 4-ply rows are scored against ``4ply_unscaled`` when it is stored (``4ply_vs_unscaled``:
-the largest |γ − γ_ref| over the 22 points of every ply, and the cap's, r ≤ 40 mm).
+The 4-ply rows are scored against ``4ply_unscaled`` when it is stored and its energy balance
+is within :data:`REFERENCE_BALANCE` (``4ply_vs_unscaled``: the largest |γ − γ_ref| over the 22
+points of every ply, and the cap's, r ≤ 40 mm); else the summary says why it is rejected. The
+run stored on 2026-12-25 is rejected: its balance ended at −47.8 % (at the default contact
+factors and s = 0.9 it had reached −10 % by t = 0.16 s), while the same explicit scheme on one
+ply closes to 0.22 %: the plain explicit scheme with penalty ply–ply contact at the real C11
+loses energy on the stack, a defect not yet found.
 
 The 4-ply cases have no unscaled reference; they are compared with each other at the same 22
 points on every ply, and each ply's shear range (the least and largest γ of its cells' quadrature
@@ -103,6 +108,9 @@ NEW_4PLY = dict(NEW, **{"ply.{k}.mesh.size": ("5.0", "5.05", "5.0", "5.05")})
 UNSCALED_4PLY = dict(NEW_4PLY, **{"solver.yarn_tension": '"explicit"',
                                   "contact.method": '"penalty"',
                                   "solver.max_energy_error": "1.0"})
+#: the largest |energy balance error| of a run that may serve as the reference (the new scheme's
+#: own target)
+REFERENCE_BALANCE = 0.01
 COMMON = {"output.frames": "0", "solver.progress_interval": "0.0"}
 
 CASES = {
@@ -312,7 +320,11 @@ def summarise(rows: dict, refs: dict, quick: bool) -> dict:
             ply: hemisphere_pareto.errors(ply_rows(new, ply), ply_rows(old, ply))
             for ply in new["shear_range_deg"]}
     ref = rows.get("4ply_unscaled")
-    if ref and "failed" not in ref:
+    if ref and "failed" not in ref and abs(ref["energy_balance_error"]) > REFERENCE_BALANCE:
+        out["4ply_unscaled_rejected"] = (
+            f"energy balance {100 * ref['energy_balance_error']:.1f} % (more than "
+            f"{100 * REFERENCE_BALANCE:g} %): not a reference; no 4-ply row is scored")
+    elif ref and "failed" not in ref:
         out["4ply_vs_unscaled"] = {}
         for case, row in rows.items():
             if case == "4ply_unscaled" or not case.startswith("4ply") or "failed" in row:
@@ -454,6 +466,8 @@ def main(argv=None):
             print(f"{case} {key}: max {e['shear_error_max_deg']:.2f}° (cap r ≤ 40 mm "
                   f"{e['cap_error_max_deg']:.2f}°), RMS {e['shear_error_rms_deg']:.2f}°",
                   flush=True)
+    if "4ply_unscaled_rejected" in summary:
+        print(f"4ply_unscaled: {summary['4ply_unscaled_rejected']}", flush=True)
     for case, s in summary.get("4ply_vs_unscaled", {}).items():
         print(f"{case} vs 4ply_unscaled: max {s['shear_error_max_deg']:.2f}° over the 4 plies' "
               f"22 points (cap r ≤ 40 mm {s['cap_error_max_deg']:.2f}°), {s['wall_time_s']:.0f} s "
