@@ -110,28 +110,31 @@ def positions(x, xv, idx):
     return out
 
 
+def hinge_frame(xa, xc, xb, xp, xq, s):
+    """The vectors of every hinge (module docstring) from arrays (n, 3) of positions and s (n,):
+    (e₀, e₁, w, |u|, ê, w⊥, |w⊥|, m̂, b = s m̂, K = e₀ × e₁), the norms as (n, 1). The out-of-plane
+    and the in-plane turning angle (:mod:`fenicsx_drape.physics.yarn_inplane_bending`) are both
+    built on it."""
+    e0, e1, u, w = xc - xa, xb - xc, xb - xa, xq - xp
+    nu = np.linalg.norm(u, axis=1)[:, None]
+    e_hat = u / nu
+    w_perp = w - np.sum(e_hat * w, axis=1)[:, None] * e_hat
+    nw = np.linalg.norm(w_perp, axis=1)[:, None]
+    m = w_perp / nw
+    return e0, e1, w, nu, e_hat, w_perp, nw, m, s[:, None] * m, np.cross(e0, e1)
+
+
 def turning_angle(xa, xc, xb, xp, xq, s):
     """φ of every hinge (module docstring), arrays (n, 3) of positions, s (n,)."""
-    e0, e1, u, w = xc - xa, xb - xc, xb - xa, xq - xp
-    e_hat = u / np.linalg.norm(u, axis=1)[:, None]
-    w_perp = w - np.sum(e_hat * w, axis=1)[:, None] * e_hat
-    b = s[:, None] * w_perp / np.linalg.norm(w_perp, axis=1)[:, None]
-    K = np.cross(e0, e1)
+    e0, e1, *_, b, K = hinge_frame(xa, xc, xb, xp, xq, s)
     return np.arctan2(np.sum(K * b, axis=1), np.sum(e0 * e1, axis=1))
 
 
 def turning_angle_gradient(xa, xc, xb, xp, xq, s):
     """(φ, ∂φ/∂x_a, ∂φ/∂x_c, ∂φ/∂x_b, ∂φ/∂x_p, ∂φ/∂x_q), the gradients (n, 3) each, from the
     equations of the module docstring."""
-    e0, e1, u, w = xc - xa, xb - xc, xb - xa, xq - xp
+    e0, e1, w, nu, e_hat, w_perp, nw, m, b, K = hinge_frame(xa, xc, xb, xp, xq, s)
     dot = lambda p, q: np.sum(p * q, axis=1)[:, None]   # noqa: E731
-    nu = np.linalg.norm(u, axis=1)[:, None]
-    e_hat = u / nu
-    w_perp = w - dot(e_hat, w) * e_hat
-    nw = np.linalg.norm(w_perp, axis=1)[:, None]
-    m = w_perp / nw
-    b = s[:, None] * m
-    K = np.cross(e0, e1)
     beta, gamma = dot(K, b), dot(e0, e1)
     phi = np.arctan2(beta, gamma)[:, 0]
     r = 1.0 / (beta ** 2 + gamma ** 2)

@@ -79,7 +79,7 @@ from mpi4py import MPI
 from fenicsx_drape.physics.term import INTERNAL, Term
 from fenicsx_drape.physics.yarn_bending import (HaloSpec, HingeData, add_at_node, arctan2,
                                                 chain_eigenvalue_bound, halo_exchange_of,
-                                                node_position, positions)
+                                                hinge_frame, node_position, positions)
 
 __all__ = ["in_plane_turning_angle", "in_plane_turning_angle_gradient",
            "in_plane_bending_numpy", "in_plane_bending_pass", "family_eigenvalue_bound",
@@ -90,27 +90,17 @@ __all__ = ["in_plane_turning_angle", "in_plane_turning_angle_gradient",
 
 def in_plane_turning_angle(xa, xc, xb, xp, xq, s):
     """ψ of every hinge (module docstring), arrays (n, 3) of positions, s (n,)."""
-    e0, e1, u, w = xc - xa, xb - xc, xb - xa, xq - xp
-    e_hat = u / np.linalg.norm(u, axis=1)[:, None]
-    w_perp = w - np.sum(e_hat * w, axis=1)[:, None] * e_hat
-    b = s[:, None] * w_perp / np.linalg.norm(w_perp, axis=1)[:, None]
+    e0, e1, _, _, e_hat, _, _, _, b, K = hinge_frame(xa, xc, xb, xp, xq, s)
     n_hat = np.cross(b, e_hat)
-    K = np.cross(e0, e1)
     return np.arctan2(np.sum(K * n_hat, axis=1), np.sum(e0 * e1, axis=1))
 
 
 def in_plane_turning_angle_gradient(xa, xc, xb, xp, xq, s):
     """(ψ, ∂ψ/∂x_a, ∂ψ/∂x_c, ∂ψ/∂x_b, ∂ψ/∂x_p, ∂ψ/∂x_q), the gradients (n, 3) each, from the
     equations of the module docstring."""
-    e0, e1, u, w = xc - xa, xb - xc, xb - xa, xq - xp
+    e0, e1, w, nu, e_hat, _, nw, _, b, K = hinge_frame(xa, xc, xb, xp, xq, s)
     dot = lambda p, q: np.sum(p * q, axis=1)[:, None]   # noqa: E731
-    nu = np.linalg.norm(u, axis=1)[:, None]
-    e_hat = u / nu
-    w_perp = w - dot(e_hat, w) * e_hat
-    nw = np.linalg.norm(w_perp, axis=1)[:, None]
-    b = s[:, None] * w_perp / nw
     n_hat = np.cross(b, e_hat)
-    K = np.cross(e0, e1)
     beta, beta_g, gamma = dot(K, b), dot(K, n_hat), dot(e0, e1)
     psi = np.arctan2(beta_g, gamma)[:, 0]
     r = 1.0 / (beta_g ** 2 + gamma ** 2)
