@@ -61,6 +61,20 @@ def closest_weights(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, inline="always")
+def triangle_distance2(px, py, pz, x_b, tri, t):
+    """(|p − c|², w0, w1, w2): the squared distance from the point p to its closest point c of
+    triangle t of B and c's barycentric weights."""
+    i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
+    u0, u1, u2 = closest_weights(px, py, pz, x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
+                                 x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
+                                 x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
+    qx = u0 * x_b[i0] + u1 * x_b[i1] + u2 * x_b[i2] - px
+    qy = u0 * x_b[i0 + 1] + u1 * x_b[i1 + 1] + u2 * x_b[i2 + 1] - py
+    qz = u0 * x_b[i0 + 2] + u1 * x_b[i1 + 2] + u2 * x_b[i2 + 2] - pz
+    return qx * qx + qy * qy + qz * qz, u0, u1, u2
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
 def closest_triangle(px, py, pz, tracked, first, end, cand_tri, cand_d0, motion, reach, tri, x_b):
     """The triangle of B nearest to the point p and p's barycentric weights on it:
     (t, w0, w1, w2), t = −1 when there is none within ``reach``. The triangle ``tracked`` of the
@@ -85,14 +99,7 @@ def closest_triangle(px, py, pz, tracked, first, end, cand_tri, cand_d0, motion,
         if lb > reach or (lb > 0.0 and lb * lb > best_d2):
             break
         t = cand_tri[c]
-        i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
-        u0, u1, u2 = closest_weights(px, py, pz, x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
-                                     x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
-                                     x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
-        qx = u0 * x_b[i0] + u1 * x_b[i1] + u2 * x_b[i2] - px
-        qy = u0 * x_b[i0 + 1] + u1 * x_b[i1 + 1] + u2 * x_b[i2 + 1] - py
-        qz = u0 * x_b[i0 + 2] + u1 * x_b[i1 + 2] + u2 * x_b[i2 + 2] - pz
-        d2 = qx * qx + qy * qy + qz * qz
+        d2, u0, u1, u2 = triangle_distance2(px, py, pz, x_b, tri, t)
         if d2 < best_d2:
             best_d2 = d2
             best = t
@@ -272,15 +279,7 @@ def max_displacement(x, x_ref, nodes):
 
 @numba.njit(cache=True, fastmath=FASTMATH, inline="always")
 def _point_triangle_d2(x_a, a, x_b, tri, t):
-    i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
-    px, py, pz = x_a[3 * a], x_a[3 * a + 1], x_a[3 * a + 2]
-    u0, u1, u2 = closest_weights(px, py, pz, x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
-                                 x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
-                                 x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
-    qx = u0 * x_b[i0] + u1 * x_b[i1] + u2 * x_b[i2] - px
-    qy = u0 * x_b[i0 + 1] + u1 * x_b[i1 + 1] + u2 * x_b[i2 + 1] - py
-    qz = u0 * x_b[i0 + 2] + u1 * x_b[i1 + 2] + u2 * x_b[i2 + 2] - pz
-    return qx * qx + qy * qy + qz * qz
+    return triangle_distance2(x_a[3 * a], x_a[3 * a + 1], x_a[3 * a + 2], x_b, tri, t)[0]
 
 
 @numba.njit(cache=True, fastmath=FASTMATH)
