@@ -657,3 +657,41 @@ def test_p2_cells_split_into_four_oriented_triangles():
     areas = np.array([area(t) for t in sub])
     assert sub.shape == (4, 3) and np.allclose(areas, area([0, 1, 2]) / 4)
     assert np.all(areas > 0)
+
+
+@pytest.mark.parametrize("kink", [+1.0, -1.0])
+def test_penalty_force_is_conservative_across_a_kink_of_the_master(kink):
+    """A frictionless slave pressed into ply B is carried over a kink of B and back along the
+    same path (B = z = kink·tanθ |x|: +1 a valley, concave as seen from the slave, −1 a
+    ridge). The penalty force derives from ½ k p², p from the distance to the closest point
+    of B's surface (a function of position only), so its work around the closed path is
+    zero: here the trapezoidal sum, O(Δx²). Over a valley the slave projects inside both
+    facets near the kink; keeping the facet it came from while it projects inside it (not
+    the closer one) made p jump up at each change of facet: energy without work, which the
+    4-ply hemisphere's stack showed as a friction tally above the tools' work."""
+    theta = math.radians(10.0)
+    offset = 2 * OFFSET
+    xb, tb = grid_patch(4, 2.0, (0.0, 0.0), z=lambda x, y: kink * math.tan(theta) * np.abs(x))
+    m_a, m_b, dt = 2e-9, 3e-9, 1e-6
+    z0 = offset - 0.05 if kink > 0 else offset - 0.3
+    path = np.concatenate([np.linspace(-1.5, 1.5, 1501), np.linspace(1.5, -1.5, 1501)[1:]])
+    d = _pair_arrays(np.array([[path[0], 0.3, z0]]), xb, m_a, m_b)
+    pair = ContactPair(a=1, b=0, slaves=[0], triangles=tb, offset=offset, mu=0.0, side=1.0)
+    work, f_old, e = 0.0, None, []
+    for step, x in enumerate(path):
+        x_old = d["x_a"][0]
+        d["x_a"][0] = x
+        d["f_a"][:] = 0.0
+        d["f_b"][:] = 0.0
+        _evaluate(pair, d, dt, step)
+        assert pair.n_active == 1
+        f = d["f_a"].copy()
+        if f_old is not None:
+            work += 0.5 * (f_old[0] + f[0]) * (x - x_old)     # the path runs along x only
+        f_old = f
+        e.append(pair.stats[STAT_ENERGY])
+    k = 0.1 * m_a * m_b / (m_a + m_b) / dt ** 2
+    p_max = math.sqrt(2.0 * max(e) / k)
+    # the closed path: the stored energy is back, the work is zero to the trapezoid's error
+    assert e[-1] == pytest.approx(e[0], rel=1e-12)
+    assert abs(work) < 1e-6 * k * p_max ** 2, work / (k * p_max ** 2)

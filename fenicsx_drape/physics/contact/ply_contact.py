@@ -78,27 +78,26 @@ def triangle_distance2(px, py, pz, x_b, tri, t):
 def closest_triangle(px, py, pz, tracked, first, end, cand_tri, cand_d0, motion, reach, tri, x_b):
     """The triangle of B nearest to the point p and p's barycentric weights on it:
     (t, w0, w1, w2), t = −1 when there is none within ``reach``. The triangle ``tracked`` of the
-    last evaluation is kept while p projects inside it; else the candidates
+    last evaluation is the first guess (its distance bounds the scan); the candidates
     cand_tri[first:end] (sorted by their distance cand_d0 at the list's build) are scanned,
-    stopping where the lower bound cand_d0 − motion exceeds ``reach`` or the best distance."""
+    stopping where the lower bound cand_d0 − motion exceeds ``reach`` or the best distance, and
+    a closer one replaces it. Keeping the tracked triangle while p projects inside it is not
+    enough: over a valley of B (concave as seen from p) p projects inside both facets near the
+    kink and the other one is closer, so the gap jumped at each change of facet (energy
+    without work, tests/test_contact.py)."""
     best = -1
     best_d2 = np.inf
     w0 = w1 = w2 = 0.0
-    t = tracked
-    if t >= 0:
-        i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
-        inside, u0, u1, u2 = triangle_projection(px, py, pz,
-                                                 x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
-                                                 x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
-                                                 x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
-        if inside:
-            best = t
-            w0, w1, w2 = u0, u1, u2
-    for c in range(first, end if best < 0 else 0):   # else: no scan
+    if tracked >= 0:
+        best_d2, w0, w1, w2 = triangle_distance2(px, py, pz, x_b, tri, tracked)
+        best = tracked
+    for c in range(first, end):
         lb = cand_d0[c] - motion
         if lb > reach or (lb > 0.0 and lb * lb > best_d2):
             break
         t = cand_tri[c]
+        if t == tracked:
+            continue
         d2, u0, u1, u2 = triangle_distance2(px, py, pz, x_b, tri, t)
         if d2 < best_d2:
             best_d2 = d2
@@ -118,10 +117,10 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
     B), sorted by their distance cand_d0 at the build; ``motion`` bounds how much any distance
     has changed since (2δ, δ the largest node motion), so the scan of a slave's list stops
     at the first d0 − motion beyond both ``reach`` and the best distance found (exact, not a
-    heuristic). The contact triangle of a slave: its previous one, track[s], as long as the
-    slave's projection stays inside it (a triangle containing the projection is the closest
-    one on a surface that does not fold back within the contact reach), else the closest
-    candidate (Euclidean distance to its closest point), then stored in track[s] (−1: none).
+    heuristic). The contact triangle of a slave: the closest candidate (Euclidean distance to
+    its closest point; the previous one, track[s], tried first and kept on a tie), stored in
+    track[s] (−1: none), so the gap is the distance to B's whole surface, a function of the
+    positions only.
     With c the closest point and w its barycentric weights, gap = |x_a − c| − offset along
     u = (x_a − c)/|x_a − c| (= side·n_T over the triangle's interior, n_T the unit normal of
     (x1 − x0) × (x2 − x0); the Euclidean distance keeps the gap continuous across facet kinks),
