@@ -1,7 +1,7 @@
 """P1 against P2 at equal node spacing: cost per step and error at equal wall time.
 
 P1 at lattice spacing h and P2 at 2h have the same nodes (a P2 cell's vertices and mid-edge
-nodes are the P1 lattice of half its size). Three scenes, each on both, aligned lattices (the
+nodes are the P1 lattice of half its size). Four scenes, each on both, aligned lattices (the
 cantilever with "centre" diagonals, the others with their scenes'):
 
 1. Warp cantilever (demos/cantilever_warp.toml with a 50 mm wide strip, so that every P1/P2
@@ -14,7 +14,15 @@ cantilever with "centre" diagonals, the others with their scenes'):
    Error: |δ/δ_ref − 1| of the tip deflection, δ_ref the heavy elastica (tests/references.py).
 2. Bias extension (demos/bias_extension.toml, membrane only). Error: max |F/F_ref − 1| over
    3° ≤ γ_A ≤ 30°, F_ref the three-zone energy method (tests/references.py).
-3. 1-ply hemisphere (demos/hemisphere_1ply.toml, its tension_stiffness_scaling 0.01 on both).
+3. Picture frame (demos/picture_frame.toml: the whole boundary of a 50 mm 0/90 square follows
+   the pinned-frame map to γ = 35°, then held with damping until the ply is at rest). Exact:
+   the shear is kinematic, uniform γ = the frame angle and x = c + A(X − c), and the frame
+   force follows from C12(γ) by the energy method, F = L T(γ)/sin θ with
+   T(γ) = cos γ ∫₀^γ C12 (tests/references.py picture_frame_force). Error: |F/F_ref − 1| at
+   the end of the hold, F from the frame nodes' reactions through the frame mechanism's
+   virtual displacement (as tests/test_picture_frame.py); also max |γ − γ_frame| and
+   max |x − x_exact|.
+4. 1-ply hemisphere (demos/hemisphere_1ply.toml, its tension_stiffness_scaling 0.01 on both).
    Error: max |γ − γ_ref| over the 22 meridian probe points of benchmarks/hemisphere_pareto.py
    (its MeanProbe sampling, and also over the points that stay in-plane stable), γ_ref its
    reference run (P2, 5 mm, cached and shared with that benchmark).
@@ -26,14 +34,15 @@ runs (None outside their range): the error at equal wall time.
 
 Writes p1_vs_p2.json and .png (error against wall time, one panel per scene) into
 benchmarks/results (``--output DIR``: there). Full: P1 25 / 12.5 / 6.25 mm against P2
-50 / 25 / 12.5 mm (cantilever), P1 5 / 2.5 against P2 10 / 5 (bias extension), P1 15 / 7.5
-against P2 30 / 15 (hemisphere): long (the hemisphere reference alone ≈ 20 min when not
-cached). ``--quick``: the coarsest cantilever pair over a tenth of its time, the bias
-extension at P1 10 / P2 20 mm over a fifth, the hemisphere at P1 15 / P2 30 mm against a 20 mm
-P2 reference: a smoke run of every code path in about a minute, into a temporary directory.
-``--only cantilever`` (or bias, hemisphere) runs one scene. ``--hemisphere-unscaled P1`` (or P2)
-runs the hemisphere pairs at the seed's C11 (no tension scaling) against the stored unscaled
-run of benchmarks/hemisphere_reference.py. Speed is never asserted in a test.
+50 / 25 / 12.5 mm (cantilever), P1 5 / 2.5 / 1.25 against P2 10 / 5 / 2.5 (bias extension,
+≈ 20 min; picture frame, ≈ 3 min), P1 15 / 7.5 against P2 30 / 15 (hemisphere): long (the
+hemisphere reference alone ≈ 20 min when not cached). ``--quick``: the coarsest cantilever
+pair over a tenth of its time, the bias extension at P1 10 / P2 20 mm over a fifth, the
+picture frame at P1 12.5 / P2 25 mm (whole run), the hemisphere at P1 15 / P2 30 mm against a
+20 mm P2 reference: a smoke run of every code path in about a minute, into a temporary
+directory. ``--only cantilever`` (or bias, picture, hemisphere; repeatable) runs one scene.
+``--hemisphere-unscaled P1`` (or P2) runs the hemisphere pairs at the seed's C11 (no tension
+scaling) against the stored unscaled run of benchmarks/hemisphere_reference.py. Speed is never asserted in a test.
 """
 
 import argparse
@@ -51,7 +60,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from references import (bias_extension_force, bias_extension_gamma_A,  # noqa: E402
-                        c12_polynomial, heavy_elastica)
+                        c12_polynomial, heavy_elastica, picture_frame_affine,
+                        picture_frame_angles, picture_frame_displacement, picture_frame_force)
 import hemisphere_pareto  # noqa: E402
 
 from fenicsx_drape import compat  # noqa: E402
@@ -75,9 +85,14 @@ QUICK_CANT_END = 0.05
 # bias extension
 H_BIAS, W_BIAS = 150.0, 50.0
 LAW = c12_polynomial([0.088, -0.83, 2.92, -4.01, 2.03])
-BIAS_P1 = (5.0, 2.5)
+BIAS_P1 = (5.0, 2.5, 1.25)
 QUICK_BIAS_P1 = (10.0,)
 QUICK_BIAS_END = 0.02
+
+# picture frame: demos/picture_frame.toml, a 50 mm square sheared to 35° and held
+L_FRAME = 50.0
+PICTURE_P1 = (5.0, 2.5, 1.25)
+QUICK_PICTURE_P1 = (12.5,)
 
 # hemisphere
 HEMI_P1 = (15.0, 7.5)
@@ -142,6 +157,58 @@ def bias(h1, degree, end_time):
     err = float(np.max(np.abs(f[sel] / bias_extension_force(d[sel], H_BIAS, W_BIAS, LAW) - 1)))
     return {"scene": "bias_extension", "degree": degree, "mesh_size_mm": size,
             "node_spacing_mm": h1, "end_time_s": scene.solver.end_time, "error": err,
+            **cost(solver, r)}
+
+
+def frame_force(solver, gamma, centre):
+    """The frame's force F from the run's nodal forces at rest: the clamp's reactions
+    R_i = f_int,i − f_ext,i on the frame nodes do the virtual work of the frame mechanism,
+    Σ R_i·δx_i = F δd with δx_i = A'(γ)(X_i − c) δγ and δd = L sin θ δγ
+    (tests/test_picture_frame.py; A' by central difference of picture_frame_affine)."""
+    st = solver.plies[0]
+    (clamp,) = solver.clamps
+    h = 1e-6
+    dA = np.zeros((3, 3))
+    dA[:2, :2] = (picture_frame_affine(gamma + h) - picture_frame_affine(gamma - h)) / (2 * h)
+    nodes = clamp.nodes[clamp.owned]
+    X = st.ply.X.reshape(-1, 3)[nodes]
+    R = (st.f_int - st.f_ext).reshape(-1, 3)[nodes]
+    dW = float(np.sum(R * ((X - centre) @ dA.T)))
+    theta, _ = picture_frame_angles(picture_frame_displacement(gamma, L_FRAME), L_FRAME)
+    return dW / (L_FRAME * np.sin(theta))
+
+
+def picture(h1, degree):
+    """The pinned-frame picture frame (demos/picture_frame.toml, its 35° ramp and damped hold)
+    at P1 spacing ``h1``. Exact: uniform shear γ = the frame angle, x = c + A(X − c), and the
+    frame force of the energy method F = L T(γ)/sin θ, T(γ) = cos γ ∫₀^γ C12
+    (tests/references.py picture_frame_force). Error: |F/F_ref − 1| at the end of the hold;
+    also max |γ − γ_frame| over the ply and max |x − x_exact|."""
+    size = h1 * degree
+    scene = load_scene(ROOT / "demos" / "picture_frame.toml", [
+        f"ply.0.mesh.size={size}", f"ply.0.mesh.degree={degree}", "output.frames=0",
+        "solver.progress_interval=0.0"])
+    frame = scene.clamps[0]
+    A = np.asarray(frame.affine_matrix)
+    gamma = float(np.arcsin(A[:, 0] @ A[:, 1]))
+    centre = np.array([*frame.center, 0.0])
+    solver = prepare(scene, **QUIET)
+    r = solver.run()
+    F = frame_force(solver, gamma, centre)
+    F_ref, _ = picture_frame_force(picture_frame_displacement(gamma, L_FRAME), L_FRAME,
+                                   c12_polynomial(scene.materials["G1151"].C12_polynomial))
+    st = solver.plies[0]
+    A3 = np.eye(3)
+    A3[:2, :2] = A
+    X = st.ply.X.reshape(-1, 3)[:st.ply.n_owned]
+    x = st.ply.x.reshape(-1, 3)[:st.ply.n_owned]
+    return {"scene": "picture_frame", "degree": degree, "mesh_size_mm": size,
+            "node_spacing_mm": h1, "end_time_s": scene.solver.end_time,
+            "frame_angle_deg": math.degrees(gamma), "frame_force_N": F,
+            "frame_force_ref_N": float(F_ref), "error": abs(F / float(F_ref) - 1.0),
+            "shear_error_max_deg": float(np.degrees(np.abs(np.abs(st.gamma) - gamma).max())),
+            "position_error_max_mm": float(np.abs(x - (centre + (X - centre) @ A3.T)).max()),
+            "kinetic_over_internal": r.energies["kinetic"] / r.energies["internal"],
             **cost(solver, r)}
 
 
@@ -226,6 +293,7 @@ def plot(scenes, path, quick):
     from matplotlib.ticker import NullFormatter
     ylabels = {"cantilever": "tip error |δ/δ_ref − 1|",
                "bias_extension": "max |F/F_ref − 1|, 3°–30°",
+               "picture_frame": "frame force |F/F_ref − 1| at 35°, at rest",
                "hemisphere_1ply": "max |γ − γ_ref| [°], 22 points"}
     names = [n for n in ylabels if scenes.get(n)]
     fig, axes = plt.subplots(1, max(len(names), 1), figsize=(4.6 * max(len(names), 1), 4.2),
@@ -260,7 +328,8 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="tiny sizes, short runs (a smoke run)")
     ap.add_argument("--output", help="directory of the JSON and PNG (benchmarks/results; "
                                      "--quick: a temporary one)")
-    ap.add_argument("--only", choices=("cantilever", "bias", "hemisphere"), action="append",
+    ap.add_argument("--only", choices=("cantilever", "bias", "picture", "hemisphere"),
+                    action="append",
                     help="run only this scene (repeatable)")
     ap.add_argument("--hemisphere-unscaled", choices=("P2", "P1"),
                     help="the hemisphere pairs at the seed's C11 (tension scaling 1) against the "
@@ -269,7 +338,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     out_dir = output_dir(args)
     out_dir.mkdir(parents=True, exist_ok=True)
-    only = set(args.only or ("cantilever", "bias", "hemisphere"))
+    only = set(args.only or ("cantilever", "bias", "picture", "hemisphere"))
     q = args.quick
     scenes = {}
     t0 = time.perf_counter()
@@ -292,6 +361,15 @@ def main(argv=None):
                 report(rows[-1])
         scenes["bias_extension"] = {"reference": "three-zone energy method (tests/references.py)",
                                     "runs": rows, "equal_wall_time": at_equal_wall_time(rows)}
+    if "picture" in only:
+        rows = []
+        for h1 in (QUICK_PICTURE_P1 if q else PICTURE_P1):
+            for degree in (1, 2):
+                rows.append(picture(h1, degree))
+                report(rows[-1])
+        scenes["picture_frame"] = {
+            "reference": "pinned frame: γ the frame angle, F = L T(γ)/sin θ (tests/references.py)",
+            "runs": rows, "equal_wall_time": at_equal_wall_time(rows)}
     if "hemisphere" in only:
         unscaled = args.hemisphere_unscaled
         if unscaled:
