@@ -75,6 +75,10 @@ class PlySpec:
     outline: tuple | None = None
 
 
+#: the displacement components a clamp can hold (ClampSpec.components), in this order
+CLAMP_COMPONENTS = ("x", "y", "z")
+
+
 @dataclass
 class ClampSpec:
     """Prescribed motion of a node set: x(t) = c + Q(s·θ) (I + s(A − I)) (X − c) + s·u.
@@ -97,6 +101,9 @@ class ClampSpec:
     ramp: str = "smooth"
     ramp_time: float | None = None
     slope: str = "clamped"         # bending plies: "clamped" (edge tangent prescribed) or "free"
+    # the components of x̂(t) the nodes follow (the others are free); fewer than three: no
+    # rotation, slope "free", no displacement along a free component
+    components: tuple = CLAMP_COMPONENTS
 
 
 @dataclass
@@ -468,6 +475,7 @@ def validate(data: dict, file: str = "scene") -> Scene:
     tools = _tools(data.get("tool", []), tooling, file)
     contact = (_contact(data.get("contact"), file)
                if ("contact" in data or tooling or tools) else None)
+    _check_partial_clamps(clamps, contact, file)
     out = _Table(data.get("output", {}), "output", file)
     fields = out.get("fields", list, list(spec_default(OutputSpec, "fields")))
     bad = [f for f in fields if f not in OUTPUT_FIELDS]
@@ -852,10 +860,64 @@ def _clamps(raw, ply_names, file) -> list:
         ramp = t.choice(ClampSpec, "ramp", RAMPS)
         ramp_time = t.field(ClampSpec, "ramp_time", float, positive=True)
         slope = t.choice(ClampSpec, "slope", ("clamped", "free"))
+        components = _clamp_components(t)
+        if len(components) < len(CLAMP_COMPONENTS):
+            slope = _partial_clamp(t, components, disp, slope)
         t.finish()
         out.append(ClampSpec(name, ply, box, boundary, disp, A, center, path, axis, angle, ramp,
-                             ramp_time, slope))
+                             ramp_time, slope, components))
     return out
+
+
+def _check_partial_clamps(clamps, contact, file) -> None:
+    """Kinematic contact leaves a node with any clamped component to its clamp
+    (physics/contact/kinematic.py): the free components of a partial clamp's nodes would go
+    through the tools and plies, so the two are refused together."""
+    if contact is None or contact.method == PENALTY:
+        return
+    for c in clamps:
+        if len(c.components) < len(CLAMP_COMPONENTS):
+            raise SceneError(f"{file}: [clamp '{c.name}'] components: holds only "
+                             f"{', '.join(c.components)}, which kinematic contact ([contact] "
+                             f"method = \"{contact.method}\") does not support (it leaves a node "
+                             f"with a held component to its clamp): hold all three components or "
+                             f"use method = \"{PENALTY}\"")
+
+
+def _clamp_components(t: _Table) -> tuple:
+    """A clamp's ``components``: a non-empty list of distinct names among x, y, z (default
+    all three), returned in the order x, y, z."""
+    default = spec_default(ClampSpec, "components")
+    v = t.get("components", list, list(default))
+    names = ", ".join(f'"{c}"' for c in CLAMP_COMPONENTS)
+    if not isinstance(v, list) or not v:
+        raise t.err("components", f"expected a non-empty list of {names}, got {v!r}")
+    bad = [c for c in v if c not in CLAMP_COMPONENTS]
+    if bad:
+        raise t.err("components", f"unknown component(s) {bad!r}; known: {names}")
+    twice = sorted({c for c in v if v.count(c) > 1})
+    if twice:
+        raise t.err("components", f"component(s) given twice: {twice!r}")
+    return tuple(c for c in CLAMP_COMPONENTS if c in v)
+
+
+def _partial_clamp(t: _Table, components, disp, slope) -> str:
+    """The checks of a clamp holding only some components; returns its slope ("free": an edge
+    tangent is not prescribed by some of the position components). Refused: a rotation (it
+    mixes the components, so half of it is no rigid motion), ``slope = "clamped"`` and a
+    displacement along a free component (it would be ignored)."""
+    held = ", ".join(components)
+    if "rotation" in t.data:
+        raise t.err("rotation", f"a clamp holding only some components ({held}) cannot rotate: "
+                                f"hold all three, or leave out the rotation")
+    if "slope" in t.data and slope == "clamped":
+        raise t.err("slope", f'a clamp holding only some components ({held}) cannot prescribe '
+                             f'the edge tangent: slope = "free" (the default for it)')
+    free = [c for k, c in enumerate(CLAMP_COMPONENTS) if c not in components and disp[k] != 0.0]
+    if free:
+        raise t.err("displacement", f"nonzero along {', '.join(free)}, which the clamp does not "
+                                    f"hold (components = {list(components)})")
+    return "free"
 
 
 def _edge_moments(raw, plies, materials, file) -> list:

@@ -18,7 +18,7 @@ from fenicsx_drape import compat
 from fenicsx_drape.physics.material import C12_POLYNOMIAL, C12_TABLE, FabricLaw, shear_angle
 from fenicsx_drape.model.plies import (aligned_lattice, fibre_alignment, mesh_quality, read_mesh_file,
                     unstructured_mesh)
-from fenicsx_drape.scene import MaterialSpec, Scene, SceneError
+from fenicsx_drape.scene import CLAMP_COMPONENTS, MaterialSpec, Scene, SceneError
 from fenicsx_drape.model.discretisation import build_ply
 from fenicsx_drape.model.outline import outline_lattice
 from fenicsx_drape.model.placement import hemisphere_tooling
@@ -112,7 +112,8 @@ def ply_yarn_layout(scene: Scene, spec, ply, comm, points, cells, in_plane: bool
     (D = in_plane_bending of each family; interior hinges only: no clamp holds the yarns'
     in-plane direction and no edge moment acts on them; its stable-step bound the larger of
     the two families', the clamped nodes left out)."""
-    clamps = [NodeSet(c.name, c.box, c.boundary, c.slope == "clamped" and not in_plane)
+    clamps = [NodeSet(c.name, c.box, c.boundary, c.slope == "clamped" and not in_plane,
+                      held=c.components == CLAMP_COMPONENTS)
               for c in scene.clamps if c.ply == spec.name]
     moments = ([] if in_plane else
                [NodeSet(e.name, e.box) for e in scene.edge_moments if e.ply == spec.name])
@@ -203,7 +204,8 @@ def build_clamps(scene: Scene, plies, comm) -> list:
                             affine_path=c.affine_path,
                             facets=(boundary_facets_in(ply, c.box, c.boundary)
                                     if ply.has_bending else None),
-                            slope=c.slope == "clamped"))
+                            slope=c.slope == "clamped",
+                            components=tuple(CLAMP_COMPONENTS.index(a) for a in c.components)))
     return clamps
 
 

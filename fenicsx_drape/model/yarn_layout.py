@@ -44,6 +44,7 @@ class NodeSet:
     box: dict | None = None
     boundary: bool = False
     slope: bool = True           # a clamp holding the slope of its line ends
+    held: bool = True            # all three components held (left out of the stable-step bound)
 
 
 @dataclass
@@ -90,7 +91,8 @@ def node_set_mask(points, cells, s: NodeSet) -> np.ndarray:
 def global_layout(points, cells, warp_angle, D11, D22, z, areal_density, clamps, moments):
     """Everything of the ply's yarn bending in lattice numbering (on the rank that holds the
     lattice): a dict of arrays (module docstring). ``clamps``: :class:`NodeSet` of every clamp
-    of the ply (the slope ones get end hinges; all are held in the stable-step bound);
+    of the ply (the slope ones get end hinges; those holding all three components are held in
+    the stable-step bound, a partial clamp's nodes are not: their free components move);
     ``moments``: :class:`NodeSet` of its edge moments (their boxes). Hinges of a family with
     D = 0 are left out."""
     points = np.asarray(points, dtype=float)[:, :2]
@@ -101,7 +103,8 @@ def global_layout(points, cells, warp_angle, D11, D22, z, areal_density, clamps,
     masks = []
     for c in clamps:
         m = node_set_mask(points, cells, c)
-        held |= m
+        if c.held:
+            held |= m
         if c.slope:
             sloped |= m
             masks.append((c.name, m))

@@ -77,10 +77,13 @@ class Clamp:
     affine_path: str = "linear"
     facets: np.ndarray | None = None   # local boundary facets whose nodes are all clamped
     slope: bool = True                 # bending plies: prescribe the edge tangent (normal n̂(t))
-    entries: np.ndarray = field(init=False)
+    components: tuple = (0, 1, 2)      # the components held (0, 1, 2 = x, y, z); the others free
+    held: np.ndarray = field(init=False)      # ``components`` as an index array
+    entries: np.ndarray = field(init=False)   # the held entries 3i + c, node by node
 
     def __post_init__(self):
-        self.entries = (3 * self.nodes[:, None] + np.arange(3)[None, :]).ravel()
+        self.held = np.asarray(self.components, dtype=np.int64)
+        self.entries = (3 * self.nodes[:, None] + self.held[None, :]).ravel()
 
     def map_at(self, t: float):
         """(M, s u) of x̂(t) = c + M (X − c) + s u, M = Q(sθ)(I + s(A − I))."""
@@ -96,12 +99,13 @@ class Clamp:
         return self.center + (self.X - self.center) @ M.T + su
 
     def apply(self, t: float, x: np.ndarray, v: np.ndarray, dt: float) -> None:
-        """Move the clamped entries of x to x̂(t) and set v = (x̂ − x_old)/Δt (x_old = x − Δt v
-        before the move), in place: no per-step arrays (the step loop calls it every step)."""
+        """Move the clamped entries of x (the held components of its nodes) to x̂(t) and set
+        v = (x̂ − x_old)/Δt (x_old = x − Δt v before the move), in place: no per-step arrays
+        (the step loop calls it every step)."""
         if not hasattr(self, "_Xc"):
             self._Xc = np.ascontiguousarray(self.X - self.center)
         M, su = self.map_at(t)
-        _apply_clamp(x, v, self.nodes, self._Xc, self.center, M, su, dt)
+        _apply_clamp(x, v, self.nodes, self._Xc, self.center, M, su, dt, self.held)
 
     def normal(self, t: float) -> np.ndarray:
         """Prescribed unit normal n̂(t) of a clamped edge: the clamp's rotation applied to e_z
@@ -118,11 +122,12 @@ class Clamp:
 
 
 @numba.njit(cache=True, fastmath=True)
-def _apply_clamp(x, v, nodes, Xc, center, M, su, dt):
-    """x̂_i = c + M Xc_i + s u for the clamped nodes; v_i = (x̂_i − (x_i − Δt v_i))/Δt."""
+def _apply_clamp(x, v, nodes, Xc, center, M, su, dt, held):
+    """x̂_i = c + M Xc_i + s u for the clamped nodes, the components r ∈ ``held`` of each;
+    v_i = (x̂_i − (x_i − Δt v_i))/Δt."""
     for k in range(nodes.shape[0]):
         d = 3 * nodes[k]
-        for r in range(3):
+        for r in held:
             xn = center[r] + M[r, 0] * Xc[k, 0] + M[r, 1] * Xc[k, 1] + M[r, 2] * Xc[k, 2] + su[r]
             v[d + r] = (xn - (x[d + r] - dt * v[d + r])) / dt
             x[d + r] = xn

@@ -9,7 +9,8 @@ A clamp's reaction at the last completed step is the force that made its prescri
 Δt the velocity step of that step (½(Δt_old + Δt_new) at a change of the step), f_int(xₙ) the
 internal force at its start (kept before the step, :meth:`History.before_step`), plus the
 internal force of an implicit term over the step (``PlyState.f_implicit``: the implicit yarn
-tension at xₙ₊₁, solver.tension_step).
+tension at xₙ₊₁, solver.tension_step), summed over the clamp's held entries: a component the
+clamp leaves free (``[[clamp]] components``) reports 0.
 """
 
 from __future__ import annotations
@@ -72,16 +73,19 @@ class History:
 
 def reactions(solver, f_int) -> dict:
     """Σ over each clamp's owned nodes of R = m (v_{n+½} − v_{n−½})/Δt + f_int − f_ext at the
-    last completed step, ``f_int`` the plies' internal forces at its start (collective)."""
+    last completed step, ``f_int`` the plies' internal forces at its start (collective): the
+    held components' (0 on those a clamp leaves free, ``Clamp.components``)."""
     out = {}
     for c in solver.clamps:
         st = solver.plies[c.ply]
-        e = c.entries.reshape(-1, 3)[c.owned].ravel()
+        k = len(c.held)
+        e = c.entries.reshape(-1, k)[c.owned].ravel()
         R = (st.ply.mass[e] * (st.v[e] - st.v_old[e]) / solver.last_velocity_step
              + f_int[c.ply][e] - st.f_ext[e])
         if st.f_implicit is not None:
             R += st.f_implicit[e]          # the implicit yarn tension of the step
-        out[c.name] = R.reshape(-1, 3).sum(axis=0)
+        out[c.name] = np.zeros(3)
+        out[c.name][c.held] = R.reshape(-1, k).sum(axis=0)
     names = list(out)
     total = solver.comm.allreduce(np.array([out[n] for n in names]).reshape(-1, 3) if names
                                   else np.zeros((0, 3)), op=MPI.SUM)
