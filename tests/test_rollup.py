@@ -52,12 +52,11 @@ up before 0.2 s; C12 = [10]: 4e-3 mm at 200° already), nor does in-plane yarn b
 (material.in_plane_bending = 1 N·mm: the strip reaches 351° and breaks up at 0.3 s, under the
 full moment; 100 N·mm: drifts from 200°), so neither a narrow strip nor a stiffer shear or
 in-plane bending gives a legitimate closed test. What does: the strip held laterally, y = Y on
-every node (:class:`LateralRestraint`). The closed form is a planar elastica in the x–z plane,
-y = Y everywhere, so the restraint does no work in it and the answer stays exact; it takes out
-the lateral drift of the mode (the twist it leaves free does not grow: the tip's corners end
-0.017 mm apart in z at h = 5 mm). The scene format's clamps hold all three components of their
-nodes, so the restraint is added to the solver here, as a projection of the step's end (where
-the implicit tension and the kinematic contact sit).
+every node (:data:`LATERAL`: a second [[clamp]] over the whole ply holding y only, zero
+displacement). The closed form is a planar elastica in the x–z plane, y = Y everywhere, so the
+restraint does no work in it and the answer stays exact; it takes out the lateral drift of the
+mode (the twist it leaves free does not grow: the tip's corners end 0.017 mm apart in z at
+h = 5 mm).
 
 The P1 strip then closes to round-off: a chain of equal hinges is a regular polygon (§4c), and
 measured the tip is 1.4e-6 / 3.3e-6 / 4.3e-6 L from the root at h = 10 / 5 / 2.5 mm, M11/m in
@@ -68,6 +67,8 @@ that rigid end segment), so the bending energy is U (1 − h/L), the clamp hinge
 the moment's work less the damping is U (1 − h/(2L)), U = 2π² D11 W/L: the continuum's energy
 at O(h) (measured 19.690, −0.518 and 20.210 N·mm at h = 5, U = 20.726).
 """
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -86,6 +87,15 @@ ROTATED = ["clamp.clamp.rotation={axis = [1.0, 2.0, 3.0], angle = 120.0}",
 #: P1 at the real yarn stiffness, G1151's D12 = 0 and C12, the tension implicit
 P1 = ["output.frames=0", "solver.progress_interval=0", "solver.tension_stiffness_scaling=1.0",
       'solver.yarn_tension = "implicit"']
+#: the lateral restraint of the P1 runs (module docstring): y = Y on every node of the strip,
+#: x and z free; after the root clamp, whose nodes it holds in y too
+LATERAL = """
+[[clamp]]
+name = "lateral"
+ply = "strip"
+box = {}
+components = ["y"]
+"""
 #: the only rigid rotations the lateral restraint lets the strip make: about an axis along y
 ROTATED_Y = ["clamp.clamp.rotation={axis = [0.0, 1.0, 0.0], angle = 120.0}",
              "clamp.clamp.rotation.center=[0.0, 5.0]"]
@@ -141,33 +151,18 @@ def test_full_circle_rotated():
     check_energies(e)
 
 
-class LateralRestraint:
-    """y = Y on every owned node of a ply (PlyState ``state``, one process): a projection of the
-    step's end, x_y ← Y and v_y ← (Y − x_y,ₙ)/Δt as a clamp moves its entries, first in
-    ExplicitSolver.projections so that the implicit tension sees the y entries held; they are
-    marked clamped (PlyState.clamped), a support's entries, whose work the balance counts as
-    external (none: y does not move)."""
-
-    def __init__(self, state):
-        self.state = state
-        self.entries = np.arange(1, state.n3, 3)
-        self.Y = state.ply.X[self.entries].copy()
-        state.clamped[self.entries] = True
-
-    def project(self, dt, dt_x, damping):
-        x, v, e = self.state.ply.x, self.state.v, self.entries
-        x_old = x[e] - dt_x * v[e]
-        v[e] = (self.Y - x_old) / dt_x
-        x[e] = self.Y
-
-
-def roll_p1(h, *extra):
-    """demos/rollup.toml on P1 at lattice size h, held laterally (module docstring); returns
-    (|tip − root| / L, M / m of the warp hinges, M / m of the weft hinges, the energies)."""
+def roll_p1(tmp_path, h, *extra):
+    """demos/rollup.toml on P1 at lattice size h, held laterally (module docstring, the scene
+    written to ``tmp_path`` with :data:`LATERAL`); returns (|tip − root| / L, M / m of the warp
+    hinges, M / m of the weft hinges, the energies)."""
     comm = MPI.COMM_WORLD
     assert comm.size == 1
+    path = tmp_path / "rollup_lateral.toml"
+    path.write_text(Path("demos/rollup.toml").read_text() + LATERAL)
     mesh = f'ply.0.mesh={{kind = "aligned", size = {h}, degree = 1, diagonals = "centre"}}'
-    scene = load_scene("demos/rollup.toml", P1 + [mesh] + list(extra))
+    scene = load_scene(path, P1 + [mesh] + list(extra))
+    lateral = scene.clamps[-1]
+    assert lateral.components == ("y",) and lateral.displacement == (0.0, 0.0, 0.0)
     material = scene.materials["G1151"]
     assert material.C11 == material.C22 == 1e4 and material.D12 == 0.0
     assert scene.solver.tension_stiffness_scaling == 1.0
@@ -176,7 +171,6 @@ def roll_p1(h, *extra):
     assert scene.edge_moments[0].moment == pytest.approx(m, rel=1e-12)
     solver = prepare(scene, comm, log=lambda *a, **k: None)
     (state,) = solver.plies
-    solver.projections.insert(0, LateralRestraint(state))
     r = solver.run(None)
     tip_x = np.array(r.probes["tip"]["position"])
     root_x = np.array(r.probes["root"]["position"])
@@ -218,23 +212,23 @@ def check_p1(gap, M11, M22, e, h, rotated=False):
 
 
 @pytest.mark.parametrize("h", [10.0, 5.0])
-def test_full_circle_p1(h):
-    check_p1(*roll_p1(h), h)
+def test_full_circle_p1(tmp_path, h):
+    check_p1(*roll_p1(tmp_path, h), h)
 
 
 @pytest.mark.slow
-def test_full_circle_p1_fine():
-    check_p1(*roll_p1(2.5), 2.5)
+def test_full_circle_p1_fine(tmp_path):
+    check_p1(*roll_p1(tmp_path, 2.5), 2.5)
 
 
 @pytest.mark.slow
-def test_full_circle_p1_explicit_tension():
+def test_full_circle_p1_explicit_tension(tmp_path):
     """The same with the tension explicit (542 thousand steps at h = 5 mm): the same ring."""
-    check_p1(*roll_p1(5.0, 'solver.yarn_tension = "explicit"'), 5.0)
+    check_p1(*roll_p1(tmp_path, 5.0, 'solver.yarn_tension = "explicit"'), 5.0)
 
 
-def test_full_circle_p1_rotated():
+def test_full_circle_p1_rotated(tmp_path):
     """The roll-up while the root clamp turns the whole setup rigidly by 120° about an axis
     along y (the only rotations the lateral restraint allows): the tip still closes on the
     clamp, 2π + 120° of rotation of the end segment."""
-    check_p1(*roll_p1(5.0, *ROTATED_Y), 5.0, rotated=True)
+    check_p1(*roll_p1(tmp_path, 5.0, *ROTATED_Y), 5.0, rotated=True)
