@@ -85,7 +85,9 @@ class ClampSpec:
 
     ``s(t)`` is the ramp (smooth step, linear, or 1), A the in-plane affine map (identity by
     default), u the translation reached at the end of the ramp and Q(s·θ) an optional rigid
-    rotation about ``rotation_axis`` through the centre c (ramped with the same s).
+    rotation about ``rotation_axis`` through the centre c (ramped with the same s). Only the
+    ``components`` of the nodes follow it (a symmetry or guide condition when fewer than three);
+    the others are free nodes' components.
     """
 
     name: str

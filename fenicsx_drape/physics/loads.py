@@ -60,7 +60,8 @@ def affine_at(A: np.ndarray, s: float, path: str) -> np.ndarray:
 
 @dataclass
 class Clamp:
-    """A node set of one ply with a prescribed motion (see :class:`scene.ClampSpec`)."""
+    """A node set of one ply with a prescribed motion of its held ``components`` (see
+    :class:`scene.ClampSpec`)."""
 
     name: str
     ply: int                      # index into the solver's plies

@@ -14,8 +14,8 @@ mass-proportional damping c,
     m (v_{n+½} − v_{n−½}) / Δt = f_ext + f_c − f_int(xₙ) − c m (v_{n+½} + v_{n−½}) / 2,
     x_{n+1} = xₙ + Δt v_{n+½};
 
-clamped nodes follow their prescribed positions x̂(t): x_{n+1} = x̂(t_{n+1}),
-v_{n+½} = (x_{n+1} − xₙ)/Δt. The forces are those of the terms
+clamped entries (the held components of the clamps' nodes) follow their prescribed positions
+x̂(t): x_{n+1} = x̂(t_{n+1}), v_{n+½} = (x_{n+1} − xₙ)/Δt. The forces are those of the terms
 (:mod:`fenicsx_drape.physics.term`), which the loop runs without knowing their physics; the
 energy balance (solver.energy), the history (solver.history), the step and following it
 (solver.time_step), the frames (solver.schedule), the progress line (solver.progress) and the
