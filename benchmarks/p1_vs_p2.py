@@ -48,7 +48,7 @@ scaling) against the stored unscaled run of benchmarks/hemisphere_reference.py. 
 import argparse
 import json
 import math
-import platform
+import os
 import sys
 import tempfile
 import time
@@ -64,7 +64,6 @@ from references import (bias_extension_force, bias_extension_gamma_A,  # noqa: E
                         picture_frame_angles, picture_frame_displacement, picture_frame_force)
 import hemisphere_pareto  # noqa: E402
 
-from fenicsx_drape import compat  # noqa: E402
 from fenicsx_drape.run import prepare  # noqa: E402
 from fenicsx_drape.scene import ProbeSpec, load_scene  # noqa: E402
 
@@ -154,9 +153,13 @@ def bias(h1, degree, end_time):
                - np.array([x[0] for x in h["reactions"]["fixed"]]))
     gA = np.degrees(bias_extension_gamma_A(d, H_BIAS, W_BIAS))
     sel = (gA >= 3.0) & (gA <= 30.0)
-    err = float(np.max(np.abs(f[sel] / bias_extension_force(d[sel], H_BIAS, W_BIAS, LAW) - 1)))
+    rel = f[sel] / bias_extension_force(d[sel], H_BIAS, W_BIAS, LAW) - 1
+    worst = int(np.argmax(np.abs(rel)))
     return {"scene": "bias_extension", "degree": degree, "mesh_size_mm": size,
-            "node_spacing_mm": h1, "end_time_s": scene.solver.end_time, "error": err,
+            "node_spacing_mm": h1, "end_time_s": scene.solver.end_time,
+            "error": float(abs(rel[worst])), "gamma_A_at_max_error_deg": float(gA[sel][worst]),
+            "force_error_at_gamma_A": {f"{g:g}": float(np.interp(g, gA[sel], rel))
+                                       for g in (3, 5, 10, 15, 20, 25, 30)},
             **cost(solver, r)}
 
 
@@ -286,7 +289,7 @@ def report(row):
           f"{row['ns_per_node_step']:.0f} ns/node-step", flush=True)
 
 
-def plot(scenes, path, quick):
+def plot(scenes, path, quick, note=""):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -318,6 +321,7 @@ def plot(scenes, path, quick):
         ax.yaxis.set_minor_formatter(NullFormatter())
         ax.legend(fontsize=8)
     fig.suptitle("P1 (h) against P2 (2h), same nodes; labels: node spacing [mm]"
+                 + (f"; {note}" if note else "")
                  + (" — quick smoke run, not a measurement" if quick else ""), fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -341,6 +345,7 @@ def main(argv=None):
     only = set(args.only or ("cantilever", "bias", "picture", "hemisphere"))
     q = args.quick
     scenes = {}
+    start = hemisphere_pareto.machine()          # commit, date, load when started
     t0 = time.perf_counter()
     if "cantilever" in only:
         rows = []
@@ -388,12 +393,12 @@ def main(argv=None):
             "reference": {"run": what, **ref_settings,
                           "cached": cached, "wall_time_s": ref["wall_time_s"]},
             "runs": rows, "equal_wall_time": at_equal_wall_time(rows)}
-    meta = {"dolfinx": compat.DOLFINX_VERSION, "machine": platform.machine(),
-            "python": platform.python_version(), "quick": q, "ranks": 1,
+    meta = {**start, "load_average_end": list(os.getloadavg()), "quick": q,
             "total_time_s": time.perf_counter() - t0}
     (out_dir / "p1_vs_p2.json").write_text(json.dumps({"meta": meta, "scenes": scenes},
                                                       indent=1, default=float))
-    plot(scenes, out_dir / "p1_vs_p2.png", q)
+    plot(scenes, out_dir / "p1_vs_p2.png", q,
+         f"{start['date_utc'][:10]}, commit {(start['git_commit'] or '?')[:7]}")
     print(f"wrote {out_dir / 'p1_vs_p2.json'} and .png")
 
 
