@@ -75,8 +75,12 @@ on in proportion to their area (:func:`touching_weights`, :func:`apply_load`), n
 the predictor (it would push them into what they lie on) but the normal force that widens the
 friction cone of its own contact (:func:`load_friction`) and, passed down the stack through
 the contact triangles' weights (:func:`transmit_load`), of every interface below to the die,
-whose reaction it is. Its passes come first and once a step, so that the tools that hold the
-plies and the pairs have the last word on a pinched node.
+whose reaction it is. Its passes come first in every sweep, so that the tools that hold the
+plies and the pairs have the last word on a pinched node: in the first sweep of a step on every
+node it finds in it, in the later ones on those that lie on nothing only, which it so holds
+down (pushed in the first sweep alone, a crest was pushed back into it by the pair below, by
+half the penetration the pair closed, and stayed there: a third of a ply on the flange of the
+4-ply hemisphere). Its penetration is measured where it goes at t_{n+1}, at its placement.
 
 With the implicit yarn tension the projection is made in passes, the tension solved again
 between them (solver.tension_step CoupledProjection): those passes use

@@ -585,9 +585,8 @@ class ContactModel(Term):
                 tc.resting_load[:] = 0.0
                 before = tc.stats[3:6].copy()
                 apply_load(nodes, n, w, scale, tc.resting_load, tc.stats)
-                if nodes.size:
-                    tc.stats[1] = max(tc.stats[1],
-                                      residual_penetration(nodes, g, tc.offset, st.clamped))
+                if nodes.size:      # the penetration left at t_{n+1} (finish_projection)
+                    tc.stats[1] = residual_penetration(nodes, g, tc.offset, st.clamped)
                 tool.force_on_plies += tc.stats[3:6] - before
 
     def project(self, dt: float, dt_x: float, damping: float) -> None:
@@ -685,17 +684,22 @@ class ContactModel(Term):
         SWEEP_TOLERANCE of its offset (a stack on a tool); a resting tool's load widens the
         cones of the first sweep of the first pass. Several passes a step
         (solver.tension_step CoupledProjection: the implicit tension moves the nodes between
-        them): the resting tools push in the first only, and with ``step.accumulate`` the
-        tools' impulses are those of :func:`kinematic_tool_contact_accumulated`, whose Coulomb
-        cone bounds the step's whole friction impulse by μ times its whole normal impulse and
-        load, in every pass. On several ranks (``gathered``) the tools correct each rank's
-        owned nodes, every rank sweeps the pairs on the gathered plies, and takes its owned
-        nodes back."""
+        them): the resting tools push every node they find in them in the first sweep of
+        the first pass, and after it the nodes that lie on nothing only (:meth:`_project_tools`);
+        with ``step.accumulate`` the tools' impulses are those of
+        :func:`kinematic_tool_contact_accumulated`, whose Coulomb cone bounds the step's whole
+        friction impulse by μ times its whole normal impulse and load, in every pass. Before
+        every sweep but the step's first the tools' candidate lists are checked against the
+        motion so far, the sweeps' own included (:meth:`_check_candidates`). On several ranks
+        (``gathered``) the tools correct each rank's owned nodes, every rank sweeps the pairs
+        on the gathered plies, and takes its owned nodes back."""
         dt, dt_x, damping = step.dt, step.dt_x, step.damping
         again = step.passes > 0
         converged = not self.pairs
         for sweep in range(MAX_SWEEPS):
             pressed = self._pressed if sweep == 0 and not again else self._unpressed
+            if sweep > 0 or again:
+                self._check_candidates(step)
             self._project_tools(step.listed, step.v_tools, dt, dt_x, damping, pressed,
                                 self._pressed if step.accumulate else None)
             self.sweeps += 1
@@ -733,11 +737,11 @@ class ContactModel(Term):
                 pair.stats[0] = n
         for tool, _, tc in self.tool_pairs:
             tool.force_on_plies += tc.stats[3:6]
-        # the dissipation of the step's impulses, with the nodes' final velocities
-        for (_, k, tc), (nodes, _, _, _), (ff, fn, sums) in zip(self.tool_pairs, step.listed,
-                                                                self._impulses_tool):
+        # the dissipation of the step's impulses, with the nodes' final velocities (over all
+        # the ply's nodes: a list built again within the step may have lost one they moved)
+        for (_, k, tc), (ff, fn, sums) in zip(self.tool_pairs, self._impulses_tool):
             st = self.plies[k]
-            w_fric, w_norm = impulse_work(nodes, ff, fn, st.v_old, st.v, dt)
+            w_fric, w_norm = impulse_work(self._owned_nodes[k], ff, fn, st.v_old, st.v, dt)
             tc.acc[ACC_FRICTION] += sums[0] - w_fric
             tc.acc[ACC_DAMPING] += sums[1] - w_norm
             sums[:] = 0.0
@@ -748,11 +752,14 @@ class ContactModel(Term):
             wfb, wnb = impulse_work(pair.b_nodes, fb, nb, B.v_old, B.v, dt)
             pair.acc[ACC_FRICTION] -= wfa + wfb
             pair.acc[ACC_DAMPING] -= wna + wnb
-        # what the corrections left (a node under two tools, a curved surface's projection; a
-        # resting tool's: at its placement)
+        # what the corrections left (a node under two tools, a curved surface's projection),
+        # over lists valid for the final positions; a resting tool's at its placement, where
+        # it goes at t_{n+1} (_place_resting_tools: here it is still where it was at tₙ, on
+        # the nodes it rests on that the tools below and the pairs moved up)
+        self._check_candidates(step)
         for i, ((tool, k, tc), (nodes, near, g, n)) in enumerate(zip(self.tool_pairs,
                                                                      step.listed)):
-            if nodes.size:
+            if nodes.size and i not in self._resting_pairs:
                 st = self.plies[k]
                 tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
                 tc.stats[1] = residual_penetration(nodes, g, tc.offset, st.clamped)
@@ -764,19 +771,38 @@ class ContactModel(Term):
         self.search_time += search
         self.contact_time += time.perf_counter() - step.t0 - search
 
+    def _check_candidates(self, step: "ProjectionStep") -> None:
+        """The tool pairs' candidate lists of the step (``step.listed``) checked again against
+        the motion since their build, the projection's own included, and built again where it
+        exceeds the skin (:meth:`_tool_candidates`): a sweep can move a node by more than the
+        skin (a stack pushed down by a resting tool, a pair's correction), and a node that was
+        farther than offset + skin from a tool at the build and not in its list would pass
+        into the tool uncorrected and unreported."""
+        self._tool_motion = [None] * len(self.plies)
+        step.listed = [self._tool_candidates(i, k) for i, (_, k, _) in enumerate(self.tool_pairs)]
+
     def _project_tools(self, listed, v_tools, dt, dt_x, damping, pressed, cone=None) -> None:
         """One pass of every tool over its candidate nodes (:func:`kinematic_tool_contact`;
         ``cone`` not None: :func:`kinematic_tool_contact_accumulated` with the loads ``cone``
         in every pass)."""
-        # the resting tools first and in the first sweep only: the tools that hold the plies
-        # (the die) and the pairs have the last word, a pinched node ends on the die
+        # the resting tools first: the tools that hold the plies (the die) and the pairs have
+        # the last word, a pinched node ends on the die. In the first sweep a resting tool
+        # pushes every node it finds in it; in the later ones (and passes) only those that lie
+        # on nothing (not ``supported`` by the sweeps so far: a wrinkle's crest, a fold of the
+        # ply below), which it holds down as a wall in every sweep, else the pairs would put
+        # them back into it (it rests on the others, :meth:`_place_resting_tools`)
         rows = list(enumerate(zip(self.tool_pairs, listed, v_tools, self._impulses_tool)))
         rows.sort(key=lambda r: r[0] not in self._resting_pairs)
         for i, ((tool, k, tc), (nodes, near, g, n), (v_tool, v_mean), (ff, fn, sums)) in rows:
-            if nodes.size == 0 or (i in self._resting_pairs and pressed is self._unpressed):
+            if nodes.size == 0:
                 continue
             st = self.plies[k]
             tool.geometry.gap_at_nodes(st.ply.x, nodes, g, n, near)
+            if i in self._resting_pairs and pressed is self._unpressed:
+                free = self.supported[k][nodes] == 0
+                nodes, g, n = nodes[free], g[free], n[free]
+                if nodes.size == 0:
+                    continue
             # a resting tool pushes what lies on nothing: its pushes neither support a node nor
             # use the load it rests with (its friction there: load_friction); their reaction is
             # that of its own motion
