@@ -31,20 +31,24 @@ while its overrides and the scene files are unchanged, ``--fresh`` reruns):
   C11 unscaled (explicit tension, penalty contact at the scene's factors and step safety);
   not among the default cases (about an hour here): ``--cases 4ply_unscaled``;
 - ``4ply_new_10mm``: the new scheme on P1 10 mm lattices (a quarter of the cells, a quarter
-  of the steps: the bending step grows as h²), scored against 4ply_unscaled as the converged
-  answer.
+  of the steps: the bending step grows as h²);
+- ``4ply_unscaled_10mm``: the 4-ply reference on those 10 mm lattices (about 10 min here);
+- ``4ply_p1_scaled_10mm``: the plain explicit scheme there with the scene's C11 × 0.03 and
+  penalty contact (the old demo's scheme on P1);
+- ``<each of the three 10 mm cases>_inplane``: the same with in-plane yarn bending
+  D_g = 10 N·mm (:data:`IN_PLANE`): without it a yarn compressed beyond C12/C11 ≈ 1e-5 has no
+  in-plane stability at the real C11, and the reference's margin is negative at most probes.
 
-The 4-ply rows are scored against ``4ply_unscaled`` when it is stored and its energy balance
-is within :data:`REFERENCE_BALANCE` (``4ply_vs_unscaled``: the largest |γ − γ_ref| over the 22
-points of every ply, and the cap's, r ≤ 40 mm); else the summary says why it is rejected. The
-run stored on 2026-12-25 is rejected: its balance ended at −47.8 % (at the default contact
-factors and s = 0.9 it had reached −10 % by t = 0.16 s), while the same explicit scheme on one
-ply closes to 0.22 %: the plain explicit scheme with penalty ply–ply contact at the real C11
-loses energy on the stack, a defect not yet found.
-
-The 4-ply cases have no unscaled reference; they are compared with each other at the same 22
-points on every ply, and each ply's shear range (the least and largest γ of its cells' quadrature
-points at the end) is recorded. Every row has steps, the step and what limits it, wall time,
+The 4-ply rows are scored against each reference of :data:`REFERENCES_4PLY` that is stored and
+whose energy balance is within :data:`REFERENCE_BALANCE` (``4ply_vs_unscaled``, per reference:
+the largest |γ − γ_ref| over the 22 points of every ply, the cap's, r ≤ 40 mm, the RMS, and
+whether the row ran on the reference's mesh); a reference scores only the rows of its own
+model (with or without in-plane bending). A rejected reference is named with its balance in
+``4ply_references_rejected``. The 5 mm run stored on 2026-12-25 is rejected (−47.8 %): the
+penalty ply–ply contact kept a slave's triangle while the slave projected inside it, so the
+gap jumped at every change of facet over a valley of the lower ply, energy without work (fixed
+since; the 10 mm references close to 0.02 %). Each ply's shear range (the least and largest γ
+of its cells' quadrature points at the end) is recorded. Every row has steps, the step and what limits it, wall time,
 energies and balance, K/U, the penetration, the implicit tension's sweep counts.
 
 Writes ``hemisphere_new_scheme.json`` and ``.png`` (``--quick``: ``*_quick.*``; into
@@ -126,7 +130,20 @@ CASES = {
     "4ply_new": ("4ply", NEW_4PLY),
     "4ply_unscaled": ("4ply", UNSCALED_4PLY),
     "4ply_new_10mm": ("4ply", dict(NEW, **{"ply.{k}.mesh.size": "10.0"})),
+    "4ply_unscaled_10mm": ("4ply", dict(UNSCALED_4PLY, **{"ply.{k}.mesh.size": "10.0"})),
+    "4ply_p1_scaled_10mm": ("4ply", {"ply.{k}.mesh.size": "10.0", "ply.{k}.mesh.degree": "1",
+                                     "solver.yarn_tension": '"explicit"',
+                                     "contact.method": '"penalty"'}),
 }
+#: the 10 mm cases again with in-plane yarn bending D_g = 10 N·mm (docs/method.md §4c): at the
+#: real C11 a yarn compressed beyond C12/C11 ≈ 1e-5 has no in-plane stability without it, and
+#: the unscaled reference's margin C12 + min N is negative at 69 of its 88 probe points
+IN_PLANE = {"material.G1151.in_plane_bending": "10.0"}
+for _case in ("4ply_new_10mm", "4ply_unscaled_10mm", "4ply_p1_scaled_10mm"):
+    CASES[_case + "_inplane"] = ("4ply", dict(CASES[_case][1], **IN_PLANE))
+#: the 4-ply references, per lattice size (mm): the unscaled explicit runs on those meshes
+REFERENCES_4PLY = {"4ply_unscaled": 5.0, "4ply_unscaled_10mm": 10.0,
+                   "4ply_unscaled_10mm_inplane": 10.0}
 DEFAULT_CASES = ("1ply_old", "1ply_new", "1ply_new_safety_0.45", "1ply_new_safety_1",
                  "1ply_new_tol_1e-6", "1ply_new_friction_0.1", "1ply_new_friction_0.3",
                  "1ply_implicit_scene", "4ply_old", "4ply_new")
@@ -319,21 +336,29 @@ def summarise(rows: dict, refs: dict, quick: bool) -> dict:
         out["4ply_new_vs_old"] = {
             ply: hemisphere_pareto.errors(ply_rows(new, ply), ply_rows(old, ply))
             for ply in new["shear_range_deg"]}
-    ref = rows.get("4ply_unscaled")
-    if ref and "failed" not in ref and abs(ref["energy_balance_error"]) > REFERENCE_BALANCE:
-        out["4ply_unscaled_rejected"] = (
-            f"energy balance {100 * ref['energy_balance_error']:.1f} % (more than "
-            f"{100 * REFERENCE_BALANCE:g} %): not a reference; no 4-ply row is scored")
-    elif ref and "failed" not in ref:
-        out["4ply_vs_unscaled"] = {}
+    for name, size in REFERENCES_4PLY.items():
+        ref = rows.get(name)
+        if not ref or "failed" in ref:
+            continue
+        if abs(ref["energy_balance_error"]) > REFERENCE_BALANCE:
+            out.setdefault("4ply_references_rejected", {})[name] = (
+                f"energy balance {100 * ref['energy_balance_error']:.1f} % (more than "
+                f"{100 * REFERENCE_BALANCE:g} %): not a reference; no 4-ply row is scored "
+                f"against it")
+            continue
+        scored = out.setdefault("4ply_vs_unscaled", {}).setdefault(name, {})
         for case, row in rows.items():
-            if case == "4ply_unscaled" or not case.startswith("4ply") or "failed" in row:
-                continue
+            if (case in REFERENCES_4PLY or not case.startswith("4ply") or "failed" in row
+                    or case.endswith("_inplane") != name.endswith("_inplane")):
+                continue                        # the same model only (in-plane bending or not)
             per_ply = {ply: score(ply_rows(row, ply), ply_rows(ref, ply))
                        for ply in ref["shear_range_deg"]}
-            out["4ply_vs_unscaled"][case] = {
+            scored[case] = {
+                "same_mesh": abs(row["mesh_size_mm"] - size) < 0.1,
                 "shear_error_max_deg": max(e["shear_error_max_deg"] for e in per_ply.values()),
                 "cap_error_max_deg": max(e["cap_error_max_deg"] for e in per_ply.values()),
+                "shear_error_rms_deg": float(np.sqrt(np.mean(
+                    [e["shear_error_rms_deg"] ** 2 for e in per_ply.values()]))),
                 "wall_time_s": row["wall_time_s"], "ranks": row["ranks"], "plies": per_ply}
     return out
 
@@ -466,12 +491,13 @@ def main(argv=None):
             print(f"{case} {key}: max {e['shear_error_max_deg']:.2f}° (cap r ≤ 40 mm "
                   f"{e['cap_error_max_deg']:.2f}°), RMS {e['shear_error_rms_deg']:.2f}°",
                   flush=True)
-    if "4ply_unscaled_rejected" in summary:
-        print(f"4ply_unscaled: {summary['4ply_unscaled_rejected']}", flush=True)
-    for case, s in summary.get("4ply_vs_unscaled", {}).items():
-        print(f"{case} vs 4ply_unscaled: max {s['shear_error_max_deg']:.2f}° over the 4 plies' "
-              f"22 points (cap r ≤ 40 mm {s['cap_error_max_deg']:.2f}°), {s['wall_time_s']:.0f} s "
-              f"on {s['ranks']} rank(s)", flush=True)
+    for name, why in summary.get("4ply_references_rejected", {}).items():
+        print(f"{name}: {why}", flush=True)
+    for name, scored in summary.get("4ply_vs_unscaled", {}).items():
+        for case, e in scored.items():
+            print(f"{case} vs {name}{'' if e['same_mesh'] else ' (other mesh)'}: max "
+                  f"{e['shear_error_max_deg']:.2f}° (cap {e['cap_error_max_deg']:.2f}°), RMS "
+                  f"{e['shear_error_rms_deg']:.2f}°, {e['wall_time_s']:.0f} s", flush=True)
     for case, s in summary["sensitivity"].items():
         print(f"{case}: cap shear moves {s['cap_change_max_deg']:.3f}° (all points "
               f"{s['change_max_deg']:.3f}°)", flush=True)
