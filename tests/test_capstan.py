@@ -57,18 +57,16 @@ the default cap of 50 the tensions are a fifth of those at 1000 and U_T exceeds 
 10 N/mm they converge in 85–95 rounds a step on average (at most about 200). Both contacts run
 at the implicit scheme's own step (limited by the shear, 8.8·10⁻⁵ s, 9.6 times the explicit
 tension's bound at this C11) with the G1151 thickness h = 1.3 mm. A thin ply (h = 0.2 mm) at
-that step gets a ratio of 1.78 against exp(0.2 π) = 1.874 once the strip has slid about 1 mm:
-three sliding nodes at the hold end of the wrap carry friction of 0.03 N_n instead of μ N_n
-(their normal force is right); at h = 0.05 mm it is 9.5 % short, at a fourth of the step (or
-h = 1.3 mm) it is right to 0.2 %.
-It follows the band 10⁻³ h within which a node counts as touching the tool: the last pass of
-the coupled rounds (physics/contact/kinematic.py, kinematic_tool_contact_accumulated) skips a
-node whose gap is above the band before it looks at the step's normal impulse, so a node pushed
-in an earlier round and lifted off by the next tension solve does not get its friction taken
-again on its final velocity; two of the three nodes end the step 2–4·10⁻⁴ mm off the offset surface, above the
-2·10⁻⁴ mm band of the 0.2 mm ply, and with the band at 10⁻² h (a trial, not the code) the thin
-ply at the full step is right to 0.15 %. The thin ply is tested at a fourth of the step, and at
-the full step as an expected failure (:func:`test_capstan_thin_ply_at_the_full_implicit_step`).
+that step got a ratio of 1.78 against exp(0.2 π) = 1.874 once the strip had slid about 1 mm:
+three sliding nodes at the hold end of the wrap carried friction of 0.03 N_n instead of μ N_n
+(their normal force right). The cause was the band 10⁻³ h within which a node counts as touching
+the tool: the last pass of the coupled rounds (physics/contact/kinematic.py,
+kinematic_tool_contact_accumulated) skipped a node whose gap was above the band before it looked
+at the step's normal impulse, so a node pushed in an earlier round and lifted off by the next
+tension solve (2–4·10⁻⁴ mm, above the 2·10⁻⁴ mm band of the 0.2 mm ply) did not get its friction
+taken again on its final velocity. The band now applies only to nodes with no normal impulse in
+the step so far, and the thin ply is tested both at a fourth of the step and at the full step
+(:func:`test_capstan_thin_ply_at_the_full_implicit_step`).
 """
 
 import math
@@ -256,13 +254,9 @@ def test_capstan_thin_ply_at_a_fourth_of_the_step(tmp_path):
     assert_capstan(r, math.pi, 0.3)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "kinematic contact with the implicit tension, a 0.2 mm ply at the full step: the coupled "
-    "rounds' last contact pass skips nodes lifted above the band 1e-3 h before it looks at "
-    "their normal impulse of the step, and three sliding nodes at the hold end of the wrap keep "
-    "a friction of 0.03 N_n instead of mu N_n: T_pull/T_hold = 1.78 against exp(0.2 pi) = 1.874"))
 def test_capstan_thin_ply_at_the_full_implicit_step(tmp_path):
     """A 0.2 mm ply, θ = π, μ = 0.2 at the implicit scheme's own step (8.8·10⁻⁵ s): the ratio
-    should be exp(μθ) as at a fourth of the step or for the 1.3 mm ply."""
+    exp(μθ) as at a fourth of the step or for the 1.3 mm ply (a node lifted above the contact
+    band by a later tension solve keeps the cone of its normal impulse of the step)."""
     r = run_capstan(tmp_path, math.pi, 0.2, thickness=THIN)
     assert_capstan(r, math.pi, 0.2, level=False)

@@ -239,7 +239,9 @@ def kinematic_tool_contact_accumulated(nodes, gap, normal, x, v, v_tool, v_tool_
 
     so that a node held by the cone of an earlier pass is held again (not only by this pass's
     Δv_n), and a node in contact (P_n > 0) gets its friction even where this pass finds no
-    penetration. ``pressed`` is the load in every pass (not only the first's). On a node's
+    penetration, also where it is farther than ``band`` from the offset surface (lifted a
+    little by the tension solved since the pass that pushed it: the band test is for nodes
+    without a normal impulse of the step; such a node is not ``supported`` by this pass). ``pressed`` is the load in every pass (not only the first's). On a node's
     first impulse of the step (P_n = P_t = 0) this is :func:`kinematic_tool_contact`.
     Arguments and outputs as there."""
     w_tool = 0.0
@@ -247,16 +249,20 @@ def kinematic_tool_contact_accumulated(nodes, gap, normal, x, v, v_tool, v_tool_
     for c in range(nodes.shape[0]):
         i = nodes[c]
         g = gap[c] - offset
-        if g > band:
-            continue
         if clamped[3 * i] or clamped[3 * i + 1] or clamped[3 * i + 2]:
             continue
-        supported[i] = 1                 # it lies on the tool
-        pr = pressed[i]
         m = mass[3 * i]
         scale = m * (1.0 / dt + 0.5 * damping)
         pnx, pny, pnz = f_norm[3 * i] / scale, f_norm[3 * i + 1] / scale, f_norm[3 * i + 2] / scale
         pn = math.sqrt(pnx * pnx + pny * pny + pnz * pnz)
+        # the band only for a node without a normal impulse of the step so far: one pushed in
+        # an earlier pass and lifted a little by the tension solved since keeps its cone
+        if g > band:
+            if pn == 0.0:
+                continue
+        else:
+            supported[i] = 1             # it lies on the tool
+        pr = pressed[i]
         if g >= 0.0 and pr == 0.0 and pn == 0.0:
             continue
         ptx, pty, ptz = f_fric[3 * i] / scale, f_fric[3 * i + 1] / scale, f_fric[3 * i + 2] / scale
