@@ -10,10 +10,12 @@ run time of the whole stroke is then
     T_full = (wall time of the measured steps / steps measured) × steps of the full run,
 
 stated as a projection from a measurement. The same is done for the 10 mm default over the same
-number of steps, whose whole run is known (README: 65 115 steps), to show how the first steps
-compare with the average step: in the first steps the plies already lie in contact with die,
-holder and each other (tool–ply and ply–ply contact on), the punch is not yet touching them.
-The step is held fixed (``adaptive_time_step = false``); the demo lowers it once by 3 %.
+number of steps, whose whole run is known (docs/verification.md, Hemisphere forming), to show
+how the first steps compare with the average step: in the first steps the plies already lie in
+contact with die, holder and each other (tool–ply and ply–ply contact on), the punch is not yet
+touching them. The step is held fixed (``adaptive_time_step = false``). The demo's scheme since
+2026-12-25 (P1, implicit tension, kinematic contact); the figures in docs/performance.md from
+before that date are of the P2 scheme, now demos/hemisphere_penalty.toml.
 
 Writes hemisphere_full_resolution.json and .png into benchmarks/results (``--output DIR``:
 there): setup time, steps of the full run, measured ns per cell-step (and per-part breakdown),

@@ -25,7 +25,8 @@ while its overrides and the scene files are unchanged, ``--fresh`` reruns):
   parameter besides the method;
 - ``1ply_implicit_scene``: demos/hemisphere_1ply_implicit.toml as shipped (the new scheme at
   time-step safety 0.45 and yarn-tension tolerance 1e-6);
-- ``4ply_old``: demos/hemisphere.toml as before (P2 10 mm, tension scaling 0.03, penalty);
+- ``4ply_old``: demos/hemisphere_penalty.toml, the former demo (P2 10 mm, tension scaling 0.03,
+  penalty); every 4-ply case is that scene with its overrides;
 - ``4ply_new``: P1 5 mm, unscaled, implicit, kinematic (ply–ply too);
 - ``4ply_unscaled``: the 4-ply reference, the plain explicit scheme on 4ply_new's meshes with
   C11 unscaled (explicit tension, penalty contact at the scene's factors and step safety);
@@ -83,7 +84,7 @@ from fenicsx_drape.run import prepare  # noqa: E402
 from fenicsx_drape.scene import load_scene  # noqa: E402
 
 SCENE_1PLY = ROOT / "demos" / "hemisphere_1ply.toml"
-SCENE_4PLY = ROOT / "demos" / "hemisphere.toml"
+SCENE_4PLY = ROOT / "demos" / "hemisphere_penalty.toml"   # the cases override it
 SCENE_1PLY_IMPLICIT = ROOT / "demos" / "hemisphere_1ply_implicit.toml"
 OUT = ROOT / "benchmarks" / "results"
 REFERENCE_DIR = ROOT / "benchmarks" / "reference"
@@ -141,6 +142,13 @@ CASES = {
 IN_PLANE = {"material.G1151.in_plane_bending": "10.0"}
 for _case in ("4ply_new_10mm", "4ply_unscaled_10mm", "4ply_p1_scaled_10mm"):
     CASES[_case + "_inplane"] = ("4ply", dict(CASES[_case][1], **IN_PLANE))
+#: the sensitivity of both to their numerical settings: the new scheme at half the step
+#: safety, the reference with half the contact penalties
+CASES["4ply_new_10mm_inplane_safety_0.35"] = (
+    "4ply", dict(CASES["4ply_new_10mm_inplane"][1], **{"solver.time_step_safety": "0.35"}))
+CASES["4ply_unscaled_10mm_inplane_half_penalty"] = (
+    "4ply", dict(CASES["4ply_unscaled_10mm_inplane"][1],
+                 **{"contact.alpha_tool": "0.25", "contact.alpha_ply": "0.175"}))
 #: the 4-ply references, per lattice size (mm): the unscaled explicit runs on those meshes
 REFERENCES_4PLY = {"4ply_unscaled": 5.0, "4ply_unscaled_10mm": 10.0,
                    "4ply_unscaled_10mm_inplane": 10.0}
@@ -349,7 +357,7 @@ def summarise(rows: dict, refs: dict, quick: bool) -> dict:
         scored = out.setdefault("4ply_vs_unscaled", {}).setdefault(name, {})
         for case, row in rows.items():
             if (case in REFERENCES_4PLY or not case.startswith("4ply") or "failed" in row
-                    or case.endswith("_inplane") != name.endswith("_inplane")):
+                    or ("_inplane" in case) != ("_inplane" in name)):
                 continue                        # the same model only (in-plane bending or not)
             per_ply = {ply: score(ply_rows(row, ply), ply_rows(ref, ply))
                        for ply in ref["shear_range_deg"]}

@@ -34,7 +34,7 @@
 # ## Running it
 #
 # ```
-# .venv/bin/python demos/hemisphere.py                       # run + post-process (12+ min)
+# .venv/bin/python demos/hemisphere.py                       # run + post-process (~2 min)
 # mpirun -n 2 .venv/bin/python demos/hemisphere.py          # the same on 2 ranks
 # .venv/bin/python demos/hemisphere.py --post-only results/hemisphere
 # .venv/bin/python demos/hemisphere.py --mesh-size 5         # → results/hemisphere_5mm
@@ -113,20 +113,26 @@ if comm.rank == 0:
         m = scene.materials[p.material]
         print(f"{p.name}: {p.material}, {p.size[0]:g} x {p.size[1]:g} mm, h = {m.thickness} mm, "
               f"warp at {p.warp_angle:g}°, {p.mesh.kind} lattice {p.mesh.size:g} mm")
-    print(f"end time {scene.solver.end_time} s, tension stiffness x {scene.solver.tension_stiffness_scaling}, "
-          f"time-step safety {scene.solver.time_step_safety}")
+    print(f"end time {scene.solver.end_time} s, yarn tension {scene.solver.yarn_tension} "
+          f"(stiffness x {scene.solver.tension_stiffness_scaling}), contact "
+          f"{scene.contact.method}, time-step safety {scene.solver.time_step_safety}")
 
 # ## Contact
 #
-# A node of a ply of thickness $h$ touches a tool when $g < h/2$. The contact force is a
-# penalty $f_n = k\,(h/2 - g)$ with $k = \alpha\, m_\mathrm{node}/\Delta t^2$, so the penalty
-# never lowers the explicit time step as long as the $\alpha$ a node carries sum to at most
-# $4(1 - s^2)$, $s$ the time-step safety (the scene states its $\alpha$ and $s$;
-# docs/method.md §7). Tangentially, regularised Coulomb friction: an elastic stick predictor,
-# returned to the cone $|f_t| \le \mu f_n$ when it slips. Neighbouring plies touch each other
-# node-to-surface with the gap offset $(h_a + h_b)/2$; their search is refreshed only when a
-# node has moved more than a skin distance. The run reports the largest penetration, the
-# active contact nodes and the friction dissipation.
+# A node of a ply of thickness $h$ touches a tool when $g < h/2$. The scene's contact is
+# *kinematic* (`[contact] method = "kinematic"`, docs/method.md §7): after the explicit
+# predictor, every penetrating node is put back on the tool's offset surface $g = h/2$ and its
+# velocity's normal part towards the tool removed; the impulse this takes is the contact force.
+# Tangentially, Coulomb friction on the same impulses: the tangential velocity relative to the
+# tool is stopped when that needs no more than $\mu$ times the normal impulse (stick), else
+# reduced by exactly $\mu$ times it (slip). Neighbouring plies touch each other node-to-surface
+# with the gap offset $(h_a + h_b)/2$, projected the same way with the impulse shared between
+# the node and the triangle's nodes by their masses, so momentum is conserved; the projections
+# of tools and pairs are swept in turn until the stack is free of penetration. Nothing here
+# bounds the time step. Their search is refreshed only when a node has moved more than a skin
+# distance. The run reports the largest penetration, the active contact nodes and the friction
+# dissipation. (`method = "penalty"`, springs $k = \alpha m/\Delta t^2$ with regularised
+# friction, is the other choice: demos/hemisphere_penalty.toml.)
 #
 # ## The plies
 #
@@ -134,15 +140,21 @@ if comm.rank == 0:
 # fibre-aligned lattice (docs/method.md §5): every triangle has two legs along warp and weft,
 # which avoids the shear locking of unaligned triangles; so the ±45° plies have rotated
 # lattices and the ply meshes do not match, which the node-to-surface contact allows. The
-# default mesh is coarse (10 mm, P2); the full resolution is 2.5 mm (`--mesh-size 2.5`).
+# default mesh is coarse (10 mm, P1: 3-node triangles whose yarn bending is computed from
+# the turn between consecutive yarn edges, docs/method.md §4c); the full resolution is
+# 2.5 mm (`--mesh-size 2.5`). A yarn pushed lengthwise buckles in the ply's plane unless
+# something resists it: the material's `in_plane_bending` does (docs/method.md §4d).
 #
 # ## Speed-ups of a quasi-static process
 #
-# Forming takes seconds; an explicit step is a few µs. The stroke is done in a fraction of a
-# second (the scene's end time; smooth ramp) and the yarn tension stiffness is scaled down
-# (the tension wave would otherwise set a much smaller step; yarn strains stay around 1 %;
-# docs/method.md §6). Both are only valid if inertia stays negligible: the run reports the
-# largest kinetic/internal energy ratio over the second half of the stroke.
+# Forming takes seconds; an explicit step at the yarn-tension wave would be about 1.4 µs on
+# the 10 mm lattice (150,000 steps). Here the yarn tension is solved implicitly
+# (`[solver] yarn_tension = "implicit"`, docs/implicit-tension.md): after the predictor, the
+# stretch of every warp and weft segment is corrected along each yarn line with its real
+# compliance $1/C_{11}$, so the step is set by shear and bending (about 190 µs: 1164 steps).
+# The stroke is done in a fraction of a second (the scene's end time; smooth ramp), valid only
+# if inertia stays negligible: the run reports the largest kinetic/internal energy ratio over
+# the second half of the stroke.
 #
 # In quick mode every ply is on a 30 mm lattice and the punch goes 20 mm down at the same
 # speed as in the full stroke (the end time shortened in proportion): a run of seconds that
@@ -243,14 +255,17 @@ for name, c in summary.get("checks", {}).items():
     print(f"check {name}: {c['value']:.4g} (limit {c['limit']:g}) {'ok' if c['ok'] else 'NOT MET'}")
 print(f"plots and postprocess.json in {post_dir}")
 
-# On the default 10 mm lattices every ply shears to about 47° at most, along the diagonals of
-# its own yarn net; the edge middles of the 0° and 90° plies draw in by 36 mm and their corners
-# by 7.5 mm (the ±45° plies about 10 and 36 mm, the other way round), the punch force peaks
-# near 196 N, and the run
-# meets its three quality targets (energy balance 0.96 %, kinetic/internal 4.2 % over the second
-# half, penetration 4.2 % of the ply). There is no closed form to compare with; the checks
-# above and the symmetry of a single ply (`demos/hemisphere_1ply.toml`, mirror symmetric to
-# round-off) stand in for one.
+# On the default 10 mm lattices every ply shears to about 44° at most (40.8–44.6°), along the
+# diagonals of its own yarn net; the edge middles of the 0° and 90° plies draw in by 33–34 mm
+# and their corners by 6–7 mm (the ±45° plies about 8–9 and 32–33 mm, the other way round), and
+# the run meets its three quality targets (energy balance 1e-8, kinetic/internal 4.2 % over the
+# second half, penetration 0.5 % of the ply), in 1164 steps. There is no closed form to compare
+# with; the checks above, the symmetry of a single ply (`demos/hemisphere_1ply.toml`, mirror
+# symmetric to round-off) and the plain explicit scheme on the same lattices at the real $C_{11}$
+# (150 000 steps: docs/verification.md, "The forming demos on the implicit tension and
+# kinematic contact") stand in for one: the shear at 88 meridian points agrees with it to
+# 1.2° RMS, 5.1° at most. Its forces do not yet: the punch force peaks at 81 N against that
+# run's 162 N, and the friction dissipated is a third of it.
 #
 # Two limits of the coarse answer. The largest wrinkle values sit on the die-fillet ring,
 # where the 90° fold over the 10 mm fillet is one mesh step wide and a quadratic over
@@ -262,5 +277,6 @@ print(f"plots and postprocess.json in {post_dir}")
 # first-gradient law has no length to set how wide that band is, so the flange-corner shear
 # there depends on the lattice. The material key `in_plane_bending` (N·mm, the yarns'
 # in-plane bending stiffness, a second-gradient term, docs/method.md §4d) gives that band a
-# width of the material: run this scene with `--set material.G1151.in_plane_bending=10` to
-# see its effect (the single-ply lattices then agree within 0.36° up to $r$ = 80 mm).
+# width of the material: this scene sets `in_plane_bending = 10` (with it, the single-ply
+# lattices agree within 0.36° up to $r$ = 80 mm; `--set material.G1151.in_plane_bending=0`
+# shows the difference).

@@ -122,9 +122,11 @@ def _short_hemisphere(n_plies):
     ("demos/rollup.toml", ["--set", "solver.end_time=0.02", "--set", "output.frames=2",
                            "--set", "solver.progress_interval=0.0"]),
     ("demos/hemisphere_1ply.toml", _short_hemisphere(1)),
-    ("demos/hemisphere.toml", _short_hemisphere(4)),
+    ("demos/hemisphere.toml", _short_hemisphere(4)),             # P1, implicit, kinematic
+    ("demos/hemisphere_penalty.toml", _short_hemisphere(4)),     # P2, penalty
     ("demos/hemisphere_wrinkle.toml", _short_hemisphere(1)),     # with in-plane yarn bending
-], ids=["cantilever-weft", "rollup", "hemisphere-1ply", "hemisphere-4ply", "hemisphere-wrinkle"])
+], ids=["cantilever-weft", "rollup", "hemisphere-1ply", "hemisphere-4ply",
+        "hemisphere-4ply-penalty", "hemisphere-wrinkle"])
 def test_every_other_demo_one_and_two_ranks_agree(tmp_path, scene, extra):
     """The remaining demo scenes (bias extension, picture frame and the warp cantilever above),
     shortened: probe positions agree to 1e-8 of their size, energies to 1e-6 relative.
@@ -147,8 +149,8 @@ def test_every_other_demo_one_and_two_ranks_agree(tmp_path, scene, extra):
 
 @pytest.mark.parametrize("scene,extra", [
     ("demos/bias_extension.toml", SHORT + ["--set", "ply.0.mesh.degree=2", "--set", "ply.0.mesh.size=5.0"]),
-    ("demos/hemisphere.toml", _short_hemisphere(4)),
-], ids=["bias-P2", "hemisphere-4ply"])
+    ("demos/hemisphere_penalty.toml", _short_hemisphere(4)),
+], ids=["bias-P2", "hemisphere-4ply-penalty"])
 def test_three_ranks_agree(tmp_path, scene, extra):
     """A laptop has more than two cores: on 3 ranks (oversubscribed here) the partition has an
     odd number of parts, its boundaries cross the plies off their symmetry axes, and one rank's
@@ -200,7 +202,7 @@ def _halo_main(n_steps):
 
     comm = MPI.COMM_WORLD
     extra = _short_hemisphere(4)
-    scene = load_scene("demos/hemisphere.toml", [s for s in extra if s != "--set"])
+    scene = load_scene("demos/hemisphere_penalty.toml", [s for s in extra if s != "--set"])
     solver = prepare(scene, comm, log=lambda *a, **k: None)
     solver.dt_info["steps"] = n_steps
     solver.run()

@@ -1,7 +1,8 @@
 """The result files in the real ParaView (demos/paraview_shear_maps.py under pvpython).
 
-A short 4-ply hemisphere (the demo's quick mode: 30 mm lattices, a 20 mm stroke, two frames) is
-run; the pvpython script reads every ply's last frame, warps it by ``displacement`` and colours
+A short 4-ply hemisphere on P2 plies (demos/hemisphere_penalty.toml in the quick mode of
+demos/hemisphere.py: 30 mm lattices, a 20 mm stroke, two frames; P2 results hold every field a
+P1 result has and the midside positions) is run; the pvpython script reads every ply's last frame, warps it by ``displacement`` and colours
 it by ``shear_angle``. Checked against the files read here independently (XML + h5py): the
 warped bounds ParaView reports are those of the ``position`` field of that frame (the formed
 shape, the ply's height included), every probe's position in results.json lies inside its
@@ -28,7 +29,7 @@ from fenicsx_drape import cli
 from fenicsx_drape.scene import load_scene
 
 REPO = Path(__file__).resolve().parents[1]
-SCENE = REPO / "demos" / "hemisphere.toml"
+SCENE = REPO / "demos" / "hemisphere_penalty.toml"   # P2: midside positions too
 SCRIPT = REPO / "demos" / "paraview_shear_maps.py"
 PVPYTHON = shutil.which("pvpython")
 XVFB_RUN = shutil.which("xvfb-run")
@@ -42,8 +43,8 @@ pytestmark = [
 
 
 def quick_overrides():
-    """The quick mode of demos/hemisphere.py: 30 mm lattices, 20 mm of the stroke at the same
-    speed, two frames, positions written too."""
+    """The quick mode of demos/hemisphere.py on the P2 scene: 30 mm lattices, 20 mm of the
+    stroke at the same speed, two frames, positions written too."""
     scene = load_scene(SCENE)
     stroke = 20.0
     end = scene.solver.end_time * stroke / scene.tooling.punch_stroke

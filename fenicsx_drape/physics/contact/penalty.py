@@ -31,7 +31,7 @@ Penetration scale: p = pressure·Δt²/(α ρ_A): G1151 (ρ_A = 6.3e-10 t/mm²) 
 R a ply under tension T (N/mm) is pressed with p = T/R; at larger steps (stiffness scaling) the
 penetration grows with Δt²: with Δt = s Δt_c and α ≤ 4(1 − s²) it scales as s²/(1 − s²), so a
 lower safety s buys stiffness cheaply (s = 0.7 instead of 0.9: 4.4× stiffer for 29 % more
-steps), which is what demos/hemisphere.toml does.
+steps), which is what demos/hemisphere_penalty.toml does.
 """
 
 from __future__ import annotations
