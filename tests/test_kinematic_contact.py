@@ -355,6 +355,56 @@ def test_node_triangle_impulse_conserves_momentum(v_rel):
     assert stats[0] == 1.0 and supported[0] == 1
 
 
+@pytest.mark.parametrize("kick", [5.0, 1.5])
+def test_node_triangle_cone_bounds_the_steps_whole_impulse(kick):
+    """A node penetrating a fixed triangle by p and sliding over it at u₀ = 1 mm/s is stopped
+    by a first sweep (P_t = m u₀ < μ P_n = μ m p/Δt = 3 m mm/s: stick); lifted off the
+    triangle's offset surface (no penetration: as the tension solved again between two coupled
+    rounds leaves it) and pushed along again by ``kick``, a later sweep with the step's cone
+    (``accumulate``) bounds the step's whole friction momentum by μ P_n: a kick of 5 mm/s is
+    slowed by μ P_n/m − u₀ = 2 mm/s only (it slides, |P_t| = μ P_n), one of 1.5 mm/s is
+    stopped (it sticks, |P_t| = m (u₀ + 1.5) < μ P_n). The normal momentum is unchanged."""
+    xb = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    tri = np.array([[0, 1, 2]])
+    offset, p, dt, mu, u0 = 1.3, 1e-3, 1e-4, 0.3, 1.0
+    pair = ContactPair(a=1, b=0, slaves=[0], triangles=tri, offset=offset, mu=mu)
+    x_a = np.array([0.5, 0.3, offset - p])
+    x_b = xb.ravel().copy()
+    v_a = np.array([u0, 0.0, 0.0])
+    v_b = np.zeros(9)
+    m = 2e-9
+    m_a = np.full(3, m)
+    m_b = np.full(9, 3e-9)
+    pair.update(x_a, x_b)
+    f_a, f_b = np.zeros(3), np.zeros(9)
+    fric_a, norm_a = np.zeros(3), np.zeros(3)
+    parts = fric_a, norm_a, np.zeros(9), np.zeros(9)
+    held = np.zeros(3, dtype=np.bool_), np.ones(9, dtype=np.bool_)     # the triangle fixed
+    args = (pair.slaves, pair.cand_ptr, pair.cand_tri, pair.cand_d0, 0.0, pair.reach, pair.track,
+            pair.triangles, x_a, v_a, x_b, v_b, m_a, m_b, held[0], held[1], np.ones(1), dt, dt,
+            0.0, offset, pair.side, pair.lateral_tol, mu, np.zeros(1), 0.0, True, f_a, f_b,
+            *parts, np.zeros(1), np.zeros(1, dtype=np.uint8), np.ones(3, dtype=np.uint8),
+            np.zeros(N_STATS))
+    kinematic_ply_contact(*args, True, True)
+    p_n = np.linalg.norm(norm_a) * dt                      # normal momentum (k = 1/Δt)
+    assert p_n == pytest.approx(m * p / dt, rel=1e-9)
+    assert abs(v_a[0]) < 1e-12 and np.linalg.norm(fric_a) * dt == pytest.approx(m * u0)
+    x_a[2] += 2.0 * p                                      # lifted: g = +p, outside the band
+    v_a[0] += kick
+    kinematic_ply_contact(*args, True, False)
+    p_t = np.linalg.norm(fric_a) * dt
+    if kick > mu * p_n / m - u0:                           # slides: the whole cone
+        assert p_t == pytest.approx(mu * p_n, rel=1e-9)
+        assert v_a[0] == pytest.approx(kick - (mu * p_n / m - u0), rel=1e-9)
+    else:                                                  # sticks: stopped, within the cone
+        assert abs(v_a[0]) < 1e-9
+        assert p_t == pytest.approx(m * (u0 + kick), rel=1e-9) and p_t < mu * p_n
+    assert np.linalg.norm(norm_a) * dt == pytest.approx(p_n, rel=1e-12)   # no new push
+    v_a[0] = kick
+    kinematic_ply_contact(*args)                           # a sweep of its own: skipped
+    assert v_a[0] == kick
+
+
 @pytest.mark.mpi
 def test_ply_on_ply_one_and_two_ranks_agree(tmp_path):
     """The upper ply dropped 0.2 mm onto the lower one on the 30° incline (it lands, then
@@ -404,3 +454,40 @@ def test_one_and_two_ranks_agree(tmp_path, pressed):
     assert np.abs(f1 - f2).max() < 1e-8 * np.abs(f1).max()
     assert r2["energies"]["friction"] == pytest.approx(r1["energies"]["friction"], rel=1e-8)
     assert r2["contact"]["max_penetration"] <= 0.01 * H
+
+
+def test_force_controlled_box_dropped_on_the_ply_passes_on_its_momentum(tmp_path):
+    """A force-controlled box (F = 1 N, m = 1 kg, no ramp, no gravity on it) let go 0.05 mm
+    above a ply lying on the plate falls for t₁ = √(2 d m/F) = 10 ms, lands and rests: its
+    momentum is 0 at the start and at the end, so the impulse it gives the ply over the run,
+    Σ f_z Δt, is −F T whatever the landing (the landing's impulse m v₁ = F t₁ is the load of
+    its step, not dropped: else −F (T − t₁), a third short), and the plate's is
+    (F + m_ply g) T, each to a step's F Δt."""
+    force, mass, drop = 1.0, 1e-3, 0.05
+    box(tmp_path / "box.msh", (-15.0, -15.0, H + drop), (15.0, 15.0, H + drop + 10.0))
+    weight = (f'\n[[tool]]\nname = "weight"\nfile = "box.msh"\nmotion = "force"\n'
+              f'force = {force}\nmass = {mass}\nfriction = 0.3\n')
+    path = scene(tmp_path, 0.0, 0.2, end_time=0.03, extra=weight)
+    solver = prepare(load_scene(path, LARGE_STEP), **QUIET)
+    contact = next(t for t in solver.terms if t.name == "contact")
+    plate_tool, weight_tool = contact.tools
+    solver.forces(solver.time)
+    impulse_box = impulse_plate = elapsed = 0.0
+    steps = 0
+    while solver.time < 0.03 - 1e-12:
+        solver.advance()
+        dt = solver.last_velocity_step
+        impulse_box += weight_tool.force_on_plies[2] * dt
+        impulse_plate += plate_tool.force_on_plies[2] * dt
+        elapsed += dt
+        steps += 1
+    dt = elapsed / steps
+    t_land = math.sqrt(2.0 * drop * mass / force)
+    assert elapsed > 2.0 * t_land
+    assert weight_tool.velocity[2] == 0.0                     # resting at the end
+    assert weight_tool.displacement()[2] == pytest.approx(-drop, abs=1e-6)
+    # to a step's F Δt: the box's force is applied from the evaluation at t = 0 on, its load
+    # reaches the plate a step after it is placed
+    assert impulse_box == pytest.approx(-force * elapsed, abs=1.01 * force * dt)
+    assert impulse_plate == pytest.approx((force + PLY_MASS * G) * elapsed,
+                                          abs=2.01 * force * dt)

@@ -337,7 +337,7 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
                           v_a, x_b, v_b, mass_a, mass_b, clamped_a, clamped_b, area_a, dt, dt_x,
                           damping, offset, side, lateral_tol, mu, pressed_a, band, apply, f_a,
                           f_b, fric_a, norm_a, fric_b, norm_b, pressure_a, supported_a,
-                          supported_b, stats) -> float:
+                          supported_b, stats, accumulate=False, first=True) -> float:
     """Ply–ply kinematic contact of ply A's nodes against ply B's triangles (module docstring,
     "Ply–ply"): the contact triangle, closest point c (weights w_j) and gap g along u of each
     slave as :func:`~fenicsx_drape.physics.contact.ply_contact.ply_contact` finds them (the
@@ -353,8 +353,19 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
     in contact within ``band``); supported_a (N_a,) ← 1 at the slaves within ``band`` of a
     triangle that lies on something (the weights of its supported_b nodes ≥ ½: a stack lies on
     the die through every ply, not on a fold of the ply below). ``apply`` False: only
-    measure. Returns the largest penetration −g
-    found (before any correction)."""
+    measure. ``accumulate`` (a sweep or pass after others in the same step: the sweeps of a
+    stack, the coupled rounds of solver.tension_step CoupledProjection): as
+    :func:`kinematic_tool_contact_accumulated` for a tool, the Coulomb cone bounds the step's
+    whole friction impulse on the slave, with its step's normal and friction momenta so far
+    P_n' = |norm_a|/k, P_t' = fric_a/k (k = 1/Δt + c/2),
+
+        Q = P_t' − u_t/W,   |Q| ≤ μ (P_n' + P_n + pressed/k):  stick, P_t = −u_t/W;
+        otherwise  P_t = μ (P_n' + P_n + pressed/k) Q/|Q| − P_t',
+
+    and a slave with P_n' > 0 gets it also where it is no longer within ``band`` (a pass's
+    friction, stick-limited, no longer left as it was when the tension solved since, or the
+    next sweep, makes it slide); ``first``: the load counted in the pressure (once a step).
+    Returns the largest penetration −g found (before any correction)."""
     worst = 0.0
     inv_dtx = 1.0 / dt_x
     kf = 1.0 / dt + 0.5 * damping
@@ -382,7 +393,12 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         dz = pz - (w0 * x_b[i0 + 2] + w1 * x_b[i1 + 2] + w2 * x_b[i2 + 2])
         dn = dx * nx + dy * ny + dz * nz
         pr = pressed_a[a]
-        if dn - offset > band:
+        # the step's normal momentum on the slave so far (accumulate; the slave not clamped)
+        pnp = 0.0
+        if accumulate:
+            pnp = math.sqrt(norm_a[3 * a] ** 2 + norm_a[3 * a + 1] ** 2
+                            + norm_a[3 * a + 2] ** 2) / kf
+        if dn - offset > band and pnp == 0.0:
             continue
         lx, ly, lz = dx - dn * nx, dy - dn * ny, dz - dn * nz
         lat2 = lx * lx + ly * ly + lz * lz
@@ -392,7 +408,7 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         if dn > 0.0 and dist > 1e-12 * offset:
             g = dist - offset
-            if g > band:
+            if g > band and pnp == 0.0:
                 continue
             nx, ny, nz = dx / dist, dy / dist, dz / dist
         elif lat2 > 1e-24 * offset * offset:
@@ -405,10 +421,11 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
             worst = -g
         if not apply:
             continue
-        if (w0 * supported_b[tri[best, 0]] + w1 * supported_b[tri[best, 1]]
-                + w2 * supported_b[tri[best, 2]]) >= 0.5:
+        if (pnp == 0.0 or g <= band) and (w0 * supported_b[tri[best, 0]]
+                                          + w1 * supported_b[tri[best, 1]]
+                                          + w2 * supported_b[tri[best, 2]]) >= 0.5:
             supported_a[a] = 1
-        if g >= 0.0 and pr == 0.0:
+        if g >= 0.0 and pr == 0.0 and pnp == 0.0:
             continue
         # inverse masses (a clamped node does not move)
         ia = 0.0 if (clamped_a[3 * a] or clamped_a[3 * a + 1] or clamped_a[3 * a + 2]) \
@@ -439,10 +456,25 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         un = math.sqrt(ux * ux + uy * uy + uz * uz)
         # stick: P_t = −u_t/W stops it; slip: |P_t| = μ P_n
         sc = 1.0 / W
-        if un * sc > mu * (pn + pr / kf):
-            sc = mu * (pn + pr / kf) / un
+        if pnp > 0.0:
+            # the step's whole friction impulse within its whole cone (docstring)
+            qx = fric_a[3 * a] / kf - sc * ux
+            qy = fric_a[3 * a + 1] / kf - sc * uy
+            qz = fric_a[3 * a + 2] / kf - sc * uz
+            qn = math.sqrt(qx * qx + qy * qy + qz * qz)
+            lim = mu * (pnp + pn + pr / kf)
+            if qn <= lim:
+                tx, ty, tz = -sc * ux, -sc * uy, -sc * uz
+            else:
+                tx = lim * qx / qn - fric_a[3 * a] / kf
+                ty = lim * qy / qn - fric_a[3 * a + 1] / kf
+                tz = lim * qz / qn - fric_a[3 * a + 2] / kf
+        else:
+            if un * sc > mu * (pn + pr / kf):
+                sc = mu * (pn + pr / kf) / un
+            tx, ty, tz = -sc * ux, -sc * uy, -sc * uz
         # the whole impulse P on the slave, −w_j P on the triangle's nodes
-        Px, Py, Pz = pn * nx - sc * ux, pn * ny - sc * uy, pn * nz - sc * uz
+        Px, Py, Pz = pn * nx + tx, pn * ny + ty, pn * nz + tz
         dva_x, dva_y, dva_z = ia * Px, ia * Py, ia * Pz
         v_a[3 * a] += dva_x
         v_a[3 * a + 1] += dva_y
@@ -455,9 +487,9 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
             f_a[3 * a] += kf * Px
             f_a[3 * a + 1] += kf * Py
             f_a[3 * a + 2] += kf * Pz
-            fric_a[3 * a] -= kf * sc * ux
-            fric_a[3 * a + 1] -= kf * sc * uy
-            fric_a[3 * a + 2] -= kf * sc * uz
+            fric_a[3 * a] += kf * tx
+            fric_a[3 * a + 1] += kf * ty
+            fric_a[3 * a + 2] += kf * tz
             norm_a[3 * a] += fn * nx
             norm_a[3 * a + 1] += fn * ny
             norm_a[3 * a + 2] += fn * nz
@@ -473,13 +505,13 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
                 v_b[i + k] += dv
                 x_b[i + k] += dt_x * dv
                 f_b[i + k] -= w * kf * P
-            fric_b[i] += w * kf * sc * ux
-            fric_b[i + 1] += w * kf * sc * uy
-            fric_b[i + 2] += w * kf * sc * uz
+            fric_b[i] -= w * kf * tx
+            fric_b[i + 1] -= w * kf * ty
+            fric_b[i + 2] -= w * kf * tz
             norm_b[i] -= w * fn * nx
             norm_b[i + 1] -= w * fn * ny
             norm_b[i + 2] -= w * fn * nz
-        pressure_a[a] += (fn + pr) / area_a[a]
+        pressure_a[a] += (fn + (pr if first else 0.0)) / area_a[a]
         stats[STAT_ACTIVE] += 1.0
         stats[STAT_FX] += kf * Px
         stats[STAT_FY] += kf * Py
@@ -546,12 +578,16 @@ def apply_load(nodes, normal, w, scale, load, stats) -> None:
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def load_friction(nodes, load, x, v, v_tool, v_tool_mean, mass, clamped, dt, dt_x, damping, mu,
-                  f, f_fric, stats, sums) -> float:
+                  f, f_fric, stats, sums, accumulate=False) -> float:
     """Coulomb friction of a resting tool on the nodes it presses with ``load`` (3N,): the
     relative tangential velocity u_t (to the tool, in the plane normal to the load) stopped if
     the force that does it, m |u_t| (1/Δt + c/2), is ≤ μ |load|, else slowed by that much;
     x, v, f (3N,) as :func:`kinematic_tool_contact`, the friction force into f_fric and its
-    Σ f·v̄_T Δt into sums[0]. Returns the tool's work of it."""
+    Σ f·v̄_T Δt into sums[0]. Returns the tool's work of it. ``accumulate`` (a pass after
+    others in the step, the tension solved again in between): the cone bounds the step's whole
+    friction impulse per unit mass, P_t = f_fric/(m k) so far (k = 1/Δt + c/2),
+    Q = P_t − u_t, |Q| ≤ μ|load|/(m k): stick, Δv_t = −u_t; otherwise
+    Δv_t = μ|load|/(m k) Q/|Q| − P_t (as :func:`kinematic_tool_contact_accumulated`)."""
     kf = 1.0 / dt + 0.5 * damping
     w_tool = 0.0
     for c in range(nodes.shape[0]):
@@ -567,8 +603,20 @@ def load_friction(nodes, load, x, v, v_tool, v_tool_mean, mass, clamped, dt, dt_
         un = math.sqrt(ux * ux + uy * uy + uz * uz)
         m = mass[3 * i]
         lim = mu * ln / (m * kf)
-        s = 1.0 if un <= lim else lim / un
-        tx, ty, tz = -s * ux, -s * uy, -s * uz
+        if accumulate:
+            ptx = f_fric[3 * i] / (m * kf)
+            pty = f_fric[3 * i + 1] / (m * kf)
+            ptz = f_fric[3 * i + 2] / (m * kf)
+            qx, qy, qz = ptx - ux, pty - uy, ptz - uz
+            qn = math.sqrt(qx * qx + qy * qy + qz * qz)
+            if qn <= lim:
+                tx, ty, tz = -ux, -uy, -uz
+            else:
+                s = lim / qn
+                tx, ty, tz = s * qx - ptx, s * qy - pty, s * qz - ptz
+        else:
+            s = 1.0 if un <= lim else lim / un
+            tx, ty, tz = -s * ux, -s * uy, -s * uz
         v[3 * i] += tx
         v[3 * i + 1] += ty
         v[3 * i + 2] += tz

@@ -526,9 +526,10 @@ class ContactModel(Term):
         z̈ = (R − F)/m with R the reaction of the impulses by which it pushed nodes lying on
         nothing (a wrinkle's crest: it pushes them as any tool does), but never below the
         nodes that lie on something below (``supported`` at the projection): there it rests
-        (contact.kinematic.resting_distance), and the rest of its force F(t) − R is the load
-        F a_i n_i/Σ a_j (−n_z,j) on the nodes it rests on (within RESTING_BAND of the
-        thickness), passed down the stack to the die (transmit_load) as the cone of every
+        (contact.kinematic.resting_distance), at rest, and the rest of its momentum balance,
+        L = F(t) − R − m v_old/Δt (v_old its velocity over the last step: a landing's impulse
+        is not dropped), is the load L a_i n_i/Σ a_j (−n_z,j) on the nodes it rests on (within
+        RESTING_BAND of the thickness), passed down the stack to the die (transmit_load) as the cone of every
         interface's friction and of its own (load_friction), not a force of the predictor."""
         self._tool_motion = [None] * len(self.plies)
         self._tool_positions = [tuple(np.asarray(t.geometry.position, dtype=float).tolist())
@@ -555,7 +556,8 @@ class ContactModel(Term):
             force = tool.applied_force(self.time)
             reaction = -float(push[2])
             old = np.asarray(tool.geometry.position, dtype=float)
-            vz = tool.velocity[2] + self.dt * (reaction - force) / tool.mass
+            v_old = tool.velocity[2]
+            vz = v_old + self.dt * (reaction - force) / tool.mass
             rests = self.dt * vz <= -down
             new = old + np.array([0.0, 0.0, -down if rests else self.dt * vz])
             # resting, it is placed, not moved: at rest (a lift by a node pushed up into it is
@@ -578,7 +580,11 @@ class ContactModel(Term):
                 rows.append((i, nodes, g, n, w))
             if self.comm.size > 1:
                 total = self.comm.allreduce(total, op=MPI.SUM)
-            scale = max(force - reaction, 0.0) / total if total > 0.0 else 0.0
+            # resting: its momentum at the end of the step is 0, so the plies below take
+            # m (0 − v_old)/Δt besides F − R: a landing's impulse (falling onto the stack from
+            # a crest it pushed down) is the load of its step, not dropped
+            landing = -tool.mass * float(v_old) / self.dt
+            scale = max(force - reaction + landing, 0.0) / total if total > 0.0 else 0.0
             for i, nodes, g, n, w in rows:
                 _, k, tc = self.tool_pairs[i]
                 st = self.plies[k]
@@ -627,15 +633,7 @@ class ContactModel(Term):
         for pair in self.pairs:
             pair.stats[:] = 0.0
         # a resting tool's friction on the nodes it presses (its load from the last evaluation)
-        for i in sorted(self._resting_pairs):
-            tool, k, tc = self.tool_pairs[i]
-            nodes = step.listed[i][0]
-            st = self.plies[k]
-            ff, _, sums = self._impulses_tool[i]
-            v_tool, v_mean = step.v_tools[i]
-            tool.work += load_friction(nodes, tc.resting_load, st.ply.x, st.v, v_tool, v_mean,
-                                       st.ply.mass, st.clamped, dt, dt_x, damping, tc.mu,
-                                       st.f_c, ff, tc.stats, sums)
+        self._load_friction(step, step.listed, False)
         for sup in self.supported:
             sup[:] = 0
         for push in self._push.values():
@@ -659,6 +657,21 @@ class ContactModel(Term):
             self._sides(("v_old", "clamped"))
         self.sweeps = 0
         return step
+
+    def _load_friction(self, step: "ProjectionStep", listed, accumulate: bool) -> None:
+        """Every resting tool's friction on the nodes it presses with its load
+        (:func:`load_friction`; ``accumulate``: in a pass after others, the cone on the step's
+        whole friction impulse)."""
+        for i in sorted(self._resting_pairs):
+            tool, k, tc = self.tool_pairs[i]
+            nodes = listed[i][0]
+            st = self.plies[k]
+            ff, _, sums = self._impulses_tool[i]
+            v_tool, v_mean = step.v_tools[i]
+            tool.work += load_friction(nodes, tc.resting_load, st.ply.x, st.v, v_tool, v_mean,
+                                       st.ply.mass, st.clamped, step.dt, step.dt_x,
+                                       step.damping, tc.mu, st.f_c, ff, tc.stats, sums,
+                                       accumulate)
 
     def _sides(self, fields=()) -> list:
         """Per ply the arrays the pair kernels work on (contact.gathered.PairSide): its own
@@ -696,6 +709,11 @@ class ContactModel(Term):
         dt, dt_x, damping = step.dt, step.dt_x, step.damping
         again = step.passes > 0
         converged = not self.pairs
+        if again and step.accumulate and self._resting_pairs:
+            # the tension solved since the last pass moved the nodes a resting tool presses:
+            # its friction taken again, on the step's whole impulse
+            self._check_candidates(step)
+            self._load_friction(step, step.listed, True)
         for sweep in range(MAX_SWEEPS):
             pressed = self._pressed if sweep == 0 and not again else self._unpressed
             if sweep > 0 or again:
@@ -707,7 +725,8 @@ class ContactModel(Term):
                 break
             if self.gathered is not None:     # the tools' corrections to every rank
                 self._sides(("x", "v", "supported"))
-            converged = self._project_pairs(dt, dt_x, damping, pressed)
+            converged = self._project_pairs(dt, dt_x, damping, pressed, step.accumulate,
+                                            sweep == 0 and not again)
             if self.gathered is not None:     # the pairs' corrections of the owned nodes
                 self.gathered.give_back(self.plies, ("x", "v", "supported"),
                                         supported=self.supported)
@@ -822,16 +841,21 @@ class ContactModel(Term):
             if resting:
                 self._push[self._pair_tool[i]] += tc.stats[3:6] - f0
 
-    def _project_pairs(self, dt, dt_x, damping, pressed) -> bool:
+    def _project_pairs(self, dt, dt_x, damping, pressed, accumulate=False, first=True) -> bool:
         """One pass of every ply pair over its slaves (:func:`kinematic_ply_contact`); True
-        when none found a penetration beyond SWEEP_TOLERANCE of its offset."""
+        when none found a penetration beyond SWEEP_TOLERANCE of its offset. ``accumulate``:
+        the Coulomb cone on the step's whole impulse, the loads in every sweep (``first``:
+        the step's first sweep, which counts the load in the pressure)."""
         converged = True
         for pair in self.pairs:
-            worst = self._pair_kernel(pair, dt, dt_x, damping, True, pressed)
+            worst = self._pair_kernel(pair, dt, dt_x, damping, True,
+                                      self._pressed if accumulate else pressed, accumulate,
+                                      first)
             converged &= worst <= SWEEP_TOLERANCE * pair.offset
         return converged
 
-    def _pair_kernel(self, pair, dt, dt_x, damping, apply: bool, pressed) -> float:
+    def _pair_kernel(self, pair, dt, dt_x, damping, apply: bool, pressed, accumulate=False,
+                     first=True) -> float:
         """:func:`kinematic_ply_contact` of one pair (its Verlet list updated first); the
         largest penetration it found."""
         sides = self._sides()
@@ -844,7 +868,7 @@ class ContactModel(Term):
             B.mass, A.clamped, B.clamped, A.area, dt, dt_x, damping, pair.offset, pair.side,
             pair.lateral_tol, pair.mu, A.pressed if pressed is self._pressed else A.unpressed,
             RESTING_BAND * 2.0 * pair.offset, apply, A.f, B.f, fa, na, fb, nb, A.pressure,
-            A.supported, B.supported, pair.stats)
+            A.supported, B.supported, pair.stats, accumulate, first)
 
     def dead_load(self) -> float:
         """The force-driven tools' applied forces |F|."""
