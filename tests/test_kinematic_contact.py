@@ -296,6 +296,37 @@ def test_upper_ply_slides_on_the_lower_one(tmp_path):
     assert abs(res["energies"]["balance_error"]) < 1e-4
 
 
+def test_upper_ply_slides_under_a_force_controlled_box(tmp_path):
+    """θ = 30°, a force-controlled box (F = 2 mN, μ_box = 0.1) resting on the upper ply of a
+    stack (μ_ply = 0.2, μ_plate = 0.6): the upper ply slides at
+    a = g sin θ − (μ_box F + μ_ply (F + m₁ g cos θ))/m₁, the box's load widening the cone of
+    both its interfaces; the lower one carries the upper one's friction and its own weight,
+    μ_ply (F + m₁ g cos θ) + m₀ g sin θ < μ_plate (F + (m₀ + m₁) g cos θ), and stays: the
+    load reaches the plate's cone in every sweep, not only in the first, before the pair had
+    dragged the lower ply along."""
+    T, theta, mu_ply, mu_box, force = 0.03, 30.0, 0.2, 0.1, 2e-3
+    box(tmp_path / "box.msh", (-10.0, -10.0, 2.0 * H), (10.0, 10.0, 2.0 * H + 10.0))
+    weight = (f'\n[[tool]]\nname = "weight"\nfile = "box.msh"\nmotion = "force"\n'
+              f'force = {force}\nfriction = {mu_box}\n')
+    path = stack(tmp_path, theta, 0.6, mu_ply, 1.5 * H)
+    path.write_text(path.read_text() + weight)
+    res = run_scene(path, LARGE_STEP, output=tmp_path / "out", **QUIET)
+    th = math.radians(theta)
+    m1, m0 = 6.3e-10 * 30.0 * 30.0, PLY_MASS
+    friction = mu_box * force + mu_ply * (force + m1 * G * math.cos(th))
+    a = G * math.sin(th) - friction / m1
+    assert mu_ply * (force + m1 * G * math.cos(th)) + m0 * G * math.sin(th) \
+        < 0.6 * (force + (m0 + m1) * G * math.cos(th))
+    slid = 0.5 * a * T ** 2
+    top = res["probes"]["top"]["displacement"]
+    bottom = np.array(res["probes"]["centre"]["displacement"])
+    assert top[0] == pytest.approx(slid, rel=1e-2)
+    assert np.abs(bottom).max() < 1e-4 * slid
+    c = res["contact"]
+    assert c["max_penetration_ply"] <= 0.01 * H and c["max_penetration_tool"] <= 0.01 * H
+    assert abs(res["energies"]["balance_error"]) < 1e-4
+
+
 def test_ply_dropped_on_another_lands_without_interpenetrating(tmp_path):
     """The upper ply dropped 2 mm onto the lower one lying on the plate: it comes to rest one
     thickness above it, the inelastic impulses dissipated its fall's m g h."""

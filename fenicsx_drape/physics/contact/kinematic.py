@@ -82,10 +82,15 @@ down (pushed in the first sweep alone, a crest was pushed back into it by the pa
 half the penetration the pair closed, and stayed there: a third of a ply on the flange of the
 4-ply hemisphere). Its penetration is measured where it goes at t_{n+1}, at its placement.
 
-With the implicit yarn tension the projection is made in passes, the tension solved again
-between them (solver.tension_step CoupledProjection): those passes use
-:func:`kinematic_tool_contact_accumulated`, whose Coulomb cone bounds the step's whole friction
-impulse (the sum of its passes') by μ times its whole normal impulse.
+The sweeps after a step's first (and, with the implicit yarn tension, the passes the tension
+is solved again between, solver.tension_step CoupledProjection) use
+:func:`kinematic_tool_contact_accumulated`, :func:`kinematic_ply_contact` with ``accumulate``
+and :func:`load_friction` with ``accumulate``, whose Coulomb cone bounds the step's whole
+friction impulse (the sum of its sweeps') by μ times its whole normal impulse and load: a
+stack's normal impulses are spread over the sweeps, and the pairs move the nodes after the
+tools, so that with a cone of one sweep's impulse (the load in the first sweep only) the
+interfaces under a resting tool got their load's friction once, before the pairs had coupled
+the plies' motion.
 
 Kernels: :func:`kinematic_tool_contact` (one tool's candidate nodes of one ply; the tools'
 ``gap_at_nodes`` gives g and n), :func:`kinematic_ply_contact` (one pair's slaves),
@@ -226,7 +231,7 @@ def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, 
 def kinematic_tool_contact_accumulated(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass,
                                        clamped, area, dt, dt_x, damping, offset, mu, pressed,
                                        band, f, f_fric, f_norm, pressure, supported, stats,
-                                       sums):
+                                       sums, first=True):
     """:func:`kinematic_tool_contact` for a pass after others in the same step (the implicit
     tension solved again in between, solver.tension_step CoupledProjection): the Coulomb cone
     bounds the step's whole impulse, not this pass's. With the step's normal and friction
@@ -243,7 +248,8 @@ def kinematic_tool_contact_accumulated(nodes, gap, normal, x, v, v_tool, v_tool_
     little by the tension solved since the pass that pushed it: the band test is for nodes
     without a normal impulse of the step; such a node is not ``supported`` by this pass). ``pressed`` is the load in every pass (not only the first's). On a node's
     first impulse of the step (P_n = P_t = 0) this is :func:`kinematic_tool_contact`.
-    Arguments and outputs as there."""
+    Arguments and outputs as there; ``first``: the step's first sweep, whose pressure and tool
+    force count the load (once a step)."""
     w_tool = 0.0
     inv_dtx = 1.0 / dt_x
     for c in range(nodes.shape[0]):
@@ -288,11 +294,11 @@ def kinematic_tool_contact_accumulated(nodes, gap, normal, x, v, v_tool, v_tool_
                                       vz + tz, tx, ty, tz, fn, nx, ny, nz, scale, dt, dt_x,
                                       v_tool_mean)
         w_tool += w
-        # the load presses the node once a step: counted in the first pass's pressure
-        pressure[i] += (fn + (pr if pn == 0.0 else 0.0)) / area[i]
+        # the load presses the node once a step: counted in the first sweep's pressure
+        prn = pr if first else 0.0
+        pressure[i] += (fn + prn) / area[i]
         if pn == 0.0:
             stats[STAT_ACTIVE] += 1.0
-        prn = pr if pn == 0.0 else 0.0
         stats[STAT_FX] += fx + prn * nx
         stats[STAT_FY] += fy + prn * ny
         stats[STAT_FZ] += fz + prn * nz

@@ -699,9 +699,15 @@ class ContactModel(Term):
         (solver.tension_step CoupledProjection: the implicit tension moves the nodes between
         them): the resting tools push every node they find in them in the first sweep of
         the first pass, and after it the nodes that lie on nothing only (:meth:`_project_tools`);
-        with ``step.accumulate`` the tools' impulses are those of
-        :func:`kinematic_tool_contact_accumulated`, whose Coulomb cone bounds the step's whole
-        friction impulse by μ times its whole normal impulse and load, in every pass. Before
+        in every sweep but the step's first (and in every one with ``step.accumulate``) the
+        tools' impulses are those of :func:`kinematic_tool_contact_accumulated` and the pairs'
+        those of :func:`kinematic_ply_contact` with ``accumulate``, whose Coulomb cone bounds
+        the step's whole friction impulse by μ times its whole normal impulse and load, and a
+        resting tool's friction on the nodes it presses is taken again the same way
+        (:func:`load_friction`): the normal impulses of a stack are spread over the sweeps and
+        the pairs move the nodes after the tools, so that a cone of one sweep's impulse, with
+        the load in the first sweep only, gave the interfaces under a resting tool their load's
+        friction once, before the pairs had coupled the plies' motion. Before
         every sweep but the step's first the tools' candidate lists are checked against the
         motion so far, the sweeps' own included (:meth:`_check_candidates`). On several ranks
         (``gathered``) the tools correct each rank's owned nodes, every rank sweeps the pairs
@@ -709,24 +715,28 @@ class ContactModel(Term):
         dt, dt_x, damping = step.dt, step.dt_x, step.damping
         again = step.passes > 0
         converged = not self.pairs
-        if again and step.accumulate and self._resting_pairs:
-            # the tension solved since the last pass moved the nodes a resting tool presses:
-            # its friction taken again, on the step's whole impulse
-            self._check_candidates(step)
-            self._load_friction(step, step.listed, True)
         for sweep in range(MAX_SWEEPS):
             pressed = self._pressed if sweep == 0 and not again else self._unpressed
             if sweep > 0 or again:
                 self._check_candidates(step)
+            if self._resting_pairs and (sweep > 0 or (again and step.accumulate)):
+                # the pairs (or the tension solved since the last pass) moved the nodes a
+                # resting tool presses: its friction taken again, on the step's whole impulse
+                self._load_friction(step, step.listed, True)
+            # after the first sweep the cones are the step's whole impulse's (the pairs' and
+            # the tools' pushes spread over the sweeps, and the load's friction taken again
+            # on the velocities the pairs left: else it acted only before the pairs coupled
+            # the stack, once)
+            accumulate = step.accumulate or sweep > 0
+            first = sweep == 0 and not again
             self._project_tools(step.listed, step.v_tools, dt, dt_x, damping, pressed,
-                                self._pressed if step.accumulate else None)
+                                self._pressed if accumulate else None, first)
             self.sweeps += 1
             if not self.pairs:
                 break
             if self.gathered is not None:     # the tools' corrections to every rank
                 self._sides(("x", "v", "supported"))
-            converged = self._project_pairs(dt, dt_x, damping, pressed, step.accumulate,
-                                            sweep == 0 and not again)
+            converged = self._project_pairs(dt, dt_x, damping, pressed, accumulate, first)
             if self.gathered is not None:     # the pairs' corrections of the owned nodes
                 self.gathered.give_back(self.plies, ("x", "v", "supported"),
                                         supported=self.supported)
@@ -800,10 +810,11 @@ class ContactModel(Term):
         self._tool_motion = [None] * len(self.plies)
         step.listed = [self._tool_candidates(i, k) for i, (_, k, _) in enumerate(self.tool_pairs)]
 
-    def _project_tools(self, listed, v_tools, dt, dt_x, damping, pressed, cone=None) -> None:
+    def _project_tools(self, listed, v_tools, dt, dt_x, damping, pressed, cone=None,
+                       first=True) -> None:
         """One pass of every tool over its candidate nodes (:func:`kinematic_tool_contact`;
         ``cone`` not None: :func:`kinematic_tool_contact_accumulated` with the loads ``cone``
-        in every pass)."""
+        in every pass, ``first`` the step's first sweep, which counts them)."""
         # the resting tools first: the tools that hold the plies (the die) and the pairs have
         # the last word, a pinched node ends on the die. In the first sweep a resting tool
         # pushes every node it finds in it; in the later ones (and passes) only those that lie
@@ -833,11 +844,14 @@ class ContactModel(Term):
             if cone is not None:
                 kernel = kinematic_tool_contact_accumulated
                 load = self._unpressed[k] if resting else cone[k]
-            tool.work += kernel(
-                nodes, g, n, st.ply.x, st.v, v_tool, v_mean, st.ply.mass, st.clamped, st.area,
-                dt, dt_x, damping, tc.offset, tc.mu, load, RESTING_BAND * 2.0 * tc.offset,
-                st.f_c, ff, fn, st.pressure,
-                self._scratch[k] if resting else self.supported[k], tc.stats, sums)
+            args = (nodes, g, n, st.ply.x, st.v, v_tool, v_mean, st.ply.mass, st.clamped,
+                    st.area, dt, dt_x, damping, tc.offset, tc.mu, load,
+                    RESTING_BAND * 2.0 * tc.offset, st.f_c, ff, fn, st.pressure,
+                    self._scratch[k] if resting else self.supported[k], tc.stats, sums)
+            if cone is not None:
+                tool.work += kernel(*args, first)
+            else:
+                tool.work += kernel(*args)
             if resting:
                 self._push[self._pair_tool[i]] += tc.stats[3:6] - f0
 
