@@ -297,14 +297,16 @@ def test_upper_ply_slides_on_the_lower_one(tmp_path):
 
 
 def test_upper_ply_slides_under_a_force_controlled_box(tmp_path):
-    """θ = 30°, a force-controlled box (F = 2 mN, μ_box = 0.1) resting on the upper ply of a
-    stack (μ_ply = 0.2, μ_plate = 0.6): the upper ply slides at
+    """θ = 60°, a force-controlled box (F = 50 mN, about 18 times the upper ply's weight normal
+    to the plate; μ_box = 0.01) resting on the upper ply of a stack (μ_ply = 0.05,
+    μ_plate = 0.6): the upper ply slides at
     a = g sin θ − (μ_box F + μ_ply (F + m₁ g cos θ))/m₁, the box's load widening the cone of
     both its interfaces; the lower one carries the upper one's friction and its own weight,
     μ_ply (F + m₁ g cos θ) + m₀ g sin θ < μ_plate (F + (m₀ + m₁) g cos θ), and stays: the
     load reaches the plate's cone in every sweep, not only in the first, before the pair had
-    dragged the lower ply along."""
-    T, theta, mu_ply, mu_box, force = 0.03, 30.0, 0.2, 0.1, 2e-3
+    dragged the lower ply along (the later sweeps' normal impulses alone, about the upper ply's
+    weight, give a cone below the drag: it crept)."""
+    T, theta, mu_ply, mu_box, force = 0.03, 60.0, 0.05, 0.01, 0.05
     box(tmp_path / "box.msh", (-10.0, -10.0, 2.0 * H), (10.0, 10.0, 2.0 * H + 10.0))
     weight = (f'\n[[tool]]\nname = "weight"\nfile = "box.msh"\nmotion = "force"\n'
               f'force = {force}\nfriction = {mu_box}\n')
