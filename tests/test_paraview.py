@@ -18,6 +18,7 @@ import json
 import os
 import shutil
 import subprocess
+import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -60,13 +61,15 @@ def pvpython(args, cwd):
     cmd = [PVPYTHON, *map(str, args)]
     if not os.environ.get("DISPLAY"):
         cmd = [XVFB_RUN, "-a", "-s", "-screen 0 1920x1080x24"] + cmd    # xvfb-run's default: 8 bit
-    for attempt in range(2):
+    for attempt in range(3):
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=cwd)
-        # pvpython aborted (SIGABRT, in its rendering start-up) once in a dozen runs on a loaded
-        # machine, before writing anything: one more try then, the first failure printed
+        # pvpython aborted (SIGABRT, in its rendering start-up: "bad X server connection" when
+        # the virtual X server was not up yet) once in a dozen runs on a loaded machine, twice
+        # in a row once, before writing anything: two more tries then, each failure printed
         if proc.returncode == 0 or proc.returncode < 128:
             break
         print(f"pvpython died (exit {proc.returncode}), trying again:\n{proc.stderr[:2000]}")
+        time.sleep(2.0 * (attempt + 1))
     assert proc.returncode == 0, (f"exit {proc.returncode}\n{proc.stdout[-3000:]}\n"
                                   f"{proc.stderr[:3000]}\n...\n{proc.stderr[-2000:]}")
     return proc
