@@ -62,7 +62,10 @@ def pvpython(args, cwd):
     if not os.environ.get("DISPLAY"):
         cmd = [XVFB_RUN, "-a", "-s", "-screen 0 1920x1080x24"] + cmd    # xvfb-run's default: 8 bit
     for attempt in range(3):
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=cwd)
+        # xvfb-run keeps the X server's authority file in a temporary directory: in the test's
+        # own one (TMPDIR), where nothing else running on the machine can remove it
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=cwd,
+                              env=dict(os.environ, TMPDIR=str(cwd)))
         # pvpython aborted (SIGABRT, in its rendering start-up: "bad X server connection" when
         # the virtual X server was not up yet) once in a dozen runs on a loaded machine, twice
         # in a row once, before writing anything: two more tries then, each failure printed
