@@ -255,17 +255,18 @@ for name, c in summary.get("checks", {}).items():
     print(f"check {name}: {c['value']:.4g} (limit {c['limit']:g}) {'ok' if c['ok'] else 'NOT MET'}")
 print(f"plots and postprocess.json in {post_dir}")
 
-# On the default 10 mm lattices every ply shears to about 44° at most (40.8–44.6°), along the
+# On the default 10 mm lattices every ply shears to about 42° at most (39.7–44.5°), along the
 # diagonals of its own yarn net; the edge middles of the 0° and 90° plies draw in by 33–34 mm
 # and their corners by 6–7 mm (the ±45° plies about 8–9 and 32–33 mm, the other way round), and
 # the run meets its three quality targets (energy balance 1e-8, kinetic/internal 4.2 % over the
-# second half, penetration 0.5 % of the ply), in 1164 steps. There is no closed form to compare
+# second half, penetration 0.7 % of the ply), in 1164 steps. There is no closed form to compare
 # with; the checks above, the symmetry of a single ply (`demos/hemisphere_1ply.toml`, mirror
 # symmetric to round-off) and the plain explicit scheme on the same lattices at the real $C_{11}$
 # (150 000 steps: docs/verification.md, "The forming demos on the implicit tension and
 # kinematic contact") stand in for one: the shear at 88 meridian points agrees with it to
-# 1.2° RMS, 5.1° at most. Its forces do not yet: the punch force peaks at 81 N against that
-# run's 162 N, and the friction dissipated is a third of it.
+# 1.2° RMS, 5.3° at most. Its forces do not yet: the punch force peaks at 94 N against that
+# run's 162 N, and the friction dissipated is 37 % of it: the force-controlled holder rests on
+# the stack in only about a quarter of the steps (docs/method.md §7).
 #
 # Two limits of the coarse answer. The largest wrinkle values sit on the die-fillet ring,
 # where the 90° fold over the 10 mm fillet is one mesh step wide and a quadratic over
