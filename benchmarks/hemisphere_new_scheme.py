@@ -154,7 +154,10 @@ REFERENCES_4PLY = {"4ply_unscaled": 5.0, "4ply_unscaled_10mm": 10.0,
                    "4ply_unscaled_10mm_inplane": 10.0}
 DEFAULT_CASES = ("1ply_old", "1ply_new", "1ply_new_safety_0.45", "1ply_new_safety_1",
                  "1ply_new_tol_1e-6", "1ply_new_friction_0.1", "1ply_new_friction_0.3",
-                 "1ply_implicit_scene", "4ply_old", "4ply_new")
+                 "1ply_implicit_scene", "4ply_old", "4ply_new",
+                 # the demo's scheme and its reference on the demo's 10 mm lattices (≈ 15 min)
+                 "4ply_unscaled_10mm_inplane", "4ply_new_10mm_inplane",
+                 "4ply_p1_scaled_10mm_inplane")
 QUICK_CASES = ("1ply_old", "1ply_new", "4ply_new")
 #: --quick: coarser lattices, shorter strokes (a smoke run)
 QUICK = {"1ply": {"10.0": "30.0", "5.0": "15.0", "stroke": 30.0},
