@@ -130,6 +130,21 @@ MAX_SWEEPS = 60
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, inline="always")
+def step_cone(px, py, pz, sx, sy, sz, lim):
+    """The friction increment of a pass after others in a step, within the Coulomb cone of the
+    step's whole impulse: p the step's friction so far, s the increment that would stop the
+    relative tangential motion (stick), lim the cone's radius μ × (the step's whole normal
+    impulse and load), all in the same units. Q = p + s; |Q| ≤ lim: stick, s; otherwise
+    lim Q/|Q| − p (the whole friction on the cone's rim)."""
+    qx, qy, qz = px + sx, py + sy, pz + sz
+    qn = math.sqrt(qx * qx + qy * qy + qz * qz)
+    if qn <= lim:
+        return sx, sy, sz
+    c = lim / qn
+    return c * qx - px, c * qy - py, c * qz - pz
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
 def apply_impulse(x, v, f, f_fric, f_norm, sums, i, vx, vy, vz, tx, ty, tz, fn, nx, ny, nz,
                   scale, dt, dt_x, v_tool_mean):
     """Node i's corrected velocity (vx, vy, vz) applied: x += Δt_x Δv, v ← it, and the force of
@@ -281,14 +296,7 @@ def kinematic_tool_contact_accumulated(nodes, gap, normal, x, v, v_tool, v_tool_
         rn = rx * nx + ry * ny + rz * nz
         ux, uy, uz = rx - rn * nx, ry - rn * ny, rz - rn * nz
         # the step's whole friction impulse, taken again (stick), within its whole cone
-        qx, qy, qz = ptx - ux, pty - uy, ptz - uz
-        qn = math.sqrt(qx * qx + qy * qy + qz * qz)
-        lim = mu * (pn + dvn + pr / scale)
-        if qn <= lim:
-            tx, ty, tz = -ux, -uy, -uz
-        else:
-            s = lim / qn
-            tx, ty, tz = s * qx - ptx, s * qy - pty, s * qz - ptz
+        tx, ty, tz = step_cone(ptx, pty, ptz, -ux, -uy, -uz, mu * (pn + dvn + pr / scale))
         fn = scale * dvn
         fx, fy, fz, w = apply_impulse(x, v, f, f_fric, f_norm, sums, i, vx + tx, vy + ty,
                                       vz + tz, tx, ty, tz, fn, nx, ny, nz, scale, dt, dt_x,
@@ -464,17 +472,9 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         sc = 1.0 / W
         if pnp > 0.0:
             # the step's whole friction impulse within its whole cone (docstring)
-            qx = fric_a[3 * a] / kf - sc * ux
-            qy = fric_a[3 * a + 1] / kf - sc * uy
-            qz = fric_a[3 * a + 2] / kf - sc * uz
-            qn = math.sqrt(qx * qx + qy * qy + qz * qz)
-            lim = mu * (pnp + pn + pr / kf)
-            if qn <= lim:
-                tx, ty, tz = -sc * ux, -sc * uy, -sc * uz
-            else:
-                tx = lim * qx / qn - fric_a[3 * a] / kf
-                ty = lim * qy / qn - fric_a[3 * a + 1] / kf
-                tz = lim * qz / qn - fric_a[3 * a + 2] / kf
+            tx, ty, tz = step_cone(fric_a[3 * a] / kf, fric_a[3 * a + 1] / kf,
+                                   fric_a[3 * a + 2] / kf, -sc * ux, -sc * uy, -sc * uz,
+                                   mu * (pnp + pn + pr / kf))
         else:
             if un * sc > mu * (pn + pr / kf):
                 sc = mu * (pn + pr / kf) / un
@@ -610,16 +610,8 @@ def load_friction(nodes, load, x, v, v_tool, v_tool_mean, mass, clamped, dt, dt_
         m = mass[3 * i]
         lim = mu * ln / (m * kf)
         if accumulate:
-            ptx = f_fric[3 * i] / (m * kf)
-            pty = f_fric[3 * i + 1] / (m * kf)
-            ptz = f_fric[3 * i + 2] / (m * kf)
-            qx, qy, qz = ptx - ux, pty - uy, ptz - uz
-            qn = math.sqrt(qx * qx + qy * qy + qz * qz)
-            if qn <= lim:
-                tx, ty, tz = -ux, -uy, -uz
-            else:
-                s = lim / qn
-                tx, ty, tz = s * qx - ptx, s * qy - pty, s * qz - ptz
+            tx, ty, tz = step_cone(f_fric[3 * i] / (m * kf), f_fric[3 * i + 1] / (m * kf),
+                                   f_fric[3 * i + 2] / (m * kf), -ux, -uy, -uz, lim)
         else:
             s = 1.0 if un <= lim else lim / un
             tx, ty, tz = -s * ux, -s * uy, -s * uz
