@@ -24,7 +24,7 @@ from fenicsx_drape.model.outline import outline_lattice
 from fenicsx_drape.model.placement import hemisphere_tooling
 from fenicsx_drape.physics.bending import BendingTerm
 from fenicsx_drape.physics.inplane_bending import InPlaneBendingTerm
-from fenicsx_drape.physics.loads import Clamp, EdgeMoment, EdgeMomentTerm, GravityTerm
+from fenicsx_drape.physics.loads import Clamp, EdgeMoment, EdgeMomentTerm, GravityTerm, clamp_conflicts
 from fenicsx_drape.physics.membrane import MembraneTerm
 from fenicsx_drape.physics.yarn_bending import YarnBending, YarnEdgeMoment
 from fenicsx_drape.physics.yarn_inplane_bending import YarnInPlaneBending
@@ -206,6 +206,9 @@ def build_clamps(scene: Scene, plies, comm) -> list:
                                     if ply.has_bending else None),
                             slope=c.slope == "clamped",
                             components=tuple(CLAMP_COMPONENTS.index(a) for a in c.components)))
+    conflicts = clamp_conflicts(clamps, [p.name for p in plies], comm)
+    if conflicts:
+        raise SceneError(f"{scene.path}: " + "; ".join(conflicts))
     return clamps
 
 

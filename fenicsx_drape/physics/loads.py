@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numba
 import numpy as np
+from mpi4py import MPI
 
 from fenicsx_drape.physics.term import EXTERNAL, Term
 
@@ -120,6 +121,98 @@ class Clamp:
     def translation(self, t: float) -> list:
         """The translation part s(t)·u of the prescribed motion (force–displacement curves)."""
         return (ramp_value(self.ramp, t, self.ramp_time) * self.displacement).tolist()
+
+
+# --- clamps sharing entries --------------------------------------------------------------------
+#
+# Two clamps of a ply whose node sets overlap may hold the same component of a shared node (an
+# edge and a corner, two edges meeting at a corner). Such an entry has one prescribed motion
+# (clamps prescribing two are refused, :func:`conflicting_clamps`) and one reaction, reported
+# by the first clamp holding it in the scene's order (:func:`reported_entries`), so the
+# reactions of all clamps sum to the support force.
+
+#: the prescribed positions of two clamps agree on an entry they share to this fraction of the
+#: largest position of their shared nodes (and at least 1 of the length unit)
+MOTION_TOLERANCE = 1e-9
+#: the times t_k = k T/n, k = 0…n, over the longer ramp T at which two clamps' motions of a shared
+#: entry are compared (after both ramps the motions are constant; polynomials of degree ≤ 5 in t
+#: on each ramp that agree at so many points are the same)
+MOTION_SAMPLES = 64
+
+
+def shared_entries(a: Clamp, b: Clamp):
+    """(ka, kb, held) of the entries that clamps ``a`` and ``b`` (of the same ply) both hold:
+    the positions ka, kb of the shared nodes in ``a.nodes``, ``b.nodes`` and the components
+    both hold; empty arrays when they share none (``b`` of another ply shares none)."""
+    none = np.zeros(0, dtype=np.int64)
+    if a.ply != b.ply:
+        return none, none, none
+    held = np.intersect1d(a.held, b.held)
+    _, ka, kb = np.intersect1d(a.nodes, b.nodes, assume_unique=True, return_indices=True)
+    if held.size == 0 or ka.size == 0:
+        return none, none, none
+    return ka, kb, held
+
+
+def motion_difference(a: Clamp, b: Clamp, ka, kb, held) -> float:
+    """max over the times t_k (:data:`MOTION_SAMPLES`) and the shared entries of
+    |x̂_a(t) − x̂_b(t)|, the two clamps' prescribed positions of the entries they share."""
+    if ka.size == 0:
+        return 0.0
+    T = max(a.ramp_time, b.ramp_time)
+    diff = 0.0
+    for t in np.linspace(0.0, T, MOTION_SAMPLES + 1):
+        xa = a.positions(t)[ka][:, held]
+        xb = b.positions(t)[kb][:, held]
+        diff = max(diff, float(np.abs(xa - xb).max()))
+    return diff
+
+
+def conflicting_clamps(clamps, comm) -> list:
+    """The pairs (a, b, n, d) of clamps (in the scene's order, a before b) that prescribe
+    different motions to entries they both hold: n the number of such shared entries (owned,
+    over the ranks), d the largest difference of their prescribed positions (mm). Motions agree
+    when |x̂_a(t) − x̂_b(t)| ≤ :data:`MOTION_TOLERANCE` max(1, max |x̂|) at every compared time:
+    two fixed holds always do, whatever their ramps (collective)."""
+    pairs = [(a, b) for i, a in enumerate(clamps) for b in clamps[i + 1:] if a.ply == b.ply]
+    local = np.zeros((len(pairs), 2))
+    for p, (a, b) in enumerate(pairs):
+        ka, kb, held = shared_entries(a, b)
+        if ka.size == 0:
+            continue
+        scale = max(1.0, float(np.abs(a.X[ka]).max()), float(np.abs(b.X[kb]).max()))
+        d = motion_difference(a, b, ka, kb, held)
+        if d > MOTION_TOLERANCE * scale:
+            local[p] = (int(a.owned[ka].sum()) * held.size, d)
+    n = comm.allreduce(local[:, 0].copy(), op=MPI.SUM) if pairs else local[:, 0]
+    d = comm.allreduce(local[:, 1].copy(), op=MPI.MAX) if pairs else local[:, 1]
+    return [(a, b, int(n[p]), float(d[p])) for p, (a, b) in enumerate(pairs) if d[p] > 0.0]
+
+
+def clamp_conflicts(clamps, ply_names, comm) -> list:
+    """A message per pair of :func:`conflicting_clamps`, naming both clamps and their ply
+    (``ply_names`` by the clamps' ``ply`` index; collective)."""
+    return [f"[clamp '{a.name}'] and [clamp '{b.name}'] prescribe different motions to the {n} "
+            f"entries of ply '{ply_names[a.ply]}' they both hold (up to {d:.3g} mm apart): a "
+            f"clamped entry has one motion; shrink a box or drop a component so that one clamp "
+            f"holds them, or give both the same motion (overlapping fixed holds are allowed)"
+            for a, b, n, d in conflicting_clamps(clamps, comm)]
+
+
+def reported_entries(clamps) -> list:
+    """Per clamp, the mask over its ``entries`` of those whose reaction it reports: owned by
+    this rank and held by no clamp of the same ply before it in the scene's order (each
+    clamped entry reported once, by the first clamp that holds it)."""
+    out = []
+    for i, c in enumerate(clamps):
+        k = len(c.held)
+        mask = np.repeat(c.owned, k).reshape(-1, k)
+        for e in clamps[:i]:
+            ka, kb, held = shared_entries(c, e)
+            if ka.size:
+                mask[np.ix_(ka, np.flatnonzero(np.isin(c.held, held)))] = False
+        out.append(mask.ravel())
+    return out
 
 
 @numba.njit(cache=True, fastmath=True)

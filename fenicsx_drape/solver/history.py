@@ -10,13 +10,17 @@ A clamp's reaction at the last completed step is the force that made its prescri
 internal force at its start (kept before the step, :meth:`History.before_step`), plus the
 internal force of an implicit term over the step (``PlyState.f_implicit``: the implicit yarn
 tension at xₙ₊₁, solver.tension_step), summed over the clamp's held entries: a component the
-clamp leaves free (``[[clamp]] components``) reports 0.
+clamp leaves free (``[[clamp]] components``) reports 0. An entry two clamps hold (overlapping
+node sets, the same component) is reported by the first of them in the scene's order only
+(physics.loads.reported_entries), so the clamps' reactions sum to the support force.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from mpi4py import MPI
+
+from fenicsx_drape.physics.loads import reported_entries
 
 
 def sample_interval(steps: int, history_points: int) -> int:
@@ -39,6 +43,8 @@ class History:
         self.data = data
         # f_int at the start of a sampled step, for its reactions
         self.f_int = [np.zeros_like(st.f_int) for st in solver.plies]
+        # the entries whose reaction each clamp reports (each clamped entry by one clamp)
+        self.reported = reported_entries(solver.clamps)
 
     def sampled(self, step: int, steps: int) -> bool:
         """Whether the step from ``step`` to ``step + 1`` of ``steps`` ends at a sample (the
@@ -54,7 +60,7 @@ class History:
         """Append the sample at the solver's time (collective); returns its energies."""
         h = self.data
         h["time"].append(solver.time)
-        for name, r in reactions(solver, self.f_int).items():
+        for name, r in reactions(solver, self.f_int, self.reported).items():
             h["reactions"][name].append(r)
         for c in solver.clamps:
             h["clamp_displacement"][c.name].append(c.translation(solver.time))
@@ -71,19 +77,26 @@ class History:
         return self.data["energies"][-1] if self.data["energies"] else solver.energies()
 
 
-def reactions(solver, f_int) -> dict:
-    """Σ over each clamp's owned nodes of R = m (v_{n+½} − v_{n−½})/Δt + f_int − f_ext at the
-    last completed step, ``f_int`` the plies' internal forces at its start (collective): the
-    held components' (0 on those a clamp leaves free, ``Clamp.components``)."""
+def reactions(solver, f_int, reported=None) -> dict:
+    """Σ over each clamp's reported entries of R = m (v_{n+½} − v_{n−½})/Δt + f_int − f_ext at
+    the last completed step, ``f_int`` the plies' internal forces at its start (collective), by
+    component: the held components' (0 on those a clamp leaves free, ``Clamp.components``).
+    ``reported``: per clamp the mask over its entries it reports (default
+    :func:`~fenicsx_drape.physics.loads.reported_entries`: its owned entries that no clamp
+    before it holds)."""
+    if reported is None:
+        reported = reported_entries(solver.clamps)
     out = {}
-    for c in solver.clamps:
+    for c, mask in zip(solver.clamps, reported):
         st = solver.plies[c.ply]
         k = len(c.held)
-        e = c.entries.reshape(-1, k)[c.owned].ravel()
+        rows = mask.reshape(-1, k).any(axis=1)        # the nodes with a reported entry
+        e = c.entries.reshape(-1, k)[rows].ravel()
         R = (st.ply.mass[e] * (st.v[e] - st.v_old[e]) / solver.last_velocity_step
              + f_int[c.ply][e] - st.f_ext[e])
         if st.f_implicit is not None:
             R += st.f_implicit[e]          # the implicit yarn tension of the step
+        R[~mask.reshape(-1, k)[rows].ravel()] = 0.0   # another clamp's entries
         out[c.name] = np.zeros(3)
         out[c.name][c.held] = R.reshape(-1, k).sum(axis=0)
     names = list(out)
