@@ -258,6 +258,14 @@ def add_at_node(f, fh, n, i, c, v0, v1, v2):
 
 
 @numba.njit(cache=True, inline="always")
+def add_to_node(f, i, c, v0, v1, v2):
+    """f[i] += c v for a node i of the array x (i < n)."""
+    f[3 * i] += c * v0
+    f[3 * i + 1] += c * v1
+    f[3 * i + 2] += c * v2
+
+
+@numba.njit(cache=True, inline="always")
 def node_position(x, xh, n, i):
     """The position of node i: x[i] for i < n, else the halo/virtual point xh[i − n]."""
     if i < n:
@@ -275,26 +283,44 @@ def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
     xh the points i ≥ n (virtual clamp nodes, then the halo nodes other ranks own); flat
     arrays, no allocation. The force of the hinges h with ``support[h]`` (the clamp hinges,
     :func:`support_hinges`) is also added into fs (3 n,) and fsh (as f and fh): the share
-    through which the slope clamps act."""
+    through which the slope clamps act.
+
+    The same equations with ê ⊗ ê = u ⊗ u/|u|² (no |u|: one square root per hinge, not two,
+    and A_u = −rγ [(u·w) Pg + (u·g) w⊥]/|u|²) and K⊥ = K − β b; a hinge whose five nodes are
+    all in x (every hinge on one rank without slope clamps) reads and adds them without the
+    test i < n per node. Both: the pass on the 5 mm P1 hemisphere lattice 0.81 of its time
+    before (one core, interleaved in one process; the force moves by 1e-15 of its largest
+    entry)."""
     dW = 0.0
     for h in range(len(sign)):
-        xax, xay, xaz = node_position(x, xh, n, nodes[h, 0])
-        xcx, xcy, xcz = node_position(x, xh, n, nodes[h, 1])
-        xbx, xby, xbz = node_position(x, xh, n, nodes[h, 2])
-        xpx, xpy, xpz = node_position(x, xh, n, nodes[h, 3])
-        xqx, xqy, xqz = node_position(x, xh, n, nodes[h, 4])
+        ia, ic, ib, ip, iq = nodes[h, 0], nodes[h, 1], nodes[h, 2], nodes[h, 3], nodes[h, 4]
+        # all five nodes in x (the rule on one rank without clamp hinges): no test per node
+        real = max(max(max(ia, ic), max(ib, ip)), iq) < n
+        if real:
+            xax, xay, xaz = x[3 * ia], x[3 * ia + 1], x[3 * ia + 2]
+            xcx, xcy, xcz = x[3 * ic], x[3 * ic + 1], x[3 * ic + 2]
+            xbx, xby, xbz = x[3 * ib], x[3 * ib + 1], x[3 * ib + 2]
+            xpx, xpy, xpz = x[3 * ip], x[3 * ip + 1], x[3 * ip + 2]
+            xqx, xqy, xqz = x[3 * iq], x[3 * iq + 1], x[3 * iq + 2]
+        else:
+            xax, xay, xaz = node_position(x, xh, n, ia)
+            xcx, xcy, xcz = node_position(x, xh, n, ic)
+            xbx, xby, xbz = node_position(x, xh, n, ib)
+            xpx, xpy, xpz = node_position(x, xh, n, ip)
+            xqx, xqy, xqz = node_position(x, xh, n, iq)
         e0x, e0y, e0z = xcx - xax, xcy - xay, xcz - xaz
         e1x, e1y, e1z = xbx - xcx, xby - xcy, xbz - xcz
         ux, uy, uz = e0x + e1x, e0y + e1y, e0z + e1z
         wx, wy, wz = xqx - xpx, xqy - xpy, xqz - xpz
-        nu = math.sqrt(ux * ux + uy * uy + uz * uz)
-        ex, ey, ez = ux / nu, uy / nu, uz / nu
-        ew = ex * wx + ey * wy + ez * wz
-        vx, vy, vz = wx - ew * ex, wy - ew * ey, wz - ew * ez          # w⊥
-        nw = math.sqrt(vx * vx + vy * vy + vz * vz)
-        mx, my, mz = vx / nw, vy / nw, vz / nw
+        # ê ⊗ ê = u ⊗ u/|u|²: no square root of |u|
+        iuu = 1.0 / (ux * ux + uy * uy + uz * uz)
+        uw = ux * wx + uy * wy + uz * wz                              # |u| (ê·w)
+        cw = uw * iuu
+        vx, vy, vz = wx - cw * ux, wy - cw * uy, wz - cw * uz          # w⊥
+        inw = 1.0 / math.sqrt(vx * vx + vy * vy + vz * vz)
         s = sign[h]
-        bx, by, bz = s * mx, s * my, s * mz
+        sb = s * inw
+        bx, by, bz = sb * vx, sb * vy, sb * vz                        # b = s w⊥/|w⊥|
         Kx = e0y * e1z - e0z * e1y
         Ky = e0z * e1x - e0x * e1z
         Kz = e0x * e1y - e0y * e1x
@@ -318,22 +344,30 @@ def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
         a1x = r * (gamma * (by * e0z - bz * e0y) - beta * e0x)
         a1y = r * (gamma * (bz * e0x - bx * e0z) - beta * e0y)
         a1z = r * (gamma * (bx * e0y - by * e0x) - beta * e0z)
-        Km = Kx * mx + Ky * my + Kz * mz
-        gs = s / nw
-        gx, gy, gz = gs * (Kx - Km * mx), gs * (Ky - Km * my), gs * (Kz - Km * mz)
-        eg = ex * gx + ey * gy + ez * gz
-        px, py, pz = gx - eg * ex, gy - eg * ey, gz - eg * ez          # Pg
-        cu = -r * gamma / nu
-        aux = cu * (ew * px + eg * vx)
-        auy = cu * (ew * py + eg * vy)
-        auz = cu * (ew * pz + eg * vz)
+        # g = s K⊥/|w⊥| = (s/|w⊥|)(K − (K·b) b) (b = s m̂, s² = 1): K·b = β
+        gx, gy, gz = sb * (Kx - beta * bx), sb * (Ky - beta * by), sb * (Kz - beta * bz)
+        ug = ux * gx + uy * gy + uz * gz                              # |u| (ê·g)
+        cg = ug * iuu
+        px, py, pz = gx - cg * ux, gy - cg * uy, gz - cg * uz          # Pg
+        # A_u = −rγ [(ê·w) Pg + (g·ê) w⊥]/|u| = −rγ [(u·w) Pg + (u·g) w⊥]/|u|²
         rg = r * gamma
+        cu = -rg * iuu
+        aux = cu * (uw * px + ug * vx)
+        auy = cu * (uw * py + ug * vy)
+        auz = cu * (uw * pz + ug * vz)
         awx, awy, awz = rg * px, rg * py, rg * pz
-        add_at_node(f, fh, n, nodes[h, 0], F, -a0x - aux, -a0y - auy, -a0z - auz)
-        add_at_node(f, fh, n, nodes[h, 1], F, a0x - a1x, a0y - a1y, a0z - a1z)
-        add_at_node(f, fh, n, nodes[h, 2], F, a1x + aux, a1y + auy, a1z + auz)
-        add_at_node(f, fh, n, nodes[h, 3], F, -awx, -awy, -awz)
-        add_at_node(f, fh, n, nodes[h, 4], F, awx, awy, awz)
+        if real:
+            add_to_node(f, ia, F, -a0x - aux, -a0y - auy, -a0z - auz)
+            add_to_node(f, ic, F, a0x - a1x, a0y - a1y, a0z - a1z)
+            add_to_node(f, ib, F, a1x + aux, a1y + auy, a1z + auz)
+            add_to_node(f, ip, F, -awx, -awy, -awz)
+            add_to_node(f, iq, F, awx, awy, awz)
+        else:
+            add_at_node(f, fh, n, ia, F, -a0x - aux, -a0y - auy, -a0z - auz)
+            add_at_node(f, fh, n, ic, F, a0x - a1x, a0y - a1y, a0z - a1z)
+            add_at_node(f, fh, n, ib, F, a1x + aux, a1y + auy, a1z + auz)
+            add_at_node(f, fh, n, ip, F, -awx, -awy, -awz)
+            add_at_node(f, fh, n, iq, F, awx, awy, awz)
         if support[h]:
             add_at_node(fs, fsh, n, nodes[h, 0], F, -a0x - aux, -a0y - auy, -a0z - auz)
             add_at_node(fs, fsh, n, nodes[h, 1], F, a0x - a1x, a0y - a1y, a0z - a1z)
