@@ -131,12 +131,12 @@ class Clamp:
 # by the first clamp holding it in the scene's order (:func:`reported_entries`), so the
 # reactions of all clamps sum to the support force.
 
-#: the prescribed positions of two clamps agree on an entry they share to this fraction of the
-#: largest position of their shared nodes (and at least 1 of the length unit)
+#: two clamps' prescribed positions of an entry they share agree to this fraction of the
+#: largest reference coordinate of the shared nodes (at least of 1 mm): round-off
 MOTION_TOLERANCE = 1e-9
-#: the times t_k = k T/n, k = 0…n, over the longer ramp T at which two clamps' motions of a shared
-#: entry are compared (after both ramps the motions are constant; polynomials of degree ≤ 5 in t
-#: on each ramp that agree at so many points are the same)
+#: the times t_k = k T/n, k = 0…n, T the longer of the two ramps, at which two clamps' motions of
+#: a shared entry are compared (after both ramps the motions are constant; on them, smooth
+#: functions of the ramps s(t) that agree at so many times only differ in between by design)
 MOTION_SAMPLES = 64
 
 
@@ -154,48 +154,48 @@ def shared_entries(a: Clamp, b: Clamp):
     return ka, kb, held
 
 
-def motion_difference(a: Clamp, b: Clamp, ka, kb, held) -> float:
-    """max over the times t_k (:data:`MOTION_SAMPLES`) and the shared entries of
-    |x̂_a(t) − x̂_b(t)|, the two clamps' prescribed positions of the entries they share."""
-    if ka.size == 0:
-        return 0.0
+def motion_difference(a: Clamp, b: Clamp, ka, kb, held) -> np.ndarray:
+    """max over the times t_k (:data:`MOTION_SAMPLES`) of |x̂_a(t) − x̂_b(t)|, the two clamps'
+    prescribed positions of the entries they share: shape (len(ka), len(held))."""
+    diff = np.zeros((ka.size, held.size))
     T = max(a.ramp_time, b.ramp_time)
-    diff = 0.0
     for t in np.linspace(0.0, T, MOTION_SAMPLES + 1):
         xa = a.positions(t)[ka][:, held]
         xb = b.positions(t)[kb][:, held]
-        diff = max(diff, float(np.abs(xa - xb).max()))
+        np.maximum(diff, np.abs(xa - xb), out=diff)
     return diff
 
 
 def conflicting_clamps(clamps, comm) -> list:
     """The pairs (a, b, n, d) of clamps (in the scene's order, a before b) that prescribe
-    different motions to entries they both hold: n the number of such shared entries (owned,
-    over the ranks), d the largest difference of their prescribed positions (mm). Motions agree
-    when |x̂_a(t) − x̂_b(t)| ≤ :data:`MOTION_TOLERANCE` max(1, max |x̂|) at every compared time:
-    two fixed holds always do, whatever their ramps (collective)."""
+    different motions to entries they both hold: n the number of such entries (owned, over the
+    ranks), d the largest difference of their prescribed positions (mm). The motions of an
+    entry agree when |x̂_a(t) − x̂_b(t)| ≤ :data:`MOTION_TOLERANCE` max(1, max |X|) at every
+    compared time: two fixed holds always do, whatever their ramps (collective)."""
     pairs = [(a, b) for i, a in enumerate(clamps) for b in clamps[i + 1:] if a.ply == b.ply]
-    local = np.zeros((len(pairs), 2))
+    local = np.zeros((2, len(pairs)))
     for p, (a, b) in enumerate(pairs):
         ka, kb, held = shared_entries(a, b)
         if ka.size == 0:
             continue
-        scale = max(1.0, float(np.abs(a.X[ka]).max()), float(np.abs(b.X[kb]).max()))
-        d = motion_difference(a, b, ka, kb, held)
-        if d > MOTION_TOLERANCE * scale:
-            local[p] = (int(a.owned[ka].sum()) * held.size, d)
-    n = comm.allreduce(local[:, 0].copy(), op=MPI.SUM) if pairs else local[:, 0]
-    d = comm.allreduce(local[:, 1].copy(), op=MPI.MAX) if pairs else local[:, 1]
+        scale = max(1.0, float(np.abs(a.X[ka]).max()))
+        diff = motion_difference(a, b, ka, kb, held)
+        differ = diff > MOTION_TOLERANCE * scale
+        if differ.any():
+            local[:, p] = (differ[a.owned[ka]].sum(), diff.max())
+    n, d = np.zeros(len(pairs)), np.zeros(len(pairs))
+    comm.Allreduce(local[0].copy(), n, op=MPI.SUM)
+    comm.Allreduce(local[1].copy(), d, op=MPI.MAX)
     return [(a, b, int(n[p]), float(d[p])) for p, (a, b) in enumerate(pairs) if d[p] > 0.0]
 
 
 def clamp_conflicts(clamps, ply_names, comm) -> list:
     """A message per pair of :func:`conflicting_clamps`, naming both clamps and their ply
     (``ply_names`` by the clamps' ``ply`` index; collective)."""
-    return [f"[clamp '{a.name}'] and [clamp '{b.name}'] prescribe different motions to the {n} "
-            f"entries of ply '{ply_names[a.ply]}' they both hold (up to {d:.3g} mm apart): a "
-            f"clamped entry has one motion; shrink a box or drop a component so that one clamp "
-            f"holds them, or give both the same motion (overlapping fixed holds are allowed)"
+    return [f"[clamp '{a.name}'] and [clamp '{b.name}'] prescribe different motions to "
+            f"components of nodes of ply '{ply_names[a.ply]}' that both hold ({n} node "
+            f"component(s), up to {d:.3g} mm apart): a clamped component has one motion; let one "
+            f"clamp hold it (a smaller box, fewer components) or give both the same motion"
             for a, b, n, d in conflicting_clamps(clamps, comm)]
 
 
