@@ -274,52 +274,37 @@ def node_position(x, xh, n, i):
     return xh[j], xh[j + 1], xh[j + 2]
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
-def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
-                 support, fs, fsh):
-    """One pass over the hinges: the curvature, the moment update and the force of
-    :func:`bending_step_numpy`, added into f (3 n,) and, for the nodes i ≥ n, into
-    fh[3(i − n):]; acc[0] += the work increment. x (3 n,) the positions of the nodes i < n,
-    xh the points i ≥ n (virtual clamp nodes, then the halo nodes other ranks own); flat
-    arrays, no allocation. The force of the hinges h with ``support[h]`` (the clamp hinges,
-    :func:`support_hinges`) is also added into fs (3 n,) and fsh (as f and fh): the share
-    through which the slope clamps act.
+#: The hinge pass goes by blocks of HINGE_BLOCK hinges held in one flat array, quantity r of
+#: hinge i at ``block[r * HINGE_BLOCK + i]`` (as material.LAW_BLOCK): the gathers of a block,
+#: then its arithmetic in one loop that LLVM vectorises across hinges, then the scatters.
+HINGE_BLOCK = 64
+HB_E0, HB_E1, HB_W = 0, 3, 6          #: in: e₀, e₁, w
+HB_S, HB_INV_ELL, HB_WIDTH, HB_D = 9, 10, 11, 12
+HB_M, HB_KAPPA = 13, 14               #: in: M, κ of the step before; out: the new ones
+HB_GA, HB_GC, HB_GB, HB_GW = 15, 18, 21, 24   #: out: c M ∂φ/∂x at a, c, b, q (p: −q's)
+HB_DW = 27                            #: out: the hinge's work increment
+HB_ROWS = 28
 
-    The same equations with ê ⊗ ê = u ⊗ u/|u|² (no |u|: one square root per hinge, not two,
-    and A_u = −rγ [(u·w) Pg + (u·g) w⊥]/|u|²) and K⊥ = K − β b; a hinge whose five nodes are
-    all in x (every hinge on one rank without slope clamps) reads and adds them without the
-    test i < n per node. Both: the pass on the 5 mm P1 hemisphere lattice 0.81 of its time
-    before (one core, interleaved in one process; the force moves by 1e-15 of its largest
-    entry)."""
-    dW = 0.0
-    for h in range(len(sign)):
-        ia, ic, ib, ip, iq = nodes[h, 0], nodes[h, 1], nodes[h, 2], nodes[h, 3], nodes[h, 4]
-        # all five nodes in x (the rule on one rank without clamp hinges): no test per node
-        real = max(max(max(ia, ic), max(ib, ip)), iq) < n
-        if real:
-            xax, xay, xaz = x[3 * ia], x[3 * ia + 1], x[3 * ia + 2]
-            xcx, xcy, xcz = x[3 * ic], x[3 * ic + 1], x[3 * ic + 2]
-            xbx, xby, xbz = x[3 * ib], x[3 * ib + 1], x[3 * ib + 2]
-            xpx, xpy, xpz = x[3 * ip], x[3 * ip + 1], x[3 * ip + 2]
-            xqx, xqy, xqz = x[3 * iq], x[3 * iq + 1], x[3 * iq + 2]
-        else:
-            xax, xay, xaz = node_position(x, xh, n, ia)
-            xcx, xcy, xcz = node_position(x, xh, n, ic)
-            xbx, xby, xbz = node_position(x, xh, n, ib)
-            xpx, xpy, xpz = node_position(x, xh, n, ip)
-            xqx, xqy, xqz = node_position(x, xh, n, iq)
-        e0x, e0y, e0z = xcx - xax, xcy - xay, xcz - xaz
-        e1x, e1y, e1z = xbx - xcx, xby - xcy, xbz - xcz
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def hinge_block_arithmetic(b, nh):
+    """The curvature, moment update and force of :func:`bending_step_numpy` at the first nh
+    hinges of block b (layout of :data:`HINGE_BLOCK`), with ê ⊗ ê = u ⊗ u/|u|² (one square
+    root per hinge) and K⊥ = K − β b. A hinge with c M = 0 gets no force (its rows are not
+    read). A function of its own, not inlined into the pass: inlined, LLVM did not vectorise
+    the loop (its accesses to the block were no longer told apart from the pass's others)."""
+    nb = HINGE_BLOCK
+    for i in range(nh):
+        e0x, e0y, e0z = b[HB_E0 * nb + i], b[(HB_E0 + 1) * nb + i], b[(HB_E0 + 2) * nb + i]
+        e1x, e1y, e1z = b[HB_E1 * nb + i], b[(HB_E1 + 1) * nb + i], b[(HB_E1 + 2) * nb + i]
+        wx, wy, wz = b[HB_W * nb + i], b[(HB_W + 1) * nb + i], b[(HB_W + 2) * nb + i]
         ux, uy, uz = e0x + e1x, e0y + e1y, e0z + e1z
-        wx, wy, wz = xqx - xpx, xqy - xpy, xqz - xpz
-        # ê ⊗ ê = u ⊗ u/|u|²: no square root of |u|
         iuu = 1.0 / (ux * ux + uy * uy + uz * uz)
         uw = ux * wx + uy * wy + uz * wz                              # |u| (ê·w)
         cw = uw * iuu
         vx, vy, vz = wx - cw * ux, wy - cw * uy, wz - cw * uz          # w⊥
         inw = 1.0 / math.sqrt(vx * vx + vy * vy + vz * vz)
-        s = sign[h]
-        sb = s * inw
+        sb = b[HB_S * nb + i] * inw
         bx, by, bz = sb * vx, sb * vy, sb * vz                        # b = s w⊥/|w⊥|
         Kx = e0y * e1z - e0z * e1y
         Ky = e0z * e1x - e0x * e1z
@@ -327,16 +312,17 @@ def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
         beta = Kx * bx + Ky * by + Kz * bz
         gamma = e0x * e1x + e0y * e1y + e0z * e1z
         phi = arctan2(beta, gamma)
-        k_new = phi * inv_ell[h]
-        m_old = M[h]
-        m_new = m_old + D[h] * (k_new - kappa[h])
-        dW += width[h] / inv_ell[h] * 0.5 * (m_old + m_new) * (k_new - kappa[h])
-        M[h] = m_new
-        kappa[h] = k_new
-        F = width[h] * m_new
-        if F == 0.0:
-            continue
-        r = 1.0 / (beta * beta + gamma * gamma)
+        inv_ell = b[HB_INV_ELL * nb + i]
+        width = b[HB_WIDTH * nb + i]
+        k_old = b[HB_KAPPA * nb + i]
+        m_old = b[HB_M * nb + i]
+        k_new = phi * inv_ell
+        m_new = m_old + b[HB_D * nb + i] * (k_new - k_old)
+        b[HB_DW * nb + i] = width / inv_ell * 0.5 * (m_old + m_new) * (k_new - k_old)
+        b[HB_M * nb + i] = m_new
+        b[HB_KAPPA * nb + i] = k_new
+        F = width * m_new
+        r = F / (beta * beta + gamma * gamma)                         # c M r
         # A0 = r(γ e1 × b − β e1), A1 = r(γ b × e0 − β e0)
         a0x = r * (gamma * (e1y * bz - e1z * by) - beta * e1x)
         a0y = r * (gamma * (e1z * bx - e1x * bz) - beta * e1y)
@@ -355,25 +341,127 @@ def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
         aux = cu * (uw * px + ug * vx)
         auy = cu * (uw * py + ug * vy)
         auz = cu * (uw * pz + ug * vz)
-        awx, awy, awz = rg * px, rg * py, rg * pz
-        if real:
-            add_to_node(f, ia, F, -a0x - aux, -a0y - auy, -a0z - auz)
-            add_to_node(f, ic, F, a0x - a1x, a0y - a1y, a0z - a1z)
-            add_to_node(f, ib, F, a1x + aux, a1y + auy, a1z + auz)
-            add_to_node(f, ip, F, -awx, -awy, -awz)
-            add_to_node(f, iq, F, awx, awy, awz)
-        else:
-            add_at_node(f, fh, n, ia, F, -a0x - aux, -a0y - auy, -a0z - auz)
-            add_at_node(f, fh, n, ic, F, a0x - a1x, a0y - a1y, a0z - a1z)
-            add_at_node(f, fh, n, ib, F, a1x + aux, a1y + auy, a1z + auz)
-            add_at_node(f, fh, n, ip, F, -awx, -awy, -awz)
-            add_at_node(f, fh, n, iq, F, awx, awy, awz)
-        if support[h]:
-            add_at_node(fs, fsh, n, nodes[h, 0], F, -a0x - aux, -a0y - auy, -a0z - auz)
-            add_at_node(fs, fsh, n, nodes[h, 1], F, a0x - a1x, a0y - a1y, a0z - a1z)
-            add_at_node(fs, fsh, n, nodes[h, 2], F, a1x + aux, a1y + auy, a1z + auz)
-            add_at_node(fs, fsh, n, nodes[h, 3], F, -awx, -awy, -awz)
-            add_at_node(fs, fsh, n, nodes[h, 4], F, awx, awy, awz)
+        b[HB_GA * nb + i] = -a0x - aux
+        b[(HB_GA + 1) * nb + i] = -a0y - auy
+        b[(HB_GA + 2) * nb + i] = -a0z - auz
+        b[HB_GC * nb + i] = a0x - a1x
+        b[(HB_GC + 1) * nb + i] = a0y - a1y
+        b[(HB_GC + 2) * nb + i] = a0z - a1z
+        b[HB_GB * nb + i] = a1x + aux
+        b[(HB_GB + 1) * nb + i] = a1y + auy
+        b[(HB_GB + 2) * nb + i] = a1z + auz
+        b[HB_GW * nb + i] = rg * px
+        b[(HB_GW + 1) * nb + i] = rg * py
+        b[(HB_GW + 2) * nb + i] = rg * pz
+
+
+@numba.njit(cache=True, inline="always")
+def add_block_force(f, fh, n, real, i, b, r, j):
+    """f at node i (:func:`add_at_node`, or plainly when ``real``) += the vector of rows
+    r, r + 1, r + 2 at slot j of block b."""
+    nb = HINGE_BLOCK
+    v0, v1, v2 = b[r * nb + j], b[(r + 1) * nb + j], b[(r + 2) * nb + j]
+    if real:
+        add_to_node(f, i, 1.0, v0, v1, v2)
+    else:
+        add_at_node(f, fh, n, i, 1.0, v0, v1, v2)
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
+                 support, fs, fsh):
+    """One pass over the hinges: the curvature, the moment update and the force of
+    :func:`bending_step_numpy`, added into f (3 n,) and, for the nodes i ≥ n, into
+    fh[3(i − n):]; acc[0] += the work increment. x (3 n,) the positions of the nodes i < n,
+    xh the points i ≥ n (virtual clamp nodes, then the halo nodes other ranks own); flat
+    arrays. The force of the hinges h with ``support[h]`` (the clamp hinges,
+    :func:`support_hinges`) is also added into fs (3 n,) and fsh (as f and fh): the share
+    through which the slope clamps act.
+
+    By blocks of :data:`HINGE_BLOCK` hinges: the differences of positions gathered into the
+    block, the arithmetic vectorised across the block's hinges
+    (:func:`hinge_block_arithmetic`), the forces scattered; a hinge whose five nodes are all
+    in x (every hinge on one rank without slope clamps) is read and added without the test
+    i < n per node. On the 5 mm P1 hemisphere lattice (7198 hinges, one core, interleaved in
+    one process): 37 against 67 ns per hinge for the loop that did each hinge whole (its
+    arithmetic then one hinge at a time, a chain of two square roots and six divisions); the
+    force the same to 3e-16 of its largest entry, M and κ bit for bit.
+
+    This one makes its block buffer; the term passes its own to :func:`bending_pass_blocks`."""
+    bending_pass_blocks(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
+                        support, fs, fsh, np.zeros(HB_ROWS * HINGE_BLOCK))
+
+
+def hinge_block() -> np.ndarray:
+    """The block buffer of :func:`bending_pass_blocks` (made once per term)."""
+    return np.zeros(HB_ROWS * HINGE_BLOCK)
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def bending_pass_blocks(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
+                        support, fs, fsh, blk):
+    """:func:`bending_pass` in the block buffer ``blk`` (:func:`hinge_block`): no allocation."""
+    nb = HINGE_BLOCK
+    dW = 0.0
+    n_h = len(sign)
+    for h0 in range(0, n_h, nb):
+        nh = min(nb, n_h - h0)
+        for j in range(nh):
+            h = h0 + j
+            ia, ic, ib, ip, iq = nodes[h, 0], nodes[h, 1], nodes[h, 2], nodes[h, 3], nodes[h, 4]
+            if max(max(max(ia, ic), max(ib, ip)), iq) < n:
+                xax, xay, xaz = x[3 * ia], x[3 * ia + 1], x[3 * ia + 2]
+                xcx, xcy, xcz = x[3 * ic], x[3 * ic + 1], x[3 * ic + 2]
+                xbx, xby, xbz = x[3 * ib], x[3 * ib + 1], x[3 * ib + 2]
+                xpx, xpy, xpz = x[3 * ip], x[3 * ip + 1], x[3 * ip + 2]
+                xqx, xqy, xqz = x[3 * iq], x[3 * iq + 1], x[3 * iq + 2]
+            else:
+                xax, xay, xaz = node_position(x, xh, n, ia)
+                xcx, xcy, xcz = node_position(x, xh, n, ic)
+                xbx, xby, xbz = node_position(x, xh, n, ib)
+                xpx, xpy, xpz = node_position(x, xh, n, ip)
+                xqx, xqy, xqz = node_position(x, xh, n, iq)
+            blk[HB_E0 * nb + j] = xcx - xax
+            blk[(HB_E0 + 1) * nb + j] = xcy - xay
+            blk[(HB_E0 + 2) * nb + j] = xcz - xaz
+            blk[HB_E1 * nb + j] = xbx - xcx
+            blk[(HB_E1 + 1) * nb + j] = xby - xcy
+            blk[(HB_E1 + 2) * nb + j] = xbz - xcz
+            blk[HB_W * nb + j] = xqx - xpx
+            blk[(HB_W + 1) * nb + j] = xqy - xpy
+            blk[(HB_W + 2) * nb + j] = xqz - xpz
+            blk[HB_S * nb + j] = sign[h]
+            blk[HB_INV_ELL * nb + j] = inv_ell[h]
+            blk[HB_WIDTH * nb + j] = width[h]
+            blk[HB_D * nb + j] = D[h]
+            blk[HB_M * nb + j] = M[h]
+            blk[HB_KAPPA * nb + j] = kappa[h]
+        hinge_block_arithmetic(blk, nh)
+        for j in range(nh):
+            h = h0 + j
+            dW += blk[HB_DW * nb + j]
+            M[h] = blk[HB_M * nb + j]
+            kappa[h] = blk[HB_KAPPA * nb + j]
+            if blk[HB_M * nb + j] * blk[HB_WIDTH * nb + j] == 0.0:
+                continue
+            ia, ic, ib, ip, iq = nodes[h, 0], nodes[h, 1], nodes[h, 2], nodes[h, 3], nodes[h, 4]
+            real = max(max(max(ia, ic), max(ib, ip)), iq) < n
+            add_block_force(f, fh, n, real, ia, blk, HB_GA, j)
+            add_block_force(f, fh, n, real, ic, blk, HB_GC, j)
+            add_block_force(f, fh, n, real, ib, blk, HB_GB, j)
+            add_block_force(f, fh, n, real, iq, blk, HB_GW, j)
+            q = HB_GW * nb + j
+            v0, v1, v2 = blk[q], blk[q + nb], blk[q + 2 * nb]
+            if real:
+                add_to_node(f, ip, -1.0, v0, v1, v2)
+            else:
+                add_at_node(f, fh, n, ip, -1.0, v0, v1, v2)
+            if support[h]:
+                add_block_force(fs, fsh, n, False, ia, blk, HB_GA, j)
+                add_block_force(fs, fsh, n, False, ic, blk, HB_GC, j)
+                add_block_force(fs, fsh, n, False, ib, blk, HB_GB, j)
+                add_block_force(fs, fsh, n, False, iq, blk, HB_GW, j)
+                add_at_node(fs, fsh, n, ip, -1.0, v0, v1, v2)
     acc[0] += dW
 
 
@@ -508,8 +596,9 @@ class YarnBending(Term):
     ply's hinges (:func:`chain_eigenvalue_bound` on the global lattice); None: from this
     process's hinges (one process).
 
-    Passes: the positions of the halo nodes forward, the kernel (:func:`bending_pass`), the
-    halo nodes' forces added into their owners'; ``force()`` is complete on the owned entries
+    Passes: the positions of the halo nodes forward, the kernel
+    (:func:`bending_pass_blocks`), the halo nodes' forces added into their owners';
+    ``force()`` is complete on the owned entries
     (the ghost entries of the array stay 0). State: M and κ per hinge, the positions of the
     virtual and halo nodes, the work Σ A ½(Mₙ + Mₙ₊₁)Δκ (also the "bending" share of the
     internal work in the balance, ``works``). With virtual nodes (slope clamps, on any rank)
@@ -547,6 +636,9 @@ class YarnBending(Term):
         self.M = np.zeros(len(hinges))
         self.kappa = np.zeros(len(hinges))
         self.acc = np.zeros(1)
+        # the pass's block buffer, in a tuple: scratch, not state (a checkpoint takes the
+        # term's arrays)
+        self.scratch = (hinge_block(),)
         self.exchanges = None
         if comm is not None and comm.size > 1:
             self.exchanges = (halo_exchange_of(comm, self.halo, ply.x, self.xh, n_v),
@@ -580,9 +672,9 @@ class YarnBending(Term):
         if self.exchanges is not None:
             self.exchanges[0].forward()
         h = self.hinges
-        bending_pass(self.ply.x, self.xh, self.n_nodes, h.nodes, h.sign, h.inv_ell, h.width,
-                     h.D, self.M, self.kappa, self.f, self.fh, self.acc, self.support,
-                     self.f_support, self.fh_support)
+        bending_pass_blocks(self.ply.x, self.xh, self.n_nodes, h.nodes, h.sign, h.inv_ell,
+                            h.width, h.D, self.M, self.kappa, self.f, self.fh, self.acc,
+                            self.support, self.f_support, self.fh_support, self.scratch[0])
         if self.exchanges is not None:
             self.exchanges[1].reverse_add()
             self.exchanges[2].reverse_add()
