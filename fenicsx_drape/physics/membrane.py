@@ -168,6 +168,42 @@ def _put_metrics(b, i, F_prev, p, F):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
+def membrane_forces_one_point(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params,
+                              c12_data, S, gamma, f, block):
+    """:func:`membrane_forces` for one-point cells (P1), point p = cell c: the same blocks of
+    LAW_BLOCK cells and the same sums, without the loops over the points of a cell and the
+    tests of their number inside the cell loops: the P1 membrane pass on the 5 mm hemisphere
+    lattice 0.88 of its time (one core, interleaved in one process). The same to round-off:
+    compiled apart, the sums of C = FᵀF are contracted and ordered otherwise (fastmath), and
+    the law's increments ½(Cₙ₊₁ − Cₙ) carry that: S moves by 7e-13 of its largest entry in
+    one pass; the state after 3000 steps of the hemisphere by as much as the bending pass's
+    round-off alone (7e-13 mm)."""
+    n_cells = dNdX.shape[0]
+    nb = LAW_BLOCK
+    for c0 in range(0, n_cells, nb):
+        c1 = min(c0 + nb, n_cells)
+        for c in range(c0, c1):
+            i = c - c0
+            _put_metrics(block, i, F_prev, c, _deformation_gradient(x, cell_dofs, dNdX, c, 0))
+            for j in range(STATE_SIZE):
+                block[(ROW_STATE + j) * nb + i] = state[c, j]
+        update_block(block, c1 - c0, a1[0], a1[1], a2[0], a2[1], params, c12_data,
+                     0.0, 0.0, 0.0)
+        for c in range(c0, c1):
+            i = c - c0
+            for j in range(STATE_SIZE):
+                state[c, j] = block[(ROW_STATE + j) * nb + i]
+            s11, s22, s12 = (block[ROW_S * nb + i], block[(ROW_S + 1) * nb + i],
+                             block[(ROW_S + 2) * nb + i])
+            S[c, 0], S[c, 1], S[c, 2] = s11, s22, s12
+            gamma[c] = block[ROW_GAMMA * nb + i]
+            r = ROW_F * nb + i
+            add_point_force(f, cell_dofs, dNdX, c, wdet[c, 0], block[r], block[r + nb],
+                            block[r + 2 * nb], block[r + 3 * nb], block[r + 4 * nb],
+                            block[r + 5 * nb], s11, s22, s12)
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
 def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12_data,
                     S, gamma, f, block):
     """Update the law at every quadrature point of the owned cells and add the internal force.
@@ -186,6 +222,10 @@ def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12
     :func:`add_point_force`; the others through the cell's local force).
     """
     n_cells, n_q = dNdX.shape[0], dNdX.shape[1]
+    if n_q == 1:
+        membrane_forces_one_point(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params,
+                                  c12_data, S, gamma, f, block)
+        return
     nb = LAW_BLOCK
     if n_q > nb:
         raise ValueError("membrane_forces: more quadrature points per cell than LAW_BLOCK")
