@@ -136,7 +136,7 @@ def test_overlapping_clamps_carry_the_weight_once(tmp_path):
         < 1e-9 * WEIGHT                                      # ...to the bottom and top
 
 
-# --- conflicting motions ---------------------------------------------------------------------------
+# --- conflicting motions ------------------------------------------------------------------------
 
 @pytest.mark.parametrize("overrides,pairs", [
     (["clamp.right.displacement=[1.0, 0.0, 0.0]"], [("right", "bottom")]),
@@ -177,7 +177,7 @@ def test_the_same_motion_of_a_shared_entry_is_allowed(tmp_path):
     prepare(load_scene(short, moved), MPI.COMM_WORLD, log=lambda *a, **k: None)
 
 
-# --- MPI -------------------------------------------------------------------------------------------
+# --- MPI ----------------------------------------------------------------------------------------
 
 def mpirun(n, scene, out, check=True):
     exe, env = mpi_launcher()
@@ -194,7 +194,8 @@ def mpirun(n, scene, out, check=True):
 @pytest.mark.mpi
 def test_overlapping_clamps_on_one_and_two_ranks_agree(tmp_path):
     """The hanging sheet on 2 ranks: each clamp's reaction as on 1 rank to 1e-6 of the largest
-    (as tests/test_mpi.py; measured 5e-10), the sum the weight on both; the conflicting scene is refused on 2 ranks as on 1."""
+    (as tests/test_mpi.py; measured 5e-10), the sum the weight on both; the conflicting scene
+    is refused on 2 ranks as on 1."""
     path = sheet(tmp_path)
     r1, r2 = mpirun(1, path, tmp_path / "np1"), mpirun(2, path, tmp_path / "np2")
     assert r1["ranks"] == 1 and r2["ranks"] == 2 and r1["steps"] == r2["steps"]
@@ -206,8 +207,8 @@ def test_overlapping_clamps_on_one_and_two_ranks_agree(tmp_path):
         err = np.abs(np.array(r1["reactions"][name]) - r2["reactions"][name]).max()
         assert err <= 1e-6 * F, (name, err)
     bad = tmp_path / "bad.toml"
-    bad.write_text(path.read_text().replace('box = { ymax = 0.01 }',
-                                            'box = { ymax = 0.01 }\ndisplacement = [0.0, 1.0, 0.0]'))
+    moved = 'box = { ymax = 0.01 }\ndisplacement = [0.0, 1.0, 0.0]'
+    bad.write_text(path.read_text().replace('box = { ymax = 0.01 }', moved))
     p = mpirun(2, bad, tmp_path / "bad", check=False)
     assert p.returncode == 2, p.stdout + p.stderr
     assert "[clamp 'left'] and [clamp 'bottom'] prescribe different motions" in p.stderr

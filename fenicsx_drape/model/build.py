@@ -24,7 +24,8 @@ from fenicsx_drape.model.outline import outline_lattice
 from fenicsx_drape.model.placement import hemisphere_tooling
 from fenicsx_drape.physics.bending import BendingTerm
 from fenicsx_drape.physics.inplane_bending import InPlaneBendingTerm
-from fenicsx_drape.physics.loads import Clamp, EdgeMoment, EdgeMomentTerm, GravityTerm, clamp_conflicts
+from fenicsx_drape.physics.loads import (Clamp, EdgeMoment, EdgeMomentTerm, GravityTerm,
+                                         clamp_conflicts)
 from fenicsx_drape.physics.membrane import MembraneTerm
 from fenicsx_drape.physics.yarn_bending import YarnBending, YarnEdgeMoment
 from fenicsx_drape.physics.yarn_inplane_bending import YarnInPlaneBending

@@ -7,11 +7,12 @@ K = ½ m v_{n+½}²:
 
     W_int = Σ f_int·Δₙ,   W_ext = Σ (f_ext + R)·Δₙ,   W_damping = Σ c m ½(v_{n−½} + v_{n+½})·Δₙ
 
-(R the reactions of the position clamps; each clamped entry once, by the ply's mask of
-clamped entries, however many clamps hold it: docs/scene-format.md). A support acting through an internal force (a slope
-clamp, through the clamped-edge terms of the bending force) does the work W_s = −Σ f_s·Δₙ,
-which is moved from W_int to W_ext as a position clamp's reaction work is; terms of several
-plies (contact) add the work they supply, dissipate and store (``Term.balance``):
+(R the reactions of the position clamps, on each clamped entry once however many clamps hold
+it: the ply's mask of clamped entries, docs/scene-format.md). A support acting through an
+internal force (a slope clamp, through the clamped-edge terms of the bending force) does the
+work W_s = −Σ f_s·Δₙ, which is moved from W_int to W_ext as a position clamp's reaction work
+is; terms of several plies (contact) add the work they supply, dissipate and store
+(``Term.balance``):
 
     W_ext + Σ W_supplied = W_int + K + W_damping + Σ D + Σ E,
 
