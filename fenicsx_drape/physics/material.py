@@ -290,6 +290,9 @@ ROW_GAMMA = 30        #: out: γ at tₙ₊₁
 ROW_GAMMA_MID = 31    #: scratch: |γ| at the midpoint
 ROW_C12 = 32          #: scratch: C12(|γ_{n+½}|)
 LAW_ROWS = 33
+#: a polynomial C12 of at most this many coefficients is evaluated in the update's own pass
+#: over the block (:func:`update_block`)
+C12_FUSED_TERMS = 8
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -332,24 +335,42 @@ def update_block(b, nb, a1x, a1y, a2x, a2y, params, c12_data, D11, D22, D12):
     at tₙ₊₁ (rows ROW_M). κ = n·x,αβ is invariant under rigid motions and the frames are GN
     components, so the update is exactly objective.
 
-    Three passes over the block: |γ_{n+½}|, C12 of it (:func:`_c12_rows`), the update. LLVM
-    vectorises the first and the last across points (the block holds every input and output of
-    a point at constant offsets): the law alone, 26 against 180 ns per point in a loop over
-    points calling the point functions one point at a time (AVX-512 host, one core). The last
-    pass recomputes the midpoint quantities rather than keeping them: cheaper than twelve more
-    rows of loads and stores.
+    One pass over the block when C12 is a polynomial of at most :data:`C12_FUSED_TERMS`
+    coefficients (|γ_{n+½}| and its C12 at each point, then the update); otherwise three:
+    |γ_{n+½}|, C12 of it (:func:`_c12_rows`), the update. LLVM vectorises the passes across
+    points (the block holds every input and output of a point at constant offsets; not the
+    table's C12): the law alone, 26 against 180 ns per point in a loop over points calling the
+    point functions one point at a time (AVX-512 host, one core). The three passes computed
+    the midpoint quantities twice (cheaper than twelve more rows of loads and stores); the one
+    pass computes them once and makes the same Horner sums (the polynomial padded with
+    leading zeros): the P1 membrane pass on the 5 mm hemisphere lattice 0.86 of its time (one
+    core, interleaved in one process), the results bit for bit.
     """
     nb_ = LAW_BLOCK
     # a run-time flag, not an argument: a literal True/False at the call sites made numba
     # compile the whole function twice (≈ 40 s each); LLVM still vectorises the loops
     bending = D11 != 0.0 or D22 != 0.0 or D12 != 0.0
-    for i in range(nb):
-        _, _, (f1x, f1y, f2x, f2y), _, _ = _midpoint_frames(
-            b[ROW_C_PREV * nb_ + i], b[(ROW_C_PREV + 1) * nb_ + i], b[(ROW_C_PREV + 2) * nb_ + i],
-            b[ROW_C_NEW * nb_ + i], b[(ROW_C_NEW + 1) * nb_ + i], b[(ROW_C_NEW + 2) * nb_ + i],
-            a1x, a1y, a2x, a2y)
-        b[ROW_GAMMA_MID * nb_ + i] = abs(shear_angle_from_fibres(f1x, f1y, f2x, f2y))
-    _c12_rows(b, nb, int(params[3]), c12_data)
+    kind = int(params[3])
+    n_c = c12_data.size
+    fused = kind == C12_POLYNOMIAL and n_c <= C12_FUSED_TERMS
+    if not fused:
+        for i in range(nb):
+            _, _, (f1x, f1y, f2x, f2y), _, _ = _midpoint_frames(
+                b[ROW_C_PREV * nb_ + i], b[(ROW_C_PREV + 1) * nb_ + i],
+                b[(ROW_C_PREV + 2) * nb_ + i], b[ROW_C_NEW * nb_ + i],
+                b[(ROW_C_NEW + 1) * nb_ + i], b[(ROW_C_NEW + 2) * nb_ + i], a1x, a1y, a2x, a2y)
+            b[ROW_GAMMA_MID * nb_ + i] = abs(shear_angle_from_fibres(f1x, f1y, f2x, f2y))
+        _c12_rows(b, nb, kind, c12_data)
+    # the polynomial's coefficients padded with leading zeros (0·γ + 0 = 0: the same Horner
+    # sums as _c12_rows')
+    q0 = c12_data[0] if fused and n_c > 0 else 0.0
+    q1 = c12_data[1] if fused and n_c > 1 else 0.0
+    q2 = c12_data[2] if fused and n_c > 2 else 0.0
+    q3 = c12_data[3] if fused and n_c > 3 else 0.0
+    q4 = c12_data[4] if fused and n_c > 4 else 0.0
+    q5 = c12_data[5] if fused and n_c > 5 else 0.0
+    q6 = c12_data[6] if fused and n_c > 6 else 0.0
+    q7 = c12_data[7] if fused and n_c > 7 else 0.0
     C11, C22, cf = params[0], params[1], params[2]
     for i in range(nb):
         cn11 = b[ROW_C_NEW * nb_ + i]
@@ -360,9 +381,14 @@ def update_block(b, nb, a1x, a1y, a2x, a2y, params, c12_data, D11, D22, D12):
             cn11, cn22, cn12, a1x, a1y, a2x, a2y)
         c11_eff = C11 if l1 >= 1.0 else C11 * cf
         c22_eff = C22 if l2 >= 1.0 else C22 * cf
+        if fused:
+            g = abs(shear_angle_from_fibres(f1x, f1y, f2x, f2y))
+            c12 = ((((((((0.0 * g + q7) * g + q6) * g + q5) * g + q4) * g + q3) * g + q2) * g
+                    + q1) * g + q0)
+        else:
+            c12 = b[ROW_C12 * nb_ + i]
         k = ROW_STATE * nb_ + i
-        _frame_increment(b, k, nb_, d11, d22, d12, f1x, f1y, f2x, f2y, c11_eff, c22_eff,
-                         b[ROW_C12 * nb_ + i])
+        _frame_increment(b, k, nb_, d11, d22, d12, f1x, f1y, f2x, f2y, c11_eff, c22_eff, c12)
         if bending:
             kp, kn = ROW_KAPPA_PREV * nb_ + i, ROW_KAPPA_NEW * nb_ + i
             x11, x22, x12 = _gn_increment(im11, im22, im12, b[kn] - b[kp],
