@@ -38,7 +38,9 @@ Writes p1_step_breakdown.json and .png into benchmarks/results (``--output DIR``
 Run: ``.venv/bin/python benchmarks/p1_step_breakdown.py`` (≈ 2 min on one core);
 ``--quick``: a 15 mm lattice, 2 % of the stroke, 2 rounds of 3 calls, into a temporary
 directory (seconds: a smoke run of every code path). Speed is measured here, never asserted in
-a test.
+a test. After an edit of physics/material.py, remove benchmarks/__pycache__: ``law_passes``
+(hemisphere_step_breakdown.py) has the law compiled into it, and numba's cache of it is not
+renewed when the law's file changes (the ``law`` row would time the law before the edit).
 """
 
 import argparse
