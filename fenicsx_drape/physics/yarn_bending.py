@@ -257,12 +257,26 @@ def add_at_node(f, fh, n, i, c, v0, v1, v2):
         fh[j + 2] += c * v2
 
 
+#: 1, 2 and 3 as unsigned integers: entries 3i + k of the flat arrays indexed by unsigned
+#: numbers need no test for a negative index (numba's wraparound), which a signed index read
+#: from ``nodes`` does (a compare and a conditional move per access)
+U1, U2, U3 = np.uint64(1), np.uint64(2), np.uint64(3)
+
+
 @numba.njit(cache=True, inline="always")
 def add_to_node(f, i, c, v0, v1, v2):
-    """f[i] += c v for a node i of the array x (i < n)."""
-    f[3 * i] += c * v0
-    f[3 * i + 1] += c * v1
-    f[3 * i + 2] += c * v2
+    """f[i] += c v for a node i ≥ 0 of the array x (i < n)."""
+    k = np.uint64(i) * U3
+    f[k] += c * v0
+    f[k + U1] += c * v1
+    f[k + U2] += c * v2
+
+
+@numba.njit(cache=True, inline="always")
+def local_position(x, i):
+    """x[i] for a node i ≥ 0 of the array x (i < n)."""
+    k = np.uint64(i) * U3
+    return x[k], x[k + U1], x[k + U2]
 
 
 @numba.njit(cache=True, inline="always")
@@ -382,10 +396,12 @@ def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
     block, the arithmetic vectorised across the block's hinges
     (:func:`hinge_block_arithmetic`), the forces scattered; a hinge whose five nodes are all
     in x (every hinge on one rank without slope clamps) is read and added without the test
-    i < n per node. On the 5 mm P1 hemisphere lattice (7198 hinges, one core, interleaved in
-    one process): 37 against 67 ns per hinge for the loop that did each hinge whole (its
-    arithmetic then one hinge at a time, a chain of two square roots and six divisions); the
-    force the same to 3e-16 of its largest entry, M and κ bit for bit.
+    i < n per node, and with unsigned entries (:data:`U3`). On the 5 mm P1 hemisphere lattice
+    (7198 hinges, one core, interleaved in one process): 37 against 67 ns per hinge for the
+    loop that did each hinge whole (its arithmetic then one hinge at a time, a chain of two
+    square roots and six divisions), the force the same to 3e-16 of its largest entry, M and
+    κ bit for bit; the unsigned entries then 0.61 of that time (25 against 41 ns), bit for
+    bit.
 
     This one makes its block buffer; the term passes its own to :func:`bending_pass_blocks`."""
     bending_pass_blocks(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
@@ -410,11 +426,11 @@ def bending_pass_blocks(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, f
             h = h0 + j
             ia, ic, ib, ip, iq = nodes[h, 0], nodes[h, 1], nodes[h, 2], nodes[h, 3], nodes[h, 4]
             if max(max(max(ia, ic), max(ib, ip)), iq) < n:
-                xax, xay, xaz = x[3 * ia], x[3 * ia + 1], x[3 * ia + 2]
-                xcx, xcy, xcz = x[3 * ic], x[3 * ic + 1], x[3 * ic + 2]
-                xbx, xby, xbz = x[3 * ib], x[3 * ib + 1], x[3 * ib + 2]
-                xpx, xpy, xpz = x[3 * ip], x[3 * ip + 1], x[3 * ip + 2]
-                xqx, xqy, xqz = x[3 * iq], x[3 * iq + 1], x[3 * iq + 2]
+                xax, xay, xaz = local_position(x, ia)
+                xcx, xcy, xcz = local_position(x, ic)
+                xbx, xby, xbz = local_position(x, ib)
+                xpx, xpy, xpz = local_position(x, ip)
+                xqx, xqy, xqz = local_position(x, iq)
             else:
                 xax, xay, xaz = node_position(x, xh, n, ia)
                 xcx, xcy, xcz = node_position(x, xh, n, ic)
