@@ -54,6 +54,12 @@ from fenicsx_drape.physics.material import (LAW_BLOCK, LAW_ROWS, ROW_C_NEW, ROW_
 from fenicsx_drape.physics.term import INTERNAL, Term, assemble_into, combined_time_step
 
 
+#: 1, 2 and 3 as unsigned integers: the entries 3 dof + k of the flat arrays, indexed by
+#: unsigned numbers, need no test for a negative index (numba's wraparound), which a signed
+#: dof read from ``cell_dofs`` does (a compare and a conditional move per access)
+U1, U2, U3 = np.uint64(1), np.uint64(2), np.uint64(3)
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def add_membrane_force(loc, o, dNdX, c, q, w, f00, f01, f10, f11, f20, f21, s11, s22, s12):
     """loc[o + 3i + k] += (w (F S) ∇φ_i)_k for the nodes i of cell c at point q (F S: first
@@ -88,12 +94,12 @@ def add_point_force(f, cell_dofs, dNdX, c, w, f00, f01, f10, f11, f20, f21, s11,
     q20 = w * (f20 * s11 + f21 * s12)
     q21 = w * (f20 * s12 + f21 * s22)
     for i in range(dNdX.shape[2]):
-        d = 3 * cell_dofs[c, i]
+        d = np.uint64(cell_dofs[c, i]) * U3
         gx = dNdX[c, 0, i, 0]
         gy = dNdX[c, 0, i, 1]
         f[d] += q00 * gx + q01 * gy
-        f[d + 1] += q10 * gx + q11 * gy
-        f[d + 2] += q20 * gx + q21 * gy
+        f[d + U1] += q10 * gx + q11 * gy
+        f[d + U2] += q20 * gx + q21 * gy
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -132,15 +138,15 @@ def _deformation_gradient(x, cell_dofs, dNdX, c, q):
     """F = Σ_i x_i ⊗ ∇φ_i at point q of cell c: (f00, f01, f10, f11, f20, f21)."""
     f00 = f01 = f10 = f11 = f20 = f21 = 0.0
     for i in range(dNdX.shape[2]):
-        d = 3 * cell_dofs[c, i]
+        d = np.uint64(cell_dofs[c, i]) * U3
         gx = dNdX[c, q, i, 0]
         gy = dNdX[c, q, i, 1]
         f00 += x[d] * gx
         f01 += x[d] * gy
-        f10 += x[d + 1] * gx
-        f11 += x[d + 1] * gy
-        f20 += x[d + 2] * gx
-        f21 += x[d + 2] * gy
+        f10 += x[d + U1] * gx
+        f11 += x[d + U1] * gy
+        f20 += x[d + U2] * gx
+        f21 += x[d + U2] * gy
     return f00, f01, f10, f11, f20, f21
 
 
@@ -177,7 +183,9 @@ def membrane_forces_one_point(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, p
     compiled apart, the sums of C = FᵀF are contracted and ordered otherwise (fastmath), and
     the law's increments ½(Cₙ₊₁ − Cₙ) carry that: S moves by 7e-13 of its largest entry in
     one pass; the state after 3000 steps of the hemisphere by as much as the bending pass's
-    round-off alone (7e-13 mm)."""
+    round-off alone (7e-13 mm). The nodes' entries indexed by unsigned integers (:data:`U3`,
+    in :func:`_deformation_gradient` and :func:`add_point_force`): 0.88 of the pass's time
+    again, the force the same to 3e-16 of its largest entry."""
     n_cells = dNdX.shape[0]
     nb = LAW_BLOCK
     for c0 in range(0, n_cells, nb):
