@@ -185,20 +185,23 @@ def membrane_forces_one_point(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, p
     one pass; the state after 3000 steps of the hemisphere by as much as the bending pass's
     round-off alone (7e-13 mm). The nodes' entries indexed by unsigned integers (:data:`U3`,
     in :func:`_deformation_gradient` and :func:`add_point_force`): 0.88 of the pass's time
-    again, the force the same to 3e-16 of its largest entry."""
+    again, the force the same to 3e-16 of its largest entry; the cell index unsigned too (the
+    per-cell arrays): 0.96, bit for bit."""
     n_cells = dNdX.shape[0]
     nb = LAW_BLOCK
     for c0 in range(0, n_cells, nb):
         c1 = min(c0 + nb, n_cells)
-        for c in range(c0, c1):
-            i = c - c0
+        for ci in range(c0, c1):
+            i = ci - c0
+            c = np.uint64(ci)
             _put_metrics(block, i, F_prev, c, _deformation_gradient(x, cell_dofs, dNdX, c, 0))
             for j in range(STATE_SIZE):
                 block[(ROW_STATE + j) * nb + i] = state[c, j]
         update_block(block, c1 - c0, a1[0], a1[1], a2[0], a2[1], params, c12_data,
                      0.0, 0.0, 0.0)
-        for c in range(c0, c1):
-            i = c - c0
+        for ci in range(c0, c1):
+            i = ci - c0
+            c = np.uint64(ci)
             for j in range(STATE_SIZE):
                 state[c, j] = block[(ROW_STATE + j) * nb + i]
             s11, s22, s12 = (block[ROW_S * nb + i], block[(ROW_S + 1) * nb + i],
