@@ -400,8 +400,8 @@ def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
     (7198 hinges, one core, interleaved in one process): 37 against 67 ns per hinge for the
     loop that did each hinge whole (its arithmetic then one hinge at a time, a chain of two
     square roots and six divisions), the force the same to 3e-16 of its largest entry, M and
-    κ bit for bit; the unsigned entries then 0.61 of that time (25 against 41 ns), bit for
-    bit.
+    κ bit for bit; the unsigned entries then 0.61 of that time (25 against 41 ns), and the
+    hinge index unsigned too 0.96 of that, bit for bit.
 
     This one makes its block buffer; the term passes its own to :func:`bending_pass_blocks`."""
     bending_pass_blocks(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
@@ -423,7 +423,7 @@ def bending_pass_blocks(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, f
     for h0 in range(0, n_h, nb):
         nh = min(nb, n_h - h0)
         for j in range(nh):
-            h = h0 + j
+            h = np.uint64(h0 + j)
             ia, ic, ib, ip, iq = nodes[h, 0], nodes[h, 1], nodes[h, 2], nodes[h, 3], nodes[h, 4]
             if max(max(max(ia, ic), max(ib, ip)), iq) < n:
                 xax, xay, xaz = local_position(x, ia)
@@ -454,7 +454,7 @@ def bending_pass_blocks(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, f
             blk[HB_KAPPA * nb + j] = kappa[h]
         hinge_block_arithmetic(blk, nh)
         for j in range(nh):
-            h = h0 + j
+            h = np.uint64(h0 + j)
             dW += blk[HB_DW * nb + j]
             M[h] = blk[HB_M * nb + j]
             kappa[h] = blk[HB_KAPPA * nb + j]
