@@ -4,7 +4,7 @@ revolution (conventions: :mod:`fenicsx_drape.tools`).
 Each is a solid of revolution about a vertical axis through ``center`` (x, y): its signed
 distance is the 2-D signed distance of the meridian profile in (r, z), which is exact for a
 surface of revolution. The profiles are chains of segments and circular arcs
-(``_profile_sdf``); all corners are convex and all other joins tangent.
+(``_piece_closest``); all corners are convex and all other joins tangent.
 """
 
 from __future__ import annotations
@@ -18,6 +18,14 @@ import numpy as np
 from fenicsx_drape.tools.checks import ON_SURFACE, positive_length, query_points, translation_vector
 
 _SEG, _ARC = 0, 1
+#: 1, 2 and 3 as unsigned integers: the entries 3i + k of the flat position vector indexed by
+#: unsigned numbers, which numba does not test for a negative index at each access
+U1, U2, U3 = np.uint64(1), np.uint64(2), np.uint64(3)
+#: the starting "nearest so far" squared distance: finite (the loops are compiled without
+#: infinities, fastmath), above any squared distance of the scenes' coordinates
+FAR = 1e300
+#: the closest points' buffer of a query that wants none (0 rows)
+NO_POINTS = np.empty((0, 3))
 
 
 # ============================================================================ profile kernel
@@ -33,100 +41,145 @@ _SEG, _ARC = 0, 1
 # that meet there; the piece's own normal where it ends on the axis).
 PROFILE_COLUMNS = 19
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
-def _profile_sdf(r, z, P):
-    """Signed distance of (r, z) to the profile P: (g, nr, nz, qr, qz).
+#: points per block of :func:`_axisym_gap_at_nodes`, and the rows of its block buffer: the
+#: points' r and z, the squared distance to their nearest piece so far and that piece's index
+GAP_BLOCK = 64
+GB_R, GB_Z, GB_BEST, GB_PIECE = range(4)
+GB_ROWS = 4
 
-    Each piece's closest point, the nearest kept. A segment: the projection t = (p − p0)·d/L²
-    clipped to [0, 1]. An arc of centre c, radius ρ, mid-direction m and half-opening β: with
-    v = p − c, the closest point of the full circle is c + ρ v/|v|, on the arc iff the angle
-    between v and m is at most β, i.e. v·m ≥ |v| cos β (exact for β ≤ π, no trigonometric
-    function per point); otherwise the nearer end point.
-    """
-    best = np.inf
-    bqr = bqz = bnr = bnz = 0.0
-    bend = False
-    for k in range(P.shape[0]):
-        if P[k, 0] == _SEG:
-            r0, z0, r1, z1 = P[k, 1], P[k, 2], P[k, 3], P[k, 4]
-            dr, dz = r1 - r0, z1 - z0
-            t = ((r - r0) * dr + (z - z0) * dz) * P[k, 7]
-            nr, nz = P[k, 5], P[k, 6]
-            end = True
-            if t <= 0.0:
-                t = 0.0
-                nr, nz = P[k, 9], P[k, 10]
-            elif t >= 1.0:
-                t = 1.0
-                nr, nz = P[k, 11], P[k, 12]
-            else:
-                end = False
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
+def _piece_closest(r, z, Pk):
+    """Closest point of the profile piece Pk (a row of P) to (r, z) and the normal there, and
+    whether it is an end of the piece: (qr, qz, nr, nz, end). A segment: the projection
+    t = (p − p0)·d/L² clipped to [0, 1]. An arc of centre c, radius ρ, mid-direction m and
+    half-opening β: with v = p − c, the closest point of the full circle is c + ρ v/|v|, on
+    the arc iff the angle between v and m is at most β, i.e. v·m ≥ |v| cos β (exact for
+    β ≤ π, no trigonometric function per point); otherwise the nearer end point."""
+    if Pk[0] == _SEG:
+        r0, z0, r1, z1 = Pk[1], Pk[2], Pk[3], Pk[4]
+        dr, dz = r1 - r0, z1 - z0
+        t = ((r - r0) * dr + (z - z0) * dz) * Pk[7]
+        if t <= 0.0:
+            return r0, z0, Pk[9], Pk[10], True
+        if t >= 1.0:
+            return r0 + dr, z0 + dz, Pk[11], Pk[12], True
+        return r0 + t * dr, z0 + t * dz, Pk[5], Pk[6], False
+    cr, cz, rho, s = Pk[1], Pk[2], Pk[3], Pk[6]
+    vr, vz = r - cr, z - cz
+    lv = math.sqrt(vr * vr + vz * vz)
+    if lv > 0.0:
+        inv_lv = 1.0 / lv
+        ur, uz = vr * inv_lv, vz * inv_lv
+    else:
+        ur, uz = Pk[13], Pk[14]          # the centre: every direction is as near
+    if ur * Pk[13] + uz * Pk[14] >= Pk[7]:
+        return cr + rho * ur, cz + rho * uz, s * ur, s * uz, False
+    e0r, e0z, e1r, e1z = Pk[15], Pk[16], Pk[17], Pk[18]
+    if (r - e0r) ** 2 + (z - e0z) ** 2 <= (r - e1r) ** 2 + (z - e1z) ** 2:
+        return e0r, e0z, Pk[9], Pk[10], True
+    return e1r, e1z, Pk[11], Pk[12], True
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True)
+def _nearer_piece(b, nb, Pk, k):
+    """Piece k (the row Pk of the profile) against the first nb points of block b: its closest
+    point's squared distance (that of :func:`_piece_closest`, the branches as selects), and
+    the piece's index where it is below the point's nearest so far. A function of its own
+    with two rows written: LLVM vectorises the loop across the points (with more rows written,
+    or inlined, it did not)."""
+    n_ = GAP_BLOCK
+    fk = float(k)
+    if Pk[0] == _SEG:
+        r0, z0, r1, z1 = Pk[1], Pk[2], Pk[3], Pk[4]
+        dr, dz = r1 - r0, z1 - z0
+        il2 = Pk[7]
+        for j in range(nb):
+            r, z = b[GB_R * n_ + j], b[GB_Z * n_ + j]
+            t = ((r - r0) * dr + (z - z0) * dz) * il2
+            t = 0.0 if t <= 0.0 else (1.0 if t >= 1.0 else t)
             qr, qz = r0 + t * dr, z0 + t * dz
-        else:
-            cr, cz, rho, s = P[k, 1], P[k, 2], P[k, 3], P[k, 6]
+            d2 = (r - qr) ** 2 + (z - qz) ** 2
+            best = b[GB_BEST * n_ + j]
+            near = d2 < best
+            b[GB_BEST * n_ + j] = d2 if near else best
+            b[GB_PIECE * n_ + j] = fk if near else b[GB_PIECE * n_ + j]
+    else:
+        cr, cz, rho, cb = Pk[1], Pk[2], Pk[3], Pk[7]
+        mr, mz = Pk[13], Pk[14]
+        e0r, e0z, e1r, e1z = Pk[15], Pk[16], Pk[17], Pk[18]
+        for j in range(nb):
+            r, z = b[GB_R * n_ + j], b[GB_Z * n_ + j]
             vr, vz = r - cr, z - cz
             lv = math.sqrt(vr * vr + vz * vz)
-            if lv > 0.0:
-                ur, uz = vr / lv, vz / lv
-            else:
-                ur, uz = P[k, 13], P[k, 14]          # the centre: every direction is as near
-            if ur * P[k, 13] + uz * P[k, 14] >= P[k, 7]:
-                end = False
-                nr, nz = s * ur, s * uz
-                qr, qz = cr + rho * ur, cz + rho * uz
-            else:
-                # nearer end point
-                e0r, e0z, e1r, e1z = P[k, 15], P[k, 16], P[k, 17], P[k, 18]
-                if (r - e0r) ** 2 + (z - e0z) ** 2 <= (r - e1r) ** 2 + (z - e1z) ** 2:
-                    qr, qz = e0r, e0z
-                    nr, nz = P[k, 9], P[k, 10]
-                else:
-                    qr, qz = e1r, e1z
-                    nr, nz = P[k, 11], P[k, 12]
-                end = True
-        d2 = (r - qr) ** 2 + (z - qz) ** 2
-        if d2 < best:
-            best = d2
-            bqr, bqz, bnr, bnz, bend = qr, qz, nr, nz, end
-    d = math.sqrt(best)
-    s = (r - bqr) * bnr + (z - bqz) * bnz
-    g = d if s >= 0.0 else -d
-    if bend and d > ON_SURFACE:
-        bnr, bnz = (r - bqr) / g, (z - bqz) / g
-    return g, bnr, bnz, bqr, bqz
-
-
-@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
-def _axisym_point(px, py, pz, cx, cy, z0, P):
-    """Signed gap, outward normal and closest point of one point (px, py, pz) to the solid of
-    revolution of the profile P (local z from z0) about the vertical axis through (cx, cy):
-    (g, nx, ny, nz, qx, qy, qz)."""
-    dx, dy = px - cx, py - cy
-    r = math.sqrt(dx * dx + dy * dy)
-    if r > 0.0:
-        ex, ey = dx / r, dy / r
-    else:
-        ex, ey = 1.0, 0.0      # on the axis every meridian is as good: take +x
-    g, nr, nz, qr, qz = _profile_sdf(r, pz - z0, P)
-    return g, nr * ex, nr * ey, nz, cx + qr * ex, cy + qr * ey, z0 + qz
+            pos = lv > 0.0
+            inv_lv = 1.0 / (lv if pos else 1.0)
+            ur = vr * inv_lv if pos else mr
+            uz = vz * inv_lv if pos else mz
+            on = ur * mr + uz * mz >= cb
+            first = (r - e0r) ** 2 + (z - e0z) ** 2 <= (r - e1r) ** 2 + (z - e1z) ** 2
+            qr = cr + rho * ur if on else (e0r if first else e1r)
+            qz = cz + rho * uz if on else (e0z if first else e1z)
+            d2 = (r - qr) ** 2 + (z - qz) ** 2
+            best = b[GB_BEST * n_ + j]
+            near = d2 < best
+            b[GB_BEST * n_ + j] = d2 if near else best
+            b[GB_PIECE * n_ + j] = fk if near else b[GB_PIECE * n_ + j]
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _axisym_gap(X, cx, cy, z0, P, g, n, q):
-    """:func:`_axisym_point` for the points X (n, 3): fills g, n, q."""
-    for i in range(X.shape[0]):
-        g[i], n[i, 0], n[i, 1], n[i, 2], q[i, 0], q[i, 1], q[i, 2] = _axisym_point(
-            X[i, 0], X[i, 1], X[i, 2], cx, cy, z0, P)
+def _axisym_gap_at_nodes(x, nodes, cx, cy, z0, P, g, n, q):
+    """Signed gap, outward normal (and closest point) of the nodes ``nodes`` of the flat position
+    vector x (3N,), read in place (no gathered copy), to the solid of revolution of the profile
+    P (local z from z0) about the vertical axis through (cx, cy): fills g (m,), n (m, 3) and,
+    if q has m rows, q (m, 3) (the solver's per-step query passes none: q of 0 rows).
 
-
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _axisym_gap_at_nodes(x, nodes, cx, cy, z0, P, g, n):
-    """:func:`_axisym_point` for the nodes ``nodes`` of the flat position vector x (3N,), read
-    in place (no gathered copy): fills g (m,) and n (m, 3)."""
-    for c in range(nodes.shape[0]):
-        i = 3 * nodes[c]
-        g[c], n[c, 0], n[c, 1], n[c, 2], _, _, _ = _axisym_point(
-            x[i], x[i + 1], x[i + 2], cx, cy, z0, P)
+    Each piece's closest point (:func:`_piece_closest`), the nearest kept (the first of equal
+    ones); the sign of g from the nearest's normal, and at a piece's end (a convex corner) the
+    normal (p − q)/g. By blocks of :data:`GAP_BLOCK` nodes: the nodes' (r, z) gathered into
+    a block buffer, then per piece one loop over the block finding each node's nearest piece
+    (:func:`_nearer_piece`, vectorised across the nodes), then per node that piece's closest
+    point and normal again, and g, n (, q) with the meridian direction (x − c)/r."""
+    m = nodes.shape[0]
+    with_q = q.shape[0] == m
+    nb_ = GAP_BLOCK
+    b = np.empty(GB_ROWS * GAP_BLOCK)
+    for c0 in range(0, m, GAP_BLOCK):
+        nb = min(GAP_BLOCK, m - c0)
+        for j in range(nb):
+            i = np.uint64(nodes[c0 + j]) * U3
+            dx, dy = x[i] - cx, x[i + U1] - cy
+            b[GB_R * nb_ + j] = math.sqrt(dx * dx + dy * dy)
+            b[GB_Z * nb_ + j] = x[i + U2] - z0
+            b[GB_BEST * nb_ + j] = FAR
+            b[GB_PIECE * nb_ + j] = 0.0
+        for k in range(P.shape[0]):
+            _nearer_piece(b, nb, P[k], k)
+        for j in range(nb):
+            i = np.uint64(nodes[c0 + j]) * U3
+            dx, dy = x[i] - cx, x[i + U1] - cy
+            r, z = b[GB_R * nb_ + j], b[GB_Z * nb_ + j]
+            bqr, bqz, bnr, bnz, bend = _piece_closest(r, z, P[int(b[GB_PIECE * nb_ + j])])
+            d = math.sqrt(b[GB_BEST * nb_ + j])
+            s = (r - bqr) * bnr + (z - bqz) * bnz
+            gj = d if s >= 0.0 else -d
+            if bend and d > ON_SURFACE:
+                inv_g = 1.0 / gj
+                bnr, bnz = (r - bqr) * inv_g, (z - bqz) * inv_g
+            if r > 0.0:
+                inv_r = 1.0 / r
+                ex, ey = dx * inv_r, dy * inv_r
+            else:
+                ex, ey = 1.0, 0.0      # on the axis every meridian is as good: take +x
+            c = c0 + j
+            g[c] = gj
+            n[c, 0] = bnr * ex
+            n[c, 1] = bnr * ey
+            n[c, 2] = bnz
+            if with_q:
+                q[c, 0] = cx + bqr * ex
+                q[c, 1] = cy + bqr * ey
+                q[c, 2] = z0 + bqz
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -240,7 +293,8 @@ class _AxisymmetricTool:
         P, _ = self._profile_cached()
         m = X.shape[0]
         g, n, q = np.empty(m), np.empty((m, 3)), np.empty((m, 3))
-        _axisym_gap(X, float(self.center[0]), float(self.center[1]), float(self._z_ref), P, g, n, q)
+        _axisym_gap_at_nodes(X.reshape(-1), np.arange(m, dtype=np.int64), float(self.center[0]),
+                             float(self.center[1]), float(self._z_ref), P, g, n, q)
         return g, n, q
 
     def gap_at_nodes(self, x, nodes, g, n, neighbours=None):
@@ -249,7 +303,7 @@ class _AxisymmetricTool:
         no allocation). ``neighbours``: unused (the meshed tools' Verlet lists)."""
         P, _ = self._profile_cached()
         _axisym_gap_at_nodes(x, nodes, float(self.center[0]), float(self.center[1]),
-                             float(self._z_ref), P, g, n)
+                             float(self._z_ref), P, g, n, NO_POINTS)
 
     def bbox(self) -> np.ndarray:
         """Axis-aligned box [[xmin, ymin, zmin], [xmax, ymax, zmax]] in the current position."""
