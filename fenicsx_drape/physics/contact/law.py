@@ -113,9 +113,10 @@ def penalty_friction(gap, nx, ny, nz, vx, vy, vz, k, kt, mu, c_damp, dt, ft, i, 
     d_fric = 0.0
     inv_kt = 1.0 / kt
     if tn > lim:                                  # slip: return to the Coulomb cone
-        sc = lim / tn
+        inv_tn = 1.0 / tn
+        sc = lim * inv_tn
         # D = ½ Δs (μ f_n + R(f_tₙ₋₁)·f_t*/|f_t*|): the tangential work minus ΔE_t
-        d_fric = 0.5 * (tn - lim) * inv_kt * (lim + (px * tx + py * ty + pz * tz) / tn)
+        d_fric = 0.5 * (tn - lim) * inv_kt * (lim + (px * tx + py * ty + pz * tz) * inv_tn)
         tx *= sc
         ty *= sc
         tz *= sc

@@ -20,6 +20,11 @@ from fenicsx_drape.physics.contact.law import (ACC_FRICTION, FASTMATH, N_ACC, N_
                                                penalty_friction, released_friction, tally)
 from fenicsx_drape.physics.contact.penalty import ALPHA_TOOL
 
+#: 1, 2 and 3 as unsigned integers: the entries 3i + k of the flat arrays and the rows i of the
+#: per-node ones indexed by unsigned numbers, which numba does not test for a negative index at
+#: each access
+U1, U2, U3 = np.uint64(1), np.uint64(2), np.uint64(3)
+
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def tool_contact(nodes, gap, normal, v, v_tool, mass, area, dt, offset, alpha_n, alpha_t, mu,
@@ -36,34 +41,36 @@ def tool_contact(nodes, gap, normal, v, v_tool, mass, area, dt, offset, alpha_n,
     Output: f (3N,) += force on the nodes; pressure (N,) += f_n/area; stats (6,) overwritten;
     acc (2,) += [friction, damping dissipation] (friction: also of the nodes that left the contact
     since the last evaluation, :func:`~fenicsx_drape.physics.contact.law.released_friction`; a
-    node that left the candidates as well is not counted).
+    node that left the candidates as well is not counted). The node index is read as an unsigned
+    integer (the candidates are node numbers, ≥ 0).
     """
     stats[:] = 0.0
     inv_dt2 = 1.0 / (dt * dt)
     one_row = v_tool.shape[0] == 1
     for c in range(nodes.shape[0]):
-        i = nodes[c]
+        i = np.uint64(nodes[c])
+        e = i * U3
         g = gap[c] - offset
-        m = mass[3 * i]
+        m = mass[e]
         kt = alpha_t * m * inv_dt2
         r = 0 if one_row else c
-        vx = v[3 * i] - v_tool[r, 0]
-        vy = v[3 * i + 1] - v_tool[r, 1]
-        vz = v[3 * i + 2] - v_tool[r, 2]
+        vx = v[e] - v_tool[r, 0]
+        vy = v[e + U1] - v_tool[r, 1]
+        vz = v[e + U2] - v_tool[r, 2]
         if g >= 0.0:
             if stamp[i] == step - 1:              # left the contact since the last evaluation
                 acc[ACC_FRICTION] += released_friction(vx, vy, vz, kt, dt, ft, i)
             continue
         k = alpha_n * m * inv_dt2
         c_d = 2.0 * damping_ratio * math.sqrt(k * m) if damping_ratio > 0.0 else 0.0
-        fx, fy, fz, fn, df, dd, e = penalty_friction(
+        fx, fy, fz, fn, df, dd, en = penalty_friction(
             g, normal[c, 0], normal[c, 1], normal[c, 2], vx, vy, vz, k, kt, mu, c_d, dt, ft, i,
             stamp, step)
-        f[3 * i] += fx
-        f[3 * i + 1] += fy
-        f[3 * i + 2] += fz
+        f[e] += fx
+        f[e + U1] += fy
+        f[e + U2] += fz
         pressure[i] += fn / area[i]
-        tally(stats, acc, g, fx, fy, fz, e, df, dd)
+        tally(stats, acc, g, fx, fy, fz, en, df, dd)
 
 
 @dataclass
