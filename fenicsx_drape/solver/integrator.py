@@ -116,9 +116,11 @@ def free_ply_step(x, v, v_old, f_int, f_ext, f_c, f_bend, inv_mass, mass, dt, da
 
     a = 1 − ½cΔt, b = 1/(1 + ½cΔt). Returns the bending work f_bend·Δ and the contact work
     f_c·Δ of the step (0 for what the ply does not have). Positions and velocities are those of
-    the four loops; the sums equal theirs to round-off (a different order of the additions)."""
+    the four loops; the sums equal theirs to round-off (a different order of the additions, and
+    the sums of f·(v_old + v) and m (v_old + v)² taken before their factors ½Δt and ¼cΔt)."""
     a = 1.0 - 0.5 * damping * dt
     b = 1.0 / (1.0 + 0.5 * damping * dt)
+    # the sums of f·(v_old + v) and m (v_old + v)², their factors ½Δt and ¼cΔt once at the end
     w_int = 0.0
     w_ext = 0.0
     w_damp = 0.0
@@ -132,18 +134,19 @@ def free_ply_step(x, v, v_old, f_int, f_ext, f_c, f_bend, inv_mass, mass, dt, da
         v_old[i] = vo
         v[i] = vn
         x[i] += dt_x * vn
-        d = 0.5 * dt * (vo + vn)
-        w_int += f_int[i] * d
-        w_ext += fe * d
-        w_damp += damping * mass[i] * 0.5 * (vo + vn) * d
+        s = vo + vn
+        w_int += f_int[i] * s
+        w_ext += fe * s
+        w_damp += mass[i] * s * s
         if with_bending:
-            w_bend += f_bend[i] * d
+            w_bend += f_bend[i] * s
         if with_contact:
-            w_c += f_c[i] * d
-    acc[0] += w_int
-    acc[1] += w_ext
-    acc[2] += w_damp
-    return w_bend, w_c
+            w_c += f_c[i] * s
+    h = 0.5 * dt
+    acc[0] += h * w_int
+    acc[1] += h * w_ext
+    acc[2] += 0.5 * damping * h * w_damp
+    return h * w_bend, h * w_c
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)

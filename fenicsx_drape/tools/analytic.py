@@ -48,6 +48,11 @@ GB_R, GB_Z, GB_BEST, GB_PIECE = range(4)
 GB_ROWS = 4
 
 
+def gap_block() -> np.ndarray:
+    """The block buffer of :func:`_axisym_gap_at_nodes` (one per tool: no allocation per step)."""
+    return np.empty(GB_ROWS * GAP_BLOCK)
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def _piece_closest(r, z, Pk):
     """Closest point of the profile piece Pk (a row of P) to (r, z) and the normal there, and
@@ -128,11 +133,12 @@ def _nearer_piece(b, nb, Pk, k):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def _axisym_gap_at_nodes(x, nodes, cx, cy, z0, P, g, n, q):
+def _axisym_gap_at_nodes(x, nodes, cx, cy, z0, P, g, n, q, b):
     """Signed gap, outward normal (and closest point) of the nodes ``nodes`` of the flat position
     vector x (3N,), read in place (no gathered copy), to the solid of revolution of the profile
     P (local z from z0) about the vertical axis through (cx, cy): fills g (m,), n (m, 3) and,
-    if q has m rows, q (m, 3) (the solver's per-step query passes none: q of 0 rows).
+    if q has m rows, q (m, 3) (the solver's per-step query passes none: q of 0 rows); b the
+    block buffer (:func:`gap_block`).
 
     Each piece's closest point (:func:`_piece_closest`), the nearest kept (the first of equal
     ones); the sign of g from the nearest's normal, and at a piece's end (a convex corner) the
@@ -143,7 +149,6 @@ def _axisym_gap_at_nodes(x, nodes, cx, cy, z0, P, g, n, q):
     m = nodes.shape[0]
     with_q = q.shape[0] == m
     nb_ = GAP_BLOCK
-    b = np.empty(GB_ROWS * GAP_BLOCK)
     for c0 in range(0, m, GAP_BLOCK):
         nb = min(GAP_BLOCK, m - c0)
         for j in range(nb):
@@ -294,7 +299,7 @@ class _AxisymmetricTool:
         m = X.shape[0]
         g, n, q = np.empty(m), np.empty((m, 3)), np.empty((m, 3))
         _axisym_gap_at_nodes(X.reshape(-1), np.arange(m, dtype=np.int64), float(self.center[0]),
-                             float(self.center[1]), float(self._z_ref), P, g, n, q)
+                             float(self.center[1]), float(self._z_ref), P, g, n, q, gap_block())
         return g, n, q
 
     def gap_at_nodes(self, x, nodes, g, n, neighbours=None):
@@ -302,8 +307,10 @@ class _AxisymmetricTool:
         flat position vector x (3N,), written into g (m,) and n (m, 3) (no copy of the points,
         no allocation). ``neighbours``: unused (the meshed tools' Verlet lists)."""
         P, _ = self._profile_cached()
+        if getattr(self, "_gap_block", None) is None:
+            self._gap_block = gap_block()
         _axisym_gap_at_nodes(x, nodes, float(self.center[0]), float(self.center[1]),
-                             float(self._z_ref), P, g, n, NO_POINTS)
+                             float(self._z_ref), P, g, n, NO_POINTS, self._gap_block)
 
     def bbox(self) -> np.ndarray:
         """Axis-aligned box [[xmin, ymin, zmin], [xmax, ymax, zmax]] in the current position."""
