@@ -192,6 +192,17 @@ def test_force_controlled_box_presses_the_ply_on_the_incline(tmp_path, force):
     c = res["contact"]
     assert c["max_penetration"] <= 0.01 * H
     assert abs(res["energies"]["balance_error"]) < 1e-4
+    # each tool's friction dissipation, μ N × slip with its own normal force N (sticking: at
+    # most that of a µm of slip)
+    slip = abs(d[0])
+    tools = c["tools"]
+    n_box, n_plate = force, force + weight * math.cos(th)
+    assert tools["weight"]["final"]["friction"] == pytest.approx(
+        mu_b * n_box * slip, rel=2e-2, abs=mu_b * n_box * 1e-6)
+    assert tools["plate"]["final"]["friction"] == pytest.approx(
+        mu_p * n_plate * slip, rel=2e-2, abs=mu_p * n_plate * 1e-6)
+    assert (tools["weight"]["final"]["friction"] + tools["plate"]["final"]["friction"]
+            == pytest.approx(c["friction_dissipation_tool"], rel=1e-12, abs=1e-15))
 
 
 def test_force_controlled_box_on_a_stack_presses_down_to_the_plate(tmp_path):

@@ -971,7 +971,8 @@ class ContactModel(Term):
 
     def summary(self) -> dict:
         """Global: active nodes, max penetration, stored energy, friction/damping dissipation,
-        tool forces (on the tools) and positions."""
+        tool forces (on the tools), positions, work and friction dissipation (each tool's: the
+        sum over the plies it touches)."""
         loc = np.zeros(4)
         pen = 0.0
         tool_f = np.zeros((len(self.tools), 3))
@@ -983,9 +984,12 @@ class ContactModel(Term):
         # gathered (kinematic, several ranks): every rank made the whole of every pair
         for pair in self.pairs if self.gathered is None or self.comm.rank == 0 else ():
             ply_loc += [pair.stats[0], pair.stats[2], pair.acc[0], pair.acc[1]]
+        tool_fric = np.zeros(len(self.tools))
         for i, tool in enumerate(self.tools):
             tool_f[i] = -tool.force_on_plies
             tool_w[i] = tool.work
+        for (_, _, tc), j in zip(self.tool_pairs, self._pair_tool):
+            tool_fric[j] += tc.acc[ACC_FRICTION]
         loc = self.comm.allreduce(loc, op=MPI.SUM)
         # every rank evaluates its own (owned) slaves: the sums over ranks are disjoint
         ply_loc = self.comm.allreduce(ply_loc, op=MPI.SUM)
@@ -994,6 +998,7 @@ class ContactModel(Term):
                                       op=MPI.MAX)
         tool_f = self.comm.allreduce(tool_f, op=MPI.SUM)
         tool_w = self.comm.allreduce(tool_w, op=MPI.SUM)
+        tool_fric = self.comm.allreduce(tool_fric, op=MPI.SUM)
         return {"active_tool_nodes": int(loc[0]), "active_ply_nodes": int(ply_loc[0]),
                 "max_penetration_tool": float(pen), "max_penetration_ply": float(pen_ply),
                 "max_penetration": float(max(pen, pen_ply)),
@@ -1005,7 +1010,8 @@ class ContactModel(Term):
                 "tools": {tool.name: {"force": tool_f[i].tolist(),
                                       "position": np.asarray(tool.geometry.position).tolist(),
                                       "displacement": tool.displacement().tolist(),
-                                      "work": float(tool_w[i])}
+                                      "work": float(tool_w[i]),
+                                      "friction": float(tool_fric[i])}
                           for i, tool in enumerate(self.tools)}}
 
 
