@@ -213,3 +213,19 @@ def test_overlapping_clamps_on_one_and_two_ranks_agree(tmp_path):
     assert p.returncode == 2, p.stdout + p.stderr
     assert "[clamp 'left'] and [clamp 'bottom'] prescribe different motions" in p.stderr
     assert "[clamp 'right'] and [clamp 'bottom'] prescribe different motions" in p.stderr
+
+
+def test_implicit_tension_carries_the_weight_to_its_tolerance(tmp_path):
+    """The same sheet with the yarn tension implicit (docs/implicit-tension.md): at rest the
+    reactions balance the weight to the solve's stopping tolerance, not to round-off (the
+    multipliers stop within the strain tolerance τ, a force of order C11 τ per yarn: at the
+    default τ = 1e-7 the sum is 3e-5 of this light sheet's weight off); at τ = 1e-10 it is
+    within 1e-8 of it in z and the balance closes to 1e-7."""
+    solver, r = run(sheet(tmp_path), ['solver.yarn_tension="implicit"',
+                                      "solver.yarn_tension_tolerance=1e-10"])
+    R = total(r.reactions)
+    assert abs(R[2] - WEIGHT) < 1e-8 * WEIGHT, (R[2], WEIGHT)
+    # in the plane the yarns' own residual forces (C11 τ per yarn ≈ 8e-4 of the weight at
+    # most) are what is left
+    assert np.abs(R[:2]).max() < 1e-5 * WEIGHT
+    assert abs(solver.energies()["balance_error"]) < 1e-7
