@@ -265,16 +265,10 @@ def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12
                 S[p, 0], S[p, 1], S[p, 2] = s11, s22, s12
                 gamma[p] = block[ROW_GAMMA * nb + i]
                 r = ROW_F * nb + i
-                if n_q == 1:
-                    add_point_force(f, cell_dofs, dNdX, c, wdet[c, 0], block[r], block[r + nb],
-                                    block[r + 2 * nb], block[r + 3 * nb], block[r + 4 * nb],
-                                    block[r + 5 * nb], s11, s22, s12)
-                else:
-                    add_membrane_force(block, ROW_LOCAL * nb, dNdX, c, q, wdet[c, q], block[r],
-                                       block[r + nb], block[r + 2 * nb], block[r + 3 * nb],
-                                       block[r + 4 * nb], block[r + 5 * nb], s11, s22, s12)
-            if n_q > 1:
-                scatter_cell_force(f, cell_dofs, c, block, ROW_LOCAL * nb)
+                add_membrane_force(block, ROW_LOCAL * nb, dNdX, c, q, wdet[c, q], block[r],
+                                   block[r + nb], block[r + 2 * nb], block[r + 3 * nb],
+                                   block[r + 4 * nb], block[r + 5 * nb], s11, s22, s12)
+            scatter_cell_force(f, cell_dofs, c, block, ROW_LOCAL * nb)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
