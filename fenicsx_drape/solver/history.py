@@ -77,28 +77,24 @@ class History:
         return self.data["energies"][-1] if self.data["energies"] else solver.energies()
 
 
-def reactions(solver, f_int, reported=None) -> dict:
+def reactions(solver, f_int, reported) -> dict:
     """Σ over each clamp's reported entries of R = m (v_{n+½} − v_{n−½})/Δt + f_int − f_ext at
     the last completed step, ``f_int`` the plies' internal forces at its start (collective), by
     component: the held components' (0 on those a clamp leaves free, ``Clamp.components``).
-    ``reported``: per clamp the mask over its entries it reports (default
-    :func:`~fenicsx_drape.physics.loads.reported_entries`: its owned entries that no clamp
+    ``reported``: per clamp the mask over its entries it reports
+    (:func:`~fenicsx_drape.physics.loads.reported_entries`: its owned entries that no clamp
     before it holds)."""
-    if reported is None:
-        reported = reported_entries(solver.clamps)
     out = {}
     for c, mask in zip(solver.clamps, reported):
         st = solver.plies[c.ply]
-        k = len(c.held)
-        rows = mask.reshape(-1, k).any(axis=1)        # the nodes with a reported entry
-        e = c.entries.reshape(-1, k)[rows].ravel()
+        e = c.entries
         R = (st.ply.mass[e] * (st.v[e] - st.v_old[e]) / solver.last_velocity_step
              + f_int[c.ply][e] - st.f_ext[e])
         if st.f_implicit is not None:
             R += st.f_implicit[e]          # the implicit yarn tension of the step
-        R[~mask.reshape(-1, k)[rows].ravel()] = 0.0   # another clamp's entries
+        R[~mask] = 0.0                     # not owned, or another clamp's entries
         out[c.name] = np.zeros(3)
-        out[c.name][c.held] = R.reshape(-1, k).sum(axis=0)
+        out[c.name][c.held] = R.reshape(-1, len(c.held)).sum(axis=0)
     names = list(out)
     total = solver.comm.allreduce(np.array([out[n] for n in names]).reshape(-1, 3) if names
                                   else np.zeros((0, 3)), op=MPI.SUM)
