@@ -26,6 +26,12 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+#: 1, 2 and 3 as unsigned integers: the entries 3i + k of the flat (3N,) arrays indexed by
+#: unsigned numbers need no test for a negative index (numba's wraparound), which a signed
+#: index read from an array (``cell_dofs``, a node list) does at each access (a compare and a
+#: conditional move): the kernels' gathers and scatters read i as np.uint64 and use these
+U1, U2, U3 = np.uint64(1), np.uint64(2), np.uint64(3)
+
 
 @numba.njit(cache=True, fastmath=True, inline="always")
 def cross(a, b):

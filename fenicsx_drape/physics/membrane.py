@@ -45,7 +45,8 @@ from mpi4py import MPI
 
 from fenicsx_drape import compat
 from fenicsx_drape.model.discretisation import PlyDiscretisation, hrz_shares, triangle_shape
-from fenicsx_drape.physics.geometry import cell_second_derivatives, node_positions, tangent_gradients
+from fenicsx_drape.physics.geometry import (U1, U2, U3, cell_second_derivatives, node_positions,
+                                           tangent_gradients)
 from fenicsx_drape.physics.inplane_bending import NO_YARNS, yarn_terms
 from fenicsx_drape.physics.material import (LAW_BLOCK, LAW_ROWS, ROW_C_NEW, ROW_C_PREV, ROW_GAMMA,
                                             ROW_KAPPA_NEW, ROW_KAPPA_PREV, ROW_M, ROW_S, ROW_STATE,
@@ -54,10 +55,6 @@ from fenicsx_drape.physics.material import (LAW_BLOCK, LAW_ROWS, ROW_C_NEW, ROW_
 from fenicsx_drape.physics.term import INTERNAL, Term, assemble_into, combined_time_step
 
 
-#: 1, 2 and 3 as unsigned integers: the entries 3 dof + k of the flat arrays, indexed by
-#: unsigned numbers, need no test for a negative index (numba's wraparound), which a signed
-#: dof read from ``cell_dofs`` does (a compare and a conditional move per access)
-U1, U2, U3 = np.uint64(1), np.uint64(2), np.uint64(3)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
@@ -183,7 +180,7 @@ def membrane_forces_one_point(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, p
     compiled apart, the sums of C = FᵀF are contracted and ordered otherwise (fastmath), and
     the law's increments ½(Cₙ₊₁ − Cₙ) carry that: S moves by 7e-13 of its largest entry in
     one pass; the state after 3000 steps of the hemisphere by as much as the bending pass's
-    round-off alone (7e-13 mm). The nodes' entries indexed by unsigned integers (:data:`U3`,
+    round-off alone (7e-13 mm). The nodes' entries indexed by unsigned integers (geometry.U3,
     in :func:`_deformation_gradient` and :func:`add_point_force`): 0.88 of the pass's time
     again, the force the same to 3e-16 of its largest entry; the cell index unsigned too (the
     per-cell arrays): 0.96, bit for bit."""

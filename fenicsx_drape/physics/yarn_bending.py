@@ -91,6 +91,7 @@ from mpi4py import MPI
 
 from fenicsx_drape.halo import entry_exchange
 from fenicsx_drape.model.yarn_lines import WARP, Hinges
+from fenicsx_drape.physics.geometry import U1, U2, U3
 from fenicsx_drape.physics.term import EXTERNAL, INTERNAL, Term
 
 #: the sign s of b = s m̂ for each family (b = t × n with n = a1 × a2)
@@ -257,10 +258,6 @@ def add_at_node(f, fh, n, i, c, v0, v1, v2):
         fh[j + 2] += c * v2
 
 
-#: 1, 2 and 3 as unsigned integers: entries 3i + k of the flat arrays indexed by unsigned
-#: numbers need no test for a negative index (numba's wraparound), which a signed index read
-#: from ``nodes`` does (a compare and a conditional move per access)
-U1, U2, U3 = np.uint64(1), np.uint64(2), np.uint64(3)
 
 
 @numba.njit(cache=True, inline="always")
@@ -396,7 +393,7 @@ def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
     block, the arithmetic vectorised across the block's hinges
     (:func:`hinge_block_arithmetic`), the forces scattered; a hinge whose five nodes are all
     in x (every hinge on one rank without slope clamps) is read and added without the test
-    i < n per node, and with unsigned entries (:data:`U3`). On the 5 mm P1 hemisphere lattice
+    i < n per node, and with unsigned entries (geometry.U3). On the 5 mm P1 hemisphere lattice
     (7198 hinges, one core, interleaved in one process): 37 against 67 ns per hinge for the
     loop that did each hinge whole (its arithmetic then one hinge at a time, a chain of two
     square roots and six divisions), the force the same to 3e-16 of its largest entry, M and

@@ -15,12 +15,10 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from fenicsx_drape.physics.geometry import U1, U2, U3
 from fenicsx_drape.tools.checks import ON_SURFACE, positive_length, query_points, translation_vector
 
 _SEG, _ARC = 0, 1
-#: 1, 2 and 3 as unsigned integers: the entries 3i + k of the flat position vector indexed by
-#: unsigned numbers, which numba does not test for a negative index at each access
-U1, U2, U3 = np.uint64(1), np.uint64(2), np.uint64(3)
 #: the starting "nearest so far" squared distance: finite (the loops are compiled without
 #: infinities, fastmath), above any squared distance of the scenes' coordinates
 FAR = 1e300

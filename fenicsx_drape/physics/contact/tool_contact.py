@@ -19,11 +19,8 @@ from fenicsx_drape.physics.contact.law import (ACC_FRICTION, FASTMATH, N_ACC, N_
                                                STAT_FX, STAT_FZ, STAT_MAX_PENETRATION,
                                                penalty_friction, released_friction, tally)
 from fenicsx_drape.physics.contact.penalty import ALPHA_TOOL
+from fenicsx_drape.physics.geometry import U1, U2, U3
 
-#: 1, 2 and 3 as unsigned integers: the entries 3i + k of the flat arrays and the rows i of the
-#: per-node ones indexed by unsigned numbers, which numba does not test for a negative index at
-#: each access
-U1, U2, U3 = np.uint64(1), np.uint64(2), np.uint64(3)
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
