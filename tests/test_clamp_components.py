@@ -22,12 +22,11 @@ import sys
 
 import numpy as np
 import pytest
-from mpi4py import MPI
 
 from fenicsx_drape.cli import main
-from fenicsx_drape.run import prepare
 from fenicsx_drape.scene import SceneError, load_scene
 from mpi_launch import mpi_launcher
+from scene_runs import run
 
 L, W, U = 100.0, 40.0, 10.0
 #: the bias strip on rollers (module docstring); P1, the yarn tension implicit (the shear sets
@@ -85,13 +84,6 @@ def scene_file(tmp_path, text=ROLLERS, name="rollers.toml"):
     path = tmp_path / name
     path.write_text(text)
     return path
-
-
-def run(path, overrides=()):
-    """The solver after the run of the scene at ``path`` (this process)."""
-    solver = prepare(load_scene(path, list(overrides)), MPI.COMM_WORLD,
-                     log=lambda *a, **k: None)
-    return solver, solver.run(None)
 
 
 def owned_positions(solver):

@@ -27,6 +27,7 @@ from mpi4py import MPI
 from fenicsx_drape.run import prepare
 from fenicsx_drape.scene import SceneError, load_scene
 from mpi_launch import mpi_launcher
+from scene_runs import run
 
 L = W = 40.0
 RHO, G = 6.3e-10, 9810.0          # t/mm², mm/s²
@@ -76,12 +77,6 @@ def sheet(tmp_path, order=("left", "right", "bottom", "top"), boxes=None, name="
     path = tmp_path / name
     path.write_text(text)
     return path
-
-
-def run(path, overrides=()):
-    solver = prepare(load_scene(path, list(overrides)), MPI.COMM_WORLD,
-                     log=lambda *a, **k: None)
-    return solver, solver.run(None)
 
 
 def total(reactions):
