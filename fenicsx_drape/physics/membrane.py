@@ -148,6 +148,19 @@ def _deformation_gradient(x, cell_dofs, dNdX, c, q):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
+def _take_point(b, i, state, S, gamma, p, n_state):
+    """The law's outputs of block slot i back to point p: its first ``n_state`` state
+    components, S and γ; returns (S11, S22, S12)."""
+    nb = LAW_BLOCK
+    for j in range(n_state):
+        state[p, j] = b[(ROW_STATE + j) * nb + i]
+    s11, s22, s12 = b[ROW_S * nb + i], b[(ROW_S + 1) * nb + i], b[(ROW_S + 2) * nb + i]
+    S[p, 0], S[p, 1], S[p, 2] = s11, s22, s12
+    gamma[p] = b[ROW_GAMMA * nb + i]
+    return s11, s22, s12
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def _put_metrics(b, i, F_prev, p, F):
     """Law inputs of point p in block slot i: C = FᵀF at the previous step (from F_prev[p]) and
     now (from F); F also into its rows and into F_prev[p] for the next step."""
@@ -199,12 +212,7 @@ def membrane_forces_one_point(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, p
         for ci in range(c0, c1):
             i = ci - c0
             c = np.uint64(ci)
-            for j in range(STATE_SIZE):
-                state[c, j] = block[(ROW_STATE + j) * nb + i]
-            s11, s22, s12 = (block[ROW_S * nb + i], block[(ROW_S + 1) * nb + i],
-                             block[(ROW_S + 2) * nb + i])
-            S[c, 0], S[c, 1], S[c, 2] = s11, s22, s12
-            gamma[c] = block[ROW_GAMMA * nb + i]
+            s11, s22, s12 = _take_point(block, i, state, S, gamma, c, STATE_SIZE)
             r = ROW_F * nb + i
             add_point_force(f, cell_dofs, dNdX, c, wdet[c, 0], block[r], block[r + nb],
                             block[r + 2 * nb], block[r + 3 * nb], block[r + 4 * nb],
@@ -255,12 +263,7 @@ def membrane_forces(x, cell_dofs, dNdX, wdet, a1, a2, F_prev, state, params, c12
             for q in range(n_q):
                 p = c * n_q + q
                 i = p - c0 * n_q
-                for j in range(STATE_SIZE):
-                    state[p, j] = block[(ROW_STATE + j) * nb + i]
-                s11, s22, s12 = (block[ROW_S * nb + i], block[(ROW_S + 1) * nb + i],
-                                 block[(ROW_S + 2) * nb + i])
-                S[p, 0], S[p, 1], S[p, 2] = s11, s22, s12
-                gamma[p] = block[ROW_GAMMA * nb + i]
+                s11, s22, s12 = _take_point(block, i, state, S, gamma, p, STATE_SIZE)
                 r = ROW_F * nb + i
                 add_membrane_force(block, ROW_LOCAL * nb, dNdX, c, q, wdet[c, q], block[r],
                                    block[r + nb], block[r + 2 * nb], block[r + 3 * nb],
@@ -381,15 +384,10 @@ def shell_forces(x, cell_dofs, dNdX, d2NdX2, wdet, a1, a2, F_prev, kappa_prev, s
             for q in range(n_q):
                 p = c * n_q + q
                 i = p - c0 * n_q
-                for j in range(STATE_SIZE_BENDING):
-                    state[p, j] = block[(ROW_STATE + j) * nb + i]
-                s11, s22, s12 = (block[ROW_S * nb + i], block[(ROW_S + 1) * nb + i],
-                                 block[(ROW_S + 2) * nb + i])
+                s11, s22, s12 = _take_point(block, i, state, S, gamma, p, STATE_SIZE_BENDING)
                 m11, m22, m12 = (block[ROW_M * nb + i], block[(ROW_M + 1) * nb + i],
                                  block[(ROW_M + 2) * nb + i])
-                S[p, 0], S[p, 1], S[p, 2] = s11, s22, s12
                 M[p, 0], M[p, 1], M[p, 2] = m11, m22, m12
-                gamma[p] = block[ROW_GAMMA * nb + i]
                 rf = ROW_F * nb + i
                 f00, f01 = block[rf], block[rf + nb]
                 f10, f11 = block[rf + 2 * nb], block[rf + 3 * nb]
