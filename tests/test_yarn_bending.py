@@ -13,11 +13,11 @@ import pytest
 from fenicsx_drape.model.plies import aligned_lattice
 from fenicsx_drape.model.yarn_lines import (Hinges, end_hinges, line_ends, mesh_edges,
                                             nodal_areas, yarn_hinges, yarn_lines)
-from fenicsx_drape.physics.yarn_bending import (FAMILY_SIGN, HingeData, bending_pass,
-                                                bending_step_numpy, chain_eigenvalue_bound,
-                                                edge_moment_numpy, edge_moment_pass,
-                                                support_hinges, turning_angle,
-                                                turning_angle_gradient)
+from fenicsx_drape.physics.yarn_bending import (FAMILY_SIGN, HB_ROWS, HINGE_BLOCK, HingeData,
+                                                bending_pass, bending_step_numpy,
+                                                chain_eigenvalue_bound, edge_moment_numpy,
+                                                edge_moment_pass, hinge_block, support_hinges,
+                                                turning_angle, turning_angle_gradient)
 
 
 def lattice_state(angle=30.0, diagonals="centre", seed=0):
@@ -47,7 +47,7 @@ def numba_step(x, xv, hd, M, kappa, with_support=False):
     acc = np.zeros(1)
     support = support_hinges(hd.nodes, len(x), len(xv))
     bending_pass(x.ravel(), xv.ravel(), len(x), hd.nodes, hd.sign, hd.inv_ell, hd.width, hd.D,
-                 M, kappa, f, fh, acc, support, fs, fsh)
+                 M, kappa, f, fh, acc, support, fs, fsh, hinge_block())
     if with_support:
         return f.reshape(-1, 3), acc[0], fs.reshape(-1, 3)
     return f.reshape(-1, 3), acc[0]
@@ -311,11 +311,12 @@ def relax(x, v, mass, fixed, springs, k_spring, L0, g_force, damping, dt, steps,
     fh = np.zeros(xv.size)
     support = np.zeros(len(sign), dtype=np.bool_)     # no support share wanted here
     fs, fsh = np.zeros(0), np.zeros(0)
+    blk = np.zeros(HB_ROWS * HINGE_BLOCK)            # the pass's block buffer (hinge_block)
     vmax = 0.0
     for step in range(steps):
         f[:] = 0.0
         bending_pass(x, xv, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc, support,
-                     fs, fsh)
+                     fs, fsh, blk)
         for e in range(len(k_spring)):
             i, j = springs[e, 0], springs[e, 1]
             dx = x[3 * j] - x[3 * i]

@@ -378,16 +378,22 @@ def add_block_force(f, fh, n, real, i, b, r, j):
         add_at_node(f, fh, n, i, 1.0, v0, v1, v2)
 
 
+def hinge_block() -> np.ndarray:
+    """The block buffer of :func:`bending_pass` (made once per term)."""
+    return np.zeros(HB_ROWS * HINGE_BLOCK)
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
-def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
-                 support, fs, fsh):
+def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc, support, fs,
+                 fsh, blk):
     """One pass over the hinges: the curvature, the moment update and the force of
     :func:`bending_step_numpy`, added into f (3 n,) and, for the nodes i ≥ n, into
     fh[3(i − n):]; acc[0] += the work increment. x (3 n,) the positions of the nodes i < n,
     xh the points i ≥ n (virtual clamp nodes, then the halo nodes other ranks own); flat
     arrays. The force of the hinges h with ``support[h]`` (the clamp hinges,
     :func:`support_hinges`) is also added into fs (3 n,) and fsh (as f and fh): the share
-    through which the slope clamps act.
+    through which the slope clamps act. ``blk``: the block buffer (:func:`hinge_block`, made
+    once per term: no allocation in the pass).
 
     By blocks of :data:`HINGE_BLOCK` hinges: the differences of positions gathered into the
     block, the arithmetic vectorised across the block's hinges
@@ -398,22 +404,7 @@ def bending_pass(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
     loop that did each hinge whole (its arithmetic then one hinge at a time, a chain of two
     square roots and six divisions), the force the same to 3e-16 of its largest entry, M and
     κ bit for bit; the unsigned entries then 0.61 of that time (25 against 41 ns), and the
-    hinge index unsigned too 0.96 of that, bit for bit.
-
-    This one makes its block buffer; the term passes its own to :func:`bending_pass_blocks`."""
-    bending_pass_blocks(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
-                        support, fs, fsh, np.zeros(HB_ROWS * HINGE_BLOCK))
-
-
-def hinge_block() -> np.ndarray:
-    """The block buffer of :func:`bending_pass_blocks` (made once per term)."""
-    return np.zeros(HB_ROWS * HINGE_BLOCK)
-
-
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
-def bending_pass_blocks(x, xh, n, nodes, sign, inv_ell, width, D, M, kappa, f, fh, acc,
-                        support, fs, fsh, blk):
-    """:func:`bending_pass` in the block buffer ``blk`` (:func:`hinge_block`): no allocation."""
+    hinge index unsigned too 0.96 of that, bit for bit."""
     nb = HINGE_BLOCK
     dW = 0.0
     n_h = len(sign)
@@ -610,7 +601,7 @@ class YarnBending(Term):
     process's hinges (one process).
 
     Passes: the positions of the halo nodes forward, the kernel
-    (:func:`bending_pass_blocks`), the halo nodes' forces added into their owners';
+    (:func:`bending_pass`), the halo nodes' forces added into their owners';
     ``force()`` is complete on the owned entries
     (the ghost entries of the array stay 0). State: M and κ per hinge, the positions of the
     virtual and halo nodes, the work Σ A ½(Mₙ + Mₙ₊₁)Δκ (also the "bending" share of the
@@ -685,9 +676,9 @@ class YarnBending(Term):
         if self.exchanges is not None:
             self.exchanges[0].forward()
         h = self.hinges
-        bending_pass_blocks(self.ply.x, self.xh, self.n_nodes, h.nodes, h.sign, h.inv_ell,
-                            h.width, h.D, self.M, self.kappa, self.f, self.fh, self.acc,
-                            self.support, self.f_support, self.fh_support, self.scratch[0])
+        bending_pass(self.ply.x, self.xh, self.n_nodes, h.nodes, h.sign, h.inv_ell, h.width,
+                     h.D, self.M, self.kappa, self.f, self.fh, self.acc, self.support,
+                     self.f_support, self.fh_support, self.scratch[0])
         if self.exchanges is not None:
             self.exchanges[1].reverse_add()
             self.exchanges[2].reverse_add()
