@@ -14,6 +14,9 @@ the environment of the suite's processes (tests/test_suite_environment.py checks
   process). Open MPI 5 (Debian 13) starts no daemon for a singleton and ignores the setting.
   Processes started by mpirun are not singletons and are not affected.
 
+- A crashed xdist worker's Python stack is printed again after the failures (tests/crash_reports.py),
+  where a log that keeps only the run's tail still shows it.
+
 All three go through the environment, so the CLI and mpirun subprocesses of the tests inherit
 them; they are set before any test module imports mpi4py or petsc4py.
 """
@@ -29,3 +32,6 @@ os.chdir(ROOT)          # scenes are referenced as demos/*.toml
 os.environ.setdefault("PETSC_OPTIONS", "-no_signal_handler")
 os.environ.setdefault("PYTHONFAULTHANDLER", "1")
 os.environ.setdefault("OMPI_MCA_ess_singleton_isolated", "1")
+
+# the hooks of tests/crash_reports.py, as this conftest's own
+from crash_reports import pytest_configure, pytest_terminal_summary, pytest_unconfigure  # noqa: E402,F401

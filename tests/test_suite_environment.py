@@ -66,3 +66,39 @@ def test_a_process_without_mpirun_starts_no_mpi_daemon(tmp_path):
     p = _run(_CHILDREN, dict(os.environ), tmp_path)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == "[]", p.stdout
+
+
+_CRASHING_TEST = textwrap.dedent("""
+    import ctypes
+
+    def read_address_zero():
+        return ctypes.string_at(0)
+
+    def test_dies_of_a_signal():
+        read_address_zero()
+""")
+
+
+def test_a_crashed_worker_stack_is_printed_after_the_failures(tmp_path):
+    """A pytest-xdist worker that dies of SIGSEGV: its Python stack appears in the run's
+    last lines, after xdist's "crashed" failure (tests/crash_reports.py), not only among the
+    progress dots. Without the plugin the stack is not there."""
+    (tmp_path / "test_crash.py").write_text(_CRASHING_TEST)
+    (tmp_path / "pytest.ini").write_text("[pytest]\n")
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYTEST_XDIST_WORKER", "PYTEST_XDIST_WORKER_COUNT", "FENICSX_DRAPE_CRASH_DIR",
+                        "PYTEST_ADDOPTS")}
+    env["PYTHONPATH"] = os.path.dirname(os.path.abspath(__file__))
+
+    def run(*plugin):
+        p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "1", "-p", "no:cacheprovider",
+                            *plugin, "test_crash.py"], capture_output=True, text=True,
+                           timeout=300, env=env, cwd=tmp_path)
+        return p.returncode, p.stdout + p.stderr
+
+    rc, out = run("-p", "crash_reports")
+    assert rc == 1, out
+    tail = out[out.index("crashed while running"):]
+    assert "died: its Python stack" in tail and "read_address_zero" in tail, out
+    rc, out = run()
+    assert rc == 1 and "died: its Python stack" not in out, out
