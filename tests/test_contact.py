@@ -674,7 +674,11 @@ def test_penalty_force_is_conservative_across_a_kink_of_the_master(kink):
     xb, tb = grid_patch(4, 2.0, (0.0, 0.0), z=lambda x, y: kink * math.tan(theta) * np.abs(x))
     m_a, m_b, dt = 2e-9, 3e-9, 1e-6
     z0 = offset - 0.05 if kink > 0 else offset - 0.3
-    path = np.concatenate([np.linspace(-1.5, 1.5, 1501), np.linspace(1.5, -1.5, 1501)[1:]])
+    # an even number of points: none on the kink line x = 0, where over the valley the slave
+    # has two closest points (one on each facet, at the same distance) and the force's x
+    # component is +F or −F by which one round-off picks; with a point there the trapezoid
+    # takes ±F·Δx/2 of work, O(Δx) not O(Δx²), and the sum hangs on that tie-break
+    path = np.concatenate([np.linspace(-1.5, 1.5, 1500), np.linspace(1.5, -1.5, 1500)[1:]])
     d = _pair_arrays(np.array([[path[0], 0.3, z0]]), xb, m_a, m_b)
     pair = ContactPair(a=1, b=0, slaves=[0], triangles=tb, offset=offset, mu=0.0, side=1.0)
     work, f_old, e = 0.0, None, []

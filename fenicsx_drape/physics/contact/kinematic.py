@@ -108,6 +108,7 @@ import numpy as np
 
 from fenicsx_drape.physics.contact.law import FASTMATH, STAT_ACTIVE, STAT_FX, STAT_FY, STAT_FZ
 from fenicsx_drape.physics.contact.ply_contact import closest_triangle, closest_weights
+from fenicsx_drape.physics.geometry import U1, U2, U3
 
 #: the scene's ``[contact] method`` values
 PENALTY = "penalty"
@@ -151,29 +152,30 @@ def apply_impulse(x, v, f, f_fric, f_norm, sums, i, vx, vy, vz, tx, ty, tz, fn, 
     the step's equation that gives this Δv, f_k = s Δv (s = m (1/Δt + c/2)), added to f, its
     tangential part s (tx, ty, tz) to f_fric and its normal part f_n n to f_norm; the tool's
     work of the two parts with its centred velocity v̄_T, into sums (2,) += [f_k,t·v̄_T Δt,
-    f_k,n·v̄_T Δt]. Returns (f_k, their sum)."""
-    dx = dt_x * (vx - v[3 * i])
-    dy = dt_x * (vy - v[3 * i + 1])
-    dz = dt_x * (vz - v[3 * i + 2])
-    fx = scale * (vx - v[3 * i])
-    fy = scale * (vy - v[3 * i + 1])
-    fz = scale * (vz - v[3 * i + 2])
-    x[3 * i] += dx
-    x[3 * i + 1] += dy
-    x[3 * i + 2] += dz
-    v[3 * i] = vx
-    v[3 * i + 1] = vy
-    v[3 * i + 2] = vz
-    f[3 * i] += fx
-    f[3 * i + 1] += fy
-    f[3 * i + 2] += fz
+    f_k,n·v̄_T Δt]. Returns (f_k, their sum). ``i`` unsigned (geometry.U3)."""
+    e = U3 * i
+    dx = dt_x * (vx - v[e])
+    dy = dt_x * (vy - v[e + U1])
+    dz = dt_x * (vz - v[e + U2])
+    fx = scale * (vx - v[e])
+    fy = scale * (vy - v[e + U1])
+    fz = scale * (vz - v[e + U2])
+    x[e] += dx
+    x[e + U1] += dy
+    x[e + U2] += dz
+    v[e] = vx
+    v[e + U1] = vy
+    v[e + U2] = vz
+    f[e] += fx
+    f[e + U1] += fy
+    f[e + U2] += fz
     ftx, fty, ftz = scale * tx, scale * ty, scale * tz
-    f_fric[3 * i] += ftx
-    f_fric[3 * i + 1] += fty
-    f_fric[3 * i + 2] += ftz
-    f_norm[3 * i] += fn * nx
-    f_norm[3 * i + 1] += fn * ny
-    f_norm[3 * i + 2] += fn * nz
+    f_fric[e] += ftx
+    f_fric[e + U1] += fty
+    f_fric[e + U2] += ftz
+    f_norm[e] += fn * nx
+    f_norm[e + U1] += fn * ny
+    f_norm[e + U2] += fn * nz
     wt = (ftx * v_tool_mean[0] + fty * v_tool_mean[1] + ftz * v_tool_mean[2]) * dt
     wn = fn * (nx * v_tool_mean[0] + ny * v_tool_mean[1] + nz * v_tool_mean[2]) * dt
     sums[0] += wt
@@ -203,24 +205,25 @@ def kinematic_tool_contact(nodes, gap, normal, x, v, v_tool, v_tool_mean, mass, 
     w_tool = 0.0
     inv_dtx = 1.0 / dt_x
     for c in range(nodes.shape[0]):
-        i = nodes[c]
+        i = np.uint64(nodes[c])
+        e = U3 * i
         g = gap[c] - offset
         if g > band:
             continue
-        if clamped[3 * i] or clamped[3 * i + 1] or clamped[3 * i + 2]:
+        if clamped[e] or clamped[e + U1] or clamped[e + U2]:
             continue
         supported[i] = 1                 # it lies on the tool
         pr = pressed[i]
         if g >= 0.0 and pr == 0.0:
             continue
         nx, ny, nz = normal[c, 0], normal[c, 1], normal[c, 2]
-        m = mass[3 * i]
+        m = mass[e]
         scale = m * (1.0 / dt + 0.5 * damping)
         # normal: onto the offset surface, the velocity that brings the node there from xₙ
         dvn = -g * inv_dtx if g < 0.0 else 0.0
-        vx = v[3 * i] + dvn * nx
-        vy = v[3 * i + 1] + dvn * ny
-        vz = v[3 * i + 2] + dvn * nz
+        vx = v[e] + dvn * nx
+        vy = v[e + U1] + dvn * ny
+        vz = v[e + U2] + dvn * nz
         # the relative tangential velocity, stopped (stick) or slowed by μ Δv_n (slip)
         rx, ry, rz = vx - v_tool[0], vy - v_tool[1], vz - v_tool[2]
         rn = rx * nx + ry * ny + rz * nz
@@ -268,13 +271,14 @@ def kinematic_tool_contact_accumulated(nodes, gap, normal, x, v, v_tool, v_tool_
     w_tool = 0.0
     inv_dtx = 1.0 / dt_x
     for c in range(nodes.shape[0]):
-        i = nodes[c]
+        i = np.uint64(nodes[c])
+        e = U3 * i
         g = gap[c] - offset
-        if clamped[3 * i] or clamped[3 * i + 1] or clamped[3 * i + 2]:
+        if clamped[e] or clamped[e + U1] or clamped[e + U2]:
             continue
-        m = mass[3 * i]
+        m = mass[e]
         scale = m * (1.0 / dt + 0.5 * damping)
-        pnx, pny, pnz = f_norm[3 * i] / scale, f_norm[3 * i + 1] / scale, f_norm[3 * i + 2] / scale
+        pnx, pny, pnz = f_norm[e] / scale, f_norm[e + U1] / scale, f_norm[e + U2] / scale
         pn = math.sqrt(pnx * pnx + pny * pny + pnz * pnz)
         # the band only for a node without a normal impulse of the step so far: one pushed in
         # an earlier pass and lifted a little by the tension solved since keeps its cone
@@ -286,12 +290,12 @@ def kinematic_tool_contact_accumulated(nodes, gap, normal, x, v, v_tool, v_tool_
         pr = pressed[i]
         if g >= 0.0 and pr == 0.0 and pn == 0.0:
             continue
-        ptx, pty, ptz = f_fric[3 * i] / scale, f_fric[3 * i + 1] / scale, f_fric[3 * i + 2] / scale
+        ptx, pty, ptz = f_fric[e] / scale, f_fric[e + U1] / scale, f_fric[e + U2] / scale
         nx, ny, nz = normal[c, 0], normal[c, 1], normal[c, 2]
         dvn = -g * inv_dtx if g < 0.0 else 0.0
-        vx = v[3 * i] + dvn * nx
-        vy = v[3 * i + 1] + dvn * ny
-        vz = v[3 * i + 2] + dvn * nz
+        vx = v[e] + dvn * nx
+        vy = v[e + U1] + dvn * ny
+        vz = v[e + U2] + dvn * nz
         rx, ry, rz = vx - v_tool[0], vy - v_tool[1], vz - v_tool[2]
         rn = rx * nx + ry * ny + rz * nz
         ux, uy, uz = rx - rn * nx, ry - rn * ny, rz - rn * nz
@@ -384,17 +388,19 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
     inv_dtx = 1.0 / dt_x
     kf = 1.0 / dt + 0.5 * damping
     for s in range(slaves.shape[0]):
-        a = slaves[s]
-        px, py, pz = x_a[3 * a], x_a[3 * a + 1], x_a[3 * a + 2]
+        a = np.uint64(slaves[s])
+        ea = U3 * a
+        px, py, pz = x_a[ea], x_a[ea + U1], x_a[ea + U2]
         best, w0, w1, w2 = closest_triangle(px, py, pz, track[s], cand_ptr[s], cand_ptr[s + 1],
                                             cand_tri, cand_d0, motion, reach, tri, x_b)
         track[s] = best
         if best < 0:
             continue
-        j0, j1, j2 = tri[best, 0], tri[best, 1], tri[best, 2]
-        i0, i1, i2 = 3 * j0, 3 * j1, 3 * j2
-        e1x, e1y, e1z = x_b[i1] - x_b[i0], x_b[i1 + 1] - x_b[i0 + 1], x_b[i1 + 2] - x_b[i0 + 2]
-        e2x, e2y, e2z = x_b[i2] - x_b[i0], x_b[i2 + 1] - x_b[i0 + 1], x_b[i2 + 2] - x_b[i0 + 2]
+        bu = np.uint64(best)
+        j0, j1, j2 = np.uint64(tri[bu, 0]), np.uint64(tri[bu, 1]), np.uint64(tri[bu, 2])
+        i0, i1, i2 = U3 * j0, U3 * j1, U3 * j2
+        e1x, e1y, e1z = x_b[i1] - x_b[i0], x_b[i1 + U1] - x_b[i0 + U1], x_b[i1 + U2] - x_b[i0 + U2]
+        e2x, e2y, e2z = x_b[i2] - x_b[i0], x_b[i2 + U1] - x_b[i0 + U1], x_b[i2 + U2] - x_b[i0 + U2]
         nx = e1y * e2z - e1z * e2y
         ny = e1z * e2x - e1x * e2z
         nz = e1x * e2y - e1y * e2x
@@ -403,15 +409,15 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         ny *= nl
         nz *= nl                                  # unit, pointing from B towards A
         dx = px - (w0 * x_b[i0] + w1 * x_b[i1] + w2 * x_b[i2])
-        dy = py - (w0 * x_b[i0 + 1] + w1 * x_b[i1 + 1] + w2 * x_b[i2 + 1])
-        dz = pz - (w0 * x_b[i0 + 2] + w1 * x_b[i1 + 2] + w2 * x_b[i2 + 2])
+        dy = py - (w0 * x_b[i0 + U1] + w1 * x_b[i1 + U1] + w2 * x_b[i2 + U1])
+        dz = pz - (w0 * x_b[i0 + U2] + w1 * x_b[i1 + U2] + w2 * x_b[i2 + U2])
         dn = dx * nx + dy * ny + dz * nz
         pr = pressed_a[a]
         # the step's normal momentum on the slave so far (accumulate; the slave not clamped)
         pnp = 0.0
         if accumulate:
-            pnp = math.sqrt(norm_a[3 * a] ** 2 + norm_a[3 * a + 1] ** 2
-                            + norm_a[3 * a + 2] ** 2) / kf
+            pnp = math.sqrt(norm_a[ea] ** 2 + norm_a[ea + U1] ** 2
+                            + norm_a[ea + U2] ** 2) / kf
         if dn - offset > band and pnp == 0.0:
             continue
         lx, ly, lz = dx - dn * nx, dy - dn * ny, dz - dn * nz
@@ -435,20 +441,20 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
             worst = -g
         if not apply:
             continue
-        if (pnp == 0.0 or g <= band) and (w0 * supported_b[tri[best, 0]]
-                                          + w1 * supported_b[tri[best, 1]]
-                                          + w2 * supported_b[tri[best, 2]]) >= 0.5:
+        if (pnp == 0.0 or g <= band) and (w0 * supported_b[j0]
+                                          + w1 * supported_b[j1]
+                                          + w2 * supported_b[j2]) >= 0.5:
             supported_a[a] = 1
         if g >= 0.0 and pr == 0.0 and pnp == 0.0:
             continue
         # inverse masses (a clamped node does not move)
-        ia = 0.0 if (clamped_a[3 * a] or clamped_a[3 * a + 1] or clamped_a[3 * a + 2]) \
-            else 1.0 / mass_a[3 * a]
-        ib0 = 0.0 if (clamped_b[i0] or clamped_b[i0 + 1] or clamped_b[i0 + 2]) \
+        ia = 0.0 if (clamped_a[ea] or clamped_a[ea + U1] or clamped_a[ea + U2]) \
+            else 1.0 / mass_a[ea]
+        ib0 = 0.0 if (clamped_b[i0] or clamped_b[i0 + U1] or clamped_b[i0 + U2]) \
             else 1.0 / mass_b[i0]
-        ib1 = 0.0 if (clamped_b[i1] or clamped_b[i1 + 1] or clamped_b[i1 + 2]) \
+        ib1 = 0.0 if (clamped_b[i1] or clamped_b[i1 + U1] or clamped_b[i1 + U2]) \
             else 1.0 / mass_b[i1]
-        ib2 = 0.0 if (clamped_b[i2] or clamped_b[i2 + 1] or clamped_b[i2 + 2]) \
+        ib2 = 0.0 if (clamped_b[i2] or clamped_b[i2 + U1] or clamped_b[i2 + U2]) \
             else 1.0 / mass_b[i2]
         W = ia + w0 * w0 * ib0 + w1 * w1 * ib1 + w2 * w2 * ib2
         if W <= 0.0:
@@ -456,15 +462,15 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         # normal: the momentum P_n = λ/Δt_x along u that closes the gap
         pn = -g / W * inv_dtx if g < 0.0 else 0.0
         # the relative velocity once the normal impulse is applied, its tangential part
-        rx = (v_a[3 * a] + ia * pn * nx) - (w0 * (v_b[i0] - ib0 * w0 * pn * nx)
+        rx = (v_a[ea] + ia * pn * nx) - (w0 * (v_b[i0] - ib0 * w0 * pn * nx)
                                               + w1 * (v_b[i1] - ib1 * w1 * pn * nx)
                                               + w2 * (v_b[i2] - ib2 * w2 * pn * nx))
-        ry = (v_a[3 * a + 1] + ia * pn * ny) - (w0 * (v_b[i0 + 1] - ib0 * w0 * pn * ny)
-                                                  + w1 * (v_b[i1 + 1] - ib1 * w1 * pn * ny)
-                                                  + w2 * (v_b[i2 + 1] - ib2 * w2 * pn * ny))
-        rz = (v_a[3 * a + 2] + ia * pn * nz) - (w0 * (v_b[i0 + 2] - ib0 * w0 * pn * nz)
-                                                  + w1 * (v_b[i1 + 2] - ib1 * w1 * pn * nz)
-                                                  + w2 * (v_b[i2 + 2] - ib2 * w2 * pn * nz))
+        ry = (v_a[ea + U1] + ia * pn * ny) - (w0 * (v_b[i0 + U1] - ib0 * w0 * pn * ny)
+                                                  + w1 * (v_b[i1 + U1] - ib1 * w1 * pn * ny)
+                                                  + w2 * (v_b[i2 + U1] - ib2 * w2 * pn * ny))
+        rz = (v_a[ea + U2] + ia * pn * nz) - (w0 * (v_b[i0 + U2] - ib0 * w0 * pn * nz)
+                                                  + w1 * (v_b[i1 + U2] - ib1 * w1 * pn * nz)
+                                                  + w2 * (v_b[i2 + U2] - ib2 * w2 * pn * nz))
         rn = rx * nx + ry * ny + rz * nz
         ux, uy, uz = rx - rn * nx, ry - rn * ny, rz - rn * nz
         un = math.sqrt(ux * ux + uy * uy + uz * uz)
@@ -472,8 +478,8 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         sc = 1.0 / W
         if pnp > 0.0:
             # the step's whole friction impulse within its whole cone (docstring)
-            tx, ty, tz = step_cone(fric_a[3 * a] / kf, fric_a[3 * a + 1] / kf,
-                                   fric_a[3 * a + 2] / kf, -sc * ux, -sc * uy, -sc * uz,
+            tx, ty, tz = step_cone(fric_a[ea] / kf, fric_a[ea + U1] / kf,
+                                   fric_a[ea + U2] / kf, -sc * ux, -sc * uy, -sc * uz,
                                    mu * (pnp + pn + pr / kf))
         else:
             if un * sc > mu * (pn + pr / kf):
@@ -482,23 +488,23 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
         # the whole impulse P on the slave, −w_j P on the triangle's nodes
         Px, Py, Pz = pn * nx + tx, pn * ny + ty, pn * nz + tz
         dva_x, dva_y, dva_z = ia * Px, ia * Py, ia * Pz
-        v_a[3 * a] += dva_x
-        v_a[3 * a + 1] += dva_y
-        v_a[3 * a + 2] += dva_z
-        x_a[3 * a] += dt_x * dva_x
-        x_a[3 * a + 1] += dt_x * dva_y
-        x_a[3 * a + 2] += dt_x * dva_z
+        v_a[ea] += dva_x
+        v_a[ea + U1] += dva_y
+        v_a[ea + U2] += dva_z
+        x_a[ea] += dt_x * dva_x
+        x_a[ea + U1] += dt_x * dva_y
+        x_a[ea + U2] += dt_x * dva_z
         fn = kf * pn
         if ia > 0.0:
-            f_a[3 * a] += kf * Px
-            f_a[3 * a + 1] += kf * Py
-            f_a[3 * a + 2] += kf * Pz
-            fric_a[3 * a] += kf * tx
-            fric_a[3 * a + 1] += kf * ty
-            fric_a[3 * a + 2] += kf * tz
-            norm_a[3 * a] += fn * nx
-            norm_a[3 * a + 1] += fn * ny
-            norm_a[3 * a + 2] += fn * nz
+            f_a[ea] += kf * Px
+            f_a[ea + U1] += kf * Py
+            f_a[ea + U2] += kf * Pz
+            fric_a[ea] += kf * tx
+            fric_a[ea + U1] += kf * ty
+            fric_a[ea + U2] += kf * tz
+            norm_a[ea] += fn * nx
+            norm_a[ea + U1] += fn * ny
+            norm_a[ea + U2] += fn * nz
         for q in range(3):
             i = i0 if q == 0 else (i1 if q == 1 else i2)
             w = w0 if q == 0 else (w1 if q == 1 else w2)
@@ -508,15 +514,16 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
             for k in range(3):
                 P = Px if k == 0 else (Py if k == 1 else Pz)
                 dv = -w * ib * P
-                v_b[i + k] += dv
-                x_b[i + k] += dt_x * dv
-                f_b[i + k] -= w * kf * P
+                ik = i + np.uint64(k)
+                v_b[ik] += dv
+                x_b[ik] += dt_x * dv
+                f_b[ik] -= w * kf * P
             fric_b[i] -= w * kf * tx
-            fric_b[i + 1] -= w * kf * ty
-            fric_b[i + 2] -= w * kf * tz
+            fric_b[i + U1] -= w * kf * ty
+            fric_b[i + U2] -= w * kf * tz
             norm_b[i] -= w * fn * nx
-            norm_b[i + 1] -= w * fn * ny
-            norm_b[i + 2] -= w * fn * nz
+            norm_b[i + U1] -= w * fn * ny
+            norm_b[i + U2] -= w * fn * nz
         pressure_a[a] += (fn + (pr if first else 0.0)) / area_a[a]
         stats[STAT_ACTIVE] += 1.0
         stats[STAT_FX] += kf * Px

@@ -26,7 +26,7 @@ from fenicsx_drape.physics.contact.law import (ACC_FRICTION, FASTMATH, N_ACC, N_
                                                STAT_MAX_PENETRATION, penalty_friction,
                                                released_friction, tally)
 from fenicsx_drape.physics.contact.penalty import ALPHA_PLY, PLY_FRICTION, SKIN
-from fenicsx_drape.physics.geometry import closest_barycentric
+from fenicsx_drape.physics.geometry import U1, U2, U3, closest_barycentric
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, inline="always")
@@ -63,14 +63,16 @@ def closest_weights(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
 @numba.njit(cache=True, fastmath=FASTMATH, inline="always")
 def triangle_distance2(px, py, pz, x_b, tri, t):
     """(|p − c|², w0, w1, w2): the squared distance from the point p to its closest point c of
-    triangle t of B and c's barycentric weights."""
-    i0, i1, i2 = 3 * tri[t, 0], 3 * tri[t, 1], 3 * tri[t, 2]
-    u0, u1, u2 = closest_weights(px, py, pz, x_b[i0], x_b[i0 + 1], x_b[i0 + 2],
-                                 x_b[i1], x_b[i1 + 1], x_b[i1 + 2],
-                                 x_b[i2], x_b[i2 + 1], x_b[i2 + 2])
+    triangle t (≥ 0) of B and c's barycentric weights. Indices unsigned (geometry.U3): numba
+    tests a signed index for negativity at every access."""
+    tu = np.uint64(t)
+    i0, i1, i2 = U3 * np.uint64(tri[tu, 0]), U3 * np.uint64(tri[tu, 1]), U3 * np.uint64(tri[tu, 2])
+    u0, u1, u2 = closest_weights(px, py, pz, x_b[i0], x_b[i0 + U1], x_b[i0 + U2],
+                                 x_b[i1], x_b[i1 + U1], x_b[i1 + U2],
+                                 x_b[i2], x_b[i2 + U1], x_b[i2 + U2])
     qx = u0 * x_b[i0] + u1 * x_b[i1] + u2 * x_b[i2] - px
-    qy = u0 * x_b[i0 + 1] + u1 * x_b[i1 + 1] + u2 * x_b[i2 + 1] - py
-    qz = u0 * x_b[i0 + 2] + u1 * x_b[i1 + 2] + u2 * x_b[i2 + 2] - pz
+    qy = u0 * x_b[i0 + U1] + u1 * x_b[i1 + U1] + u2 * x_b[i2 + U1] - py
+    qz = u0 * x_b[i0 + U2] + u1 * x_b[i1 + U2] + u2 * x_b[i2 + U2] - pz
     return qx * qx + qy * qy + qz * qz, u0, u1, u2
 
 
@@ -143,16 +145,21 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
     stats[:] = 0.0
     inv_dt2 = 1.0 / (dt * dt)
     for s in range(slaves.shape[0]):
-        a = slaves[s]
-        px, py, pz = x_a[3 * a], x_a[3 * a + 1], x_a[3 * a + 2]
+        a = np.uint64(slaves[s])
+        ea = U3 * a
+        px, py, pz = x_a[ea], x_a[ea + U1], x_a[ea + U2]
         best, w0, w1, w2 = closest_triangle(px, py, pz, track[s], cand_ptr[s], cand_ptr[s + 1],
                                             cand_tri, cand_d0, motion, reach, tri, x_b)
         track[s] = best
         if best < 0:
             continue
-        i0, i1, i2 = 3 * tri[best, 0], 3 * tri[best, 1], 3 * tri[best, 2]
-        e1x, e1y, e1z = x_b[i1] - x_b[i0], x_b[i1 + 1] - x_b[i0 + 1], x_b[i1 + 2] - x_b[i0 + 2]
-        e2x, e2y, e2z = x_b[i2] - x_b[i0], x_b[i2 + 1] - x_b[i0 + 1], x_b[i2 + 2] - x_b[i0 + 2]
+        bu = np.uint64(best)
+        i0, i1, i2 = (U3 * np.uint64(tri[bu, 0]), U3 * np.uint64(tri[bu, 1]),
+                      U3 * np.uint64(tri[bu, 2]))
+        e1x, e1y, e1z = (x_b[i1] - x_b[i0], x_b[i1 + U1] - x_b[i0 + U1],
+                         x_b[i1 + U2] - x_b[i0 + U2])
+        e2x, e2y, e2z = (x_b[i2] - x_b[i0], x_b[i2 + U1] - x_b[i0 + U1],
+                         x_b[i2 + U2] - x_b[i0 + U2])
         nx = e1y * e2z - e1z * e2y
         ny = e1z * e2x - e1x * e2z
         nz = e1x * e2y - e1y * e2x
@@ -161,8 +168,8 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
         ny *= nl
         nz *= nl                                  # unit, pointing from B towards A
         dx = px - (w0 * x_b[i0] + w1 * x_b[i1] + w2 * x_b[i2])
-        dy = py - (w0 * x_b[i0 + 1] + w1 * x_b[i1 + 1] + w2 * x_b[i2 + 1])
-        dz = pz - (w0 * x_b[i0 + 2] + w1 * x_b[i1 + 2] + w2 * x_b[i2 + 2])
+        dy = py - (w0 * x_b[i0 + U1] + w1 * x_b[i1 + U1] + w2 * x_b[i2 + U1])
+        dz = pz - (w0 * x_b[i0 + U2] + w1 * x_b[i1 + U2] + w2 * x_b[i2 + U2])
         dn = dx * nx + dy * ny + dz * nz
         if dn - offset >= 0.0:
             continue
@@ -193,7 +200,7 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
             nx, ny, nz = lx / lat, ly / lat, lz / lat
         else:
             g = dn - offset
-        m = mass_a[3 * a]
+        m = mass_a[ea]
         # k constant per slave between list builds (m_b_slave: the smallest master mass of its
         # candidates at the build): a k that varies along the slave's path, e.g. with its
         # barycentric weights, makes f = k p n non-conservative (sliding at constant p from
@@ -204,23 +211,23 @@ def ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, track, tri, 
         k = alpha_n * m_eff * inv_dt2
         kt = alpha_t * m_eff * inv_dt2
         c_d = 2.0 * damping_ratio * math.sqrt(k * m_eff) if damping_ratio > 0.0 else 0.0
-        vx = v_a[3 * a] - (w0 * v_b[i0] + w1 * v_b[i1] + w2 * v_b[i2])
-        vy = v_a[3 * a + 1] - (w0 * v_b[i0 + 1] + w1 * v_b[i1 + 1] + w2 * v_b[i2 + 1])
-        vz = v_a[3 * a + 2] - (w0 * v_b[i0 + 2] + w1 * v_b[i1 + 2] + w2 * v_b[i2 + 2])
+        vx = v_a[ea] - (w0 * v_b[i0] + w1 * v_b[i1] + w2 * v_b[i2])
+        vy = v_a[ea + U1] - (w0 * v_b[i0 + U1] + w1 * v_b[i1 + U1] + w2 * v_b[i2 + U1])
+        vz = v_a[ea + U2] - (w0 * v_b[i0 + U2] + w1 * v_b[i1 + U2] + w2 * v_b[i2 + U2])
         fx, fy, fz, fn, df, dd, e = penalty_friction(
             g, nx, ny, nz, vx, vy, vz, k, kt, mu, c_d, dt, ft, s, stamp, step)
-        f_a[3 * a] += fx
-        f_a[3 * a + 1] += fy
-        f_a[3 * a + 2] += fz
+        f_a[ea] += fx
+        f_a[ea + U1] += fy
+        f_a[ea + U2] += fz
         f_b[i0] -= w0 * fx
-        f_b[i0 + 1] -= w0 * fy
-        f_b[i0 + 2] -= w0 * fz
+        f_b[i0 + U1] -= w0 * fy
+        f_b[i0 + U2] -= w0 * fz
         f_b[i1] -= w1 * fx
-        f_b[i1 + 1] -= w1 * fy
-        f_b[i1 + 2] -= w1 * fz
+        f_b[i1 + U1] -= w1 * fy
+        f_b[i1 + U2] -= w1 * fz
         f_b[i2] -= w2 * fx
-        f_b[i2 + 1] -= w2 * fy
-        f_b[i2 + 2] -= w2 * fz
+        f_b[i2 + U1] -= w2 * fy
+        f_b[i2 + U2] -= w2 * fz
         pressure_a[a] += fn / area_a[a]
         tally(stats, acc, g, fx, fy, fz, e, df, dd)
     # the slaves that left the contact since the last evaluation: their springs' release
