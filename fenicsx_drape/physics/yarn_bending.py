@@ -579,11 +579,14 @@ def halo_exchange_of(comm, halo: HaloSpec, owned_array, halo_array, offset: int)
     """The :class:`~fenicsx_drape.halo.EntryExchange` between the owners' ``owned_array``
     (3 n,) and the receiving ranks' ``halo_array`` (its halo slots after ``offset`` points):
     ``forward`` brings the owners' values (positions), ``reverse_add`` adds the halo values
-    (forces) into the owners'."""
-    return entry_exchange(comm, [owned_array], [node_entries(halo.send_nodes)],
-                          [3 * np.asarray(halo.send_counts)], [halo_array],
-                          [node_entries(offset + np.asarray(halo.recv_slots))],
-                          [3 * np.asarray(halo.recv_counts)])
+    (forces) into the owners'. A list of arrays on each side: all of them in one message."""
+    owned = owned_array if isinstance(owned_array, (list, tuple)) else [owned_array]
+    halos = halo_array if isinstance(halo_array, (list, tuple)) else [halo_array]
+    send = node_entries(halo.send_nodes)
+    recv = node_entries(offset + np.asarray(halo.recv_slots))
+    n_send, n_recv = 3 * np.asarray(halo.send_counts), 3 * np.asarray(halo.recv_counts)
+    return entry_exchange(comm, list(owned), [send] * len(owned), [n_send] * len(owned),
+                          list(halos), [recv] * len(halos), [n_recv] * len(halos))
 
 
 class YarnBending(Term):
@@ -643,12 +646,16 @@ class YarnBending(Term):
         # the pass's block buffer, in a tuple: scratch, not state (a checkpoint takes the
         # term's arrays)
         self.scratch = (hinge_block(),)
+        # in parallel: the halo positions forward, then the halo forces reverse-added, f and
+        # (with virtual nodes, which every rank has alike) f_support in one message
         self.exchanges = None
         if comm is not None and comm.size > 1:
+            forces, halo_forces = [self.f], [self.fh]
+            if n_v:
+                forces.append(self.f_support)
+                halo_forces.append(self.fh_support)
             self.exchanges = (halo_exchange_of(comm, self.halo, ply.x, self.xh, n_v),
-                              halo_exchange_of(comm, self.halo, self.f, self.fh, n_v),
-                              halo_exchange_of(comm, self.halo, self.f_support,
-                                               self.fh_support, n_v))
+                              halo_exchange_of(comm, self.halo, forces, halo_forces, n_v))
 
     @property
     def xv(self) -> np.ndarray:
@@ -681,7 +688,6 @@ class YarnBending(Term):
                      self.f_support, self.fh_support, self.scratch[0])
         if self.exchanges is not None:
             self.exchanges[1].reverse_add()
-            self.exchanges[2].reverse_add()
 
     def force(self) -> np.ndarray:
         return self.f
