@@ -456,15 +456,18 @@ def test_ply_on_ply_one_and_two_ranks_agree(tmp_path):
     both plies gathered, in the same order as one process, so the positions agree as closely
     as those of the single ply do (the ranks' force sums differ in their last bits) and the
     contact's energies with them."""
-    from test_mpi import mpirun
+    from test_mpi import mpirun_with_log
 
     path = scene(tmp_path, 30.0, 0.6, end_time=0.01, extra=upper_ply(1.5 * H + 0.2))
     path = write_scene(path, path.read_text().replace(
         'method = "kinematic"', 'method = "kinematic"\nply_friction = 0.2'))
-    r1 = mpirun(1, str(path), tmp_path / "np1", [])
-    r2 = mpirun(2, str(path), tmp_path / "np2", [])
+    r1, log1 = mpirun_with_log(1, str(path), tmp_path / "np1", [])
+    r2, log2 = mpirun_with_log(2, str(path), tmp_path / "np2", [])
     assert r2["ranks"] == 2 and r1["steps"] == r2["steps"]
     assert r2["contact"]["parallel_ply_contact"] == "allgather"
+    # the user is told that the pairs' sweeps do not divide over the processes (once)
+    said = "kinematic ply-ply contact on 2 processes: every process sweeps every ply pair (1)"
+    assert log2.count(said) == 1 and "kinematic ply-ply contact on" not in log1
     top = np.array(r1["probes"]["top"]["displacement"])
     for probe in ("centre", "top"):         # the tolerance of the single ply's test below
         d1 = np.array(r1["probes"][probe]["displacement"])

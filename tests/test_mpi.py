@@ -20,13 +20,19 @@ SHORT = ["--set", "solver.end_time=0.01", "--set", "clamp.moving.displacement=[2
 
 
 def mpirun(n, scene, out, extra):
+    """results.json of ``fenicsx-drape run scene`` on ``n`` ranks (no progress lines)."""
+    return mpirun_with_log(n, scene, out, extra, quiet=True)[0]
+
+
+def mpirun_with_log(n, scene, out, extra, quiet=False):
+    """(results.json, the run's printed lines) of ``fenicsx-drape run scene`` on ``n`` ranks."""
     exe, env = mpi_launcher()
     cmd = [exe, "-n", str(n), sys.executable, "-m", "fenicsx_drape.cli", "run", scene,
-           "--output", str(out), "--quiet", *extra]
+           "--output", str(out), *(["--quiet"] if quiet else []), *extra]
     p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stdout + p.stderr
     with open(out / "results.json") as fh:
-        return json.load(fh)
+        return json.load(fh), p.stdout
 
 
 def quantities(results):

@@ -278,6 +278,10 @@ class ExplicitSolver:
             bound = self.dt_info["yarn_tension"]["explicit_critical"]
             self.log(f"implicit yarn tension: its explicit bound {bound:.4g} s no longer limits "
                      f"the step (the step is {self.dt / bound:.3g} times it)")
+        if self.contact is not None and self.contact.gathered is not None:
+            self.log(f"kinematic ply-ply contact on {self.comm.size} processes: every process "
+                     f"sweeps every ply pair ({len(self.contact.pairs)}) on the gathered plies, "
+                     "so that part of the step does not divide over the processes")
         if restart is None:
             self.forces(self.time)
             history = History(self, every)
