@@ -398,3 +398,64 @@ def test_divergence_message_names_a_yarn_compressed_beyond_c12():
                              r"N = -0.2 N/mm.*C12\(0°\) = 0.088 N/mm.*at 100.0 % of", report), report
         else:
             assert report == ""
+
+
+def test_closed_form_3x3_eigenvalue_is_the_largest_of_eigvalsh():
+    """The Jacobi λ_max of a symmetric 3x3 matrix (membrane.largest_symmetric_eigenvalue_3x3,
+    the P1 stable step's) against LAPACK's eigvalsh: random symmetric matrices, positive
+    semi-definite ones of rank 1 and 2 (the shear-only law's cells), repeated eigenvalues and
+    multiples of the identity, to 1e-12 of the matrix's size."""
+    from fenicsx_drape.physics.membrane import largest_symmetric_eigenvalue_3x3
+
+    rng = np.random.default_rng(7)
+    cases = [rng.standard_normal((3, 3)) for _ in range(200)]
+    cases = [0.5 * (a + a.T) for a in cases]
+    for rank in (1, 2, 3):
+        for _ in range(100):
+            g = rng.standard_normal((3, rank)) * 10.0 ** rng.uniform(-3, 3, rank)
+            cases.append(g @ g.T)
+    q = np.linalg.qr(rng.standard_normal((3, 3)))[0]
+    cases += [q @ np.diag(d) @ q.T for d in ([2.0, 2.0, 1.0], [1.0, 2.0, 2.0], [3.0, 3.0, 3.0],
+                                             [5.0, 0.0, 0.0], [1e-9, 1.0, 1.0])]
+    cases += [4.2 * np.eye(3), np.zeros((3, 3))]
+    for a in cases:
+        ref = np.linalg.eigvalsh(a)[-1]
+        got = largest_symmetric_eigenvalue_3x3(a.copy())
+        assert abs(got - ref) <= 1e-12 * max(np.abs(a).max(), 1e-300), (a, got, ref)
+
+
+@pytest.mark.parametrize("kind", ["aligned", "unstructured"])
+def test_p1_stable_step_kernel_equals_the_element_eigenvalues(kind):
+    """The compiled P1 bound (membrane.p1_largest_element_eigenvalue) equals the definition,
+    the largest eigenvalue of every cell's H Hᵀ by numpy (largest_element_eigenvalue), to
+    1e-12: at the reference and deformed (F = I plus a random part, every cell's own U, yarns
+    and areas), with the ply's law and with the shear-only law of the implicit yarn tension
+    (C11 = C22 = 0) and with C22 = C11 (where the two largest eigenvalues of an undeformed
+    cell are equal), on a lattice at 30° and an unstructured mesh."""
+    import dataclasses
+
+    from fenicsx_drape.model.discretisation import build_ply
+    from fenicsx_drape.model.plies import aligned_lattice, unstructured_mesh
+    from fenicsx_drape.physics.material import FabricLaw
+    from fenicsx_drape.physics.membrane import (largest_element_eigenvalue,
+                                                p1_largest_element_eigenvalue, stable_time_step)
+
+    law = FabricLaw(C11=1e4, C22=8e3, c12_coeffs=np.array([0.088, -0.83, 2.92, -4.01, 2.03]))
+    pts, cells = (aligned_lattice((60.0, 40.0), (0.0, 0.0), 30.0, 5.0) if kind == "aligned"
+                  else unstructured_mesh((60.0, 40.0), (0.0, 0.0), 5.0))
+    ply = build_ply("p", MPI.COMM_SELF, pts, cells, 1, law, 6.3e-10, 30.0)
+    assert ply.dNdX.shape[1:3] == (1, 3)
+    rng = np.random.default_rng(3)
+    F = np.zeros((ply.n_points, 3, 2))
+    F[:, 0, 0] = F[:, 1, 1] = 1.0
+    F += 0.2 * rng.standard_normal(F.shape)
+    shear = dataclasses.replace(law, C11=0.0, C22=0.0)
+    balanced = dataclasses.replace(law, C22=law.C11)  # undeformed cells: two equal eigenvalues
+    for F_case in (None, F):
+        for law_case in (None, shear, balanced):
+            ref = largest_element_eigenvalue(ply, F_case, law_case)
+            got = p1_largest_element_eigenvalue(ply, F_case, law_case)
+            assert ref > 0.0
+            assert abs(got - ref) <= 1e-12 * ref, (F_case is None, law_case, got, ref)
+            crit = stable_time_step(ply, MPI.COMM_SELF, F_case, law_case)["critical"]
+            assert crit == pytest.approx(2.0 / np.sqrt(ref), rel=1e-12)

@@ -675,6 +675,218 @@ def membrane_element_factor(ply: PlyDiscretisation, F=None, law=None) -> np.ndar
     return G.reshape(nc, nq * 3, 2 * nd)
 
 
+def element_masses(ply: PlyDiscretisation) -> np.ndarray:
+    """Each owned cell's own HRZ masses (n_cells, n_dofs): its share of the assembled nodal
+    masses, m_e,i = s_i ρ_A A_e (mass scaling included; :func:`hrz_shares`)."""
+    area = ply.wdet.sum(axis=1)
+    return ply.mass_scaling * ply.areal_density * area[:, None] * hrz_shares(ply.degree)[None, :]
+
+
+def largest_element_eigenvalue(ply: PlyDiscretisation, F=None, law=None) -> float:
+    """max_e λ_max(M_e^{-½} K_e M_e^{-½}) over the owned cells (numpy; the definition).
+
+    With K_e = G_eᵀ G_e (:func:`membrane_element_factor`) and H_e = G_e M_e^{-½}, the nonzero
+    eigenvalues of H_eᵀ H_e are those of H_e H_eᵀ: 9x9 for P2 instead of 12x12, 3x3 for P1."""
+    G = membrane_element_factor(ply, F, law)
+    minv = 1.0 / np.sqrt(np.repeat(element_masses(ply), 2, axis=1))
+    H = G * minv[:, None, :]
+    return float(np.max(np.linalg.eigvalsh(np.matmul(H, H.transpose(0, 2, 1)))[:, -1]))
+
+
+def p1_largest_element_eigenvalue(ply: PlyDiscretisation, F=None, law=None) -> float:
+    """:func:`largest_element_eigenvalue` of a P1 ply (one point, three nodes) by the compiled
+    :func:`p1_element_eigenvalues`: the same matrices, each cell's 3x3 eigenvalue by
+    :func:`largest_symmetric_eigenvalue_3x3`, not LAPACK's (≈ 10x faster on a 7200-cell ply)."""
+    law = ply.law if law is None else law
+    c12_max = max(float(np.max(law.c12(np.linspace(0.0, np.pi / 3, 61)))), 0.0)
+    lam, Q = np.linalg.eigh(membrane_stiffness_voigt(law, ply.a1, ply.a2))
+    Lt_reference = np.ascontiguousarray((Q * np.sqrt(np.maximum(lam, 0.0))).T)
+    deformed = F is not None
+    F = np.zeros((0, 3, 2)) if F is None else np.asarray(F, dtype=np.float64).reshape(-1, 3, 2)
+    return p1_element_eigenvalues(ply.dNdX, ply.wdet, element_masses(ply), deformed, F,
+                                  np.asarray(ply.a1, dtype=np.float64),
+                                  np.asarray(ply.a2, dtype=np.float64), Lt_reference,
+                                  math.sqrt(law.C11), math.sqrt(law.C22), math.sqrt(c12_max))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def jacobi_largest_eigenvalue_3x3(a):
+    """λ_max of the symmetric 3x3 matrix ``a`` (overwritten) by cyclic Jacobi rotations: each
+    rotation in the plane (p, q) zeroes a_pq, t = sgn θ/(|θ| + √(θ² + 1)), θ = (a_qq − a_pp)/(2a_pq),
+    a_pp −= t a_pq, a_qq += t a_pq, until the off-diagonal part is below 1e-16 of the diagonal
+    (quadratic convergence: a few sweeps). Accurate to round-off of |a| for any spectrum."""
+    for _ in range(50):
+        off = a[0, 1] * a[0, 1] + a[0, 2] * a[0, 2] + a[1, 2] * a[1, 2]
+        diag = a[0, 0] * a[0, 0] + a[1, 1] * a[1, 1] + a[2, 2] * a[2, 2]
+        if off <= 1e-32 * diag or off == 0.0:
+            break
+        for p, q, r in ((0, 1, 2), (0, 2, 1), (1, 2, 0)):
+            apq = a[p, q]
+            if apq == 0.0:
+                continue
+            theta = (a[q, q] - a[p, p]) / (2.0 * apq)
+            if abs(theta) > 1e150:
+                t = 0.5 / theta
+            else:
+                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+            c = 1.0 / math.sqrt(t * t + 1.0)
+            s = t * c
+            a[p, p] -= t * apq
+            a[q, q] += t * apq
+            a[p, q] = a[q, p] = 0.0
+            arp = a[r, p]
+            arq = a[r, q]
+            a[r, p] = a[p, r] = c * arp - s * arq
+            a[r, q] = a[q, r] = s * arp + c * arq
+    return max(a[0, 0], max(a[1, 1], a[2, 2]))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def largest_symmetric_eigenvalue_3x3(a):
+    """λ_max of the symmetric 3x3 matrix ``a`` (overwritten where Jacobi is needed).
+
+    The closed form of the characteristic cubic: q = tr a/3, p = √(|a − qI|²_F / 6),
+    r = det((a − qI)/p)/2 ∈ [−1, 1], λ_max = q + 2p cos(arccos(r)/3). Its error grows as
+    ε p/√(1 + r) where the two largest eigenvalues meet (r → −1: half the digits lost; an
+    undeformed cell with C11 = C22 is there exactly), so for 1 + r < 1e-6 the Jacobi
+    rotations of :func:`jacobi_largest_eigenvalue_3x3` give it instead; elsewhere the closed
+    form is within ≈ 1e-13 p (measured ≤ 6e-15 of λ_max on a formed ply)."""
+    a00 = a[0, 0]
+    a11 = a[1, 1]
+    a22 = a[2, 2]
+    a01 = a[0, 1]
+    a02 = a[0, 2]
+    a12 = a[1, 2]
+    q = (a00 + a11 + a22) / 3.0
+    b00 = a00 - q
+    b11 = a11 - q
+    b22 = a22 - q
+    p = math.sqrt((b00 * b00 + b11 * b11 + b22 * b22
+                   + 2.0 * (a01 * a01 + a02 * a02 + a12 * a12)) / 6.0)
+    if p == 0.0:
+        return q
+    ip = 1.0 / p
+    b00 *= ip
+    b11 *= ip
+    b22 *= ip
+    c01 = a01 * ip
+    c02 = a02 * ip
+    c12 = a12 * ip
+    r = 0.5 * (b00 * (b11 * b22 - c12 * c12) - c01 * (c01 * b22 - c12 * c02)
+               + c02 * (c01 * c12 - b11 * c02))
+    if r < -1.0 + 1e-6:
+        return jacobi_largest_eigenvalue_3x3(a)
+    r = min(r, 1.0)
+    return q + 2.0 * p * math.cos(math.acos(r) / 3.0)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def p1_element_eigenvalues(dNdX, wdet, me, deformed, F, a1, a2, Lt_reference, sqrt_c11,
+                           sqrt_c22, sqrt_c12):
+    """max_e λ_max(H_e H_eᵀ) of P1 cells, H_e = G_e M_e^{-½} (:func:`largest_element_eigenvalue`):
+
+        H_e H_eᵀ = w L (Σ_i m_e,i⁻¹ P_i) Lᵀ,   P_i = [[g₁², 0, g₁g₂], [0, g₂², g₁g₂],
+                                                    [g₁g₂, g₁g₂, g₁² + g₂²]]
+
+    with (g₁, g₂) = ∇φ_i of node i (its x and y columns of B give P_i), w = w_q|J|, L the rows of
+    :func:`membrane_element_factor`: ``Lt_reference`` at the reference; deformed, as there,
+    from U = √(FᵀF) in closed form: g ← ∇_Xφ U⁻¹, w ← w J, and the yarns t_α = U a_α/|U a_α|
+    in L = (√C11 v(t₁), √C22 v(t₂), √C12 s)."""
+    nc = dNdX.shape[0]
+    lam_max = 0.0
+    L = np.empty((3, 3))
+    Ui = np.empty((2, 2))
+    a = np.zeros((3, 3))
+    for c in range(nc):
+        w = wdet[c, 0]
+        if deformed:
+            f00 = F[c, 0, 0]
+            f01 = F[c, 0, 1]
+            f10 = F[c, 1, 0]
+            f11 = F[c, 1, 1]
+            f20 = F[c, 2, 0]
+            f21 = F[c, 2, 1]
+            C00 = f00 * f00 + f10 * f10 + f20 * f20
+            C11 = f01 * f01 + f11 * f11 + f21 * f21
+            C01 = f00 * f01 + f10 * f11 + f20 * f21
+            j = math.sqrt(max(C00 * C11 - C01 * C01, 1e-300))
+            t = math.sqrt(C00 + C11 + 2.0 * j)
+            U00 = (C00 + j) / t
+            U11 = (C11 + j) / t
+            U01 = C01 / t
+            Ui[0, 0] = U11 / j
+            Ui[1, 1] = U00 / j
+            Ui[0, 1] = -U01 / j
+            Ui[1, 0] = -U01 / j
+            w *= j
+            t1x = U00 * a1[0] + U01 * a1[1]
+            t1y = U01 * a1[0] + U11 * a1[1]
+            t2x = U00 * a2[0] + U01 * a2[1]
+            t2y = U01 * a2[0] + U11 * a2[1]
+            n1 = math.sqrt(t1x * t1x + t1y * t1y)
+            n2 = math.sqrt(t2x * t2x + t2y * t2y)
+            t1x /= n1
+            t1y /= n1
+            t2x /= n2
+            t2y /= n2
+            L[0, 0] = sqrt_c11 * t1x * t1x
+            L[0, 1] = sqrt_c11 * t1y * t1y
+            L[0, 2] = sqrt_c11 * t1x * t1y
+            L[1, 0] = sqrt_c22 * t2x * t2x
+            L[1, 1] = sqrt_c22 * t2y * t2y
+            L[1, 2] = sqrt_c22 * t2x * t2y
+            L[2, 0] = sqrt_c12 * 2.0 * t1x * t2x
+            L[2, 1] = sqrt_c12 * 2.0 * t1y * t2y
+            L[2, 2] = sqrt_c12 * (t1x * t2y + t1y * t2x)
+        else:
+            for r in range(3):
+                for k in range(3):
+                    L[r, k] = Lt_reference[r, k]
+        # P = Σ_i m_i⁻¹ P_i (Voigt 11, 22, 12)
+        p00 = 0.0
+        p11 = 0.0
+        p22 = 0.0
+        p02 = 0.0
+        p12 = 0.0
+        for i in range(3):
+            g0 = dNdX[c, 0, i, 0]
+            g1 = dNdX[c, 0, i, 1]
+            if deformed:
+                g0, g1 = g0 * Ui[0, 0] + g1 * Ui[1, 0], g0 * Ui[0, 1] + g1 * Ui[1, 1]
+            m = 1.0 / me[c, i]
+            p00 += m * g0 * g0
+            p11 += m * g1 * g1
+            p22 += m * (g0 * g0 + g1 * g1)
+            p02 += m * g0 * g1
+            p12 += m * g0 * g1
+        # A = w L P Lᵀ (P₀₁ = 0)
+        for r in range(3):
+            lp0 = L[r, 0] * p00 + L[r, 2] * p02
+            lp1 = L[r, 1] * p11 + L[r, 2] * p12
+            lp2 = L[r, 0] * p02 + L[r, 1] * p12 + L[r, 2] * p22
+            for s in range(r, 3):
+                a[r, s] = a[s, r] = w * (lp0 * L[s, 0] + lp1 * L[s, 1] + lp2 * L[s, 2])
+        if a[0, 0] + a[1, 1] + a[2, 2] <= lam_max:      # λ_max ≤ tr A (A ⪰ 0): not larger
+            continue
+        lam = largest_symmetric_eigenvalue_3x3(a)
+        if lam > lam_max:
+            lam_max = lam
+    return lam_max
+
+
+def reference_min_altitude(ply: PlyDiscretisation) -> float:
+    """The smallest altitude of the ply's owned reference cells (their geometry does not move:
+    computed once per ply)."""
+    value = ply.__dict__.get("_min_altitude")
+    if value is None:
+        nodes = compat.geometry_cell_nodes(ply.msh)[:ply.dNdX.shape[0]]
+        value = float(triangle_shape(ply.msh.geometry.x[nodes])[0].min())
+        ply.__dict__["_min_altitude"] = value
+    return value
+
+
 def stable_time_step(ply: PlyDiscretisation, comm, F=None, law=None) -> dict:
     """Critical central-difference step of the membrane from element eigenvalues.
 
@@ -692,17 +904,11 @@ def stable_time_step(ply: PlyDiscretisation, comm, F=None, law=None) -> dict:
     lam_max = 0.0
     min_alt = np.inf
     if nc:
-        G = membrane_element_factor(ply, F, law)
-        # each cell's own HRZ masses (its share of the assembled nodal masses)
-        share = hrz_shares(ply.degree)
-        area = ply.wdet.sum(axis=1)
-        me = ply.mass_scaling * ply.areal_density * area[:, None] * share[None, :]
-        minv = 1.0 / np.sqrt(np.repeat(me, 2, axis=1))
-        # λ_max(M⁻½ GᵀG M⁻½) = λ_max(H Hᵀ), H = G M⁻½: 9x9 for P2 instead of 12x12
-        H = G * minv[:, None, :]
-        lam_max = float(np.max(np.linalg.eigvalsh(np.matmul(H, H.transpose(0, 2, 1)))[:, -1]))
-        nodes = compat.geometry_cell_nodes(ply.msh)[:nc]
-        min_alt = float(triangle_shape(ply.msh.geometry.x[nodes])[0].min())
+        if ply.dNdX.shape[1:3] == (1, 3):           # P1: the compiled twin of the definition
+            lam_max = p1_largest_element_eigenvalue(ply, F, law)
+        else:
+            lam_max = largest_element_eigenvalue(ply, F, law)
+        min_alt = reference_min_altitude(ply)
     lam_max = comm.allreduce(lam_max, op=MPI.MAX)
     min_alt = comm.allreduce(min_alt, op=MPI.MIN)
     c = np.sqrt(max(ply.law.C11, ply.law.C22) / (ply.areal_density * ply.mass_scaling))

@@ -97,11 +97,16 @@ def check_health(solver) -> None:
             break
         if st.F_prev.shape[0] == 0:
             continue
+        # C = FᵀF, J = √det C, the yarn stretches λ_α = √(a_α·C a_α) (written out: einsum
+        # and the strided sums took 1.3 and 0.5 ms a sample on a 7200-point ply)
         F = st.F_prev
-        C = np.einsum("pia,pib->pab", F, F)
-        J = np.sqrt(np.maximum(C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2, 0.0))
-        lam = np.stack([np.sqrt(np.einsum("a,pab,b->p", a, C, a)) for a in (p.a1, p.a2)], axis=1)
-        strain = np.abs(lam - 1.0).max(axis=1)
+        C00 = F[:, 0, 0] ** 2 + F[:, 1, 0] ** 2 + F[:, 2, 0] ** 2
+        C11 = F[:, 0, 1] ** 2 + F[:, 1, 1] ** 2 + F[:, 2, 1] ** 2
+        C01 = F[:, 0, 0] * F[:, 0, 1] + F[:, 1, 0] * F[:, 1, 1] + F[:, 2, 0] * F[:, 2, 1]
+        J = np.sqrt(np.maximum(C00 * C11 - C01 ** 2, 0.0))
+        strain = np.maximum(*(np.abs(np.sqrt(a[0] * a[0] * C00 + 2.0 * a[0] * a[1] * C01
+                                             + a[1] * a[1] * C11) - 1.0)
+                              for a in (p.a1, p.a2)))
         nq = p.wdet.shape[1]
         if J.min() < spec.min_area_ratio:
             k = int(np.argmin(J))
