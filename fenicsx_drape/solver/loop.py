@@ -73,6 +73,7 @@ class ExplicitSolver:
         self.comm = comm
         self.n_frames = n_frames
         self.kernel_time = 0.0
+        self.monitoring_time = 0.0
         self.edge_moments = list(edge_moments)
         # bending plies: clamped edges with a prescribed normal, edge-moment loads
         slope_clamps = {k: [c for c in clamps if c.ply == k and c.slope
@@ -272,6 +273,7 @@ class ExplicitSolver:
         frames = FrameSchedule(with_tension_in_state(frame_writer, self.implicit), self.n_frames,
                                self.spec.end_time)
         self.kernel_time = 0.0
+        self.monitoring_time = 0.0      # the samples: health, history, balance, stable step
         progress = Progress(self.log, self.spec.progress_interval)
         log_time_step(self.log, self.dt, self.dt_info, self.spec.end_time)
         if self.implicit:
@@ -299,7 +301,9 @@ class ExplicitSolver:
                 history.before_step(self)
             self.advance()
             if sampled:
+                t0 = time.perf_counter()
                 self.check_sample(history)
+                self.monitoring_time += time.perf_counter() - t0
             frames.maybe_write(self)
             progress.maybe_log(self, history)
             if step_hook is not None:
@@ -325,6 +329,7 @@ class ExplicitSolver:
         h = history.data
         steps = self.dt_info["steps"]
         timings = {name: s for term in self.terms for name, s in term.timings().items()}
+        timings["monitoring"] = self.monitoring_time
         perf = performance(self.comm, self.plies, steps - first_step, wall, self.kernel_time,
                            output_time, timings)
         final = history.last_energies(self)
