@@ -97,6 +97,19 @@ def test_pulled_strip_friction_force(pulled):
     assert abs(fx[k]) == pytest.approx(friction, rel=0.02)
 
 
+def test_pulled_strip_cost_parts(pulled):
+    """results.json performance: the tension's solves (here in rounds with the contact's
+    passes) are their own part, not also the contact's: every part ≥ 0 and the parts add up
+    to the whole step."""
+    perf = pulled["performance"]
+    b = perf["breakdown_ns"]
+    whole = ("kernel_and_assembly", "contact_search", "contact", "monitoring", "yarn_tension",
+             "update", "output")
+    assert b["yarn_tension"] > 0.0 and b["contact"] > 0.0
+    assert all(b[k] >= 0.0 for k in whole), b
+    assert sum(b[k] for k in whole) == pytest.approx(perf["ns_per_element_step"], rel=1e-9)
+
+
 def test_pulled_strip_tension_and_energy(pulled):
     """At the end (the clamp stopped, the strip held by static friction, which can be less
     than the sliding one) the warp tension lies between 0 (to round-off: nothing pushes the

@@ -96,6 +96,9 @@ def test_warp_pull_force(tmp_path):
     assert e["yarn_tension_energy"] == pytest.approx(0.5 * ref ** 2 * L_PULL / (C11 * W_PULL),
                                                      rel=2e-3)
     assert e["yarn_tension_dissipation"] >= -1e-9 * e["yarn_tension"]
+    # the cost: the implicit run's tension solves a part of their own, the explicit run none
+    assert implicit["performance"]["breakdown_ns"]["yarn_tension"] > 0.0
+    assert explicit["performance"]["breakdown_ns"]["yarn_tension"] == 0.0
 
 
 def last_frame(h5_path, field):

@@ -110,7 +110,8 @@ def test_results_json_keys(bias_run):
     assert all(finite(v) and v >= 0 for v in b.values())
     # the parts of the step add up to the whole (law, bending and forces are the parts of
     # kernel_and_assembly), and the samples' checks are a part of their own
-    whole = ("kernel_and_assembly", "contact_search", "contact", "monitoring", "update", "output")
+    whole = ("kernel_and_assembly", "contact_search", "contact", "monitoring", "yarn_tension",
+             "update", "output")
     assert sum(b[k] for k in whole) == pytest.approx(perf["ns_per_element_step"], rel=1e-9)
     assert b["law"] + b["bending"] + b["forces"] == pytest.approx(b["kernel_and_assembly"],
                                                                   rel=1e-9)

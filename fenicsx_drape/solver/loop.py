@@ -330,6 +330,7 @@ class ExplicitSolver:
         steps = self.dt_info["steps"]
         timings = {name: s for term in self.terms for name, s in term.timings().items()}
         timings["monitoring"] = self.monitoring_time
+        timings["yarn_tension"] = sum(t.solve_time for t in self.implicit)
         perf = performance(self.comm, self.plies, steps - first_step, wall, self.kernel_time,
                            output_time, timings)
         final = history.last_energies(self)

@@ -9,7 +9,7 @@ from mpi4py import MPI
 
 #: the parts of "breakdown_ns" results.json always has (docs/scene-format.md), 0 for a run
 #: without them
-DOCUMENTED_PARTS = ("contact_search", "contact", "monitoring")
+DOCUMENTED_PARTS = ("contact_search", "contact", "monitoring", "yarn_tension")
 
 #: the plies' terms whose passes are "law" (the membrane pass: the fibre-frame law and the
 #: membrane force it is fused with) and "bending" (every bending term's passes) in

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -139,6 +140,8 @@ class YarnTensionTerm(Term):
         # in the checkpoint, whose format stays; a restarted run counts its own steps)
         self.coupled = {"steps": 0, "rounds": 0, "most_rounds": 0, "unconverged": 0,
                         "max_residual": 0.0}
+        # this rank's seconds in the solves and residuals (results.json performance)
+        self.solve_time = 0.0
 
     def project(self, dt: float, dt_x: float, damping: float) -> None:
         """The step's tension, after the predictor and the clamps (collective): x, v of the
@@ -149,6 +152,7 @@ class YarnTensionTerm(Term):
 
     def solve(self, dt: float, dt_x: float, damping: float) -> None:
         """The tension solve of :meth:`project` without f_int += f (collective)."""
+        t0 = time.perf_counter()
         st, lat, w = self.state, self.lattice, self.work
         if not w.gathered:
             w.held = lat.gather_bool(st.clamped)
@@ -158,6 +162,7 @@ class YarnTensionTerm(Term):
             self.count(self.solver.solve(w.x, w.mass, w.held, dt, dt_x, damping))
             np.divide(self.solver.q, self.solver.h2, out=w.f)      # −f_T = ∇Cᵀλ/h²
         self.move(dt_x)
+        self.solve_time += time.perf_counter() - t0
 
     def count(self, solve) -> None:
         """A solve's sweeps into the run's counts (rank 0)."""
@@ -184,6 +189,7 @@ class YarnTensionTerm(Term):
         """The residual of the step's tension (max(r_c, r_g), as strains) after another
         projection moved the nodes, its impulses taken into the predictor
         (ImplicitYarnTension.moved_by), and f ← −f_T at the moved positions (collective)."""
+        t0 = time.perf_counter()
         lat, w = self.lattice, self.work
         lat.gather(self.state.ply.x, w.x)
         r = 0.0
@@ -191,18 +197,22 @@ class YarnTensionTerm(Term):
             r = self.solver.moved_by(w.x, w.mass, w.held)
             np.divide(self.solver.q, self.solver.h2, out=w.f)
         lat.scatter(w.f, self.f)
-        return self.comm.bcast(r, root=0)
+        r = self.comm.bcast(r, root=0)
+        self.solve_time += time.perf_counter() - t0
+        return r
 
     def solve_again(self, dt_x: float) -> None:
         """The step's tension solved again from the moved positions (after
         :meth:`moved_residual`), the multipliers as they are: x, v, f of the owned entries
         (collective)."""
+        t0 = time.perf_counter()
         lat, w = self.lattice, self.work
         if lat.root:
             solve = self.solver.iterate(w.x, w.mass, w.held)
             self.sweeps += solve.sweeps
             np.divide(self.solver.q, self.solver.h2, out=w.f)
         self.move(dt_x)
+        self.solve_time += time.perf_counter() - t0
 
     def energy(self) -> float:
         """U_T = Σ ½ k_j C_j² at the current positions (N·mm; rank 0's, 0 elsewhere;
@@ -313,6 +323,7 @@ class CoupledProjection:
         """The step's end (class docstring; collective)."""
         for t in self.tensions:
             t.solve(dt, dt_x, damping)
+        solved = sum(t.solve_time for t in self.tensions)
         step = self.contact.begin_projection(dt, dt_x, damping)
         step.accumulate = True
         rounds = 0
@@ -325,6 +336,9 @@ class CoupledProjection:
             for t in self.tensions:
                 t.solve_again(dt_x)
         self.contact.finish_projection(step)
+        # the contact timed its projection whole: the tension's rounds within it are the
+        # tension's (results.json performance)
+        self.contact.contact_time -= sum(t.solve_time for t in self.tensions) - solved
         for t in self.tensions:
             t.add_force()
             c = t.coupled
