@@ -55,8 +55,6 @@ from fenicsx_drape.physics.material import (LAW_BLOCK, LAW_ROWS, ROW_C_NEW, ROW_
 from fenicsx_drape.physics.term import INTERNAL, Term, assemble_into, combined_time_step
 
 
-
-
 @numba.njit(cache=True, error_model="numpy", fastmath=True)
 def add_membrane_force(loc, o, dNdX, c, q, w, f00, f01, f10, f11, f20, f21, s11, s22, s12):
     """loc[o + 3i + k] += (w (F S) ∇φ_i)_k for the nodes i of cell c at point q (F S: first
@@ -594,20 +592,31 @@ class UFLMembrane:
 
 # --- stable time step ------------------------------------------------------------------------
 
+def largest_shear_stiffness(law: FabricLaw) -> float:
+    """max(0, max C12(γ) over 0 ≤ γ ≤ 60°): the shear stiffness of the stable step's bound."""
+    return max(float(np.max(law.c12(np.linspace(0.0, np.pi / 3, 61)))), 0.0)
+
+
 def membrane_stiffness_voigt(law: FabricLaw, a1, a2) -> np.ndarray:
     """In-plane tangent at the reference, Voigt (11, 22, 2·12) in X axes.
 
     In the fibre basis (γ = 0) N11 = C11 ε11, N22 = C22 ε22, N12 = C12 γ12, so
     D_f = diag(C11, C22, max C12 over 0..60°); rotated to X axes by the fibre angle.
     """
-    c12_max = float(np.max(law.c12(np.linspace(0.0, np.pi / 3, 61))))
-    Df = np.diag([law.C11, law.C22, max(c12_max, 0.0)])
+    Df = np.diag([law.C11, law.C22, largest_shear_stiffness(law)])
     c, s = a1[0], a1[1]
     # strain transformation ε_f = T ε_X (engineering shear)
     T = np.array([[c * c, s * s, c * s],
                   [s * s, c * c, -c * s],
                   [-2 * c * s, 2 * c * s, c * c - s * s]])
     return T.T @ Df @ T
+
+
+def reference_stiffness_factor(law: FabricLaw, a1, a2) -> np.ndarray:
+    """Lᵀ (3, 3) with D = L Lᵀ the reference tangent (:func:`membrane_stiffness_voigt`), from
+    its eigendecomposition: Lᵀ = (Q √Λ)ᵀ."""
+    lam, Q = np.linalg.eigh(membrane_stiffness_voigt(law, a1, a2))
+    return np.ascontiguousarray((Q * np.sqrt(np.maximum(lam, 0.0))).T)
 
 
 def membrane_element_stiffness(ply: PlyDiscretisation, F=None) -> np.ndarray:
@@ -643,8 +652,7 @@ def membrane_element_factor(ply: PlyDiscretisation, F=None, law=None) -> np.ndar
     law = ply.law if law is None else law
     w = ply.wdet
     if F is None:
-        lam, Q = np.linalg.eigh(membrane_stiffness_voigt(law, ply.a1, ply.a2))
-        Lt = np.broadcast_to((Q * np.sqrt(np.maximum(lam, 0.0))).T, (nc, nq, 3, 3))
+        Lt = np.broadcast_to(reference_stiffness_factor(law, ply.a1, ply.a2), (nc, nq, 3, 3))
     else:
         F = np.asarray(F).reshape(nc, nq, 3, 2)
         # U = √(FᵀF) in closed form, U⁻¹, det U
@@ -656,7 +664,7 @@ def membrane_element_factor(ply: PlyDiscretisation, F=None, law=None) -> np.ndar
         t2 = np.matmul(U, ply.a2)
         t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
         t2 /= np.linalg.norm(t2, axis=-1, keepdims=True)
-        c12_max = max(float(np.max(law.c12(np.linspace(0.0, np.pi / 3, 61)))), 0.0)
+        c12_max = largest_shear_stiffness(law)
 
         def voigt(a):
             return np.stack([a[..., 0] ** 2, a[..., 1] ** 2, a[..., 0] * a[..., 1]], axis=-1)
@@ -698,15 +706,14 @@ def p1_largest_element_eigenvalue(ply: PlyDiscretisation, F=None, law=None) -> f
     :func:`p1_element_eigenvalues`: the same matrices, each cell's 3x3 eigenvalue by
     :func:`largest_symmetric_eigenvalue_3x3`, not LAPACK's (≈ 10x faster on a 7200-cell ply)."""
     law = ply.law if law is None else law
-    c12_max = max(float(np.max(law.c12(np.linspace(0.0, np.pi / 3, 61)))), 0.0)
-    lam, Q = np.linalg.eigh(membrane_stiffness_voigt(law, ply.a1, ply.a2))
-    Lt_reference = np.ascontiguousarray((Q * np.sqrt(np.maximum(lam, 0.0))).T)
     deformed = F is not None
     F = np.zeros((0, 3, 2)) if F is None else np.asarray(F, dtype=np.float64).reshape(-1, 3, 2)
     return p1_element_eigenvalues(ply.dNdX, ply.wdet, element_masses(ply), deformed, F,
                                   np.asarray(ply.a1, dtype=np.float64),
-                                  np.asarray(ply.a2, dtype=np.float64), Lt_reference,
-                                  math.sqrt(law.C11), math.sqrt(law.C22), math.sqrt(c12_max))
+                                  np.asarray(ply.a2, dtype=np.float64),
+                                  reference_stiffness_factor(law, ply.a1, ply.a2),
+                                  math.sqrt(law.C11), math.sqrt(law.C22),
+                                  math.sqrt(largest_shear_stiffness(law)))
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -914,7 +921,6 @@ def stable_time_step(ply: PlyDiscretisation, comm, F=None, law=None) -> dict:
     c = np.sqrt(max(ply.law.C11, ply.law.C22) / (ply.areal_density * ply.mass_scaling))
     return {"critical": 2.0 / np.sqrt(lam_max) if lam_max > 0 else np.inf,
             "wave_speed_estimate": min_alt / c, "min_altitude": min_alt, "wave_speed": c}
-
 
 
 # --- the term -----------------------------------------------------------------------------------

@@ -22,7 +22,6 @@ from fenicsx_drape.physics.contact.penalty import ALPHA_TOOL
 from fenicsx_drape.physics.geometry import U1, U2, U3
 
 
-
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def tool_contact(nodes, gap, normal, v, v_tool, mass, area, dt, offset, alpha_n, alpha_t, mu,
                  damping_ratio, ft, stamp, step, f, pressure, stats, acc):
