@@ -258,8 +258,6 @@ def add_at_node(f, fh, n, i, c, v0, v1, v2):
         fh[j + 2] += c * v2
 
 
-
-
 @numba.njit(cache=True, inline="always")
 def add_to_node(f, i, c, v0, v1, v2):
     """f[i] += c v for a node i ≥ 0 of the array x (i < n)."""
@@ -575,13 +573,11 @@ def node_entries(nodes) -> np.ndarray:
     return (3 * np.asarray(nodes, dtype=np.int64)[:, None] + np.arange(3)).ravel()
 
 
-def halo_exchange_of(comm, halo: HaloSpec, owned_array, halo_array, offset: int):
-    """The :class:`~fenicsx_drape.halo.EntryExchange` between the owners' ``owned_array``
-    (3 n,) and the receiving ranks' ``halo_array`` (its halo slots after ``offset`` points):
-    ``forward`` brings the owners' values (positions), ``reverse_add`` adds the halo values
-    (forces) into the owners'. A list of arrays on each side: all of them in one message."""
-    owned = owned_array if isinstance(owned_array, (list, tuple)) else [owned_array]
-    halos = halo_array if isinstance(halo_array, (list, tuple)) else [halo_array]
+def halo_exchange_of(comm, halo: HaloSpec, owned, halos, offset: int):
+    """The :class:`~fenicsx_drape.halo.EntryExchange` between the owners' arrays ``owned``
+    (a list, each 3 n,) and the receiving ranks' ``halos`` (as many; their halo slots after
+    ``offset`` points), all of them in one message: ``forward`` brings the owners' values
+    (positions), ``reverse_add`` adds the halo values (forces) into the owners'."""
     send = node_entries(halo.send_nodes)
     recv = node_entries(offset + np.asarray(halo.recv_slots))
     n_send, n_recv = 3 * np.asarray(halo.send_counts), 3 * np.asarray(halo.recv_counts)
@@ -654,7 +650,7 @@ class YarnBending(Term):
             if n_v:
                 forces.append(self.f_support)
                 halo_forces.append(self.fh_support)
-            self.exchanges = (halo_exchange_of(comm, self.halo, ply.x, self.xh, n_v),
+            self.exchanges = (halo_exchange_of(comm, self.halo, [ply.x], [self.xh], n_v),
                               halo_exchange_of(comm, self.halo, forces, halo_forces, n_v))
 
     @property
@@ -778,7 +774,7 @@ class YarnEdgeMoment(Term):
         self.fh = np.zeros_like(bending.fh)
         self.exchange = None
         if comm is not None and comm.size > 1:
-            self.exchange = halo_exchange_of(comm, bending.halo, self.f, self.fh,
+            self.exchange = halo_exchange_of(comm, bending.halo, [self.f], [self.fh],
                                              len(bending.virtual_reference))
 
     def set_moment(self, m: float) -> None:

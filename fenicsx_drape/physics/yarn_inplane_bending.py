@@ -246,8 +246,8 @@ class YarnInPlaneBending(Term):
         self.local_energy = 0.0
         self.exchanges = None
         if comm is not None and comm.size > 1:
-            self.exchanges = (halo_exchange_of(comm, self.halo, ply.x, self.xh, 0),
-                              halo_exchange_of(comm, self.halo, self.f, self.fh, 0))
+            self.exchanges = (halo_exchange_of(comm, self.halo, [ply.x], [self.xh], 0),
+                              halo_exchange_of(comm, self.halo, [self.f], [self.fh], 0))
         if membrane is not None:
             membrane.same_dofs.append(self)
 
