@@ -1,8 +1,10 @@
 """Hemisphere forming: shear-angle error against a fine reference run versus wall time, over
 mesh size, punch time (speed) and mass scaling: which settings give which accuracy.
 
-Scene: demos/hemisphere_1ply.toml, one 0/90 G1151 ply (aligned P2 mesh, 75 mm stroke over
-solver.end_time with a smooth ramp, tension_stiffness_scaling 0.01). The 4-ply default
+Scene: demos/hemisphere_1ply.toml, one 0/90 G1151 ply, here on the P2 lattice the scene had
+before it moved to P1 (``ply.0.mesh.degree = 2`` set by :func:`run`: this sweep measures the
+old explicit scheme's settings; ``overrides`` may set the degree back to 1), 75 mm stroke over
+solver.end_time with a smooth ramp, tension_stiffness_scaling 0.01. The 4-ply default
 (demos/hemisphere.toml) costs several times more per run and is too expensive for a sweep on
 this 2-core machine; the settings found here are a guide for it, not a measurement of it.
 
@@ -174,11 +176,13 @@ class MeanProbe:
 def run(size, end_time, mass_scaling, time_step_safety=None, tension_scaling=None, comm=None,
         overrides=()):
     """One run of the 1-ply hemisphere; the final shear angle at the probe points.
-    time_step_safety, tension_scaling None: the scene's (0.9, 0.01); ``overrides``: more
-    ``key=value`` scene settings (e.g. ``material.G1151.in_plane_bending=10``). Rank-collective
+    P2 unless ``overrides`` sets ``ply.0.mesh.degree``; time_step_safety, tension_scaling
+    None: the scene's (0.9, 0.01); ``overrides``: more ``key=value`` scene settings (e.g.
+    ``material.G1151.in_plane_bending=10``). Rank-collective
     on ``comm`` (default COMM_WORLD)."""
     comm = comm or MPI.COMM_WORLD
-    scene = load_scene(SCENE, [f"ply.0.mesh.size={size}", f"solver.end_time={end_time}",
+    scene = load_scene(SCENE, [f"ply.0.mesh.size={size}", "ply.0.mesh.degree=2",
+                               f"solver.end_time={end_time}",
                                f"solver.mass_scaling={mass_scaling}", "output.frames=0",
                                "solver.progress_interval=0.0"]
                        + ([f"solver.time_step_safety={time_step_safety}"] if time_step_safety else [])

@@ -654,8 +654,10 @@ def test_p2_cells_from_the_midside_field(sphere_ply):
 # ------------------------------------------------------------------ degree 2: a formed ply's result
 
 FORMED_WARP = 0.0     # degrees, the demo's
-#: the 1-ply hemisphere (P2, bending; 30 mm cells) drawn 5 mm by the punch
+#: the 1-ply hemisphere on P2 (bending; 30 mm cells; the scene itself is P1) drawn 5 mm by the
+#: punch
 FORMED = ["demos/hemisphere_1ply.toml", "--set", "ply.0.mesh.size=30.0",
+          "--set", "ply.0.mesh.degree=2",
           "--set", "solver.end_time=0.01", "--set",
           "tooling.punch_stroke=5.0", "--set", "tooling.punch_gap=0.0", "--set", "output.frames=1",
           "--set", 'output.fields=["displacement", "shear_angle"]',

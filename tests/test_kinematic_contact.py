@@ -228,13 +228,14 @@ def test_force_controlled_box_on_a_stack_presses_down_to_the_plate(tmp_path):
 
 @pytest.mark.slow
 def test_hemisphere_at_the_implicit_tension_step(tmp_path):
-    """The one-ply hemisphere (demos/hemisphere_1ply.toml on P1, the real yarn tension
+    """The one-ply hemisphere (demos/hemisphere_1ply.toml on P1 10 mm, the real yarn tension
     implicit: a step ~180× the explicit tension's) under a force-controlled holder: the pole
     rides on the punch tip, 1 mm above the ply before the 75 mm stroke, so it ends 74 mm down;
     no penetration beyond 1 % of the thickness; the holder rests on the flange with its force;
     the balance closes."""
     res = run_scene("demos/hemisphere_1ply.toml",
-                    LARGE_STEP + ["ply.0.mesh.degree=1", 'contact.method="kinematic"',
+                    LARGE_STEP + ["ply.0.mesh.degree=1", "ply.0.mesh.size=10.0",
+                                  'contact.method="kinematic"',
                                   "output.frames=0", "solver.progress_interval=0.0",
                                   'tooling.holder={ mode = "force", force = 100.0, mass = 0.02, '
                                   'ramp_time = 0.01 }'],
