@@ -199,9 +199,15 @@ def run_case(case: str, quick: bool = False, comm=MPI.COMM_WORLD, progress: floa
     step, wall time, energies, contact and tension summaries); ``progress``: seconds between
     progress lines (0: none). Rank-collective."""
     kind, _ = CASES[case]
-    over = overrides(case, quick)
-    scene = load_scene(scene_path(kind), over)
-    row = {"case": case, "scene": str(scene_path(kind).relative_to(ROOT)), "overrides": over,
+    return run_scene(case, scene_path(kind), overrides(case, quick), comm, progress)
+
+
+def run_scene(case: str, path: Path, over: list, comm=MPI.COMM_WORLD,
+              progress: float = 0.0) -> dict:
+    """The row of :func:`run_case` for the scene file ``path`` with the ``key=value``
+    overrides ``over``, named ``case``. Rank-collective."""
+    scene = load_scene(path, over)
+    row = {"case": case, "scene": str(Path(path).resolve().relative_to(ROOT)), "overrides": over,
            "ranks": comm.size, "time_step_safety": scene.solver.time_step_safety,
            "yarn_tension": scene.solver.yarn_tension,
            "contact_method": scene.contact.method,
