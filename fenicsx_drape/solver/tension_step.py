@@ -335,10 +335,10 @@ class CoupledProjection:
                 break
             for t in self.tensions:
                 t.solve_again(dt_x)
+        # the tension's rounds within the projection are the tension's time, not the
+        # contact's (results.json performance)
+        step.elsewhere += sum(t.solve_time for t in self.tensions) - solved
         self.contact.finish_projection(step)
-        # the contact timed its projection whole: the tension's rounds within it are the
-        # tension's (results.json performance)
-        self.contact.contact_time -= sum(t.solve_time for t in self.tensions) - solved
         for t in self.tensions:
             t.add_force()
             c = t.coupled

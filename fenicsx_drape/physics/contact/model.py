@@ -798,7 +798,7 @@ class ContactModel(Term):
             self.gathered.add_back(self.plies)
         search = self._tool_search + sum(pair.search_time for pair in self.pairs) - step.search0
         self.search_time += search
-        self.contact_time += time.perf_counter() - step.t0 - search
+        self.contact_time += time.perf_counter() - step.t0 - search - step.elsewhere
 
     def _check_candidates(self, step: "ProjectionStep") -> None:
         """The tool pairs' candidate lists of the step (``step.listed``) checked again against
@@ -1020,11 +1020,15 @@ class ProjectionStep:
     (:meth:`ContactModel.begin_projection`): the steps and damping, the candidates of every
     tool pair (``listed``) and the tools' velocities over the step (``v_tools``), the nodes in
     contact at the first sweep (``active``), the passes made; ``accumulate``: the tools'
-    kernel of the later passes in every pass (solver.tension_step CoupledProjection)."""
+    kernel of the later passes in every pass (solver.tension_step CoupledProjection);
+    ``elsewhere``: seconds between :meth:`ContactModel.begin_projection` and
+    :meth:`ContactModel.finish_projection` spent outside the contact (the implicit tension's
+    solves between passes), which the contact's timer leaves out."""
 
     def __init__(self, dt, dt_x, damping, t0, search0):
         self.dt, self.dt_x, self.damping = dt, dt_x, damping
         self.t0, self.search0 = t0, search0
+        self.elsewhere = 0.0
         self.listed = []
         self.v_tools = []
         self.active = None
