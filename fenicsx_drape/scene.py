@@ -156,6 +156,11 @@ class SolverSpec:
     yarn_tension: str = "explicit"
     yarn_tension_tolerance: float = 1e-7
     yarn_tension_max_sweeps: int = 50
+    # with the kinematic contact: the rounds of tension solve and contact pass a step
+    # (solver.tension_step.CoupledProjection); 0: up to yarn_tension_max_sweeps of them where
+    # there is neither ply–ply contact nor a force-controlled tool, the two one after the other
+    # (one pass each) where there is; N ≥ 1: at most N rounds in every scene
+    yarn_tension_contact_rounds: int = 0
     # run health (checked at every history sample; a breach stops the run, naming it):
     max_fibre_strain: float = 0.2      # |λ − 1| of warp or weft at any point
     min_area_ratio: float = 0.02       # J = current / reference area at any point (collapse)
@@ -375,6 +380,8 @@ class _Table:
                 raise self.err(key, f"expected an integer, got {v!r}")
             if positive and v <= 0:
                 raise self.err(key, f"must be > 0, got {v}")
+            if nonneg and v < 0:
+                raise self.err(key, f"must be >= 0, got {v}")
         elif kind is str:
             if not isinstance(v, str):
                 raise self.err(key, f"expected a string, got {v!r}")
@@ -1008,6 +1015,8 @@ def _solver(raw, file) -> SolverSpec:
                                        positive=True),
         yarn_tension_max_sweeps=t.field(SolverSpec, "yarn_tension_max_sweeps", int,
                                         positive=True),
+        yarn_tension_contact_rounds=t.field(SolverSpec, "yarn_tension_contact_rounds", int,
+                                            nonneg=True),
         max_fibre_strain=t.field(SolverSpec, "max_fibre_strain", float, positive=True),
         min_area_ratio=t.field(SolverSpec, "min_area_ratio", float, nonneg=True),
         max_energy_error=t.field(SolverSpec, "max_energy_error", float, positive=True),

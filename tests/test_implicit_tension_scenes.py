@@ -220,6 +220,8 @@ def test_bias_extension_step_follows_the_shear_stiffness(tmp_path):
     ("solver.yarn_tension_tolerance=0.0", "yarn_tension_tolerance"),
     ("solver.yarn_tension_max_sweeps=0", "yarn_tension_max_sweeps"),
     ('solver.yarn_tension_max_sweeps="ten"', "yarn_tension_max_sweeps"),
+    ("solver.yarn_tension_contact_rounds=-1", "yarn_tension_contact_rounds"),
+    ("solver.yarn_tension_contact_rounds=2.5", "yarn_tension_contact_rounds"),
 ])
 def test_bad_keys(override, match):
     with pytest.raises(SceneError, match=match):
@@ -230,7 +232,8 @@ def test_defaults_and_lattice_only():
     """Explicit by default; implicit refused off the P1 aligned lattice, with the reason."""
     s = load_scene("demos/cantilever_warp.toml")
     assert (s.solver.yarn_tension, s.solver.yarn_tension_tolerance,
-            s.solver.yarn_tension_max_sweeps) == ("explicit", 1e-7, 50)
+            s.solver.yarn_tension_max_sweeps, s.solver.yarn_tension_contact_rounds) == (
+        "explicit", 1e-7, 50, 0)
     with pytest.raises(SceneError, match="degree = 1"):
         load_scene("demos/cantilever_warp.toml", ['solver.yarn_tension="implicit"'])
     with pytest.raises(SceneError, match="aligned"):

@@ -205,16 +205,19 @@ def test_force_controlled_box_presses_the_ply_on_the_incline(tmp_path, force):
             == pytest.approx(c["friction_dissipation_tool"], rel=1e-12, abs=1e-15))
 
 
-def test_force_controlled_box_on_a_stack_presses_down_to_the_plate(tmp_path):
+@pytest.mark.parametrize("rounds", [0, 50], ids=["one-after-the-other", "coupled-rounds"])
+def test_force_controlled_box_on_a_stack_presses_down_to_the_plate(tmp_path, rounds):
     """The box on the upper ply of a stack on the incline: its load reaches the plate through
     the ply pair (the plate carries F + the two plies' weight), and with it the friction of
-    every interface: under F = 5 N neither ply moves."""
+    every interface: under F = 5 N neither ply moves; with the tension and the contact
+    projected one after the other (the default here) and solved together in rounds."""
     theta, force = 20.0, 5.0
     box(tmp_path / "box.msh", (-10.0, -10.0, 2.0 * H), (10.0, 10.0, 2.0 * H + 10.0))
     weight = (f'\n[[tool]]\nname = "weight"\nfile = "box.msh"\nmotion = "force"\n'
               f'force = {force}\nfriction = 0.3\n')
     path = scene(tmp_path, theta, 0.2, extra=upper_ply(1.5 * H) + weight)
-    res = run_scene(path, LARGE_STEP, output=tmp_path / "out", **QUIET)
+    res = run_scene(path, LARGE_STEP + [f"solver.yarn_tension_contact_rounds={rounds}"],
+                    output=tmp_path / "out", **QUIET)
     th = math.radians(theta)
     weights = (PLY_MASS + 6.3e-10 * 30.0 * 30.0) * G * math.cos(th)
     f_plate = np.array(res["tool_forces"]["plate"]["force"]).reshape(-1, 3)[-1]
@@ -224,6 +227,62 @@ def test_force_controlled_box_on_a_stack_presses_down_to_the_plate(tmp_path):
     c = res["contact"]
     assert c["max_penetration_ply"] <= 0.01 * H and c["max_penetration_tool"] <= 0.01 * H
     assert abs(res["energies"]["balance_error"]) < 1e-4
+
+
+def test_ply_pulled_out_from_under_a_force_controlled_box(tmp_path):
+    """The upper ply of the stack, pressed onto the lower one by a force-controlled box
+    (F = 5 N, μ_box = 0.3), pulled out 2 mm along the warp by a clamp on its front edge
+    (smooth ramp), the lower ply held by the plate (μ = 0.8), the real yarn tension implicit,
+    the tension and the contact solved together in rounds: the ply slides as a rigid body
+    under the box, so the clamp pulls with the sliding friction of both its faces,
+    μ_box F + μ_ply (F + m g) (its inertia is nil at the ramp's middle and small elsewhere),
+    the ply follows the clamp, each face dissipates μ N × the slide and the yarns store no more
+    than their tiny elastic energy. (Projected one after the other, the contact held the ply
+    for the first 0.012 s while the tension had pulled it: it ended 0.38 mm behind the clamp,
+    its yarns by so much too long, 7.6·10³ N·mm stored against 0.55 of the tension's work.)"""
+    F, mu_box, mu_ply, pull, T = 5.0, 0.3, 0.2, 2.0, 0.04
+    box(tmp_path / "box.msh", (-10.0, -10.0, 2.0 * H), (10.0, 10.0, 2.0 * H + 10.0))
+    extra = upper_ply(1.5 * H) + f"""
+[[tool]]
+name = "weight"
+file = "box.msh"
+motion = "force"
+force = {F}
+friction = {mu_box}
+ramp_time = 0.005
+
+[[clamp]]
+name = "pulled"
+ply = "ply1"
+box = {{ xmin = 14.99, xmax = 16.0 }}
+displacement = [{pull}, 0.0, 0.0]
+ramp = "smooth"
+"""
+    path = scene(tmp_path, 0.0, 0.8, end_time=T, extra=extra)
+    write_scene(path, path.read_text().replace('method = "kinematic"',
+                                               f'method = "kinematic"\nply_friction = {mu_ply}'))
+    res = run_scene(path, LARGE_STEP + ["solver.yarn_tension_contact_rounds=200"],
+                    output=tmp_path / "out", **QUIET)
+    w_upper = 6.3e-10 * 30.0 * 30.0 * G
+    sliding = mu_box * F + mu_ply * (F + w_upper)
+    h = res["history"]
+    t = np.array(h["time"])
+    fx = np.array(h["reactions"]["pulled"])[:, 0]
+    mid = (t > 0.25 * T) & (t < 0.75 * T)
+    assert np.abs(fx[mid] / sliding - 1.0).max() < 5e-3
+    k = int(np.argmin(np.abs(t - 0.5 * T)))
+    assert fx[k] == pytest.approx(sliding, rel=2e-3)
+    top = res["probes"]["top"]["displacement"]
+    assert top[0] == pytest.approx(pull, rel=2e-3)
+    assert abs(res["probes"]["centre"]["displacement"][0]) < 0.02      # the lower ply stays
+    c = res["contact"]
+    assert c["tools"]["weight"]["final"]["friction"] == pytest.approx(mu_box * F * top[0],
+                                                                      rel=2e-2)
+    assert c["friction_dissipation"] == pytest.approx(sliding * top[0], rel=2e-2)
+    assert c["max_penetration_ply"] <= 0.01 * H and c["max_penetration_tool"] <= 0.01 * H
+    e = res["energies"]
+    assert e["yarn_tension_energy"] < 1.0              # N·mm (7.6e3 one after the other)
+    assert abs(e["balance_error"]) < 1e-6
 
 
 @pytest.mark.slow

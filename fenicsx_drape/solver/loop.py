@@ -133,17 +133,20 @@ class ExplicitSolver:
         self.terms = [] if self.contact is None else [self.contact]
         # the projections of the step's end after the predictor (advance_plies ``implicit``):
         # the implicit tension, kinematic contact (contact.kinematic), or both solved together
-        # (tension_step.CoupledProjection; not yet with ply–ply contact, whose friction cone
-        # is not yet that of the step's whole impulse, nor with a force-controlled tool, which
-        # rests on the plies once a step: one after the other there); their plies are not
-        # ``free`` (the fused pass has no place for a correction)
+        # (tension_step.CoupledProjection): by default not with ply–ply contact or a
+        # force-controlled tool, where their rounds cost many times the step (one after the
+        # other there, unless ``yarn_tension_contact_rounds`` asks for rounds); their plies
+        # are not ``free`` (the fused pass has no place for a correction)
         self.projections = list(self.implicit)
         if self.contact is not None and self.contact.kinematic:
-            if (self.implicit and not self.contact.pairs
-                    and not any(t.motion == "force" for t in self.contact.tools)):
+            rounds = solver_spec.yarn_tension_contact_rounds
+            if rounds == 0 and not self.contact.pairs and not any(
+                    t.motion == "force" for t in self.contact.tools):
+                rounds = solver_spec.yarn_tension_max_sweeps
+            if self.implicit and rounds > 0:
                 self.projections = [CoupledProjection(self.implicit, self.contact,
                                                       solver_spec.yarn_tension_tolerance,
-                                                      solver_spec.yarn_tension_max_sweeps)]
+                                                      rounds)]
             else:
                 self.projections.append(self.contact)
             for st in self.plies:
