@@ -23,8 +23,9 @@ QUIET = ["--set", "solver.progress_interval=0.0", "-q"]
 # the punch starts on the stack (punch_gap 0): after 1 mm of free travel it would hit these
 # heavy 30 mm cells at speed, an impact the energy monitor rightly stops (tests/test_health.py)
 HEMI = ["demos/hemisphere_1ply.toml", "--set", "ply.0.mesh.size=30.0",
-        "--set", "ply.0.mesh.degree=2", "--set", "solver.end_time=0.01", "--set", "tooling.punch_stroke=5.0",
-        "--set", "tooling.punch_gap=0.0", "--set", "output.frames=4"]
+        "--set", "ply.0.mesh.degree=2", "--set", "solver.end_time=0.01",
+        "--set", "tooling.punch_stroke=5.0", "--set", "tooling.punch_gap=0.0",
+        "--set", "output.frames=4"]
 # membrane-only P1 bias extension (the short variant of tests/test_mpi.py)
 BIAS = ["demos/bias_extension.toml", "--set", "solver.end_time=0.004",
         "--set", "clamp.moving.displacement=[1.0, 0.0, 0.0]", "--set", "ply.0.mesh.size=5.0",

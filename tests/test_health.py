@@ -85,8 +85,9 @@ def test_round_off_energies_of_an_untouched_ply_are_not_judged():
 # hitting it at speed after 1 mm of free travel, which the energy monitor rightly flags);
 # K/U ≈ 1.9 at the end, max penetration 0.011 mm = 0.008 of the 1.3 mm ply, energy balance
 # within 0.02 % past the start-up window
-HEMI = ["ply.0.mesh.size=30.0", "ply.0.mesh.degree=2", "solver.end_time=0.01", "tooling.punch_stroke=5.0",
-        "tooling.punch_gap=0.0", "output.frames=0", "solver.progress_interval=0.0"]
+HEMI = ["ply.0.mesh.size=30.0", "ply.0.mesh.degree=2", "solver.end_time=0.01",
+        "tooling.punch_stroke=5.0", "tooling.punch_gap=0.0", "output.frames=0",
+        "solver.progress_interval=0.0"]
 
 
 def test_kinetic_ratio_stops_the_run():

@@ -242,7 +242,7 @@ def test_ply_pulled_out_from_under_a_force_controlled_box(tmp_path):
     its yarns by so much too long, 7.6·10³ N·mm stored against 0.55 of the tension's work.)"""
     F, mu_box, mu_ply, pull, T = 5.0, 0.3, 0.2, 2.0, 0.04
     box(tmp_path / "box.msh", (-10.0, -10.0, 2.0 * H), (10.0, 10.0, 2.0 * H + 10.0))
-    extra = upper_ply(1.5 * H) + f"""
+    extra = f"""
 [[tool]]
 name = "weight"
 file = "box.msh"
@@ -258,9 +258,7 @@ box = {{ xmin = 14.99, xmax = 16.0 }}
 displacement = [{pull}, 0.0, 0.0]
 ramp = "smooth"
 """
-    path = scene(tmp_path, 0.0, 0.8, end_time=T, extra=extra)
-    write_scene(path, path.read_text().replace('method = "kinematic"',
-                                               f'method = "kinematic"\nply_friction = {mu_ply}'))
+    path = stack(tmp_path, 0.0, 0.8, mu_ply, 1.5 * H, extra=extra, end_time=T)
     res = run_scene(path, LARGE_STEP + ["solver.yarn_tension_contact_rounds=200"],
                     output=tmp_path / "out", **QUIET)
     w_upper = 6.3e-10 * 30.0 * 30.0 * G
@@ -338,8 +336,10 @@ point = [0.0, 0.0]
 """
 
 
-def stack(tmp_path, theta, mu_tool, mu_ply, z_top):
-    path = scene(tmp_path, theta, mu_tool, extra=upper_ply(z_top))
+def stack(tmp_path, theta, mu_tool, mu_ply, z_top, extra="", **kw):
+    """The 30 mm ply on the 40 mm one (:func:`upper_ply`) with the ply–ply friction μ_ply;
+    ``extra`` and ``kw`` (end_time, …) as :func:`scene` takes them."""
+    path = scene(tmp_path, theta, mu_tool, extra=upper_ply(z_top) + extra, **kw)
     text = path.read_text().replace('method = "kinematic"',
                                     f'method = "kinematic"\nply_friction = {mu_ply}')
     return write_scene(path, text)
