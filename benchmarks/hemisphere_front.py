@@ -50,7 +50,6 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 import hemisphere_new_scheme  # noqa: E402
 import hemisphere_pareto  # noqa: E402
 
-from fenicsx_drape.output import checkpoint  # noqa: E402
 from fenicsx_drape.scene import load_scene  # noqa: E402
 
 SCENE = ROOT / "demos" / "hemisphere_1ply.toml"
@@ -98,17 +97,8 @@ def run_path(out_dir: Path, scheme: str, size: float) -> Path:
 
 
 def stored(out_dir: Path, scheme: str, size: float, over: list):
-    """The stored row of a run when its scene (after the overrides) is the one of now."""
-    path = run_path(out_dir, scheme, size)
-    if not path.exists():
-        return None
-    try:
-        data = json.loads(path.read_text())
-    except ValueError:
-        return None
-    if data.get("scene_sha256") != checkpoint.scene_hash(load_scene(SCENE, over)):
-        return None
-    return data["row"]
+    """The stored row of a run when its overrides and its scene as run are those of now."""
+    return hemisphere_new_scheme.stored_row(run_path(out_dir, scheme, size), SCENE, over)
 
 
 def score(row: dict, ref: dict) -> dict:
@@ -198,10 +188,8 @@ def main(argv=None):
                 row = hemisphere_new_scheme.run_scene(f"{scheme}_{size:g}mm", SCENE, over, comm,
                                                       args.progress)
                 if comm.rank == 0:
-                    run_path(out_dir, scheme, size).write_text(json.dumps(
-                        {"scene_sha256": checkpoint.scene_hash(load_scene(SCENE, over)),
-                         "machine": hemisphere_pareto.machine(), "row": row},
-                        indent=1, default=float))
+                    hemisphere_new_scheme.store_row(run_path(out_dir, scheme, size), SCENE,
+                                                    over, row)
             if comm.rank == 0:
                 hemisphere_new_scheme.log_row(row)
             runs.setdefault(scheme, []).append(row)

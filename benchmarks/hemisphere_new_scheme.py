@@ -260,11 +260,32 @@ def run_scene(case: str, path: Path, over: list, comm=MPI.COMM_WORLD,
     return row
 
 
-def scene_hash(case: str, quick: bool) -> str:
-    """SHA-256 of the case's scene as run (its keys after the overrides: a comment or a key
-    the overrides set anyway changes nothing)."""
-    kind, _ = CASES[case]
-    return checkpoint.scene_hash(load_scene(scene_path(kind), overrides(case, quick)))
+def scene_hash(scene_file: Path, over: list) -> str:
+    """SHA-256 of a scene as run (its keys after the overrides: a comment or a key the
+    overrides set anyway changes nothing)."""
+    return checkpoint.scene_hash(load_scene(scene_file, over))
+
+
+def store_row(path: Path, scene_file: Path, over: list, row: dict) -> None:
+    """A run's row into ``path`` with the hash of its scene as run and the machine."""
+    path.write_text(json.dumps({"scene_sha256": scene_hash(scene_file, over),
+                                "machine": hemisphere_pareto.machine(), "row": row},
+                               indent=1, default=float))
+
+
+def stored_row(path: Path, scene_file: Path, over: list):
+    """The row :func:`store_row` wrote into ``path`` when its overrides and its scene as run
+    are those of now; else None."""
+    if not path.exists():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except ValueError:
+        return None
+    if (data.get("scene_sha256") != scene_hash(scene_file, over)
+            or data["row"]["overrides"] != over):
+        return None
+    return data["row"]
 
 
 def case_path(out_dir: Path, case: str) -> Path:
@@ -273,17 +294,8 @@ def case_path(out_dir: Path, case: str) -> Path:
 
 def stored_case(out_dir: Path, case: str, quick: bool):
     """The stored row of a case when its overrides and the scenes are those of now."""
-    path = case_path(out_dir, case)
-    if not path.exists():
-        return None
-    try:
-        data = json.loads(path.read_text())
-    except ValueError:
-        return None
-    if (data.get("scene_sha256") != scene_hash(case, quick)
-            or data["row"]["overrides"] != overrides(case, quick)):
-        return None
-    return data["row"]
+    return stored_row(case_path(out_dir, case), scene_path(CASES[case][0]),
+                      overrides(case, quick))
 
 
 def references(quick: bool) -> dict:
@@ -483,9 +495,8 @@ def main(argv=None):
         if row is None and not args.summary:
             row = run_case(case, args.quick, comm, args.progress)
             if comm.rank == 0:
-                case_path(out_dir, case).write_text(json.dumps(
-                    {"scene_sha256": scene_hash(case, args.quick), "machine": hemisphere_pareto.machine(),
-                     "row": row}, indent=1, default=float))
+                store_row(case_path(out_dir, case), scene_path(CASES[case][0]),
+                          overrides(case, args.quick), row)
         if row is not None:
             rows[case] = row
             if comm.rank == 0:
