@@ -15,7 +15,10 @@ Values are 3 per node, node-major (entries 3i, 3i+1, 3i+2 of node i), as the sol
 with add) of several Functions' arrays in one message: the step of a 4-ply stack made 16 of
 those (positions and moments forward, membrane and bending forces reverse, per ply), and each
 is a point where the faster rank waits for the slower; :func:`halo_exchange` does the same for
-the contact halos of all ply pairs. Both are an :class:`EntryExchange`.
+the contact halos of all ply pairs. Both are an :class:`EntryExchange`. A term with halo
+nodes of its own (the P1 yarn bending's hinges read nodes other ranks own) lists its entries as
+:class:`ExchangeLists`, and the solver sends them in the messages of the ghost updates
+(``ghost_exchange(..., halos=...)``) instead of the term making two messages of its own.
 """
 
 from __future__ import annotations
@@ -144,6 +147,39 @@ def _unpack(buffer, pos, arrays, entries, add):
                 u[e[i]] = buffer[p[i]]
 
 
+@dataclass
+class ExchangeLists:
+    """The arguments of :func:`entry_exchange` before the exchange is made: for each array a,
+    the owner-side array ``sources[a]``, the entries it sends (``source_entries[a]``, grouped
+    by the receiving rank) and their number per rank (``source_counts[a]``), and the same of
+    the receiving side (``targets``, ``target_entries``, ``target_counts``). Lists of several
+    terms and plies are joined with ``+`` and sent as one message (:func:`exchange_of`)."""
+
+    sources: list
+    source_entries: list
+    source_counts: list
+    targets: list
+    target_entries: list
+    target_counts: list
+
+    def __add__(self, other: "ExchangeLists") -> "ExchangeLists":
+        return ExchangeLists(*(a + b for a, b in zip(self.lists(), other.lists())))
+
+    def lists(self) -> tuple:
+        return (list(self.sources), list(self.source_entries), list(self.source_counts),
+                list(self.targets), list(self.target_entries), list(self.target_counts))
+
+
+def no_exchange() -> ExchangeLists:
+    """Lists of no array (the start of a sum of them)."""
+    return ExchangeLists([], [], [], [], [], [])
+
+
+def exchange_of(comm, lists: ExchangeLists) -> EntryExchange:
+    """The :class:`EntryExchange` of all the arrays of ``lists``, one message each way."""
+    return entry_exchange(comm, *lists.lists())
+
+
 def entry_exchange(comm, sources, source_entries, source_counts, targets, target_entries,
                    target_counts) -> EntryExchange:
     """The :class:`EntryExchange` of the arrays; ``*_counts[a][r]``: the entries of array a
@@ -183,10 +219,20 @@ def halo_exchange(halos, local_arrays, global_arrays) -> EntryExchange:
     return entry_exchange(comm, sources, s_entries, s_counts, targets, t_entries, t_counts)
 
 
-def ghost_exchange(comm, functions) -> EntryExchange:
+def ghost_exchange(comm, functions, halos=()) -> EntryExchange:
     """dolfinx's ghost updates of the arrays of ``functions`` (Functions on ``comm``, any
-    spaces) as one :class:`EntryExchange`, owned entries as sources and ghost entries as
-    targets of the same array:
+    spaces) as one :class:`EntryExchange` (:func:`ghost_lists`), with the entries of the
+    :class:`ExchangeLists` ``halos`` (the terms' own halo nodes) in the same message.
+    Collective."""
+    lists = ghost_lists(comm, functions)
+    for h in halos:
+        lists = lists + h
+    return exchange_of(comm, lists)
+
+
+def ghost_lists(comm, functions) -> ExchangeLists:
+    """dolfinx's ghost updates of the arrays of ``functions`` as :class:`ExchangeLists`,
+    owned entries as sources and ghost entries as targets of the same array:
 
     - ``forward``:      u[ghost] ← u[owner's block]           (dolfinx ``scatter_forward``)
     - ``reverse_add``:  u[owned] += Σᵣ u_r[ghost of it on r]  (``scatter_reverse``, add);
@@ -216,7 +262,7 @@ def ghost_exchange(comm, functions) -> EntryExchange:
         ghost_e.append(_entries(n_own + order, bs))
         owned_n.append(bs * o_counts)
         ghost_n.append(bs * g_counts)
-    return entry_exchange(comm, arrays, owned_e, owned_n, arrays, ghost_e, ghost_n)
+    return ExchangeLists(arrays, owned_e, owned_n, list(arrays), ghost_e, ghost_n)
 
 
 def _entries(blocks, bs) -> np.ndarray:

@@ -127,11 +127,18 @@ def _short_hemisphere(n_plies):
                                     "--set", "solver.progress_interval=0.0"]),
     ("demos/rollup.toml", ["--set", "solver.end_time=0.02", "--set", "output.frames=2",
                            "--set", "solver.progress_interval=0.0"]),
+    # P1, the strip turned wide (10 × 100 mm, the moment on the 100 mm edge; the two ranks'
+    # cells meet 5 mm from it): the yarn hinges' and the follower edge moment's halo nodes
+    ("demos/rollup.toml", ["--set", "solver.end_time=0.05", "--set", "output.frames=2",
+                           "--set", "solver.progress_interval=0.0",
+                           "--set", "ply.0.mesh.degree=1", "--set", "ply.0.size=[10.0,100.0]",
+                           "--set", "edge_moment.0.box={xmin=9.99,xmax=11.0}",
+                           "--set", "probe.0.point=[10.0,50.0]"]),
     ("demos/hemisphere_1ply.toml", _short_hemisphere(1)),
     ("demos/hemisphere.toml", _short_hemisphere(4)),             # P1, implicit, kinematic
     ("demos/hemisphere_penalty.toml", _short_hemisphere(4)),     # P2, penalty
     ("demos/hemisphere_wrinkle.toml", _short_hemisphere(1)),     # with in-plane yarn bending
-], ids=["cantilever-weft", "rollup", "hemisphere-1ply", "hemisphere-4ply",
+], ids=["cantilever-weft", "rollup", "rollup-P1", "hemisphere-1ply", "hemisphere-4ply",
         "hemisphere-4ply-penalty", "hemisphere-wrinkle"])
 def test_every_other_demo_one_and_two_ranks_agree(tmp_path, scene, extra):
     """The remaining demo scenes (bias extension, picture frame and the warp cantilever above),
@@ -285,12 +292,14 @@ def test_ply_contact_halo_exchange_equals_the_full_gather(tmp_path):
 
 def _ghost_exchange_main():
     """One halo.ghost_exchange over a P2 vector space, a degree-2 quadrature space (the moments'
-    carrier) and the P2 space again, against dolfinx's own scatters of copies; prints the
-    largest differences and the sums before and after the reverse update."""
+    carrier) and the P2 space again, the last as ``halos`` (ExchangeLists joined into the same
+    message, as the solver sends the P1 yarn hinges' halo nodes with the positions' ghosts),
+    against dolfinx's own scatters of copies; prints the largest differences and the sums
+    before and after the reverse update."""
     from mpi4py import MPI
     from dolfinx import fem, mesh
     from fenicsx_drape import compat
-    from fenicsx_drape.halo import ghost_exchange
+    from fenicsx_drape.halo import ghost_exchange, ghost_lists
 
     comm = MPI.COMM_WORLD
     msh = mesh.create_unit_square(comm, 9, 7)
@@ -304,7 +313,7 @@ def _ghost_exchange_main():
     n_own = [compat.ghost_layout(fn.function_space)[1] * compat.num_owned_dofs(fn.function_space)
              for fn in mine]
     before = comm.allreduce(sum(float(a.x.array.sum()) for a in mine), op=MPI.SUM)
-    exchange = ghost_exchange(comm, mine)
+    exchange = ghost_exchange(comm, mine[:2], halos=[ghost_lists(comm, mine[2:])])
     exchange.reverse_add()
     for b in ref:
         compat.scatter_reverse_add(b)
@@ -325,8 +334,9 @@ def _ghost_exchange_main():
 
 @pytest.mark.parametrize("ranks", [2, 3])
 def test_ghost_exchange_equals_dolfinx_scatters(ranks):
-    """halo.ghost_exchange (the step's one message per ghost update for all plies) gives
-    dolfinx's scatter_forward and scatter_reverse (add) of each array exactly, on 2 and 3
+    """halo.ghost_exchange (the step's one message per ghost update for all plies, a term's
+    halo lists joined into it) gives dolfinx's scatter_forward and scatter_reverse (add) of
+    each array exactly, on 2 and 3
     ranks, and the reverse update conserves the global sum (every ghost contribution lands
     once in its owner)."""
     from pathlib import Path

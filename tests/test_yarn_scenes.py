@@ -173,8 +173,9 @@ def _cli_args(h, end_time, frames):
 @pytest.mark.mpi
 def test_one_and_two_ranks_agree(tmp_path):
     """The P1 warp cantilever's transient (10 mm, 0.02 s) on 1 and 2 ranks: the hinges whose
-    centre a rank owns, their other nodes brought by the term's own halo exchange: tip and
-    energies to 1e-8."""
+    centre a rank owns, their other nodes brought with the solver's ghost update of the
+    positions and their forces sent back with the forces' (term.py: halos_forward,
+    halos_reverse): tip and energies to 1e-8."""
     from test_mpi import mpirun
     args = _cli_args(10.0, 0.02, 2)
     r1 = mpirun(1, args[0], tmp_path / "np1", args[1:])

@@ -16,14 +16,17 @@ physics it runs.
 The forces at xₙ are made in phases, each phase for every ply before the next, so that every
 ghost update is one message for all plies (``fenicsx_drape.halo.ghost_exchange``):
 
-1. the positions' ghosts are scattered forward;
+1. the positions' ghosts are scattered forward, and with them the entries of every term's
+   ``halos_forward`` (:class:`~fenicsx_drape.halo.ExchangeLists`: the positions of the nodes
+   other ranks own that a term reads outside dolfinx's ghosts, the P1 yarn hinges');
 2. ``cell_pass()`` of every term: the owned cells' contributions into the term's own force
    array, ghost entries included (this rank's sums), and whatever the facet pass needs;
 3. the Functions of every term's ``ghosts_forward`` are scattered forward (e.g. the moments of
    the ghost cells, which the facets between two ranks need);
 4. ``facet_pass()`` of every term: the facet contributions, into the same array;
 5. the Functions of every term's ``ghosts_reverse`` are reverse-added (the ghost entries'
-   sums into their owners);
+   sums into their owners), and with them the entries of every term's ``halos_reverse`` (the
+   forces on those halo nodes into their owners' entries);
 6. ``force()`` of every term: its force, summed over processes (a dolfinx assembly that makes
    its own ghost updates does it in a pass and lists nothing); the ply sums these arrays into
    the one named by ``adds_to`` (:func:`sum_forces`, the order of the terms' list).
@@ -104,6 +107,8 @@ class ForceTerm(Protocol):
     adds_to: str              # INTERNAL, EXTERNAL or CONTACT
     ghosts_forward: tuple     # dolfinx Functions scattered forward between the passes
     ghosts_reverse: tuple     # dolfinx Functions reverse-added after the facet pass
+    halos_forward: tuple      # halo.ExchangeLists sent forward with the positions' ghosts
+    halos_reverse: tuple      # halo.ExchangeLists reverse-added with the forces' ghosts
     works: list               # (label, force array): its shares of the work in the balance
 
     def set_time(self, t: float) -> None:
@@ -135,6 +140,8 @@ class Term:
     adds_to = INTERNAL
     ghosts_forward: tuple = ()
     ghosts_reverse: tuple = ()
+    halos_forward: tuple = ()
+    halos_reverse: tuple = ()
     works = ()
     adds_eigenvalue_to: str | None = None
     time_dependent = False            # an external term whose force changes with t alone

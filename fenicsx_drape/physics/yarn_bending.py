@@ -89,7 +89,7 @@ import numba
 import numpy as np
 from mpi4py import MPI
 
-from fenicsx_drape.halo import entry_exchange
+from fenicsx_drape.halo import ExchangeLists
 from fenicsx_drape.model.yarn_lines import WARP, Hinges
 from fenicsx_drape.physics.geometry import U1, U2, U3
 from fenicsx_drape.physics.term import EXTERNAL, INTERNAL, Term
@@ -573,16 +573,17 @@ def node_entries(nodes) -> np.ndarray:
     return (3 * np.asarray(nodes, dtype=np.int64)[:, None] + np.arange(3)).ravel()
 
 
-def halo_exchange_of(comm, halo: HaloSpec, owned, halos, offset: int):
-    """The :class:`~fenicsx_drape.halo.EntryExchange` between the owners' arrays ``owned``
-    (a list, each 3 n,) and the receiving ranks' ``halos`` (as many; their halo slots after
-    ``offset`` points), all of them in one message: ``forward`` brings the owners' values
-    (positions), ``reverse_add`` adds the halo values (forces) into the owners'."""
+def halo_lists_of(halo: HaloSpec, owned, halos, offset: int) -> ExchangeLists:
+    """The entries moved between the owners' arrays ``owned`` (a list, each 3 n,) and the
+    receiving ranks' ``halos`` (as many; their halo slots after ``offset`` points), as
+    :class:`~fenicsx_drape.halo.ExchangeLists`: sent forward they bring the owners' values
+    (positions), reverse-added they add the halo values (forces) into the owners'. The solver
+    sends them with its ghost updates (term.py: ``halos_forward``, ``halos_reverse``)."""
     send = node_entries(halo.send_nodes)
     recv = node_entries(offset + np.asarray(halo.recv_slots))
     n_send, n_recv = 3 * np.asarray(halo.send_counts), 3 * np.asarray(halo.recv_counts)
-    return entry_exchange(comm, list(owned), [send] * len(owned), [n_send] * len(owned),
-                          list(halos), [recv] * len(halos), [n_recv] * len(halos))
+    return ExchangeLists(list(owned), [send] * len(owned), [n_send] * len(owned),
+                         list(halos), [recv] * len(halos), [n_recv] * len(halos))
 
 
 class YarnBending(Term):
@@ -593,14 +594,17 @@ class YarnBending(Term):
     rank's hinges (those whose centre node it owns) with nodes numbered i < n (``n_nodes``, the
     owned nodes: x[i]), n ≤ i < n + n_v (the virtual nodes, ``virtual`` (n_v, 3) their
     reference positions) and n + n_v + j (the halo node j, ``halo``: the nodes other ranks own
-    that the hinges read, brought by this term's own exchange, :class:`HaloSpec`);
+    that the hinges read, :class:`HaloSpec`, brought with the positions' ghosts:
+    ``halos_forward``);
     ``virtual_clamps`` [(clamp, indices into virtual)] the clamps that move the virtual nodes
     (:meth:`prescribe`, at every :meth:`set_time`). ``eigenvalue_bound``: λ_max of the whole
     ply's hinges (:func:`chain_eigenvalue_bound` on the global lattice); None: from this
     process's hinges (one process).
 
-    Passes: the positions of the halo nodes forward, the kernel
-    (:func:`bending_pass`), the halo nodes' forces added into their owners';
+    Passes: the kernel (:func:`bending_pass`; the solver has brought the halo nodes'
+    positions with the positions' ghosts before it, ``halos_forward``, and adds the halo
+    nodes' forces into their owners' with the forces' ghosts after the facet passes,
+    ``halos_reverse``: one message each way for all plies and terms, not two per term);
     ``force()`` is complete on the owned entries
     (the ghost entries of the array stay 0). State: M and κ per hinge, the positions of the
     virtual and halo nodes, the work Σ A ½(Mₙ + Mₙ₊₁)Δκ (also the "bending" share of the
@@ -643,15 +647,16 @@ class YarnBending(Term):
         # term's arrays)
         self.scratch = (hinge_block(),)
         # in parallel: the halo positions forward, then the halo forces reverse-added, f and
-        # (with virtual nodes, which every rank has alike) f_support in one message
-        self.exchanges = None
-        if comm is not None and comm.size > 1:
+        # (with virtual nodes, which every rank has alike) f_support, in the solver's ghost
+        # updates (term.py)
+        self.parallel = comm is not None and comm.size > 1
+        if self.parallel:
             forces, halo_forces = [self.f], [self.fh]
             if n_v:
                 forces.append(self.f_support)
                 halo_forces.append(self.fh_support)
-            self.exchanges = (halo_exchange_of(comm, self.halo, [ply.x], [self.xh], n_v),
-                              halo_exchange_of(comm, self.halo, forces, halo_forces, n_v))
+            self.halos_forward = (halo_lists_of(self.halo, [ply.x], [self.xh], n_v),)
+            self.halos_reverse = (halo_lists_of(self.halo, forces, halo_forces, n_v),)
 
     @property
     def xv(self) -> np.ndarray:
@@ -673,17 +678,13 @@ class YarnBending(Term):
         self.fh[:] = 0.0
         # one process without clamp hinges never writes them (they stay zeros); in parallel
         # the other ranks' clamp hinges add into them
-        if self.has_support or self.exchanges is not None:
+        if self.has_support or self.parallel:
             self.f_support[:] = 0.0
             self.fh_support[:] = 0.0
-        if self.exchanges is not None:
-            self.exchanges[0].forward()
         h = self.hinges
         bending_pass(self.ply.x, self.xh, self.n_nodes, h.nodes, h.sign, h.inv_ell, h.width,
                      h.D, self.M, self.kappa, self.f, self.fh, self.acc, self.support,
                      self.f_support, self.fh_support, self.scratch[0])
-        if self.exchanges is not None:
-            self.exchanges[1].reverse_add()
 
     def force(self) -> np.ndarray:
         return self.f
@@ -753,8 +754,8 @@ class MomentEnds:
 class YarnEdgeMoment(Term):
     """The follower edge moments on the line ends of a P1 ply (module docstring), an external
     force. It reads the positions of the ply's :class:`YarnBending` term (``bending``: its x,
-    its virtual and halo points, brought by its pass, which runs first) and sends the forces
-    on halo nodes to their owners with an exchange of its own. ``loads``: one object per load
+    its virtual and halo points) and sends the forces on halo nodes to their owners with the
+    forces' ghosts (``halos_reverse``). ``loads``: one object per load
     with ``value(t)`` (:class:`~fenicsx_drape.physics.loads.EdgeMoment`), in the order of
     ``ends.offsets``; m(t) set by :meth:`set_time` (N·mm/mm)."""
 
@@ -772,10 +773,9 @@ class YarnEdgeMoment(Term):
         self.moments = np.zeros(len(self.offsets) - 1)
         self.f = np.zeros_like(bending.f)
         self.fh = np.zeros_like(bending.fh)
-        self.exchange = None
         if comm is not None and comm.size > 1:
-            self.exchange = halo_exchange_of(comm, bending.halo, [self.f], [self.fh],
-                                             len(bending.virtual_reference))
+            self.halos_reverse = (halo_lists_of(bending.halo, [self.f], [self.fh],
+                                                len(bending.virtual_reference)),)
 
     def set_moment(self, m: float) -> None:
         """Every load at the moment m (one process, tests)."""
@@ -793,8 +793,6 @@ class YarnEdgeMoment(Term):
             a, e = self.offsets[k], self.offsets[k + 1]
             edge_moment_pass(b.ply.x, b.xh, b.n_nodes, self.ends[a:e], self.sign[a:e],
                              self.width[a:e], self.moments[k], self.f, self.fh)
-        if self.exchange is not None:
-            self.exchange.reverse_add()
 
     def force(self) -> np.ndarray:
         return self.f

@@ -78,7 +78,7 @@ from mpi4py import MPI
 
 from fenicsx_drape.physics.term import INTERNAL, Term
 from fenicsx_drape.physics.yarn_bending import (HaloSpec, HingeData, add_at_node, arctan2,
-                                                chain_eigenvalue_bound, halo_exchange_of,
+                                                chain_eigenvalue_bound, halo_lists_of,
                                                 hinge_frame, node_position, positions)
 
 __all__ = ["in_plane_turning_angle", "in_plane_turning_angle_gradient",
@@ -217,14 +217,17 @@ class YarnInPlaneBending(Term):
     and ``X`` (:class:`~fenicsx_drape.model.discretisation.PlyDiscretisation`); ``hinges`` this
     rank's interior hinges (those whose centre node it owns, D the in-plane stiffness D_g of
     their family), numbered i < n (``n_nodes``, the owned nodes) and n + j (the halo node j:
-    the nodes other ranks own that the hinges read, brought by this term's own exchange,
-    :class:`~fenicsx_drape.physics.yarn_bending.HaloSpec`). ``eigenvalue_bound``: λ_max of the
+    the nodes other ranks own that the hinges read,
+    :class:`~fenicsx_drape.physics.yarn_bending.HaloSpec`, brought with the solver's ghost
+    updates: ``halos_forward``). ``eigenvalue_bound``: λ_max of the
     whole ply's hinges (:func:`family_eigenvalue_bound` on the global lattice); None: from this
     process's hinges (one process). ``membrane``: the ply's membrane term, whose stable step
     this term's λ adds to (it acts on the same dofs).
 
-    Passes: the halo positions forward, the kernel (:func:`in_plane_bending_pass`), the halo
-    nodes' forces added into their owners'; ``force()`` is complete on the owned entries.
+    Passes: the kernel (:func:`in_plane_bending_pass`), the halo positions brought before it
+    and the halo nodes' forces added into their owners' after the facet passes by the
+    solver's ghost updates (``halos_forward``, ``halos_reverse``); ``force()`` is then
+    complete on the owned entries.
     No state: ``energy()`` is Π_g at the last pass, summed over processes; its work is part of
     the internal work the membrane reports (as the P2 in-plane term's)."""
 
@@ -244,24 +247,19 @@ class YarnInPlaneBending(Term):
         self.fh = np.zeros_like(self.xh)
         self.eigenvalue_bound = eigenvalue_bound
         self.local_energy = 0.0
-        self.exchanges = None
-        if comm is not None and comm.size > 1:
-            self.exchanges = (halo_exchange_of(comm, self.halo, [ply.x], [self.xh], 0),
-                              halo_exchange_of(comm, self.halo, [self.f], [self.fh], 0))
+        if comm is not None and comm.size > 1:        # sent with the solver's ghost updates
+            self.halos_forward = (halo_lists_of(self.halo, [ply.x], [self.xh], 0),)
+            self.halos_reverse = (halo_lists_of(self.halo, [self.f], [self.fh], 0),)
         if membrane is not None:
             membrane.same_dofs.append(self)
 
     def cell_pass(self) -> None:
         self.f[:] = 0.0
         self.fh[:] = 0.0
-        if self.exchanges is not None:
-            self.exchanges[0].forward()
         h = self.hinges
         self.local_energy = in_plane_bending_pass(self.ply.x, self.xh, self.n_nodes, h.nodes,
                                                   h.sign, h.inv_ell, h.width, h.D, self.f,
                                                   self.fh)
-        if self.exchanges is not None:
-            self.exchanges[1].reverse_add()
 
     def force(self) -> np.ndarray:
         return self.f

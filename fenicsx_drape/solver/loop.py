@@ -91,12 +91,16 @@ class ExplicitSolver:
         # predictor by these terms (solver.tension_step); none otherwise
         self.implicit = implicit_tension_terms(self.plies, solver_spec, comm)
         # the ghost updates of a step, each one message for all plies (halo.ghost_exchange):
-        # positions forward before the cell passes, the terms' fields forward between the cell
-        # and facet passes (moments), their forces reverse-added after them
+        # positions forward before the cell passes (with the terms' own halo nodes: the P1
+        # yarn hinges'), the terms' fields forward between the cell and facet passes
+        # (moments), their forces reverse-added after them (with the halo nodes' forces)
         updates = [st.ghost_updates() for st in self.plies]
-        self.ghost_positions = ghost_exchange(comm, [st.ply.x_fn for st in self.plies])
+        halos = [st.halo_updates() for st in self.plies]
+        self.ghost_positions = ghost_exchange(comm, [st.ply.x_fn for st in self.plies],
+                                              [h for fw, _ in halos for h in fw])
         self.ghost_fields = ghost_exchange(comm, [fn for m, _ in updates for fn in m])
-        self.ghost_forces = ghost_exchange(comm, [fn for _, f in updates for fn in f])
+        self.ghost_forces = ghost_exchange(comm, [fn for _, f in updates for fn in f],
+                                           [h for _, rv in halos for h in rv])
         # Σ f·Δ of the terms' shares of the work (PlyState.works), by label (solver.energy)
         self.work = {label: 0.0 for label in work_labels(self.plies)}
         self.clamps = clamps
@@ -175,8 +179,9 @@ class ExplicitSolver:
     # the forces ---------------------------------------------------------------------------------
     def internal_forces(self) -> None:
         """f_int(xₙ) of every ply (PlyState.internal_force), each ghost update once for all
-        plies: x forward, the terms' cell passes, their fields forward, their facet passes,
-        their forces reverse-added, f_int summed."""
+        plies: x forward (and the terms' halo nodes), the terms' cell passes, their fields
+        forward, their facet passes, their forces reverse-added (and the halo nodes'), f_int
+        summed."""
         self.ghost_positions.forward()
         for st in self.plies:
             st.cell_forces()

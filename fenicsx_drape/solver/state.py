@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from fenicsx_drape import compat
+from fenicsx_drape.halo import exchange_of, no_exchange
 from fenicsx_drape.model.discretisation import PlyDiscretisation
 from fenicsx_drape.physics.material import STATE_SIZE, STATE_SIZE_BENDING
 from fenicsx_drape.physics.membrane import law_block
@@ -58,11 +59,13 @@ class PlyState:
             self.state = np.zeros((npts, STATE_SIZE))
         self.terms = []
         self.pass_seconds = []     # wall seconds in each term's cell and facet passes
+        self._own_halos = None     # the terms' halo exchanges of internal_force()
 
     def set_terms(self, terms) -> None:
         """The ply's force terms, in the order of their passes; f_ext ← the constant external
         forces (the time-dependent ones are added at each time, :meth:`external_force`)."""
         self.terms = list(terms)
+        self._own_halos = None
         self.pass_seconds = [0.0] * len(self.terms)
         self.internal = [t for t in self.terms if t.adds_to == INTERNAL]
         self.external = [t for t in self.terms if t.adds_to == EXTERNAL]
@@ -82,15 +85,29 @@ class PlyState:
         return ([fn for t in self.terms for fn in t.ghosts_forward],
                 [fn for t in self.terms for fn in t.ghosts_reverse])
 
+    def halo_updates(self) -> tuple:
+        """(forward, reverse): the terms' own halo entries (halo.ExchangeLists), which the
+        caller sends with the positions' ghosts before :meth:`cell_forces` and reverse-adds
+        with the forces' ghosts after :meth:`facet_forces`."""
+        return ([h for t in self.terms for h in t.halos_forward],
+                [h for t in self.terms for h in t.halos_reverse])
+
     def internal_force(self) -> None:
-        """f_int(xₙ) of this ply alone, with its own ghost updates (x must have its ghosts)."""
+        """f_int(xₙ) of this ply alone, with its own ghost updates (x must have its ghosts;
+        the terms' halos are sent here, by exchanges made at the first call: collective)."""
         forward, reverse = self.ghost_updates()
+        if self._own_halos is None:
+            comm = self.ply.msh.comm
+            halos = self.halo_updates()
+            self._own_halos = tuple(exchange_of(comm, sum(h, no_exchange())) for h in halos)
+        self._own_halos[0].forward()
         self.cell_forces()
         for fn in forward:
             compat.scatter_forward(fn)
         self.facet_forces()
         for fn in reverse:
             compat.scatter_reverse_add(fn)
+        self._own_halos[1].reverse_add()
         self.sum_forces()
 
     def set_time(self, t: float) -> None:
