@@ -636,6 +636,59 @@ def test_verlet_list_is_complete_and_rebuilt_only_beyond_skin():
     print(f"brute-force pairs {n_want}, listed {n_have}")
 
 
+@pytest.mark.parametrize("shape", ["dome", "fold", "far", "sparse"])
+def test_grid_candidates_are_exactly_the_triangles_within_the_radius(shape):
+    """grid_candidates (the pairs' Verlet-list search) against the brute-force distances of
+    every slave to every triangle: the same (slave, triangle) pairs within r_list (a band of
+    1e-9 aside), each slave's sorted by distance (equal distances by triangle number), and the
+    distances those of the closest points. On a dome (a ply drawn 40 mm deep, slaves above
+    and below it), a fold (a sheet bent back over itself: slaves between its two layers), a
+    slave cloud far from every triangle (empty lists), and triangles spread over a large box
+    with a few slaves, two of them metres away (the grid made coarse)."""
+    from fenicsx_drape.physics.contact.ply_contact import grid_candidates
+    rng = np.random.default_rng(11)
+    if shape == "dome":
+        xb, tb = grid_patch(16, 5.0, (0.0, 0.0), 30.0,
+                            lambda x, y: -40.0 * np.exp(-(x * x + y * y) / 600.0))
+        xa = xb[rng.choice(len(xb), 120, replace=False)] + rng.normal(0.0, 1.5, (120, 3))
+    elif shape == "fold":
+        xb, tb = grid_patch(12, 2.0, (0.0, 0.0))
+        bent = xb[:, 0] > 0.0                       # the half x > 0 turned back over x < 0
+        xb[bent, 2] = 3.0 + 0.2 * xb[bent, 0]
+        xb[bent, 0] = -xb[bent, 0]
+        xa = np.column_stack([rng.uniform(-12, 0, 80), rng.uniform(-12, 12, 80),
+                              rng.uniform(-0.5, 3.5, 80)])
+    elif shape == "far":
+        xb, tb = grid_patch(8, 1.0, (0.0, 0.0))
+        xa = rng.normal(0.0, 1.0, (30, 3)) + [0.0, 0.0, 50.0]
+    else:                                           # four slaves near it, two 2 m away
+        xb, tb = grid_patch(30, 10.0, (0.0, 0.0), 0.0, lambda x, y: 0.01 * x * y)
+        xa = np.vstack([xb[[17, 301, 480, 777]] + rng.normal(0.0, 1.0, (4, 3)),
+                        [[2000.0, -1500.0, 1800.0], [-2000.0, 1900.0, -1700.0]]])
+    r_list = 2.5
+    x_a, x_b = xa.ravel().copy(), xb.ravel().copy()
+    slaves = np.arange(len(xa), dtype=np.int64)
+    ptr = np.zeros(len(xa) + 1, dtype=np.int64)
+    tri, dist = grid_candidates(slaves, tb, x_a, x_b, r_list, ptr)
+    exact = brute_distance(xa, xb[tb])
+    have = set()
+    for s in range(len(xa)):
+        run_t, run_d = tri[ptr[s]:ptr[s + 1]], dist[ptr[s]:ptr[s + 1]]
+        assert np.all(np.diff(run_d) >= 0.0)
+        ties = np.diff(run_d) == 0.0
+        assert np.all(np.diff(run_t)[ties] > 0)
+        assert np.allclose(run_d, exact[s, run_t], rtol=0.0, atol=1e-9)
+        have |= {(s, int(t)) for t in run_t}
+    inner = set(map(tuple, np.argwhere(exact <= r_list - 1e-9)))
+    outer = set(map(tuple, np.argwhere(exact <= r_list + 1e-9)))
+    assert inner <= have <= outer
+    if shape == "far":
+        assert not have
+    else:
+        assert len(inner) >= 4 * len(xa) // 3
+    print(f"{shape}: {len(have)} pairs of {len(xa)} slaves and {len(tb)} triangles")
+
+
 def test_one_ply_makes_no_pair_and_stacks_pair_neighbours():
     tri = np.array([[0, 1, 2]])
     assert neighbour_pairs([0.0], [1.3], [np.arange(3)], [tri]) == []

@@ -283,44 +283,128 @@ def max_displacement(x, x_ref, nodes):
     return math.sqrt(m)
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, inline="always")
-def _point_triangle_d2(x_a, a, x_b, tri, t):
-    return triangle_distance2(x_a[3 * a], x_a[3 * a + 1], x_a[3 * a + 2], x_b, tri, t)[0]
+#: the grid cell of :func:`grid_candidates` as a fraction of the triangles' mean grown box
+#: (the largest side of each): smaller cells list each triangle in more of them and give each
+#: slave fewer to try
+GRID_CELL_FRACTION = 0.5
+#: the most grid cells per slave and triangle (a ply pair spread over a large, sparse box gets
+#: coarser cells instead of a large empty grid)
+GRID_CELLS_PER_ITEM = 4
 
 
 @numba.njit(cache=True, fastmath=FASTMATH)
-def _filter_candidates(slaves, near, n_tri, tri, x_a, x_b, r_list, ptr):
-    """CSR list of the triangles among ``near`` (kd-tree hits, n_tri = missing) whose exact
-    distance to the slave is ≤ r_list, each slave's sorted by that distance; fills ptr
-    (s+1,), returns (triangles, distances)."""
-    r2 = r_list * r_list
+def grid_candidates(slaves, tri, x_a, x_b, r_list, ptr):
+    """The Verlet list of a ply pair: for every slave s (a node of ply A), the triangles t of
+    ply B with |x_s − c_t| ≤ r_list (c_t the closest point of t), sorted by that distance
+    (equal distances by triangle number); CSR: fills ptr (s+1,), returns (triangles,
+    distances).
+
+    A uniform grid over the slaves' bounding box, its cell GRID_CELL_FRACTION of the mean
+    largest side of the triangles' boxes grown by r_list on every side (coarser if that made
+    more than GRID_CELLS_PER_ITEM cells per slave and triangle): each triangle is listed in
+    the cells its grown box meets, so every triangle within r_list of a slave is listed in
+    the slave's own cell; of those, the ones whose grown box holds the slave are measured
+    exactly (:func:`triangle_distance2`), once. Linear in the slaves and triangles, no tree."""
+    n_t = tri.shape[0]
+    n_s = slaves.shape[0]
     ptr[0] = 0
-    for s in range(slaves.shape[0]):
-        c = 0
-        for j in range(near.shape[1]):
-            t = near[s, j]
-            if t < n_tri and _point_triangle_d2(x_a, slaves[s], x_b, tri, t) <= r2:
+    if n_s == 0 or n_t == 0:
+        for s in range(n_s):
+            ptr[s + 1] = 0
+        return np.empty(0, dtype=np.int64), np.empty(0)
+    lo = np.empty((n_t, 3))
+    hi = np.empty((n_t, 3))
+    side = 0.0
+    for t in range(n_t):
+        largest = 0.0
+        for k in range(3):
+            a = x_b[3 * tri[t, 0] + k]
+            b = x_b[3 * tri[t, 1] + k]
+            c = x_b[3 * tri[t, 2] + k]
+            lo[t, k] = min(a, min(b, c)) - r_list
+            hi[t, k] = max(a, max(b, c)) + r_list
+            largest = max(largest, hi[t, k] - lo[t, k])
+        side += largest
+    cell = GRID_CELL_FRACTION * side / n_t
+    box_lo = np.full(3, np.inf)
+    box_hi = np.full(3, -np.inf)
+    for s in range(n_s):
+        for k in range(3):
+            v = x_a[3 * slaves[s] + k]
+            box_lo[k] = min(box_lo[k], v)
+            box_hi[k] = max(box_hi[k], v)
+    dims = np.empty(3, dtype=np.int64)
+    while True:
+        for k in range(3):
+            dims[k] = int((box_hi[k] - box_lo[k]) / cell) + 1
+        if dims[0] * dims[1] * dims[2] <= GRID_CELLS_PER_ITEM * (n_s + n_t):
+            break
+        cell *= 2.0
+    n_cells = dims[0] * dims[1] * dims[2]
+    # the cells each triangle's grown box meets (none: it is far from every slave)
+    first = np.empty((n_t, 3), dtype=np.int64)
+    last = np.empty((n_t, 3), dtype=np.int64)
+    start = np.zeros(n_cells + 1, dtype=np.int64)
+    for t in range(n_t):
+        for k in range(3):
+            first[t, k] = max(int(math.floor((lo[t, k] - box_lo[k]) / cell)), 0)
+            last[t, k] = min(int(math.floor((hi[t, k] - box_lo[k]) / cell)), dims[k] - 1)
+        for i in range(first[t, 0], last[t, 0] + 1):
+            for j in range(first[t, 1], last[t, 1] + 1):
+                for m in range(first[t, 2], last[t, 2] + 1):
+                    start[(i * dims[1] + j) * dims[2] + m + 1] += 1
+    for q in range(n_cells):
+        start[q + 1] += start[q]
+    listed = np.empty(start[n_cells], dtype=np.int64)
+    fill = start[:n_cells].copy()
+    for t in range(n_t):                   # in triangle order: each cell's list ascending
+        for i in range(first[t, 0], last[t, 0] + 1):
+            for j in range(first[t, 1], last[t, 1] + 1):
+                for m in range(first[t, 2], last[t, 2] + 1):
+                    q = (i * dims[1] + j) * dims[2] + m
+                    listed[fill[q]] = t
+                    fill[q] += 1
+    # every slave's hits, measured once, at most its cell's list each
+    home = np.empty(n_s, dtype=np.int64)
+    room = np.zeros(n_s + 1, dtype=np.int64)
+    for s in range(n_s):
+        q = 0
+        for k in range(3):
+            q = q * dims[k] + min(int((x_a[3 * slaves[s] + k] - box_lo[k]) / cell), dims[k] - 1)
+        home[s] = q
+        room[s + 1] = room[s] + start[q + 1] - start[q]
+    hit_t = np.empty(room[n_s], dtype=np.int64)
+    hit_d = np.empty(room[n_s])
+    r2 = r_list * r_list
+    for s in range(n_s):
+        px, py, pz = x_a[3 * slaves[s]], x_a[3 * slaves[s] + 1], x_a[3 * slaves[s] + 2]
+        base = room[s]
+        c = base
+        for j in range(start[home[s]], start[home[s] + 1]):
+            t = listed[j]
+            if not (lo[t, 0] <= px <= hi[t, 0] and lo[t, 1] <= py <= hi[t, 1]
+                    and lo[t, 2] <= pz <= hi[t, 2]):
+                continue
+            d2 = triangle_distance2(px, py, pz, x_b, tri, t)[0]
+            if d2 <= r2:
+                # insertion into the sorted run base .. c (after equal distances)
+                d = math.sqrt(d2)
+                k = c
+                while k > base and hit_d[k - 1] > d:
+                    hit_d[k] = hit_d[k - 1]
+                    hit_t[k] = hit_t[k - 1]
+                    k -= 1
+                hit_d[k] = d
+                hit_t[k] = t
                 c += 1
-        ptr[s + 1] = ptr[s] + c
-    out = np.empty(ptr[-1], dtype=np.int64)
-    dist = np.empty(ptr[-1])
-    for s in range(slaves.shape[0]):
-        c = ptr[s]
-        for j in range(near.shape[1]):
-            t = near[s, j]
-            if t < n_tri:
-                d2 = _point_triangle_d2(x_a, slaves[s], x_b, tri, t)
-                if d2 <= r2:
-                    # insertion into the sorted run ptr[s] .. c
-                    d = math.sqrt(d2)
-                    k = c
-                    while k > ptr[s] and dist[k - 1] > d:
-                        dist[k] = dist[k - 1]
-                        out[k] = out[k - 1]
-                        k -= 1
-                    dist[k] = d
-                    out[k] = t
-                    c += 1
+        ptr[s + 1] = ptr[s] + c - base
+    out = np.empty(ptr[n_s], dtype=np.int64)
+    dist = np.empty(ptr[n_s])
+    for s in range(n_s):
+        n = ptr[s + 1] - ptr[s]
+        for j in range(n):
+            out[ptr[s] + j] = hit_t[room[s] + j]
+            dist[ptr[s] + j] = hit_d[room[s] + j]
     return out, dist
 
 
@@ -414,7 +498,6 @@ class ContactPair:
         self.x_a_ref = None
         self.x_b_ref = None
         self.radius = 0.0
-        self._k_query = 16
         self.cand_d0 = np.zeros(0)
         self.delta = 0.0
         self.search_time = 0.0
@@ -437,9 +520,8 @@ class ContactPair:
                    max_displacement(x_b, self.x_b_ref, nodes_b))
 
     def rebuild(self, x_a: np.ndarray, x_b: np.ndarray) -> None:
-        from scipy.spatial import cKDTree
-
-        pa = x_a.reshape(-1, 3)[self.slaves]
+        """The Verlet list anew from the current positions: every slave's triangles within
+        reach + 2 skin (:func:`grid_candidates`), sorted by their distance."""
         pb = x_b.reshape(-1, 3)
         if self.x_a_ref is None:
             # canonical triangle order, by centroid at the first build: the closest-triangle
@@ -449,28 +531,18 @@ class ContactPair:
             cen = pb[self.triangles].mean(axis=1)
             order = np.lexsort((cen[:, 2], cen[:, 1], cen[:, 0]))
             self.triangles = np.ascontiguousarray(self.triangles[order])
-        corners = pb[self.triangles]                       # (n_t, 3, 3)
-        centroids = corners.mean(axis=1)
-        R = float(np.sqrt(((corners - centroids[:, None, :]) ** 2).sum(axis=2)).max())
         r_list = self.reach + 2.0 * self.skin
         self.radius = r_list
-        tree_b = cKDTree(centroids)
-        n_t = self.triangles.shape[0]
-        kq = min(self._k_query, n_t)
-        while True:
-            _, near = tree_b.query(pa, k=kq, distance_upper_bound=R + r_list)
-            near = near.reshape(pa.shape[0], -1)
-            if kq >= n_t or not (near[:, -1] < n_t).any():
-                break                                      # no row truncated
-            kq = min(2 * kq, n_t)
-        self._k_query = kq
         self.cand_ptr = np.zeros(self.slaves.size + 1, dtype=np.int64)
-        self.cand_tri, self.cand_d0 = _filter_candidates(
-            self.slaves, np.ascontiguousarray(near, np.int64), n_t, self.triangles, x_a, x_b,
-            r_list, self.cand_ptr)
+        self.cand_tri, self.cand_d0 = grid_candidates(self.slaves, self.triangles, x_a, x_b,
+                                                      r_list, self.cand_ptr)
         if self.side == 0.0:
             # which side of B's triangles A lies on: the nearest centroid of each slave
-            _, near = tree_b.query(pa)
+            from scipy.spatial import cKDTree
+            pa = x_a.reshape(-1, 3)[self.slaves]
+            corners = pb[self.triangles]
+            centroids = corners.mean(axis=1)
+            _, near = cKDTree(centroids).query(pa)
             c = corners[near]
             nrm = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
             s = float(np.einsum("ij,ij->", pa - centroids[near],
