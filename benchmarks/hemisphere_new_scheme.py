@@ -36,6 +36,9 @@ while its overrides and the scene files are unchanged, ``--fresh`` reruns):
 - ``4ply_unscaled_10mm``: the 4-ply reference on those 10 mm lattices (about 10 min here);
 - ``4ply_p1_scaled_10mm``: the plain explicit scheme there with the scene's C11 × 0.03 and
   penalty contact (the old demo's scheme on P1);
+- ``4ply_new_10mm_inplane_<setting>_<value>``: the demo's scheme with the step safety halved
+  and the kinematic contact's most sweeps a step and Verlet skin halved and doubled (the
+  ``sensitivity`` of the summary: how far the cap's shear moves);
 - ``<each of the three 10 mm cases>_inplane``: the same with in-plane yarn bending
   D_g = 10 N·mm (:data:`IN_PLANE`): without it a yarn compressed beyond C12/C11 ≈ 1e-5 has no
   in-plane stability at the real C11, and the reference's margin is negative at most probes.
@@ -146,6 +149,12 @@ for _case in ("4ply_new_10mm", "4ply_unscaled_10mm", "4ply_p1_scaled_10mm"):
 #: safety, the reference with half the contact penalties
 CASES["4ply_new_10mm_inplane_safety_0.35"] = (
     "4ply", dict(CASES["4ply_new_10mm_inplane"][1], **{"solver.time_step_safety": "0.35"}))
+#: and to the kinematic contact's own settings, halved and doubled: the most sweeps a step
+#: (60 by default) and the Verlet skin (the 4-ply scene's 0.25 mm)
+for _key, _values in (("contact.max_sweeps", ("30", "120")), ("contact.skin", ("0.125", "0.5"))):
+    for _value in _values:
+        CASES[f"4ply_new_10mm_inplane_{_key.split('.')[1]}_{_value}"] = (
+            "4ply", dict(CASES["4ply_new_10mm_inplane"][1], **{_key: _value}))
 CASES["4ply_unscaled_10mm_inplane_half_penalty"] = (
     "4ply", dict(CASES["4ply_unscaled_10mm_inplane"][1],
                  **{"contact.alpha_tool": "0.25", "contact.alpha_ply": "0.175"}))
@@ -157,7 +166,11 @@ DEFAULT_CASES = ("1ply_old", "1ply_new", "1ply_new_safety_0.45", "1ply_new_safet
                  "1ply_implicit_scene", "4ply_old", "4ply_new",
                  # the demo's scheme and its reference on the demo's 10 mm lattices (≈ 15 min)
                  "4ply_unscaled_10mm_inplane", "4ply_new_10mm_inplane",
-                 "4ply_p1_scaled_10mm_inplane")
+                 "4ply_p1_scaled_10mm_inplane",
+                 # the demo's scheme with its settings halved and doubled (≈ 6 min)
+                 "4ply_new_10mm_inplane_safety_0.35", "4ply_new_10mm_inplane_max_sweeps_30",
+                 "4ply_new_10mm_inplane_max_sweeps_120", "4ply_new_10mm_inplane_skin_0.125",
+                 "4ply_new_10mm_inplane_skin_0.5")
 QUICK_CASES = ("1ply_old", "1ply_new", "4ply_new")
 #: --quick: coarser lattices, shorter strokes (a smoke run)
 QUICK = {"1ply": {"10.0": "30.0", "5.0": "15.0", "stroke": 30.0},
@@ -332,21 +345,23 @@ def ply_rows(row: dict, ply: str) -> dict:
 
 
 def sensitivity(rows: dict) -> dict:
-    """The largest change of the cap's shear (r ≤ 40 mm) and of all 22 points from 1ply_new
-    in each varied case."""
-    base = rows.get("1ply_new")
-    if not base or "failed" in base:
-        return {}
+    """The largest change of the cap's shear (r ≤ 40 mm) and of all the points (22 per ply)
+    from 1ply_new in each of its varied cases, and from 4ply_new_10mm_inplane in each of
+    its."""
     pts = hemisphere_pareto.probe_points()
     out = {}
-    for case, row in rows.items():
-        if not case.startswith("1ply_new_") or "failed" in row:
+    for base_case in ("1ply_new", "4ply_new_10mm_inplane"):
+        base = rows.get(base_case)
+        if not base or "failed" in base:
             continue
-        d = {n: row["shear_deg"][n] - base["shear_deg"][n] for n in pts}
-        out[case] = {"cap_change_max_deg": max(abs(d[n]) for n, (_, r, _) in pts.items()
-                                               if r <= 40.0),
-                     "change_max_deg": max(abs(v) for v in d.values()),
-                     "steps": row["steps"], "wall_time_s": row["wall_time_s"]}
+        for case, row in rows.items():
+            if not case.startswith(base_case + "_") or "failed" in row:
+                continue
+            d = {n: row["shear_deg"][n] - base["shear_deg"][n] for n in base["shear_deg"]}
+            cap = [abs(v) for n, v in d.items() if pts[n.split(":")[-1]][1] <= 40.0]
+            out[case] = {"cap_change_max_deg": max(cap),
+                         "change_max_deg": max(abs(v) for v in d.values()),
+                         "steps": row["steps"], "wall_time_s": row["wall_time_s"]}
     return out
 
 

@@ -26,7 +26,7 @@ import numpy as np
 from fenicsx_drape.model.outline import OutlineError, check_outline, read_dxf_outline
 from fenicsx_drape.physics.contact.penalty import (ALPHA_PLY, ALPHA_TOOL, PLY_FRICTION, SKIN,
                                                    penalty_bound)
-from fenicsx_drape.physics.contact.kinematic import METHODS as CONTACT_METHODS, PENALTY
+from fenicsx_drape.physics.contact.kinematic import MAX_SWEEPS, METHODS as CONTACT_METHODS, PENALTY
 from fenicsx_drape.tools.hemisphere import HemisphereTooling
 
 
@@ -257,6 +257,7 @@ class ContactSpec:
     ply_contact: bool = True           # false: no ply–ply contact even with several plies
     max_penetration: float = 0.0       # penetration / ply thickness that stops the run (0: off)
     method: str = PENALTY              # "penalty" or "kinematic"
+    max_sweeps: int = MAX_SWEEPS       # kinematic: the most sweeps over tools and ply pairs a step
 
 
 @dataclass
@@ -636,7 +637,8 @@ def _contact(raw, file) -> ContactSpec:
                     damping_ratio=t.field(ContactSpec, "damping_ratio", float, nonneg=True),
                     ply_contact=t.field(ContactSpec, "ply_contact", bool),
                     max_penetration=t.field(ContactSpec, "max_penetration", float, nonneg=True),
-                    method=t.choice(ContactSpec, "method", CONTACT_METHODS))
+                    method=t.choice(ContactSpec, "method", CONTACT_METHODS),
+                    max_sweeps=t.field(ContactSpec, "max_sweeps", int, positive=True))
     for key in ("alpha_tool", "alpha_ply"):
         if getattr(c, key) >= penalty_bound(0.0):
             raise t.err(key, f"must be < {penalty_bound(0.0):g} (k = α m/Δt² must not lower the "

@@ -417,6 +417,22 @@ def test_ply_dropped_on_another_lands_without_interpenetrating(tmp_path):
     assert abs(e["balance_error"]) < 1e-4
 
 
+def test_max_sweeps_bounds_each_steps_sweeps(tmp_path):
+    """``[contact] max_sweeps``: the upper ply dropped 0.2 mm onto the lower one, with at most
+    2 sweeps a step: no step sweeps more (results.json ``projection_sweeps``), some stop there
+    (a ply landing on a ply on the plate needs more), and the run reports the bound it ran
+    with; 0 and a fraction are refused naming the key."""
+    path = stack(tmp_path, 0.0, 0.2, 0.2, 1.5 * H + 0.2, end_time=0.015)
+    res = run_scene(path, LARGE_STEP + ["contact.max_sweeps=2"], output=tmp_path / "out",
+                    **QUIET)
+    sweeps = res["contact"]["projection_sweeps"]
+    assert sweeps["max_sweeps"] == 2 and sweeps["max"] <= 2 and sweeps["unconverged"] > 0
+    assert load_scene(path).contact.max_sweeps == 60
+    for bad in ("0", "2.5"):
+        with pytest.raises(SceneError, match=r"\[contact\] max_sweeps"):
+            load_scene(path, [f"contact.max_sweeps={bad}"])
+
+
 @pytest.mark.parametrize("v_rel", [(0.0, 0.0, -1.0), (30.0, -10.0, -1.0), (0.1, 0.0, -1.0)])
 def test_node_triangle_impulse_conserves_momentum(v_rel):
     """A node penetrating a triangle (weights 0.6, 0.25, 0.15, unequal masses) moving into it,

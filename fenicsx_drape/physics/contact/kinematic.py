@@ -63,7 +63,7 @@ The slave gets the momentum P = P_n u + P_t, the triangle's nodes −w_j P: Σ m
 into the normal impulse's and friction's dissipation as for a tool, with the triangle point's
 velocity in place of the tool's; nothing is supplied. The tools and the pairs are swept in turn
 until no pair finds a penetration beyond :data:`SWEEP_TOLERANCE` of its offset (at most
-:data:`MAX_SWEEPS`): a stack on a tool.
+``[contact] max_sweeps``, :data:`MAX_SWEEPS` by default): a stack on a tool.
 
 A force-controlled tool (a blank holder, ``motion = "force"``) is not a wall the plies are put
 back onto: its position is the plies'. It moves by its own dynamics, m_T z̈ = R − F(t), R the
@@ -125,8 +125,10 @@ METHODS = (PENALTY, KINEMATIC)
 #: 0.011 mm while the upper one slid 1.44; it must not move): a tool's cone in each sweep is
 #: that sweep's normal impulse, and the sweeps stopped early leave the step's short.
 SWEEP_TOLERANCE = 1e-9
-#: the most sweeps of one step: a bound on its cost where the stack converges slowest (the
-#: penetration then left is reported as max_penetration_ply)
+#: the most sweeps of one step by default (the scene's ``[contact] max_sweeps``): a bound on its
+#: cost where the stack converges slowest (the penetration then left is reported as
+#: max_penetration_ply). On the 4-ply demo (2026-12-25) 30 moves the cap's shear by 0.65° and
+#: doubles the tool penetration left (0.018 mm), 120 moves it by 0.10°.
 MAX_SWEEPS = 60
 
 

@@ -33,7 +33,7 @@ from mpi4py import MPI
 
 from fenicsx_drape.errors import SolverError
 from fenicsx_drape.halo import build_exchange, halo_exchange
-from fenicsx_drape.physics.contact.kinematic import (KINEMATIC, MAX_SWEEPS, SWEEP_TOLERANCE,
+from fenicsx_drape.physics.contact.kinematic import (KINEMATIC, SWEEP_TOLERANCE,
                                                      apply_load, impulse_work,
                                                      kinematic_ply_contact,
                                                      kinematic_tool_contact,
@@ -185,7 +185,7 @@ class ContactModel(Term):
         self._unpressed = [np.zeros(st.ply.x.size // 3) for st in plies]
         self.time = 0.0
         # kinematic: projections, sweeps in all, the most sweeps of one, projections that
-        # stopped at MAX_SWEEPS (since this process started: not checkpointed)
+        # stopped at [contact] max_sweeps (since this process started: not checkpointed)
         self.sweep_counts = [0, 0, 0, 0]
         self._owned_nodes = [np.arange(st.ply.n_owned, dtype=np.int64) for st in plies]
         self.search_time = 0.0
@@ -715,7 +715,7 @@ class ContactModel(Term):
         dt, dt_x, damping = step.dt, step.dt_x, step.damping
         again = step.passes > 0
         converged = not self.pairs
-        for sweep in range(MAX_SWEEPS):
+        for sweep in range(self.spec.max_sweeps):
             pressed = self._pressed if sweep == 0 and not again else self._unpressed
             if sweep > 0 or again:
                 self._check_candidates(step)
@@ -960,13 +960,13 @@ class ContactModel(Term):
     # statistics ----------------------------------------------------------------------------------
     def _sweep_summary(self) -> dict | None:
         """Kinematic: the sweeps of tools and pairs per projection pass (mean, most), the
-        passes that stopped at MAX_SWEEPS (unconverged), and the tolerance (results.json
+        passes that stopped at ``[contact] max_sweeps`` (unconverged), and the tolerance (results.json
         ``contact.projection_sweeps``; None for the penalty)."""
         if not self.kinematic:
             return None
         n, total, most, capped = self.sweep_counts
         return {"passes": n, "mean": total / n if n else 0.0, "max": most,
-                "unconverged": capped, "max_sweeps": MAX_SWEEPS,
+                "unconverged": capped, "max_sweeps": self.spec.max_sweeps,
                 "tolerance": SWEEP_TOLERANCE}
 
     def summary(self) -> dict:
