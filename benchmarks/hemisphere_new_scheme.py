@@ -37,8 +37,9 @@ while its overrides and the scene files are unchanged, ``--fresh`` reruns):
 - ``4ply_p1_scaled_10mm``: the plain explicit scheme there with the scene's C11 × 0.03 and
   penalty contact (the old demo's scheme on P1);
 - ``4ply_new_10mm_inplane_<setting>_<value>``: the demo's scheme with the step safety halved
-  and the kinematic contact's most sweeps a step and Verlet skin halved and doubled (the
-  ``sensitivity`` of the summary: how far the cap's shear moves);
+  and the kinematic contact's most sweeps a step and Verlet skin halved and doubled, and its
+  support fraction raised to 0.75 and 0.9 (the ``sensitivity`` of the summary: how far the
+  cap's shear moves);
 - ``<each of the three 10 mm cases>_inplane``: the same with in-plane yarn bending
   D_g = 10 N·mm (:data:`IN_PLANE`): without it a yarn compressed beyond C12/C11 ≈ 1e-5 has no
   in-plane stability at the real C11, and the reference's margin is negative at most probes.
@@ -151,7 +152,9 @@ CASES["4ply_new_10mm_inplane_safety_0.35"] = (
     "4ply", dict(CASES["4ply_new_10mm_inplane"][1], **{"solver.time_step_safety": "0.35"}))
 #: and to the kinematic contact's own settings, halved and doubled: the most sweeps a step
 #: (60 by default) and the Verlet skin (the 4-ply scene's 0.25 mm)
-for _key, _values in (("contact.max_sweeps", ("30", "120")), ("contact.skin", ("0.125", "0.5"))):
+#: and the weight of supported nodes under a slave for it to count as supported (½ by default)
+for _key, _values in (("contact.max_sweeps", ("30", "120")), ("contact.skin", ("0.125", "0.5")),
+                      ("contact.support_fraction", ("0.75", "0.9"))):
     for _value in _values:
         CASES[f"4ply_new_10mm_inplane_{_key.split('.')[1]}_{_value}"] = (
             "4ply", dict(CASES["4ply_new_10mm_inplane"][1], **{_key: _value}))
@@ -167,10 +170,11 @@ DEFAULT_CASES = ("1ply_old", "1ply_new", "1ply_new_safety_0.45", "1ply_new_safet
                  # the demo's scheme and its reference on the demo's 10 mm lattices (≈ 15 min)
                  "4ply_unscaled_10mm_inplane", "4ply_new_10mm_inplane",
                  "4ply_p1_scaled_10mm_inplane",
-                 # the demo's scheme with its settings halved and doubled (≈ 6 min)
+                 # the demo's scheme with its settings varied (≈ 8 min)
                  "4ply_new_10mm_inplane_safety_0.35", "4ply_new_10mm_inplane_max_sweeps_30",
                  "4ply_new_10mm_inplane_max_sweeps_120", "4ply_new_10mm_inplane_skin_0.125",
-                 "4ply_new_10mm_inplane_skin_0.5")
+                 "4ply_new_10mm_inplane_skin_0.5", "4ply_new_10mm_inplane_support_fraction_0.75",
+                 "4ply_new_10mm_inplane_support_fraction_0.9")
 QUICK_CASES = ("1ply_old", "1ply_new", "4ply_new")
 #: --quick: coarser lattices, shorter strokes (a smoke run)
 QUICK = {"1ply": {"10.0": "30.0", "5.0": "15.0", "stroke": 30.0},

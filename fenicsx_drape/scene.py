@@ -26,7 +26,8 @@ import numpy as np
 from fenicsx_drape.model.outline import OutlineError, check_outline, read_dxf_outline
 from fenicsx_drape.physics.contact.penalty import (ALPHA_PLY, ALPHA_TOOL, PLY_FRICTION, SKIN,
                                                    penalty_bound)
-from fenicsx_drape.physics.contact.kinematic import MAX_SWEEPS, METHODS as CONTACT_METHODS, PENALTY
+from fenicsx_drape.physics.contact.kinematic import (MAX_SWEEPS, METHODS as CONTACT_METHODS,
+                                                     PENALTY, SUPPORT_FRACTION)
 from fenicsx_drape.tools.hemisphere import HemisphereTooling
 
 
@@ -258,6 +259,7 @@ class ContactSpec:
     max_penetration: float = 0.0       # penetration / ply thickness that stops the run (0: off)
     method: str = PENALTY              # "penalty" or "kinematic"
     max_sweeps: int = MAX_SWEEPS       # kinematic: the most sweeps over tools and ply pairs a step
+    support_fraction: float = SUPPORT_FRACTION   # kinematic: Σ w_j s_j below a supported slave
 
 
 @dataclass
@@ -638,7 +640,11 @@ def _contact(raw, file) -> ContactSpec:
                     ply_contact=t.field(ContactSpec, "ply_contact", bool),
                     max_penetration=t.field(ContactSpec, "max_penetration", float, nonneg=True),
                     method=t.choice(ContactSpec, "method", CONTACT_METHODS),
-                    max_sweeps=t.field(ContactSpec, "max_sweeps", int, positive=True))
+                    max_sweeps=t.field(ContactSpec, "max_sweeps", int, positive=True),
+                    support_fraction=t.field(ContactSpec, "support_fraction", float,
+                                             positive=True))
+    if c.support_fraction > 1.0:
+        raise t.err("support_fraction", f"must be in (0, 1], got {c.support_fraction}")
     for key in ("alpha_tool", "alpha_ply"):
         if getattr(c, key) >= penalty_bound(0.0):
             raise t.err(key, f"must be < {penalty_bound(0.0):g} (k = α m/Δt² must not lower the "

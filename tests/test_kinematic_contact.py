@@ -433,6 +433,34 @@ def test_max_sweeps_bounds_each_steps_sweeps(tmp_path):
             load_scene(path, [f"contact.max_sweeps={bad}"])
 
 
+@pytest.mark.parametrize("fraction", [0.5, 1.0])
+def test_support_fraction_keeps_a_flat_stack_supported(tmp_path, fraction):
+    """``[contact] support_fraction``: the weight of supported nodes under a slave for it to
+    count as lying on something. A flat stack on the plate is supported at every node whatever
+    the fraction (Σ w_j = 1 on a supported triangle): a 5 N box on the upper ply presses the
+    stack down to the plate, which carries the box and both plies (as
+    test_force_controlled_box_on_a_stack_presses_down_to_the_plate, level), at ½ and at 1,
+    neither ply moving. Out of (0, 1] it is refused naming the key."""
+    force = 5.0
+    box(tmp_path / "box.msh", (-10.0, -10.0, 2.0 * H), (10.0, 10.0, 2.0 * H + 10.0))
+    weight = (f'\n[[tool]]\nname = "weight"\nfile = "box.msh"\nmotion = "force"\n'
+              f'force = {force}\nfriction = 0.3\n')
+    path = scene(tmp_path, 0.0, 0.2, end_time=0.02, extra=upper_ply(1.5 * H) + weight)
+    res = run_scene(path, LARGE_STEP + [f"contact.support_fraction={fraction}"],
+                    output=tmp_path / "out", **QUIET)
+    weights = (PLY_MASS + 6.3e-10 * 30.0 * 30.0) * G
+    f_plate = np.array(res["tool_forces"]["plate"]["force"]).reshape(-1, 3)[-1]
+    assert -f_plate[2] == pytest.approx(force + weights, rel=1e-4)
+    for probe in ("centre", "top"):
+        assert np.abs(res["probes"][probe]["displacement"]).max() < 1e-9
+    c = res["contact"]
+    assert c["max_penetration_ply"] <= 0.01 * H and c["max_penetration_tool"] <= 0.01 * H
+    assert load_scene(path).contact.support_fraction == 0.5
+    for bad in ("0.0", "1.5"):
+        with pytest.raises(SceneError, match=r"\[contact\] support_fraction"):
+            load_scene(path, [f"contact.support_fraction={bad}"])
+
+
 @pytest.mark.parametrize("v_rel", [(0.0, 0.0, -1.0), (30.0, -10.0, -1.0), (0.1, 0.0, -1.0)])
 def test_node_triangle_impulse_conserves_momentum(v_rel):
     """A node penetrating a triangle (weights 0.6, 0.25, 0.15, unequal masses) moving into it,

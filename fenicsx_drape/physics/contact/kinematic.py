@@ -125,6 +125,15 @@ METHODS = (PENALTY, KINEMATIC)
 #: 0.011 mm while the upper one slid 1.44; it must not move): a tool's cone in each sweep is
 #: that sweep's normal impulse, and the sweeps stopped early leave the step's short.
 SWEEP_TOLERANCE = 1e-9
+#: the least weight of supported nodes at the point a slave lies on (its closest point on the
+#: triangle below, Σ w_j s_j) for the slave to count as supported (the scene's
+#: ``[contact] support_fraction``): a resting tool presses supported nodes with its load and,
+#: after a step's first sweep, pushes only the others. On the 4-ply demo (2026-12-25) the
+#: answer moves with it: ½ → 0.75 → 0.9 takes the shear's RMS distance from the unscaled
+#: reference from 1.18 to 0.79 and 0.74°, the friction from 1126 to 1344 and 1840 N·mm
+#: (reference 3003), the tool penetration left from 0.009 to 0.010 and 0.015 mm
+#: (docs/verification.md); not yet checked on other lattices, so the default stays ½.
+SUPPORT_FRACTION = 0.5
 #: the most sweeps of one step by default (the scene's ``[contact] max_sweeps``): a bound on its
 #: cost where the stack converges slowest (the penetration then left is reported as
 #: max_penetration_ply). On the 4-ply demo (2026-12-25) 30 moves the cap's shear by 0.65° and
@@ -357,7 +366,8 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
                           v_a, x_b, v_b, mass_a, mass_b, clamped_a, clamped_b, area_a, dt, dt_x,
                           damping, offset, side, lateral_tol, mu, pressed_a, band, apply, f_a,
                           f_b, fric_a, norm_a, fric_b, norm_b, pressure_a, supported_a,
-                          supported_b, stats, accumulate=False, first=True) -> float:
+                          supported_b, stats, accumulate=False, first=True,
+                          support=SUPPORT_FRACTION) -> float:
     """Ply–ply kinematic contact of ply A's nodes against ply B's triangles (module docstring,
     "Ply–ply"): the contact triangle, closest point c (weights w_j) and gap g along u of each
     slave as :func:`~fenicsx_drape.physics.contact.ply_contact.ply_contact` finds them (the
@@ -371,8 +381,8 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
     pressure_a += F·u/area. pressed_a (N_a,): the force a resting tool's load presses the
     slave with (as in :func:`kinematic_tool_contact`: its cone μ (P_n + pressed/(1/Δt + c/2)),
     in contact within ``band``); supported_a (N_a,) ← 1 at the slaves within ``band`` of a
-    triangle that lies on something (the weights of its supported_b nodes ≥ ½: a stack lies on
-    the die through every ply, not on a fold of the ply below). ``apply`` False: only
+    triangle that lies on something (the weights of its supported_b nodes ≥ ``support``, ½ by
+    default: a stack lies on the die through every ply, not on a fold of the ply below). ``apply`` False: only
     measure. ``accumulate`` (a sweep or pass after others in the same step: the sweeps of a
     stack, the coupled rounds of solver.tension_step CoupledProjection): as
     :func:`kinematic_tool_contact_accumulated` for a tool, the Coulomb cone bounds the step's
@@ -445,7 +455,7 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
             continue
         if (pnp == 0.0 or g <= band) and (w0 * supported_b[j0]
                                           + w1 * supported_b[j1]
-                                          + w2 * supported_b[j2]) >= 0.5:
+                                          + w2 * supported_b[j2]) >= support:
             supported_a[a] = 1
         if g >= 0.0 and pr == 0.0 and pnp == 0.0:
             continue

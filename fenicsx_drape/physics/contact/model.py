@@ -882,7 +882,8 @@ class ContactModel(Term):
             B.mass, A.clamped, B.clamped, A.area, dt, dt_x, damping, pair.offset, pair.side,
             pair.lateral_tol, pair.mu, A.pressed if pressed is self._pressed else A.unpressed,
             RESTING_BAND * 2.0 * pair.offset, apply, A.f, B.f, fa, na, fb, nb, A.pressure,
-            A.supported, B.supported, pair.stats, accumulate, first)
+            A.supported, B.supported, pair.stats, accumulate, first,
+            self.spec.support_fraction)
 
     def dead_load(self) -> float:
         """The force-driven tools' applied forces |F|."""
