@@ -205,19 +205,23 @@ def test_force_controlled_box_presses_the_ply_on_the_incline(tmp_path, force):
             == pytest.approx(c["friction_dissipation_tool"], rel=1e-12, abs=1e-15))
 
 
-@pytest.mark.parametrize("rounds", [0, 50], ids=["one-after-the-other", "coupled-rounds"])
-def test_force_controlled_box_on_a_stack_presses_down_to_the_plate(tmp_path, rounds):
+@pytest.mark.parametrize("over", [["solver.yarn_tension_contact_rounds=0"],
+                                  ["solver.yarn_tension_contact_rounds=50"],
+                                  ["contact.support_fraction=1.0"]],
+                         ids=["one-after-the-other", "coupled-rounds", "support-fraction-1"])
+def test_force_controlled_box_on_a_stack_presses_down_to_the_plate(tmp_path, over):
     """The box on the upper ply of a stack on the incline: its load reaches the plate through
     the ply pair (the plate carries F + the two plies' weight), and with it the friction of
     every interface: under F = 5 N neither ply moves; with the tension and the contact
-    projected one after the other (the default here) and solved together in rounds."""
+    projected one after the other (the default here), solved together in rounds, and with
+    every node of the triangle below required for support (``[contact] support_fraction`` 1:
+    a flat stack is supported at every node whatever the fraction, Σ w_j = 1)."""
     theta, force = 20.0, 5.0
     box(tmp_path / "box.msh", (-10.0, -10.0, 2.0 * H), (10.0, 10.0, 2.0 * H + 10.0))
     weight = (f'\n[[tool]]\nname = "weight"\nfile = "box.msh"\nmotion = "force"\n'
               f'force = {force}\nfriction = 0.3\n')
     path = scene(tmp_path, theta, 0.2, extra=upper_ply(1.5 * H) + weight)
-    res = run_scene(path, LARGE_STEP + [f"solver.yarn_tension_contact_rounds={rounds}"],
-                    output=tmp_path / "out", **QUIET)
+    res = run_scene(path, LARGE_STEP + over, output=tmp_path / "out", **QUIET)
     th = math.radians(theta)
     weights = (PLY_MASS + 6.3e-10 * 30.0 * 30.0) * G * math.cos(th)
     f_plate = np.array(res["tool_forces"]["plate"]["force"]).reshape(-1, 3)[-1]
@@ -427,38 +431,12 @@ def test_max_sweeps_bounds_each_steps_sweeps(tmp_path):
                     **QUIET)
     sweeps = res["contact"]["projection_sweeps"]
     assert sweeps["max_sweeps"] == 2 and sweeps["max"] <= 2 and sweeps["unconverged"] > 0
-    assert load_scene(path).contact.max_sweeps == 60
-    for bad in ("0", "2.5"):
-        with pytest.raises(SceneError, match=r"\[contact\] max_sweeps"):
-            load_scene(path, [f"contact.max_sweeps={bad}"])
-
-
-@pytest.mark.parametrize("fraction", [0.5, 1.0])
-def test_support_fraction_keeps_a_flat_stack_supported(tmp_path, fraction):
-    """``[contact] support_fraction``: the weight of supported nodes under a slave for it to
-    count as lying on something. A flat stack on the plate is supported at every node whatever
-    the fraction (Σ w_j = 1 on a supported triangle): a 5 N box on the upper ply presses the
-    stack down to the plate, which carries the box and both plies (as
-    test_force_controlled_box_on_a_stack_presses_down_to_the_plate, level), at ½ and at 1,
-    neither ply moving. Out of (0, 1] it is refused naming the key."""
-    force = 5.0
-    box(tmp_path / "box.msh", (-10.0, -10.0, 2.0 * H), (10.0, 10.0, 2.0 * H + 10.0))
-    weight = (f'\n[[tool]]\nname = "weight"\nfile = "box.msh"\nmotion = "force"\n'
-              f'force = {force}\nfriction = 0.3\n')
-    path = scene(tmp_path, 0.0, 0.2, end_time=0.02, extra=upper_ply(1.5 * H) + weight)
-    res = run_scene(path, LARGE_STEP + [f"contact.support_fraction={fraction}"],
-                    output=tmp_path / "out", **QUIET)
-    weights = (PLY_MASS + 6.3e-10 * 30.0 * 30.0) * G
-    f_plate = np.array(res["tool_forces"]["plate"]["force"]).reshape(-1, 3)[-1]
-    assert -f_plate[2] == pytest.approx(force + weights, rel=1e-4)
-    for probe in ("centre", "top"):
-        assert np.abs(res["probes"][probe]["displacement"]).max() < 1e-9
-    c = res["contact"]
-    assert c["max_penetration_ply"] <= 0.01 * H and c["max_penetration_tool"] <= 0.01 * H
-    assert load_scene(path).contact.support_fraction == 0.5
-    for bad in ("0.0", "1.5"):
-        with pytest.raises(SceneError, match=r"\[contact\] support_fraction"):
-            load_scene(path, [f"contact.support_fraction={bad}"])
+    contact = load_scene(path).contact
+    assert (contact.max_sweeps, contact.support_fraction) == (60, 0.5)
+    for key, bad in (("max_sweeps", "0"), ("max_sweeps", "2.5"), ("support_fraction", "0.0"),
+                     ("support_fraction", "1.5")):
+        with pytest.raises(SceneError, match=rf"\[contact\] {key}"):
+            load_scene(path, [f"contact.{key}={bad}"])
 
 
 @pytest.mark.parametrize("v_rel", [(0.0, 0.0, -1.0), (30.0, -10.0, -1.0), (0.1, 0.0, -1.0)])
