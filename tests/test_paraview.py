@@ -14,6 +14,7 @@ Debian 13). Debian's ParaView renders
 through X only: without a display the script runs under ``xvfb-run -a``.
 """
 
+import fcntl
 import json
 import os
 import shutil
@@ -56,23 +57,37 @@ def quick_overrides():
     return [a for s in sets for a in ("--set", s)]
 
 
+#: the lock that lets one pvpython at a time start its virtual X server on this machine
+XVFB_LOCK = Path("/tmp") / "fenicsx-drape-xvfb.lock"
+
+
 def pvpython(args, cwd):
-    """Run pvpython (under xvfb-run without a display); the CompletedProcess."""
+    """Run pvpython (under xvfb-run without a display); the CompletedProcess.
+
+    Two test processes (pytest-xdist workers share this module's tests) starting xvfb-run -a
+    at the same moment both take the first free display, :99; the second X server fails and
+    its pvpython meets the first's, without its authority: "bad X server connection", SIGABRT
+    (a CI run, three tries in a row). So the runs take a lock file in turn, and each searches
+    for a free display from a number of its own process."""
     cmd = [PVPYTHON, *map(str, args)]
     if not os.environ.get("DISPLAY"):
-        cmd = [XVFB_RUN, "-a", "-s", "-screen 0 1920x1080x24"] + cmd    # xvfb-run's default: 8 bit
-    for attempt in range(3):
-        # xvfb-run keeps the X server's authority file in a temporary directory: in the test's
-        # own one (TMPDIR), where nothing else running on the machine can remove it
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=cwd,
-                              env=dict(os.environ, TMPDIR=str(cwd)))
-        # pvpython aborted (SIGABRT, in its rendering start-up: "bad X server connection" when
-        # the virtual X server was not up yet) once in a dozen runs on a loaded machine, twice
-        # in a row once, before writing anything: two more tries then, each failure printed
-        if proc.returncode == 0 or proc.returncode < 128:
-            break
-        print(f"pvpython died (exit {proc.returncode}), trying again:\n{proc.stderr[:2000]}")
-        time.sleep(2.0 * (attempt + 1))
+        server = str(100 + os.getpid() % 400)
+        cmd = [XVFB_RUN, "-a", "-n", server, "-s", "-screen 0 1920x1080x24"] + cmd  # default: 8 bit
+    with open(XVFB_LOCK, "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        for attempt in range(3):
+            # xvfb-run keeps the X server's authority file in a temporary directory: in the
+            # test's own one (TMPDIR), where nothing else running on the machine can remove it
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=cwd,
+                                  env=dict(os.environ, TMPDIR=str(cwd)))
+            # pvpython aborted (SIGABRT, in its rendering start-up: "bad X server connection"
+            # when the virtual X server was not up yet) once in a dozen runs on a loaded
+            # machine, twice in a row once, before writing anything: two more tries then, each
+            # failure printed
+            if proc.returncode == 0 or proc.returncode < 128:
+                break
+            print(f"pvpython died (exit {proc.returncode}), trying again:\n{proc.stderr[:2000]}")
+            time.sleep(2.0 * (attempt + 1))
     assert proc.returncode == 0, (f"exit {proc.returncode}\n{proc.stdout[-3000:]}\n"
                                   f"{proc.stderr[:3000]}\n...\n{proc.stderr[-2000:]}")
     return proc
