@@ -109,17 +109,17 @@ def main():
     p.add_argument("--fraction", type=float, default=0.05,
                    help="the first fraction of each lattice's steps measured (0.05)")
     p.add_argument("--quick", action="store_true",
-                   help="30 and 20 mm lattices, 10 steps (a smoke run)")
+                   help="30 and 20 mm lattices (a smoke run)")
     p.add_argument("--output", help="directory of the JSON and PNG (benchmarks/results; "
                                     "--quick: a temporary one)")
     p.add_argument("--worker", action="store_true")
     p.add_argument("--size", type=float, default=2.5)
     p.add_argument("--out", default=None)
     args = p.parse_args()
+    fraction = 0.0 if args.steps else args.fraction      # --steps: that many, no calibration
     if args.worker:
-        worker(args.size, args.steps or 0, args.out, args.fraction if not args.steps else 0.0)
+        worker(args.size, args.steps or 0, args.out, fraction)
         return
-    fraction = 0.0 if args.steps else args.fraction
     out_dir = output_dir(args)
     load0 = os.getloadavg()
     sizes = QUICK_SIZES if args.quick else SIZES
@@ -127,12 +127,11 @@ def main():
             for n in (1, 2)]
     # the default lattice's whole run on the same ranks: the calibration of the first steps
     whole = {} if not fraction else {n: launch(n, sizes[0], 0, out_dir, 1.0) for n in (1, 2)}
+    first = {r["ranks"]: r for r in runs if r["mesh_size_mm"] == sizes[0]}
     for r in runs:
-        w = whole.get(r["ranks"])
-        first = next((q for q in runs if q["ranks"] == r["ranks"]
-                      and q["mesh_size_mm"] == sizes[0]), None)
-        if w is not None and first is not None:
-            r["calibration"] = w["wall_per_step_s"] / first["wall_per_step_s"]
+        if r["ranks"] in whole:
+            r["calibration"] = (whole[r["ranks"]]["wall_per_step_s"]
+                                / first[r["ranks"]]["wall_per_step_s"])
             r["projected_calibrated_s"] = r["projected_full_run_s"] * r["calibration"]
     res = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                        "load_before": load0, "load_after": os.getloadavg()},

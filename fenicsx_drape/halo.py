@@ -211,10 +211,10 @@ def halo_exchange(halos, local_arrays, global_arrays) -> EntryExchange:
     for h, locs, globs in zip(halos, local_arrays, global_arrays):
         for loc, glob in zip(locs, globs):
             sources.append(loc)
-            s_entries.append(_entries(h.send_local, 3))
+            s_entries.append(block_entries(h.send_local, 3))
             s_counts.append(3 * h.send_counts)
             targets.append(glob)
-            t_entries.append(_entries(h.recv_global, 3))
+            t_entries.append(block_entries(h.recv_global, 3))
             t_counts.append(3 * h.recv_counts)
     return entry_exchange(comm, sources, s_entries, s_counts, targets, t_entries, t_counts)
 
@@ -224,10 +224,7 @@ def ghost_exchange(comm, functions, halos=()) -> EntryExchange:
     spaces) as one :class:`EntryExchange` (:func:`ghost_lists`), with the entries of the
     :class:`ExchangeLists` ``halos`` (the terms' own halo nodes) in the same message.
     Collective."""
-    lists = ghost_lists(comm, functions)
-    for h in halos:
-        lists = lists + h
-    return exchange_of(comm, lists)
+    return exchange_of(comm, sum(halos, ghost_lists(comm, functions)))
 
 
 def ghost_lists(comm, functions) -> ExchangeLists:
@@ -258,14 +255,14 @@ def ghost_lists(comm, functions) -> ExchangeLists:
             raise RuntimeError(f"ghost_exchange: {fn.name}: a rank ghosts a block this rank "
                                "does not own")
         arrays.append(u)
-        owned_e.append(_entries(blocks, bs))
-        ghost_e.append(_entries(n_own + order, bs))
+        owned_e.append(block_entries(blocks, bs))
+        ghost_e.append(block_entries(n_own + order, bs))
         owned_n.append(bs * o_counts)
         ghost_n.append(bs * g_counts)
     return ExchangeLists(arrays, owned_e, owned_n, list(arrays), ghost_e, ghost_n)
 
 
-def _entries(blocks, bs) -> np.ndarray:
+def block_entries(blocks, bs) -> np.ndarray:
     """The array entries bs·b + c (c < bs) of the blocks b, block after block."""
     return (bs * np.asarray(blocks, dtype=np.int64)[:, None] + np.arange(bs)).ravel()
 

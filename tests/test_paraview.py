@@ -72,7 +72,8 @@ def pvpython(args, cwd):
     cmd = [PVPYTHON, *map(str, args)]
     if not os.environ.get("DISPLAY"):
         server = str(100 + os.getpid() % 400)
-        cmd = [XVFB_RUN, "-a", "-n", server, "-s", "-screen 0 1920x1080x24"] + cmd  # default: 8 bit
+        # a 24-bit screen (xvfb-run's default: 8 bit)
+        cmd = [XVFB_RUN, "-a", "-n", server, "-s", "-screen 0 1920x1080x24"] + cmd
     with open(XVFB_LOCK, "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         for attempt in range(3):

@@ -89,7 +89,7 @@ import numba
 import numpy as np
 from mpi4py import MPI
 
-from fenicsx_drape.halo import ExchangeLists
+from fenicsx_drape.halo import ExchangeLists, block_entries
 from fenicsx_drape.model.yarn_lines import WARP, Hinges
 from fenicsx_drape.physics.geometry import U1, U2, U3
 from fenicsx_drape.physics.term import EXTERNAL, INTERNAL, Term
@@ -568,19 +568,14 @@ class HaloSpec:
         return cls(z, np.zeros(size, np.int64), z, np.zeros(size, np.int64), 0)
 
 
-def node_entries(nodes) -> np.ndarray:
-    """The flat array entries 3i, 3i + 1, 3i + 2 of the nodes i, node after node."""
-    return (3 * np.asarray(nodes, dtype=np.int64)[:, None] + np.arange(3)).ravel()
-
-
 def halo_lists_of(halo: HaloSpec, owned, halos, offset: int) -> ExchangeLists:
     """The entries moved between the owners' arrays ``owned`` (a list, each 3 n,) and the
     receiving ranks' ``halos`` (as many; their halo slots after ``offset`` points), as
     :class:`~fenicsx_drape.halo.ExchangeLists`: sent forward they bring the owners' values
     (positions), reverse-added they add the halo values (forces) into the owners'. The solver
     sends them with its ghost updates (term.py: ``halos_forward``, ``halos_reverse``)."""
-    send = node_entries(halo.send_nodes)
-    recv = node_entries(offset + np.asarray(halo.recv_slots))
+    send = block_entries(halo.send_nodes, 3)
+    recv = block_entries(offset + np.asarray(halo.recv_slots), 3)
     n_send, n_recv = 3 * np.asarray(halo.send_counts), 3 * np.asarray(halo.recv_counts)
     return ExchangeLists(list(owned), [send] * len(owned), [n_send] * len(owned),
                          list(halos), [recv] * len(halos), [n_recv] * len(halos))

@@ -382,8 +382,8 @@ def kinematic_ply_contact(slaves, cand_ptr, cand_tri, cand_d0, motion, reach, tr
     slave with (as in :func:`kinematic_tool_contact`: its cone μ (P_n + pressed/(1/Δt + c/2)),
     in contact within ``band``); supported_a (N_a,) ← 1 at the slaves within ``band`` of a
     triangle that lies on something (the weights of its supported_b nodes ≥ ``support``, ½ by
-    default: a stack lies on the die through every ply, not on a fold of the ply below). ``apply`` False: only
-    measure. ``accumulate`` (a sweep or pass after others in the same step: the sweeps of a
+    default: a stack lies on the die through every ply, not on a fold of the ply below).
+    ``apply`` False: only measure. ``accumulate`` (a sweep or pass after others in the same step: the sweeps of a
     stack, the coupled rounds of solver.tension_step CoupledProjection): as
     :func:`kinematic_tool_contact_accumulated` for a tool, the Coulomb cone bounds the step's
     whole friction impulse on the slave, with its step's normal and friction momenta so far

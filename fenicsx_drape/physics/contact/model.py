@@ -961,8 +961,8 @@ class ContactModel(Term):
     # statistics ----------------------------------------------------------------------------------
     def _sweep_summary(self) -> dict | None:
         """Kinematic: the sweeps of tools and pairs per projection pass (mean, most), the
-        passes that stopped at ``[contact] max_sweeps`` (unconverged), and the tolerance (results.json
-        ``contact.projection_sweeps``; None for the penalty)."""
+        passes that stopped at ``[contact] max_sweeps`` (unconverged), and the tolerance
+        (results.json ``contact.projection_sweeps``; None for the penalty)."""
         if not self.kinematic:
             return None
         n, total, most, capped = self.sweep_counts
